@@ -1,0 +1,42 @@
+"""One exception family for everything the user can get wrong or a stage can refuse.
+
+`MillIdentError` subclasses `ValueError` so that library callers can catch bad input the
+usual way; the CLI turns any of these into one line on stderr and exit code 2.
+"""
+
+from __future__ import annotations
+
+
+class MillIdentError(ValueError):
+    """Base of every error mill-ident raises on purpose."""
+
+
+class CampaignError(MillIdentError):
+    """A campaign folder, manifest or run file is not usable.
+
+    The message names the file and, where known, the row and column and what was
+    expected, e.g. ``run1.csv: row 17, column 'x': expected a number, got 'abc'``.
+    """
+
+    def __init__(self, message: str, *, file: str | None = None, row: int | None = None,
+                 column: str | None = None) -> None:
+        where = []
+        if file is not None:
+            where.append(str(file))
+        if row is not None:
+            where.append(f"row {row}")
+        if column is not None:
+            where.append(f"column '{column}'")
+        prefix = ", ".join(where)
+        super().__init__(f"{prefix}: {message}" if prefix else message)
+        self.file = file
+        self.row = row
+        self.column = column
+
+
+class ParamsError(MillIdentError):
+    """A params.json (or --truth file) is malformed or misses a required key."""
+
+
+class StageError(MillIdentError):
+    """An identification, validation or report stage cannot run on the data it was given."""
