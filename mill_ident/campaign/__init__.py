@@ -1,0 +1,7 @@
+"""Reading, checking and writing campaign folders (shared/spec/campaign-format.md)."""
+
+from .load import load_campaign
+from .model import Campaign, ControllerSpec, Run
+from .writer import dumps_toml, write_campaign
+
+__all__ = ["load_campaign", "write_campaign", "dumps_toml", "Campaign", "Run", "ControllerSpec"]

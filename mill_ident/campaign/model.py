@@ -43,6 +43,8 @@ class Run:
     label: str | None = None
     sha256: str = ""
     manifest: Mapping[str, Any] = field(default_factory=dict)  # every key of the [[runs]] entry
+    warnings: tuple[str, ...] = ()  # soft problems found by the campaign checks
+    source_format: str = ""  # e.g. "CSV", "HDF5", "MATLAB v5", "MATLAB v7.3", "TDMS", "Parquet"
 
     @property
     def n_samples(self) -> int:
@@ -76,7 +78,7 @@ class Campaign:
     runs: tuple[Run, ...]
     manifest: Mapping[str, Any] = field(default_factory=dict)
     manifest_sha256: str = ""
-    warnings: tuple[str, ...] = ()
+    warnings: tuple[str, ...] = ()  # campaign-level ones, then each run's prefixed with its file
 
     def runs_of(self, kind: str) -> tuple[Run, ...]:
         return tuple(r for r in self.runs if r.kind == kind)

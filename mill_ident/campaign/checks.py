@@ -1,0 +1,146 @@
+"""Checks on a run's arrays: hard problems raise `CampaignError`, soft ones return warnings.
+
+Every error names the file, where in it (``line 18`` for CSV, counting the header as
+line 1 as a spreadsheet does; ``sample 17 (1-based)`` for the other formats) or the
+column, and what was expected.
+"""
+
+from __future__ import annotations
+
+from typing import Callable
+
+import numpy as np
+
+from ..errors import CampaignError
+from ..units import (CLOSED_LOOP_KINDS, MIN_SAMPLES_BY_KIND, MOVING_KINDS, OPEN_LOOP_KINDS,
+                     SAMPLE_TIME_SUSPICIOUS_S, SAMPLING_BURST_FACTOR, SAMPLING_GAP_FACTOR,
+                     SAMPLING_JITTER_WARN, TRAVEL_SUSPICIOUS_MM, U_MILLIVOLT_SUSPICIOUS_V,
+                     U_SATURATION_V, U_SATURATION_WARN_V)
+
+#: Maps a 0-based sample index to where a user finds it, e.g. ``"line 18"``.
+RowLabel = Callable[[int], str]
+
+
+def sample_label(index: int) -> str:
+    """Row label of the non-text formats: 1-based sample number."""
+    return f"sample {index + 1} (1-based)"
+
+
+def fail(message: str, *, file: str, where: str | None = None, column: str | None = None,
+         row: int | None = None) -> CampaignError:
+    """A `CampaignError` reading ``file, where, column 'c': message``.
+
+    ``where`` is the row as the user sees it (``line 18``); ``row`` the same number for
+    programs (``exc.row``).
+    """
+    parts = [file]
+    if where:
+        parts.append(where)
+    if column:
+        parts.append(f"column {column}")
+    exc = CampaignError(", ".join(parts) + ": " + message)
+    exc.file, exc.row, exc.column = file, row, column
+    return exc
+
+
+def column_display(native: str, in_file: str) -> str:
+    """``'x'`` or, for a mapped column, ``'qm' (x)``."""
+    return f"'{in_file}'" if native == in_file else f"'{in_file}' ({native})"
+
+
+def _fmt(value: float) -> str:
+    return f"{value:.6g}"
+
+
+def check_time(t: np.ndarray, *, file: str, row_label: RowLabel, row_number: Callable[[int], int],
+               column: str = "'t'") -> list[str]:
+    """t strictly increasing and regularly sampled (errors); jitter and units (warnings).
+
+    A sample interval outside [SAMPLING_BURST_FACTOR, SAMPLING_GAP_FACTOR] times the
+    median is an error (a gap or a burst of samples); beyond SAMPLING_JITTER_WARN of the
+    median it is a warning.
+    """
+    warnings: list[str] = []
+    if t.size < 2:
+        return warnings
+    dt = np.diff(t)
+    bad = np.flatnonzero(dt <= 0.0)
+    if bad.size:
+        i = int(bad[0]) + 1
+        what = "repeats" if dt[i - 1] == 0.0 else f"steps back by {_fmt(-dt[i - 1])} s from"
+        raise fail(f"time must be strictly increasing: t = {_fmt(t[i])} s {what} the previous "
+                   f"sample's {_fmt(t[i - 1])} s", file=file, where=row_label(i), column=column,
+                   row=row_number(i))
+    median = float(np.median(dt))
+    ratio = dt / median
+    gross = np.flatnonzero((ratio > SAMPLING_GAP_FACTOR) | (ratio < SAMPLING_BURST_FACTOR))
+    if gross.size:
+        i = int(gross[0]) + 1
+        kind = "gap" if ratio[i - 1] > 1 else "interval"
+        raise fail(f"irregular sampling: a {kind} of {_fmt(dt[i - 1] * 1e3)} ms before this sample, "
+                   f"the median interval is {_fmt(median * 1e3)} ms (allowed "
+                   f"{SAMPLING_BURST_FACTOR}x to {SAMPLING_GAP_FACTOR}x the median)",
+                   file=file, where=row_label(i), column=column, row=row_number(i))
+    jitter = float(np.max(np.abs(ratio - 1.0)))
+    if jitter > SAMPLING_JITTER_WARN:
+        i = int(np.argmax(np.abs(ratio - 1.0))) + 1
+        warnings.append(f"sampling jitter up to {jitter * 100:.2g}% of the {_fmt(median * 1e3)} ms "
+                        f"median interval (worst at {row_label(i)})")
+    if median > SAMPLE_TIME_SUSPICIOUS_S:
+        warnings.append(f"median sample interval {_fmt(median)} s: is t in ms? "
+                        "(scale = {t = 0.001} converts)")
+    return warnings
+
+
+def check_length(n_samples: int, kind: str, *, file: str) -> None:
+    """A run must hold at least MIN_SAMPLES_BY_KIND[kind] samples for its stage."""
+    need = MIN_SAMPLES_BY_KIND[kind]
+    if n_samples < need:
+        raise fail(f"{n_samples} samples; a '{kind}' run needs at least {need} "
+                   "(units.MIN_SAMPLES_BY_KIND)", file=file)
+
+
+def check_compensation_from(t: np.ndarray, compensation_from: float | None, *, file: str) -> None:
+    """``compensation_from`` (s) must fall within the run's time span."""
+    if compensation_from is None:
+        return
+    if not (t[0] <= compensation_from <= t[-1]):
+        raise fail(f"compensation_from = {_fmt(compensation_from)} s is outside the run "
+                   f"(t from {_fmt(t[0])} s to {_fmt(t[-1])} s)", file=file)
+
+
+def soft_warnings(*, kind: str, t: np.ndarray, u: np.ndarray, x: np.ndarray, r: np.ndarray | None,
+                  speed: float | None, has_controller: bool) -> list[str]:
+    """Soft problems of one run (native units): saturation, suspicious units, odd columns."""
+    out: list[str] = []
+    n = u.size
+    saturated = int(np.count_nonzero(np.abs(u) >= U_SATURATION_WARN_V))
+    if saturated:
+        out.append(f"u saturated (|u| >= {U_SATURATION_WARN_V} V) on {saturated} of {n} samples "
+                   f"({100.0 * saturated / n:.2g}%)")
+    u_peak = float(np.max(np.abs(u)))
+    if u_peak > U_SATURATION_V * (1.0 + 1e-9):
+        hint = (": is u in mV? (scale = {u = 0.001} converts)" if u_peak > U_MILLIVOLT_SUSPICIOUS_V
+                else "")
+        out.append(f"u reaches {_fmt(u_peak)} V, beyond the ±{U_SATURATION_V:g} V drive range{hint}")
+    travel = float(np.max(x) - np.min(x))
+    duration = float(t[-1] - t[0])
+    expected = abs(speed) * duration if speed is not None else None
+    if travel < TRAVEL_SUSPICIOUS_MM and (
+            kind in MOVING_KINDS or (expected is not None and expected > 100.0 * max(travel, 1e-12))):
+        out.append(f"x travels only {_fmt(travel)} mm: is x in metres? (scale = {{x = 1000.0}} converts)")
+    if r is not None:
+        r_range = float(np.max(r) - np.min(r))
+        if travel > 0 and r_range > 0 and not (0.01 < r_range / travel < 100.0):
+            out.append(f"r spans {_fmt(r_range)} mm but x {_fmt(travel)} mm: are r and x in the same units?")
+        if kind in OPEN_LOOP_KINDS:
+            out.append(f"an r column on an open-loop '{kind}' run: kept, not used")
+    if has_controller and kind in OPEN_LOOP_KINDS:
+        out.append(f"a controller on an open-loop '{kind}' run: kept, not used")
+    if speed is not None and speed != 0.0 and duration > 0 and kind not in CLOSED_LOOP_KINDS:
+        mean_speed = float(x[-1] - x[0]) / duration
+        ratio = mean_speed / speed
+        if not (0.5 <= ratio <= 2.0):
+            out.append(f"commanded speed {_fmt(speed)} mm/s but x moves at {_fmt(mean_speed)} mm/s "
+                       "on average")
+    return out

@@ -1,0 +1,81 @@
+"""Settings of the digital twin: the rig and the experiments of dissertation chapter 2."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from importlib import resources
+
+from ..errors import MillIdentError
+from ..model.params import Params
+from ..units import DAC_BITS, SUBSTEPS_DEFAULT
+
+
+@dataclass(frozen=True)
+class TwinConfig:
+    """How the twin rig logs a campaign. Times in s, positions mm, speeds mm/s, control V."""
+
+    name: str = "thesis-x"
+    axis: str = "X"
+    sample_time: float = 1e-3  # s, every run
+    encoder_resolution: float = 2e-5  # mm per count (0.02 µm, section 2.1)
+    dac_bits: int = DAC_BITS  # over ±10 V
+    substeps: int = SUBSTEPS_DEFAULT
+    process_noise: float = 0.002  # V, std of the white force disturbance per sample
+    measurement_noise: float = 0.0  # mm, std of encoder noise before quantisation
+    compensator_error: float = 0.02  # relative std of the rig compensator's parameter errors
+    #: ripple jogs (2.3): speed, constant loads (V, as a disturbance), steady periods covered
+    ripple_speed: float = 4.0
+    ripple_loads: tuple[float, ...] = (-1.2, -0.6, 0.0, 0.6, 1.2)
+    ripple_periods: float = 3.5
+    ripple_settle: float = 3.0  # s before steady state is counted
+    ramp_acceleration: float = 100.0  # mm/s^2, start of every jog's reference
+    #: closed-loop bandwidth of the rig's PID (triple pole at -this, rad/s)
+    pid_pole: float = 60.0
+    #: rigid run (2.4): open loop, single direction
+    rigid_duration: float = 3.0
+    rigid_level: float = 0.7  # V, mean |u| (negative direction, as in the dissertation)
+    rigid_swing: float = 0.3  # V, amplitude of the 0.5 Hz variation
+    #: static runs (2.5.3)
+    static_speeds: tuple[float, ...] = (-25.0, -20.0, -16.0, -12.0, -8.0, -5.0, -3.0, -2.0, -1.0, -0.5,
+                                        0.5, 1.0, 2.0, 3.0, 5.0, 8.0, 12.0, 16.0, 20.0, 25.0)
+    static_min_duration: float = 4.0
+    static_max_duration: float = 12.0
+    #: dynamic run (2.5.3): u = amplitude_ratio * (a0 + a1) * sin(2 pi f t)
+    dynamic_duration: float = 20.0
+    dynamic_amplitude_ratio: float = 0.97
+    dynamic_frequency: float = 2.0  # Hz
+    #: step run (2.6.1)
+    step_kp: float = 0.5  # V/mm
+    step_size: float = -4.0  # mm
+    step_duration: float = 10.0
+    #: tracking run (2.6.2)
+    tracking_poles: tuple[float, float] = (131.95, 134.61)  # -re ± im j, rad/s
+    tracking_amplitude: float = 5.0  # mm
+    tracking_frequency: float = 0.4  # Hz
+    tracking_duration: float = 50.0
+    tracking_compensation_from: float = 25.0
+    #: file formats: long runs as gzip HDF5 beside CSV keep the shipped campaign small
+    long_run_format: str = ".h5"
+    short_run_format: str = ".csv"
+
+    def __post_init__(self) -> None:
+        if not self.sample_time > 0:
+            raise MillIdentError(f"sample_time must be > 0 s, got {self.sample_time}")
+        if len(self.ripple_loads) < 1:
+            raise MillIdentError("ripple_loads needs at least one load")
+        for fmt in (self.long_run_format, self.short_run_format):
+            if fmt not in (".csv", ".h5"):
+                raise MillIdentError(f"run format must be .csv or .h5, got {fmt!r}")
+
+
+PRESETS = ("thesis-x",)
+
+
+def preset(name: str) -> tuple[Params, TwinConfig]:
+    """The truth and rig settings of a named preset ('thesis-x': the dissertation's X axis, model.md)."""
+    if name not in PRESETS:
+        raise MillIdentError(f"unknown preset {name!r}; expected one of {', '.join(PRESETS)}")
+    text = resources.files("mill_ident.twin").joinpath("presets", f"{name}.json").read_text(encoding="utf-8")
+    truth = Params.from_dict(json.loads(text), source=f"preset {name}")
+    return truth, TwinConfig(name=name)

@@ -1,0 +1,130 @@
+"""The experiments of dissertation chapter 2 as the twin rig runs and logs them.
+
+Each function returns ``(entry, columns)``: the ``[[runs]]`` manifest entry and the logged
+columns (t s, u V, x mm, r mm, u_comp V) for `mill_ident.campaign.write_campaign`.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ..model.params import MotorParams, Params
+from .config import TwinConfig
+from .rig import pid_gains, run_loop
+
+Columns = dict[str, np.ndarray]
+
+
+def _time(cfg: TwinConfig, duration: float) -> np.ndarray:
+    n = int(round(duration / cfg.sample_time))
+    return np.arange(n) * cfg.sample_time
+
+
+def _ramp(t: np.ndarray, x0: float, speed: float, acceleration: float, start: float = 0.2) -> np.ndarray:
+    """Reference of a jog: rest until ``start``, constant acceleration to ``speed``, then constant speed."""
+    ta = abs(speed) / acceleration
+    tau = np.clip(t - start, 0.0, None)
+    accel_part = 0.5 * np.sign(speed) * acceleration * np.minimum(tau, ta) ** 2
+    return x0 + accel_part + speed * np.clip(tau - ta, 0.0, None)
+
+
+def _log(t: np.ndarray, res, reference: np.ndarray | None, with_comp: bool) -> Columns:
+    cols = {"t": t, "u": res.u, "x": res.x_meas}
+    if reference is not None:
+        cols["r"] = reference
+    if with_comp:
+        cols["u_comp"] = res.u_comp
+    return cols
+
+
+def ripple_jog(truth: Params, cfg: TwinConfig, rng, rig: Params, index: int, load: float):
+    """Constant-speed jog under PID with a constant load (section 2.3, Fig. 12-15)."""
+    period = truth.ripple.period if truth.ripple is not None else 30.0
+    duration = cfg.ripple_settle + cfg.ripple_periods * period / cfg.ripple_speed
+    t = _time(cfg, duration)
+    x0 = float(rng.uniform(-100.0, 0.0))
+    r = _ramp(t, x0, cfg.ripple_speed, cfg.ramp_acceleration)
+    gains = pid_gains(rig.motor.K, cfg.pid_pole)
+    ctrl = {"type": "pid", **gains}
+    # A constant load force pulls on the mover: in V it adds to the disturbance d (eq. 14).
+    res = _with_load(truth, cfg, rng, r, ctrl, x0, load)
+    entry = {"file": f"ripple_load{index}", "kind": "ripple", "speed": cfg.ripple_speed,
+             "load": f"{load:+.2f} V", "controller": ctrl}
+    return entry, _log(t, res, r, False)
+
+
+def _with_load(truth, cfg, rng, r, ctrl, x0, load):
+    loaded = truth.with_(motor=MotorParams(truth.motor.K, truth.motor.c_v, truth.motor.f_c,
+                                           truth.motor.offset + load))
+    return run_loop(loaded, cfg, rng, reference=r, controller=ctrl, x0=x0)
+
+
+def rigid_run(truth: Params, cfg: TwinConfig, rng, rig: Params):
+    """Open-loop, high-speed, single-direction excitation (section 2.4, Fig. 22)."""
+    t = _time(cfg, cfg.rigid_duration)
+    fr = rig.friction
+    breakaway = (fr.a0 + fr.a1 + fr.a3) if fr is not None else rig.motor.f_c
+    level = max(cfg.rigid_level, 2.0 * breakaway + cfg.rigid_swing)
+    u_open = -(level + cfg.rigid_swing * np.sin(2 * math.pi * 0.5 * t))
+    x0 = float(rng.uniform(100.0, 200.0))
+    res = run_loop(truth, cfg, rng, reference=np.zeros(t.size), u_open=u_open, x0=x0)
+    entry = {"file": "rigid", "kind": "rigid"}
+    return entry, _log(t, res, None, False)
+
+
+def static_run(truth: Params, cfg: TwinConfig, rng, rig: Params, speed: float):
+    """Constant-speed run under closed loop: one point of the static map (section 2.5.3)."""
+    period = truth.ripple.period if truth.ripple is not None else 30.0
+    duration = min(max(2.0 + period / abs(speed), cfg.static_min_duration), cfg.static_max_duration)
+    t = _time(cfg, duration)
+    x0 = float(rng.uniform(-50.0, 50.0))
+    r = _ramp(t, x0, speed, cfg.ramp_acceleration)
+    ctrl = {"type": "pid", **pid_gains(rig.motor.K, cfg.pid_pole)}
+    res = run_loop(truth, cfg, rng, reference=r, controller=ctrl, x0=x0)
+    sign = "p" if speed > 0 else "m"
+    entry = {"file": f"static_{sign}{abs(speed):g}".replace(".", "_"), "kind": "static",
+             "speed": float(speed), "controller": ctrl}
+    return entry, _log(t, res, r, False)
+
+
+def dynamic_run(truth: Params, cfg: TwinConfig, rng, rig: Params):
+    """Open-loop small slow sinusoid that makes the axis stick and slip (Fig. 26)."""
+    t = _time(cfg, cfg.dynamic_duration)
+    fr = rig.friction
+    breakaway = (fr.a0 + fr.a1) if fr is not None else rig.motor.f_c
+    amplitude = cfg.dynamic_amplitude_ratio * breakaway
+    u_open = amplitude * np.sin(2 * math.pi * cfg.dynamic_frequency * t)
+    x0 = float(rng.uniform(-20.0, 20.0))
+    res = run_loop(truth, cfg, rng, reference=np.zeros(t.size), u_open=u_open, x0=x0)
+    entry = {"file": "dynamic", "kind": "dynamic"}
+    return entry, _log(t, res, None, False)
+
+
+def step_run(truth: Params, cfg: TwinConfig, rng, rig: Params):
+    """P-controlled step of r with the rig's compensation on (section 2.6.1, Fig. 29)."""
+    t = _time(cfg, cfg.step_duration)
+    x0 = float(rng.uniform(-20.0, 20.0))
+    r = np.where(t >= 0.5, x0 + cfg.step_size, x0)
+    ctrl = {"type": "p", "kp": cfg.step_kp}
+    res = run_loop(truth, cfg, rng, reference=r, controller=ctrl, x0=x0,
+                   compensation=np.ones(t.size, dtype=bool), compensator=rig)
+    entry = {"file": "step", "kind": "step", "controller": ctrl, "compensation": True}
+    return entry, _log(t, res, r, True)
+
+
+def tracking_run(truth: Params, cfg: TwinConfig, rng, rig: Params):
+    """PD pole-placement tracking of a sinusoid, compensation on from part way (2.6.2, Fig. 30-31)."""
+    t = _time(cfg, cfg.tracking_duration)
+    re, im = cfg.tracking_poles
+    ctrl = {"type": "pd", "kp": (re * re + im * im) / rig.motor.K, "kd": 2.0 * re / rig.motor.K}
+    x0 = float(rng.uniform(-20.0, 20.0))
+    omega = 2 * math.pi * cfg.tracking_frequency
+    r = x0 + cfg.tracking_amplitude * np.sin(omega * t)
+    # The log starts with the axis already following the sinusoid (as a rig's trigger would).
+    res = run_loop(truth, cfg, rng, reference=r, controller=ctrl, x0=x0, v0=cfg.tracking_amplitude * omega,
+                   compensation=t >= cfg.tracking_compensation_from, compensator=rig)
+    entry = {"file": "tracking", "kind": "tracking", "controller": ctrl,
+             "compensation_from": cfg.tracking_compensation_from}
+    return entry, _log(t, res, r, True)

@@ -1,0 +1,102 @@
+"""Small campaigns for tests: plausible columns per kind, CSV text to break, manifests.
+
+Everything is seeded; sizes default to just above the kind's minimum sample count so
+that tests stay fast.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+
+from mill_ident.campaign import dumps_toml, write_campaign
+from mill_ident.units import CLOSED_LOOP_KINDS, MIN_SAMPLES_BY_KIND
+
+SAMPLE_TIME_S = 0.001
+ENCODER_MM = 2e-5
+#: Commanded speed, mm/s, of the constant-speed kinds.
+SPEED_MM_S = {"ripple": 4.0, "static": 5.0, "rigid": 60.0}
+
+
+def run_columns(kind: str, *, n: int | None = None, sample_time: float = SAMPLE_TIME_S,
+                seed: int = 0) -> dict[str, np.ndarray]:
+    """t (s), u (V), x (mm, quantised to 20 nm) and, for closed-loop kinds and ripple/static, r (mm)."""
+    rng = np.random.default_rng(seed)
+    n = MIN_SAMPLES_BY_KIND[kind] + 100 if n is None else n
+    t = np.arange(n) * sample_time
+    if kind in SPEED_MM_S:
+        speed = SPEED_MM_S[kind]
+        x = speed * t + 0.002 * np.sin(2 * np.pi * speed * t / 31.93)
+        u = 0.3 + 0.05 * np.sin(2 * np.pi * 3.0 * t) + 0.002 * rng.standard_normal(n)
+        r = speed * t if kind != "rigid" else None
+    elif kind == "dynamic":
+        x = 0.4 * np.sin(2 * np.pi * 0.5 * t)
+        u = 0.3 * np.sin(2 * np.pi * 0.5 * t)
+        r = None
+    elif kind == "step":
+        r = np.where(t > 0.05, -4.0, 0.0)
+        x = np.where(t > 0.05, -4.0 + 4.0 * np.cos(2 * np.pi * 5.0 * (t - 0.05)), 0.0)
+        u = 0.02 * (r - x)
+    elif kind == "tracking":
+        r = 5.0 * np.sin(2 * np.pi * 0.4 * t)
+        x = r - 0.01 * np.cos(2 * np.pi * 0.4 * t)
+        u = 0.5 * np.cos(2 * np.pi * 0.4 * t)
+    else:
+        raise ValueError(f"unknown kind {kind!r}")
+    x = np.round(x / ENCODER_MM) * ENCODER_MM
+    columns = {"t": t, "u": u, "x": x}
+    if r is not None:
+        columns["r"] = r
+    return columns
+
+
+def entry_for(kind: str, file: str, **extra: Any) -> dict[str, Any]:
+    """A [[runs]] entry with what the kind needs (controller for closed loop, speed where commanded)."""
+    entry: dict[str, Any] = {"file": file, "kind": kind}
+    if kind in SPEED_MM_S and kind != "rigid":
+        entry["speed"] = SPEED_MM_S[kind]
+    if kind == "ripple":
+        entry["load"] = "none"
+    if kind == "step":
+        entry.update(controller={"type": "p", "kp": 0.02}, compensation=True)
+    if kind == "tracking":
+        entry.update(controller={"type": "pd", "kp": 103.8, "kd": 0.771}, compensation_from=1.0)
+    entry.update(extra)
+    return entry
+
+
+def make_campaign(folder: Path, kinds: Sequence[str] = ("rigid",), *, ext: str = ".csv", seed: int = 0,
+                  **manifest: Any) -> Path:
+    """A valid campaign with one run per kind, written by `write_campaign`."""
+    runs = [(entry_for(kind, f"{kind}_{i}{ext}"), run_columns(kind, seed=seed + i))
+            for i, kind in enumerate(kinds)]
+    top = {"name": "test-campaign", "axis": "X", "encoder_resolution": ENCODER_MM}
+    top.update(manifest)
+    return write_campaign(folder, top, runs)
+
+
+def csv_lines(columns: Mapping[str, np.ndarray]) -> list[str]:
+    """The lines of a run CSV (header first, no line ends): ``lines[k]`` is file line ``k + 1``."""
+    names = list(columns)
+    table = np.column_stack([np.asarray(columns[c], dtype=float) for c in names])
+    return [",".join(names)] + [",".join(f"{v:.10g}" for v in row) for row in table]
+
+
+def write_manifest(folder: Path, entries: Sequence[Mapping[str, Any]], **top: Any) -> Path:
+    """Write ``folder/campaign.toml`` for ``entries`` (default name "test")."""
+    folder.mkdir(parents=True, exist_ok=True)
+    document = {"name": "test", **top, "runs": list(entries)}
+    (folder / "campaign.toml").write_text(dumps_toml(document), encoding="utf-8")
+    return folder
+
+
+def write_csv_run(folder: Path, file: str, lines: Sequence[str], *, kind: str = "rigid",
+                  final_newline: bool = True, **entry: Any) -> Path:
+    """A one-run campaign whose CSV holds exactly ``lines``; returns the folder."""
+    folder.mkdir(parents=True, exist_ok=True)
+    text = "\n".join(lines) + ("\n" if final_newline else "")
+    (folder / file).write_text(text, encoding="utf-8")
+    write_manifest(folder, [entry_for(kind, file, **entry)])
+    return folder
