@@ -8,8 +8,9 @@ U_SATURATION_V = 10.0
 DAC_BITS = 16
 #: Width of the asymmetry ramp s(v), mm/s (dissertation section 2.5.3).
 VB_DEFAULT_MM_S = 0.05
-#: Default integrator sub-steps per sample (model.md "Integrating the model").
-SUBSTEPS_DEFAULT = 8
+#: Default integrator sub-steps per sample (model.md "Integrating the model"): the
+#: second-order scheme of `model._kernels` stays within 1 µm of 50 sub-steps on the twin's runs.
+SUBSTEPS_DEFAULT = 2
 #: Reference sub-steps for the accuracy check.
 SUBSTEPS_REFERENCE = 50
 

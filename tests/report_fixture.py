@@ -201,7 +201,7 @@ def _params_json(name: str) -> dict:
                 {"order": 1, "a": 0.0004, "b": 0.0006, "phase": 0.006},
                 {"order": 2, "a": 0.0003, "b": 0.0004, "phase": 0.02},
                 {"order": 6, "a": 0.0002, "b": 0.0002, "phase": 0.05}]},
-            "friction": {"a0_V": 0.0011, "a1_V": 0.0023, "v0_mm_s": 0.06, "a2_V_s_per_mm": 6e-5, "a3_V": 0.0009},
+            "friction": {"a0_V": 0.0011, "a1_V": 0.0023, "v0_mm_per_s": 0.06, "a2_V_s_per_mm": 6e-5, "a3_V": 0.0009},
         },
         "stages": {
             "ripple": {"status": "ok", "reason": "5 ripple runs"},

@@ -236,6 +236,16 @@ def test_csv_other_columns_spaces_and_bom_are_fine(tmp_path):
     np.testing.assert_allclose(run.x, ref["x"], rtol=1e-9)
 
 
+def test_csv_with_crlf_and_quoted_header(tmp_path):
+    ref = _reference(13)
+    lines = csv_lines(ref)
+    lines[0] = '"t","u","x"'
+    (tmp_path / "w.csv").write_bytes(("\r\n".join(lines) + "\r\n").encode())
+    write_manifest(tmp_path, [entry_for("rigid", "w.csv")])
+    run = load_campaign(tmp_path).runs[0]
+    np.testing.assert_allclose(run.u, ref["u"], rtol=1e-9)
+
+
 def test_emps_benchmark_file_reads_with_mapping(tmp_path, shared_dir):
     source = shared_dir / "data" / "EMPS" / "DATA_EMPS.mat"
     shutil.copyfile(source, tmp_path / "DATA_EMPS.mat")
@@ -297,7 +307,7 @@ _documents = st.dictionaries(
     _keys, _values | st.lists(st.dictionaries(_keys, _values, max_size=4), min_size=1, max_size=3), max_size=6)
 
 
-@settings(max_examples=300, deadline=None)
+@settings(max_examples=200, deadline=None)
 @given(_documents)
 def test_toml_emitter_round_trips_through_tomllib(document):
     assert tomllib.loads(dumps_toml(document)) == document

@@ -229,9 +229,11 @@ def test_pso_result_kept_and_polish_never_worse(thesis_fit, thesis_runs):
     assert map_error(unpolished, THESIS.friction) < 0.02
 
 
-def test_same_seed_same_result(thesis_runs, thesis_fit):
-    again = fit_static(thesis_runs, ripple=RIPPLE, rng=0)
+def test_same_seed_same_result_and_progress(thesis_runs, thesis_fit):
+    calls = []
+    again = fit_static(thesis_runs, ripple=RIPPLE, rng=0, progress=lambda done, total: calls.append((done, total)))
     np.testing.assert_array_equal(again.x, thesis_fit.x)
+    assert calls == [(i, 200) for i in range(1, 201)]
 
 
 def test_artifacts_and_diagnostics(thesis_fit):

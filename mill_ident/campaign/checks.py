@@ -33,6 +33,7 @@ def fail(message: str, *, file: str, where: str | None = None, column: str | Non
     ``where`` is the row as the user sees it (``line 18``); ``row`` the same number for
     programs (``exc.row``).
     """
+    message = " ".join(message.split())  # one line on the terminal, whatever a library said
     parts = [file]
     if where:
         parts.append(where)
@@ -48,8 +49,8 @@ def column_display(native: str, in_file: str) -> str:
     return f"'{in_file}'" if native == in_file else f"'{in_file}' ({native})"
 
 
-def _fmt(value: float) -> str:
-    return f"{value:.6g}"
+def _fmt(value: float, digits: int = 6) -> str:
+    return f"{value:.{digits}g}"
 
 
 def check_time(t: np.ndarray, *, file: str, row_label: RowLabel, row_number: Callable[[int], int],
@@ -76,15 +77,15 @@ def check_time(t: np.ndarray, *, file: str, row_label: RowLabel, row_number: Cal
     gross = np.flatnonzero((ratio > SAMPLING_GAP_FACTOR) | (ratio < SAMPLING_BURST_FACTOR))
     if gross.size:
         i = int(gross[0]) + 1
-        kind = "gap" if ratio[i - 1] > 1 else "interval"
-        raise fail(f"irregular sampling: a {kind} of {_fmt(dt[i - 1] * 1e3)} ms before this sample, "
-                   f"the median interval is {_fmt(median * 1e3)} ms (allowed "
+        kind = "gap" if ratio[i - 1] > 1 else "short interval"
+        raise fail(f"irregular sampling: a {kind} of {_fmt(dt[i - 1] * 1e3, 4)} ms before this sample, "
+                   f"the median interval is {_fmt(median * 1e3, 4)} ms (allowed "
                    f"{SAMPLING_BURST_FACTOR}x to {SAMPLING_GAP_FACTOR}x the median)",
                    file=file, where=row_label(i), column=column, row=row_number(i))
     jitter = float(np.max(np.abs(ratio - 1.0)))
     if jitter > SAMPLING_JITTER_WARN:
         i = int(np.argmax(np.abs(ratio - 1.0))) + 1
-        warnings.append(f"sampling jitter up to {jitter * 100:.2g}% of the {_fmt(median * 1e3)} ms "
+        warnings.append(f"sampling jitter up to {jitter * 100:.2g}% of the {_fmt(median * 1e3, 4)} ms "
                         f"median interval (worst at {row_label(i)})")
     if median > SAMPLE_TIME_SUSPICIOUS_S:
         warnings.append(f"median sample interval {_fmt(median)} s: is t in ms? "
@@ -117,22 +118,22 @@ def soft_warnings(*, kind: str, t: np.ndarray, u: np.ndarray, x: np.ndarray, r: 
     saturated = int(np.count_nonzero(np.abs(u) >= U_SATURATION_WARN_V))
     if saturated:
         out.append(f"u saturated (|u| >= {U_SATURATION_WARN_V} V) on {saturated} of {n} samples "
-                   f"({100.0 * saturated / n:.2g}%)")
+                   f"({100.0 * saturated / n:.1f}%)")
     u_peak = float(np.max(np.abs(u)))
     if u_peak > U_SATURATION_V * (1.0 + 1e-9):
         hint = (": is u in mV? (scale = {u = 0.001} converts)" if u_peak > U_MILLIVOLT_SUSPICIOUS_V
                 else "")
-        out.append(f"u reaches {_fmt(u_peak)} V, beyond the ±{U_SATURATION_V:g} V drive range{hint}")
+        out.append(f"u reaches {_fmt(u_peak, 4)} V, beyond the ±{U_SATURATION_V:g} V drive range{hint}")
     travel = float(np.max(x) - np.min(x))
     duration = float(t[-1] - t[0])
     expected = abs(speed) * duration if speed is not None else None
     if travel < TRAVEL_SUSPICIOUS_MM and (
             kind in MOVING_KINDS or (expected is not None and expected > 100.0 * max(travel, 1e-12))):
-        out.append(f"x travels only {_fmt(travel)} mm: is x in metres? (scale = {{x = 1000.0}} converts)")
+        out.append(f"x travels only {_fmt(travel, 3)} mm: is x in metres? (scale = {{x = 1000.0}} converts)")
     if r is not None:
         r_range = float(np.max(r) - np.min(r))
         if travel > 0 and r_range > 0 and not (0.01 < r_range / travel < 100.0):
-            out.append(f"r spans {_fmt(r_range)} mm but x {_fmt(travel)} mm: are r and x in the same units?")
+            out.append(f"r spans {_fmt(r_range, 3)} mm but x {_fmt(travel, 3)} mm: are r and x in the same units?")
         if kind in OPEN_LOOP_KINDS:
             out.append(f"an r column on an open-loop '{kind}' run: kept, not used")
     if has_controller and kind in OPEN_LOOP_KINDS:
@@ -141,6 +142,6 @@ def soft_warnings(*, kind: str, t: np.ndarray, u: np.ndarray, x: np.ndarray, r: 
         mean_speed = float(x[-1] - x[0]) / duration
         ratio = mean_speed / speed
         if not (0.5 <= ratio <= 2.0):
-            out.append(f"commanded speed {_fmt(speed)} mm/s but x moves at {_fmt(mean_speed)} mm/s "
+            out.append(f"commanded speed {_fmt(speed, 4)} mm/s but x moves at {_fmt(mean_speed, 3)} mm/s "
                        "on average")
     return out

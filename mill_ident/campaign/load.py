@@ -35,7 +35,7 @@ def _load_run(root: Path, entry: RunEntry) -> Run:
     if not entry.path.is_file():
         raise fail("is not a file", file=file)
     required = list(_REQUIRED) + (["r"] if entry.kind in CLOSED_LOOP_KINDS else [])
-    natives = [n for n in entry.columns]  # t, u, x, r, u_comp
+    natives = list(entry.columns)  # t, u, x, r, u_comp
     displays = {n: column_display(n, entry.columns[n]) for n in natives}
     wanted: dict[str, str] = {}
     for native in natives:

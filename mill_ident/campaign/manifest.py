@@ -198,7 +198,8 @@ def _parse_entry(root: Path, entry: Any, index: int) -> RunEntry:
         except ValueError as exc:
             raise rd.error(str(exc)) from None
     elif kind in CLOSED_LOOP_KINDS:
-        raise rd.error(f"a '{kind}' run needs 'controller', e.g. controller = {{ type = \"p\", kp = 0.02 }}")
+        example = '{ type = "p", kp = 0.02 }' if kind == "step" else '{ type = "pd", kp = 103.8, kd = 0.771 }'
+        raise rd.error(f"a '{kind}' run needs 'controller', e.g. controller = {example}")
     mapping = rd.native_table("columns")
     for native, name in mapping.items():
         if not isinstance(name, str) or not name:

@@ -52,7 +52,9 @@ def as_vector(value: Any, *, file: str, display: str) -> np.ndarray:
         array = array.reshape(-1)
         return np.ascontiguousarray((array - array[0]) / np.timedelta64(1, "s"), dtype=np.float64)
     if array.dtype.kind not in "iuf":
-        raise _nonnumeric(file, display, f"got data of type {array.dtype}")
+        what = {"S": "text", "U": "text", "O": "objects (text?)", "b": "true/false values",
+                "c": "complex numbers", "V": "compound records"}.get(array.dtype.kind, "data")
+        raise _nonnumeric(file, display, f"got {what} (dtype {array.dtype})")
     if array.ndim == 0:
         raise fail("is a single number: expected one value per sample", file=file, column=display)
     squeezed = np.squeeze(array)
@@ -117,6 +119,8 @@ def _read_csv(path: Path, file: str, wanted: Mapping[str, str], group: str | Non
     while n_rows and empty_rows[n_rows - 1]:
         n_rows -= 1
     frame = frame.iloc[:n_rows]
+    if n_rows == 0:
+        raise fail("no data rows: the file holds a header only", file=file)
 
     def row_label(i: int) -> str:
         return f"line {i + 2}"

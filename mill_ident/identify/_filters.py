@@ -108,22 +108,28 @@ def _stages(factor: int) -> list[int]:
 def decimate_zero_phase(y: np.ndarray, factor: int) -> np.ndarray:
     """Anti-alias low-pass (zero phase) and keep every ``factor``-th sample, starting at sample 0.
 
-    `scipy.signal.decimate` with its Chebyshev type I order-8 IIR (cut-off 0.8 of the new
-    Nyquist), applied forward and backward; factors above 13 in several stages. The output
-    sample j is aligned with input sample ``j*factor``.
+    The filter of `scipy.signal.decimate` (Chebyshev type I, order 8, 0.05 dB ripple, cut-off
+    0.8 of the new Nyquist), applied forward and backward, but scaled to unit gain at DC:
+    scipy's has 0.994 (0.989 both ways), which would shrink every filtered column against a
+    regression's constant column by 1.1 %. Factors above 13 go in several stages (a
+    unit-gain FIR for a prime factor above 13). Output sample j is aligned with input
+    sample ``j*factor``.
     """
     y = np.asarray(y, dtype=np.float64)
     if factor < 1:
         raise StageError(f"decimation factor must be >= 1, got {factor}")
-    if factor == 1:
-        return y.copy()
-    out = y
+    out = y.copy()
     for q in _stages(int(factor)):
-        ftype = "iir" if q <= _MAX_IIR_STAGE else "fir"
-        try:
-            out = signal.decimate(out, q, ftype=ftype, zero_phase=True)
-        except ValueError as exc:
-            raise StageError(f"signal of {out.size} samples is too short to decimate by {q}: {exc}") from None
+        if q <= _MAX_IIR_STAGE:
+            b, a = signal.cheby1(8, 0.05, 0.8 / q)
+            b = b * (np.sum(a) / np.sum(b))
+        else:
+            b, a = signal.firwin(20 * q + 1, 1.0 / q, window="hamming"), np.array([1.0])
+        padlen = 3 * max(len(a), len(b))
+        if out.size <= padlen:
+            raise StageError(f"signal of {out.size} samples is too short to decimate by {q} "
+                             f"(needs more than {padlen})")
+        out = signal.filtfilt(b, a, out)[::q]
     return out
 
 

@@ -103,7 +103,9 @@ class RigidSettings:
     iv_max_iterations, iv_tolerance: IV stops when the relative change of theta is below it.
     min_samples_per_direction: decimated samples needed in each direction for the offset to
         be identified apart from f_c.
-    max_condition_number: limit on the condition number of the column-normalised regressor.
+    max_condition_number: limit on the condition number of the column-normalised regressor
+        (rank deficiency: the stage refuses); above ``warn_condition_number`` it warns.
+    warn_relative_std: warn when a parameter's standard deviation exceeds this fraction of it.
     min_samples: fewest decimated samples the regression accepts.
     """
 
@@ -123,11 +125,15 @@ class RigidSettings:
     iv_tolerance: float = 1e-7
     min_samples_per_direction: int = 20
     max_condition_number: float = 1e4
+    warn_condition_number: float = 100.0
+    warn_relative_std: float = 0.05
     min_samples: int = 20
 
     def __post_init__(self) -> None:
         positive = {"cutoff_hz": self.cutoff_hz, "decimated_rate_hz": self.decimated_rate_hz,
                     "max_condition_number": self.max_condition_number,
+                    "warn_condition_number": self.warn_condition_number,
+                    "warn_relative_std": self.warn_relative_std,
                     "iv_tolerance": self.iv_tolerance}
         for name, value in positive.items():
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
@@ -209,8 +215,6 @@ def _columns(x: np.ndarray, u_eff: np.ndarray, sample_time_s: float, factor: int
              settings: RigidSettings) -> tuple[_Columns, np.ndarray]:
     """Filter, differentiate and decimate one run's x (mm) and u' (V); also the full-rate v."""
     kw = dict(max_fraction_of_nyquist=settings.max_cutoff_fraction_of_nyquist)
-    if settings.zoh_alignment:
-        u_eff = zoh_centred(u_eff)
     _, v, a = flt.filtered_derivatives(x, sample_time_s, settings.cutoff_hz, settings.filter_order, **kw)
     u_f = flt.lowpass_zero_phase(u_eff, sample_time_s, settings.cutoff_hz, settings.filter_order, **kw)
     a_d = flt.decimate_zero_phase(a, factor)
@@ -236,11 +240,17 @@ def zoh_centred(u: np.ndarray) -> np.ndarray:
     return out
 
 
-def _effective_u(run_x: np.ndarray, run_u: np.ndarray, ripple: RippleParams | None) -> np.ndarray:
-    """u' = u - f_r(x, u), V (eq. 16-18); u when no ripple model is given."""
+def _effective_u(x: np.ndarray, u: np.ndarray, ripple: RippleParams | None, settings: RigidSettings) -> np.ndarray:
+    """u' = u - f_r(x, u), V (eq. 16-18), at the sample instants of x.
+
+    The held command is centred on the sample instants first (`zoh_centred`, when
+    ``settings.zoh_alignment``); the ripple, a function of the continuous position, is then
+    evaluated at the measured x with that command.
+    """
+    u_c = zoh_centred(u) if settings.zoh_alignment else np.asarray(u, dtype=np.float64)
     if ripple is None or not ripple.harmonics:
-        return run_u
-    return run_u - ripple.force(run_x, run_u)
+        return u_c
+    return u_c - ripple.force(x, u_c)
 
 
 def _check_run(run: Run) -> None:
@@ -264,7 +274,7 @@ def _prepare(run: Run, ripple: RippleParams | None, settings: RigidSettings,
         notes.append(f"{run.file}: sample interval varies by up to {100 * jitter:.1f} % of its median "
                      f"{T * 1e3:.4g} ms; the filters assume uniform sampling")
     factor = flt.decimation_factor(T, settings.decimated_rate_hz)
-    u_eff = _effective_u(run.x, run.u, ripple)
+    u_eff = _effective_u(run.x, run.u, ripple, settings)
     try:
         cols, v_full = _columns(run.x, u_eff, T, factor, settings)
     except StageError as exc:
@@ -369,9 +379,9 @@ def _instruments(preps: Sequence[_Prepared], motor: MotorParams, ripple: RippleP
         if not (np.all(np.isfinite(x_sim)) and np.all(np.isfinite(u_sim))):
             return None
         if prep.closed_loop:
-            u_inst = _effective_u(x_sim, u_sim, ripple)
+            u_inst = _effective_u(x_sim, u_sim, ripple, settings)
         else:
-            u_inst = _effective_u(prep.run.x, prep.run.u, ripple)  # exogenous: its own instrument
+            u_inst = _effective_u(prep.run.x, prep.run.u, ripple, settings)  # exogenous: its own instrument
         cols, _ = _columns(x_sim, u_inst, prep.sample_time_s, prep.factor, settings)
         k = prep.keep
         out.append(_Columns(cols.a[k], cols.v[k], cols.s[k], cols.u[k]))
@@ -490,6 +500,9 @@ def fit_rigid(runs: Sequence[Run], *, ripple: RippleParams | None = None,
     motor = _theta_to_motor(theta)
     if not motor.K > 0:
         raise StageError(f"rigid-body stage: identified K = {motor.K:.4g} <= 0 mm/(s^2 V)")
+    if cond > settings.warn_condition_number:
+        notes.append(f"weak excitation: condition number {cond:.3g} > {settings.warn_condition_number:g}; "
+                     "c_v and f_c are sensitive to model error (use runs over a wider speed range)")
     if motor.c_v < 0:
         notes.append(f"identified c_v = {motor.c_v:.4g} V s/mm < 0: viscous friction poorly excited")
     if motor.f_c < 0:
@@ -500,6 +513,10 @@ def fit_rigid(runs: Sequence[Run], *, ripple: RippleParams | None = None,
     std = np.sqrt(np.maximum(np.diag(cov_motor), 0.0))
     uncertainty = {n: float(s) for n, s in zip(names, std)}
     values = _motor_dict(motor)
+    for name in names:
+        if values[name] != 0 and uncertainty[name] > settings.warn_relative_std * abs(values[name]):
+            notes.append(f"{name} is poorly determined: standard deviation {uncertainty[name]:.3g} is "
+                         f"{100 * uncertainty[name] / abs(values[name]):.3g} % of its value")
     resid = y - phi @ theta
     rel_err = float(100.0 * np.linalg.norm(resid) / np.linalg.norm(y))
     # The EMPS benchmark's figure of merit: the model error on the force (here: u') side.

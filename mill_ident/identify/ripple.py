@@ -208,8 +208,8 @@ class _Jog:
     run: Run
     label: str
     window: SteadyWindow
-    x: np.ndarray  # mm, bin centres
-    u: np.ndarray  # V, bin means (empty bins interpolated)
+    x: np.ndarray  # mm, mean x of each bin's samples (centre of an empty bin), pitch ~ step
+    u: np.ndarray  # V, bin means (empty bins interpolated): equally spaced for the spectrum
     count: np.ndarray  # samples per bin
     x_mid: float  # mm, centre of the window (trend reference)
     length_mm: float
@@ -232,7 +232,7 @@ def _prepare(run: Run, index: int, settings: RippleSettings) -> _Jog:
         raise StageError(f"{label}: needs at least 10 finite samples of t, u and x")
     window = find_steady_window(t, x, settings.steady, name=label)
     sl = slice(window.start, window.stop)
-    xw, uw = x[sl], u[sl]
+    xw, uw = _hold_positions(x, window.start, window.stop), u[sl]
     step = settings.resample_step_mm
     direction = 1.0 if window.speed_mm_s > 0 else -1.0
     backtrack = np.maximum.accumulate(direction * xw) - direction * xw
@@ -246,18 +246,36 @@ def _prepare(run: Run, index: int, settings: RippleSettings) -> _Jog:
         raise StageError(f"{label}: the steady window covers only {x_hi - x_lo:.3g} mm of travel")
     k = np.clip(((xw - x_lo) / step).astype(np.int64), 0, n_bins - 1)
     count = np.bincount(k, minlength=n_bins).astype(float)
-    sums = np.bincount(k, weights=uw, minlength=n_bins)
+    u_sums = np.bincount(k, weights=uw, minlength=n_bins)
+    x_sums = np.bincount(k, weights=xw, minlength=n_bins)
     centres = x_lo + (np.arange(n_bins) + 0.5) * step
-    # drop the partly covered end bins: their samples do not sit around the bin centre
-    count, sums, centres = count[1:-1], sums[1:-1], centres[1:-1]
+    # the partly covered end bins are dropped
+    count, u_sums, x_sums, centres = count[1:-1], u_sums[1:-1], x_sums[1:-1], centres[1:-1]
     filled = count > 0
     u_grid = np.empty(centres.size)
-    u_grid[filled] = sums[filled] / count[filled]
+    u_grid[filled] = u_sums[filled] / count[filled]
     if not filled.all():
         u_grid[~filled] = np.interp(centres[~filled], centres[filled], u_grid[filled])
+    # a bin's mean u belongs to its samples' mean x, not to its centre: samples on a regular
+    # pitch start at the bin's left edge, and the centre would shift the phases by v*T/2
+    x_grid = centres.copy()
+    x_grid[filled] = x_sums[filled] / count[filled]
     length = float(centres[-1] - centres[0] + step)
-    return _Jog(index=index, run=run, label=label, window=window, x=centres, u=u_grid, count=count,
+    return _Jog(index=index, run=run, label=label, window=window, x=x_grid, u=u_grid, count=count,
                 x_mid=float(0.5 * (centres[0] + centres[-1])), length_mm=length)
+
+
+def _hold_positions(x: np.ndarray, start: int, stop: int) -> np.ndarray:
+    """Where each command u[k] of ``start:stop`` acts: the middle of the travel x_k -> x_k+1, mm.
+
+    u[k] is held over [t_k, t_k + T) (campaign sample convention) while the axis moves from
+    x_k to x_k+1, so it balances the ripple averaged over that stretch; placing it at x_k
+    would shift every phase by 2 pi n v T / (2 P).
+    """
+    nxt = x[start + 1:stop + 1]
+    if nxt.size < stop - start:  # the window ends at the last sample: extrapolate one step
+        nxt = np.append(nxt, 2.0 * x[stop - 1] - x[stop - 2])
+    return 0.5 * (x[start:stop] + nxt)
 
 
 def _whole_period_mean(jog: _Jog, period_mm: float) -> tuple[float, int]:
@@ -635,19 +653,21 @@ def fit_ripple(runs: Sequence[Run], *, settings: RippleSettings = RippleSettings
                 and (settings.period_range_mm is None or p.frequency_per_mm >= 1.0 / settings.period_range_mm[1])]
     if too_long:
         worst = max(too_long, key=lambda p: p.ratio)
-        raise StageError(f"ripple stage: significant content at a period of {1 / worst.frequency_per_mm:.4g} mm "
+        long_period = 1.0 / worst.frequency_per_mm
+        raise StageError(f"ripple stage: significant content at a period of {long_period:.4g} mm "
                          f"({worst.amplitude_V:.3g} V, {worst.ratio:.3g} x the noise floor) is longer than "
-                         f"1/{settings.min_periods:g} of the shortest steady window ({length_min:.4g} mm): "
-                         f"the runs cover fewer than {settings.min_periods:g} periods of it; use longer jogs "
-                         f"(or state period_range_mm)")
+                         f"1/{settings.min_periods:g} of the shortest steady window ({length_min:.4g} mm, "
+                         f"{length_min / long_period:.3g} periods): the runs cover fewer than "
+                         f"{settings.min_periods:g} periods of it; use longer jogs (or state period_range_mm)")
     for j in jogs:
         if j.length_mm < settings.min_periods * period_spectral:
             raise StageError(f"ripple stage: run '{j.label}' covers {j.length_mm / period_spectral:.3g} periods "
                              f"of {period_spectral:.4g} mm in steady state, needs >= {settings.min_periods:g}")
-    if period_spectral / settings.max_order < 8 * step:
-        raise StageError(f"ripple stage: resample_step_mm={step} is not well below the shortest period "
-                         f"of interest ({period_spectral / settings.max_order:.3g} mm); use a smaller step")
     candidates = sorted({int(n) for n in fund.orders if n > 0})
+    if period_spectral / candidates[-1] < 8 * step:
+        raise StageError(f"ripple stage: resample_step_mm={step} is not well below the shortest period "
+                         f"of interest ({period_spectral / candidates[-1]:.3g} mm, order {candidates[-1]}); "
+                         f"use a step below {period_spectral / candidates[-1] / 8:.3g} mm")
 
     # --- 4. period refinement, noise levels, nominal controls ---------------------------
     period = _refine_period(jogs, period_spectral, candidates)
@@ -727,7 +747,7 @@ def fit_ripple(runs: Sequence[Run], *, settings: RippleSettings = RippleSettings
         amplitude_std_table[j.index] = signed_std
         c_r, e_r = final.offset[j.index], final.slope[j.index]
         sl = slice(j.window.start, j.window.stop)
-        x_raw = np.asarray(j.run.x, dtype=float)[sl]
+        x_raw = _hold_positions(np.asarray(j.run.x, dtype=float), j.window.start, j.window.stop)
         u_raw = np.asarray(j.run.u, dtype=float)[sl]
         raw_model = c_r + e_r * (x_raw - j.x_mid) + params.force(x_raw, u_raw)
         grid_model = c_r + e_r * (j.x - j.x_mid) + params.force(j.x, j.u)

@@ -31,7 +31,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any, Sequence
+from typing import TYPE_CHECKING, Any, Callable, Sequence
 
 import numpy as np
 from scipy.optimize import least_squares
@@ -248,7 +248,8 @@ def _check_settings(settings: StaticSettings) -> None:
 
 def fit_static(runs: Sequence[Run], *, ripple: RippleParams | None = None,
                settings: StaticSettings = StaticSettings(),
-               rng: np.random.Generator | int) -> StaticResult:
+               rng: np.random.Generator | int,
+               progress: Callable[[int, int], Any] | None = None) -> StaticResult:
     """Fit a0, a1, v0, a2, a3 of F_ss (eq. 37) to the static map of the ``static`` runs (eq. 32).
 
     Parameters
@@ -263,6 +264,8 @@ def fit_static(runs: Sequence[Run], *, ripple: RippleParams | None = None,
         `StaticSettings`.
     rng
         Generator or int seed for the swarm.
+    progress
+        Optional ``progress(iterations_done, max_iter)`` after each swarm iteration (a progress bar).
 
     Raises
     ------
@@ -292,9 +295,15 @@ def fit_static(runs: Sequence[Run], *, ripple: RippleParams | None = None,
     friction = np.array([p.friction_V for p in points])
     objective = StaticObjective(speed, friction, settings.vb_mm_s)
     bounds = search_bounds(speed, friction)
+
+    def report(state: _pso.SwarmState) -> None:
+        if progress is not None:
+            progress(state.iteration, settings.max_iter)
+
     swarm = _pso.minimize_pso(objective, bounds, n_particles=settings.n_particles,
                               max_iter=settings.max_iter, w=settings.w, c1=settings.c1, c2=settings.c2,
-                              rng=rng, stall_iterations=settings.stall_iterations, tol=settings.tol)
+                              rng=rng, stall_iterations=settings.stall_iterations, tol=settings.tol,
+                              callback=report)
     if not math.isfinite(swarm.fun):
         raise StageError(f"static stage: the swarm found no finite cost ({swarm.message})")
 

@@ -1,7 +1,9 @@
 """Public simulation of the plant (model.md eq. 14-17, 29, 38): checks, prepares, calls the kernels.
 
 Sample convention: row k holds x measured at t_k and the command u[k] held over
-[t_k, t_k + T) (zero-order hold). See `_kernels` for the integrator.
+[t_k, t_k + T) (zero-order hold). See `_kernels` for the integrator (a second-order
+linearly implicit exponential midpoint scheme, ``SUBSTEPS_DEFAULT`` sub-steps per sample) and
+`reference` for its plain-Python twin.
 """
 
 from __future__ import annotations
@@ -65,6 +67,8 @@ def plant_arrays(params: Params, *, dynamic_asymmetry: bool = True) -> PlantArra
     plant[kern.I_VB] = fr.vb
     if ripple is not None and ripple.harmonics:
         orders, ha, hb, hq = ripple.arrays()
+        if np.any(orders < 1) or np.any(orders != np.round(orders)):
+            raise StageError(f"ripple harmonic orders must be positive integers, got {orders.tolist()}")
     else:
         orders = ha = hb = hq = _EMPTY
     return PlantArrays(plant, orders, ha, hb, hq)

@@ -1,0 +1,63 @@
+"""The identification report of one result folder: a self-contained HTML page and a PDF.
+
+`write_report(folder)` reads ``params.json``, ``validate.json`` and their artifacts
+(``fit.h5``, ``validate.h5``), draws every chapter-2 figure they support and writes
+``report.html`` and ``report.pdf`` atomically: on any error (a missing artifact of a stage
+that ran, a malformed file) neither file is written.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from datetime import datetime
+from pathlib import Path
+
+from ..atomic import atomic_path
+from .figures import DATASETS, LeftOut, ReportFigure, build_figures, figure_png
+from .html import render_html
+from .load import ReportData, StageStatus, ValidationRun, load_report_data
+from .pdf import PdfLayout, write_pdf
+
+__all__ = ["write_report", "ReportResult", "load_report_data", "build_figures", "render_html", "write_pdf",
+           "ReportData", "StageStatus", "ValidationRun", "ReportFigure", "LeftOut", "PdfLayout", "DATASETS"]
+
+#: A report is meant to be handed on: readable by others (atomic_path's temp files are 0600).
+REPORT_FILE_MODE = 0o644
+HTML_NAME = "report.html"
+PDF_NAME = "report.pdf"
+
+
+@dataclass(frozen=True)
+class ReportResult:
+    """What `write_report` wrote: paths, the figures drawn and left out, the PDF's page layout."""
+
+    html_path: Path
+    pdf_path: Path
+    figures: tuple[str, ...]  # dissertation labels of the figures drawn, in order ("Figs. 13–15", ...)
+    left_out: tuple[str, ...]  # "<label>: <reason>" of the figures left out
+    pdf: PdfLayout
+
+
+def write_report(folder: str | Path, *, html_path: str | Path | None = None, pdf_path: str | Path | None = None,
+                 generated: datetime | None = None) -> ReportResult:
+    """Write the report of the result folder ``folder`` (default ``folder/report.html`` and ``.pdf``).
+
+    Raises `StageError` / `ParamsError` naming the file (and dataset) when the folder cannot
+    make a complete report; then nothing is written.
+    """
+    root = Path(folder)
+    data = load_report_data(root)
+    figures, left_out = build_figures(data)
+    pngs = [figure_png(f.figure) for f in figures]
+    html = render_html(data, figures, left_out, generated=generated, pngs=pngs)
+    html_target = Path(html_path) if html_path is not None else root / HTML_NAME
+    pdf_target = Path(pdf_path) if pdf_path is not None else root / PDF_NAME
+    with atomic_path(pdf_target) as tmp_pdf:
+        layout = write_pdf(tmp_pdf, data, figures, left_out, generated=generated)
+        os.chmod(tmp_pdf, REPORT_FILE_MODE)
+        with atomic_path(html_target) as tmp_html:
+            tmp_html.write_text(html, encoding="utf-8")
+            os.chmod(tmp_html, REPORT_FILE_MODE)
+    return ReportResult(html_target, pdf_target, tuple(f.label for f in figures),
+                        tuple(f"{m.label}: {m.reason}" for m in left_out), layout)

@@ -79,6 +79,8 @@ DATASETS: dict[str, dict[str, str]] = {
         "u_measured": "u_measured_V",
         "u_replayed": "u_replayed_V",
         "r": "r_mm",
+        "u_comp_measured": "u_comp_measured_V",   # optional: feedforward part, for Fig. 31's feedback signal
+        "u_comp_replayed": "u_comp_replayed_V",
     },
 }
 
@@ -156,14 +158,14 @@ class RippleRun:
 
 def plot_ripple_control(runs: Sequence[RippleRun]) -> Figure:
     """Figs. 13-15: control signal of constant-speed jogs over position, with its mean (u_nominal)."""
-    fig = _figure(1.0 + 1.7 * len(runs))
-    axes = fig.subplots(len(runs), 1, sharex=False, squeeze=False)[:, 0]
-    for ax, run in zip(axes, runs):
+    fig = _figure(0.9 + 1.45 * len(runs))
+    axes = fig.subplots(len(runs), 1, sharex=True, squeeze=False)[:, 0]
+    for k, (ax, run) in enumerate(zip(axes, runs)):
         mean = float(np.mean(run.u_V))
         ax.plot(run.x_mm, run.u_V, color=MEASURED, linewidth=0.7, label="control u")
         ax.axhline(mean, color=MODEL, linewidth=1.4, linestyle="--", label=f"mean {mean:.4f} V")
         ax.set_title(plain(run.label), loc="right", fontsize=9)
-        _style(ax, "position x (mm)", "u (V)")
+        _style(ax, "position x (mm)" if k == len(runs) - 1 else "", "u (V)")
         ax.legend(loc="upper right", fontsize=8, framealpha=0.85)
     return fig
 
@@ -185,12 +187,12 @@ def plot_ripple_spectrum(runs: Sequence[RippleRun], orders: Sequence[int], perio
         for n in orders:
             f = n / period_mm
             ax.axvline(f, color=ERROR, linewidth=0.9, linestyle=":")
-            ax.annotate(f"n = {int(n)}\n{f:.4f} /mm", (f, peak * 1.02), fontsize=8, color=ERROR,
-                        ha="center", va="bottom")
+            ax.annotate(f"n = {int(n)}", (f, 1.0), xycoords=("data", "axes fraction"), xytext=(0, 3),
+                        textcoords="offset points", fontsize=8.5, color=ERROR, ha="center", va="bottom")
         ax.set_xlim(0, min(fmax, top) if fmax > 0 else top)
-    ax.set_ylim(0, peak * 1.25 if peak > 0 else 1)
+    ax.set_ylim(0, peak * 1.1 if peak > 0 else 1)
     _style(ax, "spatial frequency (cycles/mm)", "amplitude (V)")
-    ax.legend(loc="upper right", fontsize=8, framealpha=0.85)
+    ax.legend(loc="center right", fontsize=8, framealpha=0.9)
     return fig
 
 
@@ -218,8 +220,9 @@ def plot_ripple_amplitude(nominal_u_V: np.ndarray, amplitude_V: np.ndarray, orde
                     label=f"|{h.a:.4g} u + {h.b:.4g}|")
         ax.set_title(f"order n = {int(order)}", fontsize=10)
         _style(ax, "nominal control u_nom (V)", "amplitude g_n (V)")
-        ax.set_ylim(bottom=0)
-        ax.legend(fontsize=7.5, loc="best", framealpha=0.85)
+        top = float(np.nanmax(np.abs(amp[:, j]))) if amp.size else 0.0
+        ax.set_ylim(0, 1.2 * top if top > 0 else None)
+        ax.legend(fontsize=7.5, loc="lower right", framealpha=0.85)
     for ax in axes[n_orders:]:
         ax.set_visible(False)
     return fig
@@ -227,16 +230,16 @@ def plot_ripple_amplitude(nominal_u_V: np.ndarray, amplitude_V: np.ndarray, orde
 
 def plot_ripple_model(runs: Sequence[RippleRun]) -> Figure:
     """Fig. 18: measured ripple (control minus its mean) vs the identified model, over position."""
-    fig = _figure(1.0 + 1.7 * len(runs))
-    axes = fig.subplots(len(runs), 1, squeeze=False)[:, 0]
-    for ax, run in zip(axes, runs):
+    fig = _figure(0.9 + 1.45 * len(runs))
+    axes = fig.subplots(len(runs), 1, sharex=True, squeeze=False)[:, 0]
+    for k, (ax, run) in enumerate(zip(axes, runs)):
         measured = run.u_V - np.mean(run.u_V)
         model = run.model_V - np.mean(run.model_V)
         rms = float(np.sqrt(np.mean((measured - model) ** 2)))
         ax.plot(run.x_mm, measured, color=MEASURED, linewidth=0.7, label="measured u - mean")
         ax.plot(run.x_mm, model, color=MODEL, linewidth=1.2, label=f"model (residual rms {rms * 1e3:.2f} mV)")
         ax.set_title(plain(run.label), loc="right", fontsize=9)
-        _style(ax, "position x (mm)", "ripple (V)")
+        _style(ax, "position x (mm)" if k == len(runs) - 1 else "", "ripple (V)")
         ax.legend(loc="upper right", fontsize=8, framealpha=0.85)
     return fig
 
@@ -333,7 +336,7 @@ def plot_step_response(t_s: np.ndarray, x_measured_mm: np.ndarray, x_replayed_mm
     ax.plot(t_s, x_measured_mm, color=MEASURED, linewidth=0.9, label="measured")
     ax.plot(t_s, x_replayed_mm, color=MODEL, linewidth=0.9, linestyle="--", label="replayed (identified model)")
     _style(ax, "time t (s)", "position x (mm)")
-    ax.legend(fontsize=8, loc="upper right", ncols=2)
+    fig.legend(fontsize=8.5, loc="outside upper center", ncols=4, frameon=False)
     return fig
 
 
@@ -342,6 +345,11 @@ def _switch_marks(ax, switch_time_s: float | None, t_s: np.ndarray) -> None:
         return
     ax.axvline(switch_time_s, color="#333", linewidth=1.0, linestyle="--")
     ax.axvspan(switch_time_s, float(t_s[-1]), color="#2e8540", alpha=0.06)
+    where = ax.get_xaxis_transform()  # x in data, y in axes fraction
+    ax.text(0.5 * (float(t_s[0]) + switch_time_s), 0.97, "compensation off", transform=where, ha="center",
+            va="top", fontsize=9)
+    ax.text(0.5 * (switch_time_s + float(t_s[-1])), 0.97, "compensation on", transform=where, ha="center",
+            va="top", fontsize=9)
 
 
 def plot_tracking_error(t_s: np.ndarray, e_measured_mm: np.ndarray, e_replayed_mm: np.ndarray,
@@ -352,25 +360,22 @@ def plot_tracking_error(t_s: np.ndarray, e_measured_mm: np.ndarray, e_replayed_m
     ax.plot(t_s, 1e3 * e_measured_mm, color=MEASURED, linewidth=0.6, label="measured")
     ax.plot(t_s, 1e3 * e_replayed_mm, color=MODEL, linewidth=0.6, alpha=0.85, label="replayed (identified model)")
     _switch_marks(ax, switch_time_s, t_s)
-    if switch_time_s is not None:
-        lo, hi = ax.get_ylim()
-        ax.text(0.5 * (t_s[0] + switch_time_s), hi * 0.92, "compensation off", ha="center", fontsize=9)
-        ax.text(0.5 * (switch_time_s + t_s[-1]), hi * 0.92, "compensation on", ha="center", fontsize=9)
     _style(ax, "time t (s)", "tracking error r - x (µm)")
-    ax.legend(fontsize=8, loc="lower left")
+    fig.legend(fontsize=8.5, loc="outside upper center", ncols=2, frameon=False)
     return fig
 
 
 def plot_tracking_control(t_s: np.ndarray, u_measured_V: np.ndarray, u_replayed_V: np.ndarray,
-                          switch_time_s: float | None) -> Figure:
-    """Fig. 31: control signal of the tracking run, compensation off, then on."""
+                          switch_time_s: float | None, *, signal: str = "u") -> Figure:
+    """Fig. 31: control signal of the tracking run (``signal`` names it, e.g. the feedback part
+    ``u - u_comp``), compensation off, then on."""
     fig = _figure(4.2)
     ax = fig.subplots()
-    ax.plot(t_s, u_measured_V, color=MEASURED, linewidth=0.6, label="measured u")
-    ax.plot(t_s, u_replayed_V, color=MODEL, linewidth=0.6, alpha=0.85, label="replayed u")
+    ax.plot(t_s, u_measured_V, color=MEASURED, linewidth=0.6, label=f"measured {signal}")
+    ax.plot(t_s, u_replayed_V, color=MODEL, linewidth=0.6, alpha=0.85, label=f"replayed {signal}")
     _switch_marks(ax, switch_time_s, t_s)
-    _style(ax, "time t (s)", "control u (V)")
-    ax.legend(fontsize=8, loc="lower left")
+    _style(ax, "time t (s)", f"control {signal} (V)")
+    fig.legend(fontsize=8.5, loc="outside upper center", ncols=2, frameon=False)
     return fig
 
 
@@ -636,6 +641,14 @@ def _tracking_figures(data: ReportData, run: ValidationRun) -> list[tuple[str, F
     def um(v: Any) -> str:
         return f"{1e3 * v:.2f} µm" if isinstance(v, (int, float)) and not isinstance(v, bool) else "n/a"
 
+    u_meas, u_rep = sig.get("u_measured"), sig.get("u_replayed")
+    if sig.has("u_comp_measured") and sig.has("u_comp_replayed"):
+        control_figure = plot_tracking_control(t, u_meas - sig.get("u_comp_measured"),
+                                               u_rep - sig.get("u_comp_replayed"), switch, signal="u - u_comp")
+        control_text = "feedback part u - u_comp of the control signal (the pole-placement controller's output)"
+    else:
+        control_figure = plot_tracking_control(t, u_meas, u_rep, switch)
+        control_text = "total control signal u (feedback plus feedforward)"
     switch_text = f"from t = {switch:g} s (dashed line)" if switch is not None else "part way (switch time unknown)"
     stats = (f" RMS error measured {um(m.get('rms_before_mm'))} off, {um(m.get('rms_after_mm'))} on "
              f"(factor {_fmt(m.get('reduction_rms'), '.3g')}); replayed {um(rp.get('rms_before_mm'))} off, "
@@ -644,9 +657,10 @@ def _tracking_figures(data: ReportData, run: ValidationRun) -> list[tuple[str, F
         ("tracking_error", plot_tracking_error(t, e_meas, e_rep, switch),
          f"Run {run.file}: tracking error of the pole-placement controller on a sinusoidal reference, feedforward "
          f"compensation off, then on {switch_text}; measured and replayed on the identified model.{stats}"),
-        ("tracking_control", plot_tracking_control(t, sig.get("u_measured"), sig.get("u_replayed"), switch),
-         f"Run {run.file}: control signal of the same run. Without compensation it carries the friction and ripple "
-         f"the feedback has to fight; with compensation on {switch_text} the feedback part shrinks."),
+        ("tracking_control", control_figure,
+         f"Run {run.file}: {control_text} of the same run. Without compensation the controller's signal carries "
+         f"the friction and ripple it has to fight; with compensation on {switch_text} the feedforward takes them "
+         f"over and the feedback part becomes a small, noise-like signal."),
     ]
 
 

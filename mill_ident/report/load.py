@@ -223,21 +223,37 @@ def _validation(folder: Path) -> tuple[Mapping[str, Any] | None, tuple[Validatio
         raise StageError(f"{path}: 'runs' must be a list")
     artifact_name = data.get("artifacts", VALIDATE_ARTIFACTS_FILE)
     artifact = folder / str(artifact_name) if isinstance(artifact_name, str) else folder / VALIDATE_ARTIFACTS_FILE
-    runs = []
     for i, row in enumerate(rows):
         if not isinstance(row, Mapping) or "file" not in row or "kind" not in row:
             raise StageError(f"{path}: runs[{i}] must be an object with 'file' and 'kind'")
+    if rows and not artifact.is_file():
+        raise StageError(f"{artifact}: file is missing; validate.json lists {len(rows)} run(s) whose signals it holds")
+    groups = _groups(artifact) if rows else set()
+    runs = []
+    for i, row in enumerate(rows):
         metrics = {k: v for k, v in row.items() if k not in ("file", "kind", "group")}
-        group = str(row.get("group") or _group_name(str(row["file"])))
+        candidates = _group_candidates(row, i)
+        group = next((g for g in candidates if g in groups), candidates[0])
         runs.append(ValidationRun(str(row["file"]), str(row["kind"]), metrics, group))
-    if runs and not artifact.is_file():
-        raise StageError(f"{artifact}: file is missing; validate.json lists {len(runs)} run(s) whose signals it holds")
     return data, tuple(runs), artifact
 
 
-def _group_name(file: str) -> str:
-    """The validate.h5 group of a run file when validate.json does not name it (the file's stem)."""
-    return Path(file).stem
+def _groups(path: Path) -> set[str]:
+    """Every group path in an HDF5 file."""
+    out: set[str] = set()
+    with _open_h5(path) as h5:
+        h5.visititems(lambda n, obj: out.add(n) if isinstance(obj, h5py.Group) else None)
+    return out
+
+
+def _group_candidates(row: Mapping[str, Any], index: int) -> list[str]:
+    """Where a run's signals may sit in validate.h5, most explicit first: the row's own ``group``,
+    the run file name, its stem, ``runs/<file>``, the row index."""
+    file = str(row["file"])
+    names = [str(row["group"])] if row.get("group") else []
+    names += [file, Path(file).stem, Path(file).name, f"runs/{file}", f"runs/{Path(file).stem}", str(index),
+              f"runs/{index}"]
+    return [n.strip("/") for n in dict.fromkeys(names)]
 
 
 def load_report_data(folder: str | Path) -> ReportData:
@@ -272,3 +288,322 @@ def load_report_data(folder: str | Path) -> ReportData:
 
 def is_number(value: Any) -> bool:
     return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(float(value))
+
+
+# ---------------------------------------------------------------------------------------
+# Tables: the report's numbers as rows of text, shared by the HTML page and the PDF so
+# that both show the same content.
+# ---------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class Table:
+    """A titled table of already formatted cells; ``numeric[j]`` right-aligns column j.
+
+    A row whose first cell starts with ``"§ "`` is a group heading spanning the table.
+    """
+
+    key: str
+    title: str
+    columns: tuple[str, ...]
+    rows: tuple[tuple[str, ...], ...]
+    numeric: tuple[bool, ...] = ()
+    note: str = ""
+
+
+GROUP = "§ "
+
+#: Parameters of params.json: (section, name, symbol, unit, meaning). Units as in model.md.
+PARAMETER_ROWS: tuple[tuple[str, str, str, str, str], ...] = (
+    ("motor", "K", "K", "mm/(s² V)", "equivalent motor constant kd km / m"),
+    ("motor", "c_v", "c_v", "V s/mm", "viscous friction at high speed"),
+    ("motor", "f_c", "f_c", "V", "Coulomb friction at high speed"),
+    ("motor", "offset", "offset", "V", "constant disturbance (gravity, cable)"),
+    ("friction", "a0", "a0", "V", "Coulomb level"),
+    ("friction", "a1", "a1", "V", "Stribeck excess over Coulomb"),
+    ("friction", "v0", "v0", "mm/s", "Stribeck velocity"),
+    ("friction", "a2", "a2", "V s/mm", "viscous coefficient"),
+    ("friction", "a3", "a3", "V", "extra friction, negative direction (static stage)"),
+    ("friction", "sigma0", "σ0", "V/mm", "bristle stiffness"),
+    ("friction", "sigma1", "σ1", "V s/mm", "bristle damping"),
+    ("friction", "a3_dyn", "a3'", "V", "extra friction, negative direction (dynamic stage)"),
+    ("friction", "vb", "vb", "mm/s", "width of the asymmetry ramp (chosen, not fitted)"),
+)
+
+#: Name suffixes that carry a unit (longest first) and how the unit is printed.
+UNIT_SUFFIXES: tuple[tuple[str, str], ...] = (
+    ("_mm_per_s2_V", "mm/(s² V)"), ("_V_s_per_mm", "V s/mm"), ("_V_per_mm", "V/mm"), ("_mm_per_s2", "mm/s²"),
+    ("_mm_per_s", "mm/s"), ("_mm_s2", "mm/s²"), ("_mm_s", "mm/s"), ("_per_cycle", "1/cycle"), ("_percent", "%"),
+    ("_V2", "V²"), ("_mm2", "mm²"), ("_hz", "Hz"), ("_Hz", "Hz"), ("_um", "µm"), ("_ms", "ms"), ("_mm", "mm"),
+    ("_rad", "rad"), ("_V", "V"), ("_s", "s"),
+)
+
+STAGE_SECTIONS = {"ripple": "2.3 force ripple", "rigid": "2.4 rigid body", "static": "2.5 static friction",
+                  "dynamic": "2.5 dynamic friction"}
+
+
+def pretty_key(key: str) -> str:
+    """``rms_before_mm`` -> ``rms before (mm)``; keys without a unit suffix just lose underscores."""
+    for suffix, unit in UNIT_SUFFIXES:
+        if key.endswith(suffix) and len(key) > len(suffix):
+            return f"{key[:-len(suffix)].replace('_', ' ')} ({unit})"
+    return key.replace("_", " ")
+
+
+def fmt_number(value: Any, digits: int = 4) -> str:
+    """A cell: numbers to ``digits`` significant figures, booleans yes/no, None as an em dash."""
+    if value is None:
+        return "—"
+    if isinstance(value, bool):
+        return "yes" if value else "no"
+    if isinstance(value, int):
+        return str(value)
+    if isinstance(value, float):
+        if not math.isfinite(value):
+            return str(value)
+        if value != 0 and (abs(value) >= 1e6 or abs(value) < 1e-4):
+            return f"{value:.{digits - 1}e}"
+        return f"{value:.{digits}g}"
+    if isinstance(value, (list, tuple)):
+        return ", ".join(fmt_number(v, digits) for v in value) if value else "—"
+    if isinstance(value, Mapping):
+        return "; ".join(f"{pretty_key(str(k))} = {fmt_number(v, digits)}" for k, v in value.items())
+    return str(value)
+
+
+def _flatten(mapping: Mapping[str, Any], prefix: str = "") -> list[tuple[str, Any]]:
+    out: list[tuple[str, Any]] = []
+    for key, value in mapping.items():
+        name = f"{prefix}{key}"
+        if isinstance(value, Mapping) and value:
+            out.extend(_flatten(value, f"{name} / "))
+        else:
+            out.append((name, value))
+    return out
+
+
+def _std(section: Mapping[str, Any], name: str, unit: str) -> Any:
+    """Standard deviation of ``name`` in an uncertainty section: by plain name, or by the
+    stages' ``<name>_<unit>`` key (``a2_V_s_per_mm``, static.py)."""
+    for key in (name, f"{name}_{unit.replace(' ', '_').replace('/', '_per_')}"):
+        if key in section:
+            return section[key]
+    return None
+
+
+def _harmonic_std(section: Mapping[str, Any], order: int, name: str) -> Any:
+    harmonics = section.get("harmonics")
+    if isinstance(harmonics, list):
+        for h in harmonics:
+            if isinstance(h, Mapping) and h.get("order") == order and name in h:
+                return h[name]
+    for key in (f"{name}_{order}", f"{name}{order}", f"order{order}_{name}"):
+        if key in section:
+            return section[key]
+    by_order = section.get(str(order))
+    if isinstance(by_order, Mapping):
+        return by_order.get(name)
+    return None
+
+
+def _unc_section(unc: Mapping[str, Any], *names: str) -> dict[str, Any]:
+    """The uncertainty entries of a params.json section, also looked up under the stage names
+    (``friction`` = ``static`` + ``dynamic``), first found wins."""
+    out: dict[str, Any] = {}
+    for name in names:
+        sec = unc.get(name)
+        if isinstance(sec, Mapping):
+            for key, value in sec.items():
+                out.setdefault(str(key), value)
+    return out
+
+
+def parameter_table(data: ReportData) -> Table:
+    """Identified parameters with units and, where known, standard deviations."""
+    params = data.params_dict
+    unc = data.uncertainty
+    rows: list[tuple[str, ...]] = []
+
+    def std_cell(value: Any) -> str:
+        return fmt_number(float(value), 2) if is_number(value) else ""
+
+    motor = params.get("motor")
+    if isinstance(motor, Mapping):
+        rows.append((GROUP + "Rigid body (2.4, eq. 21-28)",))
+        sec = _unc_section(unc, "motor", "rigid")
+        for section, name, symbol, unit, meaning in PARAMETER_ROWS:
+            if section == "motor" and name in motor:
+                rows.append((symbol, fmt_number(motor[name], 5), std_cell(_std(sec, name, unit)), unit, meaning))
+    ripple = data.params.ripple
+    if ripple is not None:
+        rows.append((GROUP + "Force ripple (2.3, eq. 16-17)",))
+        sec = _unc_section(unc, "ripple")
+        rows.append(("P", fmt_number(ripple.period, 5), std_cell(_std(sec, "period", "mm")), "mm",
+                     "fundamental spatial period"))
+        for h in ripple.harmonics:
+            n = h.order
+            rows.append((f"a_{n}", fmt_number(h.a, 4), std_cell(_harmonic_std(sec, n, "a")), "V/V",
+                         f"order {n}: amplitude growth with the nominal control"))
+            rows.append((f"b_{n}", fmt_number(h.b, 4), std_cell(_harmonic_std(sec, n, "b")), "V",
+                         f"order {n}: amplitude at zero control"))
+            rows.append((f"q_{n}", fmt_number(h.phase, 4), std_cell(_harmonic_std(sec, n, "phase")), "rad",
+                         f"order {n}: phase"))
+    friction = params.get("friction")
+    if isinstance(friction, Mapping):
+        rows.append((GROUP + "LuGre friction (2.5, eq. 29, 37, 38)",))
+        sec = _unc_section(unc, "friction", "static", "dynamic")
+        for section, name, symbol, unit, meaning in PARAMETER_ROWS:
+            if section == "friction" and name in friction:
+                rows.append((symbol, fmt_number(friction[name], 5), std_cell(_std(sec, name, unit)), unit, meaning))
+    return Table("parameters", "Identified parameters", ("parameter", "value", "± std", "unit", "meaning"),
+                 tuple(rows), (False, True, True, False, False),
+                 note="± std: standard deviation from the stage's fit where it is known; blank where it is not.")
+
+
+def campaign_table(data: ReportData) -> Table:
+    rows = []
+    for r in data.campaign_summary:
+        warnings = r.get("warnings") or []
+        if isinstance(warnings, str):
+            warnings = [warnings]
+        rows.append((str(r.get("file", "")), str(r.get("kind", "")), fmt_number(r.get("samples")),
+                     fmt_number(r.get("sample_time_ms"), 3), fmt_number(r.get("duration_s"), 4),
+                     fmt_number(r.get("travel_mm"), 4), fmt_number(r.get("speed_min_mm_s"), 4),
+                     fmt_number(r.get("speed_max_mm_s"), 4), fmt_number(r.get("u_min_V"), 3),
+                     fmt_number(r.get("u_max_V"), 3), "; ".join(str(w) for w in warnings)))
+    return Table("campaign", "Campaign runs",
+                 ("run file", "kind", "samples", "T (ms)", "duration (s)", "travel (mm)", "v min (mm/s)",
+                  "v max (mm/s)", "u min (V)", "u max (V)", "warnings"),
+                 tuple(rows), (False, False) + (True,) * 8 + (False,),
+                 note="" if rows else "params.json carries no campaign summary.")
+
+
+def kinds_line(data: ReportData) -> str:
+    """``5 ripple, 1 rigid, ...`` in the order of the campaign format, with total duration."""
+    counts: dict[str, int] = {}
+    total = 0.0
+    for r in data.campaign_summary:
+        counts[str(r.get("kind", "?"))] = counts.get(str(r.get("kind", "?")), 0) + 1
+        if is_number(r.get("duration_s")):
+            total += float(r["duration_s"])
+    if not counts:
+        return "no campaign summary in params.json"
+    parts = ", ".join(f"{n} {k}" for k, n in counts.items())
+    return f"{sum(counts.values())} runs ({parts}), {total:.1f} s of data"
+
+
+def warnings_count(data: ReportData) -> int:
+    n = 0
+    for r in data.campaign_summary:
+        w = r.get("warnings") or []
+        n += 1 if isinstance(w, str) else len(w)
+    return n
+
+
+def stages_table(data: ReportData) -> Table:
+    rows = []
+    names = list(STAGE_ORDER) + [n for n in data.stages if n not in STAGE_ORDER]
+    for name in names:
+        st = data.stage(name)
+        rows.append((name, STAGE_SECTIONS.get(name, ""), "ran" if st.ran else st.status, st.reason))
+    return Table("stages", "Identification stages", ("stage", "dissertation section", "status", "reason"),
+                 tuple(rows), (False, False, False, False))
+
+
+VALIDATION_COLUMNS = (("fit_percent", "fit (%)"), ("fit_signal", "fit on"), ("rmse_mm", "RMSE (mm)"),
+                      ("nrmse", "NRMSE"), ("max_error_mm", "max error (mm)"), ("fit_x_percent", "fit x (%)"),
+                      ("fit_u_percent", "fit u (%)"))
+
+
+def validation_table(data: ReportData) -> Table:
+    rows = []
+    for run in data.validation_runs:
+        m = run.metrics
+        rows.append((run.file, run.kind) + tuple(fmt_number(m.get(key)) for key, _ in VALIDATION_COLUMNS))
+    note = ("fit % = 100 (1 - ||y - ŷ|| / ||y - mean y||) of the replay against the measurement, on x (step, "
+            "open loop) or on the tracking error r - x (tracking); NRMSE = ||y - ŷ|| / ||y - mean y||.")
+    return Table("validation", "Validation runs (replayed on the identified model)",
+                 ("run file", "kind") + tuple(label for _, label in VALIDATION_COLUMNS), tuple(rows),
+                 (False, False, True, False, True, True, True, True, True), note=note)
+
+
+def _paired_table(key: str, title: str, block: Mapping[str, Any]) -> list[Table]:
+    """A metrics block with ``measured``/``replayed`` sub-objects as a side-by-side table, other
+    entries as name/value rows."""
+    tables = []
+    meas = block.get("measured") if isinstance(block.get("measured"), Mapping) else {}
+    rep = block.get("replayed") if isinstance(block.get("replayed"), Mapping) else {}
+    if meas or rep:
+        names = list(dict.fromkeys([*meas.keys(), *rep.keys()]))
+        rows = tuple((pretty_key(n), fmt_number(meas.get(n)), fmt_number(rep.get(n))) for n in names)
+        tables.append(Table(key, title, ("metric", "measured", "replayed"), rows, (False, True, True)))
+    other = {k: v for k, v in block.items() if k not in ("measured", "replayed")}
+    if other:
+        rows = tuple((" / ".join(pretty_key(p) for p in name.split(" / ")), fmt_number(v))
+                     for name, v in _flatten(other))
+        tables.append(Table(key + "_other", title + ": test settings and verdicts", ("metric", "value"), rows,
+                            (False, True)))
+    return tables
+
+
+def validation_detail_tables(data: ReportData) -> list[Table]:
+    """Step (2.6.1) and tracking (2.6.2) metrics of each run, measured beside replayed."""
+    out: list[Table] = []
+    for run in data.validation_runs:
+        for kind, title in (("step", "Closed-loop oscillation test (2.6.1)"), ("tracking", "Tracking test (2.6.2)")):
+            block = run.metrics.get(kind)
+            if isinstance(block, Mapping) and block:
+                out.extend(_paired_table(f"{kind}_{len(out)}", f"{title}, {run.file}", block))
+    skipped = (data.validation or {}).get("skipped") or []
+    rows = tuple((str(s.get("file", "")), str(s.get("kind", "")), str(s.get("reason", "")))
+                 for s in skipped if isinstance(s, Mapping))
+    notes = tuple((run.file, run.kind, "; ".join(str(n) for n in run.metrics.get("notes") or []))
+                  for run in data.validation_runs if run.metrics.get("notes"))
+    if rows or notes:
+        out.append(Table("validation_notes", "Validation: runs left out and notes", ("run file", "kind", "reason / note"),
+                         rows + notes, (False, False, False)))
+    return out
+
+
+def provenance_tables(data: ReportData) -> list[Table]:
+    """Tool version, seed, optimiser settings (flattened), and the input files' SHA-256."""
+    prov = dict(data.provenance)
+    hashes: Mapping[str, Any] = {}
+    for key in ("input_sha256", "input_hashes", "inputs", "dataset_hashes"):
+        if isinstance(prov.get(key), Mapping):
+            hashes = prov.pop(key)
+            break
+    rows = tuple((" / ".join(name.split(" / ")), fmt_number(v, 6)) for name, v in _flatten(prov))
+    if data.validation is not None and isinstance(data.validation.get("provenance"), Mapping):
+        rows += tuple((f"validate.json / {name}", fmt_number(v, 6))
+                      for name, v in _flatten(data.validation["provenance"]))
+    out = [Table("provenance", "Provenance", ("item", "value"), rows, (False, False),
+                 note="" if rows else "params.json carries no provenance.")]
+    if hashes:
+        out.append(Table("hashes", "Input files (SHA-256)", ("file", "sha256"),
+                         tuple((str(k), str(v)) for k, v in hashes.items()), (False, False)))
+    return out
+
+
+def highlights(data: ReportData) -> list[tuple[str, str]]:
+    """The few numbers a reader looks for first: (label, value with unit)."""
+    out: list[tuple[str, str]] = []
+    p = data.params
+    if p.motor is not None:
+        out.append(("motor constant K", f"{p.motor.K:.2f} mm/(s² V)"))
+    if p.ripple is not None:
+        orders = ", ".join(str(h.order) for h in p.ripple.harmonics)
+        out.append(("ripple period P", f"{p.ripple.period:.3f} mm, orders {orders}"))
+    if p.friction is not None:
+        out.append(("Coulomb + Stribeck", f"a0 = {p.friction.a0:.4g} V, a1 = {p.friction.a1:.4g} V"))
+        if p.friction.sigma0 is not None:
+            out.append(("bristles", f"σ0 = {p.friction.sigma0:.4g} V/mm, σ1 = {p.friction.sigma1:.4g} V s/mm"))
+    fits = [(r.file, r.metrics.get("fit_percent")) for r in data.validation_runs if is_number(r.metrics.get("fit_percent"))]
+    if fits:
+        worst = min(fits, key=lambda f: f[1])
+        out.append(("worst validation fit", f"{worst[1]:.1f} % ({worst[0]})"))
+    for run in data.runs_of("tracking"):
+        block = run.metrics.get("tracking")
+        if isinstance(block, Mapping) and isinstance(block.get("measured"), Mapping):
+            red = block["measured"].get("reduction_rms")
+            if is_number(red):
+                out.append(("tracking error reduction", f"{red:.1f}× rms with compensation ({run.file})"))
+    return out

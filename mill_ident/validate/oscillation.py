@@ -11,7 +11,7 @@ discretised by zero-order hold its poles are the eigenvalues of
 
     [[1 - K kp T²/2, T], [-K kp T, 1]],    |z|² = 1 + K kp T²/2 > 1,
 
-so its envelope grows by itself, by about π ω T per cycle (2 % per cycle at ω = 13 rad/s,
+so its envelope grows by itself, by about π ω T / 2 per cycle (2 % per cycle at ω = 13 rad/s,
 T = 1 ms). Measured and replayed envelopes are compared with that sampled ideal loop,
 never with a constant envelope.
 """
@@ -121,7 +121,8 @@ class OscillationEstimate:
     """Frequency and envelope of a decaying, constant or growing oscillation."""
 
     frequency_hz: float  # nan when fewer than 3 zero crossings
-    growth_per_cycle: float  # envelope ratio per cycle - 1 (0: constant, -1: died at once)
+    growth_per_cycle: float  # envelope ratio per cycle - 1 over the first cycles (0: constant)
+    growth_per_cycle_all: float  # the same over every complete half cycle of the record
     n_half_cycles: int  # complete half cycles found
     amplitudes_mm: np.ndarray  # half peak-to-peak of successive extrema
     died_out: bool  # fewer than 3 extrema: growth from the start and end amplitudes
@@ -129,19 +130,36 @@ class OscillationEstimate:
     def to_dict(self) -> dict[str, Any]:
         return {"frequency_hz": finite_or_none(self.frequency_hz),
                 "envelope_growth_per_cycle": finite_or_none(self.growth_per_cycle),
+                "envelope_growth_per_cycle_all": finite_or_none(self.growth_per_cycle_all),
                 "n_half_cycles": self.n_half_cycles, "died_out": self.died_out}
+
+#: Cycles after the step over which the envelope growth is judged (see `estimate_oscillation`).
+ENVELOPE_CYCLES = 5.0
+
+
+def _log_growth(amplitudes: np.ndarray) -> float:
+    """exp(2 * slope) - 1 of ln(amplitude) against half-cycle index: growth per cycle."""
+    index = np.arange(amplitudes.size, dtype=float)
+    slope = float(np.polyfit(index, np.log(amplitudes), 1)[0])
+    return math.exp(2.0 * slope) - 1.0
 
 
 def estimate_oscillation(t: np.ndarray, deviation: np.ndarray, *, hysteresis: float,
-                         expected_frequency_hz: float | None = None) -> OscillationEstimate:
+                         expected_frequency_hz: float | None = None,
+                         cycles: float = ENVELOPE_CYCLES) -> OscillationEstimate:
     """Frequency and envelope growth per cycle of ``deviation`` (mm, x minus the settled r).
 
     Zero crossings are counted with a Schmitt trigger of half-width ``hysteresis`` (mm) and
-    interpolated linearly; frequency = crossings per time / 2. Each half cycle's extremum
-    gives an amplitude as half the peak-to-peak with its neighbour (a constant offset of the
-    centre cancels); growth per cycle = exp(2 * slope) - 1 of a straight-line fit of
-    ln(amplitude) against the half-cycle index. An oscillation that dies within 3 extrema
-    takes its growth from the start and end amplitudes over the cycles that
+    interpolated linearly; frequency = (crossings - 1) / (2 * time from first to last). Each
+    half cycle's extremum gives an amplitude as half the peak-to-peak with its neighbour (a
+    constant offset of the centre cancels); growth per cycle = exp(2 * slope) - 1 of a
+    straight-line fit of ln(amplitude) against the half-cycle index, over the first
+    ``cycles`` cycles (``growth_per_cycle``) and over the whole record (``growth_per_cycle_all``).
+
+    The first cycles are what is judged: a replay driven by the *logged* feedforward is a
+    forced oscillator once it has drifted from the measured motion, and its later envelope
+    says more about that forcing than about the model. An oscillation that dies within 3
+    extrema takes its growth from the start and end amplitudes over the cycles that
     ``expected_frequency_hz`` would have run (nan without it).
     """
     t = np.asarray(t, dtype=float)
@@ -150,6 +168,8 @@ def estimate_oscillation(t: np.ndarray, deviation: np.ndarray, *, hysteresis: fl
         raise StageError("estimate_oscillation needs t and deviation of one shape, at least 3 samples")
     if not hysteresis > 0:
         raise StageError(f"hysteresis must be > 0 mm, got {hysteresis}")
+    if not cycles >= 1:
+        raise StageError(f"cycles must be >= 1, got {cycles}")
     crossing_times, crossing_index = _zero_crossings(t, d, hysteresis)
     bounds = [0, *crossing_index.tolist()]
     extrema = []
@@ -163,10 +183,9 @@ def estimate_oscillation(t: np.ndarray, deviation: np.ndarray, *, hysteresis: fl
     extrema_arr = np.abs(np.array(extrema))
     if extrema_arr.size >= 3:
         amplitudes = 0.5 * (extrema_arr[1:] + extrema_arr[:-1])
-        index = np.arange(amplitudes.size, dtype=float)
-        slope = float(np.polyfit(index, np.log(amplitudes), 1)[0])
-        growth = math.exp(2.0 * slope) - 1.0
-        return OscillationEstimate(frequency, growth, len(extrema), amplitudes, False)
+        window = amplitudes[:max(2, int(round(2 * cycles)))]
+        return OscillationEstimate(frequency, _log_growth(window), _log_growth(amplitudes), len(extrema),
+                                   amplitudes, False)
     # Died out (or never started): compare the end with the start.
     start_amplitude = abs(float(d[0]))
     tail = d[-max(3, d.size // 4):]
@@ -174,10 +193,10 @@ def estimate_oscillation(t: np.ndarray, deviation: np.ndarray, *, hysteresis: fl
     amplitudes = np.array([start_amplitude, end_amplitude])
     growth = math.nan
     if expected_frequency_hz is not None and expected_frequency_hz > 0 and start_amplitude > 0:
-        cycles = expected_frequency_hz * float(t[-1] - t[0])
-        if cycles > 0:
-            growth = (end_amplitude / start_amplitude) ** (1.0 / cycles) - 1.0
-    return OscillationEstimate(frequency, growth, len(extrema), amplitudes, True)
+        run_cycles = expected_frequency_hz * float(t[-1] - t[0])
+        if run_cycles > 0:
+            growth = (end_amplitude / start_amplitude) ** (1.0 / run_cycles) - 1.0
+    return OscillationEstimate(frequency, growth, growth, len(extrema), amplitudes, True)
 
 
 def _zero_crossings(t: np.ndarray, d: np.ndarray, hysteresis: float) -> tuple[np.ndarray, np.ndarray]:
@@ -216,6 +235,7 @@ class StepMetrics:
     fit_measured_vs_ideal_percent: float | None
     envelope_tolerance_per_cycle: float
     frequency_tolerance_percent: float
+    envelope_cycles: float
 
     @property
     def reference_growth(self) -> float:
@@ -283,6 +303,7 @@ class StepMetrics:
             "frequency_ok": self.frequency_ok,
             "envelope_tolerance_per_cycle": self.envelope_tolerance_per_cycle,
             "frequency_tolerance_percent": self.frequency_tolerance_percent,
+            "envelope_cycles": self.envelope_cycles,
             "fit_measured_vs_ideal_percent": finite_or_none(self.fit_measured_vs_ideal_percent),
         }
         if self.ideal_poles is not None and self.ideal is not None:
@@ -299,7 +320,7 @@ class StepMetrics:
 def analyse_step(t: np.ndarray, r: np.ndarray, x_measured: np.ndarray, x_replayed: np.ndarray, *,
                  controller_type: str, kp: float, motor_constant: float, sample_time: float,
                  v0: float = 0.0, envelope_tolerance_per_cycle: float,
-                 frequency_tolerance_percent: float,
+                 frequency_tolerance_percent: float, envelope_cycles: float = ENVELOPE_CYCLES,
                  hysteresis_fraction: float = HYSTERESIS_FRACTION) -> tuple[StepMetrics, np.ndarray | None]:
     """The oscillation test of a step run (2.6.1); also returns the ideal loop's x (mm) or None.
 
@@ -318,17 +339,19 @@ def analyse_step(t: np.ndarray, r: np.ndarray, x_measured: np.ndarray, x_replaye
         poles = sampled_loop_poles(motor_constant, kp, sample_time)
         x_ideal = ideal_p_loop(motor_constant, kp, sample_time, r, x0=float(x_measured[0]), v0=v0)
         ideal_estimate = estimate_oscillation(tw, x_ideal[window.start:] - window.level_mm,
-                                              hysteresis=hysteresis, expected_frequency_hz=poles.frequency_hz)
+                                              hysteresis=hysteresis, expected_frequency_hz=poles.frequency_hz,
+                                              cycles=envelope_cycles)
         fit_ideal = compare(x_measured, x_ideal).fit_percent
     expected = poles.frequency_hz if poles is not None else None
     measured = estimate_oscillation(tw, x_measured[window.start:] - window.level_mm, hysteresis=hysteresis,
-                                    expected_frequency_hz=expected)
+                                    expected_frequency_hz=expected, cycles=envelope_cycles)
     replayed = estimate_oscillation(tw, x_replayed[window.start:] - window.level_mm, hysteresis=hysteresis,
                                     expected_frequency_hz=expected if expected is not None
-                                    else measured.frequency_hz)
+                                    else measured.frequency_hz, cycles=envelope_cycles)
     metrics = StepMetrics(kp=float(kp), motor_constant=float(motor_constant), step_time_s=float(t[window.start]),
                           step_size_mm=window.size_mm, ideal_poles=poles, ideal=ideal_estimate,
                           measured=measured, replayed=replayed, fit_measured_vs_ideal_percent=fit_ideal,
                           envelope_tolerance_per_cycle=float(envelope_tolerance_per_cycle),
-                          frequency_tolerance_percent=float(frequency_tolerance_percent))
+                          frequency_tolerance_percent=float(frequency_tolerance_percent),
+                          envelope_cycles=float(envelope_cycles))
     return metrics, x_ideal

@@ -26,7 +26,7 @@ def validation_dict(result: ValidationResult) -> dict:
     """validate.json's content: `ValidationResult.to_dict` with each run's HDF5 group named."""
     data = result.to_dict()
     for index, (run, entry) in enumerate(zip(result.runs, data["runs"])):
-        entry["h5_group"] = h5_group_name(index, run)
+        entry["group"] = h5_group_name(index, run)
     data["signals_file"] = H5_NAME
     return data
 
@@ -36,8 +36,9 @@ def write_validation(result: ValidationResult, out_dir: str | Path) -> dict[str,
 
     validate.h5 has one group per run (see `h5_group_name`, attributes ``file``, ``kind``,
     ``mode``, ``fit_percent``, ``fit_signal``) with datasets t_s, x_measured_mm, x_replayed_mm,
-    u_measured_V, u_replayed_V, r_mm (closed-loop runs), u_comp_replayed_V (closed loop)
-    and x_ideal_mm (step runs under P control).
+    u_measured_V, u_replayed_V, r_mm (closed-loop runs), u_comp_measured_V (when the run
+    logged it), u_comp_replayed_V (closed loop) and x_ideal_mm (step runs under P control).
+    validate.json names each run's group in its row (``group``).
     """
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -59,6 +60,8 @@ def write_validation(result: ValidationResult, out_dir: str | Path) -> dict[str,
                            "u_replayed_V": replay.u_replayed}
                 if replay.r is not None:
                     columns["r_mm"] = replay.r
+                if replay.u_comp_measured is not None:
+                    columns["u_comp_measured_V"] = replay.u_comp_measured
                 if replay.u_comp_replayed is not None:
                     columns["u_comp_replayed_V"] = replay.u_comp_replayed
                 if run.x_ideal is not None:
@@ -112,7 +115,11 @@ def format_table(result: ValidationResult, *, fail_under_percent: float | None =
                          f"(x{_num(tr.replayed.reduction_rms, '.3g')})")
         for note in run.notes:
             lines.append(f"note {run.file}: {note}")
-    for file, kind, reason in result.skipped:
-        lines.append(f"skipped {file} ({kind}): {reason}")
+    if result.skipped:
+        kinds: dict[str, int] = {}
+        for _, kind, _ in result.skipped:
+            kinds[kind] = kinds.get(kind, 0) + 1
+        counts = ", ".join(f"{n} {kind}" for kind, n in kinds.items())
+        lines.append(f"not validated: {counts} run{'s' if len(result.skipped) > 1 else ''} (kinds not replayed)")
     lines.append("fit on: x = position, e = tracking error r - x")
     return "\n".join(lines)

@@ -22,7 +22,7 @@ from ..model.params import Params
 from ..model.simulate import LoopSettings, plant_arrays, simulate_closed_loop, simulate_open_loop
 from ..units import CONTROLLER_CODES, RUN_KINDS, SUBSTEPS_DEFAULT, U_SATURATION_V, VB_DEFAULT_MM_S
 from .metrics import FitMetrics, compare, finite_or_none
-from .oscillation import HYSTERESIS_FRACTION, StepMetrics, analyse_step
+from .oscillation import ENVELOPE_CYCLES, HYSTERESIS_FRACTION, StepMetrics, analyse_step
 from .tracking import SETTLE_S, TrackingMetrics, analyse_tracking
 
 #: Largest departure of any sample interval from the median, as a fraction of it, that a
@@ -47,6 +47,7 @@ class Replay:
     u_replayed: np.ndarray  # the command the replay sent (= u_measured for an open-loop run)
     r: np.ndarray | None
     u_comp_replayed: np.ndarray | None  # V, feedforward part of u_replayed (closed loop)
+    u_comp_measured: np.ndarray | None  # V, the run's logged feedforward, when it has one
     mode: str  # "closed_loop" or "open_loop"
     compensation_source: str  # "logged" (the run's u_comp), "model" (params as feedforward) or "none"
     sample_time: float  # s
@@ -135,6 +136,7 @@ def replay_run(run: Run, params: Params, *, encoder_resolution: float = 0.0, dac
         free = simulate_open_loop(params, run.u, sample_time, x0=x0, v0=v0, z0=z0, substeps=substeps)
         return Replay(t=run.t, x_measured=run.x, x_replayed=free.x, u_measured=run.u,
                       u_replayed=np.array(run.u, dtype=float), r=run.r, u_comp_replayed=None,
+                      u_comp_measured=run.u_comp,
                       mode=MODE_OPEN_LOOP, compensation_source="none", sample_time=sample_time, x0=x0, v0=v0)
 
     controller = run.controller
@@ -157,7 +159,7 @@ def replay_run(run: Run, params: Params, *, encoder_resolution: float = 0.0, dac
                                 compensator=compensator, u_comp_given=u_comp_given, settings=settings,
                                 x0=x0, v0=v0, z0=z0)
     return Replay(t=run.t, x_measured=run.x, x_replayed=loop.x_meas, u_measured=run.u, u_replayed=loop.u,
-                  r=run.r, u_comp_replayed=loop.u_comp, mode=MODE_CLOSED_LOOP, compensation_source=source,
+                  r=run.r, u_comp_replayed=loop.u_comp, u_comp_measured=run.u_comp, mode=MODE_CLOSED_LOOP, compensation_source=source,
                   sample_time=sample_time, x0=x0, v0=v0)
 
 
@@ -174,8 +176,12 @@ class ValidateSettings:
     ``encoder_resolution`` (mm): None takes the campaign's (none when it gives none); the
     replayed rig is otherwise ideal (``dac_bits`` 0: no DAC quantisation).
     ``envelope_tolerance_per_cycle``: largest |growth per cycle - ideal growth per cycle|
-    (fractions: 0.01 is one percent per cycle) that passes the oscillation test;
-    ``frequency_tolerance_percent`` likewise for the oscillation frequency.
+    (fractions: 0.05 is five percent per cycle), judged over the first ``envelope_cycles``
+    cycles after the step, that passes the oscillation test (2.6.1). The default leaves room
+    for a rig compensator a few percent off: on the thesis-x twin (2 % parameter errors) the
+    measured envelope departs from the ideal by up to 0.04 per cycle, while K -20 % or
+    a0 x 2 make the replay depart by 0.07-0.28 per cycle.
+    ``frequency_tolerance_percent`` likewise for the oscillation frequency (K -20 %: +11 %).
     ``tracking_settle_s``: loop transient left out after the start and after the switch.
     """
 
@@ -183,7 +189,8 @@ class ValidateSettings:
     encoder_resolution: float | None = None
     dac_bits: int = 0
     substeps: int = SUBSTEPS_DEFAULT
-    envelope_tolerance_per_cycle: float = 0.01
+    envelope_tolerance_per_cycle: float = 0.05
+    envelope_cycles: float = ENVELOPE_CYCLES
     frequency_tolerance_percent: float = 2.0
     hysteresis_fraction: float = HYSTERESIS_FRACTION
     tracking_settle_s: float = SETTLE_S
@@ -198,6 +205,8 @@ class ValidateSettings:
             raise StageError(f"dac_bits must be >= 0 and substeps >= 1, got {self.dac_bits}, {self.substeps}")
         if not self.envelope_tolerance_per_cycle > 0 or not self.frequency_tolerance_percent > 0:
             raise StageError("envelope_tolerance_per_cycle and frequency_tolerance_percent must be > 0")
+        if not self.envelope_cycles >= 1:
+            raise StageError(f"envelope_cycles must be >= 1, got {self.envelope_cycles}")
         if not 0 < self.hysteresis_fraction < 1:
             raise StageError(f"hysteresis_fraction must be in (0, 1), got {self.hysteresis_fraction}")
         if self.tracking_settle_s < 0:
@@ -325,7 +334,7 @@ def validate_run(run: Run, params: Params, *, settings: ValidateSettings = Valid
                 kp=run.controller.kp, motor_constant=params.motor.K, sample_time=replay.sample_time,
                 v0=replay.v0, envelope_tolerance_per_cycle=settings.envelope_tolerance_per_cycle,
                 frequency_tolerance_percent=settings.frequency_tolerance_percent,
-                hysteresis_fraction=settings.hysteresis_fraction)
+                envelope_cycles=settings.envelope_cycles, hysteresis_fraction=settings.hysteresis_fraction)
         except StageError as exc:
             notes.append(f"no oscillation test: {exc}")
         if step is not None and step.ideal is None:

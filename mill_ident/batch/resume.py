@@ -1,0 +1,156 @@
+"""Resuming a batch: the per-campaign stamp, when a result counts as done, and atomic commits.
+
+A campaign's outputs are written into a hidden temporary sibling folder
+``OUT/.<name>.batch-tmp-XXXX``, renamed into place as ``OUT/<name>`` (an older result is first
+moved aside to ``OUT/.<name>.batch-old-XXXX`` and removed after), and only then is the stamp
+``OUT/<name>/batch.json`` written, atomically. A result is complete only when its stamp exists
+and every output file the stamp lists exists with the recorded sha256; a batch killed at any
+point leaves at worst a temporary folder, which the next batch removes, or a folder without a
+stamp, which the next batch redoes.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import tempfile
+import uuid
+from pathlib import Path
+from typing import Any, Mapping
+
+from ..atomic import sha256_file, write_json_atomic
+
+STAMP_NAME = "batch.json"
+STAMP_SCHEMA = "mill-ident/batch-stamp/1"
+_TMP_MARK = ".batch-tmp-"
+_OLD_MARK = ".batch-old-"
+
+
+def normalised(data: Any) -> Any:
+    """``data`` as it reads back from JSON (tuples become lists), for comparing with a stamp."""
+    return json.loads(json.dumps(data, allow_nan=False))
+
+
+def read_stamp(folder: Path) -> dict[str, Any] | None:
+    """The stamp of a result folder, or None when it is absent or not a readable stamp."""
+    try:
+        stamp = json.loads((folder / STAMP_NAME).read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return None
+    if not isinstance(stamp, dict) or stamp.get("schema") != STAMP_SCHEMA:
+        return None
+    return stamp
+
+
+def _hashes_match(base: Path, recorded: Any) -> str:
+    """'' when every file of ``recorded`` ({relative path: sha256}) under ``base`` has its hash."""
+    if not isinstance(recorded, Mapping) or not recorded:
+        return "no files recorded"
+    for rel, digest in recorded.items():
+        path = base / rel
+        if not path.is_file():
+            return f"{rel} is missing"
+        if sha256_file(path) != digest:
+            return f"{rel} changed"
+    return ""
+
+
+def why_not_reusable(stamp: Mapping[str, Any] | None, result_dir: Path, campaign_dir: Path, *,
+                     settings: Mapping[str, Any], tool_version: str) -> str:
+    """'' when the result in ``result_dir`` is complete and was made from the campaign's current
+    inputs with ``settings`` by ``tool_version``; otherwise why it must be redone."""
+    if stamp is None:
+        return "no stamp"
+    if stamp.get("status") != "ok":
+        return f"last run {stamp.get('status', 'unknown')}"
+    if stamp.get("tool_version") != tool_version:
+        return f"made by mill-ident {stamp.get('tool_version')}, this is {tool_version}"
+    if stamp.get("settings") != normalised(settings):
+        return "settings changed"
+    # campaign.toml's hash pins the list of run files, so checking the recorded ones suffices.
+    inputs = _hashes_match(campaign_dir, stamp.get("input_hashes_sha256"))
+    if inputs:
+        return f"input {inputs}"
+    outputs = _hashes_match(result_dir, stamp.get("outputs_sha256"))
+    if outputs:
+        return f"output {outputs}"
+    return ""
+
+
+def output_hashes(folder: Path) -> dict[str, str]:
+    """sha256 of every file under ``folder`` (relative POSIX paths), the stamp excepted."""
+    out = {}
+    for path in sorted(p for p in folder.rglob("*") if p.is_file()):
+        rel = path.relative_to(folder).as_posix()
+        if rel != STAMP_NAME:
+            out[rel] = sha256_file(path)
+    return out
+
+
+def make_work_dir(out_dir: Path, name: str) -> Path:
+    """A new, empty hidden temporary sibling of ``out_dir/name`` to write a result into."""
+    return Path(tempfile.mkdtemp(prefix=f".{name}{_TMP_MARK}", dir=out_dir))
+
+
+def commit(work_dir: Path, result_dir: Path) -> None:
+    """Rename ``work_dir`` into place as ``result_dir``, replacing an older result."""
+    old = None
+    if result_dir.exists():
+        old = result_dir.with_name(f".{result_dir.name}{_OLD_MARK}{uuid.uuid4().hex[:8]}")
+        os.rename(result_dir, old)
+    os.rename(work_dir, result_dir)
+    if old is not None:
+        shutil.rmtree(old, ignore_errors=True)
+
+
+def write_stamp(result_dir: Path, stamp: Mapping[str, Any]) -> None:
+    write_json_atomic(result_dir / STAMP_NAME, {"schema": STAMP_SCHEMA, **stamp})
+
+
+def is_leftover(path: Path) -> bool:
+    """A temporary or moved-aside folder of an interrupted batch."""
+    return path.name.startswith(".") and (_TMP_MARK in path.name or _OLD_MARK in path.name)
+
+
+def remove_leftovers(out_dir: Path) -> list[Path]:
+    """Remove what an interrupted batch left in ``out_dir``; returns what was removed."""
+    removed = []
+    if out_dir.is_dir():
+        for path in sorted(out_dir.iterdir()):
+            if path.is_dir() and is_leftover(path):
+                shutil.rmtree(path, ignore_errors=True)
+                removed.append(path)
+            elif path.is_file() and path.name.startswith(".summary.") and path.name.endswith(".tmp"):
+                path.unlink(missing_ok=True)  # a summary file's atomic write cut short
+                removed.append(path)
+    return removed
+
+
+class OutputLock:
+    """An exclusive lock on ``OUT/.batch.lock`` so that two batches never write one folder."""
+
+    def __init__(self, out_dir: Path) -> None:
+        self.path = out_dir / ".batch.lock"
+        self._fh = None
+
+    def __enter__(self) -> "OutputLock":
+        from ..errors import MillIdentError
+
+        try:
+            import fcntl
+        except ImportError:  # not POSIX: no lock
+            return self
+        self._fh = open(self.path, "a+")
+        try:
+            fcntl.flock(self._fh.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            self._fh.close()
+            self._fh = None
+            raise MillIdentError(f"{self.path.parent}: another batch is writing into this folder") from None
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        if self._fh is not None:
+            self._fh.close()  # releases the lock
+            self._fh = None

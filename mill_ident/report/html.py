@@ -1,0 +1,105 @@
+"""The report as one self-contained HTML page: inline CSS, figures as base64 PNG data URIs, no scripts.
+
+Rendered with jinja2 (autoescape on), so campaign names, run labels and reasons from the
+result folder appear as text, never as markup.
+"""
+
+from __future__ import annotations
+
+import struct
+from dataclasses import dataclass
+from datetime import datetime, timezone
+from typing import Any, Sequence
+
+import jinja2
+
+from .. import __version__
+from .figures import SECTIONS, LeftOut, ReportFigure, figure_png, png_data_uri
+from .load import (GROUP, ReportData, campaign_table, highlights, kinds_line, parameter_table, provenance_tables,
+                   stages_table, validation_detail_tables, validation_table, warnings_count)
+
+#: Report section number of the first figure section (1 summary, 2 campaign, 3 stages, 4 parameters).
+FIRST_FIGURE_SECTION = 5
+
+
+@dataclass(frozen=True)
+class FigureItem:
+    kind: str  # "figure"
+    number: int  # running figure number in the report
+    label: str  # dissertation figure numbers, "Figs. 13–15"
+    title: str
+    caption: str
+    uri: str
+    width: int
+    height: int
+
+
+@dataclass(frozen=True)
+class LeftOutItem:
+    kind: str  # "left_out"
+    label: str
+    title: str
+    reason: str
+
+
+def _environment() -> jinja2.Environment:
+    return jinja2.Environment(loader=jinja2.PackageLoader("mill_ident.report", "templates"), autoescape=True,
+                              undefined=jinja2.StrictUndefined, trim_blocks=False, lstrip_blocks=False)
+
+
+def _png_size(png: bytes) -> tuple[int, int]:
+    """(width, height) in pixels from a PNG's IHDR chunk."""
+    width, height = struct.unpack(">II", png[16:24])
+    return int(width), int(height)
+
+
+def figure_numbers(figures: Sequence[ReportFigure]) -> dict[int, int]:
+    """Running report figure number (1, 2, ...) of each figure, by ``id``; shared with the PDF."""
+    return {id(f): i + 1 for i, f in enumerate(figures)}
+
+
+def sections_context(figures: Sequence[ReportFigure], left_out: Sequence[LeftOut],
+                     pngs: Sequence[bytes] | None = None) -> list[dict[str, Any]]:
+    """Figure sections (dissertation 2.3-2.6) with their figures and left-out lines, in order."""
+    numbers = figure_numbers(figures)
+    out = []
+    for k, (section, name) in enumerate(SECTIONS.items()):
+        items: list[Any] = []
+        for spec_fig, png in zip(figures, pngs if pngs is not None else [b""] * len(figures)):
+            if spec_fig.section != section:
+                continue
+            width, height = _png_size(png) if png else (0, 0)
+            items.append(FigureItem("figure", numbers[id(spec_fig)], spec_fig.label, spec_fig.title,
+                                    spec_fig.caption, png_data_uri(png) if png else "", width, height))
+        for miss in left_out:
+            if miss.section == section:
+                items.append(LeftOutItem("left_out", miss.label, miss.title, miss.reason))
+        out.append({"id": section.replace(".", "-"), "number": FIRST_FIGURE_SECTION + k, "name": name,
+                    "dissertation": section, "entries": items})
+    return out
+
+
+def generated_text(generated: datetime | None) -> str:
+    when = generated or datetime.now(timezone.utc)
+    return when.strftime("%Y-%m-%d %H:%M UTC") if when.tzinfo else when.strftime("%Y-%m-%d %H:%M")
+
+
+def render_html(data: ReportData, figures: Sequence[ReportFigure], left_out: Sequence[LeftOut], *,
+                generated: datetime | None = None, pngs: Sequence[bytes] | None = None) -> str:
+    """The whole report page as a string. ``pngs``: the figures already rendered (else drawn here)."""
+    if pngs is None:
+        pngs = [figure_png(f.figure) for f in figures]
+    sections = sections_context(figures, left_out, pngs)
+    ran = [s.name for s in data.stages.values() if s.ran]
+    skipped = [s.name for s in data.stages.values() if not s.ran]
+    context = {
+        "campaign": data.campaign, "folder": str(data.folder), "version": __version__,
+        "generated": generated_text(generated), "kinds_line": kinds_line(data), "n_warnings": warnings_count(data),
+        "stages_ran": ran, "stages_skipped": skipped, "figures": list(figures), "left_out": list(left_out),
+        "highlights": highlights(data), "notes": list(data.notes), "campaign_table": campaign_table(data),
+        "stages_table": stages_table(data), "parameter_table": parameter_table(data), "sections": sections,
+        "validation_number": FIRST_FIGURE_SECTION + len(SECTIONS), "validation_table": validation_table(data),
+        "detail_tables": validation_detail_tables(data), "has_validation": data.validation is not None,
+        "provenance_tables": provenance_tables(data), "group_mark": GROUP,
+    }
+    return _environment().get_template("report.html").render(**context)

@@ -1,0 +1,268 @@
+"""The report as a PDF with the HTML page's content, written with matplotlib's `PdfPages`.
+
+Title, summary, parameter, validation and provenance tables are typeset as monospaced text
+on A4 portrait pages; then one figure per page with its title and caption. No external PDF
+tool is used. Fonts are embedded as TrueType (Type 42) so the text can be searched and copied.
+"""
+
+from __future__ import annotations
+
+import textwrap
+from dataclasses import dataclass, field
+from datetime import datetime, timezone
+from pathlib import Path
+from typing import Sequence
+
+import matplotlib
+from matplotlib.lines import Line2D
+from matplotlib.backends.backend_pdf import PdfPages
+from matplotlib.figure import Figure
+
+from .. import __version__
+from .figures import SECTIONS, LeftOut, ReportFigure
+from .html import FIRST_FIGURE_SECTION, generated_text
+from .load import (GROUP, ReportData, Table, campaign_table, highlights, kinds_line, parameter_table,
+                   provenance_tables, stages_table, validation_detail_tables, validation_table, warnings_count)
+
+PAGE_IN = (8.27, 11.69)  # A4 portrait
+MARGIN_IN = 0.6
+BODY_PT = 7.2  # monospaced table text
+LINE_PT = 9.6
+#: Width of a monospaced character as a fraction of the font size (DejaVu Sans Mono).
+MONO_ADVANCE = 0.602
+MAX_TEXT_COLUMN = 46  # characters before a text cell wraps
+
+
+@dataclass
+class _Line:
+    text: str
+    size: float = BODY_PT
+    weight: str = "normal"
+    family: str = "monospace"
+    colour: str = "#1d232b"
+    space_before: float = 0.0  # pt
+    rule: bool = False  # a thin rule under the line
+
+
+@dataclass
+class _Pages:
+    """Lines laid out onto pages: a page is full when the next line would cross the bottom margin."""
+
+    pages: list[list[tuple[float, _Line]]] = field(default_factory=lambda: [[]])
+    y_pt: float = 0.0
+
+    def __post_init__(self) -> None:
+        self.top_pt = (PAGE_IN[1] - MARGIN_IN) * 72
+        self.bottom_pt = MARGIN_IN * 72 + 14
+        self.y_pt = self.top_pt
+
+    def add(self, line: _Line, *, keep_with: int = 0) -> None:
+        need = line.space_before + max(line.size * 1.35, LINE_PT) + keep_with * LINE_PT
+        if self.y_pt - need < self.bottom_pt and self.pages[-1]:
+            self.pages.append([])
+            self.y_pt = self.top_pt
+            line = _Line(**{**line.__dict__, "space_before": 0.0})
+        self.y_pt -= line.space_before + max(line.size * 1.35, LINE_PT)
+        self.pages[-1].append((self.y_pt, line))
+
+    def new_page(self) -> None:
+        if self.pages[-1]:
+            self.pages.append([])
+            self.y_pt = self.top_pt
+
+
+def _chars_per_line(size_pt: float = BODY_PT) -> int:
+    return int((PAGE_IN[0] - 2 * MARGIN_IN) * 72 / (size_pt * MONO_ADVANCE))
+
+
+def _heading(pages: _Pages, text: str, level: int = 2) -> None:
+    size = {1: 17.0, 2: 12.5, 3: 10.0}[level]
+    pages.add(_Line(text, size=size, weight="bold", family="sans-serif", colour="#1f3b73",
+                    space_before=10.0 if level > 1 else 0.0, rule=level == 2), keep_with=4)
+
+
+def _paragraph(pages: _Pages, text: str, *, size: float = 8.6, colour: str = "#1d232b") -> None:
+    width = int(_chars_per_line(size) * 1.12)  # proportional text runs narrower than monospace
+    for i, chunk in enumerate(textwrap.wrap(text, width) or [""]):
+        pages.add(_Line(chunk, size=size, family="sans-serif", colour=colour, space_before=3.0 if i == 0 else 0))
+
+
+def _table_lines(table: Table) -> tuple[str, list[list[str]], list[int]]:
+    """Header line, wrapped body rows (each a list of physical lines) and column widths."""
+    n = len(table.columns)
+    body = [r for r in table.rows if not r[0].startswith(GROUP)]
+    widths = [max([len(table.columns[j])] + [len(r[j]) for r in body if j < len(r)]) for j in range(n)]
+    numeric = list(table.numeric) + [False] * (n - len(table.numeric))
+    widths = [w if numeric[j] else min(w, MAX_TEXT_COLUMN) for j, w in enumerate(widths)]
+    room = _chars_per_line() - 2 * (n - 1)
+    while sum(widths) > room:  # shrink the widest text column until the table fits the page
+        text_cols = [j for j in range(n) if not numeric[j] and widths[j] > 8]
+        if not text_cols:
+            break
+        j = max(text_cols, key=lambda c: widths[c])
+        widths[j] -= 1
+
+    def cells(row: Sequence[str]) -> list[str]:
+        wrapped = [textwrap.wrap(row[j], widths[j], break_long_words=True) or [""] if not numeric[j] else [row[j]]
+                   for j in range(n)]
+        height = max(len(w) for w in wrapped)
+        lines = []
+        for k in range(height):
+            parts = []
+            for j in range(n):
+                piece = wrapped[j][k] if k < len(wrapped[j]) else ""
+                parts.append(piece.rjust(widths[j]) if numeric[j] else piece.ljust(widths[j]))
+            lines.append("  ".join(parts).rstrip())
+        return lines
+
+    header = "  ".join(c[:w].rjust(w) if numeric[j] else c[:w].ljust(w)
+                       for j, (c, w) in enumerate(zip(table.columns, widths))).rstrip()
+    rows = [[GROUP + r[0][len(GROUP):]] if r[0].startswith(GROUP) else cells(r) for r in table.rows]
+    return header, rows, widths
+
+
+def _table(pages: _Pages, table: Table) -> None:
+    _heading(pages, table.title, 3)
+    header, rows, _ = _table_lines(table)
+    header_line = _Line(header, weight="bold", rule=True, space_before=2.0)
+    pages.add(header_line, keep_with=2)
+    for physical in rows:
+        if physical and physical[0].startswith(GROUP):
+            pages.add(_Line(physical[0][len(GROUP):], weight="bold", colour="#1f3b73", space_before=3.0),
+                      keep_with=1)
+            continue
+        for k, text in enumerate(physical):
+            before = len(pages.pages)
+            pages.add(_Line(text))
+            if len(pages.pages) != before:  # continued on a new page: repeat the header first
+                last = pages.pages[-1].pop()
+                pages.y_pt = pages.top_pt
+                pages.add(_Line(f"{table.title} (continued)", size=8.0, family="sans-serif", colour="#5b6673"))
+                pages.add(header_line)
+                pages.add(last[1])
+    if not table.rows:
+        pages.add(_Line("(none)", colour="#5b6673"))
+    if table.note:
+        _paragraph(pages, table.note, size=7.6, colour="#5b6673")
+
+
+def text_pages(data: ReportData, figures: Sequence[ReportFigure], left_out: Sequence[LeftOut], *,
+               generated: datetime | None = None) -> list[list[tuple[float, _Line]]]:
+    """The laid-out text part of the PDF (a list of pages of (baseline pt, line))."""
+    pages = _Pages()
+    pages.add(_Line("FEED-AXIS IDENTIFICATION REPORT · DISSERTATION CHAPTER 2", size=8.0, family="sans-serif",
+                    colour="#5b6673"))
+    for chunk in textwrap.wrap(data.campaign, 60) or [""]:
+        pages.add(_Line(chunk, size=17.0, weight="bold", family="sans-serif"))
+    _paragraph(pages, f"Result folder {data.folder} · generated {generated_text(generated)} by mill-ident "
+                      f"{__version__}", size=8.0, colour="#5b6673")
+
+    _heading(pages, "1 Summary")
+    ran = [s.name for s in data.stages.values() if s.ran]
+    skipped = [s.name for s in data.stages.values() if not s.ran]
+    n_warn = warnings_count(data)
+    summary = (f"Identification of the feed axis from campaign {data.campaign}: {kinds_line(data)}. "
+               f"The campaign check raised {n_warn or 'no'} warning{'s' if n_warn != 1 else ''}. "
+               f"Stages run: {', '.join(ran) or 'none'}" + (f"; skipped: {', '.join(skipped)}" if skipped else "")
+               + f". {len(figures)} figures of dissertation chapter 2 are reproduced"
+               + (f", {len(left_out)} left out." if left_out else "."))
+    _paragraph(pages, summary)
+    for label, value in highlights(data):
+        pages.add(_Line(f"{label:<28s}{value}", size=8.0))
+    for note in data.notes:
+        _paragraph(pages, "Note: " + note, colour="#8a5a00")
+
+    _heading(pages, "2 Campaign")
+    _table(pages, campaign_table(data))
+    _heading(pages, "3 Identification stages")
+    _table(pages, stages_table(data))
+    _heading(pages, "4 Identified parameters")
+    _table(pages, parameter_table(data))
+
+    _heading(pages, "Figures")
+    _paragraph(pages, "Each figure follows on its own page, in the order of dissertation chapter 2:")
+    number = 0
+    for k, (section, name) in enumerate(SECTIONS.items()):
+        pages.add(_Line(f"{FIRST_FIGURE_SECTION + k} {name} (dissertation section {section})", size=8.6,
+                        weight="bold", family="sans-serif", space_before=4.0), keep_with=1)
+        for fig in figures:
+            if fig.section == section:
+                number += 1
+                pages.add(_Line(f"  Figure {number:<3d} {fig.label:<16s} {fig.title}"))
+        for miss in left_out:
+            if miss.section == section:
+                for i, chunk in enumerate(textwrap.wrap(f"{miss.label} ({miss.title}) left out: {miss.reason}.",
+                                                        _chars_per_line() - 4)):
+                    pages.add(_Line(("  " if i == 0 else "    ") + chunk, colour="#8a5a00"))
+
+    validation_number = FIRST_FIGURE_SECTION + len(SECTIONS)
+    _heading(pages, f"{validation_number} Validation metrics")
+    vt = validation_table(data)
+    if vt.rows:
+        _table(pages, vt)
+    else:
+        _paragraph(pages, "No validated runs" + ("" if data.validation is not None
+                                                 else ": this folder has no validate.json") + ".")
+    for table in validation_detail_tables(data):
+        _table(pages, table)
+    _heading(pages, f"{validation_number + 1} Provenance")
+    for table in provenance_tables(data):
+        _table(pages, table)
+    return pages.pages
+
+
+def _draw_text_page(lines: list[tuple[float, _Line]], page_number: int, total: int, title: str) -> Figure:
+    fig = Figure(figsize=PAGE_IN)
+    width_pt, height_pt = PAGE_IN[0] * 72, PAGE_IN[1] * 72
+    x0 = MARGIN_IN * 72 / width_pt
+    for y_pt, line in lines:
+        fig.text(x0, y_pt / height_pt, line.text, fontsize=line.size, fontweight=line.weight, family=line.family,
+                 color=line.colour, va="baseline", ha="left", parse_math=False)
+        if line.rule:
+            y = (y_pt - 3.0) / height_pt
+            fig.add_artist(Line2D([x0, 1 - x0], [y, y], color="#b9c2cc", linewidth=0.6))
+    footer = f"{title} · page {page_number} of {total}"
+    fig.text(0.5, (MARGIN_IN * 72 - 6) / height_pt, footer, fontsize=7, color="#5b6673", ha="center",
+             parse_math=False)
+    return fig
+
+
+def _caption_figure(fig: ReportFigure, number: int, page_number: int, total: int, title: str) -> Figure:
+    """The figure with its report title above and caption below (mutates the figure: PDF only)."""
+    f = fig.figure
+    f.suptitle(f"Figure {number} ({fig.label} of the dissertation): {fig.title}".replace("$", r"\$"),
+               fontsize=10.5, fontweight="bold", x=0.01, ha="left")
+    caption = "\n".join(textwrap.wrap(fig.caption, 150)) + f"\n\n{title} · page {page_number} of {total}"
+    f.supxlabel(caption.replace("$", r"\$"), fontsize=8, x=0.01, ha="left", color="#333c46")
+    return f
+
+
+@dataclass(frozen=True)
+class PdfLayout:
+    """How many pages of each part the PDF has."""
+
+    text_pages: int
+    figure_pages: int
+
+    @property
+    def total(self) -> int:
+        return self.text_pages + self.figure_pages
+
+
+def write_pdf(path: str | Path, data: ReportData, figures: Sequence[ReportFigure], left_out: Sequence[LeftOut], *,
+              generated: datetime | None = None) -> PdfLayout:
+    """Write the PDF to ``path`` (not atomically; the caller gives a temporary path). Returns its layout."""
+    laid_out = text_pages(data, figures, left_out, generated=generated)
+    total = len(laid_out) + len(figures)
+    when = generated or datetime.now(timezone.utc)
+    title = f"mill-ident report: {data.campaign}"
+    metadata = {"Title": title, "Creator": f"mill-ident {__version__}", "Subject": "feed-axis identification",
+                "CreationDate": when if when.tzinfo else when.replace(tzinfo=timezone.utc), "ModDate": None}
+    with matplotlib.rc_context({"pdf.fonttype": 42, "font.family": "DejaVu Sans"}):
+        with PdfPages(path, metadata=metadata) as pdf:
+            for i, lines in enumerate(laid_out):
+                pdf.savefig(_draw_text_page(lines, i + 1, total, title))
+            for k, fig in enumerate(figures):
+                page = len(laid_out) + k + 1
+                pdf.savefig(_caption_figure(fig, k + 1, page, total, title))
+    return PdfLayout(len(laid_out), len(figures))
