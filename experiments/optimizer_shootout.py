@@ -19,10 +19,12 @@ to first get there are recorded.
 Problems: the static friction objective g_static (eq. 32, V^2) on the map points of a
 digital-twin campaign (``mill_ident.twin.make_campaign(*preset("thesis-x"))``, read back with
 ``load_campaign``; own simulated runs if the twin is not importable), and the dynamic
-objective g_dynamic (eq. 33) when ``mill_ident.identify.dynamic`` provides one (see
-`dynamic_problem`).
+objective g_dynamic (eq. 33, mm^2) of ``mill_ident.identify.dynamic.dynamic_cost`` on the
+twin's dynamic run (see `dynamic_problem`). One dynamic evaluation simulates 20 s of the
+plant, so that problem has its own, smaller budget.
 
     python experiments/optimizer_shootout.py [--json FILE] [--seeds 10] [--budget 20000]
+        [--dynamic-budget 4000] [--dynamic-seeds N] [--no-dynamic]
 """
 
 from __future__ import annotations
@@ -83,19 +85,35 @@ class Trace:
 
 # --- problems --------------------------------------------------------------------------------
 
+_CAMPAIGN_CACHE: dict[str, Any] = {}
+
+
+def twin_campaign():
+    """(campaign, truth) of ``make_campaign(*preset("thesis-x"))`` at seed 0, read back with
+    ``load_campaign``; None if the twin or the campaign reader cannot be imported. Made once."""
+    if "value" not in _CAMPAIGN_CACHE:
+        try:
+            from mill_ident.campaign import load_campaign
+            from mill_ident.twin import make_campaign, preset
+        except ImportError as exc:
+            _CAMPAIGN_CACHE["value"], _CAMPAIGN_CACHE["why"] = None, str(exc)
+        else:
+            truth, cfg = preset("thesis-x")
+            with tempfile.TemporaryDirectory() as tmp:
+                folder = make_campaign(truth, Path(tmp) / "thesis-x", seed=0, config=cfg)
+                _CAMPAIGN_CACHE["value"] = (load_campaign(folder), truth)
+    return _CAMPAIGN_CACHE["value"]
+
+
 def static_problem() -> Problem:
-    """g_static on the map of a twin campaign (truth ripple taken out of the control)."""
-    try:
-        from mill_ident.campaign import load_campaign
-        from mill_ident.twin import make_campaign, preset
-    except ImportError as exc:  # the twin or the reader is not there: own simulated runs
-        runs, ripple, source = _own_static_runs(), _own_truth().ripple, f"own simulated runs ({exc})"
+    """g_static on the map of a twin campaign (the truth's ripple taken out of the control)."""
+    twin = twin_campaign()
+    if twin is None:  # the twin or the reader is not there: own simulated runs
+        runs, ripple = _own_static_runs(), _own_truth().ripple
+        source = f"own simulated runs (twin unavailable: {_CAMPAIGN_CACHE['why']})"
     else:
-        truth, cfg = preset("thesis-x")
-        with tempfile.TemporaryDirectory() as tmp:
-            folder = make_campaign(truth, Path(tmp) / "thesis-x", seed=0, config=cfg)
-            runs = load_campaign(folder).runs_of("static")
-        ripple, source = truth.ripple, "twin campaign thesis-x, seed 0"
+        campaign, truth = twin
+        runs, ripple, source = campaign.runs_of("static"), truth.ripple, "twin campaign thesis-x, seed 0"
     settings = StaticSettings()
     points = [map_point(r, ripple=ripple, settings=settings) for r in runs if r.kind == "static"]
     speed = np.array([p.speed_mm_s for p in points])
@@ -104,27 +122,41 @@ def static_problem() -> Problem:
                    f"{source}: {len(points)} map points", ("a0", "a1", "v0", "a2", "a3"))
 
 
-def dynamic_problem() -> Problem | None:
-    """g_dynamic (eq. 33) if `mill_ident.identify.dynamic` exposes its cost, else None.
+class RowObjective:
+    """Lets a swarm objective ((m, d) -> (m,)) also take one point ((d,) -> float). Picklable."""
 
-    Looks for ``dynamic_problem_from_campaign(campaign) -> (objective, bounds, names)``;
-    the dynamic stage is written by another helper and its cost API is not fixed in the brief.
-    """
+    def __init__(self, objective):
+        self.objective = objective
+
+    def __call__(self, x):
+        x = np.asarray(x, dtype=float)
+        if x.ndim == 1:
+            return float(self.objective(x[None, :])[0])
+        return self.objective(x)
+
+
+def dynamic_problem() -> tuple[Problem | None, str]:
+    """g_dynamic (eq. 33, mm^2) from `mill_ident.identify.dynamic.dynamic_cost` on the twin's
+    dynamic run, with K, ripple and the static friction taken from the truth (so only the
+    optimiser differs); (None, why) when the stage or the twin is not available."""
     try:
-        from mill_ident.identify import dynamic  # noqa: F401
-    except ImportError:
-        return None
-    factory = getattr(dynamic, "dynamic_problem_from_campaign", None)
-    if factory is None:
-        return None
-    from mill_ident.campaign import load_campaign
-    from mill_ident.twin import make_campaign, preset
-
-    truth, cfg = preset("thesis-x")
-    with tempfile.TemporaryDirectory() as tmp:
-        folder = make_campaign(truth, Path(tmp) / "thesis-x", seed=0, config=cfg)
-        objective, bounds, names = factory(load_campaign(folder))
-    return Problem("dynamic", objective, list(bounds), "mm^2", "twin campaign thesis-x, seed 0", tuple(names))
+        from mill_ident.identify.dynamic import DynamicSettings, dynamic_cost
+        from mill_ident.identify.dynamic import search_bounds as dynamic_bounds
+    except ImportError as exc:
+        return None, f"mill_ident.identify.dynamic is not available ({exc})"
+    twin = twin_campaign()
+    if twin is None:
+        return None, f"the twin is not available ({_CAMPAIGN_CACHE['why']})"
+    campaign, truth = twin
+    runs = campaign.runs_of("dynamic")
+    if not runs:
+        return None, "the twin campaign has no dynamic run"
+    settings = DynamicSettings()
+    objective = dynamic_cost(runs[0], truth, settings)
+    bounds = dynamic_bounds(truth, settings)
+    return (Problem("dynamic", RowObjective(objective), list(bounds), "mm^2",
+                    f"twin campaign thesis-x, seed 0: run {runs[0].file}, {runs[0].n_samples} samples; "
+                    "K, ripple, a0, a1, v0, a2, a3 from the truth", ("sigma0", "sigma1", "a3_dyn")), "")
 
 
 def _own_truth():
@@ -320,24 +352,34 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seeds", type=int, default=10, help="seeds per method (default 10)")
     parser.add_argument("--budget", type=int, default=20000,
                         help="objective evaluations per run at most (default 20000)")
+    parser.add_argument("--dynamic-budget", type=int, default=4000,
+                        help="objective evaluations per run on the dynamic objective (default 4000; "
+                             "each one simulates the whole dynamic run)")
+    parser.add_argument("--dynamic-seeds", type=int, default=None,
+                        help="seeds on the dynamic objective (default: --seeds)")
+    parser.add_argument("--no-dynamic", action="store_true", help="static objective only")
     args = parser.parse_args(argv)
-    if args.seeds < 1 or args.budget < 100:
-        parser.error("--seeds must be >= 1 and --budget >= 100")
+    if args.seeds < 1 or args.budget < 100 or args.dynamic_budget < 100 or (
+            args.dynamic_seeds is not None and args.dynamic_seeds < 1):
+        parser.error("seeds must be >= 1 and budgets >= 100")
 
     results: dict[str, Any] = {"seeds": args.seeds, "success_fraction": SUCCESS_FRACTION, "problems": {}}
-    problems = [static_problem()]
-    dyn = dynamic_problem()
+    problems = [(static_problem(), args.seeds, args.budget)]
     note = None
-    if dyn is None:
-        note = ("dynamic objective not compared: mill_ident.identify.dynamic does not exist yet or exposes "
-                "no dynamic_problem_from_campaign(campaign) -> (objective, bounds, names)")
-        results["dynamic_note"] = note
+    if args.no_dynamic:
+        note = "dynamic objective not compared (--no-dynamic)"
     else:
-        problems.append(dyn)
-    for problem in problems:
-        res = shootout(problem, args.seeds, args.budget)
+        dyn, why = dynamic_problem()
+        if dyn is None:
+            note = f"dynamic objective not compared: {why}"
+        else:
+            problems.append((dyn, args.dynamic_seeds or args.seeds, args.dynamic_budget))
+    if note is not None:
+        results["dynamic_note"] = note
+    for problem, seeds, budget in problems:
+        res = shootout(problem, seeds, budget)
         results["problems"][problem.name] = res
-        print_table(problem.name, res, args.seeds, problem.cost_unit)
+        print_table(problem.name, res, seeds, problem.cost_unit)
     sys.stdout.flush()
     if note is not None:
         print(f"\n{note}", file=sys.stderr)

@@ -4,11 +4,14 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import sys
+
 import pytest
 
 REPO = Path(__file__).resolve().parents[1]
 SHARED = REPO.parent / "shared"
 DATASET = REPO / "datasets" / "thesis-x"
+sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 
 @pytest.fixture(scope="session")
@@ -25,3 +28,52 @@ def twin_thesis(tmp_path_factory):
     out = tmp_path_factory.mktemp("twin") / "thesis-x"
     make_campaign(truth, out, seed=7, config=cfg)
     return out, truth
+
+
+class Fitted:
+    """A campaign, its truth and the pipeline's fit of it (made once per session)."""
+
+    def __init__(self, folder, truth, campaign, result):
+        self.folder = folder
+        self.truth = truth
+        self.campaign = campaign
+        self.result = result
+        self.params = result.params
+
+
+def _fit(folder, truth):
+    from mill_ident.campaign import load_campaign
+    from mill_ident.identify.pipeline import identify
+
+    campaign = load_campaign(folder)
+    return Fitted(folder, truth, campaign, identify(campaign))
+
+
+@pytest.fixture(scope="session")
+def default_fit():
+    """The shipped campaign datasets/thesis-x fitted with default settings, and its truth."""
+    from mill_ident.model.params import load_params
+
+    return _fit(DATASET, load_params(DATASET.parent / "thesis-x.truth.json"))
+
+
+@pytest.fixture(scope="session")
+def odd_fit(tmp_path_factory):
+    """A twin campaign of another axis: K 500, P 24, orders {1, 3, 5}, 0.5 ms, more noise."""
+    from truths import CONFIG_ODD, TRUTH_ODD
+
+    from mill_ident.twin import make_campaign
+
+    folder = make_campaign(TRUTH_ODD, tmp_path_factory.mktemp("odd") / "odd", seed=11, config=CONFIG_ODD)
+    return _fit(folder, TRUTH_ODD)
+
+
+@pytest.fixture(scope="session")
+def heavy_fit(tmp_path_factory):
+    """A twin campaign of a heavier axis: K 250, P 40, orders {2, 4, 7}, 2 ms, coarse noisy encoder."""
+    from truths import CONFIG_HEAVY, TRUTH_HEAVY
+
+    from mill_ident.twin import make_campaign
+
+    folder = make_campaign(TRUTH_HEAVY, tmp_path_factory.mktemp("heavy") / "heavy", seed=12, config=CONFIG_HEAVY)
+    return _fit(folder, TRUTH_HEAVY)

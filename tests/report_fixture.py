@@ -69,9 +69,10 @@ def _fit_artifacts(rng: np.random.Generator) -> dict[str, np.ndarray]:
         art[f"ripple/{i}/spectrum_frequency_per_mm"] = f
         art[f"ripple/{i}/spectrum_amplitude_V"] = a
         nominal.append(u_nom)
-        amplitudes.append([abs(h.a * u_nom + h.b) * (1 + rng.normal(0, 0.03)) for h in HARMONICS])
+        amplitudes.append([(h.a * u_nom + h.b) + rng.normal(0, 2e-4) for h in HARMONICS])
     art["ripple/nominal_u_V"] = np.array(nominal)
-    art["ripple/amplitude_V"] = np.array(amplitudes)
+    art["ripple/amplitude_V"] = np.array(amplitudes)  # signed, at the model's phase (ripple.py)
+    art["ripple/amplitude_std_V"] = np.full((len(RIPPLE_LOADS_V), len(ORDERS)), 2e-4)
     art["ripple/orders"] = np.array(ORDERS, dtype=float)
 
     # rigid: open loop, negative direction (2.4), v[k+1] = p_d v[k] + theta3 (u[k] + f_c)

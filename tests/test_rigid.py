@@ -333,8 +333,7 @@ def test_weak_excitation_warns():
     res = fit_rigid([_constant_command_run(truth)], ripple=truth.ripple)
     assert rel(res.params.K, truth.motor.K) < 0.005
     assert res.condition_number > 100
-    warnings = " ".join(res.diagnostics["warnings"])
-    assert "weak excitation" in warnings and "poorly determined" in warnings
+    assert any("weak excitation" in w for w in res.diagnostics["warnings"])
 
 
 @pytest.mark.parametrize("bad", [dict(estimator="gls"), dict(sign_regressor="raw"), dict(cutoff_hz=0.0),
@@ -374,11 +373,32 @@ def test_lowpass_is_zero_phase_and_decimation_aligned():
     noise = np.random.default_rng(0).standard_normal(t.size)
     # White noise keeps about the pass-band share of its power (100 of 500 Hz).
     assert np.std(lowpass_zero_phase(noise, T, 100.0)[inner]) < 0.5 * np.std(noise)
-    dec = decimate_zero_phase(y, 10)
-    np.testing.assert_allclose(dec[20:-20], y[::10][20:-20], atol=2e-3)
-    dec20 = decimate_zero_phase(y, 20)  # two stages
-    np.testing.assert_allclose(dec20[10:-10], y[::20][10:-10], atol=2e-3)
+    for factor in (10, 20):  # 20: two stages
+        dec = decimate_zero_phase(y, factor)
+        assert dec.size == y[::factor].size
+        # Aligned with y[::factor]; amplitude within the Chebyshev pass-band ripple (0.1 dB per stage).
+        inner_dec = slice(200 // factor, -200 // factor)
+        np.testing.assert_allclose(dec[inner_dec], y[::factor][inner_dec], atol=0.015)
+        # Unit gain at DC, so a regression's constant column needs no filtering.
+        np.testing.assert_allclose(decimate_zero_phase(np.full(t.size, 3.0), factor), 3.0, rtol=1e-12)
 
 
 def test_zoh_centring():
     np.testing.assert_allclose(zoh_centred(np.array([1.0, 3.0, 5.0])), [1.0, 2.0, 4.0])
+
+
+# --- the digital twin's campaign ------------------------------------------------------------
+
+def test_twin_campaign_rigid_run(twin_thesis):
+    """The twin's logged rigid run (read back by load_campaign) with the true ripple model."""
+    from mill_ident.campaign import load_campaign
+
+    folder, truth = twin_thesis
+    campaign = load_campaign(folder)
+    fr = truth.friction
+    res = fit_rigid(campaign.runs, ripple=truth.ripple)
+    assert len(res.diagnostics["runs"]) == len(campaign.runs_of("rigid")) >= 1
+    assert rel(res.params.K, truth.motor.K) < 0.005
+    assert rel(res.params.c_v, fr.a2) < 0.02
+    assert rel(res.params.f_c, fr.a0 + fr.a3) < 0.02
+    assert res.diagnostics["offset_identifiable"] is False

@@ -17,7 +17,9 @@ from mill_ident import __version__
 from mill_ident.atomic import sha256_file
 from mill_ident.campaign import load_campaign
 from mill_ident.campaign.model import Campaign, ControllerSpec, Run
+from mill_ident.cli import main
 from mill_ident.errors import StageError
+from mill_ident.identify.pipeline import FitConfig, identify
 from mill_ident.model.params import MotorParams, Params
 from mill_ident.model.simulate import LoopSettings, simulate_closed_loop
 from mill_ident.twin import truth_path
@@ -187,6 +189,26 @@ def test_open_loop_and_closed_loop_rigid_runs():
     assert rv.fit_percent > 99.9999 and rv.x.fit_percent > rv.e.fit_percent - 1e-9
 
 
+def test_step_run_without_ideal_loop_or_step_is_noted():
+    T = 1e-3
+    t = np.arange(3000) * T
+    r = np.where(t >= 0.2, -1.0, 0.0)
+    spec = CONTROLLERS["pd"]
+    loop = simulate_closed_loop(SIMPLE, sample_time=T, reference=r, controller_type="pd", kp=spec.kp, kd=spec.kd,
+                                compensation=np.ones(t.size, bool), compensator=SIMPLE,
+                                settings=LoopSettings(dac_bits=0))
+    pd_step = Run(file="pd_step.csv", kind="step", t=t, u=loop.u, x=loop.x_meas, r=r, controller=spec,
+                  compensation=True)
+    rv = validate_run(pd_step, SIMPLE)
+    assert rv.step is not None and rv.step.ideal is None and rv.x_ideal is None
+    assert rv.step.envelope_ok is None and any("not P" in n for n in rv.notes)
+    no_step = Run(file="flat.csv", kind="step", t=t, u=np.zeros(t.size), x=np.zeros(t.size), r=np.zeros(t.size),
+                  controller=ControllerSpec("p", kp=0.5), compensation=False)
+    rv = validate_run(no_step, SIMPLE)
+    assert rv.step is None and any("no oscillation test" in n for n in rv.notes)
+    assert rv.to_dict()["step"] is None
+
+
 def test_bad_runs_are_refused():
     t = np.arange(100) * 1e-3
     step_without_r = Run(file="s.csv", kind="step", t=t, u=np.zeros(100), x=np.zeros(100),
@@ -207,22 +229,15 @@ def test_bad_runs_are_refused():
 # --- twin campaigns ---------------------------------------------------------------------------
 
 
-def _identified(truth: Params) -> Params:
-    """Stand-in for the identification pipeline: the truth a little off, as a good fit would be."""
-    m, f = truth.motor, truth.friction
-    return truth.with_(motor=dataclasses.replace(m, K=m.K * 1.0005),
-                       friction=dataclasses.replace(f, a0=f.a0 * 1.005, a1=f.a1 * 0.995, a2=f.a2 * 1.01,
-                                                    sigma0=f.sigma0 * 1.03, sigma1=f.sigma1 * 0.97))
-
-
 @pytest.fixture(scope="module")
 def twin(twin_thesis):
     folder, truth = twin_thesis
     campaign = load_campaign(folder)
     wrong_k = truth.with_(motor=dataclasses.replace(truth.motor, K=truth.motor.K * 0.8))
     wrong_a0 = truth.with_(friction=dataclasses.replace(truth.friction, a0=truth.friction.a0 * 2))
+    identified = identify(campaign, FitConfig(seed=0)).params  # every stage: ripple, rigid, static, dynamic
     results = {name: validate_campaign(campaign, p) for name, p in
-               (("truth", truth), ("identified", _identified(truth)), ("K-20%", wrong_k), ("a0x2", wrong_a0))}
+               (("truth", truth), ("identified", identified), ("K-20%", wrong_k), ("a0x2", wrong_a0))}
     return folder, campaign, truth, results
 
 
@@ -240,6 +255,7 @@ def test_twin_replays_every_validated_run(twin):
     assert runs["tracking"].replay.compensation_source == "logged"
     assert runs["rigid"].replay.mode == "open_loop" and runs["dynamic"].replay.mode == "open_loop"
     assert runs["tracking"].fit_signal == "e" and runs["step"].fit_signal == "x"
+    assert truth.provenance["encoder_resolution_mm"] == campaign.encoder_resolution == 2e-5
 
 
 @pytest.mark.parametrize("model,floor", [("truth", 98.0), ("identified", 95.0)])
@@ -316,8 +332,6 @@ def test_write_validation_files(twin, tmp_path):
 
 
 def test_cli_exit_codes_files_and_json(twin, tmp_path):
-    from mill_ident.cli import main
-
     folder, _, truth, _ = twin
     params_file = truth_path(folder)
     runner = CliRunner()

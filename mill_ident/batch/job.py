@@ -36,6 +36,7 @@ class CampaignJob:
     work_dir: str  # temporary folder the outputs are written into
     config: Any
     validate_settings: Any
+    report: bool = True
     numba_threads: int | None = None
 
 
@@ -54,6 +55,7 @@ class JobOutcome:
     date: str | None = None
     input_hashes: Mapping[str, str] = field(default_factory=dict)
     outputs: Mapping[str, str] = field(default_factory=dict)  # relative path -> sha256
+    folder_hashes: Mapping[str, str] = field(default_factory=dict)  # of the campaign folder, on failure
     seconds: Mapping[str, float] = field(default_factory=dict)  # per stage and "total"
     started_utc: str = ""
     finished_utc: str = ""
@@ -150,9 +152,10 @@ def run_job(job: CampaignJob) -> JobOutcome:
         write_validation(validation, work)
         seconds["validate"] = time.perf_counter() - mark
 
-        stage, mark = "report", time.perf_counter()
-        write_report(work)
-        seconds["report"] = time.perf_counter() - mark
+        if job.report:
+            stage, mark = "report", time.perf_counter()
+            write_report(work)
+            seconds["report"] = time.perf_counter() - mark
 
         outputs = output_hashes(work)
     except Exception as exc:  # noqa: BLE001 - every failure is recorded, the batch goes on
@@ -161,12 +164,22 @@ def run_job(job: CampaignJob) -> JobOutcome:
         seconds["total"] = time.perf_counter() - started
         return JobOutcome(name=job.name, status="failed", stage=stage, error_type=type(exc).__name__,
                           error_message=error_text(exc), traceback=None if expected else traceback.format_exc(),
-                          seconds=_rounded(seconds), started_utc=started_utc, finished_utc=utc_now(),
-                          worker=worker, numba_threads=threads, **info)
+                          folder_hashes=_folder_hashes(job.source), seconds=_rounded(seconds),
+                          started_utc=started_utc, finished_utc=utc_now(), worker=worker, numba_threads=threads,
+                          **info)
     seconds["total"] = time.perf_counter() - started
     return JobOutcome(name=job.name, status="ok", outputs=outputs, seconds=_rounded(seconds),
                       started_utc=started_utc, finished_utc=utc_now(), worker=worker, numba_threads=threads,
                       **info)
+
+
+def _folder_hashes(folder: str) -> dict[str, str]:
+    from .resume import folder_hashes
+
+    try:
+        return folder_hashes(Path(folder))
+    except OSError:
+        return {}
 
 
 def error_text(exc: BaseException) -> str:

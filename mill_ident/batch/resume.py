@@ -56,18 +56,36 @@ def _hashes_match(base: Path, recorded: Any) -> str:
     return ""
 
 
+def folder_hashes(folder: Path) -> dict[str, str]:
+    """sha256 of every file under ``folder`` by relative POSIX path ({} when it is not a folder)."""
+    if not folder.is_dir():
+        return {}
+    return {p.relative_to(folder).as_posix(): sha256_file(p) for p in sorted(folder.rglob("*")) if p.is_file()}
+
+
 def why_not_reusable(stamp: Mapping[str, Any] | None, result_dir: Path, campaign_dir: Path, *,
                      settings: Mapping[str, Any], tool_version: str) -> str:
     """'' when the result in ``result_dir`` is complete and was made from the campaign's current
-    inputs with ``settings`` by ``tool_version``; otherwise why it must be redone."""
+    inputs with ``settings`` by ``tool_version``; otherwise why it must be redone.
+
+    A recorded failure counts as a result too when it is deterministic: the campaign's own
+    error (no traceback, not a lost worker) on a campaign folder whose files are all unchanged.
+    """
     if stamp is None:
         return "no stamp"
-    if stamp.get("status") != "ok":
-        return f"last run {stamp.get('status', 'unknown')}"
     if stamp.get("tool_version") != tool_version:
         return f"made by mill-ident {stamp.get('tool_version')}, this is {tool_version}"
     if stamp.get("settings") != normalised(settings):
         return "settings changed"
+    if stamp.get("status") == "failed":
+        error = stamp.get("error") if isinstance(stamp.get("error"), Mapping) else {}
+        if error.get("traceback") or error.get("stage") == "worker":
+            return "last run failed unexpectedly"
+        if folder_hashes(campaign_dir) != stamp.get("folder_hashes_sha256"):
+            return "the campaign folder changed since it failed"
+        return ""
+    if stamp.get("status") != "ok":
+        return f"status {stamp.get('status')!r}"
     # campaign.toml's hash pins the list of run files, so checking the recorded ones suffices.
     inputs = _hashes_match(campaign_dir, stamp.get("input_hashes_sha256"))
     if inputs:

@@ -109,7 +109,7 @@ def decimate_zero_phase(y: np.ndarray, factor: int) -> np.ndarray:
     """Anti-alias low-pass (zero phase) and keep every ``factor``-th sample, starting at sample 0.
 
     The filter of `scipy.signal.decimate` (Chebyshev type I, order 8, 0.05 dB ripple, cut-off
-    0.8 of the new Nyquist), applied forward and backward, but scaled to unit gain at DC:
+    0.8 of the new Nyquist), in second-order sections forward and backward, but scaled to unit gain at DC:
     scipy's has 0.994 (0.989 both ways), which would shrink every filtered column against a
     regression's constant column by 1.1 %. Factors above 13 go in several stages (a
     unit-gain FIR for a prime factor above 13). Output sample j is aligned with input
@@ -121,15 +121,20 @@ def decimate_zero_phase(y: np.ndarray, factor: int) -> np.ndarray:
     out = y.copy()
     for q in _stages(int(factor)):
         if q <= _MAX_IIR_STAGE:
-            b, a = signal.cheby1(8, 0.05, 0.8 / q)
-            b = b * (np.sum(a) / np.sum(b))
+            sos = signal.cheby1(8, 0.05, 0.8 / q, output="sos")
+            dc_gain = np.prod(np.sum(sos[:, :3], axis=1) / np.sum(sos[:, 3:], axis=1))
+            sos[0, :3] /= dc_gain
+            padlen = 3 * (2 * len(sos) + 1 - min((sos[:, 2] == 0).sum(), (sos[:, 5] == 0).sum()))
+            if out.size <= padlen:
+                raise StageError(f"signal of {out.size} samples is too short to decimate by {q} "
+                                 f"(needs more than {padlen})")
+            out = signal.sosfiltfilt(sos, out)[::q]
         else:
-            b, a = signal.firwin(20 * q + 1, 1.0 / q, window="hamming"), np.array([1.0])
-        padlen = 3 * max(len(a), len(b))
-        if out.size <= padlen:
-            raise StageError(f"signal of {out.size} samples is too short to decimate by {q} "
-                             f"(needs more than {padlen})")
-        out = signal.filtfilt(b, a, out)[::q]
+            b = signal.firwin(20 * q + 1, 1.0 / q, window="hamming")
+            if out.size <= 3 * b.size:
+                raise StageError(f"signal of {out.size} samples is too short to decimate by {q} "
+                                 f"(needs more than {3 * b.size})")
+            out = signal.filtfilt(b, [1.0], out)[::q]
     return out
 
 

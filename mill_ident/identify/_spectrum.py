@@ -9,9 +9,9 @@ window the peak came from.
   that a sinusoid of amplitude A reads A at its peak.
 - `significant_peaks`: the local maxima that stand above the local noise floor (median
   amplitude in a band around them) by a ratio, and above an absolute floor.
-- `fundamental_frequency`: the largest spacing f1 such that the significant peaks sit
-  near integer multiples of it (a harmonic sieve), which finds the ripple period even
-  when the fundamental itself is weak or absent.
+- `fundamental_frequency`: the largest spacing f1 such that the significant peaks (weighted
+  by amplitude) sit near integer multiples of it (a harmonic sieve), which finds the ripple
+  period even when the fundamental itself is weak or absent.
 """
 
 from __future__ import annotations
@@ -20,9 +20,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-#: Half-width (bins) inside which a peak must be the largest value: wider than the Hann
-#: side lobes' distance to their main lobe (2.5 bins) minus one, narrower than the spacing
-#: of neighbouring harmonics in a window of three periods (3 bins).
+#: Half-width (bins) inside which a peak must be the largest value. A Hann side lobe, 2.5
+#: bins from the centre of its main lobe, then sees that lobe's flank and is dropped, while
+#: two harmonics 3 bins apart (a window of three periods) both stay.
 PEAK_ISOLATION_BINS = 1.5
 #: Half-width (bins) around a peak left out of its noise-floor band: the Hann main lobe.
 MAIN_LOBE_BINS = 2.5
@@ -139,33 +139,47 @@ def _parabolic_peak(frequency: np.ndarray, amplitude: np.ndarray, k: int) -> tup
 class Fundamental:
     """Result of the harmonic sieve.
 
-    frequency_per_mm: f1 (cycles/mm). orders: per input peak its order n (peak near n f1), 0 if unexplained.
-    explained: number of peaks explained. candidates: number of f1 values tried.
+    frequency_per_mm: f1 (cycles/mm). orders: per input peak its order n (peak near n f1), 0 if
+    unexplained. explained_weight / total_weight: summed weight of the explained / of all peaks.
+    candidates: number of f1 values tried.
     """
 
     frequency_per_mm: float
     orders: np.ndarray
-    explained: int
+    explained_weight: float
+    total_weight: float
     candidates: int
 
+    @property
+    def explained(self) -> int:
+        return int(np.count_nonzero(self.orders))
 
-def fundamental_frequency(peak_frequency: np.ndarray, tolerance: np.ndarray, *, f_low_per_mm: float,
-                          f_high_per_mm: float, max_order: int) -> Fundamental | None:
-    """The largest f1 in [f_low, f_high] such that the most peaks lie near n*f1, n in 1..max_order.
 
-    Candidates are f_i/n for every peak i and order n. For each, a sieve walks the peaks
-    upward in frequency: a peak within its ``tolerance`` (cycles/mm) of a multiple joins,
-    and f1 is re-estimated by least squares over the members (f_i = n_i f1), so the
-    higher orders are predicted from the refined value. The candidate explaining the most
-    peaks wins; among equals, the largest f1 (f1/2 explains everything f1 explains).
-    Returns None when no candidate falls in the range.
+#: A candidate within this fraction of the total weight of the best one counts as explaining
+#: as much: the largest such f1 wins (a stray weak peak must not halve the period).
+TIE_FRACTION = 0.01
+
+
+def fundamental_frequency(peak_frequency: np.ndarray, tolerance: np.ndarray, weight: np.ndarray, *,
+                          f_low_per_mm: float, f_high_per_mm: float, max_order: int,
+                          tie_fraction: float = TIE_FRACTION) -> Fundamental | None:
+    """The largest f1 in [f_low, f_high] that puts the (weight of the) peaks on multiples n f1.
+
+    Candidates are f_i/n for every peak i and order n in 1..max_order. For each, a sieve
+    walks the peaks upward in frequency: a peak within its ``tolerance`` (cycles/mm) of a
+    multiple joins, and f1 is re-estimated by least squares over the members (f_i = n_i f1),
+    so the higher orders are predicted from the refined value. A candidate scores the summed
+    ``weight`` (e.g. amplitude) of the peaks it explains. Among the candidates within
+    ``tie_fraction`` of the total weight of the best score, the largest f1 wins: f1/2
+    explains everything f1 explains, and f1 is the common spacing. Returns None when no
+    candidate falls in the range.
     """
     f = np.asarray(peak_frequency, dtype=float)
     tol = np.asarray(tolerance, dtype=float)
+    wt = np.asarray(weight, dtype=float)
     order_idx = np.argsort(f)
-    f_sorted, tol_sorted = f[order_idx], tol[order_idx]
-    best: tuple[int, float, np.ndarray] | None = None
-    tried = 0
+    f_sorted, tol_sorted, w_sorted = f[order_idx], tol[order_idx], wt[order_idx]
+    results: list[tuple[float, float, np.ndarray]] = []
     seen: list[float] = []
     for fi in f:
         for n in range(1, max_order + 1):
@@ -175,22 +189,23 @@ def fundamental_frequency(peak_frequency: np.ndarray, tolerance: np.ndarray, *, 
             if any(abs(start - s) <= 1e-9 * start for s in seen):
                 continue
             seen.append(start)
-            tried += 1
             f1, members = _sieve(f_sorted, tol_sorted, start, max_order)
             if not (f_low_per_mm * (1 - 1e-6) <= f1 <= f_high_per_mm * (1 + 1e-6)):
                 continue
-            count = int(np.count_nonzero(members))
-            if best is None or count > best[0] or (count == best[0] and f1 > best[1] * (1 + 1e-9)):
-                best = (count, f1, members)
-    if best is None:
+            results.append((float(np.sum(w_sorted[members > 0])), f1, members))
+    if not results:
         return None
-    orders_sorted = best[2]
+    total = float(np.sum(wt))
+    best = max(r[0] for r in results)
+    score, f1, members = max((r for r in results if r[0] >= best - tie_fraction * total), key=lambda r: r[1])
     orders = np.zeros(f.size, dtype=int)
-    orders[order_idx] = orders_sorted
-    return Fundamental(float(best[1]), orders, best[0], tried)
+    orders[order_idx] = members
+    return Fundamental(float(f1), orders, float(score), total, len(seen))
 
 
-def _sieve(f_sorted: np.ndarray, tol_sorted: np.ndarray, f1: float, max_order: int) -> tuple[float, np.ndarray]:
+def _sieve(f_sorted: np.ndarray, tol_sorted: np.ndarray, f1: float,
+           max_order: int) -> tuple[float, np.ndarray]:
+    """Members (order per sorted peak, 0 if none) of the harmonic series started at f1, refined f1."""
     members = np.zeros(f_sorted.size, dtype=int)
     sum_nf = 0.0
     sum_nn = 0.0

@@ -143,8 +143,12 @@ def identify(campaign: Campaign, config: FitConfig = FitConfig(), *,
     motor = res.params if res is not None else None
 
     static_runs = campaign.runs_of("static")
+    static_settings = config.static
+    if motor is not None and static_settings.offset_V == 0.0:
+        # the rigid stage's constant disturbance is not friction: keep it out of the map
+        static_settings = replace(static_settings, offset_V=motor.offset)
     static = run_stage("static", "" if static_runs else "the campaign has no 'static' runs",
-                       lambda: fit_static(static_runs, ripple=ripple, settings=config.static,
+                       lambda: fit_static(static_runs, ripple=ripple, settings=static_settings,
                                           rng=rngs["static"], **_progress_kw(progress, "static")))
     friction = None
     if static is not None:
@@ -190,7 +194,7 @@ def _extras(campaign: Campaign, config: FitConfig, outcomes: Mapping[str, StageO
             continue
         unc = getattr(result, "uncertainty", None) or {}
         if unc:
-            uncertainty.setdefault(section_of[name], {}).update(_jsonable(unc))
+            uncertainty.setdefault(section_of[name], {}).update(_parameter_keys(_jsonable(unc)))
         diagnostics[name] = _jsonable(getattr(result, "diagnostics", {}) or {})
         pso = getattr(result, "pso", None)
         if pso is not None:
@@ -209,6 +213,19 @@ def _extras(campaign: Campaign, config: FitConfig, outcomes: Mapping[str, StageO
     }
     return {"uncertainty": uncertainty, "diagnostics": diagnostics, "stages": stages,
             "provenance": provenance, "campaign_summary": inspect_campaign(campaign).to_dict()["runs"]}
+
+
+_PARAMETER_NAMES = ("K", "c_v", "f_c", "offset", "period", "harmonics", "a0", "a1", "v0", "a2", "a3_dyn", "a3",
+                    "sigma0", "sigma1", "vb", "method")
+
+
+def _parameter_keys(unc: Mapping[str, Any]) -> dict[str, Any]:
+    """Key standard deviations by the parameter names of params.json (``a0_V`` -> ``a0``)."""
+    out: dict[str, Any] = {}
+    for key, value in unc.items():
+        match = next((p for p in _PARAMETER_NAMES if key == p or key.startswith(p + "_")), key)
+        out[match] = value
+    return out
 
 
 def _jsonable(obj: Any) -> Any:

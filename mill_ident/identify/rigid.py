@@ -44,11 +44,23 @@ How the errors-in-variables bias is avoided
   iterated from the LS estimate to convergence (3-4 iterations). Simulated signals carry
   neither measurement nor process noise, so the instruments are uncorrelated with the
   equation error even where feedback makes the measured u respond to it. On the EMPS
-  benchmark IV gives K within 0.1 % of the published value (LS: 0.4 %), the other
-  parameters alike; on simulated runs it equals LS in open loop and is at least as good in
-  closed loop with process noise. ``estimator="ls"`` skips it; when IV runs, the LS
-  estimate is reported beside it (``diagnostics["ls"]``), and if a simulation fails the
-  stage falls back to LS and says so.
+  benchmark IV gives K within 0.05 % of the published value (LS: 0.22 %), c_v +0.87 %
+  (LS +1.01 %), f_c -0.50 % (LS -0.65 %), offset +2.3 % (both); on simulated runs it equals
+  LS in open loop and is at least as good in closed loop with process noise.
+  ``estimator="ls"`` skips it; when IV runs, the LS estimate is reported beside it
+  (``diagnostics["ls"]``), and if a simulation fails the stage falls back to LS and says so.
+
+Timing and gains
+----------------
+* The command u[k] is held over [t_k, t_k + T) (zero-order hold) while x[k] is read at t_k,
+  so the sequence u lags the central-difference acceleration at t_k by T/2. The stage
+  centres it, (u[k-1] + u[k]) / 2 (``zoh_alignment``), before the ripple is evaluated at the
+  measured x. Without it c_v and f_c are biased in proportion to T (f_c +2 % at 2 ms on
+  the twin); on EMPS and on the twin alike the residual is smallest at this half-sample
+  shift.
+* The decimation filter has unit gain at DC (`_filters.decimate_zero_phase`), so the
+  constant offset column needs no filtering; scipy's (and MATLAB's) Chebyshev filter
+  has 0.989 there, which would shrink the offset by 1.1 %.
 
 Offset and Coulomb friction are collinear when every run moves in one direction (the
 columns sign(v) and 1 coincide): then offset is fixed to 0, f_c absorbs it
@@ -90,7 +102,8 @@ class RigidSettings:
     filter_order: Butterworth order (applied forward and backward: zero phase).
     decimated_rate_hz: data rate after decimation, Hz; the factor follows each run's sample
         time (10 at 1 kHz, 20 at 2 kHz, 5 at 500 Hz).
-    edge_time_s: s cut at both ends of every run after decimation (filter start-up).
+    edge_time_s: s cut at both ends of every run after decimation (filter start-up); 0.5 s is
+        the benchmark's 50 samples at 100 Hz.
     min_speed_fraction: samples with |v| below this fraction of the run's peak |v| are dropped.
     min_speed_mm_s: absolute floor of that threshold, mm/s.
     low_speed_guard_s: also drop samples within this time, s, of a full-rate sample below the
@@ -99,6 +112,7 @@ class RigidSettings:
     min_peak_speed_mm_s: a run whose peak |v| stays below this, mm/s, has too little motion.
     sign_regressor: ``"filtered"`` (sign(v) at the full rate, then decimated like every column)
         or ``"decimated"`` (sign of the decimated velocity).
+    zoh_alignment: centre the held command on the sample instants, (u[k-1] + u[k]) / 2.
     estimator: ``"ls"`` (IDIM-LS) or ``"iv"`` (IDIM-IV refinement, see the module docstring).
     iv_max_iterations, iv_tolerance: IV stops when the relative change of theta is below it.
     min_samples_per_direction: decimated samples needed in each direction for the offset to
@@ -153,6 +167,8 @@ class RigidSettings:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
                 raise StageError(f"RigidSettings.{name} must be an integer >= 1, got {value!r}")
+        if not isinstance(self.zoh_alignment, bool):
+            raise StageError(f"RigidSettings.zoh_alignment must be True or False, got {self.zoh_alignment!r}")
         if self.estimator not in _ESTIMATORS:
             raise StageError(f"RigidSettings.estimator must be one of {', '.join(_ESTIMATORS)}, "
                              f"got {self.estimator!r}")
@@ -344,14 +360,18 @@ def _motor_covariance(theta: np.ndarray, cov_theta: np.ndarray) -> np.ndarray:
     return jac @ cov_theta @ jac.T
 
 
-def _simulate(prep: _Prepared, motor: MotorParams, ripple: RippleParams | None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _simulate(prep: _Prepared, motor: MotorParams,
+              ripple: RippleParams | None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The rigid model (+ the given ripple) driven like the run: (x mm, v mm/s, u V).
 
     Open loop: on the measured u. Closed loop: in the run's feedback loop with its reference
     (and its logged feedforward), without measurement noise or DAC steps.
     """
     run = prep.run
-    model = Params(motor=motor, ripple=ripple)
+    # The plant's Coulomb level must be > 0 (it divides the bristle update); a poorly excited
+    # fit may give f_c <= 0 or c_v < 0, which only the simulation needs clipped.
+    sim_motor = MotorParams(K=motor.K, c_v=max(motor.c_v, 0.0), f_c=max(motor.f_c, 1e-6), offset=motor.offset)
+    model = Params(motor=sim_motor, ripple=ripple)
     v0 = float(prep.v_full[0])
     if not prep.closed_loop:
         res = simulate_open_loop(model, run.u, prep.sample_time_s, x0=float(run.x[0]), v0=v0)

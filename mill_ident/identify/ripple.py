@@ -11,15 +11,19 @@ Steps of `fit_ripple`:
 
 1. steady-state window of each jog (`_steady.find_steady_window`: start transient and a
    final stop left out);
-2. equal-distance resampling: u averaged in bins of ``resample_step_mm`` along x;
+2. equal-distance resampling: u averaged in bins of ``resample_step_mm`` along x, each
+   command u[k] placed where it acts (the middle of x_k -> x_k+1, it is held over the
+   sample) and each bin at the mean x of its samples;
 3. amplitude spectra (Hann window, Fig. 16); significant peaks stand above ``peak_ratio``
    times the median amplitude of the band around them and above ``min_amplitude_V``; the
    fundamental f1 = 1/P is the largest spacing that puts the significant peaks of all runs
    on integer multiples (so a weak or absent fundamental is no obstacle); the candidate
    orders are the multiples that carry a significant peak, limited to 1..max_order;
-4. nonlinear least squares on the resampled data of all runs: first with one period and
-   per run and order an amplitude and phase (Table 1, diagnostics), then with a shared
-   period, a shared phase per order and a signed amplitude per run;
+4. the period refined by variable projection (linear harmonic fits per run over a grid
+   of P), then nonlinear least squares (`scipy.optimize.least_squares`) on the resampled
+   data of all runs with a shared period, a shared phase per order and a signed amplitude
+   per run and order (plus per run an offset and a linear trend in x); each run's own fit
+   (own period, free phase per order) fills Table 1 as a diagnostic;
 5. eq. 17: the per-run signed amplitudes regressed on the runs' nominal control (the mean
    of u over whole periods) give a_n, b_n; the final fit refines P, a_n, b_n, q_n with
    the amplitude driven by the commanded u, as the plant and the compensator use it
@@ -257,7 +261,7 @@ def _prepare(run: Run, index: int, settings: RippleSettings) -> _Jog:
     if not filled.all():
         u_grid[~filled] = np.interp(centres[~filled], centres[filled], u_grid[filled])
     # a bin's mean u belongs to its samples' mean x, not to its centre: samples on a regular
-    # pitch start at the bin's left edge, and the centre would shift the phases by v*T/2
+    # pitch start at the first bin's left edge, so centres would misplace them by ~half a pitch
     x_grid = centres.copy()
     x_grid[filled] = x_sums[filled] / count[filled]
     length = float(centres[-1] - centres[0] + step)
@@ -313,14 +317,28 @@ def _linear_fit(x: np.ndarray, u: np.ndarray, w: np.ndarray, x_mid: float, x_ref
 
     Returns (coefficients, weighted residuals, weighted SSR).
     """
-    cols = [np.ones_like(x), x - x_mid]
+    half_length = max(0.5 * float(np.ptp(x)), 1e-9)
+    cols = [np.ones_like(x), (x - x_mid) / half_length]
     for n in orders:
         phi = TWO_PI * n * (x - x_ref) / period
         cols += [np.sin(phi), np.cos(phi)]
     a = np.column_stack(cols) * w[:, None]
-    coef, *_ = np.linalg.lstsq(a, u * w, rcond=None)
+    coef, _ = _solve_normal(a, u * w)
     res = u * w - a @ coef
+    coef[1] /= half_length
     return coef, res, float(res @ res)
+
+
+def _solve_normal(a: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Least squares of a tall, well-conditioned system by the normal equations.
+
+    Returns (coefficients, (A^T A)^-1). The products go through einsum, not BLAS: these
+    problems are small, and a threaded BLAS on a busy machine costs more than it saves.
+    """
+    ata = np.einsum("ki,kj->ij", a, a)
+    aty = np.einsum("ki,k->i", a, y)
+    inv = np.linalg.pinv(ata)
+    return inv @ aty, inv
 
 
 def _refine_period(jogs: Sequence[_Jog], period0: float, orders: Sequence[int]) -> float:
@@ -364,7 +382,7 @@ def _covariance(jac: np.ndarray, residual: np.ndarray, stack: _Stack) -> tuple[n
     dof = max(stack.n_used - jac.shape[1], 1)
     s2 = float(residual @ residual) / dof
     factor = _autocorrelation_factor(residual, stack.run, stack.n_runs)
-    cov = np.linalg.pinv(jac.T @ jac) * s2 * factor
+    cov = np.linalg.pinv(np.einsum("ki,kj->ij", jac, jac)) * s2 * factor
     return cov, s2, factor
 
 
@@ -494,7 +512,8 @@ def _fit_final(stack: _Stack, orders: Sequence[int], period0: float, phase0: np.
                      s2, factor, int(sol.nfev), sol.fun)
 
 
-def _final_harmonics(fit: _FinalFit, orders: Sequence[int], x_ref: float) -> tuple[list[Harmonic], list[dict]]:
+def _final_harmonics(fit: _FinalFit, orders: Sequence[int],
+                     x_ref: float) -> tuple[list[Harmonic], list[dict]]:
     """Canonical harmonics with their standard deviations (phases moved to the origin x = 0)."""
     h = len(orders)
     na = h if fit.slope_free else 0
@@ -533,7 +552,8 @@ def _order_significance(fit: _FinalFit, orders: Sequence[int], nominal: np.ndarr
     return z
 
 
-def _own_fit(jog: _Jog, orders: Sequence[int], period0: float) -> tuple[float, dict[int, float], dict[int, float]]:
+def _own_fit(jog: _Jog, orders: Sequence[int],
+             period0: float) -> tuple[float, dict[int, float], dict[int, float]]:
     """A run's own fit (Table 1): its period, per order amplitude >= 0 and phase at x = 0."""
     w = np.sqrt(jog.count)
     x_ref = jog.x_mid
@@ -574,16 +594,16 @@ def _signed_amplitudes(jog: _Jog, ripple: RippleParams) -> tuple[np.ndarray, np.
     Returns (amplitude V, std V, offset V, slope V/mm).
     """
     w = np.sqrt(jog.count)
-    cols = [np.ones_like(jog.x), jog.x - jog.x_mid]
+    half_length = 0.5 * jog.length_mm
+    cols = [np.ones_like(jog.x), (jog.x - jog.x_mid) / half_length]
     for hm in ripple.harmonics:
         cols.append(np.sin(TWO_PI * hm.order * jog.x / ripple.period + hm.phase))
     a = np.column_stack(cols) * w[:, None]
-    coef, *_ = np.linalg.lstsq(a, jog.u * w, rcond=None)
+    coef, inv = _solve_normal(a, jog.u * w)
     res = jog.u * w - a @ coef
     dof = max(int(np.count_nonzero(w)) - a.shape[1], 1)
-    cov = np.linalg.pinv(a.T @ a) * float(res @ res) / dof
-    std = np.sqrt(np.clip(np.diag(cov), 0, None))
-    return coef[2:], std[2:], float(coef[0]), float(coef[1])
+    std = np.sqrt(np.clip(np.diag(inv) * float(res @ res) / dof, 0, None))
+    return coef[2:], std[2:], float(coef[0]), float(coef[1] / half_length)
 
 
 # --------------------------------------------------------------------------------------
@@ -603,19 +623,38 @@ def fit_ripple(runs: Sequence[Run], *, settings: RippleSettings = RippleSettings
     if not ripple_runs:
         raise StageError("ripple stage: the campaign has no 'ripple' runs (constant-speed jogs)")
     jogs = [_prepare(run, i, settings) for i, run in enumerate(ripple_runs)]
+    search = _spectral_search(jogs, settings)
+    models = _fit_models(jogs, search, settings)
+    return _result(jogs, search, models, settings)
+
+
+@dataclass
+class _Search:
+    """Step 3: spectra, significant peaks, the fundamental and the candidate orders."""
+
+    frequency: np.ndarray  # cycles/mm, common to every run
+    spectra: list[np.ndarray]  # amplitude V per run
+    peaks: list[spec.SpectralPeak]
+    fundamental: spec.Fundamental
+    candidates: list[int]
+    criterion: str
+
+    @property
+    def period_mm(self) -> float:
+        return 1.0 / self.fundamental.frequency_per_mm
+
+
+def _spectral_search(jogs: Sequence[_Jog], settings: RippleSettings) -> _Search:
     step = settings.resample_step_mm
     length_min = min(j.length_mm for j in jogs)
-
-    # --- 3. spectra and the fundamental -----------------------------------------------
     n_fft = 1 << int(math.ceil(math.log2(settings.zero_padding * max(j.x.size for j in jogs))))
-    spectra = [spec.amplitude_spectrum(j.u, step, n_fft) for j in jogs]
-    freq = spectra[0][0]
-    pooled = np.mean([s[1] for s in spectra], axis=0)
-    f_search_max = min(settings.max_frequency_per_mm, 0.4 / step)
-    peak_kw = dict(f_max_per_mm=f_search_max, ratio=settings.peak_ratio, floor_V=settings.min_amplitude_V,
-                   band_bins=settings.noise_band_bins)
+    spectra = [spec.amplitude_spectrum(j.u, step, n_fft)[1] for j in jogs]
+    freq = np.fft.rfftfreq(n_fft, step)
+    pooled = np.mean(spectra, axis=0)
+    peak_kw = dict(f_max_per_mm=min(settings.max_frequency_per_mm, 0.4 / step), ratio=settings.peak_ratio,
+                   floor_V=settings.min_amplitude_V, band_bins=settings.noise_band_bins)
     peaks: list[spec.SpectralPeak] = []
-    for j, (_, amp) in zip(jogs, spectra):
+    for j, amp in zip(jogs, spectra):
         peaks += spec.significant_peaks(freq, amp, resolution_per_mm=j.resolution_per_mm,
                                         f_min_per_mm=1.5 * j.resolution_per_mm, source=j.index, **peak_kw)
     peaks += spec.significant_peaks(freq, pooled, resolution_per_mm=1.0 / length_min,
@@ -628,218 +667,236 @@ def fit_ripple(runs: Sequence[Run], *, settings: RippleSettings = RippleSettings
     if not peaks:
         raise StageError("ripple stage: no significant ripple found: no spectral peak of u along x "
                          f"passes the criterion ({criterion})")
+
+    # the fundamental: at least min_periods periods in the shortest window, within the prior
     f_low = settings.min_periods / length_min
-    f_high = f_search_max
-    if settings.period_range_mm is not None:
-        f_low = max(f_low, 1.0 / settings.period_range_mm[1])
-        f_high = min(f_high, 1.0 / settings.period_range_mm[0])
+    f_high = peak_kw["f_max_per_mm"]
+    prior = settings.period_range_mm
+    if prior is not None:
+        f_low, f_high = max(f_low, 1.0 / prior[1]), min(f_high, 1.0 / prior[0])
+    shortest = min(jogs, key=lambda j: j.length_mm)
     if f_low >= f_high:
         raise StageError(f"ripple stage: the shortest steady window ({length_min:.4g} mm, run "
-                         f"'{min(jogs, key=lambda j: j.length_mm).label}') covers fewer than "
-                         f"{settings.min_periods:g} periods of every period allowed by period_range_mm="
-                         f"{settings.period_range_mm}")
+                         f"'{shortest.label}') covers fewer than {settings.min_periods:g} periods of "
+                         f"every period allowed by period_range_mm={prior}")
     peak_f = np.array([p.frequency_per_mm for p in peaks])
-    tolerance = np.array([0.6 * p.resolution_per_mm for p in peaks])
-    fund = spec.fundamental_frequency(peak_f, tolerance, f_low_per_mm=f_low, f_high_per_mm=f_high,
-                                      max_order=settings.max_order)
+    fund = spec.fundamental_frequency(peak_f, np.array([0.6 * p.resolution_per_mm for p in peaks]),
+                                      np.array([p.amplitude_V for p in peaks]), f_low_per_mm=f_low,
+                                      f_high_per_mm=f_high, max_order=settings.max_order)
     if fund is None:
         raise StageError(f"ripple stage: no fundamental period fits the significant peaks at "
                          f"{_fmt_freqs(peak_f)} cycles/mm within the periods "
                          f"{1 / f_high:.4g}..{1 / f_low:.4g} mm")
-    f1 = fund.frequency_per_mm
-    period_spectral = 1.0 / f1
-    unexplained = [p for p, n in zip(peaks, fund.orders) if n == 0]
-    too_long = [p for p in unexplained if p.frequency_per_mm < f_low
-                and (settings.period_range_mm is None or p.frequency_per_mm >= 1.0 / settings.period_range_mm[1])]
+    too_long = [p for p, n in zip(peaks, fund.orders) if n == 0 and p.frequency_per_mm < f_low
+                and (prior is None or p.frequency_per_mm >= 1.0 / prior[1])]
     if too_long:
         worst = max(too_long, key=lambda p: p.ratio)
         long_period = 1.0 / worst.frequency_per_mm
         raise StageError(f"ripple stage: significant content at a period of {long_period:.4g} mm "
                          f"({worst.amplitude_V:.3g} V, {worst.ratio:.3g} x the noise floor) is longer than "
                          f"1/{settings.min_periods:g} of the shortest steady window ({length_min:.4g} mm, "
-                         f"{length_min / long_period:.3g} periods): the runs cover fewer than "
-                         f"{settings.min_periods:g} periods of it; use longer jogs (or state period_range_mm)")
+                         f"{length_min / long_period:.3g} periods, run '{shortest.label}'): the runs cover "
+                         f"fewer than {settings.min_periods:g} periods of it; use longer jogs (or state "
+                         f"period_range_mm)")
+    period = 1.0 / fund.frequency_per_mm
     for j in jogs:
-        if j.length_mm < settings.min_periods * period_spectral:
-            raise StageError(f"ripple stage: run '{j.label}' covers {j.length_mm / period_spectral:.3g} periods "
-                             f"of {period_spectral:.4g} mm in steady state, needs >= {settings.min_periods:g}")
+        if j.length_mm < settings.min_periods * period:
+            raise StageError(f"ripple stage: run '{j.label}' covers {j.length_mm / period:.3g} periods of "
+                             f"{period:.4g} mm in steady state, fewer than {settings.min_periods:g} periods")
     candidates = sorted({int(n) for n in fund.orders if n > 0})
-    if period_spectral / candidates[-1] < 8 * step:
+    if period / candidates[-1] < 8 * step:
         raise StageError(f"ripple stage: resample_step_mm={step} is not well below the shortest period "
-                         f"of interest ({period_spectral / candidates[-1]:.3g} mm, order {candidates[-1]}); "
-                         f"use a step below {period_spectral / candidates[-1] / 8:.3g} mm")
+                         f"of interest ({period / candidates[-1]:.3g} mm, order {candidates[-1]}); "
+                         f"use a step below {period / candidates[-1] / 8:.3g} mm")
+    return _Search(freq, spectra, peaks, fund, candidates, criterion)
 
-    # --- 4. period refinement, noise levels, nominal controls ---------------------------
-    period = _refine_period(jogs, period_spectral, candidates)
+
+@dataclass
+class _Models:
+    """Steps 4-5: the fits, from the period refinement to the final model."""
+
+    final: _FinalFit
+    orders: list[int]
+    x_ref: float
+    slope_free: bool
+    regression: dict[str, dict[str, float]]
+    rejected: list[dict]
+    significance: dict[int, float]
+    nfev: int
+
+
+def _fit_models(jogs: Sequence[_Jog], search: _Search, settings: RippleSettings) -> _Models:
+    candidates = search.candidates
+    h = len(candidates)
+    # per-run linear fits at the refined period: noise levels and starting values
+    period = _refine_period(jogs, search.period_mm, candidates)
     x_ref = float(np.mean(np.concatenate([j.x for j in jogs])))
-    lin_coef = []
+    coefs = []
     for j in jogs:
         w = np.sqrt(j.count)
-        coef, res, ssr = _linear_fit(j.x, j.u, w, j.x_mid, x_ref, period, candidates)
-        dof = max(int(np.count_nonzero(w)) - coef.size, 1)
-        j.sigma_V = max(math.sqrt(ssr / dof), 1e-12)
-        j.nominal_V = _whole_period_mean(j, period)[0]
-        lin_coef.append(coef)
-    stack = _Stack(jogs, x_ref)
-    h = len(candidates)
-    cs = np.array([[c[2 + 2 * i] for i in range(h)] for c in lin_coef])  # (R, H) sin coefficients
-    ds = np.array([[c[3 + 2 * i] for i in range(h)] for c in lin_coef])  # cos coefficients
+        coef, _, ssr = _linear_fit(j.x, j.u, w, j.x_mid, x_ref, period, candidates)
+        j.sigma_V = max(math.sqrt(ssr / max(int(np.count_nonzero(w)) - coef.size, 1)), 1e-12)
+        coefs.append(coef)
+    coefs = np.array(coefs)
+    c_sin, c_cos = coefs[:, 2::2], coefs[:, 3::2]  # (R, H)
     phase0 = np.empty(h)
     for i in range(h):
-        # principal axis of the per-run (c, d) points: the shared phase up to pi (signed amplitudes)
-        m = np.array([[cs[:, i] @ cs[:, i], cs[:, i] @ ds[:, i]], [cs[:, i] @ ds[:, i], ds[:, i] @ ds[:, i]]])
-        vals, vecs = np.linalg.eigh(m)
-        vec = vecs[:, 1]
+        # principal axis of the runs' (c, d) points: the shared phase up to pi, so the
+        # amplitudes keep their sign where g_n(u) crosses zero between loads
+        pts = np.column_stack([c_sin[:, i], c_cos[:, i]])
+        vec = np.linalg.eigh(pts.T @ pts)[1][:, 1]
         phase0[i] = math.atan2(vec[1], vec[0])
-    amp0 = cs * np.cos(phase0) + ds * np.sin(phase0)
-    offset0 = np.array([c[0] for c in lin_coef])
-    slope0 = np.array([c[1] for c in lin_coef])
-    shared = _fit_shared_phase(stack, candidates, period, phase0, amp0, offset0, slope0)
+    amp0 = c_sin * np.cos(phase0) + c_cos * np.sin(phase0)
+    stack = _Stack(jogs, x_ref)
+    shared = _fit_shared_phase(stack, candidates, period, phase0, amp0, coefs[:, 0], coefs[:, 1])
+
+    # eq. 17 on the nominal controls (means over whole periods)
     for j in jogs:
         j.nominal_V = _whole_period_mean(j, shared.period)[0]
     nominal = np.array([j.nominal_V for j in jogs])
-
-    # --- 5. eq. 17 regression, then the final fit with the commanded-u amplitude ---------
     slope_free = len(jogs) > 1 and float(np.ptp(nominal)) >= settings.min_control_spread_V
     reg_a, reg_b = _regress_amplitudes(shared.amplitude, shared.amplitude_std, nominal, slope_free)
     regression = {str(n): {"a": float(reg_a[i]), "b": float(reg_b[i])} for i, n in enumerate(candidates)}
+
+    # the final model, dropping the least significant order until every order is significant
     orders = list(candidates)
-    state = dict(period=shared.period, phase=shared.phase_ref.copy(), a=reg_a.copy(), b=reg_b.copy(),
-                 offset=shared.offset.copy(), slope=shared.slope.copy())
-    nls_rejected: list[dict] = []
-    nls_z: dict[int, float] = {}
+    start = (shared.period, shared.phase_ref, reg_a, reg_b, shared.offset, shared.slope)
+    rejected: list[dict] = []
+    significance: dict[int, float] = {}
     nfev = shared.nfev
     while True:
-        final = _fit_final(stack, orders, state["period"], state["phase"], state["a"], state["b"],
-                           state["offset"], state["slope"], slope_free)
+        final = _fit_final(stack, orders, *start, slope_free=slope_free)
         nfev += final.nfev
         z = _order_significance(final, orders, nominal)
-        for n, zn in zip(orders, z):
-            nls_z[n] = float(zn)
+        significance.update({n: float(zn) for n, zn in zip(orders, z)})
         k = int(np.argmin(z))
         if z[k] >= settings.significance_sigma:
             break
-        nls_rejected.append({"order": int(orders[k]), "stage": "least squares",
-                             "significance_sigma": float(z[k])})
+        rejected.append({"order": int(orders[k]), "stage": "least squares",
+                         "significance_sigma": float(z[k])})
         keep = [i for i in range(len(orders)) if i != k]
         if not keep:
             raise StageError("ripple stage: no significant ripple found: the spectral candidates "
                              f"{candidates} all fall below {settings.significance_sigma:g} standard "
-                             f"deviations in the least-squares fit ({criterion})")
+                             f"deviations in the least-squares fit ({search.criterion})")
         orders = [orders[i] for i in keep]
-        state = dict(period=final.period, phase=final.phase_ref[keep], a=final.a[keep], b=final.b[keep],
-                     offset=final.offset, slope=final.slope)
+        start = (final.period, final.phase_ref[keep], final.a[keep], final.b[keep], final.offset, final.slope)
+    return _Models(final, orders, x_ref, slope_free, regression, rejected, significance, nfev)
 
-    harmonics, harmonic_std = _final_harmonics(final, orders, x_ref)
+
+def _result(jogs: Sequence[_Jog], search: _Search, models: _Models, settings: RippleSettings) -> RippleResult:
+    """Step 6 and the report: canonical parameters, Table 1, residuals, artifacts, diagnostics."""
+    final, orders = models.final, models.orders
+    harmonics, harmonic_std = _final_harmonics(final, orders, models.x_ref)
     params = RippleParams(period=final.period, harmonics=tuple(harmonics))
-
-    # --- 6. per-run table, residuals, artifacts ----------------------------------------
+    freq = search.frequency
+    shown = freq <= min(freq[-1], (settings.max_order + 2) / params.period)
     rows, artifacts = [], {}
-    amplitude_table = np.zeros((len(jogs), len(orders)))
-    amplitude_std_table = np.zeros_like(amplitude_table)
-    residual_rms, resampled_rms = {}, {}
-    windows = {}
+    amplitude = np.zeros((len(jogs), len(orders)))
+    amplitude_std = np.zeros_like(amplitude)
+    residual_rms, resampled_rms, windows = {}, {}, {}
     for j in jogs:
         j.nominal_V, n_periods = _whole_period_mean(j, params.period)
         own_period, own_amp, own_phase = _own_fit(j, orders, params.period)
-        signed, signed_std, offset, slope = _signed_amplitudes(j, params)
-        amplitude_table[j.index] = signed
-        amplitude_std_table[j.index] = signed_std
-        c_r, e_r = final.offset[j.index], final.slope[j.index]
-        sl = slice(j.window.start, j.window.stop)
+        amplitude[j.index], amplitude_std[j.index], _, _ = _signed_amplitudes(j, params)
+        offset, slope = final.offset[j.index], final.slope[j.index]
         x_raw = _hold_positions(np.asarray(j.run.x, dtype=float), j.window.start, j.window.stop)
-        u_raw = np.asarray(j.run.u, dtype=float)[sl]
-        raw_model = c_r + e_r * (x_raw - j.x_mid) + params.force(x_raw, u_raw)
-        grid_model = c_r + e_r * (j.x - j.x_mid) + params.force(j.x, j.u)
-        rms = float(np.sqrt(np.mean((u_raw - raw_model) ** 2)))
-        filled = j.count > 0
-        grid_rms = float(np.sqrt(np.mean((j.u - grid_model)[filled] ** 2)))
-        residual_rms[j.label] = rms
-        resampled_rms[j.label] = grid_rms
+        u_raw = np.asarray(j.run.u, dtype=float)[j.window.start:j.window.stop]
+        raw_model = offset + slope * (x_raw - j.x_mid) + params.force(x_raw, u_raw)
+        grid_model = offset + slope * (j.x - j.x_mid) + params.force(j.x, j.u)
+        residual_rms[j.label] = float(np.sqrt(np.mean((u_raw - raw_model) ** 2)))
+        resampled_rms[j.label] = float(np.sqrt(np.mean((j.u - grid_model)[j.count > 0] ** 2)))
         windows[j.label] = {**j.window.to_dict(), "length_mm": j.length_mm,
                             "periods_covered": j.length_mm / params.period,
                             "whole_periods_averaged": n_periods}
         rows.append(RippleRunRow(
             label=j.label, load=j.run.load, nominal_control_V=float(j.nominal_V), period_mm=own_period,
             amplitude_V=own_amp, phase_rad=own_phase,
-            signed_amplitude_V={int(n): float(v) for n, v in zip(orders, signed)},
-            signed_amplitude_std_V={int(n): float(v) for n, v in zip(orders, signed_std)},
-            residual_rms_V=rms, speed_mm_s=float(j.window.speed_mm_s),
+            signed_amplitude_V={int(n): float(v) for n, v in zip(orders, amplitude[j.index])},
+            signed_amplitude_std_V={int(n): float(v) for n, v in zip(orders, amplitude_std[j.index])},
+            residual_rms_V=residual_rms[j.label], speed_mm_s=float(j.window.speed_mm_s),
             window_s=(float(j.window.t_start_s), float(j.window.t_stop_s)),
             periods_covered=float(j.length_mm / params.period)))
         prefix = f"ripple/{j.index}"
-        artifacts[f"{prefix}/x_mm"] = j.x.copy()
-        artifacts[f"{prefix}/u_V"] = j.u.copy()
-        artifacts[f"{prefix}/model_V"] = grid_model
         stride = max(1, int(math.ceil(j.run.t.size / settings.max_raw_points)))
-        artifacts[f"{prefix}/t_s"] = np.asarray(j.run.t, dtype=float)[::stride].copy()
-        artifacts[f"{prefix}/u_raw_V"] = np.asarray(j.run.u, dtype=float)[::stride].copy()
-        f_show = min(freq[-1], (settings.max_order + 2) / params.period)
-        keep_f = freq <= f_show
-        artifacts[f"{prefix}/spectrum_frequency_per_mm"] = freq[keep_f].copy()
-        artifacts[f"{prefix}/spectrum_amplitude_V"] = spectra[j.index][1][keep_f].copy()
-    nominal = np.array([j.nominal_V for j in jogs])
-    artifacts["ripple/nominal_u_V"] = nominal
-    artifacts["ripple/amplitude_V"] = amplitude_table
-    artifacts["ripple/amplitude_std_V"] = amplitude_std_table
+        artifacts.update({
+            f"{prefix}/x_mm": j.x.copy(),
+            f"{prefix}/u_V": j.u.copy(),
+            f"{prefix}/model_V": grid_model,
+            f"{prefix}/t_s": np.asarray(j.run.t, dtype=float)[::stride].copy(),
+            f"{prefix}/u_raw_V": np.asarray(j.run.u, dtype=float)[::stride].copy(),
+            f"{prefix}/spectrum_frequency_per_mm": freq[shown].copy(),
+            f"{prefix}/spectrum_amplitude_V": search.spectra[j.index][shown].copy(),
+        })
+    artifacts["ripple/nominal_u_V"] = np.array([j.nominal_V for j in jogs])
+    artifacts["ripple/amplitude_V"] = amplitude
+    artifacts["ripple/amplitude_std_V"] = amplitude_std
     artifacts["ripple/orders"] = np.array(orders, dtype=float)
 
-    # --- diagnostics -----------------------------------------------------------------
-    considered = []
-    rejected = list(nls_rejected)
-    for n in range(1, settings.max_order + 1):
-        best_amp, best_ratio = 0.0, 0.0
-        for j, (_, amp) in zip(jogs, spectra):
-            a_n, floor = spec.amplitude_near(freq, amp, n * f1, j.resolution_per_mm, settings.noise_band_bins)
-            if floor > 0 and a_n / floor > best_ratio:
-                best_amp, best_ratio = a_n, a_n / floor
-        entry = {"order": n, "spectral_amplitude_V": float(best_amp), "spectral_ratio": float(best_ratio),
-                 "spectral_candidate": n in candidates, "least_squares_sigma": nls_z.get(n),
-                 "kept": n in orders}
-        considered.append(entry)
-        if n not in candidates:
-            rejected.append({"order": n, "stage": "spectrum", "spectral_ratio": float(best_ratio),
-                             "spectral_amplitude_V": float(best_amp)})
-    labels = {j.index: j.label for j in jogs}
-    diagnostics: dict[str, Any] = {
-        "criterion": criterion,
-        "n_runs": len(jogs),
-        "fundamental_frequency_per_mm": float(f1),
-        "period_spectral_mm": float(period_spectral),
+    diagnostics = _diagnostics(jogs, search, models, settings)
+    diagnostics.update({
         "period_mm": float(params.period),
-        "period_range_mm": list(settings.period_range_mm) if settings.period_range_mm else None,
-        "resample_step_mm": float(step),
-        "spectral_resolution_per_mm": float(1.0 / length_min),
-        "peaks": [_peak_dict(p, int(n), labels) for p, n in zip(peaks, fund.orders)],
-        "unexplained_peaks": [_peak_dict(p, 0, labels) for p in unexplained],
-        "orders_candidate": candidates,
-        "orders": [int(n) for n in orders],
-        "orders_considered": considered,
-        "orders_rejected": sorted(rejected, key=lambda e: e["order"]),
-        "amplitude_model": "g_n(u) = a_n u + b_n driven by the commanded u (model.md); a per-run "
-                           "offset and linear trend in x absorb friction, load and drift",
-        "amplitude_slope_fixed_zero": not slope_free,
-        "eq17_regression": regression,
         "residual_rms_V": residual_rms,
         "resampled_residual_rms_V": resampled_rms,
-        "noise_rms_V": {j.label: float(j.sigma_V) for j in jogs},
         "windows": windows,
-        "covariance_scale": float(final.s2),
-        "autocorrelation_factor": float(final.autocorrelation_factor),
-        "nfev": int(nfev),
         "runs": [row.to_dict() for row in rows],
-    }
+    })
     uncertainty = {
         "period_mm": float(math.sqrt(max(final.cov[0, 0], 0.0))),
         "harmonics": harmonic_std,
         "method": "standard deviations from the Jacobian of the final weighted least-squares fit, "
                   "scaled by the residual variance and a lag-1 autocorrelation factor",
     }
-    message = (f"period {params.period:.5g} mm, orders {orders}, residual RMS "
-               f"{max(residual_rms.values()):.3g} V at most")
+    message = (f"period {params.period:.5g} mm, orders {list(orders)}, residual RMS at most "
+               f"{max(residual_rms.values()):.3g} V")
     return RippleResult(params=params, orders=tuple(int(n) for n in orders), table=tuple(rows),
                         uncertainty=uncertainty, diagnostics=diagnostics, artifacts=artifacts,
                         success=True, message=message)
+
+
+def _diagnostics(jogs: Sequence[_Jog], search: _Search, models: _Models, settings: RippleSettings) -> dict:
+    """Orders considered and rejected (with their significance), peaks, fit details; JSON-ready."""
+    f1 = search.fundamental.frequency_per_mm
+    considered, rejected = [], list(models.rejected)
+    for n in range(1, settings.max_order + 1):
+        best_amp, best_ratio = 0.0, 0.0
+        for j, amp in zip(jogs, search.spectra):
+            a_n, floor = spec.amplitude_near(search.frequency, amp, n * f1, j.resolution_per_mm,
+                                             settings.noise_band_bins)
+            if floor > 0 and a_n / floor > best_ratio:
+                best_amp, best_ratio = a_n, a_n / floor
+        considered.append({"order": n, "spectral_amplitude_V": float(best_amp),
+                           "spectral_ratio": float(best_ratio), "spectral_candidate": n in search.candidates,
+                           "least_squares_sigma": models.significance.get(n), "kept": n in models.orders})
+        if n not in search.candidates:
+            rejected.append({"order": n, "stage": "spectrum", "spectral_ratio": float(best_ratio),
+                             "spectral_amplitude_V": float(best_amp)})
+    labels = {j.index: j.label for j in jogs}
+    orders_of_peaks = search.fundamental.orders
+    return {
+        "criterion": search.criterion,
+        "n_runs": len(jogs),
+        "fundamental_frequency_per_mm": float(f1),
+        "period_spectral_mm": float(search.period_mm),
+        "period_range_mm": list(settings.period_range_mm) if settings.period_range_mm else None,
+        "resample_step_mm": float(settings.resample_step_mm),
+        "spectral_resolution_per_mm": float(max(j.resolution_per_mm for j in jogs)),
+        "peaks": [_peak_dict(p, int(n), labels) for p, n in zip(search.peaks, orders_of_peaks)],
+        "unexplained_peaks": [_peak_dict(p, 0, labels)
+                              for p, n in zip(search.peaks, orders_of_peaks) if n == 0],
+        "orders_candidate": list(search.candidates),
+        "orders": [int(n) for n in models.orders],
+        "orders_considered": considered,
+        "orders_rejected": sorted(rejected, key=lambda e: e["order"]),
+        "amplitude_model": "g_n(u) = a_n u + b_n driven by the commanded u (model.md); a per-run "
+                           "offset and linear trend in x absorb friction, load and drift",
+        "amplitude_slope_fixed_zero": not models.slope_free,
+        "eq17_regression": models.regression,
+        "noise_rms_V": {j.label: float(j.sigma_V) for j in jogs},
+        "covariance_scale": float(models.final.s2),
+        "autocorrelation_factor": float(models.final.autocorrelation_factor),
+        "nfev": int(models.nfev),
+    }
 
 
 def _regress_amplitudes(amplitude: np.ndarray, amplitude_std: np.ndarray, nominal: np.ndarray,

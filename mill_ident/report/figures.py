@@ -42,6 +42,7 @@ DATASETS: dict[str, dict[str, str]] = {
         "nominal": "ripple/nominal_u_V",          # one per run
         "amplitude": "ripple/amplitude_V",        # runs x orders
         "orders": "ripple/orders",
+        "amplitude_std": "ripple/amplitude_std_V",  # optional
     },
     # 2.4 rigid body (identify/rigid.py)
     "rigid_velocity": {
@@ -158,14 +159,14 @@ class RippleRun:
 
 def plot_ripple_control(runs: Sequence[RippleRun]) -> Figure:
     """Figs. 13-15: control signal of constant-speed jogs over position, with its mean (u_nominal)."""
-    fig = _figure(0.9 + 1.45 * len(runs))
-    axes = fig.subplots(len(runs), 1, sharex=True, squeeze=False)[:, 0]
-    for k, (ax, run) in enumerate(zip(axes, runs)):
+    fig = _figure(0.4 + 1.75 * len(runs))
+    axes = fig.subplots(len(runs), 1, squeeze=False)[:, 0]
+    for ax, run in zip(axes, runs):
         mean = float(np.mean(run.u_V))
         ax.plot(run.x_mm, run.u_V, color=MEASURED, linewidth=0.7, label="control u")
         ax.axhline(mean, color=MODEL, linewidth=1.4, linestyle="--", label=f"mean {mean:.4f} V")
         ax.set_title(plain(run.label), loc="right", fontsize=9)
-        _style(ax, "position x (mm)" if k == len(runs) - 1 else "", "u (V)")
+        _style(ax, "position x (mm)", "u (V)")
         ax.legend(loc="upper right", fontsize=8, framealpha=0.85)
     return fig
 
@@ -197,32 +198,36 @@ def plot_ripple_spectrum(runs: Sequence[RippleRun], orders: Sequence[int], perio
 
 
 def plot_ripple_amplitude(nominal_u_V: np.ndarray, amplitude_V: np.ndarray, orders: Sequence[int],
-                          ripple: RippleParams | None) -> Figure:
-    """Fig. 17: amplitude of each harmonic vs nominal control, with the fitted line g_n = a_n u + b_n (eq. 17)."""
+                          ripple: RippleParams | None, amplitude_std_V: np.ndarray | None = None) -> Figure:
+    """Fig. 17: signed amplitude of each harmonic vs nominal control (runs x orders), with the
+    fitted line g_n = a_n u + b_n (eq. 17) and, when given, one-standard-deviation error bars."""
     n_orders = len(orders)
     cols = min(n_orders, 3)
     rows = int(math.ceil(n_orders / cols))
     fig = _figure(0.6 + 2.9 * rows)
     axes = fig.subplots(rows, cols, squeeze=False).ravel()
     fitted = {h.order: h for h in ripple.harmonics} if ripple is not None else {}
-    u = np.asarray(nominal_u_V, dtype=float)
+    u = np.asarray(nominal_u_V, dtype=float).ravel()
     amp = np.atleast_2d(np.asarray(amplitude_V, dtype=float))
+    std = None if amplitude_std_V is None else np.atleast_2d(np.asarray(amplitude_std_V, dtype=float))
     if amp.shape[0] != u.size and amp.shape[1] == u.size:
         amp = amp.T
-    u_line = np.linspace(min(0.0, u.min()), max(0.0, u.max()), 50) if u.size else np.zeros(2)
+        std = std.T if std is not None else None
+    if std is not None and std.shape != amp.shape:
+        std = None
+    u_line = np.linspace(min(0.0, float(u.min())), max(0.0, float(u.max())), 50) if u.size else np.zeros(2)
     for j, (ax, order) in enumerate(zip(axes, orders)):
         colour = ORDER_COLOURS[j % len(ORDER_COLOURS)]
-        ax.plot(u, np.abs(amp[:, j]), "o", color=colour, markersize=5, label="measured |g_n|")
+        ax.errorbar(u, amp[:, j], yerr=None if std is None else std[:, j], fmt="o", color=colour, markersize=5,
+                    capsize=2.5, label="per run")
         h = fitted.get(int(order))
         if h is not None:
-            # |a u + b| is what a spectrum measures; the fitted line is signed (sign rule: b >= 0).
-            ax.plot(u_line, np.abs(h.a * u_line + h.b), "-", color=IDEAL, linewidth=1.2,
-                    label=f"|{h.a:.4g} u + {h.b:.4g}|")
+            ax.plot(u_line, h.a * u_line + h.b, "-", color=IDEAL, linewidth=1.2,
+                    label=f"{h.a:.4g} u {'+' if h.b >= 0 else '-'} {abs(h.b):.4g}")
+        ax.axhline(0, color="#888", linewidth=0.6)
         ax.set_title(f"order n = {int(order)}", fontsize=10)
         _style(ax, "nominal control u_nom (V)", "amplitude g_n (V)")
-        top = float(np.nanmax(np.abs(amp[:, j]))) if amp.size else 0.0
-        ax.set_ylim(0, 1.2 * top if top > 0 else None)
-        ax.legend(fontsize=7.5, loc="lower right", framealpha=0.85)
+        ax.legend(fontsize=7.5, loc="best", framealpha=0.85)
     for ax in axes[n_orders:]:
         ax.set_visible(False)
     return fig
@@ -230,16 +235,16 @@ def plot_ripple_amplitude(nominal_u_V: np.ndarray, amplitude_V: np.ndarray, orde
 
 def plot_ripple_model(runs: Sequence[RippleRun]) -> Figure:
     """Fig. 18: measured ripple (control minus its mean) vs the identified model, over position."""
-    fig = _figure(0.9 + 1.45 * len(runs))
-    axes = fig.subplots(len(runs), 1, sharex=True, squeeze=False)[:, 0]
-    for k, (ax, run) in enumerate(zip(axes, runs)):
+    fig = _figure(0.4 + 1.75 * len(runs))
+    axes = fig.subplots(len(runs), 1, squeeze=False)[:, 0]
+    for ax, run in zip(axes, runs):
         measured = run.u_V - np.mean(run.u_V)
         model = run.model_V - np.mean(run.model_V)
         rms = float(np.sqrt(np.mean((measured - model) ** 2)))
         ax.plot(run.x_mm, measured, color=MEASURED, linewidth=0.7, label="measured u - mean")
         ax.plot(run.x_mm, model, color=MODEL, linewidth=1.2, label=f"model (residual rms {rms * 1e3:.2f} mV)")
         ax.set_title(plain(run.label), loc="right", fontsize=9)
-        _style(ax, "position x (mm)" if k == len(runs) - 1 else "", "ripple (V)")
+        _style(ax, "position x (mm)", "ripple (V)")
         ax.legend(loc="upper right", fontsize=8, framealpha=0.85)
     return fig
 
@@ -473,7 +478,12 @@ def _ripple_runs(data: ReportData) -> tuple[list[RippleRun], np.ndarray, np.ndar
     nominal = summary.get("nominal").ravel()
     amplitude = summary.get("amplitude")
     orders = [int(round(o)) for o in summary.get("orders").ravel()]
+    diag_runs = (data.diagnostics.get("ripple") or {}).get("runs") if isinstance(data.diagnostics.get("ripple"),
+                                                                                  dict) else None
     labels = [str(r.get("file", "")) for r in data.campaign_summary if r.get("kind") == "ripple"]
+    if isinstance(diag_runs, list) and len(diag_runs) == nominal.size and all(
+            isinstance(r, dict) and r.get("label") for r in diag_runs):
+        labels = [str(r["label"]) for r in diag_runs]
     if len(labels) != nominal.size:
         labels = [f"ripple run {i + 1}" for i in range(nominal.size)]
     per_run = _Fit(data.fit, "ripple_run", "ripple")
@@ -484,6 +494,11 @@ def _ripple_runs(data: ReportData) -> tuple[list[RippleRun], np.ndarray, np.ndar
             model_V=per_run.get("model", i=i).ravel(), frequency_per_mm=per_run.get("frequency", i=i).ravel(),
             amplitude_V=per_run.get("amplitude", i=i).ravel(), nominal_u_V=float(nominal[i])))
     return runs, nominal, amplitude, orders
+
+
+def _ripple_amplitude_std(data: ReportData) -> np.ndarray | None:
+    summary = _Fit(data.fit, "ripple_summary", "ripple")
+    return summary.get("amplitude_std") if summary.has("amplitude_std") else None
 
 
 def _shown_note(shown: int, total: int) -> str:
@@ -508,9 +523,10 @@ def _ripple_figures(data: ReportData) -> list[tuple[str, Figure, str]]:
         ("ripple_spectrum", plot_ripple_spectrum(runs, orders, period),
          f"Amplitude spectrum of the control signal over spatial frequency, one line per run. Dotted lines mark "
          f"the harmonic orders kept in the model (n = {orders_text}) at n/P, {period_text}."),
-        ("ripple_amplitude", plot_ripple_amplitude(nominal, amplitude, orders, ripple),
-         "Amplitude of each harmonic per run against the run's nominal control, with the identified linear "
-         "amplitude function g_n(u) = a_n u + b_n (eq. 17). A flat line is a current-independent harmonic."),
+        ("ripple_amplitude", plot_ripple_amplitude(nominal, amplitude, orders, ripple, _ripple_amplitude_std(data)),
+         "Signed amplitude of each harmonic per run (at the common phase of the model, error bars one standard "
+         "deviation where known) against the run's nominal control, with the identified linear amplitude function "
+         "g_n(u) = a_n u + b_n (eq. 17). A flat line is a current-independent harmonic."),
         ("ripple_model", plot_ripple_model(shown),
          f"Measured ripple (control minus its mean) and the identified model f_r(x, u) (eq. 16-17) over "
          f"position; {_shown_note(len(shown), len(runs))}."),
@@ -643,12 +659,20 @@ def _tracking_figures(data: ReportData, run: ValidationRun) -> list[tuple[str, F
 
     u_meas, u_rep = sig.get("u_measured"), sig.get("u_replayed")
     if sig.has("u_comp_measured") and sig.has("u_comp_replayed"):
-        control_figure = plot_tracking_control(t, u_meas - sig.get("u_comp_measured"),
-                                               u_rep - sig.get("u_comp_replayed"), switch, signal="u - u_comp")
+        u_meas, u_rep = u_meas - sig.get("u_comp_measured"), u_rep - sig.get("u_comp_replayed")
+        signal = "u - u_comp"
         control_text = "feedback part u - u_comp of the control signal (the pole-placement controller's output)"
     else:
-        control_figure = plot_tracking_control(t, u_meas, u_rep, switch)
+        signal = "u"
         control_text = "total control signal u (feedback plus feedforward)"
+    control_figure = plot_tracking_control(t, u_meas, u_rep, switch, signal=signal)
+    control_stats = ""
+    if switch is not None and np.any(t < switch) and np.any(t >= switch):
+        def rms(x: np.ndarray) -> float:
+            return float(np.sqrt(np.mean(x ** 2)))
+        off, on = t < switch, t >= switch
+        control_stats = (f" RMS of {signal}: measured {rms(u_meas[off]):.3g} V off, {rms(u_meas[on]):.3g} V on; "
+                         f"replayed {rms(u_rep[off]):.3g} V off, {rms(u_rep[on]):.3g} V on.")
     switch_text = f"from t = {switch:g} s (dashed line)" if switch is not None else "part way (switch time unknown)"
     stats = (f" RMS error measured {um(m.get('rms_before_mm'))} off, {um(m.get('rms_after_mm'))} on "
              f"(factor {_fmt(m.get('reduction_rms'), '.3g')}); replayed {um(rp.get('rms_before_mm'))} off, "
@@ -658,9 +682,9 @@ def _tracking_figures(data: ReportData, run: ValidationRun) -> list[tuple[str, F
          f"Run {run.file}: tracking error of the pole-placement controller on a sinusoidal reference, feedforward "
          f"compensation off, then on {switch_text}; measured and replayed on the identified model.{stats}"),
         ("tracking_control", control_figure,
-         f"Run {run.file}: {control_text} of the same run. Without compensation the controller's signal carries "
-         f"the friction and ripple it has to fight; with compensation on {switch_text} the feedforward takes them "
-         f"over and the feedback part becomes a small, noise-like signal."),
+         f"Run {run.file}: {control_text} of the same run. Without compensation the controller supplies the "
+         f"friction and ripple besides the inertial force; with compensation on {switch_text} the feedforward "
+         f"takes friction and ripple over.{control_stats}"),
     ]
 
 

@@ -221,7 +221,7 @@ def _validation(folder: Path) -> tuple[Mapping[str, Any] | None, tuple[Validatio
     rows = data.get("runs", [])
     if not isinstance(rows, list):
         raise StageError(f"{path}: 'runs' must be a list")
-    artifact_name = data.get("artifacts", VALIDATE_ARTIFACTS_FILE)
+    artifact_name = data.get("signals_file", data.get("artifacts", VALIDATE_ARTIFACTS_FILE))
     artifact = folder / str(artifact_name) if isinstance(artifact_name, str) else folder / VALIDATE_ARTIFACTS_FILE
     for i, row in enumerate(rows):
         if not isinstance(row, Mapping) or "file" not in row or "kind" not in row:
@@ -363,7 +363,8 @@ def fmt_number(value: Any, digits: int = 4) -> str:
             return f"{value:.{digits - 1}e}"
         return f"{value:.{digits}g}"
     if isinstance(value, (list, tuple)):
-        return ", ".join(fmt_number(v, digits) for v in value) if value else "—"
+        return ", ".join(f"({fmt_number(v, digits)})" if isinstance(v, (list, tuple)) else fmt_number(v, digits)
+                         for v in value) if value else "—"
     if isinstance(value, Mapping):
         return "; ".join(f"{pretty_key(str(k))} = {fmt_number(v, digits)}" for k, v in value.items())
     return str(value)
@@ -499,11 +500,26 @@ def warnings_count(data: ReportData) -> int:
 
 
 def stages_table(data: ReportData) -> Table:
+    """Each identification stage (ran or skipped, and why), then the validation."""
     rows = []
     names = list(STAGE_ORDER) + [n for n in data.stages if n not in STAGE_ORDER]
+    runtime = data.provenance.get("runtime")
+    seconds = runtime.get("stage_seconds", {}) if isinstance(runtime, Mapping) else {}
     for name in names:
         st = data.stage(name)
-        rows.append((name, STAGE_SECTIONS.get(name, ""), "ran" if st.ran else st.status, st.reason))
+        reason = st.reason
+        if st.ran and not reason and is_number(seconds.get(name)):
+            reason = f"took {float(seconds[name]):.1f} s"
+        rows.append((name, STAGE_SECTIONS.get(name, ""), "ran" if st.ran else st.status, reason))
+    if data.validation is None:
+        rows.append(("validation", "2.6 closed-loop validation", "not run", f"no {VALIDATE_FILE} in the folder"))
+    else:
+        skipped = data.validation.get("skipped") or []
+        kinds = ", ".join(dict.fromkeys(str(r.get("kind")) for r in skipped if isinstance(r, Mapping)))
+        text = f"{len(data.validation_runs)} run(s) replayed"
+        if skipped:
+            text += f"; {len(skipped)} not validated ({kinds})"
+        rows.append(("validation", "2.6 closed-loop validation", "ran" if data.validation_runs else "no runs", text))
     return Table("stages", "Identification stages", ("stage", "dissertation section", "status", "reason"),
                  tuple(rows), (False, False, False, False))
 
@@ -567,7 +583,7 @@ def provenance_tables(data: ReportData) -> list[Table]:
     """Tool version, seed, optimiser settings (flattened), and the input files' SHA-256."""
     prov = dict(data.provenance)
     hashes: Mapping[str, Any] = {}
-    for key in ("input_sha256", "input_hashes", "inputs", "dataset_hashes"):
+    for key in ("input_hashes_sha256", "input_sha256", "input_hashes", "inputs", "dataset_hashes"):
         if isinstance(prov.get(key), Mapping):
             hashes = prov.pop(key)
             break

@@ -78,7 +78,7 @@ def _chars_per_line(size_pt: float = BODY_PT) -> int:
 def _heading(pages: _Pages, text: str, level: int = 2) -> None:
     size = {1: 17.0, 2: 12.5, 3: 10.0}[level]
     pages.add(_Line(text, size=size, weight="bold", family="sans-serif", colour="#1f3b73",
-                    space_before=10.0 if level > 1 else 0.0, rule=level == 2), keep_with=4)
+                    space_before=10.0 if level > 1 else 0.0, rule=level == 2), keep_with=7 if level == 2 else 4)
 
 
 def _paragraph(pages: _Pages, text: str, *, size: float = 8.6, colour: str = "#1d232b") -> None:
@@ -87,58 +87,83 @@ def _paragraph(pages: _Pages, text: str, *, size: float = 8.6, colour: str = "#1
         pages.add(_Line(chunk, size=size, family="sans-serif", colour=colour, space_before=3.0 if i == 0 else 0))
 
 
-def _table_lines(table: Table) -> tuple[str, list[list[str]], list[int]]:
-    """Header line, wrapped body rows (each a list of physical lines) and column widths."""
+def _table_lines(table: Table) -> tuple[list[str], list[list[str]], float]:
+    """Header lines, wrapped body rows (each a list of physical lines) and the font size (pt).
+
+    Headers wrap at spaces so that numeric columns are as wide as their numbers; text columns
+    wrap at `MAX_TEXT_COLUMN` characters and shrink (down to 8) when the table is too wide;
+    a table still too wide is set in a smaller font (down to 5.5 pt).
+    """
     n = len(table.columns)
     body = [r for r in table.rows if not r[0].startswith(GROUP)]
-    widths = [max([len(table.columns[j])] + [len(r[j]) for r in body if j < len(r)]) for j in range(n)]
     numeric = list(table.numeric) + [False] * (n - len(table.numeric))
-    widths = [w if numeric[j] else min(w, MAX_TEXT_COLUMN) for j, w in enumerate(widths)]
-    room = _chars_per_line() - 2 * (n - 1)
+
+    def longest_word(text: str) -> int:
+        return max((len(w) for w in text.split()), default=0)
+
+    size = BODY_PT
+    room = _chars_per_line(size) - 2 * (n - 1)
+    cells = [max([len(r[j]) for r in body if j < len(r)], default=0) for j in range(n)]
+    natural = [max(cells[j], longest_word(c), len(c) // 2 + 1) if numeric[j] else max(cells[j], len(c))
+               for j, c in enumerate(table.columns)]
+    widths = natural if sum(natural) <= room else [
+        w if numeric[j] else max(min(w, MAX_TEXT_COLUMN), longest_word(table.columns[j]))
+        for j, w in enumerate(natural)]
     while sum(widths) > room:  # shrink the widest text column until the table fits the page
         text_cols = [j for j in range(n) if not numeric[j] and widths[j] > 8]
         if not text_cols:
             break
         j = max(text_cols, key=lambda c: widths[c])
         widths[j] -= 1
+    needed = sum(widths) + 2 * (n - 1)
+    if needed > _chars_per_line(size):
+        size = max(5.5, BODY_PT * _chars_per_line(size) / needed)
 
-    def cells(row: Sequence[str]) -> list[str]:
-        wrapped = [textwrap.wrap(row[j], widths[j], break_long_words=True) or [""] if not numeric[j] else [row[j]]
+    def join(pieces: list[str]) -> str:
+        return "  ".join(p.rjust(widths[j]) if numeric[j] else p.ljust(widths[j])
+                         for j, p in enumerate(pieces)).rstrip()
+
+    def physical(cells: Sequence[str]) -> list[str]:
+        wrapped = [textwrap.wrap(cells[j] if j < len(cells) else "", widths[j], break_long_words=True) or [""]
                    for j in range(n)]
         height = max(len(w) for w in wrapped)
-        lines = []
-        for k in range(height):
-            parts = []
-            for j in range(n):
-                piece = wrapped[j][k] if k < len(wrapped[j]) else ""
-                parts.append(piece.rjust(widths[j]) if numeric[j] else piece.ljust(widths[j]))
-            lines.append("  ".join(parts).rstrip())
-        return lines
+        return [join([w[k] if k < len(w) else "" for w in wrapped]) for k in range(height)]
 
-    header = "  ".join(c[:w].rjust(w) if numeric[j] else c[:w].ljust(w)
-                       for j, (c, w) in enumerate(zip(table.columns, widths))).rstrip()
-    rows = [[GROUP + r[0][len(GROUP):]] if r[0].startswith(GROUP) else cells(r) for r in table.rows]
-    return header, rows, widths
+    header = physical(table.columns)
+    rows = [[r[0]] if r[0].startswith(GROUP) else physical(r) for r in table.rows]
+    return header, rows, size
+
+
+#: Tables of at most this many lines are kept on one page with their heading.
+KEEP_TOGETHER_LINES = 16
 
 
 def _table(pages: _Pages, table: Table) -> None:
-    _heading(pages, table.title, 3)
-    header, rows, _ = _table_lines(table)
-    header_line = _Line(header, weight="bold", rule=True, space_before=2.0)
-    pages.add(header_line, keep_with=2)
+    header, rows, size = _table_lines(table)
+    n_lines = len(header) + sum(len(r) for r in rows)
+    pages.add(_Line(table.title, size=10.0, weight="bold", family="sans-serif", colour="#1f3b73", space_before=10.0),
+              keep_with=n_lines if n_lines <= KEEP_TOGETHER_LINES else len(header) + 2)
+    header_lines = [_Line(text, size=size, weight="bold", rule=k == len(header) - 1,
+                          space_before=2.0 if k == 0 else 0.0) for k, text in enumerate(header)]
+
+    def put_header() -> None:
+        for k, line in enumerate(header_lines):
+            pages.add(line, keep_with=len(header_lines) - k + 1)
+
+    put_header()
     for physical in rows:
         if physical and physical[0].startswith(GROUP):
-            pages.add(_Line(physical[0][len(GROUP):], weight="bold", colour="#1f3b73", space_before=3.0),
-                      keep_with=1)
+            pages.add(_Line(physical[0][len(GROUP):], size=size, weight="bold", colour="#1f3b73",
+                            space_before=3.0), keep_with=1)
             continue
-        for k, text in enumerate(physical):
+        for text in physical:
             before = len(pages.pages)
-            pages.add(_Line(text))
+            pages.add(_Line(text, size=size))
             if len(pages.pages) != before:  # continued on a new page: repeat the header first
                 last = pages.pages[-1].pop()
                 pages.y_pt = pages.top_pt
                 pages.add(_Line(f"{table.title} (continued)", size=8.0, family="sans-serif", colour="#5b6673"))
-                pages.add(header_line)
+                put_header()
                 pages.add(last[1])
     if not table.rows:
         pages.add(_Line("(none)", colour="#5b6673"))
@@ -228,12 +253,15 @@ def _draw_text_page(lines: list[tuple[float, _Line]], page_number: int, total: i
 
 
 def _caption_figure(fig: ReportFigure, number: int, page_number: int, total: int, title: str) -> Figure:
-    """The figure with its report title above and caption below (mutates the figure: PDF only)."""
+    """The figure with its caption below, as in the HTML figcaption (mutates the figure: PDF only).
+
+    The caption goes in ``supxlabel`` so that the constrained layout makes room for it; the
+    top edge stays free for figures whose legend sits above the axes.
+    """
     f = fig.figure
-    f.suptitle(f"Figure {number} ({fig.label} of the dissertation): {fig.title}".replace("$", r"\$"),
-               fontsize=10.5, fontweight="bold", x=0.01, ha="left")
-    caption = "\n".join(textwrap.wrap(fig.caption, 150)) + f"\n\n{title} · page {page_number} of {total}"
-    f.supxlabel(caption.replace("$", r"\$"), fontsize=8, x=0.01, ha="left", color="#333c46")
+    text = f"Figure {number} ({fig.label} of the dissertation): {fig.title}. {fig.caption}"
+    caption = "\n".join(textwrap.wrap(text, 140)) + f"\n\n{title} · page {page_number} of {total}"
+    f.supxlabel(caption.replace("$", r"\$"), fontsize=8.2, x=0.01, ha="left", color="#1d232b")
     return f
 
 

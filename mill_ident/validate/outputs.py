@@ -87,7 +87,8 @@ def _num(value: float | None, fmt: str) -> str:
 def format_table(result: ValidationResult, *, fail_under_percent: float | None = None) -> str:
     """A plain-text table: one line per run, then the oscillation and tracking tests."""
     lines = [f"validation of campaign {result.campaign!r} ({len(result.runs)} runs)"]
-    header = f"{'file':<28} {'kind':<9} {'mode':<11} {'fit %':>8} {'on':>2} {'rmse mm':>10} {'max mm':>10} {'fit u %':>8}"
+    header = (f"{'file':<28} {'kind':<9} {'mode':<11} {'fit %':>8} {'on':>2} {'rmse mm':>10} {'max mm':>10} "
+              f"{'fit u %':>8}")
     lines += [header, "-" * len(header)]
     for run in result.runs:
         fit = run.fit

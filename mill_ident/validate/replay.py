@@ -159,7 +159,8 @@ def replay_run(run: Run, params: Params, *, encoder_resolution: float = 0.0, dac
                                 compensator=compensator, u_comp_given=u_comp_given, settings=settings,
                                 x0=x0, v0=v0, z0=z0)
     return Replay(t=run.t, x_measured=run.x, x_replayed=loop.x_meas, u_measured=run.u, u_replayed=loop.u,
-                  r=run.r, u_comp_replayed=loop.u_comp, u_comp_measured=run.u_comp, mode=MODE_CLOSED_LOOP, compensation_source=source,
+                  r=run.r, u_comp_replayed=loop.u_comp, u_comp_measured=run.u_comp, mode=MODE_CLOSED_LOOP,
+                  compensation_source=source,
                   sample_time=sample_time, x0=x0, v0=v0)
 
 
@@ -291,6 +292,7 @@ class ValidationResult:
         return {
             "schema": SCHEMA,
             "campaign": self.campaign,
+            "fit_definition": FIT_DEFINITION,
             "runs": [r.to_dict() for r in self.runs],
             "skipped": [{"file": f, "kind": k, "reason": why} for f, k, why in self.skipped],
             "summary": {
@@ -308,12 +310,25 @@ class ValidationResult:
 
 
 SCHEMA = "mill-ident/validate/1"
+FIT_DEFINITION = ("fit_percent = 100 (1 - ||y - y_hat|| / ||y - mean(y)||) (MATLAB compare) of the replay against "
+                  "the measurement, on the run's fit_signal: 'x' position (step and open-loop runs), 'e' tracking "
+                  "error r - x (closed-loop runs following a moving reference: tracking, closed-loop rigid); "
+                  "nrmse = ||y - y_hat|| / ||y - mean(y)||")
 
 
 def validate_run(run: Run, params: Params, *, settings: ValidateSettings = ValidateSettings(),
                  encoder_resolution: float = 0.0) -> RunValidation:
     """Replay one run (`replay_run`) and score it: fits of x, e and u; the oscillation test for
-    a step run (2.6.1), the tracking test for a tracking run (2.6.2)."""
+    a step run (2.6.1), the tracking test for a tracking run (2.6.2).
+
+    run: a campaign run; step and tracking runs must be closed loop (controller and r).
+    params: the parameters under test (needs ``motor``).
+    settings: `ValidateSettings` (its ``encoder_resolution`` is not read here).
+    encoder_resolution: mm per count of the replayed encoder, 0 for none.
+
+    A test that cannot be done on the run (no step in r, no compensation switch, a
+    controller that is not P for the ideal loop) leaves a line in ``notes``, not an error.
+    """
     if run.kind in ("step", "tracking") and not is_closed_loop(run):
         raise StageError(f"{run.file}: a {run.kind} run needs a controller and a logged reference r")
     replay = replay_run(run, params, encoder_resolution=encoder_resolution, dac_bits=settings.dac_bits,
@@ -327,7 +342,9 @@ def validate_run(run: Run, params: Params, *, settings: ValidateSettings = Valid
     fit_signal = "e" if closed and run.kind != "step" else "x"
     notes: list[str] = []
     step = tracking = x_ideal = None
-    if run.kind == "step":
+    if not np.all(np.isfinite(replay.x_replayed)):
+        notes.append("the replay diverged (non-finite position): no oscillation or tracking test")
+    elif run.kind == "step":
         try:
             step, x_ideal = analyse_step(
                 replay.t, replay.r, replay.x_measured, replay.x_replayed, controller_type=run.controller.type,
@@ -339,7 +356,7 @@ def validate_run(run: Run, params: Params, *, settings: ValidateSettings = Valid
             notes.append(f"no oscillation test: {exc}")
         if step is not None and step.ideal is None:
             notes.append(f"no ideal loop: controller {run.controller.type!r} is not P (eq. 41)")
-    if run.kind == "tracking":
+    elif run.kind == "tracking":
         try:
             tracking = analyse_tracking(replay.t, replay.r, replay.x_measured, replay.x_replayed,
                                         run.compensation_mask(), settle_s=settings.tracking_settle_s)

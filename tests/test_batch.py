@@ -1,0 +1,406 @@
+"""`mill-ident batch`: many campaigns, failures recorded, resumable after a kill, local = Dask.
+
+Three small twin campaigns (every kind of run, so every stage runs) and one corrupt campaign
+are made once per module; one batch over them is shared by the tests that only read it.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import io
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+from click.testing import CliRunner
+
+from mill_ident import __version__
+from mill_ident.atomic import sha256_file
+from mill_ident.batch import STAMP_NAME, discover_campaigns, load_batch_config, read_stamp, run_batch
+from mill_ident.batch.job import CampaignJob, available_cores, run_job
+from mill_ident.batch.resume import why_not_reusable
+from mill_ident.batch.runner import settings_record
+from mill_ident.cli import main
+from mill_ident.errors import MillIdentError
+from mill_ident.model.params import Params
+
+#: Short runs, three loads, six static speeds: every stage runs, in seconds.
+SMALL_TWIN = dict(ripple_loads=(-0.6, 0.0, 0.6), static_speeds=(-10.0, -4.0, -1.0, 1.0, 4.0, 10.0),
+                  static_max_duration=4.0, rigid_duration=2.0, dynamic_duration=5.0, step_duration=2.0,
+                  tracking_duration=6.0, tracking_compensation_from=3.0)
+#: A cheap dynamic swarm (the static one is fast at its defaults).
+CHEAP_FIT = "[dynamic]\nmax_iter = 10\nn_particles = 10\n"
+#: Good campaigns: folder -> (seed, date). Dates not in name order, so date order shows.
+GOOD = {"c1": (11, "2026-03-02"), "c2": (12, "2026-01-15"), "c3": (13, "2026-02-10")}
+BAD = "c0-bad"
+HOSTILE_NAME = "axis <script>alert(1)</script>"
+RESULT_FILES = ("params.json", "fit.h5", "validate.json", "validate.h5", "report.html", "report.pdf")
+
+
+@dataclasses.dataclass(frozen=True)
+class Campaigns:
+    root: Path
+    config_file: Path
+    truth: Params
+
+
+@pytest.fixture(scope="module")
+def campaigns(tmp_path_factory) -> Campaigns:
+    from mill_ident.twin import make_campaign, preset
+
+    truth, cfg = preset("thesis-x")
+    base = tmp_path_factory.mktemp("batch")
+    root = base / "campaigns"
+    for name, (seed, day) in GOOD.items():
+        label = HOSTILE_NAME if name == "c1" else f"thesis-x {name}"
+        folder = make_campaign(truth, root / name, seed=seed, config=dataclasses.replace(cfg, name=label,
+                                                                                           **SMALL_TWIN))
+        toml = folder / "campaign.toml"
+        toml.write_text(f"date = {day}\n" + toml.read_text(encoding="utf-8"), encoding="utf-8")
+    (root / BAD).mkdir()
+    (root / BAD / "campaign.toml").write_text('name = "broken\n[[runs]]\nfile = "x.csv"\n', encoding="utf-8")
+    config_file = base / "cheap.toml"
+    config_file.write_text(CHEAP_FIT, encoding="utf-8")
+    return Campaigns(root=root, config_file=config_file, truth=truth)
+
+
+@dataclasses.dataclass(frozen=True)
+class FirstBatch:
+    out: Path
+    exit_code: int
+    stdout: str
+    stderr: str
+    summary_csv: str
+    summary_html: str
+
+
+@pytest.fixture(scope="module")
+def first(campaigns, tmp_path_factory) -> FirstBatch:
+    """The batch over the four campaigns, through the CLI, two jobs, with reports."""
+    out = tmp_path_factory.mktemp("first") / "out"
+    result = CliRunner().invoke(main, ["batch", str(campaigns.root), "--out", str(out), "--jobs", "2",
+                                       "--config", str(campaigns.config_file), "--quiet"])
+    return FirstBatch(out=out, exit_code=result.exit_code, stdout=result.stdout, stderr=result.stderr,
+                      summary_csv=(out / "summary.csv").read_text(encoding="utf-8"),
+                      summary_html=(out / "summary.html").read_text(encoding="utf-8"))
+
+
+def _rows(text: str) -> list[dict[str, str]]:
+    return list(csv.DictReader(io.StringIO(text)))
+
+
+def _check_result(folder: Path) -> dict:
+    """A complete result: its stamp says ok and lists files that exist with their sha256."""
+    stamp = read_stamp(folder)
+    assert stamp is not None and stamp["status"] == "ok", folder
+    assert stamp["outputs_sha256"], folder
+    for rel, digest in stamp["outputs_sha256"].items():
+        assert sha256_file(folder / rel) == digest, f"{folder / rel} differs from its stamp"
+    Params.from_dict(json.loads((folder / "params.json").read_text(encoding="utf-8")))
+    return stamp
+
+
+def _settings(campaigns: Campaigns, *, report: bool = True) -> dict:
+    config, validate_settings = load_batch_config(campaigns.config_file)
+    return dict(config=config, validate_settings=validate_settings, report=report)
+
+
+# --- one batch, one failure ---------------------------------------------------------------
+
+def test_three_results_and_one_recorded_failure(first, campaigns):
+    assert first.exit_code == 1, first.stdout + first.stderr
+    for name in GOOD:
+        folder = first.out / name
+        stamp = _check_result(folder)
+        assert set(RESULT_FILES) <= set(stamp["outputs_sha256"])
+        assert stamp["settings"] == settings_record(**_settings(campaigns))
+        assert stamp["tool_version"] == __version__
+        assert stamp["input_hashes_sha256"]["campaign.toml"] == sha256_file(campaigns.root / name / "campaign.toml")
+        # two jobs on this machine's cores: each job's kernels get cores // 2 threads
+        assert stamp["numba_threads"] == max(1, available_cores() // 2)
+    bad = read_stamp(first.out / BAD)
+    assert bad["status"] == "failed"
+    assert bad["error"]["stage"] == "load" and bad["error"]["type"] == "CampaignError"
+    assert "TOML syntax error" in bad["error"]["message"] and "campaign.toml" in bad["error"]["message"]
+    assert bad["error"]["traceback"] is None  # bad input: a message, not a traceback
+    assert sorted(p.name for p in (first.out / BAD).iterdir()) == [STAMP_NAME]
+    assert f"failed {BAD} (load): campaign.toml: TOML syntax error" in first.stderr
+    assert "Traceback" not in first.stdout + first.stderr
+    assert not list(first.out.glob(".*batch-*")), "temporary folders left behind"
+
+
+def test_summary_rows_units_and_date_order(first, campaigns):
+    rows = _rows(first.summary_csv)
+    # every good campaign has a date: date order (c2 Jan, c3 Feb, c1 Mar), the undated failure last
+    assert [r["campaign"] for r in rows] == ["c2", "c3", "c1", BAD]
+    by_name = {r["campaign"]: r for r in rows}
+    assert by_name[BAD]["status"] == "failed" and by_name[BAD]["failed_stage"] == "load"
+    assert "TOML syntax error" in by_name[BAD]["error"]
+    assert by_name[BAD]["K_mm_s2_V"] == ""
+    for name, (_, day) in GOOD.items():
+        row = by_name[name]
+        assert row["status"] == "ok" and row["error"] == "" and row["date"] == day
+        # K from the rigid least squares and P from the ripple spectrum, against the twin's truth
+        assert float(row["K_mm_s2_V"]) == pytest.approx(campaigns.truth.motor.K, rel=5e-3)
+        assert float(row["P_mm"]) == pytest.approx(campaigns.truth.ripple.period, rel=1e-3)
+        assert float(row["a0_V"]) + float(row["a1_V"]) == pytest.approx(
+            campaigns.truth.friction.a0 + campaigns.truth.friction.a1, rel=0.25)
+        for column in ("sigma0_V_mm", "time_s", "replay_fit_min_percent", "replay_fit_step_percent",
+                       "replay_fit_tracking_percent"):
+            assert row[column] != "", (name, column)
+        assert float(row["time_s"]) > 0
+        assert row["n_harmonics"] == str(len(campaigns.truth.ripple.harmonics))
+    assert by_name["c1"]["name"] == HOSTILE_NAME
+
+
+def test_summary_html_is_escaped_and_self_contained(first):
+    html = first.summary_html
+    assert "<script>alert" not in html
+    assert "axis &lt;script&gt;alert(1)&lt;/script&gt;" in html
+    assert html.count("data:image/png;base64,") == 1  # the drift plots, embedded
+    assert 'href="c2/report.html"' in html and f'href="{BAD}/report.html"' not in html
+    assert "campaign date" in html
+
+
+# --- resuming -----------------------------------------------------------------------------
+
+def _snapshot(out: Path) -> dict[str, tuple[int, bytes]]:
+    """mtime (ns) and content of every stamp, and mtime of every result file."""
+    snap = {}
+    for folder in sorted(p for p in out.iterdir() if p.is_dir() and not p.name.startswith(".")):
+        for path in sorted(folder.iterdir()):
+            snap[f"{folder.name}/{path.name}"] = (path.stat().st_mtime_ns,
+                                                  path.read_bytes() if path.name == STAMP_NAME else b"")
+    return snap
+
+
+def test_rerun_does_no_work(first, campaigns):
+    before = _snapshot(first.out)
+    result = run_batch(campaigns.root, first.out, jobs=2, progress=False, **_settings(campaigns))
+    assert result.n_run == 0 and result.n_reused == 4
+    assert all(o.reused for o in result.outcomes)
+    assert _snapshot(first.out) == before  # no stamp rewritten, no output touched
+    # the recorded failure is reused too (bad input, folder unchanged), so the batch still fails
+    assert result.any_failed and result.exit_code == 1
+    assert [o.name for o in result.failed] == [BAD]
+    assert "TOML syntax error" in result.failed[0].error
+    rows = {r["campaign"]: r for r in _rows(result.summary_csv.read_text(encoding="utf-8"))}
+    old = {r["campaign"]: r for r in _rows(first.summary_csv)}
+    assert all(rows[n]["reused"] == "yes" for n in rows)
+    assert all(rows[n]["K_mm_s2_V"] == old[n]["K_mm_s2_V"] for n in GOOD)
+
+
+def test_fail_under_flags_campaigns_without_redoing_them(first, campaigns):
+    result = run_batch(campaigns.root, first.out, jobs=2, progress=False, fail_under=101.0,
+                       **_settings(campaigns))
+    assert result.n_run == 0
+    assert sorted(result.below_threshold) == sorted(GOOD)  # a fit % never exceeds 100
+    rows = {r["campaign"]: r for r in _rows(result.summary_csv.read_text(encoding="utf-8"))}
+    assert [rows[n]["fit_check"] for n in sorted(GOOD)] == ["fail"] * 3 and rows[BAD]["fit_check"] == ""
+    lowest = min(float(rows[n]["replay_fit_min_percent"]) for n in GOOD)
+    result = run_batch(campaigns.root, first.out, jobs=2, progress=False, fail_under=lowest,
+                       **_settings(campaigns))
+    assert result.below_threshold == ()
+
+
+def test_a_result_is_redone_when_an_input_output_setting_or_version_changes(first, campaigns, tmp_path):
+    settings = settings_record(**_settings(campaigns))
+    result, source = tmp_path / "c3", tmp_path / "c3-campaign"
+    shutil.copytree(first.out / "c3", result)
+    shutil.copytree(campaigns.root / "c3", source)
+    stamp = read_stamp(result)
+    assert why_not_reusable(stamp, result, source, settings=settings, tool_version=__version__) == ""
+    assert why_not_reusable(stamp, result, source, settings={**settings, "report": False},
+                            tool_version=__version__) == "settings changed"
+    assert "this is 9.9" in why_not_reusable(stamp, result, source, settings=settings, tool_version="9.9")
+    run_file = next(f for f in stamp["input_hashes_sha256"] if f.endswith(".csv"))
+    with open(source / run_file, "a", encoding="utf-8") as fh:
+        fh.write("\n")
+    assert why_not_reusable(stamp, result, source, settings=settings,
+                            tool_version=__version__) == f"input {run_file} changed"
+    shutil.copy2(campaigns.root / "c3" / run_file, source / run_file)
+    (result / "validate.json").write_text("{}", encoding="utf-8")
+    assert why_not_reusable(stamp, result, source, settings=settings,
+                            tool_version=__version__) == "output validate.json changed"
+    (result / "fit.h5").unlink()
+    assert "missing" in why_not_reusable(stamp, result, source, settings=settings, tool_version=__version__)
+    # a recorded failure stands only while its campaign folder is unchanged
+    bad_source = tmp_path / "bad"
+    shutil.copytree(campaigns.root / BAD, bad_source)
+    bad_stamp = read_stamp(first.out / BAD)
+    assert why_not_reusable(bad_stamp, first.out / BAD, bad_source, settings=settings,
+                            tool_version=__version__) == ""
+    (bad_source / "campaign.toml").write_text('name = "fixed"\n', encoding="utf-8")
+    assert "changed since it failed" in why_not_reusable(bad_stamp, first.out / BAD, bad_source,
+                                                         settings=settings, tool_version=__version__)
+
+
+def _leftovers(out: Path) -> list[Path]:
+    return sorted(out.glob(".*.batch-*"))
+
+
+def _wait_gone(pgid: int, timeout_s: float) -> bool:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        try:
+            os.killpg(pgid, 0)
+        except ProcessLookupError:
+            return True
+        time.sleep(0.1)
+    return False
+
+
+def test_a_killed_batch_resumes_and_completes(campaigns, tmp_path):
+    manifest = tmp_path / "batch.toml"
+    # a manifest: paths relative to it, a comment, two good campaigns
+    rel = os.path.relpath(campaigns.root, tmp_path)
+    manifest.write_text(f'# the January and February sessions\ncampaigns = ["{rel}/c2", "{rel}/c3"]\n',
+                        encoding="utf-8")
+    out = tmp_path / "out"
+    args = ["batch", str(manifest), "--out", str(out), "--jobs", "1", "--no-report", "--quiet",
+            "--config", str(campaigns.config_file)]
+    proc = subprocess.Popen([sys.executable, "-c", "from mill_ident.cli import main; main()", *args],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, start_new_session=True)
+    try:
+        deadline = time.monotonic() + 180
+        while not list(out.glob(f"*/{STAMP_NAME}")):
+            assert proc.poll() is None, proc.communicate()
+            assert time.monotonic() < deadline, "no campaign finished in time"
+            time.sleep(0.02)
+        os.kill(proc.pid, signal.SIGKILL)  # the batch process only: its worker must notice and end
+        proc.wait(timeout=10)
+        assert _wait_gone(proc.pid, 20), "a worker outlived the killed batch"
+    finally:
+        try:
+            os.killpg(proc.pid, signal.SIGKILL)
+        except ProcessLookupError:
+            pass
+        proc.communicate()
+    stamped = [p.parent.name for p in out.glob(f"*/{STAMP_NAME}")]
+    assert stamped == ["c2"]  # one job at a time, in name order
+    assert [p.name.split(".batch-")[0] for p in _leftovers(out)] == [".c3"]  # c3 was half-way
+    first_stamp = (out / "c2" / STAMP_NAME).read_bytes()
+
+    result = run_batch(manifest, out, jobs=1, progress=False, **_settings(campaigns, report=False))
+    assert not result.any_failed and result.exit_code == 0
+    assert {o.name: o.reused for o in result.outcomes} == {"c2": True, "c3": False}, \
+        [(o.name, o.redo_reason) for o in result.outcomes]
+    assert [p.name.split(".batch-")[0] for p in result.removed_leftovers] == [".c3"]
+    assert _leftovers(out) == []
+    assert (out / "c2" / STAMP_NAME).read_bytes() == first_stamp
+    for name in ("c2", "c3"):
+        stamp = _check_result(out / name)
+        assert "report.html" not in stamp["outputs_sha256"]
+    assert sorted(p.name for p in out.iterdir() if not p.name.startswith(".")) == [
+        "c2", "c3", "summary.csv", "summary.html"]
+
+
+# --- Dask -----------------------------------------------------------------------------------
+
+def _without_runtime(params: dict) -> dict:
+    params = json.loads(json.dumps(params))
+    del params["provenance"]["runtime"]
+    return params
+
+
+def test_dask_executor_gives_the_local_params(first, campaigns, tmp_path):
+    manifest = tmp_path / "batch.toml"
+    manifest.write_text(f'campaigns = ["{campaigns.root / "c1"}", "{campaigns.root / "c2"}"]\n', encoding="utf-8")
+    out = tmp_path / "out"
+    result = run_batch(manifest, out, jobs=2, executor="dask", progress=False,
+                       **_settings(campaigns, report=False))
+    assert not result.any_failed and result.n_run == 2
+    for name in ("c1", "c2"):
+        stamp = _check_result(out / name)
+        assert stamp["executor"] == "dask"
+        dask_params = json.loads((out / name / "params.json").read_text(encoding="utf-8"))
+        local_params = json.loads((first.out / name / "params.json").read_text(encoding="utf-8"))
+        assert _without_runtime(dask_params) == _without_runtime(local_params)
+
+
+def test_dask_missing_is_one_clear_error(campaigns, tmp_path, monkeypatch):
+    monkeypatch.setitem(sys.modules, "distributed", None)  # `import distributed` now fails
+    with pytest.raises(MillIdentError, match=r"pip install 'mill-ident\[dask\]'"):
+        run_batch(campaigns.root, tmp_path / "out", executor="dask", progress=False)
+    assert not (tmp_path / "out").exists()  # refused before any work
+
+
+# --- what a batch refuses -----------------------------------------------------------------
+
+def test_unusable_root_exits_2(tmp_path):
+    runner = CliRunner()
+    missing = runner.invoke(main, ["batch", str(tmp_path / "nope"), "--out", str(tmp_path / "o")])
+    assert missing.exit_code == 2 and "no such folder or batch manifest" in missing.stderr
+    (tmp_path / "empty").mkdir()
+    empty = runner.invoke(main, ["batch", str(tmp_path / "empty"), "--out", str(tmp_path / "o")])
+    assert empty.exit_code == 2 and "no campaign folders here" in empty.stderr
+    bad = tmp_path / "list.toml"
+    bad.write_text("campaigns = [\n", encoding="utf-8")
+    syntax = runner.invoke(main, ["batch", str(bad), "--out", str(tmp_path / "o")])
+    assert syntax.exit_code == 2 and "TOML syntax error" in syntax.stderr
+    scheduler = runner.invoke(main, ["batch", str(tmp_path / "empty"), "--out", str(tmp_path / "o"),
+                                     "--scheduler", "tcp://127.0.0.1:1"])
+    assert scheduler.exit_code == 2
+    assert "Traceback" not in missing.output + empty.output + syntax.output + scheduler.output
+
+
+def test_manifest_and_folder_discovery(tmp_path):
+    for name in ("b", "a", ".hidden", "not-a-campaign"):
+        (tmp_path / "root" / name).mkdir(parents=True)
+    for name in ("b", "a", ".hidden"):
+        (tmp_path / "root" / name / "campaign.toml").write_text("", encoding="utf-8")
+    assert [s.name for s in discover_campaigns(tmp_path / "root")] == ["a", "b"]
+    with pytest.raises(MillIdentError, match="is itself a campaign folder"):
+        discover_campaigns(tmp_path / "root" / "a")
+    (tmp_path / "other" / "a").mkdir(parents=True)
+    manifest = tmp_path / "m.toml"
+    manifest.write_text('campaigns = ["root/b", "root/a/campaign.toml", "missing"]\n', encoding="utf-8")
+    sources = discover_campaigns(manifest)
+    assert [(s.name, s.path) for s in sources] == [("a", (tmp_path / "root" / "a").resolve()),
+                                                   ("b", (tmp_path / "root" / "b").resolve()),
+                                                   ("missing", (tmp_path / "missing").resolve())]
+    manifest.write_text('campaigns = ["root/a", "other/a"]\n', encoding="utf-8")
+    with pytest.raises(MillIdentError, match="share the folder name 'a'"):
+        discover_campaigns(manifest)
+    manifest.write_text('campaign = ["root/a"]\n', encoding="utf-8")
+    with pytest.raises(MillIdentError, match="unknown key"):
+        discover_campaigns(manifest)
+    with pytest.raises(MillIdentError, match="would replace the campaign folder"):
+        run_batch(tmp_path / "root", tmp_path / "root", progress=False)
+
+
+def test_batch_config_file_has_a_validate_table(tmp_path):
+    path = tmp_path / "c.toml"
+    path.write_text('seed = 3\n[dynamic]\nmax_iter = 5\n[validate]\nkinds = ["step"]\nsubsteps = 4\n',
+                    encoding="utf-8")
+    config, validate_settings = load_batch_config(path, seed=9)
+    assert (config.seed, config.dynamic.max_iter) == (9, 5)
+    assert validate_settings.kinds == ("step",) and validate_settings.substeps == 4
+    path.write_text('[validate]\nkind = ["step"]\n', encoding="utf-8")
+    with pytest.raises(MillIdentError, match="unknown setting 'kind'"):
+        load_batch_config(path)
+
+
+def test_unexpected_error_keeps_its_traceback_in_the_outcome(campaigns, tmp_path):
+    import numba
+
+    work = tmp_path / ".c3.batch-tmp-x"
+    work.mkdir()
+    config, validate_settings = load_batch_config(campaigns.config_file)
+    job = CampaignJob(name="c3", source=str(campaigns.root / "c3"), work_dir=str(work), config=None,
+                      validate_settings=validate_settings, numba_threads=numba.get_num_threads())
+    outcome = run_job(job)  # config=None: a defect, not bad input
+    assert outcome.status == "failed" and outcome.stage == "fit"
+    assert outcome.error_message.startswith("unexpected AttributeError")
+    assert "Traceback" in outcome.traceback
+    assert not work.exists()
+    missing = run_job(dataclasses.replace(job, source=str(tmp_path / "nowhere"), config=config))
+    assert missing.stage == "load" and "no such campaign folder" in missing.error_message
+    assert missing.traceback is None

@@ -1,0 +1,179 @@
+"""Dynamic friction stage (2.5.3, eq. 33, 38): known truth simulated, fitted, checked (style habit 7)."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+
+import numba
+import numpy as np
+import pytest
+
+from mill_ident.campaign.model import Run
+from mill_ident.errors import StageError
+from mill_ident.identify.dynamic import (PARAM_NAMES, DynamicSettings, dynamic_cost, fit_dynamic,
+                                         search_bounds)
+from mill_ident.model.params import FrictionParams, Harmonic, MotorParams, Params, RippleParams
+from mill_ident.model.simulate import LoopSettings, simulate_closed_loop
+
+T = 1e-3
+TRUTH = Params(
+    motor=MotorParams(K=342.24, c_v=0.005, f_c=0.1666),
+    ripple=RippleParams(31.93, (Harmonic(1, 0.0, 0.10, 2.93), Harmonic(2, 0.0105, 0.0067, 3.70),
+                               Harmonic(6, 0.0049, 0.000685, 4.33))),
+    friction=FrictionParams(a0=0.16, a1=0.19, v0=2.0, a2=0.005, a3=0.0066, sigma0=120.0, sigma1=0.6,
+                            a3_dyn=0.0066))
+THETA_TRUE = np.array([120.0, 0.6, 0.0066])
+#: Everything the earlier stages give: the truth without the dynamic parameters.
+BASE = TRUTH.with_(friction=dataclasses.replace(TRUTH.friction, sigma0=None, sigma1=None, a3_dyn=None))
+
+
+def dynamic_run(duration_s: float = 8.0, *, seed: int = 0, x0: float = 5.0) -> Run:
+    """The default campaign's dynamic experiment on the twin rig: 1.1 (a0+a1) sin(2 pi 2 Hz t), open loop,
+    16-bit DAC, 0.02 µm encoder, 2 mV process noise."""
+    n = int(round(duration_s / T))
+    t = np.arange(n) * T
+    rng = np.random.default_rng(seed)
+    u_open = 1.1 * (0.16 + 0.19) * np.sin(2 * math.pi * 2.0 * t)
+    res = simulate_closed_loop(TRUTH, sample_time=T, reference=np.zeros(n), u_open=u_open,
+                               settings=LoopSettings(encoder_resolution=2e-5), x0=x0,
+                               disturbance=0.002 * rng.standard_normal(n))
+    return Run(file="dynamic.csv", kind="dynamic", t=t, u=res.u, x=res.x_meas)
+
+
+@pytest.fixture(scope="module")
+def run():
+    return dynamic_run()
+
+
+@pytest.fixture(scope="module")
+def fitted(run):
+    settings = DynamicSettings()  # 20 particles, 200 iterations as the dissertation
+    return fit_dynamic(run, BASE, settings=settings, rng=np.random.default_rng(3))
+
+
+def test_fit_recovers_the_truths_response(run, fitted):
+    objective = dynamic_cost(run, BASE)
+    x_true, v_true = objective.simulate(THETA_TRUE)
+    x_fit = fitted.artifacts["dynamic/x_simulated_mm"]
+    travel = float(np.ptp(x_true))
+    deviation = float(np.max(np.abs(x_fit - x_true)))
+    errors = (fitted.x - THETA_TRUE) / THETA_TRUE
+    print(f"\ndynamic stage: sigma0 {fitted.sigma0:.3f} V/mm ({100 * errors[0]:+.2f}%), sigma1 {fitted.sigma1:.4f} "
+          f"V s/mm ({100 * errors[1]:+.2f}%), a3_dyn {fitted.a3_dyn:.5f} V ({100 * errors[2]:+.2f}%); "
+          f"re-simulation within {deviation * 1e3:.2f} µm = {100 * deviation / travel:.3f}% of the "
+          f"{travel:.2f} mm travel")
+    assert travel > 1.0 and 0.15 < np.mean(np.abs(v_true) < 0.1) < 0.6  # real stick-slip
+    assert deviation <= 0.05 * travel
+    assert fitted.diagnostics["cost_mm2"] <= float(objective(THETA_TRUE[None, :])[0]) * 1.01
+    # on this informative run the parameters themselves come back too
+    assert abs(errors[0]) < 0.05 and abs(errors[1]) < 0.2
+
+
+def test_result_reports_diagnostics_sensitivity_and_artifacts(run, fitted):
+    d = fitted.diagnostics
+    json.dumps(d)  # JSON-ready
+    n = run.n_samples
+    assert d["evaluations"] == fitted.pso.nfev == 20 * fitted.pso.nit
+    assert d["rms_position_error_mm"] == pytest.approx(math.sqrt(d["cost_mm2"] / n))
+    assert d["travel_mm"] == pytest.approx(float(np.ptp(run.x)))
+    assert 0.15 < d["fraction_stuck"] < 0.6
+    assert d["threads"] >= 1 and d["wall_time_s"] > 0
+    assert d["presliding_displacement_um"] == pytest.approx(0.35 / fitted.sigma0 * 1e3)
+    for name in PARAM_NAMES:
+        s = d["sensitivity"][name]
+        # at the optimum every +-10 % step raises the cost, and visibly on this run
+        assert s["relative_cost_increase_minus"] > 0.01 and s["relative_cost_increase_plus"] > 0.01, name
+    assert d["poorly_determined"] == []
+    assert "pre-sliding" in d["identifiability"]
+    assert set(fitted.uncertainty) == {"sigma0_V_per_mm", "sigma1_V_s_per_mm", "a3_dyn_V"}
+    assert all(v is not None and v > 0 for v in fitted.uncertainty.values())
+    arts = fitted.artifacts
+    for key in ("dynamic/t_s", "dynamic/u_V", "dynamic/x_measured_mm", "dynamic/x_simulated_mm"):
+        assert arts[key].shape == (n,)
+    assert arts["dynamic/pso_history"].shape == (fitted.pso.nit,)
+    assert np.all(np.diff(arts["dynamic/pso_history"]) <= 0)
+    np.testing.assert_array_equal(arts["dynamic/x_measured_mm"], run.x)
+
+
+def test_insensitive_parameter_is_reported():
+    # a run that never moves in the negative direction says nothing about a3_dyn
+    n = 4000
+    t = np.arange(n) * T
+    u_open = 0.5 + 0.1 * np.sin(2 * math.pi * 2.0 * t)
+    res = simulate_closed_loop(TRUTH, sample_time=T, reference=np.zeros(n), u_open=u_open,
+                               settings=LoopSettings(encoder_resolution=2e-5), x0=5.0)
+    run = Run(file="pos.csv", kind="dynamic", t=t, u=res.u, x=res.x_meas)
+    assert np.all(res.v[1:] > 0)
+    out = fit_dynamic(run, BASE, settings=DynamicSettings(max_iter=15, n_particles=10), rng=1)
+    assert "a3_dyn" in out.diagnostics["poorly_determined"]
+    assert "does not determine" in out.diagnostics["identifiability"]
+
+
+def test_cost_is_eq33_and_evaluates_the_swarm_at_once(run):
+    objective = dynamic_cost(run, BASE)
+    positions = np.array([THETA_TRUE, THETA_TRUE * [1.3, 1.0, 1.0], THETA_TRUE * [1.0, 2.0, 1.0], [2000.0, 5.0, 0.35]])
+    costs = objective(positions)
+    assert costs.shape == (4,)
+    for p, c in zip(positions, costs):
+        x, _ = objective.simulate(p)
+        assert c == pytest.approx(float(np.sum((x - run.x) ** 2)), rel=1e-12)
+    assert costs[0] < costs[1] and costs[0] < costs[2] and costs[0] < costs[3]
+    with pytest.raises(StageError, match="shape"):
+        objective(THETA_TRUE)
+
+
+def test_same_seed_same_result_and_threads_restored(run):
+    short = Run(file="d.csv", kind="dynamic", t=run.t[:2000], u=run.u[:2000], x=run.x[:2000])
+    settings = DynamicSettings(max_iter=8, n_particles=6, threads=1)
+    before = numba.get_num_threads()
+    a = fit_dynamic(short, BASE, settings=settings, rng=9)
+    assert numba.get_num_threads() == before
+    assert a.diagnostics["threads"] == 1
+    b = fit_dynamic(short, BASE, settings=dataclasses.replace(settings, threads=None), rng=9)
+    np.testing.assert_array_equal(a.x, b.x)
+    np.testing.assert_array_equal(a.pso.history, b.pso.history)
+    calls = []
+    fit_dynamic(short, BASE, settings=settings, rng=9, progress=lambda done, total: calls.append((done, total)))
+    assert calls[0] == (1, 8) and calls[-1][0] == len(calls)
+
+
+def test_bounds_default_to_the_static_breakaway():
+    bounds = search_bounds(BASE, DynamicSettings())
+    assert bounds == [(1.0, 2000.0), (0.0, 5.0), (0.0, pytest.approx(0.35))]
+    assert search_bounds(BASE, DynamicSettings(a3_dyn_bounds=(0.0, 0.5)))[2] == (0.0, 0.5)
+
+
+@pytest.mark.parametrize("change, message", [
+    ({"sigma0_bounds": (0.0, 100.0)}, "must stay > 0"),
+    ({"sigma1_bounds": (1.0, 1.0)}, "low < high"),
+    ({"a3_dyn_bounds": (-1.0, 0.5)}, ">= 0"),
+    ({"substeps": 0}, "substeps"),
+    ({"initial_velocity": "guess"}, "initial_velocity"),
+    ({"sensitivity_step": 0.0}, "sensitivity_step"),
+])
+def test_bad_settings_are_refused(run, change, message):
+    with pytest.raises(StageError, match=message):
+        fit_dynamic(run, BASE, settings=DynamicSettings(**change), rng=0)
+
+
+def test_missing_earlier_stages_are_refused(run):
+    with pytest.raises(StageError, match="motor constant"):
+        fit_dynamic(run, BASE.with_(motor=None), rng=0)
+    with pytest.raises(StageError, match="static friction"):
+        fit_dynamic(run, BASE.with_(friction=None), rng=0)
+    tiny = Run(file="t.csv", kind="dynamic", t=run.t[:50], u=run.u[:50], x=run.x[:50])
+    with pytest.raises(StageError, match="at least 100"):
+        fit_dynamic(tiny, BASE, rng=0)
+
+
+def test_encoder_initial_velocity_is_the_first_samples_slope():
+    n = 3000
+    t = np.arange(n) * T
+    res = simulate_closed_loop(TRUTH, sample_time=T, reference=np.zeros(n), u_open=np.full(n, 0.5), x0=1.0,
+                               v0=3.0)
+    run = Run(file="m.csv", kind="dynamic", t=t, u=res.u, x=res.x_meas)
+    objective = dynamic_cost(run, BASE, DynamicSettings(initial_velocity="encoder", initial_velocity_samples=5))
+    assert objective.v0 == pytest.approx(3.0, rel=0.02)
+    assert dynamic_cost(run, BASE).v0 == 0.0

@@ -1,0 +1,300 @@
+"""The simulation kernels against their plain-Python twins (style habit 5), accuracy, determinism."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import os
+import subprocess
+import sys
+import textwrap
+
+import numpy as np
+import pytest
+
+from mill_ident.model import _kernels as kern
+from mill_ident.model import reference as ref
+from mill_ident.model.params import FrictionParams, Harmonic, MotorParams, Params, RippleParams
+from mill_ident.model.simulate import (LoopSettings, compensator_arrays, plant_arrays, simulate_closed_loop,
+                                       simulate_open_loop)
+from mill_ident.units import SUBSTEPS_DEFAULT, SUBSTEPS_REFERENCE
+
+T = 1e-3
+
+#: The dissertation's axis (model.md table).
+TRUTH = Params(
+    motor=MotorParams(K=342.24, c_v=0.005, f_c=0.1666),
+    ripple=RippleParams(31.93, (Harmonic(1, 0.0, 0.10, 2.93), Harmonic(2, 0.0105, 0.0067, 3.70),
+                               Harmonic(6, 0.0049, 0.000685, 4.33))),
+    friction=FrictionParams(a0=0.16, a1=0.19, v0=2.0, a2=0.005, a3=0.0066, sigma0=120.0, sigma1=0.6,
+                            a3_dyn=0.0066))
+#: The default campaign's dynamic excitation: 1.1 (a0 + a1) sin(2 pi 2 Hz t).
+DYNAMIC_AMPLITUDE_V = 1.1 * (0.16 + 0.19)
+DYNAMIC_FREQUENCY_HZ = 2.0
+
+
+def _plant(params=TRUTH):
+    pa = plant_arrays(params)
+    return pa, ref.Plant.from_arrays(pa.plant, pa.orders, pa.ha, pa.hb, pa.hq)
+
+
+def _dynamic_u(n, amplitude=DYNAMIC_AMPLITUDE_V):
+    return amplitude * np.sin(2 * math.pi * DYNAMIC_FREQUENCY_HZ * np.arange(n) * T)
+
+
+def _kernel_open_loop(pa, u, substeps, x0=0.0, v0=0.0, z0=0.0, dist=None):
+    n = u.size
+    x, v = np.empty(n), np.empty(n)
+    dist = np.zeros(n) if dist is None else dist
+    kern._open_loop(u, T, substeps, pa.plant, pa.orders, pa.ha, pa.hb, pa.hq, x0, v0, z0, dist, x, v)
+    return x, v
+
+
+# --- kernels vs the reference -------------------------------------------------------------------
+
+def test_ripple_affine_matches_direct_sum_and_slope():
+    pa, plant = _plant()
+    w = 2 * math.pi / pa.plant[kern.I_P]
+    cq, sq = np.cos(pa.hq), np.sin(pa.hq)
+    for x in (-40.0, -3.3, 0.0, 7.77, 123.4):
+        for u in (-1.0, 0.0, 0.45):
+            fr0, fr1 = kern._ripple_affine(x, u, w, pa.orders, pa.ha, pa.hb, cq, sq)
+            assert fr0 == pytest.approx(plant.ripple(x, u), abs=1e-14)
+            assert fr0 == pytest.approx(kern._ripple(x, u, pa.plant[kern.I_P], pa.orders, pa.ha, pa.hb, pa.hq),
+                                        abs=1e-14)
+            assert fr1 == pytest.approx(plant.ripple_slope(x, u), abs=1e-13)
+
+
+def test_ripple_affine_handles_unsorted_orders_and_no_harmonics():
+    orders = np.array([6.0, 1.0, 3.0])
+    ha, hb, hq = np.array([0.01, 0.0, 0.02]), np.array([0.001, 0.1, 0.03]), np.array([4.3, 2.9, 0.4])
+    plant = ref.Plant.from_arrays(np.ones(kern.N_PLANT) * 31.93, orders, ha, hb, hq)
+    fr0, fr1 = kern._ripple_affine(5.5, 0.3, 2 * math.pi / 31.93, orders, ha, hb, np.cos(hq), np.sin(hq))
+    assert fr0 == pytest.approx(plant.ripple(5.5, 0.3), abs=1e-14)
+    assert fr1 == pytest.approx(plant.ripple_slope(5.5, 0.3), abs=1e-13)
+    empty = np.zeros(0)
+    assert kern._ripple_affine(5.5, 0.3, 1.0, empty, empty, empty, empty, empty) == (0.0, 0.0)
+
+
+@pytest.mark.parametrize("substeps", [1, 2, 3])
+def test_open_loop_matches_reference(substeps):
+    pa, plant = _plant()
+    rng = np.random.default_rng(11)
+    n = 2500
+    u = _dynamic_u(n) + 0.05 * np.sin(2 * math.pi * 0.7 * np.arange(n) * T)
+    dist = 0.002 * rng.standard_normal(n)
+    x, v = _kernel_open_loop(pa, u, substeps, x0=3.0, v0=0.4, z0=1e-3, dist=dist)
+    xr, vr = ref.open_loop(plant, u, T, substeps, x0=3.0, v0=0.4, z0=1e-3, disturbance=dist)
+    assert np.ptp(x) > 0.3 and np.mean(np.abs(v) < 0.1) > 0.1  # it sticks and slips
+    np.testing.assert_allclose(x, xr, rtol=0, atol=1e-10)
+    np.testing.assert_allclose(v, vr, rtol=0, atol=1e-8)
+
+
+def test_open_loop_matches_reference_at_the_search_box_corners():
+    n = 1500
+    u = _dynamic_u(n)
+    for sigma0, sigma1, a3 in [(2000.0, 0.0, 0.0), (2000.0, 5.0, 0.35), (1.0, 5.0, 0.35), (1.0, 0.0, 0.0)]:
+        fr = dataclasses.replace(TRUTH.friction, sigma0=sigma0, sigma1=sigma1, a3_dyn=a3)
+        pa, plant = _plant(TRUTH.with_(friction=fr))
+        x, v = _kernel_open_loop(pa, u, SUBSTEPS_DEFAULT)
+        xr, vr = ref.open_loop(plant, u, T, SUBSTEPS_DEFAULT)
+        np.testing.assert_allclose(x, xr, rtol=0, atol=1e-10)
+        np.testing.assert_allclose(v, vr, rtol=0, atol=1e-8)
+
+
+def test_open_loop_sse_matches_reference():
+    pa, plant = _plant()
+    n = 1500
+    u = _dynamic_u(n)
+    x_meas = np.round(_kernel_open_loop(pa, u + 0.01, 4)[0] / 2e-5) * 2e-5
+    sse = kern._open_loop_sse(u, x_meas, T, 2, pa.plant, pa.orders, pa.ha, pa.hb, pa.hq, 0.0, 0.0, 0.0)
+    assert sse > 0
+    assert sse == pytest.approx(ref.open_loop_sse(plant, u, x_meas, T, 2), rel=1e-9)
+
+
+CONTROLLERS = {
+    "none": {},
+    "p": {"kp": 0.5},
+    "pi": {"kp": 20.0, "ki": 200.0},
+    "pd": {"kp": 100.9, "kd": 0.749},
+    "pid": {"kp": 30.67, "ki": 613.4, "kd": 0.511},
+    "pv": {"kp": 160.18, "kv": 0.24345},
+}
+
+
+@pytest.mark.parametrize("controller", sorted(CONTROLLERS))
+def test_closed_loop_matches_reference_for_every_controller(controller):
+    pa, plant = _plant()
+    n = 1500
+    t = np.arange(n) * T
+    r = 2.0 + 1.5 * np.sin(2 * math.pi * 0.8 * t)
+    u_open = 0.4 * np.sin(2 * math.pi * 1.5 * t) if controller == "none" else None
+    gains = CONTROLLERS[controller]
+    res = simulate_closed_loop(TRUTH, sample_time=T, reference=r, controller_type=controller, u_open=u_open,
+                               settings=LoopSettings(encoder_resolution=0.0, dac_bits=0), x0=2.0, **gains)
+    out = ref.closed_loop(plant, sample_time=T, substeps=SUBSTEPS_DEFAULT, reference=r, controller=controller,
+                          u_open=u_open, x0=2.0, **gains)
+    for key, value in (("x", res.x), ("v", res.v), ("u", res.u), ("x_meas", res.x_meas)):
+        scale = max(1.0, float(np.max(np.abs(out[key]))))
+        np.testing.assert_allclose(value, out[key], rtol=0, atol=1e-9 * scale, err_msg=key)
+    if controller != "none":
+        assert np.std(res.u) > 0.01  # the loop acts
+
+
+def test_closed_loop_feedforward_and_quantisation_match_reference():
+    pa, plant = _plant()
+    comp_params = TRUTH.with_(friction=dataclasses.replace(TRUTH.friction, a0=0.15, a3=0.01))
+    comp, corders, cha, chb, chq = compensator_arrays(comp_params)
+    comp_plant = ref.Plant(K=1.0, offset=comp[7], period=comp[0], a0=comp[1], a1=comp[2], v0=comp[3], a2=comp[4],
+                           a3=comp[5], sigma0=1.0, sigma1=0.0, vb=comp[6],
+                           harmonics=tuple((int(o), a, b, q) for o, a, b, q in zip(corders, cha, chb, chq)))
+    rng = np.random.default_rng(5)
+    n = 2000
+    t = np.arange(n) * T
+    r = 5.0 * np.sin(2 * math.pi * 0.4 * t)
+    on = t >= 1.0
+    noise = 1e-5 * rng.standard_normal(n)
+    dist = 0.002 * rng.standard_normal(n)
+    settings = LoopSettings(encoder_resolution=2e-5, dac_bits=16)
+    lsb = 20.0 / 2 ** 16
+    common = dict(sample_time=T, reference=r, controller_type="pd", kp=100.9, kd=0.749, compensation=on,
+                  settings=settings, x0=0.0, v0=12.5, measurement_noise=noise, disturbance=dist)
+    model = simulate_closed_loop(TRUTH, compensator=comp_params, **common)
+    out = ref.closed_loop(plant, sample_time=T, substeps=SUBSTEPS_DEFAULT, reference=r, controller="pd", kp=100.9,
+                          kd=0.749, compensation=on, compensator=comp_plant, encoder_resolution=2e-5,
+                          measurement_noise=noise, dac_lsb=lsb, disturbance=dist, v0=12.5)
+    assert np.max(np.abs(model.u_comp[on])) > 0.1 and np.all(model.u_comp[~on] == 0)
+    np.testing.assert_allclose(model.u_comp, out["u_comp"], rtol=0, atol=1e-9)
+    np.testing.assert_allclose(model.x, out["x"], rtol=0, atol=1e-9)
+    np.testing.assert_allclose(model.x_meas, out["x_meas"], rtol=0, atol=1e-9)
+    np.testing.assert_allclose(model.u, out["u"], rtol=0, atol=1e-9)
+    counts = model.x_meas / 2e-5
+    assert np.max(np.abs(counts - np.round(counts))) < 1e-6  # encoder quantised
+    levels = model.u / lsb
+    assert np.max(np.abs(levels - np.round(levels))) < 1e-6  # DAC quantised
+    # a given feedforward is applied as given
+    given = simulate_closed_loop(TRUTH, u_comp_given=model.u_comp, **common)
+    out_given = ref.closed_loop(plant, sample_time=T, substeps=SUBSTEPS_DEFAULT, reference=r, controller="pd",
+                                kp=100.9, kd=0.749, compensation=on, u_comp_given=model.u_comp,
+                                encoder_resolution=2e-5, measurement_noise=noise, dac_lsb=lsb, disturbance=dist,
+                                v0=12.5)
+    np.testing.assert_allclose(given.x, out_given["x"], rtol=0, atol=1e-9)
+    np.testing.assert_array_equal(given.u_comp, model.u_comp)
+
+
+def test_swarm_sse_matches_single_runs():
+    pa, _ = _plant()
+    n = 2000
+    u = _dynamic_u(n)
+    x_meas = _kernel_open_loop(pa, u, 4)[0]
+    rng = np.random.default_rng(2)
+    positions = np.column_stack([rng.uniform(1, 2000, 7), rng.uniform(0, 5, 7), rng.uniform(0, 0.35, 7)])
+    index = np.array([kern.I_SIGMA0, kern.I_SIGMA1, kern.I_A3])
+    costs = kern._swarm_sse(u, x_meas, T, 2, pa.plant, pa.orders, pa.ha, pa.hb, pa.hq, 0.0, 0.0, 0.0,
+                            positions, index)
+    x_all = np.empty((7, n))
+    kern._swarm_open_loop(u, T, 2, pa.plant, pa.orders, pa.ha, pa.hb, pa.hq, 0.0, 0.0, 0.0, positions, index, x_all)
+    for p in range(7):
+        pl = pa.plant.copy()
+        pl[index] = positions[p]
+        single = kern._open_loop_sse(u, x_meas, T, 2, pl, pa.orders, pa.ha, pa.hb, pa.hq, 0.0, 0.0, 0.0)
+        assert costs[p] == single
+        assert costs[p] == pytest.approx(float(np.sum((x_all[p] - x_meas) ** 2)), rel=1e-12)
+
+
+def test_failed_run_costs_inf():
+    pa, _ = _plant()
+    u = np.full(500, 5.0)
+    for slot, value in ((kern.I_SIGMA1, np.nan), (kern.I_K, np.inf)):
+        pl = pa.plant.copy()
+        pl[slot] = value
+        sse = kern._open_loop_sse(u, np.zeros(500), T, 1, pl, pa.orders, pa.ha, pa.hb, pa.hq, 0.0, 0.0, 0.0)
+        assert sse == np.inf
+    # a stiff but sane plant stays finite: the scheme is implicit in the damping
+    pl = pa.plant.copy()
+    pl[kern.I_K] = 1e9
+    assert np.isfinite(kern._open_loop_sse(u, np.zeros(500), T, 1, pl, pa.orders, pa.ha, pa.hb, pa.hq,
+                                           0.0, 0.0, 0.0))
+
+
+# --- accuracy of the default setting ------------------------------------------------------------
+
+def _twin_dynamic_x(substeps):
+    """True position of the default campaign's dynamic run (twin rig, seeded) at ``substeps``."""
+    rng = np.random.default_rng(0)
+    n = 20000
+    res = simulate_closed_loop(TRUTH, sample_time=T, reference=np.zeros(n), u_open=_dynamic_u(n),
+                               settings=LoopSettings(encoder_resolution=2e-5, substeps=substeps),
+                               x0=-7.5, disturbance=0.002 * rng.standard_normal(n))
+    return res
+
+
+def test_default_substeps_within_1um_of_50_substeps_on_the_dynamic_run():
+    fine = _twin_dynamic_x(SUBSTEPS_REFERENCE)
+    default = _twin_dynamic_x(SUBSTEPS_DEFAULT)
+    travel = float(np.ptp(fine.x))
+    error = float(np.max(np.abs(default.x - fine.x)))
+    print(f"dynamic run: travel {travel:.3f} mm, default ({SUBSTEPS_DEFAULT}) vs {SUBSTEPS_REFERENCE} sub-steps: "
+          f"{error * 1e3:.4f} µm")
+    assert travel > 1.0 and np.mean(np.abs(fine.v) < 0.1) > 0.15  # a real stick-slip run
+    assert error <= max(1e-3, 1e-4 * travel)
+    # the re-simulation the dynamic stage does (open loop on the logged u) is as accurate
+    x_default = simulate_open_loop(TRUTH, fine.u, T, x0=-7.5, substeps=SUBSTEPS_DEFAULT).x
+    x_fine = simulate_open_loop(TRUTH, fine.u, T, x0=-7.5, substeps=SUBSTEPS_REFERENCE).x
+    assert float(np.max(np.abs(x_default - x_fine))) <= max(1e-3, 1e-4 * float(np.ptp(x_fine)))
+
+
+def test_scheme_is_second_order_and_converges_to_the_continuous_model():
+    pa, plant = _plant()
+    n = 1500
+    u = _dynamic_u(n)
+    x_ode, _ = ref.ode_open_loop(plant, u, T)
+    errors = [float(np.max(np.abs(_kernel_open_loop(pa, u, s)[0] - x_ode))) for s in (2, 4, 8, SUBSTEPS_REFERENCE)]
+    print("error vs solve_ivp (µm) at 2, 4, 8, 50 sub-steps:", [f"{e * 1e3:.2e}" for e in errors])
+    assert errors[0] / errors[1] > 3.0 and errors[1] / errors[2] > 3.0  # ~4: second order
+    assert errors[3] < 1e-6  # 50 sub-steps: 1 nm of the continuous model
+
+
+def test_stable_at_the_search_box_corners_on_the_dynamic_run():
+    n = 20000
+    u = _dynamic_u(n)
+    for sigma0, sigma1, a3 in [(2000.0, 0.0, 0.0), (2000.0, 5.0, 0.35), (1.0, 5.0, 0.35), (1.0, 0.0, 0.0)]:
+        params = TRUTH.with_(friction=dataclasses.replace(TRUTH.friction, sigma0=sigma0, sigma1=sigma1, a3_dyn=a3))
+        x = simulate_open_loop(params, u, T).x
+        x_fine = simulate_open_loop(params, u, T, substeps=SUBSTEPS_REFERENCE).x
+        assert np.all(np.isfinite(x))
+        assert float(np.max(np.abs(x - x_fine))) < max(5e-3, 1e-3 * float(np.ptp(x_fine))), (sigma0, sigma1, a3)
+
+
+# --- determinism --------------------------------------------------------------------------------
+
+_SWARM_SCRIPT = textwrap.dedent("""
+    import json, numba, numpy as np
+    from mill_ident.model import _kernels as kern
+    from mill_ident.model.simulate import plant_arrays
+    from mill_ident.model.params import Params
+    params = Params.from_dict(json.loads({params!r}))
+    pa = plant_arrays(params)
+    n = 3000
+    u = 0.385 * np.sin(2 * np.pi * 2.0 * np.arange(n) * 1e-3)
+    rng = np.random.default_rng(42)
+    x_meas = np.cumsum(rng.normal(0, 1e-4, n))
+    pos = np.column_stack([rng.uniform(1, 2000, 9), rng.uniform(0, 5, 9), rng.uniform(0, 0.35, 9)])
+    idx = np.array([kern.I_SIGMA0, kern.I_SIGMA1, kern.I_A3])
+    costs = kern._swarm_sse(u, x_meas, 1e-3, 2, pa.plant, pa.orders, pa.ha, pa.hb, pa.hq, 0.0, 0.0, 0.0, pos, idx)
+    print(json.dumps({{"threads": numba.get_num_threads(), "costs": [c.hex() for c in costs]}}))
+""")
+
+
+def test_swarm_costs_identical_with_one_and_two_threads():
+    script = _SWARM_SCRIPT.format(params=json.dumps(TRUTH.to_dict()))
+    answers = []
+    for threads in ("1", "2"):
+        env = dict(os.environ, NUMBA_NUM_THREADS=threads)
+        done = subprocess.run([sys.executable, "-c", script], env=env, capture_output=True, text=True, timeout=120)
+        assert done.returncode == 0, done.stderr
+        answers.append(json.loads(done.stdout.strip().splitlines()[-1]))
+    assert [a["threads"] for a in answers] == [1, 2]
+    assert answers[0]["costs"] == answers[1]["costs"]
+    assert len(set(answers[0]["costs"])) == 9  # the particles differ

@@ -1,0 +1,378 @@
+"""The report: content of the HTML page and the PDF, skipped stages, missing artifacts, escaping, CLI.
+
+One report of the synthetic result folder (`report_fixture.make_result_folder`) is written
+once for the module; variants copy the folder and change one thing.
+"""
+
+from __future__ import annotations
+
+import base64
+import json
+import re
+import shutil
+import subprocess
+import sys
+from datetime import datetime, timezone
+from html.parser import HTMLParser
+from pathlib import Path
+
+import h5py
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+from mill_ident.cli import main
+from mill_ident.errors import StageError
+from mill_ident.report import build_figures, load_report_data, render_html, write_report
+from mill_ident.report.figures import SPECS
+
+from report_fixture import make_result_folder
+
+GENERATED = datetime(2026, 1, 15, 9, 30, tzinfo=timezone.utc)
+#: Every figure of dissertation chapter 2 the brief lists, by the figure numbers each report figure reproduces.
+CHAPTER_2_FIGURES = [(13, 14, 15), (16,), (17,), (18,), (23,), (24,), (25,), (27,), (26, 28), (29,), (30,), (31,)]
+XSS = "<script>alert(1)</script>"
+
+
+@pytest.fixture(scope="module")
+def folder(tmp_path_factory) -> Path:
+    return make_result_folder(tmp_path_factory.mktemp("result") / "thesis-x")
+
+
+@pytest.fixture(scope="module")
+def report(folder):
+    return write_report(folder, generated=GENERATED)
+
+
+@pytest.fixture(scope="module")
+def page(report) -> str:
+    return report.html_path.read_text(encoding="utf-8")
+
+
+class _Tables(HTMLParser):
+    """Every <table id=...> as a list of rows of cell texts; every <img> src; every <figcaption> text."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.tables: dict[str, list[list[str]]] = {}
+        self.images: list[str] = []
+        self.captions: list[str] = []
+        self._table: str | None = None
+        self._cell: list[str] | None = None
+        self._caption: list[str] | None = None
+
+    def handle_starttag(self, tag, attrs):
+        a = dict(attrs)
+        if tag == "table":
+            self._table = a.get("id", "")
+            self.tables[self._table] = []
+        elif tag == "tr" and self._table is not None:
+            self.tables[self._table].append([])
+        elif tag in ("td", "th") and self._table is not None:
+            self._cell = []
+        elif tag == "img":
+            self.images.append(a.get("src", ""))
+        elif tag == "figcaption":
+            self._caption = []
+
+    def handle_endtag(self, tag):
+        if tag == "table":
+            self._table = None
+        elif tag in ("td", "th") and self._cell is not None:
+            self.tables[self._table][-1].append("".join(self._cell).strip())
+            self._cell = None
+        elif tag == "figcaption" and self._caption is not None:
+            self.captions.append(" ".join("".join(self._caption).split()))
+            self._caption = None
+
+    def handle_data(self, data):
+        if self._cell is not None:
+            self._cell.append(data)
+        if self._caption is not None:
+            self._caption.append(data)
+
+
+def parse(page: str) -> _Tables:
+    p = _Tables()
+    p.feed(page)
+    return p
+
+
+def rows_by_first_cell(table: list[list[str]]) -> dict[str, list[str]]:
+    return {row[0]: row for row in table if row}
+
+
+# --- the page -----------------------------------------------------------------------------------
+def test_html_is_self_contained(report, page):
+    parsed = parse(page)
+    assert report.html_path == report.html_path.parent / "report.html"
+    assert len(parsed.images) == len(CHAPTER_2_FIGURES) == len(report.figures)
+    for src in parsed.images:
+        assert src.startswith("data:image/png;base64,")
+        png = base64.b64decode(src.split(",", 1)[1], validate=True)
+        assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 5000
+    lowered = page.lower()
+    assert "<script" not in lowered and "<link" not in lowered
+    assert not re.search(r"""(src|href)\s*=\s*["']?(https?:)?//""", lowered)
+    assert "url(" not in lowered  # no fonts or images pulled in by the CSS
+    assert "content-security-policy" in lowered
+
+
+def test_captions_name_every_chapter_2_figure_in_order(report, page):
+    captions = parse(page).captions
+    labels = ["Figs. 13–15" if n == (13, 14, 15) else "Figs. 26 and 28" if n == (26, 28) else f"Fig. {n[0]}"
+              for n in CHAPTER_2_FIGURES]
+    assert [s.numbers for s in SPECS] == CHAPTER_2_FIGURES
+    assert len(captions) == len(labels)
+    for k, (caption, label) in enumerate(zip(captions, labels), start=1):
+        assert caption.startswith(f"Figure {k} ({label} of the dissertation): "), caption
+    assert report.figures == tuple(labels)
+    assert report.left_out == ()
+
+
+def test_parameter_table_values_units_and_uncertainty(folder, page):
+    params = json.loads((folder / "params.json").read_text())
+    unc = params["uncertainty"]
+    table = rows_by_first_cell(parse(page).tables["table-parameters"])
+    # parameter | value | ± std | unit | meaning
+    assert float(table["K"][1]) == pytest.approx(params["motor"]["K"], rel=1e-4)
+    assert float(table["K"][2]) == pytest.approx(unc["motor"]["K"], rel=0.05) and table["K"][3] == "mm/(s² V)"
+    assert table["c_v"][3] == "V s/mm" and table["f_c"][3] == "V" and table["offset"][3] == "V"
+    assert float(table["P"][1]) == pytest.approx(params["ripple"]["period"], rel=1e-4) and table["P"][3] == "mm"
+    period_std = unc["ripple"].get("period", unc["ripple"].get("period_mm"))
+    assert float(table["P"][2]) == pytest.approx(period_std, rel=0.05)
+    stds = {h["order"]: h for h in unc["ripple"]["harmonics"]}
+    for h in params["ripple"]["harmonics"]:
+        n = h["order"]
+        for name, symbol, unit in (("a", "a", "V/V"), ("b", "b", "V"), ("phase", "q", "rad")):
+            row = table[f"{symbol}_{n}"]
+            assert float(row[1]) == pytest.approx(h[name], rel=1e-3, abs=1e-12) and row[3] == unit
+            assert float(row[2]) == pytest.approx(stds[n][name], rel=0.05)
+    units = {"a0": "V", "a1": "V", "v0": "mm/s", "a2": "V s/mm", "a3": "V", "σ0": "V/mm", "σ1": "V s/mm",
+             "a3'": "V", "vb": "mm/s"}
+    for symbol, unit in units.items():
+        assert table[symbol][3] == unit
+    # the stages' uncertainty keys carry units (static.py: a0_V, v0_mm_per_s, a2_V_s_per_mm)
+    friction_std = unc["friction"]
+    for symbol, key in (("a0", "a0_V"), ("v0", "v0_mm_per_s"), ("a2", "a2_V_s_per_mm")):
+        assert float(table[symbol][2]) == pytest.approx(friction_std[key], rel=0.05)
+    assert table["σ0"][2] == (f"{friction_std['sigma0_V_per_mm']:.2g}" if "sigma0_V_per_mm" in friction_std else "")
+
+
+def test_campaign_stages_validation_and_provenance_tables(folder, page):
+    params = json.loads((folder / "params.json").read_text())
+    runs = params["campaign_summary"]
+    tables = parse(page).tables
+    campaign = tables["table-campaign"]
+    assert campaign[0][:4] == ["run file", "kind", "samples", "T (ms)"]
+    assert [row[0] for row in campaign[1:]] == [r["file"] for r in runs]
+    by_file = rows_by_first_cell(campaign)
+    warned = [r for r in runs if r["warnings"]]
+    assert warned
+    for r in runs:
+        assert by_file[r["file"]][1] == r["kind"] and by_file[r["file"]][2] == str(r["samples"])
+        assert by_file[r["file"]][-1] == "; ".join(r["warnings"])
+    stages = rows_by_first_cell(tables["table-stages"])
+    assert [stages[s][2] for s in ("ripple", "rigid", "static", "dynamic")] == ["ran"] * 4
+    validate = json.loads((folder / "validate.json").read_text())
+    assert stages["validation"][2] == "ran"
+    assert stages["validation"][3].startswith(f"{len(validate['runs'])} run(s) replayed")
+    validation = rows_by_first_cell(tables["table-validation"])
+    for run in validate["runs"]:
+        row = validation[run["file"]]
+        assert row[1] == run["kind"] and float(row[2]) == pytest.approx(run["fit_percent"], rel=1e-3)
+        assert row[3] == run["fit_signal"] and float(row[4]) == pytest.approx(run["rmse_mm"], rel=1e-3)
+    step = next(r for r in validate["runs"] if r["kind"] == "step")["step"]
+    step_table = rows_by_first_cell(tables["table-step_0"])
+    assert float(step_table["frequency (Hz)"][1]) == pytest.approx(step["measured"]["frequency_hz"], rel=1e-3)
+    assert float(step_table["frequency (Hz)"][2]) == pytest.approx(step["replayed"]["frequency_hz"], rel=1e-3)
+    prov = rows_by_first_cell(tables["table-provenance"])
+    assert prov["seed"][1] == str(params["provenance"]["seed"])
+    hashes = rows_by_first_cell(tables["table-hashes"])
+    assert {row[0] for row in tables["table-hashes"][1:]} >= {r["file"] for r in runs}
+    assert all(re.fullmatch(r"[0-9a-f]{64}", hashes[r["file"]][1]) for r in runs)
+    counts = {}
+    for r in runs:
+        counts[r["kind"]] = counts.get(r["kind"], 0) + 1
+    kinds = ", ".join(f"{n} {k}" for k, n in counts.items())
+    assert f"{len(runs)} runs ({kinds})" in page
+
+
+def test_figures_are_drawn_from_the_artifacts(folder):
+    """Numbers in the figures are the datasets' numbers; axes carry units."""
+    data = load_report_data(folder)
+    figures, left = build_figures(data)
+    assert not left
+    by_key = {f.key: f.figure for f in figures}
+    with h5py.File(folder / "fit.h5") as h5:
+        speed, friction = h5["static/speed_mm_s"][()], h5["static/friction_V"][()]
+        history = h5["static/pso_history"][()]
+        nominal = h5["ripple/nominal_u_V"][()]
+    ax = by_key["static_map"].axes[0]
+    points = next(line for line in ax.get_lines() if line.get_marker() == "o")
+    np.testing.assert_array_equal(points.get_xdata(), speed)
+    np.testing.assert_array_equal(points.get_ydata(), friction)
+    np.testing.assert_array_equal(by_key["static_convergence"].axes[0].get_lines()[0].get_ydata(), history)
+    # Fig. 17: the fitted line is a_n u + b_n of params.json at every drawn u
+    h2 = next(h for h in data.params.ripple.harmonics if h.order == 2)
+    ax2 = by_key["ripple_amplitude"].axes[1]
+    line = next(line for line in ax2.get_lines() if line.get_linestyle() == "-" and len(line.get_xdata()) == 50)
+    np.testing.assert_allclose(line.get_ydata(), h2.a * np.asarray(line.get_xdata()) + h2.b, rtol=1e-12)
+    assert min(line.get_xdata()) <= nominal.min() and max(line.get_xdata()) >= nominal.max()
+    # Fig. 30: the error is r - x_measured, drawn in µm
+    with h5py.File(folder / "validate.h5") as h5:
+        g = h5[data.runs_of("tracking")[0].group]
+        e_um = 1e3 * (g["r_mm"][()] - g["x_measured_mm"][()])
+    np.testing.assert_allclose(by_key["tracking_error"].axes[0].get_lines()[0].get_ydata(), e_um, rtol=1e-12)
+    unit = re.compile(r"\((mm|V|mm/s|mm/s²|µm|s|V²|mm²|cycles/mm)\)$")
+    for fig in figures:
+        for ax in fig.figure.axes:
+            if not ax.get_visible():
+                continue
+            assert unit.search(ax.get_ylabel()), (fig.key, ax.get_ylabel())
+            assert unit.search(ax.get_xlabel()) or ax.get_xlabel() in ("iteration", ""), (fig.key, ax.get_xlabel())
+        bottom = fig.figure.axes[-1] if fig.key != "ripple_amplitude" else fig.figure.axes[0]
+        assert bottom.get_xlabel(), fig.key
+
+
+# --- the PDF ------------------------------------------------------------------------------------
+def test_pdf_pages_render_and_none_is_blank(report, tmp_path):
+    from PIL import Image
+
+    subprocess.run(["pdftoppm", "-r", "24", "-png", str(report.pdf_path), str(tmp_path / "page")], check=True,
+                   timeout=120, capture_output=True)
+    pages = sorted(tmp_path.glob("page-*.png"))
+    assert report.pdf.figure_pages == len(CHAPTER_2_FIGURES)
+    assert report.pdf.text_pages >= 2
+    assert len(pages) == report.pdf.text_pages + len(CHAPTER_2_FIGURES)
+    for page in pages:
+        grey = np.asarray(Image.open(page).convert("L"), dtype=float)
+        inked = np.mean(grey < 200)
+        assert inked > 0.004, f"{page.name} looks blank ({inked:.2%} inked)"
+    text = subprocess.run(["pdftotext", "-layout", str(report.pdf_path), "-"], check=True, capture_output=True,
+                          text=True, timeout=120).stdout
+    per_page = text.split("\f")[:len(pages)]
+    assert "thesis-x (synthetic)" in per_page[0] and "1 Summary" in per_page[0]
+    body = "\n".join(per_page[:report.pdf.text_pages])
+    assert "343.6" in body and "mm/(s² V)" in body and "Provenance" in body and "93.1" in body
+    for k, page_text in enumerate(per_page[report.pdf.text_pages:], start=1):
+        assert f"Figure {k} (" in page_text, k
+        assert f"page {report.pdf.text_pages + k} of {len(pages)}" in page_text
+
+
+def test_files_are_readable_by_others(report):
+    for path in (report.html_path, report.pdf_path):
+        assert path.stat().st_mode & 0o777 == 0o644
+
+
+# --- skipped stages, missing artifacts ----------------------------------------------------------
+def _copy(folder: Path, tmp_path: Path) -> Path:
+    out = tmp_path / "copy"
+    shutil.copytree(folder, out, ignore=shutil.ignore_patterns("report.*"))
+    return out
+
+
+def _edit_json(path: Path, change) -> None:
+    data = json.loads(path.read_text())
+    change(data)
+    path.write_text(json.dumps(data))
+
+
+def test_skipped_stage_and_missing_validation_leave_figures_out_with_the_reason(folder, tmp_path):
+    copy = _copy(folder, tmp_path)
+
+    def skip_dynamic(p):
+        p["stages"]["dynamic"] = {"status": "skipped", "reason": "the campaign has no 'dynamic' run"}
+        for key in ("sigma0", "sigma1", "a3_dyn"):
+            p["friction"].pop(key)
+
+    _edit_json(copy / "params.json", skip_dynamic)
+    with h5py.File(copy / "fit.h5", "a") as h5:
+        del h5["dynamic"]
+    (copy / "validate.json").unlink()
+    (copy / "validate.h5").unlink()
+    data = load_report_data(copy)
+    figures, left = build_figures(data)
+    assert [f.key for f in figures] == ["ripple_control", "ripple_spectrum", "ripple_amplitude", "ripple_model",
+                                        "rigid", "static_convergence", "static_map"]
+    reasons = {m.key: m.reason for m in left}
+    assert reasons["dynamic_convergence"] == "stage 'dynamic' was skipped: the campaign has no 'dynamic' run"
+    assert reasons["dynamic_response"] == reasons["dynamic_convergence"]
+    for key in ("step", "tracking_error", "tracking_control"):
+        assert "no validate.json" in reasons[key]
+    page = render_html(data, figures, left, generated=GENERATED)
+    assert page.count("<img ") == 7
+    assert ("Fig. 27 (PSO convergence, dynamic parameters) left out: stage &#39;dynamic&#39; was skipped: the "
+            "campaign has no &#39;dynamic&#39; run.") in page
+    assert "Fig. 29 (Closed-loop step response) left out: no validate.json in the folder" in page
+    stages = rows_by_first_cell(parse(page).tables["table-stages"])
+    assert stages["dynamic"][2:] == ["skipped", "the campaign has no 'dynamic' run"]
+    assert stages["validation"][2:] == ["not run", "no validate.json in the folder"]
+    assert "σ0" not in rows_by_first_cell(parse(page).tables["table-parameters"])
+
+
+@pytest.mark.parametrize("file, dataset", [("fit.h5", "static/pso_history"), ("fit.h5", "ripple/3/model_V"),
+                                           ("validate.h5", "{tracking}/x_replayed_mm")])
+def test_missing_artifact_is_a_clear_error_and_nothing_is_written(folder, tmp_path, file, dataset):
+    copy = _copy(folder, tmp_path)
+    dataset = dataset.format(tracking=load_report_data(copy).runs_of("tracking")[0].group)
+    with h5py.File(copy / file, "a") as h5:
+        del h5[dataset]
+    with pytest.raises(StageError) as info:
+        write_report(copy, generated=GENERATED)
+    message = str(info.value)
+    assert file in message and f"'{dataset}' is missing" in message
+    assert not (copy / "report.html").exists() and not (copy / "report.pdf").exists()
+    assert not list(copy.glob(".report.*"))  # no temporary file left behind
+
+
+def test_missing_artifact_file_for_a_stage_that_ran(folder, tmp_path):
+    copy = _copy(folder, tmp_path)
+    (copy / "fit.h5").unlink()
+    with pytest.raises(StageError, match=r"fit\.h5: file is missing; stage\(s\) ripple, rigid, static, dynamic ran"):
+        write_report(copy)
+    assert not list(copy.glob("*report*"))
+
+
+def test_names_from_the_folder_are_escaped(folder, tmp_path):
+    copy = _copy(folder, tmp_path)
+
+    def poison(p):
+        p["campaign"] = XSS
+        p["campaign_summary"][0]["file"] = XSS
+        p["campaign_summary"][0]["warnings"] = [f"odd {XSS}"]
+        p["stages"]["ripple"]["reason"] = XSS
+
+    group = load_report_data(copy).validation_runs[0].group
+    _edit_json(copy / "params.json", poison)
+    _edit_json(copy / "validate.json", lambda v: v["runs"][0].update(file=XSS, group=group))
+    data = load_report_data(copy)
+    page = render_html(data, [], [], generated=GENERATED)
+    assert XSS not in page and "<script" not in page.lower()
+    escaped = "&lt;script&gt;alert(1)&lt;/script&gt;"
+    assert page.count(escaped) >= 6  # title, h1, summary, campaign row and warning, stage reason, validation row
+    assert f"<h1 id=\"campaign-name\">{escaped}</h1>" in page
+
+
+# --- CLI -----------------------------------------------------------------------------------------
+def test_cli_writes_both_files_without_pyplot(folder, tmp_path):
+    """`mill-ident report DIR --html --pdf` exits 0 and writes both; figures are built on
+    matplotlib.figure.Figure with Agg, so pyplot is never imported (checked in a fresh process)."""
+    copy = _copy(folder, tmp_path)
+    html, pdf = tmp_path / "out" / "r.html", tmp_path / "out" / "r.pdf"
+    code = ("import sys\nfrom mill_ident.cli import main\ntry:\n"
+            f"    main(['report', {str(copy)!r}, '--html', {str(html)!r}, '--pdf', {str(pdf)!r}])\n"
+            "except SystemExit as exc:\n    print('exit', exc.code, 'pyplot', 'matplotlib.pyplot' in sys.modules)\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=180)
+    assert out.stdout.strip().endswith("exit 0 pyplot False"), out.stdout + out.stderr
+    assert f"wrote {html} and {pdf} (12 figures" in out.stdout
+    assert html.read_text(encoding="utf-8").startswith("<!DOCTYPE html>")
+    assert pdf.read_bytes()[:5] == b"%PDF-"
+    assert not (copy / "report.html").exists() and not (copy / "report.pdf").exists()
+
+
+def test_cli_folder_without_params_json_is_exit_2(tmp_path):
+    result = CliRunner().invoke(main, ["report", str(tmp_path)])
+    assert result.exit_code == 2
+    assert result.stderr.startswith("error: ") and "no params.json" in result.stderr
+    assert not list(tmp_path.iterdir())

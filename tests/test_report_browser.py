@@ -1,0 +1,134 @@
+"""The HTML report in a real headless browser (Debian `chromium`), offline, from a file:// URL.
+
+No Playwright: Chromium's own `--dump-dom` and `--screenshot`. The checks that need
+JavaScript run on a copy of the page with a checker script put first in <head> (and the
+page's Content-Security-Policy, which forbids every script, taken out); the page itself
+needs no script and is also loaded untouched, with Chromium's console log on stderr.
+
+The result folder's campaign name and run labels carry ``<script>alert(1)</script>``: the
+page must show them as text and never run them.
+"""
+
+from __future__ import annotations
+
+import html
+import json
+import re
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from mill_ident.report import write_report
+
+from report_fixture import make_result_folder
+
+XSS = "<script>alert(1)</script>"
+CHROMIUM_FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
+                  "--disable-component-update", "--disable-sync", "--no-first-run", "--disable-quic",
+                  "--hide-scrollbars", "--mute-audio"]
+
+CHECKER = """<script>
+window.__errors = []; window.__alerts = [];
+window.addEventListener('error', function (e) {
+  var t = e.target;
+  window.__errors.push(String(e.message || (t && (t.src || t.href || t.tagName)) || 'error').slice(0, 200));
+}, true);
+window.alert = window.confirm = window.prompt = function (m) { window.__alerts.push(String(m)); };
+console.error = function () { window.__errors.push('console.error: ' + Array.from(arguments).join(' ')); };
+window.addEventListener('load', function () {
+  var imgs = Array.from(document.images);
+  var out = {errors: window.__errors, alerts: window.__alerts,
+             images: imgs.map(function (i) { return [i.complete, i.naturalWidth, i.naturalHeight, i.clientWidth]; }),
+             scripts: document.scripts.length, title: document.title,
+             h1: document.querySelector('h1').textContent,
+             firstRun: document.querySelector('#table-campaign tbody tr td').textContent,
+             tables: document.querySelectorAll('table').length,
+             height: document.documentElement.scrollHeight};
+  var pre = document.createElement('pre'); pre.id = 'checker-result'; pre.textContent = JSON.stringify(out);
+  document.body.appendChild(pre);
+});
+</script>"""
+
+
+def chromium(tmp_path: Path, name: str, *args: str) -> subprocess.CompletedProcess:
+    """Run headless Chromium with a fresh profile under ``tmp_path``."""
+    profile = tmp_path / f"profile-{name}"
+    profile.mkdir()
+    cmd = ["chromium", *CHROMIUM_FLAGS, f"--user-data-dir={profile}", *args]
+    return subprocess.run(cmd, capture_output=True, text=True, timeout=120)
+
+
+@pytest.fixture(scope="module")
+def report(tmp_path_factory):
+    folder = make_result_folder(tmp_path_factory.mktemp("browser") / "campaign")
+    params = json.loads((folder / "params.json").read_text())
+    params["campaign"] = f"X axis {XSS}"
+    params["campaign_summary"][0]["file"] = XSS
+    (folder / "params.json").write_text(json.dumps(params))
+    validate = json.loads((folder / "validate.json").read_text())
+    validate["runs"][-1]["file"] = f"{XSS}.h5"
+    validate["runs"][-1].setdefault("group", "tracking.h5")  # the fixture's group of that run
+    (folder / "validate.json").write_text(json.dumps(validate))
+    return write_report(folder)
+
+
+@pytest.fixture(scope="module")
+def checked(report, tmp_path_factory) -> dict:
+    """The checker's findings on a copy of the page, loaded from a file:// URL."""
+    work = tmp_path_factory.mktemp("checked")
+    page = report.html_path.read_text(encoding="utf-8")
+    page = re.sub(r'<meta http-equiv="Content-Security-Policy"[^>]*>', "", page, count=1)
+    page = page.replace("<head>", "<head>\n" + CHECKER, 1)
+    copy = work / "checked.html"
+    copy.write_text(page, encoding="utf-8")
+    out = chromium(work, "dom", "--run-all-compositor-stages-before-draw", "--virtual-time-budget=5000",
+                   "--dump-dom", copy.as_uri())
+    assert out.returncode == 0, out.stderr[-2000:]
+    found = re.search(r'<pre id="checker-result">(.*?)</pre>', out.stdout, re.S)
+    assert found, out.stdout[-2000:]
+    return json.loads(html.unescape(found.group(1)))
+
+
+def test_loads_with_no_errors_and_every_image_decodes(report, checked):
+    assert checked["errors"] == []
+    assert checked["title"] == f"Identification report: X axis {XSS}"
+    assert len(checked["images"]) == len(report.figures) == 12
+    for complete, width, height, shown in checked["images"]:
+        assert complete and width > 0 and height > 0
+        assert width >= 900 and shown > 300  # decoded at full resolution, laid out at a readable size
+    assert checked["tables"] >= 6
+
+
+def test_names_with_markup_render_as_text_and_never_run(checked):
+    assert checked["alerts"] == []
+    assert checked["scripts"] == 1  # the checker itself: nothing from the report's data became a script
+    assert checked["h1"] == f"X axis {XSS}"
+    assert checked["firstRun"] == XSS
+
+
+def test_untouched_page_logs_nothing_to_the_console(report, tmp_path):
+    """The page as written (its CSP in force): Chromium's console log must stay empty."""
+    out = chromium(tmp_path, "console", "--enable-logging=stderr", "--v=0", "--virtual-time-budget=5000",
+                   "--dump-dom", report.html_path.as_uri())
+    assert out.returncode == 0
+    assert "campaign-name" in out.stdout
+    console = [line for line in out.stderr.splitlines() if ":CONSOLE" in line]
+    assert console == []
+
+
+def test_screenshot_is_not_blank(report, tmp_path):
+    from PIL import Image
+
+    shot = tmp_path / "shot.png"
+    out = chromium(tmp_path, "shot", f"--screenshot={shot}", "--window-size=1200,3000", report.html_path.as_uri())
+    assert out.returncode == 0 and shot.is_file(), out.stderr[-2000:]
+    image = np.asarray(Image.open(shot).convert("RGB"), dtype=float)
+    assert image.shape == (3000, 1200, 3)
+    grey = image.mean(axis=2)
+    body = grey[:, 150:1050]  # the page column
+    assert np.mean(body < 250) > 0.05  # text, tables and borders cover the column
+    assert np.mean(body < 100) > 0.005  # dark text
+    colours = len(np.unique(image[::4, ::4].reshape(-1, 3), axis=0))
+    assert colours > 50  # more than a flat fill
