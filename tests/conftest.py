@@ -77,3 +77,15 @@ def heavy_fit(tmp_path_factory):
 
     folder = make_campaign(TRUTH_HEAVY, tmp_path_factory.mktemp("heavy") / "heavy", seed=12, config=CONFIG_HEAVY)
     return _fit(folder, TRUTH_HEAVY)
+
+
+@pytest.fixture(scope="session")
+def default_result_folder(default_fit, tmp_path_factory):
+    """The real outputs of fit and validate on the shipped campaign (params.json, fit.h5, validate.*)."""
+    from mill_ident.identify.outputs import write_fit
+    from mill_ident.validate import validate_campaign, write_validation
+
+    out = tmp_path_factory.mktemp("result") / "thesis-x"
+    write_fit(default_fit.result, out)
+    write_validation(validate_campaign(default_fit.campaign, default_fit.params), out)
+    return out

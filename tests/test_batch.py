@@ -305,8 +305,13 @@ def test_a_killed_batch_resumes_and_completes(campaigns, tmp_path):
 # --- Dask -----------------------------------------------------------------------------------
 
 def _without_runtime(params: dict) -> dict:
+    """params.json less what measures the run rather than the result: provenance.runtime, and
+    the wall times a stage reports among its diagnostics (the dynamic stage's wall_time_s)."""
     params = json.loads(json.dumps(params))
     del params["provenance"]["runtime"]
+    for diagnostics in params["diagnostics"].values():
+        for key in [k for k in diagnostics if k.endswith("wall_time_s")]:
+            del diagnostics[key]
     return params
 
 

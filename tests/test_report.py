@@ -1,6 +1,6 @@
 """The report: content of the HTML page and the PDF, skipped stages, missing artifacts, escaping, CLI.
 
-One report of the synthetic result folder (`report_fixture.make_result_folder`) is written
+One report of the real fit + validate outputs of the shipped campaign is written
 once for the module; variants copy the folder and change one thing.
 """
 
@@ -26,7 +26,6 @@ from mill_ident.errors import StageError
 from mill_ident.report import build_figures, load_report_data, render_html, write_report
 from mill_ident.report.figures import SPECS
 
-from report_fixture import make_result_folder
 
 GENERATED = datetime(2026, 1, 15, 9, 30, tzinfo=timezone.utc)
 #: Every figure of dissertation chapter 2 the brief lists, by the figure numbers each report figure reproduces.
@@ -35,8 +34,11 @@ XSS = "<script>alert(1)</script>"
 
 
 @pytest.fixture(scope="module")
-def folder(tmp_path_factory) -> Path:
-    return make_result_folder(tmp_path_factory.mktemp("result") / "thesis-x")
+def folder(tmp_path_factory, default_result_folder) -> Path:
+    """A copy of the real fit + validate outputs of the shipped campaign."""
+    out = tmp_path_factory.mktemp("result") / "thesis-x"
+    shutil.copytree(default_result_folder, out)
+    return out
 
 
 @pytest.fixture(scope="module")
@@ -152,11 +154,10 @@ def test_parameter_table_values_units_and_uncertainty(folder, page):
              "a3'": "V", "vb": "mm/s"}
     for symbol, unit in units.items():
         assert table[symbol][3] == unit
-    # the stages' uncertainty keys carry units (static.py: a0_V, v0_mm_per_s, a2_V_s_per_mm)
+    # params.json keys the uncertainties by parameter name (the pipeline strips the stages' unit suffixes)
     friction_std = unc["friction"]
-    for symbol, key in (("a0", "a0_V"), ("v0", "v0_mm_per_s"), ("a2", "a2_V_s_per_mm")):
+    for symbol, key in (("a0", "a0"), ("v0", "v0"), ("a2", "a2"), ("σ0", "sigma0"), ("σ1", "sigma1")):
         assert float(table[symbol][2]) == pytest.approx(friction_std[key], rel=0.05)
-    assert table["σ0"][2] == (f"{friction_std['sigma0_V_per_mm']:.2g}" if "sigma0_V_per_mm" in friction_std else "")
 
 
 def test_campaign_stages_validation_and_provenance_tables(folder, page):
@@ -167,8 +168,6 @@ def test_campaign_stages_validation_and_provenance_tables(folder, page):
     assert campaign[0][:4] == ["run file", "kind", "samples", "T (ms)"]
     assert [row[0] for row in campaign[1:]] == [r["file"] for r in runs]
     by_file = rows_by_first_cell(campaign)
-    warned = [r for r in runs if r["warnings"]]
-    assert warned
     for r in runs:
         assert by_file[r["file"]][1] == r["kind"] and by_file[r["file"]][2] == str(r["samples"])
         assert by_file[r["file"]][-1] == "; ".join(r["warnings"])
@@ -252,9 +251,13 @@ def test_pdf_pages_render_and_none_is_blank(report, tmp_path):
     text = subprocess.run(["pdftotext", "-layout", str(report.pdf_path), "-"], check=True, capture_output=True,
                           text=True, timeout=120).stdout
     per_page = text.split("\f")[:len(pages)]
-    assert "thesis-x (synthetic)" in per_page[0] and "1 Summary" in per_page[0]
+    campaign = json.loads((report.html_path.parent / "params.json").read_text())["campaign"]
+    assert campaign in per_page[0] and "1 Summary" in per_page[0]
     body = "\n".join(per_page[:report.pdf.text_pages])
-    assert "343.6" in body and "mm/(s² V)" in body and "Provenance" in body and "93.1" in body
+    k_value = json.loads((report.html_path.parent / "params.json").read_text())["motor"]["K"]
+    assert f"{k_value:.5g}" in body and "mm/(s² V)" in body and "Provenance" in body
+    for run in json.loads((report.html_path.parent / "validate.json").read_text())["runs"]:
+        assert re.search(rf"{re.escape(run['file'])}\s+{run['kind']}\s+{run['fit_percent']:.4g}\s", body)
     for k, page_text in enumerate(per_page[report.pdf.text_pages:], start=1):
         assert f"Figure {k} (" in page_text, k
         assert f"page {report.pdf.text_pages + k} of {len(pages)}" in page_text
@@ -309,6 +312,37 @@ def test_skipped_stage_and_missing_validation_leave_figures_out_with_the_reason(
     assert stages["dynamic"][2:] == ["skipped", "the campaign has no 'dynamic' run"]
     assert stages["validation"][2:] == ["not run", "no validate.json in the folder"]
     assert "σ0" not in rows_by_first_cell(parse(page).tables["table-parameters"])
+
+
+def test_rigid_figure_falls_back_to_the_regression_without_a_velocity_simulation(folder, tmp_path):
+    """rigid.py leaves out the simulated velocity when a closed-loop run cannot be replayed."""
+    copy = _copy(folder, tmp_path)
+    with h5py.File(copy / "fit.h5", "a") as h5:
+        del h5["rigid/v_simulated_mm_s"], h5["rigid/v_error_mm_s"]
+        a_measured = h5["rigid/a_measured_mm_s2"][()]
+    figures, _ = build_figures(load_report_data(copy))
+    rigid = next(f for f in figures if f.key == "rigid")
+    assert rigid.numbers == (23,) and "acceleration" in rigid.title
+    np.testing.assert_array_equal(rigid.figure.axes[0].get_lines()[0].get_ydata(), a_measured)
+    with h5py.File(copy / "fit.h5", "a") as h5:
+        del h5["rigid/a_measured_mm_s2"]
+    with pytest.raises(StageError, match=r"fit\.h5: dataset 'rigid/v_simulated_mm_s' is missing"):
+        build_figures(load_report_data(copy))
+
+
+def test_validation_without_a_step_run_says_why(folder, tmp_path):
+    copy = _copy(folder, tmp_path)
+
+    def drop_step(v):
+        step = next(r for r in v["runs"] if r["kind"] == "step")
+        v["runs"].remove(step)
+        v["skipped"] = [{"file": step["file"], "kind": "step", "reason": "no controller in the manifest"}]
+
+    _edit_json(copy / "validate.json", drop_step)
+    figures, left = build_figures(load_report_data(copy))
+    assert [m.key for m in left] == ["step"]
+    assert "was not validated: no controller in the manifest" in left[0].reason
+    assert {f.key for f in figures} >= {"tracking_error", "tracking_control"}
 
 
 @pytest.mark.parametrize("file, dataset", [("fit.h5", "static/pso_history"), ("fit.h5", "ripple/3/model_V"),

@@ -1,8 +1,10 @@
 """Where a batch's jobs run: local worker processes or a Dask cluster, behind one small interface.
 
 Both run the same `job.run_job` on the same `CampaignJob`s and yield `JobOutcome`s as jobs
-finish, so their results are the same; only placement differs. Each job limits numba's
-parallel kernels to its share of the cores (jobs x threads <= cores).
+finish; only placement differs. Each job limits numba's parallel kernels to its share of the
+cores (jobs x threads <= cores), and BLAS runs single-threaded in every worker (what Dask's
+workers do by default): the threads of a BLAS call change the order of its sums, so with them
+the same fit differed in the 14th digit between executors.
 """
 
 from __future__ import annotations
@@ -15,7 +17,8 @@ import time
 import uuid
 from concurrent.futures import Future, ProcessPoolExecutor, as_completed
 from concurrent.futures.process import BrokenProcessPool
-from typing import Iterator, Sequence
+from contextlib import contextmanager
+from typing import Iterator, Mapping, Sequence
 
 from ..errors import MillIdentError
 from .job import CampaignJob, JobOutcome, run_job, utc_now
@@ -51,11 +54,39 @@ class BatchExecutor:
         raise NotImplementedError
 
 
+#: BLAS / OpenMP thread counts of every batch worker (see the module docstring).
+BLAS_ENVIRONMENT = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+
+
+def worker_environment(numba_threads: int | None) -> dict[str, str]:
+    """Environment variables a worker process must start with (before numpy or numba load)."""
+    env = dict(BLAS_ENVIRONMENT)
+    if numba_threads is not None:
+        env["NUMBA_NUM_THREADS"] = str(numba_threads)
+    return env
+
+
+@contextmanager
+def _spawn_environment(env: Mapping[str, str]) -> Iterator[None]:
+    """Set ``env`` in this process while worker processes are spawned (they inherit it), then
+    restore it. numpy and numba read these when they load, which in a spawned worker happens
+    before any initializer could set them."""
+    saved = {key: os.environ.get(key) for key in env}
+    os.environ.update(env)
+    try:
+        yield
+    finally:
+        for key, value in saved.items():
+            if value is None:
+                os.environ.pop(key, None)
+            else:
+                os.environ[key] = value
+
+
 def _init_local_worker(numba_threads: int, parent_pid: int) -> None:
-    """Runs first in every local worker: thread limits before numba loads (where it has not yet),
-    and a watchdog that ends the worker when the batch process is gone (killed, say), so no
-    orphan keeps writing into the output folder."""
-    os.environ.setdefault("NUMBA_NUM_THREADS", str(numba_threads))
+    """Runs first in every local worker: a watchdog that ends the worker when the batch process
+    is gone (killed, say), so no orphan keeps writing into the output folder."""
+    os.environ.setdefault("NUMBA_NUM_THREADS", str(numba_threads))  # spawned with it; in case not
 
     def watch() -> None:
         while True:
@@ -91,10 +122,16 @@ class LocalExecutor(BatchExecutor):
 
     def _run_pool(self, jobs: Sequence[CampaignJob], workers: int,
                   broken: list[CampaignJob]) -> Iterator[JobOutcome]:
-        pool = self._pool(workers)
         finished = False
+        # ProcessPoolExecutor spawns its workers within submit(), in this thread.
+        with _spawn_environment(worker_environment(self.numba_threads)):
+            pool = self._pool(workers)
+            try:
+                futures: dict[Future, CampaignJob] = {pool.submit(run_job, job): job for job in jobs}
+            except BaseException:
+                pool.shutdown(wait=False, cancel_futures=True)
+                raise
         try:
-            futures: dict[Future, CampaignJob] = {pool.submit(run_job, job): job for job in jobs}
             for future in as_completed(futures):
                 job = futures[future]
                 try:
@@ -132,9 +169,14 @@ class DaskExecutor(BatchExecutor):
                 except (OSError, TimeoutError, ValueError) as exc:
                     raise MillIdentError(f"cannot reach the Dask scheduler at {self.scheduler!r}: {exc}") from None
             else:
-                cluster = distributed.LocalCluster(n_workers=min(self.workers, len(jobs)), threads_per_worker=1,
-                                                   processes=True, dashboard_address=None,
-                                                   silence_logs=logging.ERROR)
+                import dask
+
+                key = "distributed.nanny.pre-spawn-environ"
+                env = {**(dask.config.get(key, default=None) or {}), **worker_environment(self.numba_threads)}
+                with dask.config.set({key: env}):
+                    cluster = distributed.LocalCluster(n_workers=min(self.workers, len(jobs)),
+                                                       threads_per_worker=1, processes=True,
+                                                       dashboard_address=None, silence_logs=logging.ERROR)
                 client = distributed.Client(cluster)
         except BaseException:
             if cluster is not None:

@@ -3,8 +3,7 @@
 `run_job` never raises for a campaign's own problems: it returns a `JobOutcome` with the
 stage that failed and the message (a traceback only for unexpected exceptions). It writes
 only into the job's temporary work folder; the batch process commits it (`resume.commit`).
-Imports of the numerical code are deferred to the call, so the worker's thread settings
-(`set_threads`) come before numba's thread pool starts where possible.
+The numerical code is imported on the first call, in the worker.
 """
 
 from __future__ import annotations

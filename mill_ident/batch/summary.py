@@ -126,13 +126,13 @@ def result_values(result_dir: Path) -> dict[str, Any]:
 
 
 def _sort_key_date(text: str | None) -> datetime | None:
+    """A row's date as a naive datetime for sorting and plotting (None when absent or unreadable)."""
     if not text:
         return None
     try:
-        parsed = datetime.fromisoformat(text)
+        return datetime.fromisoformat(text).replace(tzinfo=None)
     except ValueError:
         return None
-    return parsed.replace(tzinfo=None) if isinstance(parsed, datetime) else datetime.combine(parsed, datetime.min.time())
 
 
 def order_rows(rows: Sequence[SummaryRow]) -> tuple[tuple[SummaryRow, ...], bool]:
@@ -245,7 +245,7 @@ img { max-width: 100%; }
 </head>
 <body>
 <h1>mill-ident batch</h1>
-<p>{{ n }} campaigns: {{ n_ok }} ok ({{ n_reused }} reused from an earlier run), {{ n_failed }} failed{% if fail_under is not none %}; replay fit under {{ fail_under }} %: {{ n_below }}{% endif %}.
+<p>{{ n }} campaigns ({{ n_reused }} reused from an earlier batch): {{ n_ok }} ok, {{ n_failed }} failed{% if fail_under is not none %}; replay fit under {{ fail_under }} %: {{ n_below }}{% endif %}.
 Order: {{ "campaign date" if by_date else "campaign folder name" }}. mill-ident {{ version }}, {{ generated }}.</p>
 <table>
 <thead><tr>{% for c in columns %}<th>{{ c }}</th>{% endfor %}</tr></thead>

@@ -59,8 +59,8 @@ def command(root: Path, out_dir: Path, jobs: int | None, executor: str, schedule
                 state += f", replay fit under {fail_under:g} %"
         click.echo(f"{o.name:<{width}}  {state}")
     n_ok = len(result.outcomes) - len(result.failed)
-    click.echo(f"\n{len(result.outcomes)} campaigns: {n_ok} ok ({result.n_reused} reused), "
-               f"{len(result.failed)} failed; wrote {result.summary_csv} and {result.summary_html}")
+    click.echo(f"\n{len(result.outcomes)} campaigns ({result.n_reused} reused from an earlier batch): "
+               f"{n_ok} ok, {len(result.failed)} failed; wrote {result.summary_csv} and {result.summary_html}")
     for o in result.failed:
         click.echo(f"failed {o.name} ({o.failed_stage}): {o.error}", err=True)
     if below:

@@ -738,7 +738,7 @@ def build_figures(data: ReportData) -> tuple[list[ReportFigure], list[LeftOut]]:
     for spec in SPECS:
         for fig, caption, suffix in drawn.get(spec.key, []):
             title = spec.title + (f" ({suffix})" if suffix and len(drawn[spec.key]) > 1 else "")
-            if spec.key == "rigid" and "acceleration" in caption.split(";")[0]:
-                title = "Rigid body: measured vs predicted acceleration"
+            if spec.key == "rigid" and fig.axes and "acceleration" in fig.axes[0].get_ylabel():
+                title = "Rigid body: measured vs predicted acceleration (closed-loop run)"
             figures.append(ReportFigure(spec.key, spec.numbers, spec.section, title, caption, fig))
     return figures, left
