@@ -136,8 +136,8 @@ def machine() -> dict[str, object]:
     except OSError:
         pass
     return {"nproc": os.cpu_count(), "cpu_model": cpu, "python": platform.python_version(),
-            "numba": numba.__version__, "numpy": np.__version__, "threading_layer_max_threads":
-            numba.config.NUMBA_NUM_THREADS}
+            "numba": numba.__version__, "numpy": np.__version__, "numba_num_threads": numba.config.NUMBA_NUM_THREADS,
+            "load_average_1min_at_start": os.getloadavg()[0]}
 
 
 def truth_params() -> Params:
@@ -242,8 +242,9 @@ def main(argv=None) -> int:
     out["evaluation_one_thread"] = {"single_wall_ms": 1e3 * single["wall_s"], "single_cpu_ms": 1e3 * single["cpu_s"],
                                     "in_swarm_wall_ms": 1e3 * per_eval_1["wall_s"],
                                     "in_swarm_cpu_ms": 1e3 * per_eval_1["cpu_s"], "target_ms": 3.0}
-    print(f"1. one evaluation, 1 thread: {1e3 * single['wall_s']:.3f} ms alone (cpu {1e3 * single['cpu_s']:.3f}), "
-          f"{1e3 * per_eval_1['wall_s']:.3f} ms per particle in a 20-particle swarm (target <= 3 ms)")
+    print(f"1. one evaluation, 1 thread: {1e3 * per_eval_1['wall_s']:.3f} ms per particle in a 20-particle swarm "
+          f"(SIMD lanes; cpu {1e3 * per_eval_1['cpu_s']:.3f} ms), {1e3 * single['wall_s']:.3f} ms for a single "
+          f"scalar run (target <= 3 ms)")
 
     # 2. swarm throughput, 1 vs 2 threads
     numba.set_num_threads(threads_2)
@@ -355,32 +356,37 @@ def main(argv=None) -> int:
     for name, seconds, note in rows:
         print(f"   {name:38s} {1e3 * seconds:12.3f} ms  {seconds / ours_s:9.1f}x   ({note})")
 
-    # 5. scaling
+    # 5. scaling: the swarm kernel's work on one thread (and the 2-thread particle sweep)
     numba.set_num_threads(1)
     sizes = [5000, 10000, 20000, 40000]
-    times_n = []
     u_long = np.tile(objective.u, 2)
     x_long = np.tile(objective.x_measured, 2)
+    times_n = []
     for size in sizes:
-        t_size = best_of(lambda: kern._open_loop_sse(u_long[:size], x_long[:size], dt, SUBSTEPS_DEFAULT, plant,
-                                                     pa.orders, pa.ha, pa.hb, pa.hq, objective.x0, 0.0, 0.0),
-                         repeats * 2)["wall_s"]
-        times_n.append(t_size)
-    numba.set_num_threads(threads_2)
+        longer = replace(objective, u=np.ascontiguousarray(u_long[:size]), x_measured=np.ascontiguousarray(x_long[:size]))
+        times_n.append(best_of(lambda: longer(swarm20), repeats)["wall_s"] / 20)
     counts = [10, 20, 40]
-    times_m = []
-    for m in counts:
-        swarm = lo + (hi - lo) * np.random.default_rng(m).random((m, 3))
-        times_m.append(best_of(lambda: objective(swarm), repeats)["wall_s"])
+    swarms = {m: np.column_stack([10 ** np.random.default_rng(m).uniform(0, math.log10(2000), m),
+                                  lo[1:] + (hi[1:] - lo[1:]) * np.random.default_rng(m + 1).random((m, 2))])
+              for m in counts}
+    times_m = [best_of(lambda: objective(swarms[m]), repeats)["wall_s"] for m in counts]
+    numba.set_num_threads(threads_2)
+    times_m2 = [best_of(lambda: objective(swarms[m]), repeats)["wall_s"] for m in counts]
     exp_n, exp_m = fitted_exponent(sizes, times_n), fitted_exponent(counts, times_m)
-    out["scaling"] = {"samples": sizes, "evaluation_ms_by_samples": [1e3 * t for t in times_n],
+    out["scaling"] = {"samples": sizes, "evaluation_ms_by_samples_1_thread": [1e3 * t for t in times_n],
                       "exponent_samples": exp_n, "particles": counts,
-                      f"swarm_ms_by_particles_{threads_2}_threads": [1e3 * t for t in times_m],
-                      "exponent_particles": exp_m}
-    print("5. scaling: evaluation (1 thread) " + ", ".join(f"{s // 1000}k {1e3 * t:.2f} ms" for s, t in zip(sizes, times_n))
-          + f" -> exponent {exp_n:.2f}; swarm ({threads_2} threads) "
-          + ", ".join(f"{m} {1e3 * t:.1f} ms" for m, t in zip(counts, times_m)) + f" -> exponent {exp_m:.2f}")
+                      "swarm_ms_by_particles_1_thread": [1e3 * t for t in times_m], "exponent_particles": exp_m,
+                      f"swarm_ms_by_particles_{threads_2}_threads": [1e3 * t for t in times_m2]}
+    print("5. scaling (1 thread): evaluation " + ", ".join(f"{s // 1000}k {1e3 * t:.2f} ms"
+                                                         for s, t in zip(sizes, times_n))
+          + f" -> exponent {exp_n:.2f}; swarm call " + ", ".join(f"{m} {1e3 * t:.1f} ms" for m, t in zip(counts, times_m))
+          + f" -> exponent {exp_m:.2f}; on {threads_2} threads "
+          + ", ".join(f"{m} {1e3 * t:.1f} ms" for m, t in zip(counts, times_m2)))
 
+    out["machine"]["load_average_1min_at_end"] = os.getloadavg()[0]
+    print(f"machine: {out['machine']['cpu_model']}, nproc {out['machine']['nproc']}, load average (1 min) "
+          f"{out['machine']['load_average_1min_at_start']:.2f} at start, {os.getloadavg()[0]:.2f} at end "
+          f"(other processes share the cores)")
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps(out, indent=2, default=float) + "\n", encoding="utf-8")

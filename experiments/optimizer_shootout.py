@@ -3,8 +3,10 @@
 Compares, on the same objective and the same box:
 
 - ``pso``          the project's particle swarm (`mill_ident.identify.pso`, eq. 34-36), 20 particles;
-- ``de-workers2``  ``scipy.optimize.differential_evolution`` with ``workers=2`` (a picklable
-                   objective evaluated in a process pool) and its default L-BFGS-B polish;
+- ``de-workers2``  ``scipy.optimize.differential_evolution`` with 2 workers (a picklable
+                   objective evaluated in a 2-process "spawn" pool handed over as ``workers=pool.map``,
+                   since forked children cannot use numba's OpenMP threads) and its default
+                   L-BFGS-B polish;
 - ``de-vectorized`` the same, serial, with the whole population per call (``vectorized=True``);
 - ``nelder-mead``  ``scipy.optimize.minimize(method="Nelder-Mead")`` restarted from uniform
                    random points inside the box until the budget is spent.
@@ -32,6 +34,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import multiprocessing
 import sys
 import tempfile
 import time
@@ -231,7 +234,7 @@ def _run_de(problem: Problem, seed: int, budget: int, *, workers: int) -> Trace:
     trace = Trace([], [], [])
     start = time.perf_counter()
 
-    kwargs: dict[str, Any] = {"workers": workers, "updating": "deferred"}
+    kwargs: dict[str, Any] = {"updating": "deferred"}
     func = problem.objective
     counter = None
     if workers == 1:
@@ -242,8 +245,15 @@ def _run_de(problem: Problem, seed: int, budget: int, *, workers: int) -> Trace:
         nfev = counter.nfev if counter is not None else intermediate_result.nfev
         trace.add(nfev, time.perf_counter() - start, intermediate_result.fun)
 
-    res = differential_evolution(func, problem.bounds, rng=seed, popsize=popsize, maxiter=maxiter,
-                                 callback=callback, polish=True, **kwargs)
+    if workers == 1:
+        res = differential_evolution(func, problem.bounds, rng=seed, popsize=popsize, maxiter=maxiter,
+                                     callback=callback, polish=True, **kwargs)
+    else:
+        # "spawn", not fork: the numba kernels run on an OpenMP thread pool, which a forked
+        # child cannot use. Pool start-up is part of the measured time, as with workers=2.
+        with multiprocessing.get_context("spawn").Pool(workers) as pool:
+            res = differential_evolution(func, problem.bounds, rng=seed, popsize=popsize, maxiter=maxiter,
+                                         callback=callback, polish=True, workers=pool.map, **kwargs)
     nfev = counter.nfev if counter is not None else res.nfev
     trace.add(nfev, time.perf_counter() - start, res.fun)  # after the polish
     trace.x = res.x

@@ -393,6 +393,31 @@ def test_batch_config_file_has_a_validate_table(tmp_path):
         load_batch_config(path)
 
 
+class CrashingConfig:
+    """A fit configuration whose first use ends the worker process, as a crash in native code would."""
+
+    def __getattr__(self, name):
+        if name.startswith("__"):  # pickling looks these up
+            raise AttributeError(name)
+        os._exit(70)
+
+
+def test_a_dead_worker_fails_only_its_own_campaign(campaigns, tmp_path):
+    from mill_ident.batch import LocalExecutor
+    from mill_ident.batch.executor import WORKER_DIED
+
+    config, validate_settings = load_batch_config(campaigns.config_file)
+    crash = CampaignJob(name="crash", source=str(campaigns.root / "c3"), work_dir=str(tmp_path / "w1"),
+                        config=CrashingConfig(), validate_settings=validate_settings, numba_threads=1)
+    innocent = CampaignJob(name="innocent", source=str(tmp_path / "nowhere"), work_dir=str(tmp_path / "w2"),
+                           config=config, validate_settings=validate_settings, numba_threads=1)
+    # one worker: the crash breaks the pool while the innocent job waits, so both are retried alone
+    outcomes = {o.name: o for o in LocalExecutor(1, 1).run([crash, innocent])}
+    assert set(outcomes) == {"crash", "innocent"}
+    assert outcomes["crash"].stage == "worker" and outcomes["crash"].error_message == WORKER_DIED
+    assert outcomes["innocent"].stage == "load" and "no such campaign folder" in outcomes["innocent"].error_message
+
+
 def test_unexpected_error_keeps_its_traceback_in_the_outcome(campaigns, tmp_path):
     import numba
 

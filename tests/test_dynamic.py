@@ -177,3 +177,23 @@ def test_encoder_initial_velocity_is_the_first_samples_slope():
     objective = dynamic_cost(run, BASE, DynamicSettings(initial_velocity="encoder", initial_velocity_samples=5))
     assert objective.v0 == pytest.approx(3.0, rel=0.02)
     assert dynamic_cost(run, BASE).v0 == 0.0
+
+
+def test_sensitivity_at_a_bound_is_one_sided():
+    from mill_ident.identify.dynamic import _sensitivity
+
+    class Quadratic:  # cost = sum((theta - centre)^2 / scale^2) + 1 on n = 1000 "samples"
+        x_measured = np.zeros(1000)
+
+        def __call__(self, positions):
+            return np.sum(((positions - [100.0, 1.0, 0.0]) / [10.0, 0.1, 0.01]) ** 2, axis=1) + 1.0
+
+    theta = np.array([100.0, 1.0, 0.0])
+    report, se, weak = _sensitivity(Quadratic(), theta, 1.0, [(1.0, 2000.0), (0.0, 5.0), (0.0, 0.35)], 0.1)
+    assert report["sigma0"]["relative_cost_increase_minus"] == pytest.approx(1.0)  # (10/10)^2
+    assert report["a3_dyn"]["relative_cost_increase_minus"] is None  # a3 - d would leave the box
+    assert report["a3_dyn"]["relative_cost_increase_plus"] == pytest.approx((0.035 / 0.01) ** 2)
+    assert weak == []
+    # curvature 2/scale^2, s^2 = 1/997: se = sqrt(2 s^2 / c'') = scale / sqrt(997)
+    assert se["sigma0_V_per_mm"] == pytest.approx(10.0 / math.sqrt(997))
+    assert se["a3_dyn_V"] == pytest.approx(0.01 / math.sqrt(997))

@@ -183,24 +183,43 @@ def test_closed_loop_feedforward_and_quantisation_match_reference():
     np.testing.assert_array_equal(given.u_comp, model.u_comp)
 
 
-def test_swarm_sse_matches_single_runs():
+@pytest.mark.parametrize("m", [1, 7, 20, 41])
+def test_swarm_sse_matches_single_runs(m):
+    """The SIMD swarm kernel (polynomial exp, rotating ripple phasor) against the scalar one."""
     pa, _ = _plant()
     n = 2000
     u = _dynamic_u(n)
     x_meas = _kernel_open_loop(pa, u, 4)[0]
-    rng = np.random.default_rng(2)
-    positions = np.column_stack([rng.uniform(1, 2000, 7), rng.uniform(0, 5, 7), rng.uniform(0, 0.35, 7)])
+    rng = np.random.default_rng(m)
+    positions = np.column_stack([10 ** rng.uniform(0, 3.3, m), rng.uniform(0, 5, m), rng.uniform(0, 0.35, m)])
     index = np.array([kern.I_SIGMA0, kern.I_SIGMA1, kern.I_A3])
     costs = kern._swarm_sse(u, x_meas, T, 2, pa.plant, pa.orders, pa.ha, pa.hb, pa.hq, 0.0, 0.0, 0.0,
                             positions, index)
-    x_all = np.empty((7, n))
+    x_all = np.empty((m, n))
     kern._swarm_open_loop(u, T, 2, pa.plant, pa.orders, pa.ha, pa.hb, pa.hq, 0.0, 0.0, 0.0, positions, index, x_all)
-    for p in range(7):
+    for p in range(m):
         pl = pa.plant.copy()
         pl[index] = positions[p]
         single = kern._open_loop_sse(u, x_meas, T, 2, pl, pa.orders, pa.ha, pa.hb, pa.hq, 0.0, 0.0, 0.0)
-        assert costs[p] == single
-        assert costs[p] == pytest.approx(float(np.sum((x_all[p] - x_meas) ** 2)), rel=1e-12)
+        assert costs[p] == pytest.approx(single, rel=1e-9)
+        assert single == pytest.approx(float(np.sum((x_all[p] - x_meas) ** 2)), rel=1e-12)
+
+
+def test_swarm_sse_exp_and_fast_moving_ripple():
+    assert all(kern._exp_neg_lanes(y) == pytest.approx(math.exp(-y), rel=3e-16)
+               for y in np.concatenate([np.geomspace(1e-12, 50.0, 400), [0.0, 0.3466, 0.3467, 0.6931]]))
+    assert kern._exp_neg_lanes(80.0) == pytest.approx(math.exp(-50.0), rel=1e-15)
+    # a plant pushed at 10 V moves over 0.2 rad of the ripple per sample: exact phasors take over
+    pa, _ = _plant()
+    pl = pa.plant.copy()
+    pl[kern.I_A2] = 1e-4
+    u = np.full(1500, 10.0)
+    x = _kernel_open_loop(type(pa)(pl, pa.orders, pa.ha, pa.hb, pa.hq), u, 2)[0]
+    assert np.max(np.diff(x)) * 2 * math.pi / pl[kern.I_P] > 0.2
+    single = kern._open_loop_sse(u, x * 0, T, 2, pl, pa.orders, pa.ha, pa.hb, pa.hq, 0.0, 0.0, 0.0)
+    swarm = kern._swarm_sse(u, x * 0, T, 2, pl, pa.orders, pa.ha, pa.hb, pa.hq, 0.0, 0.0, 0.0,
+                            np.array([[pl[kern.I_SIGMA0]]] * 9), np.array([kern.I_SIGMA0]))
+    np.testing.assert_allclose(swarm, single, rtol=1e-9)
 
 
 def test_failed_run_costs_inf():

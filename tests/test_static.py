@@ -307,8 +307,11 @@ def test_bad_settings_raise(thesis_runs, settings, word):
         fit_static(thesis_runs, ripple=RIPPLE, settings=settings, rng=0)
 
 
-def test_bad_swarm_settings_raise_value_error(thesis_runs):
-    with pytest.raises(ValueError, match="n_particles"):
-        fit_static(thesis_runs, ripple=RIPPLE, settings=StaticSettings(n_particles=1), rng=0)
-    with pytest.raises(ValueError, match="rng"):
-        fit_static(thesis_runs, ripple=RIPPLE, rng=None)
+def test_bad_swarm_settings_raise_stage_error_before_any_work():
+    # no runs at all: the settings are refused first
+    with pytest.raises(StageError, match="StaticSettings: n_particles"):
+        fit_static([], ripple=RIPPLE, settings=StaticSettings(n_particles=1), rng=0)
+    with pytest.raises(StageError, match="StaticSettings: w"):
+        fit_static([], ripple=RIPPLE, settings=StaticSettings(w=-0.1), rng=0)
+    with pytest.raises(StageError, match="rng"):
+        fit_static([], ripple=RIPPLE, rng=None)

@@ -86,7 +86,6 @@ def _spawn_environment(env: Mapping[str, str]) -> Iterator[None]:
 def _init_local_worker(numba_threads: int, parent_pid: int) -> None:
     """Runs first in every local worker: a watchdog that ends the worker when the batch process
     is gone (killed, say), so no orphan keeps writing into the output folder."""
-    os.environ.setdefault("NUMBA_NUM_THREADS", str(numba_threads))  # spawned with it; in case not
 
     def watch() -> None:
         while True:
@@ -124,7 +123,9 @@ class LocalExecutor(BatchExecutor):
                   broken: list[CampaignJob]) -> Iterator[JobOutcome]:
         finished = False
         # ProcessPoolExecutor spawns its workers within submit(), in this thread.
-        with _spawn_environment(worker_environment(self.numba_threads)):
+        # BLAS threads only: NUMBA_NUM_THREADS in this process's environment would be re-read
+        # by its own numba at the next compilation; each worker limits numba in run_job.
+        with _spawn_environment(worker_environment(None)):
             pool = self._pool(workers)
             try:
                 futures: dict[Future, CampaignJob] = {pool.submit(run_job, job): job for job in jobs}

@@ -11,7 +11,6 @@ from __future__ import annotations
 import os
 import shutil
 import socket
-import sys
 import time
 import traceback
 from dataclasses import dataclass, field
@@ -104,8 +103,8 @@ def available_cores() -> int:
 
 def set_threads(threads: int) -> int:
     """Limit numba's parallel kernels in this thread to ``threads`` (capped at numba's pool size)."""
-    if "numba" not in sys.modules:
-        os.environ["NUMBA_NUM_THREADS"] = str(threads)
+    # Never via NUMBA_NUM_THREADS in os.environ: numba re-reads it when it compiles, and a
+    # process whose thread pool is already running then refuses every later change.
     import numba
 
     used = max(1, min(int(threads), int(numba.config.NUMBA_NUM_THREADS)))

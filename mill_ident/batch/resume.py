@@ -108,7 +108,11 @@ def output_hashes(folder: Path) -> dict[str, str]:
 
 def make_work_dir(out_dir: Path, name: str) -> Path:
     """A new, empty hidden temporary sibling of ``out_dir/name`` to write a result into."""
-    return Path(tempfile.mkdtemp(prefix=f".{name}{_TMP_MARK}", dir=out_dir))
+    work = Path(tempfile.mkdtemp(prefix=f".{name}{_TMP_MARK}", dir=out_dir))
+    mask = os.umask(0o022)
+    os.umask(mask)
+    os.chmod(work, 0o777 & ~mask)  # mkdtemp makes 0700; it becomes an ordinary result folder
+    return work
 
 
 def commit(work_dir: Path, result_dir: Path) -> None:

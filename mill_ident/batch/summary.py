@@ -203,6 +203,10 @@ def drift_figure(rows: Sequence[SummaryRow], by_date: bool):
         ax.grid(True, alpha=0.3)
         ax.ticklabel_format(axis="y", useOffset=False)
     if by_date:
+        for x, row in zip(xs, rows):  # dates alone do not say which campaign a point is
+            if row[DRIFT[0][0]] is not None:
+                axes[0].annotate(_plain(row["campaign"]), (x, row[DRIFT[0][0]]), textcoords="offset points",
+                                 xytext=(4, 4), fontsize=7, color="0.3")
         fig.autofmt_xdate()
         axes[-1].set_xlabel("campaign date")
     else:

@@ -257,9 +257,14 @@ def _seed(base: Params, bounds: list[tuple[float, float]]) -> np.ndarray:
 
 def _sensitivity(objective: DynamicObjective, theta: np.ndarray, cost: float,
                  bounds: list[tuple[float, float]], step: float):
-    """Cost at theta with each parameter moved by -+step (relative; of the box width where theta is ~0)."""
+    """Cost at theta with each parameter moved by -+step (relative; of the box width where theta is ~0).
+
+    A step that would leave the box is not taken (its entry is None); the curvature then
+    comes from the one side inside, as a one-sided second difference.
+    """
     deltas = []
     trials = []
+    inside = []
     for j, (lo, hi) in enumerate(bounds):
         d = step * abs(theta[j])
         if d < 1e-6 * (hi - lo):
@@ -268,7 +273,8 @@ def _sensitivity(objective: DynamicObjective, theta: np.ndarray, cost: float,
         for sign in (-1.0, 1.0):
             trial = theta.copy()
             trial[j] = theta[j] + sign * d
-            trials.append(trial)
+            inside.append(lo <= trial[j] <= hi)
+            trials.append(trial if inside[-1] else theta.copy())
     costs = objective(np.array(trials))
     report: dict[str, Any] = {}
     curvature_se: dict[str, float | None] = {}
@@ -277,14 +283,21 @@ def _sensitivity(objective: DynamicObjective, theta: np.ndarray, cost: float,
     s2 = cost / max(n - len(bounds), 1)
     weak = []
     for j, name in enumerate(PARAM_NAMES):
-        c_minus, c_plus = float(costs[2 * j]), float(costs[2 * j + 1])
-        rel_minus = (c_minus - cost) / floor
-        rel_plus = (c_plus - cost) / floor
-        report[name] = {"step": float(deltas[j]), "relative_cost_increase_minus": rel_minus,
-                        "relative_cost_increase_plus": rel_plus}
-        if min(rel_minus, rel_plus) < WEAK_SENSITIVITY:
+        sides = []
+        for side in (0, 1):
+            i = 2 * j + side
+            sides.append((float(costs[i]) - cost) / floor if inside[i] else None)
+        report[name] = {"step": float(deltas[j]), "relative_cost_increase_minus": sides[0],
+                        "relative_cost_increase_plus": sides[1]}
+        taken = [v for v in sides if v is not None]
+        if not taken or min(taken) < WEAK_SENSITIVITY:
             weak.append(name)
-        curvature = (c_minus + c_plus - 2 * cost) / deltas[j] ** 2
+        if len(taken) == 2:
+            curvature = (float(costs[2 * j]) + float(costs[2 * j + 1]) - 2 * cost) / deltas[j] ** 2
+        elif taken:
+            curvature = 2 * taken[0] * floor / deltas[j] ** 2  # c(theta + d) - c ~ c'' d^2 / 2 at a bound
+        else:
+            curvature = math.nan
         curvature_se[_key(name)] = (float(math.sqrt(2 * s2 / curvature))
                                     if curvature > 0 and math.isfinite(curvature) else None)
     return report, curvature_se, weak
@@ -372,6 +385,9 @@ def fit_dynamic(run: Run, base: Params, *, settings: DynamicSettings = DynamicSe
              f"{100 * WEAK_SENSITIVITY:g}%: this run does not determine it." if weak else
              f"Every parameter changes the cost by at least {100 * WEAK_SENSITIVITY:g}% when moved by "
              f"±{100 * settings.sensitivity_step:g}%.")
+    if at_bounds:
+        note += (f" {', '.join(at_bounds)} ended on the edge of the search box: the optimum may lie beyond it "
+                 f"(or, at 0, the run shows no effect of it).")
     diagnostics: dict[str, Any] = {
         "cost_mm2": cost,
         "rms_position_error_mm": float(math.sqrt(cost / n)),

@@ -218,6 +218,16 @@ def _check_finite(name: str, value: Any, *, minimum: float | None = None) -> flo
     return v
 
 
+def check_swarm_settings(*, n_particles: Any, max_iter: Any, w: Any, c1: Any, c2: Any,
+                         stall_iterations: Any, tol: Any) -> dict[str, Any]:
+    """The swarm constants checked (ValueError naming the bad one) and converted."""
+    return {"n_particles": _check_positive_int("n_particles", n_particles, 2),
+            "max_iter": _check_positive_int("max_iter", max_iter, 1),
+            "stall_iterations": _check_positive_int("stall_iterations", stall_iterations, 1),
+            "w": _check_finite("w", w, minimum=0.0), "c1": _check_finite("c1", c1, minimum=0.0),
+            "c2": _check_finite("c2", c2, minimum=0.0), "tol": _check_finite("tol", tol, minimum=0.0)}
+
+
 # --- the solver -----------------------------------------------------------------------------
 
 class ParticleSwarmSolver:
@@ -237,13 +247,12 @@ class ParticleSwarmSolver:
         if not callable(objective):
             raise ValueError("objective must be callable: objective(positions) -> costs")
         self.low, self.high = check_bounds(bounds)
-        self.n_particles = _check_positive_int("n_particles", n_particles, 2)
-        self.max_iter = _check_positive_int("max_iter", max_iter, 1)
-        self.stall_iterations = _check_positive_int("stall_iterations", stall_iterations, 1)
-        self.w = _check_finite("w", w, minimum=0.0)
-        self.c1 = _check_finite("c1", c1, minimum=0.0)
-        self.c2 = _check_finite("c2", c2, minimum=0.0)
-        self.tol = _check_finite("tol", tol, minimum=0.0)
+        checked = check_swarm_settings(n_particles=n_particles, max_iter=max_iter, w=w, c1=c1, c2=c2,
+                                       stall_iterations=stall_iterations, tol=tol)
+        self.n_particles = checked["n_particles"]
+        self.max_iter = checked["max_iter"]
+        self.stall_iterations = checked["stall_iterations"]
+        self.w, self.c1, self.c2, self.tol = checked["w"], checked["c1"], checked["c2"], checked["tol"]
         if callback is not None and not callable(callback):
             raise ValueError("callback must be callable or None")
         self.rng, seed_info = as_generator(rng)

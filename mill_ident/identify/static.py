@@ -242,6 +242,12 @@ def _check_settings(settings: StaticSettings) -> None:
     if isinstance(settings.curve_points, bool) or not isinstance(settings.curve_points, int) or settings.curve_points < 2:
         raise StageError(f"curve_points must be an integer >= 2, got {settings.curve_points!r}")
     settings.steady.check()
+    try:
+        _pso.check_swarm_settings(n_particles=settings.n_particles, max_iter=settings.max_iter,
+                                  w=settings.w, c1=settings.c1, c2=settings.c2,
+                                  stall_iterations=settings.stall_iterations, tol=settings.tol)
+    except ValueError as exc:
+        raise StageError(f"StaticSettings: {exc}") from None
 
 
 # --- the stage --------------------------------------------------------------------------------
@@ -275,6 +281,10 @@ def fit_static(runs: Sequence[Run], *, ripple: RippleParams | None = None,
         ``diagnostics["skipped_runs"]``; the error message names them too.
     """
     _check_settings(settings)
+    try:
+        generator, _ = _pso.as_generator(rng)
+    except ValueError as exc:
+        raise StageError(f"static stage: {exc}") from None
     static_runs = [r for r in runs if getattr(r, "kind", None) == "static"]
     points: list[StaticPoint] = []
     skipped: list[dict[str, str]] = []
@@ -302,7 +312,7 @@ def fit_static(runs: Sequence[Run], *, ripple: RippleParams | None = None,
 
     swarm = _pso.minimize_pso(objective, bounds, n_particles=settings.n_particles,
                               max_iter=settings.max_iter, w=settings.w, c1=settings.c1, c2=settings.c2,
-                              rng=rng, stall_iterations=settings.stall_iterations, tol=settings.tol,
+                              rng=generator, stall_iterations=settings.stall_iterations, tol=settings.tol,
                               callback=report)
     if not math.isfinite(swarm.fun):
         raise StageError(f"static stage: the swarm found no finite cost ({swarm.message})")

@@ -47,7 +47,6 @@ from __future__ import annotations
 
 import math
 
-import numba
 import numpy as np
 from numba import prange
 
@@ -371,37 +370,57 @@ def _block_sse(u, x_meas, dt, substeps, plant, orders, ha, hb, cq, sq, x0, v0, z
             smp[0, j] = drive0
             smp[1, j] = 0.0
             smp[2, j] = x
-            ph[2, j] = 1.0
-            ph[3, j] = 0.0
+            ph[2, j] = ph[0, j]  # cos, sin of n w x for n = 1
+            ph[3, j] = ph[1, j]
         for n in range(1, max_order + 1):  # the ripple (eq. 16-17): harmonics by complex powers
-            for j in range(nl):
-                c_next = ph[2, j] * ph[0, j] - ph[3, j] * ph[1, j]
-                ph[3, j] = ph[3, j] * ph[0, j] + ph[2, j] * ph[1, j]
-                ph[2, j] = c_next
+            first_i = -1
             for i in range(nh):
                 if int(orders[i]) == n:
-                    amp = ha[i] * uk + hb[i]
-                    ci = cq[i]
-                    si = sq[i]
-                    amp_slope = amp * w * n
+                    first_i = i
+                    break
+            if first_i < 0:
+                if n > 1:
+                    for j in range(nl):
+                        c_next = ph[2, j] * ph[0, j] - ph[3, j] * ph[1, j]
+                        ph[3, j] = ph[3, j] * ph[0, j] + ph[2, j] * ph[1, j]
+                        ph[2, j] = c_next
+                continue
+            for i in range(first_i, nh):
+                if int(orders[i]) != n:
+                    continue
+                amp = ha[i] * uk + hb[i]
+                ci = cq[i]
+                si = sq[i]
+                amp_slope = amp * w * n
+                if i == first_i and n > 1:  # step the power and add the harmonic in one pass
+                    for j in range(nl):
+                        c_n = ph[2, j] * ph[0, j] - ph[3, j] * ph[1, j]
+                        s_n = ph[3, j] * ph[0, j] + ph[2, j] * ph[1, j]
+                        ph[2, j] = c_n
+                        ph[3, j] = s_n
+                        smp[0, j] -= amp * (s_n * ci + c_n * si)
+                        smp[1, j] += amp_slope * (c_n * ci - s_n * si)
+                else:
                     for j in range(nl):
                         smp[0, j] -= amp * (ph[3, j] * ci + ph[2, j] * si)
                         smp[1, j] += amp_slope * (ph[2, j] * ci - ph[3, j] * si)
         for _ in range(substeps):
             _substep_lanes(st, par, smp, h, nl)
-        far = False
+        far = 0
         for j in range(nl):  # rotate the fundamental's phasor by d = w (x_new - x_k)
             d = w * (st[0, j] - smp[2, j])
-            far = far or not (abs(d) <= 0.2)
+            far += 1 if abs(d) > 0.2 else 0
             d2 = d * d
-            sn = d * (1.0 - d2 / 6.0 * (1.0 - d2 / 20.0 * (1.0 - d2 / 42.0 * (1.0 - d2 / 72.0 * (1.0 - d2 / 110.0 * (1.0 - d2 / 156.0))))))
-            cs = 1.0 - d2 / 2.0 * (1.0 - d2 / 12.0 * (1.0 - d2 / 30.0 * (1.0 - d2 / 56.0 * (1.0 - d2 / 90.0 * (1.0 - d2 / 132.0 * (1.0 - d2 / 182.0))))))
+            sn = d * (1.0 - d2 * (1.0 / 6.0) * (1.0 - d2 * (1.0 / 20.0) * (1.0 - d2 * (1.0 / 42.0) * (
+                1.0 - d2 * (1.0 / 72.0) * (1.0 - d2 * (1.0 / 110.0) * (1.0 - d2 * (1.0 / 156.0)))))))
+            cs = 1.0 - d2 * 0.5 * (1.0 - d2 * (1.0 / 12.0) * (1.0 - d2 * (1.0 / 30.0) * (1.0 - d2 * (1.0 / 56.0) * (
+                1.0 - d2 * (1.0 / 90.0) * (1.0 - d2 * (1.0 / 132.0) * (1.0 - d2 * (1.0 / 182.0)))))))
             c_new = ph[0, j] * cs - ph[1, j] * sn
             s_new = ph[1, j] * cs + ph[0, j] * sn
             norm = 1.5 - 0.5 * (c_new * c_new + s_new * s_new)
             ph[0, j] = c_new * norm
             ph[1, j] = s_new * norm
-        if far:  # a lane moved more than 0.2 rad of the fundamental in one sample: exact phasors
+        if far > 0:  # a lane moved more than 0.2 rad of the fundamental in one sample: exact phasors
             for j in range(nl):
                 ph[0, j] = math.cos(w * st[0, j])
                 ph[1, j] = math.sin(w * st[0, j])
@@ -413,17 +432,16 @@ def _block_sse(u, x_meas, dt, substeps, plant, orders, ha, hb, cq, sq, x0, v0, z
 def _swarm_sse(u, x_meas, dt, substeps, plant, orders, ha, hb, hq, x0, v0, z0, positions, index):
     """Eq. 33 for every particle: positions (m, d) overwrite plant[index[j]]; +inf where a run fails.
 
-    The swarm is cut into max(2, threads) blocks (fewer if a block would drop below
-    MIN_BLOCK_LANES), each padded to a multiple of LANE_MULTIPLE lanes and run on one thread
-    (prange). Lanes are independent and computed alike, so the costs do not depend on the
+    The swarm is cut into m // MIN_BLOCK_LANES blocks (at least one; 20 particles: two of
+    10), each padded to a multiple of LANE_MULTIPLE lanes and run on one thread (prange). The
+    layout depends on m only, and lanes are independent, so the costs do not depend on the
     number of threads.
     """
     m = positions.shape[0]
     out = np.empty(m)
     if m == 0:
         return out
-    blocks = max(2, numba.get_num_threads())
-    blocks = max(1, min(blocks, m // MIN_BLOCK_LANES))
+    blocks = max(1, m // MIN_BLOCK_LANES)
     per_block = (m + blocks - 1) // blocks
     blocks = (m + per_block - 1) // per_block
     lanes = ((per_block + LANE_MULTIPLE - 1) // LANE_MULTIPLE) * LANE_MULTIPLE
