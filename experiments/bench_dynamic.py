@@ -38,7 +38,12 @@ import numba
 import numpy as np
 
 from mill_ident.campaign.model import Run
-from mill_ident.identify.dynamic import PLANT_INDEX, DynamicSettings, dynamic_cost, fit_dynamic
+from mill_ident.identify.dynamic import (
+    PLANT_INDEX,
+    DynamicSettings,
+    dynamic_cost,
+    fit_dynamic,
+)
 from mill_ident.model import _kernels as kern
 from mill_ident.model import reference as ref
 from mill_ident.model._jit import JIT, JIT_PARALLEL
@@ -237,7 +242,16 @@ def main(argv=None) -> int:
     lo, hi = np.array([1.0, 0.0, 0.0]), np.array([2000.0, 5.0, 0.35])
     swarm20 = lo + (hi - lo) * rng.random((20, 3))
     swarm20[:, 0] = 10 ** rng.uniform(0, math.log10(2000), 20)
-    swarm_1 = best_of(lambda: objective(swarm20), repeats)
+    # 1 and 2 threads alternate, best of many, so that a burst of other load hits both alike
+    swarm_1 = {"wall_s": math.inf, "cpu_s": math.inf}
+    swarm_2 = {"wall_s": math.inf, "cpu_s": math.inf}
+    for _ in range(4 * repeats):
+        for threads, best in ((1, swarm_1), (threads_2, swarm_2)):
+            numba.set_num_threads(threads)
+            timing = best_of(lambda: objective(swarm20), 1)
+            best["wall_s"] = min(best["wall_s"], timing["wall_s"])
+            best["cpu_s"] = min(best["cpu_s"], timing["cpu_s"])
+    numba.set_num_threads(1)
     per_eval_1 = {k: v / 20 for k, v in swarm_1.items()}
     out["evaluation_one_thread"] = {"single_wall_ms": 1e3 * single["wall_s"], "single_cpu_ms": 1e3 * single["cpu_s"],
                                     "in_swarm_wall_ms": 1e3 * per_eval_1["wall_s"],
@@ -247,8 +261,6 @@ def main(argv=None) -> int:
           f"scalar run (target <= 3 ms)")
 
     # 2. swarm throughput, 1 vs 2 threads
-    numba.set_num_threads(threads_2)
-    swarm_2 = best_of(lambda: objective(swarm20), repeats)
     speedup = swarm_1["wall_s"] / swarm_2["wall_s"]
     out["swarm"] = {"particles": 20, "threads_1_wall_ms": 1e3 * swarm_1["wall_s"],
                     f"threads_{threads_2}_wall_ms": 1e3 * swarm_2["wall_s"],
@@ -364,14 +376,14 @@ def main(argv=None) -> int:
     times_n = []
     for size in sizes:
         longer = replace(objective, u=np.ascontiguousarray(u_long[:size]), x_measured=np.ascontiguousarray(x_long[:size]))
-        times_n.append(best_of(lambda: longer(swarm20), repeats)["wall_s"] / 20)
+        times_n.append(best_of(lambda f=longer: f(swarm20), repeats)["wall_s"] / 20)
     counts = [10, 20, 40]
     swarms = {m: np.column_stack([10 ** np.random.default_rng(m).uniform(0, math.log10(2000), m),
                                   lo[1:] + (hi[1:] - lo[1:]) * np.random.default_rng(m + 1).random((m, 2))])
               for m in counts}
-    times_m = [best_of(lambda: objective(swarms[m]), repeats)["wall_s"] for m in counts]
+    times_m = [best_of(lambda p=swarms[m]: objective(p), repeats)["wall_s"] for m in counts]
     numba.set_num_threads(threads_2)
-    times_m2 = [best_of(lambda: objective(swarms[m]), repeats)["wall_s"] for m in counts]
+    times_m2 = [best_of(lambda p=swarms[m]: objective(p), repeats)["wall_s"] for m in counts]
     exp_n, exp_m = fitted_exponent(sizes, times_n), fitted_exponent(counts, times_m)
     out["scaling"] = {"samples": sizes, "evaluation_ms_by_samples_1_thread": [1e3 * t for t in times_n],
                       "exponent_samples": exp_n, "particles": counts,

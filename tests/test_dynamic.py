@@ -12,9 +12,20 @@ import pytest
 
 from mill_ident.campaign.model import Run
 from mill_ident.errors import StageError
-from mill_ident.identify.dynamic import (PARAM_NAMES, DynamicSettings, dynamic_cost, fit_dynamic,
-                                         search_bounds)
-from mill_ident.model.params import FrictionParams, Harmonic, MotorParams, Params, RippleParams
+from mill_ident.identify.dynamic import (
+    PARAM_NAMES,
+    DynamicSettings,
+    dynamic_cost,
+    fit_dynamic,
+    search_bounds,
+)
+from mill_ident.model.params import (
+    FrictionParams,
+    Harmonic,
+    MotorParams,
+    Params,
+    RippleParams,
+)
 from mill_ident.model.simulate import LoopSettings, simulate_closed_loop
 
 T = 1e-3

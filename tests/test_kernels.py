@@ -15,9 +15,20 @@ import pytest
 
 from mill_ident.model import _kernels as kern
 from mill_ident.model import reference as ref
-from mill_ident.model.params import FrictionParams, Harmonic, MotorParams, Params, RippleParams
-from mill_ident.model.simulate import (LoopSettings, compensator_arrays, plant_arrays, simulate_closed_loop,
-                                       simulate_open_loop)
+from mill_ident.model.params import (
+    FrictionParams,
+    Harmonic,
+    MotorParams,
+    Params,
+    RippleParams,
+)
+from mill_ident.model.simulate import (
+    LoopSettings,
+    compensator_arrays,
+    plant_arrays,
+    simulate_closed_loop,
+    simulate_open_loop,
+)
 from mill_ident.units import SUBSTEPS_DEFAULT, SUBSTEPS_REFERENCE
 
 T = 1e-3
@@ -125,7 +136,7 @@ CONTROLLERS = {
 
 @pytest.mark.parametrize("controller", sorted(CONTROLLERS))
 def test_closed_loop_matches_reference_for_every_controller(controller):
-    pa, plant = _plant()
+    _, plant = _plant()
     n = 1500
     t = np.arange(n) * T
     r = 2.0 + 1.5 * np.sin(2 * math.pi * 0.8 * t)
@@ -143,7 +154,7 @@ def test_closed_loop_matches_reference_for_every_controller(controller):
 
 
 def test_closed_loop_feedforward_and_quantisation_match_reference():
-    pa, plant = _plant()
+    _, plant = _plant()
     comp_params = TRUTH.with_(friction=dataclasses.replace(TRUTH.friction, a0=0.15, a3=0.01))
     comp, corders, cha, chb, chq = compensator_arrays(comp_params)
     comp_plant = ref.Plant(K=1.0, offset=comp[7], period=comp[0], a0=comp[1], a1=comp[2], v0=comp[3], a2=comp[4],
@@ -264,6 +275,25 @@ def test_default_substeps_within_1um_of_50_substeps_on_the_dynamic_run():
     assert float(np.max(np.abs(x_default - x_fine))) <= max(1e-3, 1e-4 * float(np.ptp(x_fine)))
 
 
+def test_default_substeps_within_1um_on_the_shipped_campaigns_dynamic_run():
+    from pathlib import Path
+
+    from mill_ident.campaign import load_campaign
+    from mill_ident.model.params import load_params
+
+    repo = Path(__file__).resolve().parents[1]
+    campaign = load_campaign(repo / "datasets" / "thesis-x")
+    truth = load_params(repo / "datasets" / "thesis-x.truth.json")
+    run = campaign.runs_of("dynamic")[0]
+    x_default = simulate_open_loop(truth, run.u, run.sample_time, x0=float(run.x[0])).x
+    x_fine = simulate_open_loop(truth, run.u, run.sample_time, x0=float(run.x[0]), substeps=SUBSTEPS_REFERENCE).x
+    travel = float(np.ptp(x_fine))
+    error = float(np.max(np.abs(x_default - x_fine)))
+    print(f"datasets/thesis-x dynamic run: travel {travel:.3f} mm, error {error * 1e3:.4f} µm")
+    assert run.n_samples == 20000 and travel > 0.05
+    assert error <= max(1e-3, 1e-4 * travel)
+
+
 def test_scheme_is_second_order_and_converges_to_the_continuous_model():
     pa, plant = _plant()
     n = 1500
@@ -311,7 +341,8 @@ def test_swarm_costs_identical_with_one_and_two_threads():
     answers = []
     for threads in ("1", "2"):
         env = dict(os.environ, NUMBA_NUM_THREADS=threads)
-        done = subprocess.run([sys.executable, "-c", script], env=env, capture_output=True, text=True, timeout=120)
+        done = subprocess.run([sys.executable, "-c", script], env=env, capture_output=True, text=True,
+                              timeout=120, check=False)
         assert done.returncode == 0, done.stderr
         answers.append(json.loads(done.stdout.strip().splitlines()[-1]))
     assert [a["threads"] for a in answers] == [1, 2]

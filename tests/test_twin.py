@@ -57,11 +57,13 @@ def test_encoder_and_dac_quantisation(thesis_runs):
 def test_dynamic_run_sticks_and_slips(thesis_runs):
     _, cfg, runs, _ = thesis_runs
     cols = runs["dynamic.csv"][1]
-    # velocity over 10 ms windows from the encoder: below 0.05 mm/s counts as stuck
+    # velocity over 10 ms windows from the encoder: below 0.1 mm/s counts as stuck (slips
+    # reach tens of mm/s; pre-sliding creeps at a few hundredths)
     x = cols["x"]
     v = (x[10:] - x[:-10]) / (10 * cfg.sample_time)
-    stuck = np.mean(np.abs(v) < 0.05)
+    stuck = np.mean(np.abs(v) < 0.1)
     assert 0.15 < stuck < 0.85, stuck
+    assert np.max(np.abs(v)) > 5.0
     # and it does slip: travel of several tenths of a millimetre at least
     assert np.ptp(x) > 0.5
 

@@ -17,8 +17,8 @@ import numpy as np
 
 from .. import __version__
 from ..campaign.model import Campaign
-from ..errors import MillIdentError, StageError
-from ..model.params import FrictionParams, Params
+from ..errors import MillIdentError
+from ..model.params import Params
 from .dynamic import DynamicSettings, fit_dynamic
 from .rigid import RigidSettings, fit_rigid
 from .ripple import RippleSettings, fit_ripple
@@ -152,7 +152,7 @@ def identify(campaign: Campaign, config: FitConfig = FitConfig(), *,
                                           rng=rngs["static"], **_progress_kw(progress, "static")))
     friction = None
     if static is not None:
-        friction = FrictionParams(a0=static.a0, a1=static.a1, v0=static.v0, a2=static.a2, a3=static.a3)
+        friction = static.friction()
 
     dynamic_runs = campaign.runs_of("dynamic")
     if not dynamic_runs:
@@ -187,6 +187,7 @@ def _extras(campaign: Campaign, config: FitConfig, outcomes: Mapping[str, StageO
     uncertainty: dict[str, Any] = {}
     diagnostics: dict[str, Any] = {}
     optimiser: dict[str, Any] = {}
+    runtime: dict[str, Any] = {}
     section_of = {"ripple": "ripple", "rigid": "motor", "static": "friction", "dynamic": "friction"}
     for name, outcome in outcomes.items():
         result = outcome.result
@@ -195,7 +196,10 @@ def _extras(campaign: Campaign, config: FitConfig, outcomes: Mapping[str, StageO
         unc = getattr(result, "uncertainty", None) or {}
         if unc:
             uncertainty.setdefault(section_of[name], {}).update(_parameter_keys(_jsonable(unc)))
-        diagnostics[name] = _jsonable(getattr(result, "diagnostics", {}) or {})
+        diag = _jsonable(getattr(result, "diagnostics", {}) or {})
+        # what depends on the machine, not on the data, goes to provenance.runtime
+        runtime[name] = {k: diag.pop(k) for k in _RUNTIME_KEYS if k in diag}
+        diagnostics[name] = diag
         pso = getattr(result, "pso", None)
         if pso is not None:
             optimiser[name] = _jsonable({"method": "particle swarm (eq. 34-36)", **getattr(pso, "settings", {}),
@@ -209,10 +213,23 @@ def _extras(campaign: Campaign, config: FitConfig, outcomes: Mapping[str, StageO
         "settings": config.to_dict(),
         "optimiser": optimiser,
         "runtime": {"stage_seconds": {n: round(o.seconds, 3) for n, o in outcomes.items()},
-                    "python": platform.python_version(), "numpy": np.__version__},
+                    "stages": {n: v for n, v in runtime.items() if v},
+                    "python": platform.python_version(), "numpy": np.__version__,
+                    "numba": _numba_version()},
     }
     return {"uncertainty": uncertainty, "diagnostics": diagnostics, "stages": stages,
             "provenance": provenance, "campaign_summary": inspect_campaign(campaign).to_dict()["runs"]}
+
+
+#: Diagnostics that describe the run, not the result: moved to provenance.runtime, so that
+#: params.json is identical for a given seed whatever the machine or thread count.
+_RUNTIME_KEYS = ("wall_time_s", "threads", "seconds", "elapsed_s")
+
+
+def _numba_version() -> str:
+    import numba
+
+    return numba.__version__
 
 
 _PARAMETER_NAMES = ("K", "c_v", "f_c", "offset", "period", "harmonics", "a0", "a1", "v0", "a2", "a3_dyn", "a3",

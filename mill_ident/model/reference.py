@@ -42,7 +42,7 @@ class Plant:
     harmonics: tuple[tuple[int, float, float, float], ...]  # (order, a, b, phase)
 
     @classmethod
-    def from_arrays(cls, plant: np.ndarray, orders, ha, hb, hq) -> "Plant":
+    def from_arrays(cls, plant: np.ndarray, orders, ha, hb, hq) -> Plant:
         p = [float(value) for value in plant]
         harmonics = tuple((int(round(n)), float(a), float(b), float(q)) for n, a, b, q in zip(orders, ha, hb, hq))
         return cls(K=p[kern.I_K], offset=p[kern.I_OFFSET], period=p[kern.I_P], a0=p[kern.I_A0],
@@ -248,7 +248,7 @@ def ode_open_loop(plant: Plant, u, sample_time: float, *, x0: float = 0.0, v0: f
     for k in range(n):
         xs[k], vs[k] = state[0], state[1]
         uk = min(max(float(u[k]), -10.0), 10.0)
-        sol = solve_ivp(lambda _t, s: lugre_rhs(plant, s, uk, 0.0), (0.0, sample_time), state,
+        sol = solve_ivp(lambda _t, s, u_held=uk: lugre_rhs(plant, s, u_held, 0.0), (0.0, sample_time), state,
                         method=method, rtol=rtol, atol=atol)
         if not sol.success:
             raise RuntimeError(f"solve_ivp failed at sample {k}: {sol.message}")

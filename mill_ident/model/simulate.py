@@ -15,7 +15,7 @@ import numpy as np
 from ..errors import StageError
 from ..units import DAC_BITS, SUBSTEPS_DEFAULT, U_SATURATION_V, CONTROLLER_CODES
 from . import _kernels as kern
-from .params import FrictionParams, Params, RippleParams
+from .params import FrictionParams, Params
 
 #: Pre-sliding displacement (mm) assumed for bristle stiffness when a parameter set has
 #: no dynamic stage: sigma0 = (a0 + a1) / this. Documented in params diagnostics.

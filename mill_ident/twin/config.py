@@ -43,7 +43,7 @@ class TwinConfig:
     static_max_duration: float = 12.0
     #: dynamic run (2.5.3): u = amplitude_ratio * (a0 + a1) * sin(2 pi f t)
     dynamic_duration: float = 20.0
-    dynamic_amplitude_ratio: float = 0.97
+    dynamic_amplitude_ratio: float = 1.10
     dynamic_frequency: float = 2.0  # Hz
     #: step run (2.6.1)
     step_kp: float = 0.5  # V/mm

@@ -1,0 +1,5 @@
+"""`python -m mill_ident.cli`: the same as the `mill-ident` command."""
+
+from . import main
+
+main()

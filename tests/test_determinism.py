@@ -1,0 +1,30 @@
+"""A fixed seed gives the same params.json whatever the number of numba threads (issue: Speed)."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+
+from conftest import DATASET
+
+
+def _fit(tmp_path, threads: str) -> dict:
+    out = tmp_path / f"threads{threads}"
+    env = dict(os.environ, NUMBA_NUM_THREADS=threads)
+    proc = subprocess.run([sys.executable, "-m", "mill_ident.cli", "fit", str(DATASET), "--out", str(out),
+                           "--seed", "3", "--quiet"], env=env, capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr
+    doc = json.loads((out / "params.json").read_text())
+    runtime = doc["provenance"].pop("runtime")
+    return doc, runtime
+
+
+def test_params_json_identical_on_one_and_two_threads(tmp_path):
+    one, runtime_one = _fit(tmp_path, "1")
+    two, runtime_two = _fit(tmp_path, "2")
+    assert one == two
+    assert one["provenance"]["seed"] == 3
+    assert runtime_one["stages"]["dynamic"]["threads"] == 1
+    assert runtime_two["stages"]["dynamic"]["threads"] == 2
