@@ -304,6 +304,20 @@ def _sensitivity(objective: DynamicObjective, theta: np.ndarray, cost: float,
     return report, curvature_se, weak
 
 
+def _correlation_time(residual: np.ndarray) -> float:
+    """Integrated autocorrelation time of a residual, samples: 1 + 2 sum rho_k up to the first rho_k <= 0."""
+    r = np.asarray(residual, dtype=float) - float(np.mean(residual))
+    n = r.size
+    if n < 4 or not np.any(r):
+        return 1.0
+    spectrum = np.fft.rfft(r, 2 * n)
+    acf = np.fft.irfft(spectrum * np.conj(spectrum))[:n]
+    acf /= acf[0]
+    first_nonpositive = np.flatnonzero(acf <= 0.0)
+    stop = int(first_nonpositive[0]) if first_nonpositive.size else n
+    return float(max(1.0, 1.0 + 2.0 * np.sum(acf[1:stop])))
+
+
 def fit_dynamic(run: Run, base: Params, *, settings: DynamicSettings = DynamicSettings(),
                 rng: np.random.Generator | int,
                 progress: Callable[[int, int], Any] | None = None) -> DynamicResult:
@@ -326,9 +340,11 @@ def fit_dynamic(run: Run, base: Params, *, settings: DynamicSettings = DynamicSe
     Returns
     -------
     DynamicResult
-        ``uncertainty`` holds 1-D standard errors sqrt(2 s^2 / c'') from the cost's
-        curvature c'' along each parameter, s^2 = cost / (n - 3). The position residual of
-        stick-slip is strongly correlated in time, so read them as a lower bound.
+        ``uncertainty`` holds 1-D standard errors sqrt(2 s^2 tau / c'') from the cost's
+        curvature c'' along each parameter, s^2 = cost / (n - 3), inflated by the residual's
+        integrated autocorrelation time tau (samples): the position residual of stick-slip
+        is strongly correlated in time, so n samples carry only about n / tau independent
+        errors. They ignore the errors of the earlier stages' parameters: a lower bound.
 
     Raises
     ------
@@ -373,6 +389,8 @@ def fit_dynamic(run: Run, base: Params, *, settings: DynamicSettings = DynamicSe
             numba.set_num_threads(threads_before)
     x_sim, v_sim = objective.simulate(theta)
     n = objective.x_measured.size
+    correlation_time = _correlation_time(x_sim - objective.x_measured)
+    uncertainty = {k: (v * math.sqrt(correlation_time) if v is not None else None) for k, v in uncertainty.items()}
     fr = base.friction
     travel = float(np.ptp(objective.x_measured))
     at_bounds = [name for name, value, (lo, hi) in zip(PARAM_NAMES, theta, bounds)
@@ -408,6 +426,7 @@ def fit_dynamic(run: Run, base: Params, *, settings: DynamicSettings = DynamicSe
         "threads": int(threads),
         "bounds": {_key(name): [float(lo), float(hi)] for name, (lo, hi) in zip(PARAM_NAMES, bounds)},
         "at_bounds": at_bounds,
+        "residual_correlation_samples": float(correlation_time),
         "sensitivity": sensitivity,
         "poorly_determined": weak,
         "identifiability": note,
