@@ -77,8 +77,8 @@ def compensation_switch(t: np.ndarray, compensation: np.ndarray) -> int:
     """
     on = np.asarray(compensation, dtype=bool)
     if on.size == 0 or on[0] or not on[-1]:
-        raise StageError("compensation is not off at the start and on at the end of the run: "
-                         "no before/after comparison (give compensation_from)")
+        raise StageError("compensation is not off at the start and on at the end of the run "
+                         "(give compensation_from)")
     changes = np.flatnonzero(on[1:] != on[:-1])
     if changes.size != 1:
         raise StageError(f"compensation switches {changes.size} times; the tracking test needs one switch")

@@ -1,0 +1,49 @@
+"""The command line as a whole: every subcommand answers --help, the version, the shipped campaign."""
+
+from __future__ import annotations
+
+import hashlib
+import subprocess
+import sys
+
+import pytest
+from click.testing import CliRunner
+
+from conftest import DATASET
+from mill_ident import __version__
+from mill_ident.cli import SUBCOMMANDS, main
+
+
+@pytest.mark.parametrize("name", list(SUBCOMMANDS))
+def test_every_subcommand_has_help(name):
+    result = CliRunner().invoke(main, [name, "--help"])
+    assert result.exit_code == 0, result.output
+    assert f"Usage: main {name}" in result.output or f"Usage: mill-ident {name}" in result.output
+
+
+def test_version_and_group_help():
+    result = CliRunner().invoke(main, ["--version"])
+    assert result.exit_code == 0 and __version__ in result.output
+    result = CliRunner().invoke(main, ["--help"])
+    assert all(name in result.output for name in SUBCOMMANDS)
+
+
+def test_unknown_subcommand_is_a_usage_error():
+    result = CliRunner().invoke(main, ["fitt"])
+    assert result.exit_code == 2
+    assert "No such command 'fitt'" in result.output
+
+
+def _hashes(folder):
+    return {p.name: hashlib.sha256(p.read_bytes()).hexdigest() for p in sorted(folder.iterdir())}
+
+
+def test_shipped_campaign_is_regenerated_byte_identically_by_the_readme_command(tmp_path):
+    """`mill-ident simulate --preset thesis-x --out datasets/thesis-x --seed 0` (README)."""
+    out = tmp_path / "thesis-x"
+    proc = subprocess.run([sys.executable, "-m", "mill_ident.cli", "simulate", "--preset", "thesis-x", "--out",
+                           str(out), "--seed", "0"], capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    assert _hashes(out) == _hashes(DATASET)
+    assert (tmp_path / "thesis-x.truth.json").read_bytes() == (DATASET.parent / "thesis-x.truth.json").read_bytes()
+    assert sum(p.stat().st_size for p in DATASET.iterdir()) < 10 * 2 ** 20
