@@ -89,3 +89,14 @@ def default_result_folder(default_fit, tmp_path_factory):
     write_fit(default_fit.result, out)
     write_validation(validate_campaign(default_fit.campaign, default_fit.params), out)
     return out
+
+
+@pytest.fixture(autouse=True)
+def _no_numba_environment_leak():
+    """A test must not leave NUMBA_NUM_THREADS changed in this process: numba re-reads it at its
+    next compilation and then refuses every later thread change (it broke whole CI runs once)."""
+    import os
+
+    before = os.environ.get("NUMBA_NUM_THREADS")
+    yield
+    assert os.environ.get("NUMBA_NUM_THREADS") == before, "the test changed NUMBA_NUM_THREADS in os.environ"

@@ -172,12 +172,21 @@ class DaskExecutor(BatchExecutor):
             else:
                 import dask
 
+                # A local cluster's nannies live in this process and apply pre-spawn-environ to
+                # os.environ here too: NUMBA_NUM_THREADS there would be re-read by this process's
+                # numba at its next compilation (run_job sets each worker's numba threads itself),
+                # and whatever the nannies set is put back afterwards.
                 key = "distributed.nanny.pre-spawn-environ"
-                env = {**(dask.config.get(key, default=None) or {}), **worker_environment(self.numba_threads)}
-                with dask.config.set({key: env}):
-                    cluster = distributed.LocalCluster(n_workers=min(self.workers, len(jobs)),
-                                                       threads_per_worker=1, processes=True,
-                                                       dashboard_address=None, silence_logs=logging.ERROR)
+                env = {**(dask.config.get(key, default=None) or {}), **worker_environment(None)}
+                saved_environ = dict(os.environ)
+                try:
+                    with dask.config.set({key: env}):
+                        cluster = distributed.LocalCluster(n_workers=min(self.workers, len(jobs)),
+                                                           threads_per_worker=1, processes=True,
+                                                           dashboard_address=None, silence_logs=logging.ERROR)
+                finally:
+                    os.environ.clear()
+                    os.environ.update(saved_environ)
                 client = distributed.Client(cluster)
         except BaseException:
             if cluster is not None:
