@@ -12,6 +12,7 @@ from __future__ import annotations
 import logging
 import multiprocessing
 import os
+from abc import ABC, abstractmethod
 import threading
 import time
 import uuid
@@ -35,7 +36,7 @@ def _failed(job: CampaignJob, stage: str, message: str, error_type: str = "",
                       traceback=traceback, started_utc=now, finished_utc=now)
 
 
-class BatchExecutor:
+class BatchExecutor(ABC):
     """Runs jobs somewhere and yields their outcomes in the order they finish.
 
     ``workers``: how many jobs run at once; ``numba_threads``: the threads each job's
@@ -50,8 +51,9 @@ class BatchExecutor:
         self.workers = workers
         self.numba_threads = numba_threads
 
+    @abstractmethod
     def run(self, jobs: Sequence[CampaignJob]) -> Iterator[JobOutcome]:
-        raise NotImplementedError
+        """Run every job, yielding each outcome as it finishes."""
 
 
 #: BLAS / OpenMP thread counts of every batch worker (see the module docstring).
