@@ -47,3 +47,41 @@ def test_shipped_campaign_is_regenerated_byte_identically_by_the_readme_command(
     assert _hashes(out) == _hashes(DATASET)
     assert (tmp_path / "thesis-x.truth.json").read_bytes() == (DATASET.parent / "thesis-x.truth.json").read_bytes()
     assert sum(p.stat().st_size for p in DATASET.iterdir()) < 10 * 2 ** 20
+
+
+def test_simulate_takes_any_truth_and_writes_it_beside_the_campaign(tmp_path):
+    import json
+
+    from truths import TRUTH_ODD
+
+    from mill_ident.campaign import load_campaign
+    from mill_ident.model.params import load_params
+
+    truth_file = tmp_path / "truth.json"
+    truth_file.write_text(json.dumps(TRUTH_ODD.to_dict()))
+    out = tmp_path / "axis"
+    result = CliRunner().invoke(main, ["simulate", "--truth", str(truth_file), "--out", str(out), "--seed", "2",
+                                       "--sample-time", "0.002", "--name", "other-axis"])
+    assert result.exit_code == 0, result.output
+    campaign = load_campaign(out)
+    assert campaign.name == "other-axis"
+    assert all(r.sample_time == pytest.approx(0.002) for r in campaign.runs)
+    assert not any(p.name.endswith("truth.json") for p in out.iterdir())  # never inside the campaign
+    written = load_params(tmp_path / "axis.truth.json")
+    assert written.motor == TRUTH_ODD.motor and written.ripple == TRUTH_ODD.ripple
+    assert written.friction == TRUTH_ODD.friction
+
+
+def test_simulate_refuses_a_truth_without_dynamic_friction(tmp_path):
+    import json
+
+    from truths import TRUTH_ODD
+
+    doc = TRUTH_ODD.to_dict()
+    del doc["friction"]["sigma0"]
+    truth_file = tmp_path / "truth.json"
+    truth_file.write_text(json.dumps(doc))
+    result = CliRunner().invoke(main, ["simulate", "--truth", str(truth_file), "--out", str(tmp_path / "c")])
+    assert result.exit_code == 2
+    assert "sigma0" in result.output and "Traceback" not in result.output
+    assert not (tmp_path / "c").exists()
