@@ -18,7 +18,7 @@ from . import _kernels as kern
 from .params import FrictionParams, Params
 
 #: Pre-sliding displacement (mm) assumed for bristle stiffness when a parameter set has
-#: no dynamic stage: sigma0 = (a0 + a1) / this. Documented in params diagnostics.
+#: no dynamic stage: sigma0 = (a0 + a1) / this (a near-Coulomb, stiff-bristle friction).
 DEFAULT_PRESLIDING_MM = 1e-3
 
 _EMPTY = np.zeros(0)
