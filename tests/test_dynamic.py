@@ -19,22 +19,11 @@ from mill_ident.identify.dynamic import (
     fit_dynamic,
     search_bounds,
 )
-from mill_ident.model.params import (
-    FrictionParams,
-    Harmonic,
-    MotorParams,
-    Params,
-    RippleParams,
-)
 from mill_ident.model.simulate import LoopSettings, simulate_closed_loop
+from truths import TRUTH_THESIS
 
 T = 1e-3
-TRUTH = Params(
-    motor=MotorParams(K=342.24, c_v=0.005, f_c=0.1666),
-    ripple=RippleParams(31.93, (Harmonic(1, 0.0, 0.10, 2.93), Harmonic(2, 0.0105, 0.0067, 3.70),
-                               Harmonic(6, 0.0049, 0.000685, 4.33))),
-    friction=FrictionParams(a0=0.16, a1=0.19, v0=2.0, a2=0.005, a3=0.0066, sigma0=120.0, sigma1=0.6,
-                            a3_dyn=0.0066))
+TRUTH = TRUTH_THESIS
 THETA_TRUE = np.array([120.0, 0.6, 0.0066])
 #: Everything the earlier stages give: the truth without the dynamic parameters.
 BASE = TRUTH.with_(friction=dataclasses.replace(TRUTH.friction, sigma0=None, sigma1=None, a3_dyn=None))

@@ -15,13 +15,6 @@ import pytest
 
 from mill_ident.model import _kernels as kern
 from mill_ident.model import reference as ref
-from mill_ident.model.params import (
-    FrictionParams,
-    Harmonic,
-    MotorParams,
-    Params,
-    RippleParams,
-)
 from mill_ident.model.simulate import (
     LoopSettings,
     compensator_arrays,
@@ -30,16 +23,12 @@ from mill_ident.model.simulate import (
     simulate_open_loop,
 )
 from mill_ident.units import SUBSTEPS_DEFAULT, SUBSTEPS_REFERENCE
+from truths import TRUTH_THESIS
 
 T = 1e-3
 
 #: The dissertation's axis (model.md table).
-TRUTH = Params(
-    motor=MotorParams(K=342.24, c_v=0.005, f_c=0.1666),
-    ripple=RippleParams(31.93, (Harmonic(1, 0.0, 0.10, 2.93), Harmonic(2, 0.0105, 0.0067, 3.70),
-                               Harmonic(6, 0.0049, 0.000685, 4.33))),
-    friction=FrictionParams(a0=0.16, a1=0.19, v0=2.0, a2=0.005, a3=0.0066, sigma0=120.0, sigma1=0.6,
-                            a3_dyn=0.0066))
+TRUTH = TRUTH_THESIS
 #: The default campaign's dynamic excitation: 1.1 (a0 + a1) sin(2 pi 2 Hz t).
 DYNAMIC_AMPLITUDE_V = 1.1 * (0.16 + 0.19)
 DYNAMIC_FREQUENCY_HZ = 2.0

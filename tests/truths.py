@@ -7,6 +7,14 @@ from dataclasses import replace
 from mill_ident.model.params import FrictionParams, Harmonic, MotorParams, Params, RippleParams
 from mill_ident.twin import TwinConfig
 
+#: The dissertation's axis (model.md table), as the thesis-x preset has it.
+TRUTH_THESIS = Params(
+    motor=MotorParams(K=342.24, c_v=0.005, f_c=0.1666),
+    ripple=RippleParams(31.93, (Harmonic(1, 0.0, 0.10, 2.93), Harmonic(2, 0.0105, 0.0067, 3.70),
+                               Harmonic(6, 0.0049, 0.000685, 4.33))),
+    friction=FrictionParams(a0=0.16, a1=0.19, v0=2.0, a2=0.005, a3=0.0066, sigma0=120.0, sigma1=0.6,
+                            a3_dyn=0.0066))
+
 #: A stiffer, lighter axis: K 500, P 24 mm, odd orders {1, 3, 5}, sampled at 0.5 ms, twice the noise.
 TRUTH_ODD = Params(
     campaign="odd-orders",
