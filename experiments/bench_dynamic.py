@@ -60,37 +60,10 @@ ACCURACY_MM = 1e-3  # the accuracy target: 1 µm of the 50-sub-step reference
 # --- the straightforward numba kernel (baseline) --------------------------------------------------
 
 @numba.njit(cache=True, error_model="numpy")
-def straightforward_sse(u, x_meas, dt, substeps, plant, orders, ha, hb, hq, x0):
-    """Eq. 33 the plain way: per sub-step the ripple, g(v) and the bristle exponential, then
-    symplectic Euler (the kernel this project started from, with the ripple per sub-step)."""
-    K, offset, period, a0, a1, v0, a2, a3, sigma0, sigma1, vb = (plant[0], plant[1], plant[2], plant[3], plant[4],
-                                                                  plant[5], plant[6], plant[7], plant[8], plant[9],
-                                                                  plant[10])
-    h = dt / substeps
-    x, v, z = x0, 0.0, 0.0
-    sse = 0.0
-    for k in range(u.size):
-        err = x - x_meas[k]
-        sse += err * err
-        uk = min(max(u[k], -10.0), 10.0)
-        for _ in range(substeps):
-            fr = 0.0
-            for i in range(orders.size):
-                fr += (ha[i] * uk + hb[i]) * math.sin(2.0 * math.pi * orders[i] * x / period + hq[i])
-            g = a0 + a1 * math.exp(-(v / v0) ** 2)
-            z_ss = g / sigma0 if v >= 0 else -g / sigma0
-            z_new = z_ss + (z - z_ss) * math.exp(-sigma0 * abs(v) * h / g)
-            s = min(max(-v / vb, 0.0), 1.0)
-            friction = sigma0 * z_new + sigma1 * (z_new - z) / h + a2 * v - a3 * s
-            v = v + K * (uk - fr - offset - friction) * h
-            x = x + v * h
-            z = z_new
-    return sse
-
-
-@numba.njit(cache=True, error_model="numpy")
 def straightforward_x(u, dt, substeps, plant, orders, ha, hb, hq, x0, x_out):
-    """The same loop, returning the trajectory (for its accuracy)."""
+    """Eq. 38 the plain way: per sub-step the ripple, g(v) and the bristle exponential, then
+    symplectic Euler (the kernel this project started from, with the ripple per sub-step);
+    fills x_out (mm) at each sample."""
     K, offset, period, a0, a1, v0, a2, a3, sigma0, sigma1, vb = (plant[0], plant[1], plant[2], plant[3], plant[4],
                                                                   plant[5], plant[6], plant[7], plant[8], plant[9],
                                                                   plant[10])
@@ -111,6 +84,18 @@ def straightforward_x(u, dt, substeps, plant, orders, ha, hb, hq, x0, x_out):
             v = v + K * (uk - fr - offset - friction) * h
             x = x + v * h
             z = z_new
+
+
+@numba.njit(cache=True, error_model="numpy")
+def straightforward_sse(u, x_meas, dt, substeps, plant, orders, ha, hb, hq, x0):
+    """Eq. 33 on the straightforward kernel's trajectory."""
+    x = np.empty(u.size)
+    straightforward_x(u, dt, substeps, plant, orders, ha, hb, hq, x0, x)
+    sse = 0.0
+    for k in range(u.size):
+        err = x[k] - x_meas[k]
+        sse += err * err
+    return sse
 
 
 # --- helpers --------------------------------------------------------------------------------------
