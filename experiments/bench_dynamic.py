@@ -39,22 +39,27 @@ import numpy as np
 
 from mill_ident.campaign.model import Run
 from mill_ident.identify.dynamic import (
-    PLANT_INDEX,
+    PLANT_PARAMETERS,
     DynamicSettings,
     dynamic_cost,
     fit_dynamic,
 )
-from mill_ident.model import _kernels as kern
+from mill_ident.identify.pso import SwarmSettings
+from mill_ident.model._open_loop_kernels import _open_loop_sse
+from mill_ident.model._plant_kernels import slot_index
+from mill_ident.model._swarm_kernels import _swarm_sse
 from mill_ident.model import reference as ref
 from mill_ident.model._jit import JIT, JIT_PARALLEL
 from mill_ident.model.params import Params, load_params
 from mill_ident.model.simulate import LoopSettings, simulate_closed_loop
-from mill_ident.units import SUBSTEPS_DEFAULT, SUBSTEPS_REFERENCE
+from mill_ident.units import SUBSTEPS_DEFAULT, SUBSTEPS_REFERENCE, U_SATURATION_V
 
 REPO = Path(__file__).resolve().parents[1]
 DATASET = REPO / "datasets" / "thesis-x"
 TRUTH_FILE = REPO / "datasets" / "thesis-x.truth.json"
 ACCURACY_MM = 1e-3  # the accuracy target: 1 µm of the 50-sub-step reference
+#: Plant-vector slots of the dynamic stage's (sigma0, sigma1, a3_dyn), for calling the private kernels.
+PLANT_INDEX = slot_index(PLANT_PARAMETERS)
 
 
 # --- the straightforward numba kernel (baseline) --------------------------------------------------
@@ -196,21 +201,21 @@ def main(argv=None) -> int:
     plant = pa.plant.copy()
     plant[PLANT_INDEX] = theta
     started = time.perf_counter()
-    kern._open_loop_sse(objective.u[:10], objective.x_measured[:10], dt, SUBSTEPS_DEFAULT, plant, pa.orders, pa.ha,
-                        pa.hb, pa.hq, objective.x0, 0.0, 0.0)
-    kern._swarm_sse(objective.u[:10], objective.x_measured[:10], dt, SUBSTEPS_DEFAULT, pa.plant, pa.orders, pa.ha,
-                    pa.hb, pa.hq, objective.x0, 0.0, 0.0, theta[None, :], PLANT_INDEX)
+    _open_loop_sse(objective.u[:10], objective.x_measured[:10], dt, SUBSTEPS_DEFAULT, plant, pa.orders, pa.ha,
+                   pa.hb, pa.hq, objective.x0, 0.0, 0.0, U_SATURATION_V)
+    _swarm_sse(objective.u[:10], objective.x_measured[:10], dt, SUBSTEPS_DEFAULT, pa.plant, pa.orders, pa.ha,
+               pa.hb, pa.hq, objective.x0, 0.0, 0.0, U_SATURATION_V, theta[None, :], PLANT_INDEX)
     first_call = time.perf_counter() - started
-    fresh_serial = numba.njit(**dict(JIT, cache=False))(kern._open_loop_sse.py_func)
-    fresh_swarm_src = kern._swarm_sse.py_func
+    fresh_serial = numba.njit(**dict(JIT, cache=False))(_open_loop_sse.py_func)
+    fresh_swarm_src = _swarm_sse.py_func
     started = time.perf_counter()
     fresh_serial(objective.u[:10], objective.x_measured[:10], dt, SUBSTEPS_DEFAULT, plant, pa.orders, pa.ha,
-                 pa.hb, pa.hq, objective.x0, 0.0, 0.0)
+                 pa.hb, pa.hq, objective.x0, 0.0, 0.0, U_SATURATION_V)
     compile_serial = time.perf_counter() - started
     started = time.perf_counter()
     numba.njit(**dict(JIT_PARALLEL, cache=False))(fresh_swarm_src)(
         objective.u[:10], objective.x_measured[:10], dt, SUBSTEPS_DEFAULT, pa.plant, pa.orders, pa.ha, pa.hb, pa.hq,
-        objective.x0, 0.0, 0.0, theta[None, :], PLANT_INDEX)
+        objective.x0, 0.0, 0.0, U_SATURATION_V, theta[None, :], PLANT_INDEX)
     compile_swarm = time.perf_counter() - started
     out["compile"] = {"first_call_this_process_s": first_call, "fresh_compile_open_loop_sse_s": compile_serial,
                       "fresh_compile_swarm_sse_s": compile_swarm,
@@ -220,8 +225,8 @@ def main(argv=None) -> int:
 
     # 1. one evaluation on one thread
     numba.set_num_threads(1)
-    single = best_of(lambda: kern._open_loop_sse(objective.u, objective.x_measured, dt, SUBSTEPS_DEFAULT, plant,
-                                                 pa.orders, pa.ha, pa.hb, pa.hq, objective.x0, 0.0, 0.0),
+    single = best_of(lambda: _open_loop_sse(objective.u, objective.x_measured, dt, SUBSTEPS_DEFAULT, plant,
+                                            pa.orders, pa.ha, pa.hb, pa.hq, objective.x0, 0.0, 0.0, U_SATURATION_V),
                      repeats * 4)
     rng = np.random.default_rng(0)
     lo, hi = np.array([1.0, 0.0, 0.0]), np.array([2000.0, 5.0, 0.35])
@@ -256,19 +261,20 @@ def main(argv=None) -> int:
           f"{threads_2}: {20 / swarm_2['wall_s']:.0f} evaluations/s, speed-up {speedup:.2f}x (target >= 1.8x)")
 
     # 3b. the whole dynamic stage, 20 x 200, and the whole fit
-    settings = DynamicSettings(max_iter=60 if args.quick else 200, stall_iterations=10 ** 6, threads=threads_2)
+    settings = DynamicSettings(swarm=SwarmSettings(max_iter=60 if args.quick else 200, stall_iterations=10 ** 6),
+                               threads=threads_2)
     started = time.perf_counter()
     result = fit_dynamic(run, base, settings=settings, rng=np.random.default_rng(0))
     stage_s = time.perf_counter() - started
     d = result.diagnostics
-    out["dynamic_stage"] = {"particles": settings.n_particles, "iterations": result.pso.nit,
+    out["dynamic_stage"] = {"particles": settings.swarm.n_particles, "iterations": result.pso.nit,
                             "evaluations": d["evaluations"], "wall_s": stage_s, "target_wall_s": 8.0,
                             "threads": d["threads"], "sigma0_V_per_mm": result.sigma0,
                             "sigma1_V_s_per_mm": result.sigma1, "a3_dyn_V": result.a3_dyn,
                             "truth": {"sigma0_V_per_mm": theta[0], "sigma1_V_s_per_mm": theta[1], "a3_dyn_V": theta[2]},
                             "rms_position_error_mm": d["rms_position_error_mm"], "fraction_stuck": d["fraction_stuck"],
                             "sensitivity": d["sensitivity"]}
-    print(f"3. dynamic stage {settings.n_particles} x {result.pso.nit}: {stage_s:.2f} s wall on {d['threads']} "
+    print(f"3. dynamic stage {settings.swarm.n_particles} x {result.pso.nit}: {stage_s:.2f} s wall on {d['threads']} "
           f"threads (target <= 8 s); sigma0 {result.sigma0:.2f} V/mm, sigma1 {result.sigma1:.4f} V s/mm, "
           f"a3_dyn {result.a3_dyn:.5f} V (truth {theta[0]:g}, {theta[1]:g}, {theta[2]:g}); rms error "
           f"{1e3 * d['rms_position_error_mm']:.2f} µm")

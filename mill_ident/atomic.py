@@ -38,15 +38,18 @@ def _umask() -> int:
 
 
 def write_text_atomic(target: str | Path, text: str) -> None:
+    """Write ``text`` (UTF-8) to ``target`` atomically: readers see the old file or the new one."""
     with atomic_path(target) as tmp:
         tmp.write_text(text, encoding="utf-8")
 
 
 def write_json_atomic(target: str | Path, data: Any) -> None:
+    """Write ``data`` as indented JSON to ``target`` atomically; NaN and infinities are refused (ValueError)."""
     write_text_atomic(target, json.dumps(data, indent=2, sort_keys=False, allow_nan=False) + "\n")
 
 
 def sha256_file(path: str | Path) -> str:
+    """The sha256 of a file's bytes, as hex, read in 1 MiB chunks."""
     h = hashlib.sha256()
     with open(path, "rb") as fh:
         for chunk in iter(lambda: fh.read(1 << 20), b""):

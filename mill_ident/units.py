@@ -1,4 +1,4 @@
-"""Named units, limits and numerical defaults in one place (see shared/spec/model.md)."""
+"""Named units, limits and numerical defaults in one place (see docs/model.md)."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ DAC_BITS = 16
 #: Width of the asymmetry ramp s(v), mm/s (dissertation section 2.5.3).
 VB_DEFAULT_MM_S = 0.05
 #: Default integrator sub-steps per sample (model.md "Integrating the model"): the
-#: second-order scheme of `model._kernels` stays within 1 µm of 50 sub-steps on the twin's runs.
+#: second-order scheme of `model._plant_kernels` stays within 1 µm of 50 sub-steps on the twin's runs.
 SUBSTEPS_DEFAULT = 2
 #: Reference sub-steps for the accuracy check.
 SUBSTEPS_REFERENCE = 50
@@ -26,13 +26,14 @@ CONTROLLER_GAINS = {
 }
 
 #: Run kinds of the campaign format.
-RUN_KINDS = ("ripple", "rigid", "static", "dynamic", "step", "tracking")
+RUN_KINDS = ("ripple", "rigid", "static", "dynamic", "presliding", "step", "tracking")
 
-#: Fewest samples a run of each kind must have for its stage (campaign checks).
-MIN_SAMPLES_BY_KIND = {"ripple": 2000, "rigid": 500, "static": 500, "dynamic": 2000, "step": 500,
-                       "tracking": 2000}
+#: Fewest samples a run of each kind must have for its stage (campaign checks). A presliding
+#: run's 2000 are 2 s at the twin's 1 ms: one burst of 3 cycles at 2 Hz (1.5 s) and its holds.
+MIN_SAMPLES_BY_KIND = {"ripple": 2000, "rigid": 500, "static": 500, "dynamic": 2000, "presliding": 2000,
+                       "step": 500, "tracking": 2000}
 #: Kinds whose runs must carry a reference column `r` and a `controller`.
-CLOSED_LOOP_KINDS = ("step", "tracking")
+CLOSED_LOOP_KINDS = ("presliding", "step", "tracking")
 #: Kinds logged without feedback: an `r` column there is suspicious.
 OPEN_LOOP_KINDS = ("dynamic",)
 #: Kinds that always move the axis by many millimetres (travel under 1 mm hints at metres).

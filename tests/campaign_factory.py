@@ -22,7 +22,8 @@ SPEED_MM_S = {"ripple": 4.0, "static": 5.0, "rigid": 60.0}
 
 def run_columns(kind: str, *, n: int | None = None, sample_time: float = SAMPLE_TIME_S,
                 seed: int = 0) -> dict[str, np.ndarray]:
-    """t (s), u (V), x (mm, quantised to 20 nm) and, for closed-loop kinds and ripple/static, r (mm)."""
+    """t (s), u (V), x (mm, quantised to 20 nm) and, for closed-loop kinds (presliding, step,
+    tracking) and ripple/static, r (mm)."""
     rng = np.random.default_rng(seed)
     n = MIN_SAMPLES_BY_KIND[kind] + 100 if n is None else n
     t = np.arange(n) * sample_time
@@ -35,6 +36,12 @@ def run_columns(kind: str, *, n: int | None = None, sample_time: float = SAMPLE_
         x = 0.4 * np.sin(2 * np.pi * 0.5 * t)
         u = 0.3 * np.sin(2 * np.pi * 0.5 * t)
         r = None
+    elif kind == "presliding":
+        # bursts at 2 Hz about x0 = 5 mm: 2 µm for 1 s, then 20 µm; x follows at 98 %, u a stiff spring
+        burst = np.where(t < 1.0, 0.002, 0.02) * np.sin(2 * np.pi * 2.0 * t)
+        r = 5.0 + burst
+        x = 5.0 + 0.98 * burst
+        u = 0.1 + np.clip(120.0 * 0.98 * burst, -0.35, 0.35)
     elif kind == "step":
         r = np.where(t > 0.05, -4.0, 0.0)
         x = np.where(t > 0.05, -4.0 + 4.0 * np.cos(2 * np.pi * 5.0 * (t - 0.05)), 0.0)
@@ -63,6 +70,8 @@ def entry_for(kind: str, file: str, **extra: Any) -> dict[str, Any]:
         entry.update(controller={"type": "p", "kp": 0.02}, compensation=True)
     if kind == "tracking":
         entry.update(controller={"type": "pd", "kp": 103.8, "kd": 0.771}, compensation_from=1.0)
+    if kind == "presliding":
+        entry.update(controller={"type": "pid", "kp": 197.2, "ki": 9862.0, "kd": 1.315}, compensation=False)
     entry.update(extra)
     return entry
 

@@ -1,4 +1,4 @@
-"""Shared fixtures: twin campaigns made once per session (seeded), the shipped campaign, shared/ data."""
+"""Shared fixtures: twin campaigns made once per session (seeded), the shipped campaigns."""
 
 from __future__ import annotations
 
@@ -9,14 +9,9 @@ import sys
 import pytest
 
 REPO = Path(__file__).resolve().parents[1]
-SHARED = REPO.parent / "shared"
 DATASET = REPO / "datasets" / "thesis-x"
+EMPS_DIR = REPO / "datasets" / "EMPS"
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-
-
-@pytest.fixture(scope="session")
-def shared_dir() -> Path:
-    return SHARED
 
 
 @pytest.fixture(scope="session")
@@ -82,8 +77,8 @@ def heavy_fit(tmp_path_factory):
 @pytest.fixture(scope="session")
 def default_result_folder(default_fit, tmp_path_factory):
     """The real outputs of fit and validate on the shipped campaign (params.json, fit.h5, validate.*)."""
-    from mill_ident.identify.outputs import write_fit
-    from mill_ident.validate import validate_campaign, write_validation
+    from mill_ident.schema import write_fit, write_validation
+    from mill_ident.validate import validate_campaign
 
     out = tmp_path_factory.mktemp("result") / "thesis-x"
     write_fit(default_fit.result, out)

@@ -30,13 +30,14 @@ from mill_ident.batch.runner import settings_record
 from mill_ident.cli import main
 from mill_ident.errors import MillIdentError
 from mill_ident.model.params import Params
+from mill_ident.schema import read_fit, read_validation
 
 #: Short runs, three loads, six static speeds: every stage runs, in seconds.
 SMALL_TWIN = dict(ripple_loads=(-0.6, 0.0, 0.6), static_speeds=(-10.0, -4.0, -1.0, 1.0, 4.0, 10.0),
                   static_max_duration=4.0, rigid_duration=2.0, dynamic_duration=5.0, step_duration=2.0,
                   tracking_duration=6.0, tracking_compensation_from=3.0)
 #: A cheap dynamic swarm (the static one is fast at its defaults).
-CHEAP_FIT = "[dynamic]\nmax_iter = 10\nn_particles = 10\n"
+CHEAP_FIT = "[dynamic.swarm]\nmax_iter = 10\nn_particles = 10\n"
 #: Good campaigns: folder -> (seed, date). Dates not in name order, so date order shows.
 GOOD = {"c1": (11, "2026-03-02"), "c2": (12, "2026-01-15"), "c3": (13, "2026-02-10")}
 BAD = "c0-bad"
@@ -103,7 +104,8 @@ def _check_result(folder: Path) -> dict:
     assert stamp["outputs_sha256"], folder
     for rel, digest in stamp["outputs_sha256"].items():
         assert sha256_file(folder / rel) == digest, f"{folder / rel} differs from its stamp"
-    Params.from_dict(json.loads((folder / "params.json").read_text(encoding="utf-8")))
+    read_fit(folder)
+    read_validation(folder)
     return stamp
 
 
@@ -122,7 +124,7 @@ def test_three_results_and_one_recorded_failure(first, campaigns):
         assert set(RESULT_FILES) <= set(stamp["outputs_sha256"])
         assert stamp["settings"] == settings_record(**_settings(campaigns))
         assert stamp["tool_version"] == __version__
-        assert stamp["input_hashes_sha256"]["campaign.toml"] == sha256_file(campaigns.root / name / "campaign.toml")
+        assert stamp["input_hashes"]["campaign.toml"] == sha256_file(campaigns.root / name / "campaign.toml")
         # two jobs on this machine's cores: each job's kernels get cores // 2 threads
         assert stamp["numba_threads"] == max(1, available_cores() // 2)
     bad = read_stamp(first.out / BAD)
@@ -149,7 +151,7 @@ def test_summary_rows_units_and_date_order(first, campaigns):
         assert row["status"] == "ok" and row["error"] == "" and row["date"] == day
         # K from the rigid least squares and P from the ripple spectrum, against the twin's truth
         assert float(row["K_mm_s2_V"]) == pytest.approx(campaigns.truth.motor.K, rel=5e-3)
-        assert float(row["P_mm"]) == pytest.approx(campaigns.truth.ripple.period, rel=1e-3)
+        assert float(row["period_mm"]) == pytest.approx(campaigns.truth.ripple.period, rel=1e-3)
         assert float(row["a0_V"]) + float(row["a1_V"]) == pytest.approx(
             campaigns.truth.friction.a0 + campaigns.truth.friction.a1, rel=0.25)
         for column in ("sigma0_V_mm", "time_s", "replay_fit_min_percent", "replay_fit_step_percent",
@@ -197,6 +199,28 @@ def test_rerun_does_no_work(first, campaigns):
     assert all(rows[n]["K_mm_s2_V"] == old[n]["K_mm_s2_V"] for n in GOOD)
 
 
+def test_an_unreadable_result_is_reported_in_its_row_with_the_message(first, campaigns, tmp_path):
+    """A result whose stamp still vouches for it but whose params.json the schema refuses: the
+    summary row says 'unreadable' and why (file and key), the batch exits 1, nothing is redone."""
+    out = tmp_path / "out"
+    shutil.copytree(first.out, out)
+    params_file = out / "c3" / "params.json"
+    doc = json.loads(params_file.read_text(encoding="utf-8"))
+    del doc["provenance"]
+    params_file.write_text(json.dumps(doc), encoding="utf-8")
+    stamp_file = out / "c3" / STAMP_NAME
+    stamp = json.loads(stamp_file.read_text(encoding="utf-8"))
+    stamp["outputs_sha256"]["params.json"] = sha256_file(params_file)
+    stamp_file.write_text(json.dumps(stamp), encoding="utf-8")
+    result = run_batch(campaigns.root, out, jobs=1, progress=False, **_settings(campaigns))
+    assert result.n_run == 0 and result.unreadable == ("c3",) and result.exit_code == 1
+    rows = {r["campaign"]: r for r in _rows(result.summary_csv.read_text(encoding="utf-8"))}
+    assert rows["c3"]["status"] == "unreadable"
+    assert rows["c3"]["error"] == f"{params_file}: 'provenance' is missing"
+    assert rows["c3"]["K_mm_s2_V"] == "" and rows["c2"]["K_mm_s2_V"] != ""
+    assert 'href="c3/report.html"' not in result.summary_html.read_text(encoding="utf-8")
+
+
 def test_fail_under_flags_campaigns_without_redoing_them(first, campaigns):
     result = run_batch(campaigns.root, first.out, jobs=2, progress=False, fail_under=101.0,
                        **_settings(campaigns))
@@ -220,7 +244,7 @@ def test_a_result_is_redone_when_an_input_output_setting_or_version_changes(firs
     assert why_not_reusable(stamp, result, source, settings={**settings, "report": False},
                             tool_version=__version__) == "settings changed"
     assert "this is 9.9" in why_not_reusable(stamp, result, source, settings=settings, tool_version="9.9")
-    run_file = next(f for f in stamp["input_hashes_sha256"] if f.endswith(".csv"))
+    run_file = next(f for f in stamp["input_hashes"] if f.endswith(".csv"))
     with open(source / run_file, "a", encoding="utf-8") as fh:
         fh.write("\n")
     assert why_not_reusable(stamp, result, source, settings=settings,
@@ -383,10 +407,10 @@ def test_manifest_and_folder_discovery(tmp_path):
 
 def test_batch_config_file_has_a_validate_table(tmp_path):
     path = tmp_path / "c.toml"
-    path.write_text('seed = 3\n[dynamic]\nmax_iter = 5\n[validate]\nkinds = ["step"]\nsubsteps = 4\n',
+    path.write_text('seed = 3\n[dynamic.swarm]\nmax_iter = 5\n[validate]\nkinds = ["step"]\nsubsteps = 4\n',
                     encoding="utf-8")
     config, validate_settings = load_batch_config(path, seed=9)
-    assert (config.seed, config.dynamic.max_iter) == (9, 5)
+    assert (config.seed, config.dynamic.swarm.max_iter) == (9, 5)
     assert validate_settings.kinds == ("step",) and validate_settings.substeps == 4
     path.write_text('[validate]\nkind = ["step"]\n', encoding="utf-8")
     with pytest.raises(MillIdentError, match="unknown setting 'kind'"):

@@ -62,7 +62,7 @@ def test_no_runs(tmp_path):
 def test_unknown_kind_lists_the_allowed_ones(tmp_path):
     write_manifest(tmp_path, [{"file": "a.csv", "kind": "ripl"}])
     _has(str(_error(tmp_path)), "campaign.toml", "entry 1 (file 'a.csv')", "unknown kind 'ripl'",
-         "did you mean 'ripple'", "ripple, rigid, static, dynamic, step, tracking")
+         "did you mean 'ripple'", "ripple, rigid, static, dynamic, presliding, step, tracking")
 
 
 @pytest.mark.parametrize("controller, parts", [
@@ -77,7 +77,7 @@ def test_bad_controller(tmp_path, controller, parts):
     _has(str(_error(tmp_path)), "campaign.toml", "entry 1 (file 's.csv')", *parts)
 
 
-@pytest.mark.parametrize("kind", ["step", "tracking"])
+@pytest.mark.parametrize("kind", ["presliding", "step", "tracking"])
 def test_closed_loop_kind_without_controller(tmp_path, kind):
     entry = entry_for(kind, "c.csv")
     del entry["controller"]
@@ -167,7 +167,7 @@ def test_semicolon_csv_gets_a_hint(tmp_path):
     _has(str(_error(write_csv_run(tmp_path, "a.csv", lines))), "a.csv", "missing column", "';' or tab separated")
 
 
-@pytest.mark.parametrize("kind", ["step", "tracking"])
+@pytest.mark.parametrize("kind", ["presliding", "step", "tracking"])
 def test_closed_loop_kind_without_r(tmp_path, kind):
     columns = run_columns(kind)
     del columns["r"]
@@ -389,6 +389,50 @@ def test_run_shorter_than_its_stage_needs(tmp_path, kind):
     lines = csv_lines(run_columns(kind, n=need - 1))
     exc = _error(write_csv_run(tmp_path, "a.csv", lines, kind=kind))
     _has(str(exc), "a.csv", f"{need - 1} samples; a '{kind}' run needs at least {need}")
+
+
+def _presliding(amplitude_mm: float = 0.02, follow: float = 0.98) -> dict[str, np.ndarray]:
+    """A presliding run: holds at x0 = 5 mm around 3 cycles at 2 Hz of r (t 0.5 to 2 s), x
+    following at ``follow`` on a 20 nm encoder."""
+    t = np.arange(2100) * 1e-3
+    burst = np.where((t >= 0.5) & (t < 2.0), amplitude_mm * np.sin(2 * np.pi * 2.0 * (t - 0.5)), 0.0)
+    x = 5.0 + np.round(follow * burst / 2e-5) * 2e-5
+    return {"t": t, "u": 0.1 + 100.0 * (x - 5.0), "x": x, "r": 5.0 + burst}
+
+
+def test_presliding_reference_within_one_count(tmp_path):
+    # bursts of 0.9 count (18 nm at most) about x0 = 5 mm, encoder 20 nm per count
+    folder = write_csv_run(tmp_path, "p.csv", csv_lines(_presliding(1.8e-5)), kind="presliding")
+    text = (folder / "campaign.toml").read_text()
+    (folder / "campaign.toml").write_text("encoder_resolution = 2e-05\n" + text)
+    exc = _error(folder)
+    _has(str(exc), "p.csv, column 'r'", "the reference r never leaves the encoder's last count",
+         "max |r - x0| = 1.8e-05 mm", "x0 = 5 mm",
+         "one count = 2e-05 mm (encoder_resolution in campaign.toml)")
+    assert exc.column == "'r'"
+
+
+def test_presliding_position_within_one_count_counted_from_x(tmp_path):
+    # r swings 20 µm but x only toggles between two counts of a 1 µm encoder (no encoder_resolution given)
+    columns = _presliding()
+    columns["x"] = 5.0 + np.where(columns["r"] > 5.0, 1e-3, 0.0)
+    exc = _error(write_csv_run(tmp_path, "p.csv", csv_lines(columns), kind="presliding"))
+    _has(str(exc), "p.csv, column 'x'", "the position x never leaves the encoder's last count",
+         "max |x - x0| = 0.001 mm", "one count = 0.001 mm (the smallest step of x")
+
+
+def test_presliding_position_that_never_moves(tmp_path):
+    columns = _presliding()
+    columns["x"] = np.full(columns["x"].shape, 5.0)
+    _has(str(_error(write_csv_run(tmp_path, "p.csv", csv_lines(columns), kind="presliding"))),
+         "p.csv", "x never changes")
+
+
+def test_presliding_run_of_a_few_counts_is_fine(tmp_path):
+    # two counts of r and x: small, but beyond the encoder's last count
+    folder = write_csv_run(tmp_path, "p.csv", csv_lines(_presliding(4e-5, follow=1.0)), kind="presliding")
+    (run,) = load_campaign(folder).runs
+    assert run.kind == "presliding" and np.max(np.abs(run.x - 5.0)) == pytest.approx(4e-5)
 
 
 @pytest.mark.parametrize("value", [-1.0, 99.0])

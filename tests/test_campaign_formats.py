@@ -246,8 +246,10 @@ def test_csv_with_crlf_and_quoted_header(tmp_path):
     np.testing.assert_allclose(run.u, ref["u"], rtol=1e-9)
 
 
-def test_emps_benchmark_file_reads_with_mapping(tmp_path, shared_dir):
-    source = shared_dir / "data" / "EMPS" / "DATA_EMPS.mat"
+def test_emps_benchmark_file_reads_with_mapping(tmp_path):
+    from conftest import EMPS_DIR
+
+    source = EMPS_DIR / "DATA_EMPS.mat"
     shutil.copyfile(source, tmp_path / "DATA_EMPS.mat")
     write_manifest(tmp_path, [{"file": "DATA_EMPS.mat", "kind": "rigid",
                                "columns": {"t": "t", "u": "vir", "x": "qm", "r": "qg"},

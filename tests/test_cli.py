@@ -85,3 +85,46 @@ def test_simulate_refuses_a_truth_without_dynamic_friction(tmp_path):
     assert result.exit_code == 2
     assert "sigma0" in result.output and "Traceback" not in result.output
     assert not (tmp_path / "c").exists()
+
+
+# --- the commands on real pipeline outputs ------------------------------------------------------
+
+
+def test_fit_table_lists_every_registry_parameter_with_its_unit(default_result_folder):
+    from mill_ident.cli.fit import summary_table
+    from mill_ident.model.registry import PARAMETERS
+    from mill_ident.schema import read_fit
+
+    document = read_fit(default_result_folder)
+    lines = {line.split()[0]: line.split() for line in summary_table(document).splitlines() if line.strip()}
+    for spec in PARAMETERS:
+        row = lines[spec.name]
+        value = getattr({"motor": document.params.motor, "ripple": document.params.ripple,
+                         "friction": document.params.friction}[spec.section], spec.name)
+        assert float(row[1]) == pytest.approx(value, rel=1e-5), spec.name
+        assert " ".join(row[-len(spec.unit.split()):]) == spec.unit, spec.name
+    assert float(lines["sigma0"][2]) == pytest.approx(document.std("friction", "sigma0"), rel=0.05)
+    assert lines["phase_6"][-1] == "rad"
+    assert [line for line in lines if line == "stage"] == ["stage"]  # the stage lines follow the table
+
+
+def test_validate_takes_the_params_json_of_a_fit(default_result_folder, tmp_path):
+    result = CliRunner().invoke(main, ["validate", str(DATASET), "--params", str(default_result_folder / "params.json"),
+                                       "--out", str(tmp_path / "v"), "--fail-under", "90"])
+    assert result.exit_code == 0, result.output
+    assert "tracking" in result.output and "envelope_ok True" in result.output
+
+
+def test_report_of_a_malformed_params_json_is_one_error_line_and_exit_2(default_result_folder, tmp_path):
+    import json
+    import shutil
+
+    folder = tmp_path / "result"
+    shutil.copytree(default_result_folder, folder)
+    doc = json.loads((folder / "params.json").read_text())
+    del doc["provenance"]
+    (folder / "params.json").write_text(json.dumps(doc))
+    result = CliRunner().invoke(main, ["report", str(folder)])
+    assert result.exit_code == 2
+    assert result.stderr == f"error: {folder / 'params.json'}: 'provenance' is missing\n"
+    assert not (folder / "report.html").exists() and not (folder / "report.pdf").exists()

@@ -19,6 +19,7 @@ from mill_ident.identify.dynamic import (
     fit_dynamic,
     search_bounds,
 )
+from mill_ident.identify.pso import SwarmSettings
 from mill_ident.model.simulate import LoopSettings, simulate_closed_loop
 from truths import TRUTH_THESIS
 
@@ -87,7 +88,7 @@ def test_result_reports_diagnostics_sensitivity_and_artifacts(run, fitted):
         assert s["relative_cost_increase_minus"] > 0.01 and s["relative_cost_increase_plus"] > 0.01, name
     assert d["poorly_determined"] == []
     assert "pre-sliding" in d["identifiability"]
-    assert set(fitted.uncertainty) == {"sigma0_V_per_mm", "sigma1_V_s_per_mm", "a3_dyn_V"}
+    assert set(fitted.uncertainty) == {"sigma0", "sigma1", "a3_dyn"}
     assert all(v is not None and v > 0 for v in fitted.uncertainty.values())
     arts = fitted.artifacts
     for key in ("dynamic/t_s", "dynamic/u_V", "dynamic/x_measured_mm", "dynamic/x_simulated_mm"):
@@ -95,6 +96,19 @@ def test_result_reports_diagnostics_sensitivity_and_artifacts(run, fitted):
     assert arts["dynamic/pso_history"].shape == (fitted.pso.nit,)
     assert np.all(np.diff(arts["dynamic/pso_history"]) <= 0)
     np.testing.assert_array_equal(arts["dynamic/x_measured_mm"], run.x)
+
+
+def test_result_shape_optimiser_and_apply(fitted):
+    assert fitted.stage == "dynamic" and fitted.success and "maximum number of iterations" in fitted.message
+    assert (fitted.nit, fitted.nfev) == (fitted.pso.nit, fitted.pso.nfev)
+    assert list(fitted.params) == list(PARAM_NAMES) == ["sigma0", "sigma1", "a3_dyn"]
+    assert (fitted.sigma0, fitted.sigma1, fitted.a3_dyn) == tuple(fitted.params.values())
+    assert fitted.friction == dataclasses.replace(BASE.friction, **fitted.params)
+    assert fitted.optimiser["n_particles"] == 20 and fitted.optimiser["search_space"].startswith("log10")
+    applied = fitted.apply(BASE)
+    assert applied.friction == fitted.friction and applied.motor == BASE.motor
+    with pytest.raises(StageError, match="no static friction"):
+        fitted.apply(BASE.with_(friction=None))
 
 
 def test_insensitive_parameter_is_reported():
@@ -106,7 +120,7 @@ def test_insensitive_parameter_is_reported():
                                settings=LoopSettings(encoder_resolution=2e-5), x0=5.0)
     run = Run(file="pos.csv", kind="dynamic", t=t, u=res.u, x=res.x_meas)
     assert np.all(res.v[1:] > 0)
-    out = fit_dynamic(run, BASE, settings=DynamicSettings(max_iter=15, n_particles=10), rng=1)
+    out = fit_dynamic(run, BASE, settings=DynamicSettings(swarm=SwarmSettings(max_iter=15, n_particles=10)), rng=1)
     assert "a3_dyn" in out.diagnostics["poorly_determined"]
     assert "does not determine" in out.diagnostics["identifiability"]
 
@@ -126,7 +140,7 @@ def test_cost_is_eq33_and_evaluates_the_swarm_at_once(run):
 
 def test_same_seed_same_result_and_threads_restored(run):
     short = Run(file="d.csv", kind="dynamic", t=run.t[:2000], u=run.u[:2000], x=run.x[:2000])
-    settings = DynamicSettings(max_iter=8, n_particles=6, threads=1)
+    settings = DynamicSettings(swarm=SwarmSettings(max_iter=8, n_particles=6), threads=1)
     before = numba.get_num_threads()
     a = fit_dynamic(short, BASE, settings=settings, rng=9)
     assert numba.get_num_threads() == before
@@ -152,6 +166,8 @@ def test_bounds_default_to_the_static_breakaway():
     ({"substeps": 0}, "substeps"),
     ({"initial_velocity": "guess"}, "initial_velocity"),
     ({"sensitivity_step": 0.0}, "sensitivity_step"),
+    ({"threads": 0}, "DynamicSettings: threads must be >= 1"),
+    ({"swarm": SwarmSettings(), "log_sigma0": "yes"}, "DynamicSettings: log_sigma0 must be true or false"),
 ])
 def test_bad_settings_are_refused(run, change, message):
     with pytest.raises(StageError, match=message):
@@ -195,5 +211,5 @@ def test_sensitivity_at_a_bound_is_one_sided():
     assert report["a3_dyn"]["relative_cost_increase_plus"] == pytest.approx((0.035 / 0.01) ** 2)
     assert weak == []
     # curvature 2/scale^2, s^2 = 1/997: se = sqrt(2 s^2 / c'') = scale / sqrt(997)
-    assert se["sigma0_V_per_mm"] == pytest.approx(10.0 / math.sqrt(997))
-    assert se["a3_dyn_V"] == pytest.approx(0.01 / math.sqrt(997))
+    assert se["sigma0"] == pytest.approx(10.0 / math.sqrt(997))
+    assert se["a3_dyn"] == pytest.approx(0.01 / math.sqrt(997))

@@ -1,13 +1,14 @@
 """The rigid-body stage on real data: the EMPS benchmark (Janot, Gautier, Brunot 2019).
 
 The benchmark publishes its IDIM-LS estimates (Butterworth 4 at 100 Hz, filtfilt, central
-differences, decimation by 10); model.md converts them to this project's units. The data
-stay in the shared folder beside the repository and are copied into a temporary campaign.
+differences, decimation by 10); docs/model.md converts them to this project's units. The data
+and the campaign manifest of the README's example are shipped in datasets/EMPS (PROVENANCE.md).
 """
 
 from __future__ import annotations
 
-import shutil
+import hashlib
+import re
 from pathlib import Path
 
 import pytest
@@ -15,40 +16,33 @@ import pytest
 from mill_ident.campaign import load_campaign
 from mill_ident.identify.rigid import fit_rigid
 
-EMPS_DIR = Path(__file__).resolve().parents[2] / "shared" / "data" / "EMPS"
+EMPS_DIR = Path(__file__).resolve().parents[1] / "datasets" / "EMPS"
 
-#: model.md "Real data: the EMPS benchmark": K = gtau/M, c_v = Fv/gtau, f_c = Fc/gtau, offset/gtau.
+#: docs/model.md "Real data: the EMPS benchmark": K = gtau/M, c_v = Fv/gtau, f_c = Fc/gtau, offset/gtau.
 PUBLISHED = {"K": 369.58, "c_v": 0.0057895, "f_c": 0.58018, "offset": -0.090035}
 TOLERANCE = {"K": 0.01, "c_v": 0.01, "f_c": 0.01, "offset": 0.03}
 
-CAMPAIGN_TOML = """\
-name = "EMPS"
-axis = "EMPS ball-screw drive"
-
-[[runs]]
-file = "DATA_EMPS.mat"
-kind = "rigid"
-columns = { t = "t", u = "vir", x = "qm", r = "qg" }
-scale = { x = 1000.0, r = 1000.0 }
-controller = { type = "pv", kp = 160.18, kv = 0.24345 }
-"""
-
 
 @pytest.fixture(scope="module")
-def emps_campaign(tmp_path_factory):
-    source = EMPS_DIR / "DATA_EMPS.mat"
-    assert source.is_file(), f"EMPS data not found at {source} (shared/ must sit beside the repository)"
-    folder = tmp_path_factory.mktemp("emps")
-    shutil.copyfile(source, folder / "DATA_EMPS.mat")
-    (folder / "campaign.toml").write_text(CAMPAIGN_TOML, encoding="utf-8")
-    return load_campaign(folder)
+def emps_campaign():
+    """datasets/EMPS as shipped: the README's example manifest over DATA_EMPS.mat."""
+    return load_campaign(EMPS_DIR)
+
+
+def test_shipped_files_match_the_provenance_hashes():
+    """PROVENANCE.md's sha256 table is the one of the files beside it (the benchmark zip's, unchanged)."""
+    table = dict(re.findall(r"^\| (DATA_EMPS\w*\.mat) \| \d+ \| ([0-9a-f]{64}) \|$",
+                            (EMPS_DIR / "PROVENANCE.md").read_text(encoding="utf-8"), flags=re.M))
+    assert sorted(table) == ["DATA_EMPS.mat", "DATA_EMPS_PULSES.mat"]
+    for name, digest in table.items():
+        assert hashlib.sha256((EMPS_DIR / name).read_bytes()).hexdigest() == digest, name
 
 
 def test_emps_rigid_body_matches_the_published_values(emps_campaign):
     runs = emps_campaign.runs_of("rigid")
     assert len(runs) == 1 and runs[0].controller.type == "pv"
     res = fit_rigid(runs)
-    fitted = {"K": res.params.K, "c_v": res.params.c_v, "f_c": res.params.f_c, "offset": res.params.offset}
+    fitted = {"K": res.motor.K, "c_v": res.motor.c_v, "f_c": res.motor.f_c, "offset": res.motor.offset}
     d = res.diagnostics
     print(f"\nEMPS rigid body ({d['estimator'].upper()}; LS beside it), published IDIM-LS in model.md units:")
     for name, ref in PUBLISHED.items():

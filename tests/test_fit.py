@@ -15,10 +15,14 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 
+from conftest import DATASET
 from mill_ident.cli import main
+from mill_ident.errors import MillIdentError
 from mill_ident.identify.accuracy import (dynamic_resimulation_error, relative_error, ripple_function_error,
                                           static_map_error)
-from mill_ident.identify.outputs import read_artifacts, write_fit
+from mill_ident.identify.pipeline import FitConfig
+from mill_ident.model.params import Params
+from mill_ident.schema.fit import read_fit_artifacts, write_fit
 
 CASES = ["default_fit", "odd_fit", "heavy_fit"]
 
@@ -31,6 +35,28 @@ def fitted(request):
 def test_every_stage_ran(fitted):
     assert {n: o.status for n, o in fitted.result.stages.items()} == {
         "ripple": "ok", "rigid": "ok", "static": "ok", "dynamic": "ok"}
+    for name, outcome in fitted.result.stages.items():
+        assert outcome.result.stage == name and outcome.result.success, (name, outcome.result.message)
+
+
+def test_fit_result_carries_plain_parameters_and_provenance(default_fit):
+    """FitResult.params holds the model only; the stages' results, config and inputs sit beside it."""
+    result = default_fit.result
+    assert result.campaign_name == "thesis-x" == result.params.campaign
+    assert result.config == FitConfig()
+    assert result.input_hashes == default_fit.campaign.input_hashes()
+    assert len(result.campaign_summary) == len(default_fit.campaign.runs)
+    stages = result.stages
+    assert result.params.motor == stages["rigid"].result.motor
+    assert result.params.ripple == stages["ripple"].result.ripple
+    assert result.params.friction == stages["dynamic"].result.friction
+    assert result.params == Params(campaign="thesis-x", motor=result.params.motor, ripple=result.params.ripple,
+                                   friction=result.params.friction)
+    static = stages["static"].result.friction
+    assert (static.a0, static.a1, static.v0, static.a2, static.a3) == tuple(
+        getattr(result.params.friction, n) for n in ("a0", "a1", "v0", "a2", "a3"))
+    for outcome in stages.values():  # plain parameter names everywhere: no unit suffixes
+        assert all("_V" not in key and "_mm" not in key for key in outcome.result.uncertainty), outcome.name
 
 
 def test_motor_constant_within_half_a_percent(fitted):
@@ -75,13 +101,13 @@ def test_params_json_has_the_format_keys_and_provenance(default_fit, tmp_path):
     prov = doc["provenance"]
     assert prov["tool_version"]
     assert prov["seed"] == 0
-    assert prov["input_hashes_sha256"]["campaign.toml"] == default_fit.campaign.manifest_sha256
-    assert len(prov["input_hashes_sha256"]) == len(default_fit.campaign.runs) + 1
+    assert prov["input_hashes"]["campaign.toml"] == default_fit.campaign.manifest_sha256
+    assert len(prov["input_hashes"]) == len(default_fit.campaign.runs) + 1
     assert prov["optimiser"]["static"]["n_particles"] == 20
     assert prov["optimiser"]["dynamic"]["max_iter"] == 200
     assert doc["uncertainty"]["motor"]["K"] > 0
     assert {"a0", "sigma0"} <= set(doc["uncertainty"]["friction"])
-    artifacts = read_artifacts(paths["artifacts"])
+    artifacts = read_fit_artifacts(paths["artifacts"])
     for name in ("static/speed_mm_s", "dynamic/x_simulated_mm", "rigid/v_measured_mm_s", "ripple/orders"):
         assert name in artifacts, name
     np.testing.assert_allclose(artifacts["ripple/orders"], [1, 2, 6])
@@ -106,7 +132,7 @@ def test_a_stage_without_runs_is_skipped_and_left_out(tmp_path, default_fit):
 
 def test_cli_json_and_config(tmp_path, default_fit):
     config = tmp_path / "fit.toml"
-    config.write_text("seed = 4\n[static]\nmax_iter = 30\n[dynamic]\nmax_iter = 5\nn_particles = 8\n")
+    config.write_text("seed = 4\n[static.swarm]\nmax_iter = 30\n[dynamic.swarm]\nmax_iter = 5\nn_particles = 8\n")
     out = tmp_path / "out"
     result = CliRunner().invoke(main, ["fit", str(default_fit.folder), "--out", str(out), "--config", str(config),
                                        "--json", "--quiet"])
@@ -115,12 +141,23 @@ def test_cli_json_and_config(tmp_path, default_fit):
     assert doc == json.loads((out / "params.json").read_text())
     assert doc["provenance"]["seed"] == 4
     assert doc["provenance"]["optimiser"]["dynamic"]["n_particles"] == 8
+    assert doc["provenance"]["optimiser"]["static"]["max_iter"] == 30
+    assert doc["provenance"]["settings"]["dynamic"]["swarm"]["max_iter"] == 5
     with h5py.File(out / "fit.h5") as f:
         assert f["dynamic/pso_history"].shape[0] <= 5
 
 
 @pytest.mark.parametrize("text, message", [
     ("[dynamic]\nmax_iters = 5\n", "unknown setting 'max_iters'"),
+    ("[dynamic]\nmax_iter = 5\n", "fit.toml: [dynamic] unknown setting 'max_iter'"),
+    ("[dynamic.swarm]\nn_particles = 0\n", "fit.toml: [dynamic.swarm] n_particles must be >= 2, got 0"),
+    ("[static.swarm]\nw = -1.0\n", "fit.toml: [static.swarm] w must be >= 0, got -1.0"),
+    ("[static]\nswarm = 3\n", "fit.toml: [static] swarm must be a table [static.swarm], got 3"),
+    ("[ripple.steady]\nsmoothing_s = 0\n", "fit.toml: [ripple.steady] smoothing_s must be > 0, got 0.0"),
+    ("[rigid]\nestimator = 'gls'\n", "fit.toml: [rigid] estimator must be one of 'ls', 'iv', got 'gls'"),
+    ("[rigid]\nfilter_order = 2.5\n", "fit.toml: [rigid] filter_order must be of type int, got 2.5"),
+    ("[dynamic]\nsigma1_bounds = [1.0, 0.5]\n",
+     "fit.toml: [dynamic] sigma1_bounds must be two finite numbers low < high, got (1.0, 0.5)"),
     ("[dynamik]\n", "unknown key 'dynamik'"),
     ("seed = -1\n", "'seed' must be a non-negative integer"),
     ("[static\n", "not valid TOML"),
@@ -129,11 +166,28 @@ def test_bad_config_is_a_clear_error_and_writes_nothing(tmp_path, text, message)
     config = tmp_path / "fit.toml"
     config.write_text(text)
     out = tmp_path / "out"
-    result = CliRunner().invoke(main, ["fit", "datasets/thesis-x", "--out", str(out), "--config", str(config)])
+    result = CliRunner().invoke(main, ["fit", str(DATASET), "--out", str(out), "--config", str(config)])
     assert result.exit_code == 2
     assert message in result.output
     assert "Traceback" not in result.output
     assert not out.exists()
+
+
+def test_config_tables_nest_and_keep_the_defaults():
+    """[static.swarm] reaches StaticSettings.swarm only; everything else keeps its default."""
+    config = FitConfig.from_mapping({"seed": 3, "static": {"swarm": {"n_particles": 30, "w": 1}},
+                                     "dynamic": {"sigma0_bounds": [2, 500.0]}}, source="fit.toml")
+    assert config.seed == 3
+    assert config.static.swarm.n_particles == 30 and config.static.swarm.w == 1.0
+    assert config.static.swarm.max_iter == 200 and config.dynamic.swarm == FitConfig().dynamic.swarm
+    assert config.dynamic.sigma0_bounds == (2, 500.0) and config.static.steady == FitConfig().static.steady
+    d = config.to_dict()
+    assert d["static"]["swarm"] == {"n_particles": 30, "max_iter": 200, "w": 1.0, "c1": 1.49, "c2": 1.49,
+                                    "stall_iterations": 50, "tol": 1e-10}
+    assert d["dynamic"]["sigma0_bounds"] == [2, 500.0] and d["seed"] == 3
+    json.dumps(d)
+    with pytest.raises(MillIdentError, match="FitConfig: 'seed' must be a non-negative integer"):
+        FitConfig(seed=-2)
 
 
 def test_bad_campaign_exits_2_and_writes_nothing(tmp_path):

@@ -126,3 +126,20 @@ def test_cli_warnings_do_not_fail(tmp_path):
     result = _cli(folder)
     assert result.exit_code == 0, result.output
     assert "m.csv: x travels only 0.0359 mm: is x in metres?" in result.stdout
+
+
+def test_presliding_run_is_shown_with_its_micron_travel(tmp_path):
+    # bursts of 2 then 20 µm about x0 = 5 mm, x following at 98 %: travel 2 x 19.6 µm
+    folder = make_campaign(tmp_path / "p", ("presliding", "step"))
+    report = inspect_campaign(load_campaign(folder))
+    presliding = report.rows[0]
+    assert (presliding.file, presliding.kind, presliding.samples) == ("presliding_0.csv", "presliding", 2100)
+    assert presliding.travel_mm == pytest.approx(0.0392, abs=2e-5)
+    # peak speed 0.98 * 20 µm * 2 pi 2 Hz = 0.246 mm/s (5 ms average: -0.1 %)
+    assert presliding.speed_max_mm_s == pytest.approx(0.246, abs=0.003)
+    assert presliding.warnings == () and report.warnings == ()
+    result = _cli(folder)
+    assert result.exit_code == 0, result.output
+    line = next(line for line in result.stdout.splitlines() if line.startswith("presliding_0.csv"))
+    assert re.split(r"\s{2,}", line.strip())[:6] == ["presliding_0.csv", "presliding", "2100", "1", "2.099",
+                                                     "0.0392"]

@@ -13,7 +13,9 @@ import textwrap
 import numpy as np
 import pytest
 
-from mill_ident.model import _kernels as kern
+from mill_ident.model import _open_loop_kernels as olk
+from mill_ident.model import _plant_kernels as pk
+from mill_ident.model import _swarm_kernels as swk
 from mill_ident.model import reference as ref
 from mill_ident.model.simulate import (
     LoopSettings,
@@ -22,7 +24,7 @@ from mill_ident.model.simulate import (
     simulate_closed_loop,
     simulate_open_loop,
 )
-from mill_ident.units import SUBSTEPS_DEFAULT, SUBSTEPS_REFERENCE
+from mill_ident.units import SUBSTEPS_DEFAULT, SUBSTEPS_REFERENCE, U_SATURATION_V
 from truths import TRUTH_THESIS
 
 T = 1e-3
@@ -47,7 +49,7 @@ def _kernel_open_loop(pa, u, substeps, x0=0.0, v0=0.0, z0=0.0, dist=None):
     n = u.size
     x, v = np.empty(n), np.empty(n)
     dist = np.zeros(n) if dist is None else dist
-    kern._open_loop(u, T, substeps, pa.plant, pa.orders, pa.ha, pa.hb, pa.hq, x0, v0, z0, dist, x, v)
+    olk._open_loop(u, T, substeps, pa.plant, pa.orders, pa.ha, pa.hb, pa.hq, x0, v0, z0, U_SATURATION_V, dist, x, v)
     return x, v
 
 
@@ -55,26 +57,25 @@ def _kernel_open_loop(pa, u, substeps, x0=0.0, v0=0.0, z0=0.0, dist=None):
 
 def test_ripple_affine_matches_direct_sum_and_slope():
     pa, plant = _plant()
-    w = 2 * math.pi / pa.plant[kern.I_P]
+    w = 2 * math.pi / pa.value("period")
     cq, sq = np.cos(pa.hq), np.sin(pa.hq)
     for x in (-40.0, -3.3, 0.0, 7.77, 123.4):
         for u in (-1.0, 0.0, 0.45):
-            fr0, fr1 = kern._ripple_affine(x, u, w, pa.orders, pa.ha, pa.hb, cq, sq)
+            fr0, fr1 = pk._ripple_affine(x, u, w, pa.orders, pa.ha, pa.hb, cq, sq)
             assert fr0 == pytest.approx(plant.ripple(x, u), abs=1e-14)
-            assert fr0 == pytest.approx(kern._ripple(x, u, pa.plant[kern.I_P], pa.orders, pa.ha, pa.hb, pa.hq),
-                                        abs=1e-14)
+            assert fr0 == pytest.approx(float(TRUTH.ripple.force(x, u)), abs=1e-14)
             assert fr1 == pytest.approx(plant.ripple_slope(x, u), abs=1e-13)
 
 
 def test_ripple_affine_handles_unsorted_orders_and_no_harmonics():
     orders = np.array([6.0, 1.0, 3.0])
     ha, hb, hq = np.array([0.01, 0.0, 0.02]), np.array([0.001, 0.1, 0.03]), np.array([4.3, 2.9, 0.4])
-    plant = ref.Plant.from_arrays(np.ones(kern.N_PLANT) * 31.93, orders, ha, hb, hq)
-    fr0, fr1 = kern._ripple_affine(5.5, 0.3, 2 * math.pi / 31.93, orders, ha, hb, np.cos(hq), np.sin(hq))
+    plant = ref.Plant.from_arrays(np.ones(pk.N_PLANT) * 31.93, orders, ha, hb, hq)
+    fr0, fr1 = pk._ripple_affine(5.5, 0.3, 2 * math.pi / 31.93, orders, ha, hb, np.cos(hq), np.sin(hq))
     assert fr0 == pytest.approx(plant.ripple(5.5, 0.3), abs=1e-14)
     assert fr1 == pytest.approx(plant.ripple_slope(5.5, 0.3), abs=1e-13)
     empty = np.zeros(0)
-    assert kern._ripple_affine(5.5, 0.3, 1.0, empty, empty, empty, empty, empty) == (0.0, 0.0)
+    assert pk._ripple_affine(5.5, 0.3, 1.0, empty, empty, empty, empty, empty) == (0.0, 0.0)
 
 
 @pytest.mark.parametrize("substeps", [1, 2, 3])
@@ -108,7 +109,7 @@ def test_open_loop_sse_matches_reference():
     n = 1500
     u = _dynamic_u(n)
     x_meas = np.round(_kernel_open_loop(pa, u + 0.01, 4)[0] / 2e-5) * 2e-5
-    sse = kern._open_loop_sse(u, x_meas, T, 2, pa.plant, pa.orders, pa.ha, pa.hb, pa.hq, 0.0, 0.0, 0.0)
+    sse = olk._open_loop_sse(u, x_meas, T, 2, pa.plant, pa.orders, pa.ha, pa.hb, pa.hq, 0.0, 0.0, 0.0, U_SATURATION_V)
     assert sse > 0
     assert sse == pytest.approx(ref.open_loop_sse(plant, u, x_meas, T, 2), rel=1e-9)
 
@@ -192,49 +193,48 @@ def test_swarm_sse_matches_single_runs(m):
     x_meas = _kernel_open_loop(pa, u, 4)[0]
     rng = np.random.default_rng(m)
     positions = np.column_stack([10 ** rng.uniform(0, 3.3, m), rng.uniform(0, 5, m), rng.uniform(0, 0.35, m)])
-    index = np.array([kern.I_SIGMA0, kern.I_SIGMA1, kern.I_A3])
-    costs = kern._swarm_sse(u, x_meas, T, 2, pa.plant, pa.orders, pa.ha, pa.hb, pa.hq, 0.0, 0.0, 0.0,
-                            positions, index)
-    x_all = np.empty((m, n))
-    kern._swarm_open_loop(u, T, 2, pa.plant, pa.orders, pa.ha, pa.hb, pa.hq, 0.0, 0.0, 0.0, positions, index, x_all)
+    index = pk.slot_index(("sigma0", "sigma1", "a3"))
+    costs = swk._swarm_sse(u, x_meas, T, 2, pa.plant, pa.orders, pa.ha, pa.hb, pa.hq, 0.0, 0.0, 0.0, U_SATURATION_V,
+                           positions, index)
     for p in range(m):
-        pl = pa.plant.copy()
-        pl[index] = positions[p]
-        single = kern._open_loop_sse(u, x_meas, T, 2, pl, pa.orders, pa.ha, pa.hb, pa.hq, 0.0, 0.0, 0.0)
+        particle = pa.with_values({"sigma0": positions[p, 0], "sigma1": positions[p, 1], "a3": positions[p, 2]})
+        single = olk._open_loop_sse(u, x_meas, T, 2, particle.plant, pa.orders, pa.ha, pa.hb, pa.hq, 0.0, 0.0, 0.0,
+                                    U_SATURATION_V)
+        x_free = simulate_open_loop(particle, u, T, substeps=2).x
         assert costs[p] == pytest.approx(single, rel=1e-9)
-        assert single == pytest.approx(float(np.sum((x_all[p] - x_meas) ** 2)), rel=1e-12)
+        assert single == pytest.approx(float(np.sum((x_free - x_meas) ** 2)), rel=1e-12)
 
 
 def test_swarm_sse_exp_and_fast_moving_ripple():
-    assert all(kern._exp_neg_lanes(y) == pytest.approx(math.exp(-y), rel=3e-16)
+    assert all(swk._exp_neg_lanes(y) == pytest.approx(math.exp(-y), rel=3e-16)
                for y in np.concatenate([np.geomspace(1e-12, 50.0, 400), [0.0, 0.3466, 0.3467, 0.6931]]))
-    assert kern._exp_neg_lanes(80.0) == pytest.approx(math.exp(-50.0), rel=1e-15)
+    assert swk._exp_neg_lanes(80.0) == pytest.approx(math.exp(-50.0), rel=1e-15)
     # a plant pushed at 10 V moves over 0.2 rad of the ripple per sample: exact phasors take over
     pa, _ = _plant()
-    pl = pa.plant.copy()
-    pl[kern.I_A2] = 1e-4
+    pa = pa.with_values({"a2": 1e-4})
     u = np.full(1500, 10.0)
-    x = _kernel_open_loop(type(pa)(pl, pa.orders, pa.ha, pa.hb, pa.hq), u, 2)[0]
-    assert np.max(np.diff(x)) * 2 * math.pi / pl[kern.I_P] > 0.2
-    single = kern._open_loop_sse(u, x * 0, T, 2, pl, pa.orders, pa.ha, pa.hb, pa.hq, 0.0, 0.0, 0.0)
-    swarm = kern._swarm_sse(u, x * 0, T, 2, pl, pa.orders, pa.ha, pa.hb, pa.hq, 0.0, 0.0, 0.0,
-                            np.array([[pl[kern.I_SIGMA0]]] * 9), np.array([kern.I_SIGMA0]))
+    x = _kernel_open_loop(pa, u, 2)[0]
+    assert np.max(np.diff(x)) * 2 * math.pi / pa.value("period") > 0.2
+    single = olk._open_loop_sse(u, x * 0, T, 2, pa.plant, pa.orders, pa.ha, pa.hb, pa.hq, 0.0, 0.0, 0.0,
+                                U_SATURATION_V)
+    swarm = swk._swarm_sse(u, x * 0, T, 2, pa.plant, pa.orders, pa.ha, pa.hb, pa.hq, 0.0, 0.0, 0.0, U_SATURATION_V,
+                           np.array([[pa.value("sigma0")]] * 9), pk.slot_index(("sigma0",)))
     np.testing.assert_allclose(swarm, single, rtol=1e-9)
 
 
 def test_failed_run_costs_inf():
     pa, _ = _plant()
     u = np.full(500, 5.0)
-    for slot, value in ((kern.I_SIGMA1, np.nan), (kern.I_K, np.inf)):
+    for slot, value in ((pk.I_SIGMA1, np.nan), (pk.I_K, np.inf)):
         pl = pa.plant.copy()
         pl[slot] = value
-        sse = kern._open_loop_sse(u, np.zeros(500), T, 1, pl, pa.orders, pa.ha, pa.hb, pa.hq, 0.0, 0.0, 0.0)
+        sse = olk._open_loop_sse(u, np.zeros(500), T, 1, pl, pa.orders, pa.ha, pa.hb, pa.hq, 0.0, 0.0, 0.0,
+                                 U_SATURATION_V)
         assert sse == np.inf
     # a stiff but sane plant stays finite: the scheme is implicit in the damping
-    pl = pa.plant.copy()
-    pl[kern.I_K] = 1e9
-    assert np.isfinite(kern._open_loop_sse(u, np.zeros(500), T, 1, pl, pa.orders, pa.ha, pa.hb, pa.hq,
-                                           0.0, 0.0, 0.0))
+    pl = pa.with_values({"K": 1e9}).plant
+    assert np.isfinite(olk._open_loop_sse(u, np.zeros(500), T, 1, pl, pa.orders, pa.ha, pa.hb, pa.hq,
+                                          0.0, 0.0, 0.0, U_SATURATION_V))
 
 
 # --- accuracy of the default setting ------------------------------------------------------------
@@ -309,8 +309,8 @@ def test_stable_at_the_search_box_corners_on_the_dynamic_run():
 
 _SWARM_SCRIPT = textwrap.dedent("""
     import json, numba, numpy as np
-    from mill_ident.model import _kernels as kern
     from mill_ident.model.simulate import plant_arrays
+    from mill_ident.model.swarm import open_loop_costs
     from mill_ident.model.params import Params
     params = Params.from_dict(json.loads({params!r}))
     pa = plant_arrays(params)
@@ -319,8 +319,7 @@ _SWARM_SCRIPT = textwrap.dedent("""
     rng = np.random.default_rng(42)
     x_meas = np.cumsum(rng.normal(0, 1e-4, n))
     pos = np.column_stack([rng.uniform(1, 2000, 9), rng.uniform(0, 5, 9), rng.uniform(0, 0.35, 9)])
-    idx = np.array([kern.I_SIGMA0, kern.I_SIGMA1, kern.I_A3])
-    costs = kern._swarm_sse(u, x_meas, 1e-3, 2, pa.plant, pa.orders, pa.ha, pa.hb, pa.hq, 0.0, 0.0, 0.0, pos, idx)
+    costs = open_loop_costs(pa, u, x_meas, 1e-3, pos, parameters=("sigma0", "sigma1", "a3"), substeps=2)
     print(json.dumps({{"threads": numba.get_num_threads(), "costs": [c.hex() for c in costs]}}))
 """)
 

@@ -7,8 +7,9 @@ import pytest
 from hypothesis import given, settings, strategies as st
 from scipy.optimize import differential_evolution
 
-from mill_ident.identify.pso import (ParticleSwarmSolver, PSOResult, SwarmState, minimize_pso, reflect,
-                                     update_velocities)
+from mill_ident.errors import StageError
+from mill_ident.identify.pso import (ParticleSwarmSolver, PSOResult, SwarmSettings, SwarmState, minimize_pso,
+                                     reflect, update_velocities)
 
 
 def sphere(X):
@@ -248,3 +249,33 @@ def test_result_to_dict_is_json_ready():
     res = minimize_pso(sphere, [(-1.0, 1.0)] * 2, rng=np.random.default_rng(1), max_iter=3)
     text = json.dumps(res.to_dict())
     assert json.loads(text)["nit"] == 3
+
+
+# --- the shared settings block of the swarm stages ------------------------------------------------
+
+def test_swarm_settings_defaults_are_the_solvers_and_drive_it():
+    """SwarmSettings() gives the dissertation's swarm; its kwargs() reproduce a direct call exactly."""
+    swarm = SwarmSettings()
+    assert (swarm.n_particles, swarm.max_iter, swarm.w, swarm.c1, swarm.c2, swarm.stall_iterations,
+            swarm.tol) == (20, 200, 0.72, 1.49, 1.49, 50, 1e-10)
+    default = minimize_pso(rastrigin, [(-5.12, 5.12)] * 2, rng=4, max_iter=30)
+    via = minimize_pso(rastrigin, [(-5.12, 5.12)] * 2, rng=4, **SwarmSettings(max_iter=30).kwargs())
+    np.testing.assert_array_equal(via.history, default.history)
+    assert via.settings == default.settings
+    small = minimize_pso(sphere, [(-1.0, 1.0)] * 2, rng=0, **SwarmSettings(n_particles=5, max_iter=4).kwargs())
+    assert (small.nit, small.nfev) == (4, 20)
+
+
+@pytest.mark.parametrize("changes, message", [
+    (dict(n_particles=0), "SwarmSettings: n_particles must be >= 2, got 0"),
+    (dict(n_particles=True), "SwarmSettings: n_particles must be an integer, got True"),
+    (dict(max_iter=0), "SwarmSettings: max_iter must be >= 1, got 0"),
+    (dict(stall_iterations=0), "SwarmSettings: stall_iterations must be >= 1, got 0"),
+    (dict(w=float("inf")), "SwarmSettings: w must be a finite number"),
+    (dict(c1=-1.0), "SwarmSettings: c1 must be >= 0"),
+    (dict(c2="1"), "SwarmSettings: c2 must be a finite number"),
+    (dict(tol=-1e-3), "SwarmSettings: tol must be >= 0"),
+])
+def test_swarm_settings_are_checked_when_built(changes, message):
+    with pytest.raises(StageError, match=message):
+        SwarmSettings(**changes)

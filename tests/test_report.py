@@ -133,31 +133,33 @@ def test_captions_name_every_chapter_2_figure_in_order(report, page):
 
 
 def test_parameter_table_values_units_and_uncertainty(folder, page):
+    """Every parameter of params.json, by its plain name, with the unit, meaning and equation of the
+    registry and the standard deviation params.json gives it."""
+    from mill_ident.model.registry import HARMONIC_FIELDS, PARAMETERS
+
     params = json.loads((folder / "params.json").read_text())
     unc = params["uncertainty"]
     table = rows_by_first_cell(parse(page).tables["table-parameters"])
-    # parameter | value | ± std | unit | meaning
-    assert float(table["K"][1]) == pytest.approx(params["motor"]["K"], rel=1e-4)
-    assert float(table["K"][2]) == pytest.approx(unc["motor"]["K"], rel=0.05) and table["K"][3] == "mm/(s² V)"
-    assert table["c_v"][3] == "V s/mm" and table["f_c"][3] == "V" and table["offset"][3] == "V"
-    assert float(table["P"][1]) == pytest.approx(params["ripple"]["period"], rel=1e-4) and table["P"][3] == "mm"
-    period_std = unc["ripple"].get("period", unc["ripple"].get("period_mm"))
-    assert float(table["P"][2]) == pytest.approx(period_std, rel=0.05)
+    # parameter | value | ± std | unit | meaning | equation
+    assert table["parameter"] == ["parameter", "value", "± std", "unit", "meaning", "equation"]
+    for spec in PARAMETERS:
+        row = table[spec.name]
+        assert float(row[1]) == pytest.approx(params[spec.section][spec.name], rel=1e-4, abs=1e-12)
+        assert row[3:] == [spec.unit, spec.meaning, spec.equation]
+        std = unc.get(spec.section, {}).get(spec.name)
+        if std is None:
+            assert row[2] == "", spec.name
+        else:
+            assert float(row[2]) == pytest.approx(std, rel=0.05), spec.name
+    assert table["K"][3] == "mm/(s² V)" and table["sigma0"][3] == "V/mm" and table["period"][3] == "mm"
+    assert table["vb"][2] == "" and table["offset"][2] == ""  # chosen / fixed: no standard deviation
     stds = {h["order"]: h for h in unc["ripple"]["harmonics"]}
     for h in params["ripple"]["harmonics"]:
         n = h["order"]
-        for name, symbol, unit in (("a", "a", "V/V"), ("b", "b", "V"), ("phase", "q", "rad")):
-            row = table[f"{symbol}_{n}"]
-            assert float(row[1]) == pytest.approx(h[name], rel=1e-3, abs=1e-12) and row[3] == unit
-            assert float(row[2]) == pytest.approx(stds[n][name], rel=0.05)
-    units = {"a0": "V", "a1": "V", "v0": "mm/s", "a2": "V s/mm", "a3": "V", "σ0": "V/mm", "σ1": "V s/mm",
-             "a3'": "V", "vb": "mm/s"}
-    for symbol, unit in units.items():
-        assert table[symbol][3] == unit
-    # params.json keys the uncertainties by parameter name (the pipeline strips the stages' unit suffixes)
-    friction_std = unc["friction"]
-    for symbol, key in (("a0", "a0"), ("v0", "v0"), ("a2", "a2"), ("σ0", "sigma0"), ("σ1", "sigma1")):
-        assert float(table[symbol][2]) == pytest.approx(friction_std[key], rel=0.05)
+        for spec in HARMONIC_FIELDS[1:]:
+            row = table[f"{spec.name}_{n}"]
+            assert float(row[1]) == pytest.approx(h[spec.name], rel=1e-3, abs=1e-12) and row[3] == spec.unit
+            assert float(row[2]) == pytest.approx(stds[n][spec.name], rel=0.05)
 
 
 def test_campaign_stages_validation_and_provenance_tables(folder, page):
@@ -213,16 +215,31 @@ def test_figures_are_drawn_from_the_artifacts(folder):
     np.testing.assert_array_equal(points.get_ydata(), friction)
     np.testing.assert_array_equal(by_key["static_convergence"].axes[0].get_lines()[0].get_ydata(), history)
     # Fig. 17: the fitted line is a_n u + b_n of params.json at every drawn u
-    h2 = next(h for h in data.params.ripple.harmonics if h.order == 2)
+    h2 = next(h for h in data.fit.params.ripple.harmonics if h.order == 2)
     ax2 = by_key["ripple_amplitude"].axes[1]
     line = next(line for line in ax2.get_lines() if line.get_linestyle() == "-" and len(line.get_xdata()) == 50)
     np.testing.assert_allclose(line.get_ydata(), h2.a * np.asarray(line.get_xdata()) + h2.b, rtol=1e-12)
     assert min(line.get_xdata()) <= nominal.min() and max(line.get_xdata()) >= nominal.max()
-    # Fig. 30: the error is r - x_measured, drawn in µm
+    # Fig. 18: the ripple stage's measured ripple and model of each run, as written
+    with h5py.File(folder / "fit.h5") as h5:
+        for i, ax in enumerate(by_key["ripple_model"].axes):
+            measured, model = ax.get_lines()[:2]
+            np.testing.assert_array_equal(measured.get_ydata(), h5[f"ripple/{i}/ripple_measured_V"][()])
+            np.testing.assert_array_equal(model.get_ydata(), h5[f"ripple/{i}/ripple_model_V"][()])
+            # what the report shows is what the stage fitted: measured ripple + trend = control
+            np.testing.assert_allclose(h5[f"ripple/{i}/model_V"][()] - h5[f"ripple/{i}/ripple_model_V"][()],
+                                       h5[f"ripple/{i}/u_V"][()] - h5[f"ripple/{i}/ripple_measured_V"][()],
+                                       atol=1e-12)
+    # Figs. 30 and 31: the tracking error r - x (µm) and the feedback part u - u_comp of validate.h5
     with h5py.File(folder / "validate.h5") as h5:
         g = h5[data.runs_of("tracking")[0].group]
-        e_um = 1e3 * (g["r_mm"][()] - g["x_measured_mm"][()])
-    np.testing.assert_allclose(by_key["tracking_error"].axes[0].get_lines()[0].get_ydata(), e_um, rtol=1e-12)
+        np.testing.assert_allclose(g["e_measured_mm"][()], g["r_mm"][()] - g["x_measured_mm"][()], rtol=1e-12)
+        np.testing.assert_allclose(g["u_feedback_replayed_V"][()], g["u_replayed_V"][()] - g["u_comp_replayed_V"][()],
+                                   rtol=1e-12)
+        e_um = 1e3 * g["e_measured_mm"][()]
+        u_feedback = g["u_feedback_measured_V"][()]
+    np.testing.assert_array_equal(by_key["tracking_error"].axes[0].get_lines()[0].get_ydata(), e_um)
+    np.testing.assert_array_equal(by_key["tracking_control"].axes[0].get_lines()[0].get_ydata(), u_feedback)
     unit = re.compile(r"\((mm|V|mm/s|mm/s²|µm|s|V²|mm²|cycles/mm)\)$")
     for fig in figures:
         for ax in fig.figure.axes:
@@ -311,7 +328,7 @@ def test_skipped_stage_and_missing_validation_leave_figures_out_with_the_reason(
     stages = rows_by_first_cell(parse(page).tables["table-stages"])
     assert stages["dynamic"][2:] == ["skipped", "the campaign has no 'dynamic' run"]
     assert stages["validation"][2:] == ["not run", "no validate.json in the folder"]
-    assert "σ0" not in rows_by_first_cell(parse(page).tables["table-parameters"])
+    assert "sigma0" not in rows_by_first_cell(parse(page).tables["table-parameters"])
 
 
 def test_rigid_figure_falls_back_to_the_regression_without_a_velocity_simulation(folder, tmp_path):
@@ -326,7 +343,8 @@ def test_rigid_figure_falls_back_to_the_regression_without_a_velocity_simulation
     np.testing.assert_array_equal(rigid.figure.axes[0].get_lines()[0].get_ydata(), a_measured)
     with h5py.File(copy / "fit.h5", "a") as h5:
         del h5["rigid/a_measured_mm_s2"]
-    with pytest.raises(StageError, match=r"fit\.h5: dataset 'rigid/v_simulated_mm_s' is missing"):
+    with pytest.raises(StageError, match=r"fit\.h5: dataset 'rigid/a_measured_mm_s2' is missing \(needed by "
+                                         r"stage 'rigid', which ran\)"):
         build_figures(load_report_data(copy))
 
 
@@ -345,8 +363,8 @@ def test_validation_without_a_step_run_says_why(folder, tmp_path):
     assert {f.key for f in figures} >= {"tracking_error", "tracking_control"}
 
 
-@pytest.mark.parametrize("file, dataset", [("fit.h5", "static/pso_history"), ("fit.h5", "ripple/3/model_V"),
-                                           ("validate.h5", "{tracking}/x_replayed_mm")])
+@pytest.mark.parametrize("file, dataset", [("fit.h5", "static/pso_history"), ("fit.h5", "ripple/3/ripple_model_V"),
+                                           ("validate.h5", "{tracking}/e_replayed_mm")])
 def test_missing_artifact_is_a_clear_error_and_nothing_is_written(folder, tmp_path, file, dataset):
     copy = _copy(folder, tmp_path)
     dataset = dataset.format(tracking=load_report_data(copy).runs_of("tracking")[0].group)
@@ -375,16 +393,16 @@ def test_names_from_the_folder_are_escaped(folder, tmp_path):
         p["campaign"] = XSS
         p["campaign_summary"][0]["file"] = XSS
         p["campaign_summary"][0]["warnings"] = [f"odd {XSS}"]
-        p["stages"]["ripple"]["reason"] = XSS
+        p["stages"]["ripple"]["message"] = XSS
 
-    group = load_report_data(copy).validation_runs[0].group
+    group = load_report_data(copy).validated_runs[0].group
     _edit_json(copy / "params.json", poison)
     _edit_json(copy / "validate.json", lambda v: v["runs"][0].update(file=XSS, group=group))
     data = load_report_data(copy)
     page = render_html(data, [], [], generated=GENERATED)
     assert XSS not in page and "<script" not in page.lower()
     escaped = "&lt;script&gt;alert(1)&lt;/script&gt;"
-    assert page.count(escaped) >= 6  # title, h1, summary, campaign row and warning, stage reason, validation row
+    assert page.count(escaped) >= 6  # title, h1, summary, campaign row and warning, stage message, validation row
     assert f"<h1 id=\"campaign-name\">{escaped}</h1>" in page
 
 

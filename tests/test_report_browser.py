@@ -14,6 +14,7 @@ from __future__ import annotations
 import html
 import json
 import re
+import shutil
 import subprocess
 from pathlib import Path
 
@@ -21,8 +22,6 @@ import numpy as np
 import pytest
 
 from mill_ident.report import write_report
-
-from report_fixture import make_result_folder
 
 XSS = "<script>alert(1)</script>"
 CHROMIUM_FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
@@ -61,15 +60,16 @@ def chromium(tmp_path: Path, name: str, *args: str) -> subprocess.CompletedProce
 
 
 @pytest.fixture(scope="module")
-def report(tmp_path_factory):
-    folder = make_result_folder(tmp_path_factory.mktemp("browser") / "campaign")
+def report(tmp_path_factory, default_result_folder):
+    """The report of a copy of the real fit + validate outputs, with markup in the names."""
+    folder = tmp_path_factory.mktemp("browser") / "campaign"
+    shutil.copytree(default_result_folder, folder)
     params = json.loads((folder / "params.json").read_text())
     params["campaign"] = f"X axis {XSS}"
     params["campaign_summary"][0]["file"] = XSS
     (folder / "params.json").write_text(json.dumps(params))
     validate = json.loads((folder / "validate.json").read_text())
-    validate["runs"][-1]["file"] = f"{XSS}.h5"
-    validate["runs"][-1].setdefault("group", "tracking.h5")  # the fixture's group of that run
+    validate["runs"][-1]["file"] = f"{XSS}.h5"  # its validate.h5 group keeps its name
     (folder / "validate.json").write_text(json.dumps(validate))
     return write_report(folder)
 

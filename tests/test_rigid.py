@@ -110,7 +110,7 @@ def test_open_loop_thesis_truth(sample_time):
     run, v_true = open_loop_run(truth, sample_time=sample_time)
     assert np.all(v_true[1:] < 0), "the excitation must keep the axis in one direction"
     res = fit_rigid([run], ripple=truth.ripple)
-    p = res.params
+    p = res.motor
     assert rel(p.K, 342.24) < 0.005
     assert rel(p.c_v, fr.a2) < 0.01
     assert rel(p.f_c, fr.a0 + fr.a3) < 0.01
@@ -121,6 +121,9 @@ def test_open_loop_thesis_truth(sample_time):
     assert "offset" not in res.uncertainty
     assert res.relative_error_percent < 1.0
     assert d["runs"][0]["decimation_factor"] == round(0.01 / sample_time)
+    assert res.stage == "rigid" and res.success and res.nfev == 1 + res.nit and res.nit >= 1
+    assert res.params == {"K": p.K, "c_v": p.c_v, "f_c": p.f_c, "offset": 0.0}
+    assert res.apply(Params(campaign="c")).motor == p
 
 
 @pytest.mark.parametrize("sample_time", [5e-4, 1e-3, 2e-3])
@@ -130,9 +133,9 @@ def test_open_loop_other_truth(sample_time):
     run, v_true = open_loop_run(truth, sample_time=sample_time, x0=10.0)
     assert np.all(v_true[1:] < 0)
     res = fit_rigid([run], ripple=truth.ripple)
-    assert rel(res.params.K, 500.0) < 0.005
-    assert rel(res.params.c_v, fr.a2) < 0.01
-    assert rel(res.params.f_c, fr.a0 + fr.a3) < 0.01
+    assert rel(res.motor.K, 500.0) < 0.005
+    assert rel(res.motor.c_v, fr.a2) < 0.01
+    assert rel(res.motor.f_c, fr.a0 + fr.a3) < 0.01
 
 
 @pytest.mark.parametrize("make_truth", [thesis_truth, other_truth])
@@ -144,8 +147,8 @@ def test_ripple_compensation_does_not_hurt_K(make_truth):
         run, _ = open_loop_run(truth, x0=x0)
         with_ripple = fit_rigid([run], ripple=truth.ripple)
         without = fit_rigid([run])
-        errors_with.append(rel(with_ripple.params.K, truth.motor.K))
-        errors_without.append(rel(without.params.K, truth.motor.K))
+        errors_with.append(rel(with_ripple.motor.K, truth.motor.K))
+        errors_without.append(rel(without.motor.K, truth.motor.K))
         assert with_ripple.relative_error_percent < without.relative_error_percent
         assert with_ripple.diagnostics["ripple_compensated"] and not without.diagnostics["ripple_compensated"]
     assert max(errors_with) < 0.005
@@ -162,9 +165,9 @@ def test_two_directions_identify_offset():
     res = fit_rigid([neg, pos], ripple=truth.ripple)
     assert res.diagnostics["offset_identifiable"] is True
     # Asymmetric friction: +a0 for v > 0, -(a0 + a3) for v < 0 = (a0 + a3/2) sign(v) - a3/2.
-    assert rel(res.params.f_c, fr.a0 + fr.a3 / 2) < 0.01
-    assert rel(res.params.offset, 0.05 - fr.a3 / 2) < 0.02
-    assert rel(res.params.K, truth.motor.K) < 0.005
+    assert rel(res.motor.f_c, fr.a0 + fr.a3 / 2) < 0.01
+    assert rel(res.motor.offset, 0.05 - fr.a3 / 2) < 0.02
+    assert rel(res.motor.K, truth.motor.K) < 0.005
     assert set(res.uncertainty) == {"K", "c_v", "f_c", "offset"}
 
 
@@ -177,16 +180,16 @@ def test_closed_loop_back_and_forth_identifies_offset():
     f_c_truth, offset_truth = fr.a0 + fr.a3 / 2, 0.05 - fr.a3 / 2
     res = fit_rigid([run], ripple=truth.ripple)
     assert res.diagnostics["offset_identifiable"] is True
-    assert rel(res.params.K, truth.motor.K) < 0.005
+    assert rel(res.motor.K, truth.motor.K) < 0.005
     # Defaults keep samples next to the reversals, where the Stribeck hump (a1 = 0.19 V at
     # v0 = 2 mm/s) is smeared by the anti-alias filter: f_c and offset a few % off.
-    assert rel(res.params.f_c, f_c_truth) < 0.05
-    assert rel(res.params.offset, offset_truth) < 0.06
+    assert rel(res.motor.f_c, f_c_truth) < 0.05
+    assert rel(res.motor.offset, offset_truth) < 0.06
     guarded = fit_rigid([run], ripple=truth.ripple, settings=RigidSettings(low_speed_guard_s=0.02))
-    assert rel(guarded.params.K, truth.motor.K) < 0.005
-    assert rel(guarded.params.c_v, fr.a2) < 0.01
-    assert rel(guarded.params.f_c, f_c_truth) < 0.01
-    assert rel(guarded.params.offset, offset_truth) < 0.02
+    assert rel(guarded.motor.K, truth.motor.K) < 0.005
+    assert rel(guarded.motor.c_v, fr.a2) < 0.01
+    assert rel(guarded.motor.f_c, f_c_truth) < 0.01
+    assert rel(guarded.motor.offset, offset_truth) < 0.02
     assert guarded.diagnostics["n_samples_used"] < res.diagnostics["n_samples_used"]
 
 
@@ -199,11 +202,11 @@ def test_iv_and_ls_on_closed_loop_with_process_noise():
     ls = fit_rigid([run], ripple=truth.ripple, settings=RigidSettings(low_speed_guard_s=0.02, estimator="ls"))
     assert iv.diagnostics["estimator"] == "iv" and ls.diagnostics["estimator"] == "ls"
     assert iv.diagnostics["iv"]["converged"] is True
-    assert iv.diagnostics["ls"]["K"] == pytest.approx(ls.params.K, rel=1e-12)
+    assert iv.diagnostics["ls"]["K"] == pytest.approx(ls.motor.K, rel=1e-12)
     for res in (iv, ls):
-        assert rel(res.params.K, truth.motor.K) < 0.005
-        assert rel(res.params.c_v, truth.friction.a2) < 0.02
-    assert abs(iv.params.K - ls.params.K) / truth.motor.K < 0.005
+        assert rel(res.motor.K, truth.motor.K) < 0.005
+        assert rel(res.motor.c_v, truth.friction.a2) < 0.02
+    assert abs(iv.motor.K - ls.motor.K) / truth.motor.K < 0.005
 
 
 # --- the dissertation's discrete-time form ------------------------------------------------
@@ -278,12 +281,12 @@ def test_diagnostics_are_json_and_uncertainty_is_sane():
     json.dumps(res.diagnostics)
     assert set(res.uncertainty) == {"K", "c_v", "f_c", "offset"}
     assert all(0 < s and math.isfinite(s) for s in res.uncertainty.values())
-    assert res.uncertainty["K"] < 0.005 * res.params.K
+    assert res.uncertainty["K"] < 0.005 * res.motor.K
     assert 1.0 <= res.condition_number < 100.0
     d = res.diagnostics
     assert d["n_samples_positive_v"] > 0 and d["n_samples_negative_v"] > 0
     assert "errors_in_variables" in d and "IDIM-IV" in d["errors_in_variables"]
-    assert len(d["theta"]) == 4 and d["theta"][0] == pytest.approx(res.params.K)
+    assert len(d["theta"]) == 4 and d["theta"][0] == pytest.approx(res.motor.K)
 
 
 # --- refusals -------------------------------------------------------------------------------
@@ -304,7 +307,7 @@ def test_other_kinds_are_ignored():
     static = Run(file="static.csv", kind="static", t=run.t, u=np.zeros_like(run.u), x=np.zeros_like(run.x))
     a = fit_rigid([run], ripple=truth.ripple)
     b = fit_rigid([static, run], ripple=truth.ripple)
-    assert a.params == b.params
+    assert a.motor == b.motor
 
 
 def test_run_at_rest_is_too_little_motion():
@@ -331,17 +334,30 @@ def test_weak_excitation_warns():
     """With a ripple model the ripple alone excites u' and v: K survives, c_v and f_c are flagged."""
     truth = thesis_truth()
     res = fit_rigid([_constant_command_run(truth)], ripple=truth.ripple)
-    assert rel(res.params.K, truth.motor.K) < 0.005
+    assert rel(res.motor.K, truth.motor.K) < 0.005
     assert res.condition_number > 100
     assert any("weak excitation" in w for w in res.diagnostics["warnings"])
 
 
 @pytest.mark.parametrize("bad", [dict(estimator="gls"), dict(sign_regressor="raw"), dict(cutoff_hz=0.0),
                                  dict(min_speed_fraction=1.0), dict(filter_order=0), dict(edge_time_s=-1.0),
-                                 dict(max_cutoff_fraction_of_nyquist=1.0)])
+                                 dict(max_cutoff_fraction_of_nyquist=1.0), dict(zoh_alignment=1),
+                                 dict(iv_tolerance=float("nan"))])
 def test_bad_settings_raise(bad):
-    with pytest.raises(StageError, match="RigidSettings"):
+    (name,) = bad
+    with pytest.raises(StageError, match=f"RigidSettings: {name} must"):
         RigidSettings(**bad)
+
+
+def test_unconverged_iv_is_not_a_success():
+    """IDIM-IV cut off after one iteration returns its estimate but says it did not converge."""
+    truth = thesis_truth()
+    run, _ = open_loop_run(truth)
+    res = fit_rigid([run], ripple=truth.ripple, settings=RigidSettings(iv_max_iterations=1, iv_tolerance=1e-15))
+    assert not res.success and res.nit == 1
+    assert "IDIM-IV: not converged after 1 iterations" in res.message
+    assert res.diagnostics["iv"]["converged"] is False
+    assert fit_rigid([run], ripple=truth.ripple).success
 
 
 def test_non_finite_data_raise():
@@ -398,7 +414,7 @@ def test_twin_campaign_rigid_run(twin_thesis):
     fr = truth.friction
     res = fit_rigid(campaign.runs, ripple=truth.ripple)
     assert len(res.diagnostics["runs"]) == len(campaign.runs_of("rigid")) >= 1
-    assert rel(res.params.K, truth.motor.K) < 0.005
-    assert rel(res.params.c_v, fr.a2) < 0.02
-    assert rel(res.params.f_c, fr.a0 + fr.a3) < 0.02
+    assert rel(res.motor.K, truth.motor.K) < 0.005
+    assert rel(res.motor.c_v, fr.a2) < 0.02
+    assert rel(res.motor.f_c, fr.a0 + fr.a3) < 0.02
     assert res.diagnostics["offset_identifiable"] is False

@@ -108,14 +108,14 @@ def sampled(request):
 def test_thesis_orders_period_and_function(thesis):
     truth, _, res = thesis
     assert res.orders == (1, 2, 6)
-    assert res.params.period == pytest.approx(31.93, rel=PERIOD_TOL)
-    assert ripple_function_error(res.params, truth) < FUNCTION_TOL
+    assert res.ripple.period == pytest.approx(31.93, rel=PERIOD_TOL)
+    assert ripple_function_error(res.ripple, truth) < FUNCTION_TOL
     assert res.success
 
 
 def test_thesis_parameters(thesis):
     _, _, res = thesis
-    h = _by_order(res.params)
+    h = _by_order(res.ripple)
     assert abs(h[1].a) < 2e-3
     assert h[1].b == pytest.approx(0.10, rel=0.01)
     assert h[2].a == pytest.approx(0.0105, rel=0.05)
@@ -127,9 +127,32 @@ def test_thesis_parameters(thesis):
     assert _phase_error(h[6].phase, 4.33) < 0.05
 
 
+def test_result_shape_and_apply(thesis):
+    """The plain-name params mirror the typed view; apply puts the model into a Params."""
+    _, _, res = thesis
+    assert res.stage == "ripple" and res.success and res.nit >= 2 and res.nfev >= res.nit
+    assert res.params["period"] == res.ripple.period
+    assert [h["order"] for h in res.params["harmonics"]] == list(res.orders)
+    for h, hp in zip(res.params["harmonics"], res.ripple.harmonics):
+        assert (h["a"], h["b"], h["phase"]) == (hp.a, hp.b, hp.phase)
+    assert set(res.uncertainty) == {"period", "harmonics"}
+    applied = res.apply(Params(campaign="c", motor=MotorParams(K=K, c_v=0.005, f_c=0.17)))
+    assert applied.ripple is res.ripple and applied.motor.K == K and applied.campaign == "c"
+
+
+def test_unconverged_least_squares_is_not_a_success(thesis):
+    """A fit that stops on its evaluation budget is reported, not passed off as converged."""
+    _, runs, res = thesis
+    starved = fit_ripple(runs, settings=RippleSettings(max_nfev=2))
+    assert not starved.success
+    assert starved.message.startswith("not converged: shared-phase fit:")
+    assert "maximum number of function evaluations" in starved.message
+    assert res.success and "not converged" not in res.message
+
+
 def test_sign_convention(thesis, p24):
     for _, _, res in (thesis, p24):
-        for h in res.params.harmonics:
+        for h in res.ripple.harmonics:
             assert h.b >= 0.0
             assert 0.0 <= h.phase < 2 * math.pi
 
@@ -137,10 +160,10 @@ def test_sign_convention(thesis, p24):
 def test_uncertainty_covers_the_error(thesis):
     truth, _, res = thesis
     unc = res.uncertainty
-    assert 0 < unc["period_mm"] < 0.01
-    assert abs(res.params.period - truth.ripple.period) < 5 * unc["period_mm"]
+    assert 0 < unc["period"] < 0.01
+    assert abs(res.ripple.period - truth.ripple.period) < 5 * unc["period"]
     true = _by_order(truth.ripple)
-    for h, std in zip(res.params.harmonics, unc["harmonics"]):
+    for h, std in zip(res.ripple.harmonics, unc["harmonics"]):
         assert std["order"] == h.order
         for key in ("a", "b", "phase"):
             assert math.isfinite(std[key]) and std[key] > 0
@@ -175,7 +198,7 @@ def test_artifacts(thesis):
     assert art["ripple/orders"].tolist() == [1.0, 2.0, 6.0]
     assert art["ripple/amplitude_V"].shape == (4, 3)
     assert art["ripple/nominal_u_V"].shape == (4,)
-    f1 = 1.0 / res.params.period
+    f1 = 1.0 / res.ripple.period
     for i, run in enumerate(runs):
         x, u, model = art[f"ripple/{i}/x_mm"], art[f"ripple/{i}/u_V"], art[f"ripple/{i}/model_V"]
         assert x.shape == u.shape == model.shape
@@ -218,8 +241,8 @@ def test_diagnostics(thesis):
 def test_p24_odd_orders_negative_direction(p24):
     truth, _, res = p24
     assert res.orders == (1, 3, 5)
-    assert res.params.period == pytest.approx(24.0, rel=PERIOD_TOL)
-    assert ripple_function_error(res.params, truth) < FUNCTION_TOL
+    assert res.ripple.period == pytest.approx(24.0, rel=PERIOD_TOL)
+    assert ripple_function_error(res.ripple, truth) < FUNCTION_TOL
     travel_end_s = 3.5 * 24.0 / 4.0 + 3.0
     for row in res.table:
         assert row.speed_mm_s == pytest.approx(-4.0, rel=1e-3)
@@ -234,7 +257,7 @@ def test_p24_amplitude_changes_sign_across_loads(p24):
     signed = res.artifacts["ripple/amplitude_V"][:, k]
     nominal = res.artifacts["ripple/nominal_u_V"]
     assert signed.min() < 0 < signed.max()
-    g3 = _by_order(res.params)[3]
+    g3 = _by_order(res.ripple)[3]
     assert g3.a == pytest.approx(0.02, rel=0.05)
     assert g3.b == pytest.approx(0.004, rel=0.2)
     # the per-run points lie on the fitted line (Fig. 17)
@@ -256,8 +279,8 @@ def test_even_orders_with_period_prior(even_runs):
     truth, runs = even_runs
     res = fit_ripple(runs, settings=RippleSettings(period_range_mm=(25.0, 36.0)))
     assert res.orders == (2, 4)
-    assert res.params.period == pytest.approx(31.93, rel=PERIOD_TOL)
-    assert ripple_function_error(res.params, truth) < FUNCTION_TOL
+    assert res.ripple.period == pytest.approx(31.93, rel=PERIOD_TOL)
+    assert ripple_function_error(res.ripple, truth) < FUNCTION_TOL
 
 
 def test_even_orders_without_prior_give_the_half_period(even_runs):
@@ -265,16 +288,16 @@ def test_even_orders_without_prior_give_the_half_period(even_runs):
     truth, runs = even_runs
     res = fit_ripple(runs)
     assert res.orders == (1, 2)
-    assert res.params.period == pytest.approx(31.93 / 2, rel=PERIOD_TOL)
-    assert ripple_function_error(res.params, truth) < FUNCTION_TOL
+    assert res.ripple.period == pytest.approx(31.93 / 2, rel=PERIOD_TOL)
+    assert ripple_function_error(res.ripple, truth) < FUNCTION_TOL
 
 
 def test_sample_times(sampled):
     truth, _, res = sampled
     assert res.orders == (1, 2, 6)
-    assert res.params.period == pytest.approx(31.93, rel=PERIOD_TOL)
-    assert ripple_function_error(res.params, truth) < FUNCTION_TOL
-    h = _by_order(res.params)
+    assert res.ripple.period == pytest.approx(31.93, rel=PERIOD_TOL)
+    assert ripple_function_error(res.ripple, truth) < FUNCTION_TOL
+    h = _by_order(res.ripple)
     assert _phase_error(h[1].phase, 2.93) < 5 * res.uncertainty["harmonics"][0]["phase"]
 
 
@@ -283,8 +306,8 @@ def test_more_noise():
     runs = _jogs(truth, seed=5, process_noise=0.02, measurement_noise=1e-4)
     res = fit_ripple(runs)
     assert res.orders == (1, 2, 6)
-    assert res.params.period == pytest.approx(31.93, rel=PERIOD_TOL)
-    assert ripple_function_error(res.params, truth) < FUNCTION_TOL
+    assert res.ripple.period == pytest.approx(31.93, rel=PERIOD_TOL)
+    assert ripple_function_error(res.ripple, truth) < FUNCTION_TOL
     assert max(res.diagnostics["noise_rms_V"].values()) > 2 * 0.004  # really noisier than the default
 
 
@@ -296,7 +319,7 @@ def test_single_run_has_no_amplitude_slope():
     assert res.diagnostics["amplitude_slope_fixed_zero"]
     u_nom = res.table[0].nominal_control_V
     true = _by_order(truth.ripple)
-    for h in res.params.harmonics:
+    for h in res.ripple.harmonics:
         assert h.a == 0.0
         assert h.b == pytest.approx(abs(true[h.order].a * u_nom + true[h.order].b), rel=0.05)
 
@@ -328,11 +351,11 @@ def test_nothing_significant():
 
 @pytest.mark.parametrize("changes", [dict(max_order=0), dict(resample_step_mm=-1.0),
                                      dict(period_range_mm=(30.0, 20.0)), dict(peak_ratio=float("nan")),
-                                     dict(min_amplitude_V=-1.0)])
+                                     dict(min_amplitude_V=-1.0), dict(max_nfev=0)])
 def test_bad_settings(changes):
     (name,) = changes
-    with pytest.raises(StageError, match=name):
-        fit_ripple([], settings=RippleSettings(**changes))
+    with pytest.raises(StageError, match=f"RippleSettings: {name} must"):
+        RippleSettings(**changes)
 
 
 # --- the metric and the spectral helpers ------------------------------------------------------

@@ -10,7 +10,7 @@ from mill_ident.campaign.model import ControllerSpec, Run
 from mill_ident.errors import StageError
 from mill_ident.identify._steady import (SteadySettings, find_steady_window, fit_speed, mean_over_periods,
                                          whole_period_slice)
-from mill_ident.identify.pso import PSOResult
+from mill_ident.identify.pso import PSOResult, SwarmSettings
 from mill_ident.identify.static import (StaticObjective, StaticResult, StaticSettings, fit_static,
                                         search_bounds, steady_state_friction, steady_state_jacobian)
 from mill_ident.model.params import FrictionParams, Harmonic, MotorParams, Params, RippleParams
@@ -193,7 +193,7 @@ def test_uncertainty_is_consistent_with_the_error(thesis_fit):
     res = thesis_fit
     truth = np.array([0.16, 0.19, 2.0, 0.005, 0.0066])
     sd = np.array(list(res.uncertainty.values()))
-    assert list(res.uncertainty) == ["a0_V", "a1_V", "v0_mm_per_s", "a2_V_s_per_mm", "a3_V"]
+    assert list(res.uncertainty) == ["a0", "a1", "v0", "a2", "a3"]
     assert np.all(sd > 0) and np.all(sd < 0.01 * truth)
     assert np.all(np.abs(res.x - truth) < 5 * sd)
 
@@ -247,10 +247,31 @@ def test_artifacts_and_diagnostics(thesis_fit):
     np.testing.assert_allclose(a["static/curve_friction_V"], res.steady_state(a["static/curve_speed_mm_s"]))
     assert a["static/pso_history"].shape == (200,)
     d = json.loads(json.dumps(res.diagnostics))
-    assert d["bounds"]["v0_mm_per_s"][0] > 0 and d["at_bounds"] == []
+    assert d["bounds"]["v0"][0] > 0 and d["at_bounds"] == []
     assert len(d["map"]) == 20 and "window" in d["map"][0]
-    fr = res.friction()
-    assert fr.sigma0 is None and fr.a0 == res.a0 and fr.vb == 0.05
+    fr = res.friction
+    assert fr.sigma0 is None and fr.a0 == res.params["a0"] and fr.vb == 0.05
+
+
+def test_result_shape_optimiser_and_apply(thesis_fit):
+    res = thesis_fit
+    assert res.stage == "static" and res.success and "maximum number of iterations" in res.message
+    assert res.nit == res.pso.nit == 200 and res.nfev == 4000 + res.diagnostics["polish_nfev"]
+    assert list(res.params) == ["a0", "a1", "v0", "a2", "a3"]
+    np.testing.assert_array_equal(res.x, [getattr(res.friction, n) for n in res.params])
+    assert res.optimiser["method"] == "particle swarm (eq. 34-36)"
+    assert (res.optimiser["n_particles"], res.optimiser["max_iter"], res.optimiser["nfev"]) == (20, 200, 4000)
+    json.dumps(res.optimiser)
+    applied = res.apply(THESIS)  # THESIS has sigma0 = 120: the static friction replaces the whole set
+    assert applied.friction == res.friction and applied.friction.sigma0 is None
+    assert applied.motor == THESIS.motor and applied.ripple == THESIS.ripple
+
+
+def test_swarm_settings_reach_the_swarm(thesis_runs):
+    res = fit_static(thesis_runs, ripple=RIPPLE, settings=StaticSettings(swarm=SwarmSettings(n_particles=7,
+                                                                                            max_iter=9)), rng=0)
+    assert (res.pso.nit, res.pso.nfev) == (9, 63)
+    assert res.optimiser["n_particles"] == 7 and res.optimiser["max_iter"] == 9
 
 
 def test_offset_is_subtracted(thesis_runs):
@@ -295,23 +316,33 @@ def test_commanded_speed_mismatch_is_warned(thesis_runs):
     assert len(res.diagnostics["warnings"]) == 1 and "differs from the commanded" in res.diagnostics["warnings"][0]
 
 
-@pytest.mark.parametrize("settings, word", [
-    (StaticSettings(vb_mm_s=0.0), "vb_mm_s"),
-    (StaticSettings(period_mm=-1.0), "period_mm"),
-    (StaticSettings(min_runs=1), "min_runs"),
-    (StaticSettings(offset_V=np.nan), "offset_V"),
-    (StaticSettings(steady=SteadySettings(smoothing_s=0.0)), "smoothing_s"),
+@pytest.mark.parametrize("changes, message", [
+    (dict(vb_mm_s=0.0), "StaticSettings: vb_mm_s must be > 0"),
+    (dict(period_mm=-1.0), "StaticSettings: period_mm must be > 0"),
+    (dict(min_runs=1), "StaticSettings: min_runs must be >= 2"),
+    (dict(offset_V=np.nan), "StaticSettings: offset_V must be a finite number"),
+    (dict(polish="yes"), "StaticSettings: polish must be true or false"),
+    (dict(swarm=dict(n_particles=30)), "StaticSettings: swarm must be a SwarmSettings"),
 ])
-def test_bad_settings_raise(thesis_runs, settings, word):
-    with pytest.raises(StageError, match=word):
-        fit_static(thesis_runs, ripple=RIPPLE, settings=settings, rng=0)
+def test_bad_settings_raise_when_built(changes, message):
+    with pytest.raises(StageError, match=message):
+        StaticSettings(**changes)
 
 
-def test_bad_swarm_settings_raise_stage_error_before_any_work():
-    # no runs at all: the settings are refused first
-    with pytest.raises(StageError, match="StaticSettings: n_particles"):
-        fit_static([], ripple=RIPPLE, settings=StaticSettings(n_particles=1), rng=0)
-    with pytest.raises(StageError, match="StaticSettings: w"):
-        fit_static([], ripple=RIPPLE, settings=StaticSettings(w=-0.1), rng=0)
+def test_bad_steady_and_swarm_settings_raise_when_built():
+    with pytest.raises(StageError, match="SteadySettings: smoothing_s must be > 0"):
+        SteadySettings(smoothing_s=0.0)
+    with pytest.raises(StageError, match="SwarmSettings: n_particles must be >= 2, got 1"):
+        SwarmSettings(n_particles=1)
+    with pytest.raises(StageError, match="SwarmSettings: w must be >= 0"):
+        SwarmSettings(w=-0.1)
+    with pytest.raises(StageError, match="SwarmSettings: max_iter must be an integer"):
+        SwarmSettings(max_iter=2.5)
+
+
+def test_bad_arguments_raise_before_any_work():
+    # no runs at all: the arguments are refused first
     with pytest.raises(StageError, match="rng"):
         fit_static([], ripple=RIPPLE, rng=None)
+    with pytest.raises(StageError, match="settings must be a StaticSettings"):
+        fit_static([], ripple=RIPPLE, settings=SwarmSettings(), rng=0)

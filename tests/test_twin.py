@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from mill_ident.twin import campaign_runs, preset
+from mill_ident.twin import STREAMS, campaign_runs, preset, run_stream
 from mill_ident.twin.rig import perturbed_compensator, pid_gains
 
 
@@ -24,6 +24,7 @@ def test_campaign_has_every_experiment_of_chapter_2(thesis_runs):
     assert kinds.count("ripple") >= 4
     assert kinds.count("static") == 20
     assert kinds.count("rigid") == kinds.count("dynamic") == kinds.count("step") == kinds.count("tracking") == 1
+    assert kinds.count("presliding") == 1 and runs["presliding.h5"][0]["kind"] == "presliding"
     speeds = sorted(e["speed"] for e, _ in runs.values() if e["kind"] == "static")
     assert min(speeds) == -25.0 and max(speeds) == 25.0
     assert {-0.5, 0.5, -1.0, 1.0} <= set(speeds)
@@ -112,6 +113,56 @@ def test_same_seed_same_logs_other_seed_other_logs():
         for key in ca:
             np.testing.assert_array_equal(ca[key], cb[key])
         assert not np.array_equal(ca["x"], cc["x"])
+
+
+def _small(**changes):
+    from dataclasses import replace
+
+    truth, cfg = preset("thesis-x")
+    settings = dict(ripple_loads=(0.0,), ripple_periods=0.5, static_speeds=(-5.0, 5.0), tracking_duration=4.0,
+                    tracking_compensation_from=2.0, step_duration=2.0, dynamic_duration=3.0,
+                    presliding_amplitudes=(0.001, 0.01))
+    return truth, replace(cfg, **{**settings, **changes})
+
+
+def _logs(truth, cfg, seed=5):
+    _, runs, _ = campaign_runs(truth, seed=seed, config=cfg)
+    return {e["file"]: c for e, c in runs}
+
+
+def _same(a, b):
+    return a.keys() == b.keys() and all(np.array_equal(a[k], b[k]) for k in a)
+
+
+def test_each_run_draws_from_its_own_stream():
+    truth, cfg = _small()
+    base = _logs(truth, cfg)
+    # the presliding run's protocol touches no other run's log
+    other = _logs(truth, _small(presliding_amplitudes=(0.002,), presliding_hold=0.2)[1])
+    assert not _same(base["presliding.h5"], other["presliding.h5"])
+    assert all(_same(base[f], other[f]) for f in base if f != "presliding.h5")
+    # a longer first static run (-1 mm/s lasts longer than -5) leaves the second's noise alone
+    slow = _logs(truth, _small(static_speeds=(-1.0, 5.0))[1])
+    assert _same(base["static_p5.h5"], slow["static_p5.h5"])
+    assert all(_same(base[f], slow[f]) for f in base if not f.startswith("static"))
+    # one more ripple jog: the first one is unchanged, and the two differ (own x0, own noise)
+    two = _logs(truth, _small(ripple_loads=(0.0, 0.0))[1])
+    assert _same(base["ripple_load0.h5"], two["ripple_load0.h5"])
+    assert two["ripple_load0.h5"]["x"][0] != two["ripple_load1.h5"]["x"][0]
+
+
+def test_stream_assignment_keeps_the_single_runs_children():
+    """Rig compensator, rigid, dynamic, step, tracking: children 0, 3-6 of SeedSequence(seed), as before
+    runs had a stream each; presliding the eighth child; families one grandchild per run."""
+    children = np.random.SeedSequence(9).spawn(8)
+    assert sorted(STREAMS.values()) == list(range(8))
+    for name, k in (("rig_compensator", 0), ("rigid", 3), ("dynamic", 4), ("step", 5), ("tracking", 6),
+                    ("presliding", 7)):
+        assert STREAMS[name] == k
+        assert run_stream(9, name).random() == np.random.default_rng(children[k]).random()
+    assert run_stream(9, "static", 2).random() == np.random.default_rng(children[2].spawn(3)[2]).random()
+    draws = {run_stream(9, name, i).random() for name in ("ripple", "static") for i in range(3)}
+    assert len(draws) == 6
 
 
 def test_rig_compensator_is_close_to_but_not_the_truth():

@@ -22,6 +22,7 @@ from mill_ident.errors import StageError
 from mill_ident.identify.pipeline import FitConfig, identify
 from mill_ident.model.params import MotorParams, Params
 from mill_ident.model.simulate import LoopSettings, simulate_closed_loop
+from mill_ident.schema import read_validation
 from mill_ident.twin import truth_path
 from mill_ident.validate import (ValidateSettings, analyse_tracking, compare, estimate_oscillation, fit_percent,
                                  ideal_p_loop, replay_run, sampled_loop_poles, validate_campaign, validate_run,
@@ -249,7 +250,7 @@ def test_twin_replays_every_validated_run(twin):
     _, campaign, _, results = twin
     truth = results["truth"]
     assert sorted(r.kind for r in truth.runs) == sorted(VALIDATED_KINDS)
-    assert {k for _, k, _ in truth.skipped} == {"ripple", "static"}
+    assert {k for _, k, _ in truth.skipped} == {"ripple", "static", "presliding"}
     runs = _by_kind(truth)
     assert runs["step"].replay.compensation_source == "logged"
     assert runs["tracking"].replay.compensation_source == "logged"
@@ -308,8 +309,9 @@ def test_write_validation_files(twin, tmp_path):
     result = results["truth"]
     paths = write_validation(result, tmp_path / "out")
     data = json.loads(paths["json"].read_text())
-    assert data["provenance"]["version"] == __version__
+    assert data["provenance"]["tool_version"] == __version__
     assert data["provenance"]["input_hashes"] == campaign.input_hashes()
+    assert read_validation(tmp_path / "out").to_dict() == data  # the reader gives back what was written
     entry = {r["kind"]: r for r in data["runs"]}
     for kind in VALIDATED_KINDS:
         row = entry[kind]
@@ -324,7 +326,21 @@ def test_write_validation_files(twin, tmp_path):
             assert step[name].shape == step["t_s"].shape, name
         run = _by_kind(result)["step"]
         np.testing.assert_array_equal(step["x_replayed_mm"][()], run.replay.x_replayed)
-        assert "x_ideal_mm" not in h5[entry["tracking"]["group"]]
+        tracking = h5[entry["tracking"]["group"]]
+        assert "x_ideal_mm" not in tracking
+        replay = _by_kind(result)["tracking"].replay
+        np.testing.assert_array_equal(tracking["e_replayed_mm"][()], replay.r - replay.x_replayed)
+        np.testing.assert_array_equal(tracking["u_feedback_measured_V"][()], replay.u_measured - replay.u_comp_measured)
+        # Fig. 31's numbers: RMS of the feedback part before and after the switch, as the stage wrote them
+        control = entry["tracking"]["control"]
+        off = replay.t < entry["tracking"]["tracking"]["switch_time_s"]
+        feedback = replay.u_replayed - replay.u_comp_replayed
+        assert control["signal"] == "u - u_comp"
+        assert control["replayed"]["rms_off_V"] == pytest.approx(np.sqrt(np.mean(feedback[off] ** 2)), rel=1e-12)
+        assert control["replayed"]["rms_on_V"] == pytest.approx(np.sqrt(np.mean(feedback[~off] ** 2)), rel=1e-12)
+        # without compensation the controller supplies friction and ripple: its effort drops once it is on
+        assert control["measured"]["rms_on_V"] < 0.5 * control["measured"]["rms_off_V"]
+        assert entry["step"]["control"] is None
     assert not list((tmp_path / "out").glob(".*.tmp"))
 
 

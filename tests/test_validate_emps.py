@@ -1,8 +1,8 @@
 """Validation on real data: the EMPS benchmark's pulses run replayed in closed loop (pv controller).
 
 The model is fitted on DATA_EMPS.mat by the rigid stage and compared with the published
-reference parameters (model.md EMPS table) on the validation run DATA_EMPS_PULSES.mat.
-Neither .mat file is committed: the campaigns are built in tmp_path from shared/data/EMPS.
+reference parameters (docs/model.md EMPS table) on the validation run DATA_EMPS_PULSES.mat.
+Both .mat files are shipped in datasets/EMPS; each campaign is built in tmp_path from one of them.
 """
 
 from __future__ import annotations
@@ -17,9 +17,9 @@ from mill_ident.identify.rigid import fit_rigid
 from mill_ident.model.params import MotorParams, Params
 from mill_ident.validate import validate_campaign
 
-EMPS = Path(__file__).resolve().parents[2] / "shared" / "data" / "EMPS"
+EMPS = Path(__file__).resolve().parents[1] / "datasets" / "EMPS"
 
-#: model.md, EMPS table: IDIM-LS of Janot, Gautier & Brunot (2019) in V, mm, s.
+#: docs/model.md, EMPS table: IDIM-LS of Janot, Gautier & Brunot (2019) in V, mm, s.
 PUBLISHED = Params(campaign="EMPS published", motor=MotorParams(K=369.58, c_v=0.0057895, f_c=0.58018,
                                                                  offset=-0.090035))
 
@@ -45,7 +45,7 @@ def emps(tmp_path_factory):
     root = tmp_path_factory.mktemp("emps")
     estimation = _campaign(root / "estimation", "DATA_EMPS.mat")
     validation = _campaign(root / "validation", "DATA_EMPS_PULSES.mat")
-    identified = Params(campaign="EMPS identified", motor=fit_rigid(estimation.runs_of("rigid")).params)
+    identified = Params(campaign="EMPS identified", motor=fit_rigid(estimation.runs_of("rigid")).motor)
     results = {name: validate_campaign(validation, p) for name, p in
                (("identified", identified), ("published", PUBLISHED))}
     return identified, results

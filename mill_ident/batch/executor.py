@@ -111,6 +111,7 @@ class LocalExecutor(BatchExecutor):
                                    initargs=(self.numba_threads or 1, os.getpid()))
 
     def run(self, jobs: Sequence[CampaignJob]) -> Iterator[JobOutcome]:
+        """Run every job, yielding each outcome as it finishes."""
         if not jobs:
             return
         broken: list[CampaignJob] = []
@@ -161,6 +162,7 @@ class DaskExecutor(BatchExecutor):
         self.scheduler = scheduler
 
     def run(self, jobs: Sequence[CampaignJob]) -> Iterator[JobOutcome]:
+        """Run every job, yielding each outcome as it finishes."""
         if not jobs:
             return
         distributed = import_distributed()
@@ -228,6 +230,7 @@ def import_distributed():
 
 def make_executor(executor: str, *, workers: int, numba_threads: int | None,
                   scheduler: str | None = None) -> BatchExecutor:
+    """The executor named ``executor`` ("local" or "dask") with ``workers`` workers."""
     if executor == "local":
         if scheduler is not None:
             raise MillIdentError("a scheduler address is only used with the dask executor")

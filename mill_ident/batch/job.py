@@ -62,6 +62,7 @@ class JobOutcome:
 
 
 def utc_now() -> str:
+    """Now, UTC, as ISO text to the millisecond."""
     return datetime.now(timezone.utc).isoformat(timespec="milliseconds")
 
 
@@ -95,6 +96,7 @@ def threads_for_worker() -> int:
 
 
 def available_cores() -> int:
+    """Cores this process may run on (its CPU affinity), at least 1."""
     try:
         return max(1, len(os.sched_getaffinity(0)))
     except (AttributeError, OSError):
@@ -125,11 +127,11 @@ def run_job(job: CampaignJob) -> JobOutcome:
     try:
         from ..atomic import sha256_file
         from ..campaign import load_campaign
-        from ..identify.outputs import write_fit
         from ..identify.pipeline import identify
-        from ..model.params import load_params
         from ..report import write_report
-        from ..validate import validate_campaign, write_validation
+        from ..schema.fit import read_fit, write_fit
+        from ..schema.validation import write_validation
+        from ..validate import validate_campaign
 
         from .resume import output_hashes
 
@@ -144,7 +146,7 @@ def run_job(job: CampaignJob) -> JobOutcome:
         seconds["fit"] = time.perf_counter() - mark
 
         stage, mark = "validate", time.perf_counter()
-        params = load_params(paths["params"])
+        params = read_fit(paths["params"]).params
         validation = validate_campaign(campaign, params, settings=job.validate_settings,
                                        params_sha256=sha256_file(paths["params"]))
         write_validation(validation, work)

@@ -20,9 +20,10 @@ from pathlib import Path
 from typing import Any, Mapping
 
 from ..atomic import sha256_file, write_json_atomic
+from ..schema import names
 
-STAMP_NAME = "batch.json"
-STAMP_SCHEMA = "mill-ident/batch-stamp/1"
+STAMP_NAME = names.BATCH_STAMP_FILE
+STAMP_SCHEMA = names.BATCH_STAMP_SCHEMA
 _TMP_MARK = ".batch-tmp-"
 _OLD_MARK = ".batch-old-"
 
@@ -87,7 +88,7 @@ def why_not_reusable(stamp: Mapping[str, Any] | None, result_dir: Path, campaign
     if stamp.get("status") != "ok":
         return f"status {stamp.get('status')!r}"
     # campaign.toml's hash pins the list of run files, so checking the recorded ones suffices.
-    inputs = _hashes_match(campaign_dir, stamp.get("input_hashes_sha256"))
+    inputs = _hashes_match(campaign_dir, stamp.get("input_hashes"))
     if inputs:
         return f"input {inputs}"
     outputs = _hashes_match(result_dir, stamp.get("outputs_sha256"))
@@ -127,6 +128,7 @@ def commit(work_dir: Path, result_dir: Path) -> None:
 
 
 def write_stamp(result_dir: Path, stamp: Mapping[str, Any]) -> None:
+    """Write ``result_dir/batch.json`` atomically, with the stamp's schema id."""
     write_json_atomic(result_dir / STAMP_NAME, {"schema": STAMP_SCHEMA, **stamp})
 
 

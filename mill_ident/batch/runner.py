@@ -13,15 +13,16 @@ from typing import Any, Mapping
 from .. import __version__
 from ..errors import MillIdentError
 from ..identify.pipeline import FitConfig
+from ..schema import names
 from ..validate import ValidateSettings
 from . import resume
 from .discover import CampaignSource, discover_campaigns
 from .executor import EXECUTORS, import_distributed, make_executor
 from .job import CampaignJob, JobOutcome, available_cores, utc_now
-from .summary import SummaryRow, order_rows, result_values, write_csv, write_html
+from .summary import UNREADABLE, SummaryRow, order_rows, result_values, write_csv, write_html
 
-SUMMARY_CSV = "summary.csv"
-SUMMARY_HTML = "summary.html"
+SUMMARY_CSV = names.SUMMARY_CSV_FILE
+SUMMARY_HTML = names.SUMMARY_HTML_FILE
 
 
 @dataclass(frozen=True)
@@ -91,9 +92,14 @@ class BatchResult:
         return tuple(r["campaign"] for r in self.rows if r["fit_check"] == "fail")
 
     @property
+    def unreadable(self) -> tuple[str, ...]:
+        """Campaigns that ran but whose result documents cannot be read (their rows say why)."""
+        return tuple(r["campaign"] for r in self.rows if r["status"] == UNREADABLE)
+
+    @property
     def exit_code(self) -> int:
-        """1 when any campaign failed or fell under ``fail_under``, else 0."""
-        return 1 if self.any_failed or self.below_threshold else 0
+        """1 when any campaign failed, has an unreadable result or fell under ``fail_under``, else 0."""
+        return 1 if self.any_failed or self.unreadable or self.below_threshold else 0
 
 
 def settings_record(config: FitConfig, validate_settings: ValidateSettings, report: bool = True) -> dict[str, Any]:
@@ -240,7 +246,7 @@ def _commit(job: CampaignJob, outcome: JobOutcome, result_dir: Path, settings: M
         "status": outcome.status,
         "tool_version": __version__,
         "settings": settings,
-        "input_hashes_sha256": dict(outcome.input_hashes),
+        "input_hashes": dict(outcome.input_hashes),
         "outputs_sha256": dict(outcome.outputs),
         "folder_hashes_sha256": dict(outcome.folder_hashes) if outcome.status != "ok" else None,
         "seconds": dict(outcome.seconds),
@@ -274,7 +280,11 @@ def _row(outcome: CampaignOutcome, fail_under: float | None) -> SummaryRow:
         "time_s": round(outcome.seconds, 3), "result": outcome.name,
     }
     if outcome.ok:
-        values.update(result_values(outcome.result_dir))
+        try:
+            values.update(result_values(outcome.result_dir))
+        except MillIdentError as exc:  # the row says so; the batch goes on and exits 1
+            values.update(status=UNREADABLE, error=str(exc))
+            return SummaryRow(values)
         if fail_under is not None:
             worst = values.get("replay_fit_min_percent")
             values["fit_check"] = "pass" if worst is not None and worst >= fail_under else "fail"

@@ -8,11 +8,10 @@ URIs) and rendered by jinja2 with autoescaping: campaign names and error texts a
 
 from __future__ import annotations
 
-import base64
 import csv
 import io
-import json
 import math
+import re
 from dataclasses import dataclass
 from datetime import datetime
 from pathlib import Path
@@ -20,42 +19,37 @@ from typing import Any, Mapping, Sequence
 from urllib.parse import quote
 
 from ..atomic import write_text_atomic
+from ..model.registry import PARAMETERS as REGISTRY
+from ..model.registry import ParameterSpec, parameter
+from ..schema import names
+from ..schema.fit import read_fit
+from ..schema.validation import read_validation
 
-#: Key parameters of a row: column name (unit in the name), params.json section and key.
-PARAMETER_COLUMNS: tuple[tuple[str, str, str], ...] = (
-    ("K_mm_s2_V", "motor", "K"),
-    ("c_v_V_s_mm", "motor", "c_v"),
-    ("f_c_V", "motor", "f_c"),
-    ("offset_V", "motor", "offset"),
-    ("P_mm", "ripple", "period"),
-    ("a0_V", "friction", "a0"),
-    ("a1_V", "friction", "a1"),
-    ("v0_mm_s", "friction", "v0"),
-    ("a2_V_s_mm", "friction", "a2"),
-    ("a3_V", "friction", "a3"),
-    ("sigma0_V_mm", "friction", "sigma0"),
-    ("sigma1_V_s_mm", "friction", "sigma1"),
-    ("a3_dyn_V", "friction", "a3_dyn"),
-)
 
-#: The drift plots: column, its standard-deviation column, label, and the uncertainty
-#: section and keys (the stages name them plainly or with their unit) of params.json.
-DRIFT: tuple[tuple[str, str, str, str, tuple[str, ...]], ...] = (
-    ("K_mm_s2_V", "K_std_mm_s2_V", "K (mm/(s² V))", "motor", ("K",)),
-    ("P_mm", "P_std_mm", "P (mm)", "ripple", ("period", "period_mm")),
-    ("a0_V", "a0_std_V", "a0 (V)", "friction", ("a0", "a0_V")),
-    ("a1_V", "a1_std_V", "a1 (V)", "friction", ("a1", "a1_V")),
-    ("sigma0_V_mm", "sigma0_std_V_mm", "σ0 (V/mm)", "friction", ("sigma0", "sigma0_V_per_mm", "sigma0_V_mm")),
-)
+def unit_token(unit: str) -> str:
+    """A unit as it goes into a column name: ``mm/(s² V)`` -> ``mm_s2_V``, ``V s/mm`` -> ``V_s_mm``."""
+    return re.sub(r"[ /]+", "_", unit.replace("²", "2").replace("(", "").replace(")", ""))
+
+
+#: The parameter columns: every fitted scalar of the registry (vb is chosen, not fitted).
+PARAMETERS: tuple[ParameterSpec, ...] = tuple(p for p in REGISTRY if p.stage != "chosen")
+PARAMETER_COLUMNS: tuple[str, ...] = tuple(f"{p.name}_{unit_token(p.unit)}" for p in PARAMETERS)
+
+#: The parameters of the drift plots; each also gets a standard-deviation column.
+DRIFT_PARAMETERS: tuple[ParameterSpec, ...] = (parameter("motor", "K"), parameter("ripple", "period"),
+                                               parameter("friction", "a0"), parameter("friction", "a1"),
+                                               parameter("friction", "sigma0"))
+DRIFT_COLUMNS: tuple[str, ...] = tuple(f"{p.name}_{unit_token(p.unit)}" for p in DRIFT_PARAMETERS)
+STD_COLUMNS: tuple[str, ...] = tuple(f"{p.name}_std_{unit_token(p.unit)}" for p in DRIFT_PARAMETERS)
 
 #: Validated kinds whose smallest replay fit % gets a column.
 FIT_KINDS = ("step", "tracking", "rigid", "dynamic")
 
 COLUMNS: tuple[str, ...] = (
     ("campaign", "name", "date", "status", "reused", "failed_stage", "error", "time_s")
-    + tuple(c for c, _, _ in PARAMETER_COLUMNS)
+    + PARAMETER_COLUMNS
     + ("n_harmonics",)
-    + tuple(s for _, s, _, _, _ in DRIFT)
+    + STD_COLUMNS
     + ("replay_fit_min_percent", "replay_worst_run")
     + tuple(f"replay_fit_{k}_percent" for k in FIT_KINDS)
     + ("fit_check", "result")
@@ -63,7 +57,10 @@ COLUMNS: tuple[str, ...] = (
 
 #: summary.html's table: the CSV's columns less the standard deviations (the drift plots show
 #: them) and the result folder (the campaign name links to its report).
-HTML_COLUMNS: tuple[str, ...] = tuple(c for c in COLUMNS if c != "result" and c not in {s for _, s, *_ in DRIFT})
+HTML_COLUMNS: tuple[str, ...] = tuple(c for c in COLUMNS if c != "result" and c not in STD_COLUMNS)
+
+#: ``status`` of a row whose campaign ran but whose result documents cannot be read (``error`` says why).
+UNREADABLE = "unreadable"
 
 
 @dataclass(frozen=True)
@@ -76,50 +73,31 @@ class SummaryRow:
         return self.values.get(column)
 
 
-def _number(value: Any) -> float | None:
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        return None
-    value = float(value)
-    return value if math.isfinite(value) else None
-
-
-def _read_json(path: Path) -> Mapping[str, Any]:
-    try:
-        data = json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, ValueError):
-        return {}
-    return data if isinstance(data, Mapping) else {}
-
-
 def result_values(result_dir: Path) -> dict[str, Any]:
-    """The parameter, uncertainty and replay-fit columns of a complete result folder."""
-    params = _read_json(result_dir / "params.json")
+    """The parameter, uncertainty and replay-fit columns of a complete result folder.
+
+    Reads params.json and validate.json through `mill_ident.schema`; an unreadable one is a
+    MillIdentError naming the file (the caller reports it in the row).
+    """
+    fit = read_fit(result_dir)
+    validation = read_validation(result_dir)
     values: dict[str, Any] = {}
-    for column, section, key in PARAMETER_COLUMNS:
-        block = params.get(section)
-        values[column] = _number(block.get(key)) if isinstance(block, Mapping) else None
-    ripple = params.get("ripple")
-    if isinstance(ripple, Mapping) and isinstance(ripple.get("harmonics"), list):
-        values["n_harmonics"] = len(ripple["harmonics"])
-    extra = params.get("uncertainty")
-    uncertainty = extra if isinstance(extra, Mapping) else {}
-    for _, std_column, _, section, keys in DRIFT:
-        block = uncertainty.get(section)
-        found = None
-        if isinstance(block, Mapping):
-            found = next((_number(block[k]) for k in keys if _number(block.get(k)) is not None), None)
-        values[std_column] = found
-    validation = _read_json(result_dir / "validate.json")
-    runs = [r for r in validation.get("runs", []) if isinstance(r, Mapping)]
-    fits = [(r.get("file"), _number(r.get("fit_percent"))) for r in runs]
-    finite = [(f, v) for f, v in fits if v is not None]
+    sections = {"motor": fit.params.motor, "ripple": fit.params.ripple, "friction": fit.params.friction}
+    for spec, column in zip(PARAMETERS, PARAMETER_COLUMNS):
+        section = sections[spec.section]
+        values[column] = getattr(section, spec.name) if section is not None else None
+    if fit.params.ripple is not None:
+        values["n_harmonics"] = len(fit.params.ripple.harmonics)
+    for spec, column in zip(DRIFT_PARAMETERS, STD_COLUMNS):
+        values[column] = fit.std(spec.section, spec.name)
+    runs = validation.runs
     if runs:
         # an undefined fit is the worst there is
-        worst = min(fits, key=lambda fv: -math.inf if fv[1] is None else fv[1])
-        values["replay_fit_min_percent"] = worst[1] if len(finite) == len(fits) else None
-        values["replay_worst_run"] = worst[0]
+        worst = min(runs, key=lambda r: -math.inf if r.fit_percent is None else r.fit_percent)
+        values["replay_fit_min_percent"] = worst.fit_percent
+        values["replay_worst_run"] = worst.file
     for kind in FIT_KINDS:
-        of_kind = [_number(r.get("fit_percent")) for r in runs if r.get("kind") == kind]
+        of_kind = [r.fit_percent for r in runs if r.kind == kind]
         if of_kind and all(v is not None for v in of_kind):
             values[f"replay_fit_{kind}_percent"] = min(of_kind)
     return values
@@ -179,17 +157,20 @@ def drift_figure(rows: Sequence[SummaryRow], by_date: bool):
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
-    if not any(row[c] is not None for row in rows for c, *_ in DRIFT):
+    from ..report.plots import plain
+
+    if not any(row[c] is not None for row in rows for c in DRIFT_COLUMNS):
         return None
-    fig = Figure(figsize=(8.0, 1.9 * len(DRIFT) + 0.8), layout="constrained")
+    fig = Figure(figsize=(8.0, 1.9 * len(DRIFT_PARAMETERS) + 0.8), layout="constrained")
     FigureCanvasAgg(fig)
-    axes = fig.subplots(len(DRIFT), 1, sharex=True)
+    axes = fig.subplots(len(DRIFT_PARAMETERS), 1, sharex=True)
     if by_date:
         rows = [r for r in rows if _sort_key_date(r["date"]) is not None]
         xs = [_sort_key_date(r["date"]) for r in rows]
     else:
         xs = list(range(len(rows)))
-    for ax, (column, std_column, label, _, _) in zip(axes, DRIFT):
+    for ax, spec, column, std_column in zip(axes, DRIFT_PARAMETERS, DRIFT_COLUMNS, STD_COLUMNS):
+        label = f"{spec.name} ({spec.unit})"
         points = [(x, r[column], r[std_column]) for x, r in zip(xs, rows) if r[column] is not None]
         if points:
             px, py, ps = zip(*points)
@@ -204,30 +185,19 @@ def drift_figure(rows: Sequence[SummaryRow], by_date: bool):
         ax.ticklabel_format(axis="y", useOffset=False)
     if by_date:
         for x, row in zip(xs, rows):  # dates alone do not say which campaign a point is
-            if row[DRIFT[0][0]] is not None:
-                axes[0].annotate(_plain(row["campaign"]), (x, row[DRIFT[0][0]]), textcoords="offset points",
+            if row[DRIFT_COLUMNS[0]] is not None:
+                axes[0].annotate(plain(row["campaign"]), (x, row[DRIFT_COLUMNS[0]]), textcoords="offset points",
                                  xytext=(4, 4), fontsize=7, color="0.3")
         fig.autofmt_xdate()
         axes[-1].set_xlabel("campaign date")
     else:
         axes[-1].set_xticks(xs)
-        labels = axes[-1].set_xticklabels([_plain(r["campaign"]) for r in rows], rotation=30, ha="right")
+        labels = axes[-1].set_xticklabels([plain(r["campaign"]) for r in rows], rotation=30, ha="right")
         for label, row in zip(labels, rows):
             if row["status"] != "ok":
                 label.set_color("C3")  # failed: no point above it
         axes[-1].set_xlabel("campaign (name order)")
     return fig
-
-
-def _plain(text: Any) -> str:
-    """Text safe for matplotlib: '$' would start mathtext."""
-    return str(text).replace("$", r"\$")
-
-
-def figure_data_uri(fig) -> str:
-    buffer = io.BytesIO()
-    fig.savefig(buffer, format="png", dpi=110)
-    return "data:image/png;base64," + base64.b64encode(buffer.getvalue()).decode("ascii")
 
 
 _TEMPLATE = """<!DOCTYPE html>
@@ -292,17 +262,19 @@ def write_html(path: Path, rows: Sequence[SummaryRow], *, by_date: bool, fail_un
     """summary.html: the summary table (each campaign linked to its report) and the drift plots."""
     import jinja2
 
+    from ..report.plots import figure_png, png_data_uri
+
     fig = drift_figure(rows, by_date)
-    drift = figure_data_uri(fig) if fig is not None else None
+    drift = png_data_uri(figure_png(fig)) if fig is not None else None
     view = []
     for row in rows:
-        css = "failed" if row["status"] == "failed" else ("below" if row["fit_check"] == "fail" else "")
-        link = f"{quote(str(row['campaign']))}/report.html" if row["status"] == "ok" else None
+        css = "failed" if row["status"] in ("failed", UNREADABLE) else ("below" if row["fit_check"] == "fail" else "")
+        link = f"{quote(str(row['campaign']))}/{names.REPORT_HTML_FILE}" if row["status"] == "ok" else None
         view.append({"css": css, "link": link, "cells": {c: _html_cell(row[c]) for c in HTML_COLUMNS}})
     env = jinja2.Environment(autoescape=True, undefined=jinja2.StrictUndefined, trim_blocks=True,
                              lstrip_blocks=True)
     html = env.from_string(_TEMPLATE).render(
-        n=len(rows), n_ok=sum(r["status"] == "ok" for r in rows), n_failed=sum(r["status"] == "failed" for r in rows),
+        n=len(rows), n_ok=sum(r["status"] == "ok" for r in rows), n_failed=sum(r["status"] in ("failed", UNREADABLE) for r in rows),
         n_reused=sum(bool(r["reused"]) for r in rows), n_below=sum(r["fit_check"] == "fail" for r in rows),
         fail_under=fail_under, by_date=by_date, version=version, generated=generated, columns=HTML_COLUMNS,
         text_columns=_TEXT_COLUMNS, rows=view, drift=drift)

@@ -1,4 +1,4 @@
-"""Reading, checking and writing campaign folders (shared/spec/campaign-format.md)."""
+"""Reading, checking and writing campaign folders (docs/campaign-format.md)."""
 
 from .load import load_campaign
 from .model import Campaign, ControllerSpec, Run

@@ -7,7 +7,7 @@ column, and what was expected.
 
 from __future__ import annotations
 
-from typing import Callable
+from typing import Callable, Mapping
 
 import numpy as np
 
@@ -108,6 +108,58 @@ def check_compensation_from(t: np.ndarray, compensation_from: float | None, *, f
     if not (t[0] <= compensation_from <= t[-1]):
         raise fail(f"compensation_from = {_fmt(compensation_from)} s is outside the run "
                    f"(t from {_fmt(t[0])} s to {_fmt(t[-1])} s)", file=file)
+
+
+def encoder_count(x: np.ndarray, encoder_resolution: float | None) -> float | None:
+    """One encoder count, mm: the campaign's ``encoder_resolution``, else the smallest nonzero step of x.
+
+    Steps below 1e-12 of max |x| count as zero (a float's rounding, not a count). None
+    when x never changes.
+    """
+    if encoder_resolution is not None:
+        return float(encoder_resolution)
+    steps = np.abs(np.diff(x))
+    floor = 1e-12 * float(np.max(np.abs(x))) if x.size else 0.0
+    moving = steps[steps > floor]
+    return float(np.min(moving)) if moving.size else None
+
+
+def check_kind(kind: str, *, x: np.ndarray, r: np.ndarray | None, encoder_resolution: float | None, file: str,
+               displays: Mapping[str, str] | None = None) -> None:
+    """What a run of ``kind`` must show beyond its columns and length (so far: `check_presliding`).
+
+    ``displays``: how the error names each native column (``'qm' (x)`` for a mapped one).
+    """
+    if kind == "presliding" and r is not None:
+        shown = displays or {}
+        check_presliding(x, r, encoder_resolution=encoder_resolution, file=file,
+                         x_column=shown.get("x", "'x'"), r_column=shown.get("r", "'r'"))
+
+
+def check_presliding(x: np.ndarray, r: np.ndarray, *, encoder_resolution: float | None, file: str,
+                     x_column: str = "'x'", r_column: str = "'r'") -> None:
+    """A presliding run's bursts must take r and x beyond the encoder's last count (model.md,
+    "the presliding experiment").
+
+    The amplitude of a signal is its largest distance from its median: the hold point x0,
+    where the run spends its holds and about which the bursts swing. Each of r and x
+    must exceed one count (`encoder_count`): a run whose reference, or whose measured
+    position, stays within one count of x0 shows nothing of the bristles.
+    """
+    count = encoder_count(x, encoder_resolution)
+    source = ("encoder_resolution in campaign.toml" if encoder_resolution is not None
+              else "the smallest step of x, as campaign.toml has no encoder_resolution")
+    if count is None:
+        raise fail("x never changes: a presliding run's bursts must move the axis beyond one encoder count",
+                   file=file)
+    for name, symbol, signal, column in (("reference", "r", r, r_column), ("position", "x", x, x_column)):
+        hold = float(np.median(signal))
+        amplitude = float(np.max(np.abs(signal - hold)))
+        if amplitude <= count * (1.0 + 1e-9):
+            raise fail(f"the {name} {symbol} never leaves the encoder's last count: max |{symbol} - x0| = "
+                       f"{_fmt(amplitude, 4)} mm about its hold point x0 = {_fmt(hold, 8)} mm, one count = "
+                       f"{_fmt(count, 4)} mm ({source}); a presliding run's bursts must exceed one count",
+                       file=file, column=column)
 
 
 def soft_warnings(*, kind: str, t: np.ndarray, u: np.ndarray, x: np.ndarray, r: np.ndarray | None,

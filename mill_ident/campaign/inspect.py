@@ -31,6 +31,7 @@ class InspectRow:
     warnings: tuple[str, ...]
 
     def to_dict(self) -> dict[str, Any]:
+        """JSON-ready form: one row of ``mill-ident inspect --json`` (and of params.json's campaign_summary)."""
         return {"file": self.file, "kind": self.kind, "label": self.label, "format": self.format,
                 "samples": self.samples, "sample_time_ms": self.sample_time_ms, "duration_s": self.duration_s,
                 "travel_mm": self.travel_mm, "speed_min_mm_s": self.speed_min_mm_s,

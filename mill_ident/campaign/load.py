@@ -8,7 +8,7 @@ import numpy as np
 
 from ..atomic import sha256_file
 from ..units import CLOSED_LOOP_KINDS
-from .checks import (check_compensation_from, check_length, check_time, column_display, fail,
+from .checks import (check_compensation_from, check_kind, check_length, check_time, column_display, fail,
                      soft_warnings)
 from .manifest import MANIFEST_NAME, RunEntry, read_manifest
 from .model import Campaign, Run
@@ -28,7 +28,7 @@ def _similar_files(root: Path, file: str) -> str:
     return f" (did you mean '{match[0]}'?)" if match else ""
 
 
-def _load_run(root: Path, entry: RunEntry) -> Run:
+def _load_run(root: Path, entry: RunEntry, encoder_resolution: float | None = None) -> Run:
     file = entry.file
     if not entry.path.exists():
         raise fail(f"run file not found in the campaign folder{_similar_files(root, file)}", file=file)
@@ -110,6 +110,8 @@ def _load_run(root: Path, entry: RunEntry) -> Run:
                            column=displays["t"] if time_source is None else f"t (from {time_source})")
     check_length(n_samples, entry.kind, file=file)
     check_compensation_from(t, entry.compensation_from, file=file)
+    check_kind(entry.kind, x=arrays["x"], r=arrays.get("r"), encoder_resolution=encoder_resolution, file=file,
+               displays=displays)
     warnings += soft_warnings(kind=entry.kind, t=t, u=arrays["u"], x=arrays["x"], r=arrays.get("r"),
                               speed=entry.speed, has_controller=entry.controller is not None)
     return Run(file=file, kind=entry.kind, t=t, u=arrays["u"], x=arrays["x"], r=arrays.get("r"),
@@ -128,7 +130,7 @@ def load_campaign(path: str | Path) -> Campaign:
     with the run's file, `Campaign.warnings`.
     """
     manifest = read_manifest(path)
-    runs = tuple(_load_run(manifest.root, entry) for entry in manifest.runs)
+    runs = tuple(_load_run(manifest.root, entry, manifest.encoder_resolution) for entry in manifest.runs)
     warnings = list(manifest.warnings)
     files = [run.file for run in runs]
     for run in runs:

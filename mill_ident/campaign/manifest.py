@@ -164,6 +164,12 @@ def resolve_run_path(root: Path, file: str) -> Path:
     return path
 
 
+#: The controller a closed-loop kind's error message shows as an example (the twin's for presliding).
+_CONTROLLER_EXAMPLES = {"step": '{ type = "p", kp = 0.02 }',
+                        "tracking": '{ type = "pd", kp = 103.8, kd = 0.771 }',
+                        "presliding": '{ type = "pid", kp = 197.2, ki = 9862, kd = 1.315 }'}
+
+
 def _close_match(word: str, choices: list[str]) -> str:
     match = difflib.get_close_matches(word, choices, n=1, cutoff=0.75)
     return f" (did you mean '{match[0]}'?)" if match else ""
@@ -198,7 +204,7 @@ def _parse_entry(root: Path, entry: Any, index: int) -> RunEntry:
         except ValueError as exc:
             raise rd.error(str(exc)) from None
     elif kind in CLOSED_LOOP_KINDS:
-        example = '{ type = "p", kp = 0.02 }' if kind == "step" else '{ type = "pd", kp = 103.8, kd = 0.771 }'
+        example = _CONTROLLER_EXAMPLES.get(kind, _CONTROLLER_EXAMPLES["step"])
         raise rd.error(f"a '{kind}' run needs 'controller', e.g. controller = {example}")
     mapping = rd.native_table("columns")
     for native, name in mapping.items():

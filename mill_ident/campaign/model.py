@@ -81,6 +81,7 @@ class Campaign:
     warnings: tuple[str, ...] = ()  # campaign-level ones, then each run's prefixed with its file
 
     def runs_of(self, kind: str) -> tuple[Run, ...]:
+        """The runs of one kind (``"ripple"``, ``"rigid"``, ...), in file order."""
         return tuple(r for r in self.runs if r.kind == kind)
 
     def input_hashes(self) -> dict[str, str]:

@@ -11,12 +11,13 @@ import click
 
 from ..campaign import load_campaign
 from ..errors import MillIdentError
-from ..identify.outputs import write_fit
-from ..identify.pipeline import FitConfig, FitResult, identify
+from ..identify.pipeline import FitConfig, identify
+from ..schema.fit import FitDocument, fit_artifacts, write_fit
 from ._common import handle_errors
 
 
 def load_config(path: Path | None, seed: int | None) -> FitConfig:
+    """The fit settings of a TOML file (none: the defaults), with ``seed`` overriding the file's."""
     data: dict = {}
     if path is not None:
         try:
@@ -57,40 +58,23 @@ class _Bars:
             bar.close()
 
 
-def summary_table(result: FitResult) -> str:
-    """The identified parameters with units and standard deviations, and what each stage did."""
-    p = result.params
-    unc = p.extra.get("uncertainty", {})
-    rows: list[tuple[str, str, str, str]] = []
-
-    def add(name: str, value: float, unit: str, std: float | None = None) -> None:
-        rows.append((name, f"{value:.6g}", f"{std:.2g}" if std is not None else "", unit))
-
-    if p.ripple is not None:
-        u = unc.get("ripple", {})
-        add("P", p.ripple.period, "mm", u.get("period"))
-        for h in p.ripple.harmonics:
-            add(f"a{h.order}", h.a, "V/V")
-            add(f"b{h.order}", h.b, "V")
-            add(f"q{h.order}", h.phase, "rad")
-    if p.motor is not None:
-        u = unc.get("motor", {})
-        for key, unit in (("K", "mm/(s^2 V)"), ("c_v", "V s/mm"), ("f_c", "V"), ("offset", "V")):
-            add(key, getattr(p.motor, key), unit, u.get(key))
-    if p.friction is not None:
-        u = unc.get("friction", {})
-        for key, unit in (("a0", "V"), ("a1", "V"), ("v0", "mm/s"), ("a2", "V s/mm"), ("a3", "V"),
-                          ("sigma0", "V/mm"), ("sigma1", "V s/mm"), ("a3_dyn", "V"), ("vb", "mm/s")):
-            value = getattr(p.friction, key)
-            if value is not None:
-                add(key, value, unit, u.get(key))
-    widths = [max(len(r[i]) for r in rows + [("parameter", "value", "std", "unit")]) for i in range(4)]
-    lines = ["  ".join(h.ljust(w) for h, w in zip(("parameter", "value", "std", "unit"), widths))]
+def summary_table(document: FitDocument) -> str:
+    """The identified parameters with units and standard deviations (registry order), and what
+    each stage did."""
+    rows = [(p.label, f"{p.value:.6g}", f"{p.std:.2g}" if p.std is not None else "", p.spec.unit)
+            for p in document.parameter_values()]
+    header = ("parameter", "value", "std", "unit")
+    widths = [max(len(r[i]) for r in rows + [header]) for i in range(4)]
+    lines = ["  ".join(h.ljust(w) for h, w in zip(header, widths)).rstrip()]
     lines.append("  ".join("-" * w for w in widths))
-    lines += ["  ".join(c.ljust(w) for c, w in zip(r, widths)) for r in rows]
+    lines += ["  ".join(c.ljust(w) for c, w in zip(r, widths)).rstrip() for r in rows]
     lines.append("")
-    for name, outcome in result.stages.items():
-        state = f"ok ({outcome.seconds:.1f} s)" if outcome.status == "ok" else f"skipped: {outcome.reason}"
+    seconds = document.provenance.runtime["stage_seconds"]
+    for name, stage in document.stages.items():
+        if stage.ran:
+            state = f"ok ({seconds[name]:.1f} s)" if stage.success else f"NOT USABLE: {stage.message}"
+        else:
+            state = f"skipped: {stage.reason}"
         lines.append(f"stage {name:8s} {state}")
     return "\n".join(lines)
 
@@ -115,9 +99,10 @@ def command(campaign: Path, out_dir: Path, seed: int | None, config_file: Path |
         result = identify(loaded, config, progress=bars)
     finally:
         bars.close()
-    paths = write_fit(result, out_dir)
+    document = FitDocument.from_result(result)
+    paths = write_fit(document, out_dir, artifacts=fit_artifacts(result))
     if as_json:
-        click.echo(json.dumps(result.params.to_dict(), indent=2))
+        click.echo(json.dumps(document.to_dict(), indent=2))
     else:
-        click.echo(summary_table(result))
+        click.echo(summary_table(document))
         click.echo(f"\nwrote {paths['params']} and {paths['artifacts']}")

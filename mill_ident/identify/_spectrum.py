@@ -152,6 +152,7 @@ class Fundamental:
 
     @property
     def explained(self) -> int:
+        """Peaks placed on a harmonic order (order > 0)."""
         return int(np.count_nonzero(self.orders))
 
 

@@ -22,6 +22,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from ..errors import StageError
+from ._settings import check_float
 
 
 @dataclass(frozen=True)
@@ -41,15 +42,12 @@ class SteadySettings:
     tolerance_mm_s: float = 0.05
     min_window_s: float = 0.5
 
-    def check(self) -> None:
+    def __post_init__(self) -> None:
+        owner = type(self).__name__
         for name in ("skip_s", "tolerance_fraction", "tolerance_mm_s"):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value >= 0):
-                raise StageError(f"{name} must be finite and >= 0, got {value}")
+            check_float(owner, name, getattr(self, name), minimum=0.0)
         for name in ("smoothing_s", "min_window_s"):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value > 0):
-                raise StageError(f"{name} must be finite and > 0, got {value}")
+            check_float(owner, name, getattr(self, name), minimum=0.0, strict_minimum=True)
 
 
 @dataclass(frozen=True)
@@ -73,13 +71,16 @@ class SteadyWindow:
 
     @property
     def n_samples(self) -> int:
+        """Samples in the window."""
         return self.stop - self.start
 
     @property
     def duration_s(self) -> float:
+        """Time from the first to the last sample of the window, s."""
         return self.t_stop_s - self.t_start_s
 
     def to_dict(self) -> dict:
+        """JSON-ready form, with n_samples and duration_s."""
         out = asdict(self)
         out["n_samples"] = self.n_samples
         out["duration_s"] = self.duration_s
@@ -131,7 +132,8 @@ def find_steady_window(t: np.ndarray, x: np.ndarray, settings: SteadySettings = 
     Raises StageError (naming ``name``) when the window is shorter than ``min_window_s``
     or the axis does not move.
     """
-    settings.check()
+    if not isinstance(settings, SteadySettings):
+        raise StageError(f"{name}: settings must be a SteadySettings, got {type(settings).__name__}")
     t = np.asarray(t, dtype=float)
     x = np.asarray(x, dtype=float)
     if t.shape != x.shape or t.ndim != 1:

@@ -17,6 +17,7 @@ __all__ = ["ripple_function_error", "static_map_error", "dynamic_resimulation_er
 
 
 def relative_error(fitted: float, truth: float) -> float:
+    """|fitted - truth| / |truth| (unit-free)."""
     return abs(fitted - truth) / abs(truth)
 
 

@@ -8,7 +8,7 @@ measured x[0] at rest (v = 0, z = 0), and the swarm minimises eq. 33,
     g_dynamic(sigma0, sigma1, a3') = sum_i (x_i - x'_i)^2     (mm^2),
 
 over the box of `DynamicSettings`. One objective call simulates the whole swarm in a single
-parallel kernel (`_kernels._swarm_sse`, prange over particles; each particle independent, so
+parallel kernel (`model.swarm.open_loop_costs`, prange over particles; each particle independent, so
 the result is the same for any thread count).
 
 Identifiability: sigma0 acts through the pre-sliding displacement ~ (a0 + a1)/sigma0 (microns)
@@ -22,7 +22,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numba
@@ -30,23 +30,26 @@ import numpy as np
 
 from ..campaign.model import Run
 from ..errors import StageError
-from ..model import _kernels as kern
 from ..model.params import FrictionParams, Params
-from ..model.simulate import DEFAULT_PRESLIDING_MM, PlantArrays, plant_arrays
+from ..model.simulate import DEFAULT_PRESLIDING_MM, PlantArrays, plant_arrays, simulate_open_loop
+from ..model.swarm import open_loop_costs
+from ..model.registry import parameters_of
+from ..schema import names
 from ..units import SUBSTEPS_DEFAULT
 from . import pso as _pso
+from ._settings import (InvalidSetting, check_bool, check_choice, check_float, check_int, check_interval,
+                        check_type)
+from .pso import SwarmSettings
+from .result import StageResult, swarm_optimiser
 
-PARAM_NAMES = ("sigma0", "sigma1", "a3_dyn")
-PARAM_UNITS = {"sigma0": "V/mm", "sigma1": "V s/mm", "a3_dyn": "V"}
-#: Plant-vector slots the swarm's positions overwrite, in PARAM_NAMES order.
-PLANT_INDEX = np.array([kern.I_SIGMA0, kern.I_SIGMA1, kern.I_A3], dtype=np.int64)
+#: The dynamic stage's parameters of the registry, in the order of the swarm's positions.
+PARAM_NAMES = tuple(p.name for p in parameters_of("dynamic"))
+#: Plant parameters (model.simulate.PlantArrays names) the swarm's positions set, in PARAM_NAMES
+#: order: the plant's asymmetry a3 is the a3_dyn of eq. 38.
+PLANT_PARAMETERS = ("sigma0", "sigma1", "a3")
 #: A parameter whose +-10 % changes raise the cost by less than this (relative) is reported
 #: as not determined by the run.
 WEAK_SENSITIVITY = 0.01
-
-
-def _key(name: str) -> str:
-    return f"{name}_{PARAM_UNITS[name].replace(' ', '_').replace('/', '_per_')}"
 
 
 @dataclass(frozen=True)
@@ -58,8 +61,8 @@ class DynamicSettings:
     sigma1_bounds: search range of the bristle damping, V s/mm.
     a3_dyn_bounds: search range of the negative-direction excess a3', V; None: [0, a0 + a1]
         of the static stage (at most doubling the breakaway force in the negative direction).
-    n_particles, max_iter, w, c1, c2, stall_iterations, tol: the swarm (eq. 35; 20 particles
-        and 200 iterations in the dissertation).
+    swarm: the particle swarm (`SwarmSettings`, eq. 34-36; 20 particles and 200 iterations
+        in the dissertation).
     substeps: integrator sub-steps per sample (the same scheme as the twin and validation).
     log_sigma0: let the swarm search log10(sigma0) instead of sigma0 (the position responds to
         1/sigma0, so a log axis spreads the particles evenly over pre-sliding displacements;
@@ -77,13 +80,7 @@ class DynamicSettings:
     sigma0_bounds: tuple[float, float] = (1.0, 2000.0)
     sigma1_bounds: tuple[float, float] = (0.0, 5.0)
     a3_dyn_bounds: tuple[float, float] | None = None
-    n_particles: int = _pso.DEFAULT_N_PARTICLES
-    max_iter: int = _pso.DEFAULT_MAX_ITER
-    w: float = _pso.DEFAULT_W
-    c1: float = _pso.DEFAULT_C1
-    c2: float = _pso.DEFAULT_C2
-    stall_iterations: int = 50
-    tol: float = 1e-10
+    swarm: SwarmSettings = SwarmSettings()
     substeps: int = SUBSTEPS_DEFAULT
     log_sigma0: bool = True
     seed_particle: bool = True
@@ -93,29 +90,68 @@ class DynamicSettings:
     sensitivity_step: float = 0.1
     threads: int | None = None
 
+    def __post_init__(self) -> None:
+        owner = type(self).__name__
+        check_interval(owner, "sigma0_bounds", self.sigma0_bounds)
+        if not self.sigma0_bounds[0] > 0:
+            raise InvalidSetting(owner, "sigma0_bounds", f"must have low > 0 (the bristle stiffness must stay > 0), "
+                                                         f"got {self.sigma0_bounds!r}")
+        check_interval(owner, "sigma1_bounds", self.sigma1_bounds, minimum=0.0)
+        if self.a3_dyn_bounds is not None:
+            check_interval(owner, "a3_dyn_bounds", self.a3_dyn_bounds, minimum=0.0)
+        check_type(owner, "swarm", self.swarm, SwarmSettings)
+        check_int(owner, "substeps", self.substeps, minimum=1)
+        check_bool(owner, "log_sigma0", self.log_sigma0)
+        check_bool(owner, "seed_particle", self.seed_particle)
+        check_choice(owner, "initial_velocity", self.initial_velocity, ("zero", "encoder"))
+        check_int(owner, "initial_velocity_samples", self.initial_velocity_samples, minimum=2)
+        check_float(owner, "stuck_speed_mm_s", self.stuck_speed_mm_s, minimum=0.0)
+        check_float(owner, "sensitivity_step", self.sensitivity_step, minimum=0.0, maximum=1.0,
+                    strict_minimum=True, strict_maximum=True)
+        if self.threads is not None:
+            check_int(owner, "threads", self.threads, minimum=1, maximum=numba.config.NUMBA_NUM_THREADS)
 
-@dataclass(frozen=True, eq=False)
-class DynamicResult:
+
+@dataclass(frozen=True, eq=False, kw_only=True)
+class DynamicResult(StageResult):
     """Outcome of the dynamic stage.
 
-    sigma0 (V/mm), sigma1 (V s/mm), a3_dyn (V): the fitted LuGre dynamics (eq. 38).
-    pso: the swarm's own result, its ``x`` in the physical units above. diagnostics: JSON-ready numbers (cost, errors, timing,
-    sensitivity, identifiability). uncertainty: 1-D curvature standard errors (see
-    `fit_dynamic`). artifacts: arrays for the report (``dynamic/...``).
+    params: sigma0 (V/mm), sigma1 (V s/mm), a3_dyn (V), the fitted LuGre dynamics (eq. 38).
+    uncertainty: their 1-D curvature standard errors (see `fit_dynamic`). friction: the
+    whole LuGre set, the static part from the base it was fitted on. pso: the swarm's own
+    result, its ``x`` in the physical units above.
     """
 
-    sigma0: float
-    sigma1: float
-    a3_dyn: float
+    friction: FrictionParams
     pso: _pso.PSOResult
-    diagnostics: dict[str, Any] = field(default_factory=dict)
-    uncertainty: dict[str, float | None] = field(default_factory=dict)
-    artifacts: dict[str, np.ndarray] = field(default_factory=dict)
+
+    @property
+    def sigma0(self) -> float:
+        """Bristle stiffness, V/mm."""
+        return float(self.params["sigma0"])
+
+    @property
+    def sigma1(self) -> float:
+        """Bristle damping, V s/mm."""
+        return float(self.params["sigma1"])
+
+    @property
+    def a3_dyn(self) -> float:
+        """Negative-direction excess of the dynamic run (a3'), V."""
+        return float(self.params["a3_dyn"])
 
     @property
     def x(self) -> np.ndarray:
         """(sigma0, sigma1, a3_dyn) as an array."""
-        return np.array([self.sigma0, self.sigma1, self.a3_dyn])
+        return np.array([self.params[n] for n in PARAM_NAMES])
+
+    def apply(self, params: Params) -> Params:
+        """``params`` with sigma0, sigma1 and a3_dyn set on its friction (which must be there)."""
+        if params.friction is None:
+            raise StageError("dynamic result: the parameters have no static friction to add sigma0, "
+                             "sigma1 and a3_dyn to")
+        return params.with_(friction=replace(params.friction, sigma0=self.sigma0, sigma1=self.sigma1,
+                                             a3_dyn=self.a3_dyn))
 
 
 @dataclass(frozen=True, eq=False)
@@ -139,23 +175,14 @@ class DynamicObjective:
         if pos.ndim != 2 or pos.shape[1] != len(PARAM_NAMES):
             raise StageError(f"dynamic cost: positions must have shape (m, {len(PARAM_NAMES)}), "
                              f"got {pos.shape}")
-        pa = self.plant
-        costs = kern._swarm_sse(self.u, self.x_measured, self.sample_time, self.substeps, pa.plant,
-                                pa.orders, pa.ha, pa.hb, pa.hq, self.x0, self.v0, 0.0, pos, PLANT_INDEX)
-        costs[~np.isfinite(costs)] = np.inf
-        return costs
+        return open_loop_costs(self.plant, self.u, self.x_measured, self.sample_time, pos,
+                               parameters=PLANT_PARAMETERS, x0=self.x0, v0=self.v0, substeps=self.substeps)
 
     def simulate(self, theta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(x mm, v mm/s) of the run re-simulated with theta = (sigma0, sigma1, a3_dyn)."""
-        pa = self.plant
-        plant = pa.plant.copy()
-        plant[PLANT_INDEX] = np.asarray(theta, dtype=np.float64)
-        n = self.u.size
-        x = np.empty(n)
-        v = np.empty(n)
-        kern._open_loop(self.u, self.sample_time, self.substeps, plant, pa.orders, pa.ha, pa.hb, pa.hq,
-                        self.x0, self.v0, 0.0, np.zeros(n), x, v)
-        return x, v
+        plant = self.plant.with_values(dict(zip(PLANT_PARAMETERS, np.asarray(theta, dtype=np.float64))))
+        run = simulate_open_loop(plant, self.u, self.sample_time, x0=self.x0, v0=self.v0, substeps=self.substeps)
+        return run.x, run.v
 
 
 def _check(run: Run, base: Params, settings: DynamicSettings) -> None:
@@ -174,29 +201,8 @@ def _check(run: Run, base: Params, settings: DynamicSettings) -> None:
         raise StageError(f"{run.file}: t, u and x must be finite")
     if not run.sample_time > 0:
         raise StageError(f"{run.file}: time must increase")
-    for name in ("sigma0_bounds", "sigma1_bounds", "a3_dyn_bounds"):
-        b = getattr(settings, name)
-        if b is None:
-            continue
-        if len(b) != 2 or not (math.isfinite(b[0]) and math.isfinite(b[1]) and b[0] < b[1]):
-            raise StageError(f"DynamicSettings.{name} must be two finite numbers low < high, got {b!r}")
-        if b[0] < 0:
-            raise StageError(f"DynamicSettings.{name}: LuGre parameters are >= 0 (model.md), got {b!r}")
-    if not settings.sigma0_bounds[0] > 0:
-        raise StageError(f"DynamicSettings.sigma0_bounds: the bristle stiffness must stay > 0, "
-                         f"got {settings.sigma0_bounds!r}")
-    if settings.substeps < 1:
-        raise StageError(f"DynamicSettings.substeps must be >= 1, got {settings.substeps}")
-    if settings.initial_velocity not in ("zero", "encoder"):
-        raise StageError(f"DynamicSettings.initial_velocity must be 'zero' or 'encoder', "
-                         f"got {settings.initial_velocity!r}")
-    if settings.initial_velocity_samples < 2:
-        raise StageError("DynamicSettings.initial_velocity_samples must be >= 2")
-    if not settings.sensitivity_step > 0 or settings.sensitivity_step >= 1:
-        raise StageError(f"DynamicSettings.sensitivity_step must be in (0, 1), got {settings.sensitivity_step}")
-    if settings.threads is not None and not 1 <= settings.threads <= numba.config.NUMBA_NUM_THREADS:
-        raise StageError(f"DynamicSettings.threads must be in 1..{numba.config.NUMBA_NUM_THREADS}, "
-                         f"got {settings.threads}")
+    if not isinstance(settings, DynamicSettings):
+        raise StageError(f"settings must be a DynamicSettings, got {type(settings).__name__}")
 
 
 def search_bounds(base: Params, settings: DynamicSettings) -> list[tuple[float, float]]:
@@ -299,7 +305,7 @@ def _sensitivity(objective: DynamicObjective, theta: np.ndarray, cost: float,
             curvature = 2 * taken[0] * floor / deltas[j] ** 2  # c(theta + d) - c ~ c'' d^2 / 2 at a bound
         else:
             curvature = math.nan
-        curvature_se[_key(name)] = (float(math.sqrt(2 * s2 / curvature))
+        curvature_se[name] = (float(math.sqrt(2 * s2 / curvature))
                                     if curvature > 0 and math.isfinite(curvature) else None)
     return report, curvature_se, weak
 
@@ -363,7 +369,7 @@ def fit_dynamic(run: Run, base: Params, *, settings: DynamicSettings = DynamicSe
 
         def report(state: _pso.SwarmState) -> None:
             if progress is not None:
-                progress(state.iteration, settings.max_iter)
+                progress(state.iteration, settings.swarm.max_iter)
 
         log = settings.log_sigma0
         box = [tuple(b) for b in bounds]
@@ -371,9 +377,7 @@ def fit_dynamic(run: Run, base: Params, *, settings: DynamicSettings = DynamicSe
             box[0] = (math.log10(bounds[0][0]), math.log10(bounds[0][1]))
         init = _to_search(_seed(base, bounds), log) if settings.seed_particle else None
         swarm = _pso.minimize_pso(lambda p: objective(_to_physical(p, log)), box,
-                                  n_particles=settings.n_particles, max_iter=settings.max_iter, w=settings.w,
-                                  c1=settings.c1, c2=settings.c2, rng=rng,
-                                  stall_iterations=settings.stall_iterations, tol=settings.tol,
+                                  **settings.swarm.kwargs(), rng=rng,
                                   init=init, callback=report)
         if not math.isfinite(swarm.fun):
             raise StageError(f"dynamic stage: the swarm found no finite cost ({swarm.message}); every "
@@ -424,7 +428,7 @@ def fit_dynamic(run: Run, base: Params, *, settings: DynamicSettings = DynamicSe
         "pso_message": swarm.message,
         "wall_time_s": float(time.perf_counter() - started),
         "threads": int(threads),
-        "bounds": {_key(name): [float(lo), float(hi)] for name, (lo, hi) in zip(PARAM_NAMES, bounds)},
+        "bounds": {name: [float(lo), float(hi)] for name, (lo, hi) in zip(PARAM_NAMES, bounds)},
         "at_bounds": at_bounds,
         "residual_correlation_samples": float(correlation_time),
         "sensitivity": sensitivity,
@@ -432,12 +436,17 @@ def fit_dynamic(run: Run, base: Params, *, settings: DynamicSettings = DynamicSe
         "identifiability": note,
     }
     artifacts = {
-        "dynamic/t_s": np.asarray(run.t, dtype=float).copy(),
-        "dynamic/u_V": objective.u.copy(),
-        "dynamic/x_measured_mm": objective.x_measured.copy(),
-        "dynamic/x_simulated_mm": x_sim,
-        "dynamic/v_simulated_mm_s": v_sim,
-        "dynamic/pso_history": np.asarray(swarm.history, dtype=float).copy(),
+        names.DYNAMIC_T: np.asarray(run.t, dtype=float).copy(),
+        names.DYNAMIC_U: objective.u.copy(),
+        names.DYNAMIC_X_MEASURED: objective.x_measured.copy(),
+        names.DYNAMIC_X_SIMULATED: x_sim,
+        names.DYNAMIC_V_SIMULATED: v_sim,
+        names.DYNAMIC_PSO_HISTORY: np.asarray(swarm.history, dtype=float).copy(),
     }
-    return DynamicResult(sigma0=float(theta[0]), sigma1=float(theta[1]), a3_dyn=float(theta[2]), pso=swarm,
-                         diagnostics=diagnostics, uncertainty=uncertainty, artifacts=artifacts)
+    values = {name: float(v) for name, v in zip(PARAM_NAMES, theta)}
+    message = (f"swarm: {swarm.message}; position RMS error {1e3 * diagnostics['rms_position_error_mm']:.3g} µm "
+               f"over {travel:.3g} mm of travel")
+    return DynamicResult(stage="dynamic", success=bool(swarm.success), message=message, nit=int(swarm.nit),
+                         nfev=int(swarm.nfev), params=values, uncertainty=uncertainty, diagnostics=diagnostics,
+                         artifacts=artifacts, optimiser=swarm_optimiser(swarm),
+                         friction=replace(fr, **values), pso=swarm)

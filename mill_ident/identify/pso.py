@@ -30,6 +30,8 @@ from typing import Any, Callable, Sequence
 
 import numpy as np
 
+from ._settings import check_float, check_int
+
 Objective = Callable[[np.ndarray], np.ndarray]
 
 #: Dissertation settings (section 2.5.3: 20 particles, 200 iterations); the constants
@@ -39,6 +41,44 @@ DEFAULT_MAX_ITER = 200
 DEFAULT_W = 0.72
 DEFAULT_C1 = 1.49
 DEFAULT_C2 = 1.49
+DEFAULT_STALL_ITERATIONS = 50
+DEFAULT_TOL = 1e-10
+
+
+@dataclass(frozen=True)
+class SwarmSettings:
+    """The swarm constants a stage passes to `minimize_pso` (eq. 34-36), checked when built.
+
+    n_particles: swarm size M, >= 2 (20 in the dissertation).
+    max_iter: iteration budget = objective calls, >= 1 (200 in the dissertation).
+    w, c1, c2: inertia, cognitive and social constants of eq. 35, >= 0.
+    stall_iterations, tol: stop once the best cost improved by at most ``tol`` (relative)
+        for ``stall_iterations`` consecutive iterations.
+
+    Shared by `StaticSettings` and `DynamicSettings` (config tables ``[static.swarm]``,
+    ``[dynamic.swarm]``).
+    """
+
+    n_particles: int = DEFAULT_N_PARTICLES
+    max_iter: int = DEFAULT_MAX_ITER
+    w: float = DEFAULT_W
+    c1: float = DEFAULT_C1
+    c2: float = DEFAULT_C2
+    stall_iterations: int = DEFAULT_STALL_ITERATIONS
+    tol: float = DEFAULT_TOL
+
+    def __post_init__(self) -> None:
+        owner = type(self).__name__
+        check_int(owner, "n_particles", self.n_particles, minimum=2)
+        check_int(owner, "max_iter", self.max_iter, minimum=1)
+        check_int(owner, "stall_iterations", self.stall_iterations, minimum=1)
+        for name in ("w", "c1", "c2", "tol"):
+            check_float(owner, name, getattr(self, name), minimum=0.0)
+
+    def kwargs(self) -> dict[str, Any]:
+        """The keyword arguments of `minimize_pso` these settings fix."""
+        return {"n_particles": self.n_particles, "max_iter": self.max_iter, "w": self.w, "c1": self.c1,
+                "c2": self.c2, "stall_iterations": self.stall_iterations, "tol": self.tol}
 
 
 @dataclass(frozen=True)
@@ -241,8 +281,8 @@ class ParticleSwarmSolver:
     def __init__(self, objective: Objective, bounds: Sequence[tuple[float, float]], *,
                  rng: np.random.Generator | int, n_particles: int = DEFAULT_N_PARTICLES,
                  max_iter: int = DEFAULT_MAX_ITER, w: float = DEFAULT_W, c1: float = DEFAULT_C1,
-                 c2: float = DEFAULT_C2, stall_iterations: int = 50, tol: float = 1e-10,
-                 init: np.ndarray | None = None,
+                 c2: float = DEFAULT_C2, stall_iterations: int = DEFAULT_STALL_ITERATIONS,
+                 tol: float = DEFAULT_TOL, init: np.ndarray | None = None,
                  callback: Callable[[SwarmState], Any] | None = None) -> None:
         if not callable(objective):
             raise ValueError("objective must be callable: objective(positions) -> costs")
@@ -271,6 +311,7 @@ class ParticleSwarmSolver:
 
     @property
     def n_dims(self) -> int:
+        """Dimensions of the search box."""
         return int(self.low.size)
 
     def _check_init(self, init: Any) -> np.ndarray | None:
@@ -360,8 +401,8 @@ class ParticleSwarmSolver:
 def minimize_pso(objective: Objective, bounds: Sequence[tuple[float, float]], *,
                  n_particles: int = DEFAULT_N_PARTICLES, max_iter: int = DEFAULT_MAX_ITER,
                  w: float = DEFAULT_W, c1: float = DEFAULT_C1, c2: float = DEFAULT_C2,
-                 rng: np.random.Generator | int, stall_iterations: int = 50, tol: float = 1e-10,
-                 init: np.ndarray | None = None,
+                 rng: np.random.Generator | int, stall_iterations: int = DEFAULT_STALL_ITERATIONS,
+                 tol: float = DEFAULT_TOL, init: np.ndarray | None = None,
                  callback: Callable[[SwarmState], Any] | None = None) -> PSOResult:
     """Minimise ``objective`` over the box ``bounds`` with a particle swarm (eq. 34-36).
 

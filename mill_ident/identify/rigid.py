@@ -70,7 +70,7 @@ columns sign(v) and 1 coincide): then offset is fixed to 0, f_c absorbs it
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any, Sequence
 
 import numpy as np
@@ -78,8 +78,11 @@ import numpy as np
 from ..campaign.model import Run
 from ..errors import StageError
 from ..model.params import MotorParams, Params, RippleParams
-from ..model.simulate import LoopSettings, simulate_closed_loop, simulate_open_loop
+from ..schema import names
+from ..model.replay import IDEAL_RIG, simulate_run
 from . import _filters as flt
+from ._settings import check_bool, check_choice, check_float, check_int
+from .result import StageResult
 
 _ESTIMATORS = ("ls", "iv")
 _SIGN_REGRESSORS = ("filtered", "decimated")
@@ -144,56 +147,45 @@ class RigidSettings:
     min_samples: int = 20
 
     def __post_init__(self) -> None:
-        positive = {"cutoff_hz": self.cutoff_hz, "decimated_rate_hz": self.decimated_rate_hz,
-                    "max_condition_number": self.max_condition_number,
-                    "warn_condition_number": self.warn_condition_number,
-                    "warn_relative_std": self.warn_relative_std,
-                    "iv_tolerance": self.iv_tolerance}
-        for name, value in positive.items():
-            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
-                raise StageError(f"RigidSettings.{name} must be a finite number > 0, got {value!r}")
-        non_negative = {"edge_time_s": self.edge_time_s, "min_speed_mm_s": self.min_speed_mm_s,
-                        "min_peak_speed_mm_s": self.min_peak_speed_mm_s,
-                        "low_speed_guard_s": self.low_speed_guard_s}
-        for name, value in non_negative.items():
-            if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
-                raise StageError(f"RigidSettings.{name} must be a finite number >= 0, got {value!r}")
-        if not 0 <= self.min_speed_fraction < 1:
-            raise StageError(f"RigidSettings.min_speed_fraction must be in [0, 1), got {self.min_speed_fraction!r}")
-        if not 0 < self.max_cutoff_fraction_of_nyquist < 1:
-            raise StageError("RigidSettings.max_cutoff_fraction_of_nyquist must be in (0, 1), "
-                             f"got {self.max_cutoff_fraction_of_nyquist!r}")
+        owner = type(self).__name__
+        for name in ("cutoff_hz", "decimated_rate_hz", "max_condition_number", "warn_condition_number",
+                     "warn_relative_std", "iv_tolerance"):
+            check_float(owner, name, getattr(self, name), minimum=0.0, strict_minimum=True)
+        for name in ("edge_time_s", "min_speed_mm_s", "min_peak_speed_mm_s", "low_speed_guard_s"):
+            check_float(owner, name, getattr(self, name), minimum=0.0)
+        check_float(owner, "min_speed_fraction", self.min_speed_fraction, minimum=0.0, maximum=1.0,
+                    strict_maximum=True)
+        check_float(owner, "max_cutoff_fraction_of_nyquist", self.max_cutoff_fraction_of_nyquist, minimum=0.0,
+                    maximum=1.0, strict_minimum=True, strict_maximum=True)
         for name in ("filter_order", "iv_max_iterations", "min_samples_per_direction", "min_samples"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-                raise StageError(f"RigidSettings.{name} must be an integer >= 1, got {value!r}")
-        if not isinstance(self.zoh_alignment, bool):
-            raise StageError(f"RigidSettings.zoh_alignment must be True or False, got {self.zoh_alignment!r}")
-        if self.estimator not in _ESTIMATORS:
-            raise StageError(f"RigidSettings.estimator must be one of {', '.join(_ESTIMATORS)}, "
-                             f"got {self.estimator!r}")
-        if self.sign_regressor not in _SIGN_REGRESSORS:
-            raise StageError(f"RigidSettings.sign_regressor must be one of {', '.join(_SIGN_REGRESSORS)}, "
-                             f"got {self.sign_regressor!r}")
+            check_int(owner, name, getattr(self, name), minimum=1)
+        check_bool(owner, "zoh_alignment", self.zoh_alignment)
+        check_choice(owner, "estimator", self.estimator, _ESTIMATORS)
+        check_choice(owner, "sign_regressor", self.sign_regressor, _SIGN_REGRESSORS)
 
 
-@dataclass(frozen=True, eq=False)
-class RigidResult:
+@dataclass(frozen=True, eq=False, kw_only=True)
+class RigidResult(StageResult):
     """Outcome of `fit_rigid`.
 
-    params: K mm/(s^2 V), c_v V s/mm, f_c V, offset V (0 when not identifiable).
+    params: K mm/(s^2 V), c_v V s/mm, f_c V, offset V (0 when not identifiable); ``motor``
+        the same as `MotorParams`.
     uncertainty: standard deviations of K, c_v, f_c (and offset when identified), same units,
         by error propagation from the regression covariance.
     condition_number: of the column-normalised regressor matrix (unit-free).
     relative_error_percent: ||y - Phi theta|| / ||y|| in %, y the filtered acceleration.
+    nit: IDIM-IV iterations (0 with ``estimator="ls"``); nfev: regressions solved (1 + nit).
+    success: False when IDIM-IV was asked for and did not converge (or failed and the LS
+        estimate is returned); ``message`` says which.
     """
 
-    params: MotorParams
-    uncertainty: dict[str, float]
+    motor: MotorParams
     condition_number: float
     relative_error_percent: float
-    diagnostics: dict[str, Any] = field(default_factory=dict)
-    artifacts: dict[str, np.ndarray] = field(default_factory=dict)
+
+    def apply(self, params: Params) -> Params:
+        """``params`` with this motor."""
+        return params.with_(motor=self.motor)
 
 
 @dataclass
@@ -364,27 +356,15 @@ def _simulate(prep: _Prepared, motor: MotorParams,
               ripple: RippleParams | None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The rigid model (+ the given ripple) driven like the run: (x mm, v mm/s, u V).
 
-    Open loop: on the measured u. Closed loop: in the run's feedback loop with its reference
-    (and its logged feedforward), without measurement noise or DAC steps.
+    `simulate_run` on an ideal rig (no encoder, noise or DAC steps): open loop on the
+    measured u, closed loop in the run's feedback loop with its reference and compensation.
+    It starts from the filtered velocity with relaxed bristles (z0 = 0); a motor set's
+    f_c <= 0 or c_v < 0 is simulated clipped (`simulated_friction`).
     """
-    run = prep.run
-    # The plant's Coulomb level must be > 0 (it divides the bristle update); a poorly excited
-    # fit may give f_c <= 0 or c_v < 0, which only the simulation needs clipped.
-    sim_motor = MotorParams(K=motor.K, c_v=max(motor.c_v, 0.0), f_c=max(motor.f_c, 1e-6), offset=motor.offset)
-    model = Params(motor=sim_motor, ripple=ripple)
-    v0 = float(prep.v_full[0])
-    if not prep.closed_loop:
-        res = simulate_open_loop(model, run.u, prep.sample_time_s, x0=float(run.x[0]), v0=v0)
-        return res.x, res.v, run.u
-    c = run.controller
-    kwargs: dict[str, Any] = {}
-    if run.u_comp is not None:
-        kwargs = dict(u_comp_given=run.u_comp, compensation=np.ones(run.t.size, dtype=bool))
-    res = simulate_closed_loop(model, sample_time=prep.sample_time_s, reference=run.r, controller_type=c.type,
-                               kp=c.kp, ki=c.ki, kd=c.kd, kv=c.kv,
-                               settings=LoopSettings(encoder_resolution=0.0, dac_bits=0),
-                               x0=float(run.x[0]), v0=v0, **kwargs)
-    return res.x, res.v, res.u
+    model = Params(motor=motor, ripple=ripple)
+    sim = simulate_run(prep.run, model, rig=IDEAL_RIG, sample_time=prep.sample_time_s,
+                       v0=float(prep.v_full[0]), z0=0.0)
+    return sim.x_true, sim.v, sim.u
 
 
 def _instruments(preps: Sequence[_Prepared], motor: MotorParams, ripple: RippleParams | None,
@@ -595,8 +575,16 @@ def fit_rigid(runs: Sequence[Run], *, ripple: RippleParams | None = None,
 
     artifacts, figure = _figure(preps, phi, theta, motor, ripple)
     diagnostics["figure"] = figure
-    return RigidResult(params=motor, uncertainty=uncertainty, condition_number=cond,
-                       relative_error_percent=rel_err, diagnostics=diagnostics, artifacts=artifacts)
+    # IDIM-IV asked for but not converged (or failed: LS returned instead) is not a success
+    iterations = int(iv_info.get("iterations", 0))
+    success = settings.estimator == "ls" or bool(iv_info.get("converged", False))
+    message = (f"IDIM-{estimator_used.upper()} on {y.size} samples of {len(preps)} run(s): relative error "
+               f"{rel_err:.3g} % of the acceleration")
+    if settings.estimator == "iv" and not success:
+        message += f"; IDIM-IV: {iv_info.get('message', 'not converged')}"
+    return RigidResult(stage="rigid", success=success, message=message, nit=iterations, nfev=1 + iterations,
+                       params=values, uncertainty=uncertainty, diagnostics=diagnostics, artifacts=artifacts,
+                       motor=motor, condition_number=cond, relative_error_percent=rel_err)
 
 
 def _refine_iv(preps, phi, y, theta_ls, with_offset, ripple, settings):
@@ -648,12 +636,12 @@ def _figure(preps: Sequence[_Prepared], phi: np.ndarray, theta: np.ndarray, moto
     n = prep.cols.a.size
     a_pred = phi[start:start + n] @ theta
     art: dict[str, np.ndarray] = {
-        "rigid/t_regression_s": prep.t.copy(),
-        "rigid/a_measured_mm_s2": prep.cols.a.copy(),
-        "rigid/a_predicted_mm_s2": a_pred,
-        "rigid/a_error_mm_s2": prep.cols.a - a_pred,
-        "rigid/t_s": prep.run.t.copy(),
-        "rigid/v_measured_mm_s": prep.v_full.copy(),
+        names.RIGID_T_REGRESSION: prep.t.copy(),
+        names.RIGID_A_MEASURED: prep.cols.a.copy(),
+        names.RIGID_A_PREDICTED: a_pred,
+        names.RIGID_A_ERROR: prep.cols.a - a_pred,
+        names.RIGID_T: prep.run.t.copy(),
+        names.RIGID_V_MEASURED: prep.v_full.copy(),
     }
     figure: dict[str, Any] = {"run": prep.run.file,
                               "acceleration": "regression: measured vs predicted filtered acceleration "
@@ -661,8 +649,8 @@ def _figure(preps: Sequence[_Prepared], phi: np.ndarray, theta: np.ndarray, moto
     if prep.can_simulate:
         _, v_sim, _ = _simulate(prep, motor, ripple)
         if np.all(np.isfinite(v_sim)):
-            art["rigid/v_simulated_mm_s"] = v_sim
-            art["rigid/v_error_mm_s"] = prep.v_full - v_sim
+            art[names.RIGID_V_SIMULATED] = v_sim
+            art[names.RIGID_V_ERROR] = prep.v_full - v_sim
             figure["velocity"] = ("open-loop simulation of the identified model on the measured u"
                                   if not prep.closed_loop else
                                   "closed-loop simulation of the identified model with the run's controller and "

@@ -40,19 +40,22 @@ Sign convention of model.md: every harmonic reported with b_n >= 0, q_n in [0, 2
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
 from typing import Any, Mapping, Sequence
 
 import numpy as np
-from scipy.optimize import least_squares, minimize_scalar
 
 from ..campaign.model import Run
 from ..errors import StageError
-from ..model.params import Harmonic, Params, RippleParams
+from ..model.params import Params, RippleParams
+from ..schema import names
 from . import _spectrum as spec
-from ._steady import SteadySettings, SteadyWindow, find_steady_window
-
-TWO_PI = 2.0 * math.pi
+from ._settings import InvalidSetting, check_float, check_int, check_interval, check_type
+from ._steady import SteadySettings
+from .result import StageResult
+from .ripple_grid import Jog, hold_positions, prepare_jog, whole_period_mean
+from .ripple_lsq import RippleModels, final_harmonics, fit_models, own_fit, signed_amplitudes
+from .ripple_spectrum import SpectralSearch, spectral_search
 
 
 @dataclass(frozen=True)
@@ -76,6 +79,9 @@ class RippleSettings:
     min_control_spread_V: below this spread of the runs' nominal controls (or with one
         run) the amplitude slopes a_n are fixed at 0.
     max_raw_points: decimation limit of the raw time series kept for the figures.
+    max_nfev: residual evaluations allowed to each nonlinear least-squares fit; None: scipy's
+        default (100 x the number of parameters). A fit that stops on it has not converged,
+        and the result says so (``success`` False).
     """
 
     max_order: int = 12
@@ -92,33 +98,26 @@ class RippleSettings:
     min_control_spread_V: float = 0.05
     max_raw_points: int = 5000
 
-    def check(self) -> None:
-        """Raise StageError naming the first setting out of its allowed range."""
-        if not (isinstance(self.max_order, int) and 1 <= self.max_order <= 200):
-            raise StageError(f"max_order must be an integer in 1..200, got {self.max_order!r}")
-        positive = ("resample_step_mm", "min_periods", "peak_ratio", "noise_band_bins",
-                    "significance_sigma", "max_frequency_per_mm")
-        for name in positive:
-            value = getattr(self, name)
-            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
-                raise StageError(f"{name} must be a finite number > 0, got {value!r}")
+    max_nfev: int | None = None
+
+    def __post_init__(self) -> None:
+        owner = type(self).__name__
+        check_int(owner, "max_order", self.max_order, minimum=1, maximum=200)
+        for name in ("resample_step_mm", "min_periods", "peak_ratio", "noise_band_bins",
+                     "significance_sigma", "max_frequency_per_mm"):
+            check_float(owner, name, getattr(self, name), minimum=0.0, strict_minimum=True)
         for name in ("min_amplitude_V", "min_control_spread_V"):
-            value = getattr(self, name)
-            if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
-                raise StageError(f"{name} must be a finite number >= 0, got {value!r}")
+            check_float(owner, name, getattr(self, name), minimum=0.0)
         if self.noise_band_bins <= spec.MAIN_LOBE_BINS + 2:
-            raise StageError(f"noise_band_bins must exceed {spec.MAIN_LOBE_BINS + 2}, got "
-                             f"{self.noise_band_bins}")
-        if not (isinstance(self.zero_padding, int) and self.zero_padding >= 1):
-            raise StageError(f"zero_padding must be an integer >= 1, got {self.zero_padding!r}")
-        if not (isinstance(self.max_raw_points, int) and self.max_raw_points >= 10):
-            raise StageError(f"max_raw_points must be an integer >= 10, got {self.max_raw_points!r}")
+            raise InvalidSetting(owner, "noise_band_bins", f"must exceed {spec.MAIN_LOBE_BINS + 2}, "
+                                                           f"got {self.noise_band_bins!r}")
+        check_int(owner, "zero_padding", self.zero_padding, minimum=1)
+        check_int(owner, "max_raw_points", self.max_raw_points, minimum=10)
         if self.period_range_mm is not None:
-            lo, hi = self.period_range_mm
-            if not (math.isfinite(lo) and math.isfinite(hi) and 0 < lo < hi):
-                raise StageError(f"period_range_mm must be (min, max) with 0 < min < max mm, "
-                                 f"got {self.period_range_mm!r}")
-        self.steady.check()
+            check_interval(owner, "period_range_mm", self.period_range_mm, minimum=0.0, strict_minimum=True)
+        check_type(owner, "steady", self.steady, SteadySettings)
+        if self.max_nfev is not None:
+            check_int(owner, "max_nfev", self.max_nfev, minimum=1)
 
 
 @dataclass(frozen=True)
@@ -146,6 +145,7 @@ class RippleRunRow:
     periods_covered: float
 
     def to_dict(self) -> dict[str, Any]:
+        """JSON-ready form (orders as string keys)."""
         out = asdict(self)
         for key in ("amplitude_V", "phase_rad", "signed_amplitude_V", "signed_amplitude_std_V"):
             out[key] = {str(k): float(v) for k, v in getattr(self, key).items()}
@@ -153,24 +153,28 @@ class RippleRunRow:
         return out
 
 
-@dataclass(frozen=True)
-class RippleResult:
+@dataclass(frozen=True, eq=False, kw_only=True)
+class RippleResult(StageResult):
     """Result of `fit_ripple`.
 
-    params: the identified ripple (eq. 16-17, canonical signs). orders: its harmonic orders.
-    table: Table 1, one `RippleRunRow` per run. uncertainty: standard deviations of P and of
-    a_n, b_n, q_n from the Jacobian. diagnostics: JSON-serialisable details (criterion,
-    peaks, orders considered and rejected, residuals). artifacts: arrays for the figures.
+    params: {"period": P mm, "harmonics": [{order, a V/V, b V, phase rad}, ...]}, the
+    identified ripple (eq. 16-17, canonical signs); ``ripple`` the same as `RippleParams`.
+    uncertainty: standard deviations of P and of each harmonic's a, b, phase, from the
+    Jacobian of the final fit, same layout. orders: the harmonic orders. table: Table 1, one
+    `RippleRunRow` per run. diagnostics: JSON-ready details (criterion, peaks, orders
+    considered and rejected, residuals). artifacts: arrays for the figures.
+    success: False when a least-squares fit stopped on its evaluation budget
+    (``settings.max_nfev``) or the covariance is not finite; ``message`` says which.
+    nit: nonlinear least-squares fits run; nfev: their residual evaluations.
     """
 
-    params: RippleParams
+    ripple: RippleParams
     orders: tuple[int, ...]
     table: tuple[RippleRunRow, ...]
-    uncertainty: dict[str, Any]
-    diagnostics: dict[str, Any]
-    artifacts: dict[str, np.ndarray] = field(repr=False)
-    success: bool = True
-    message: str = ""
+
+    def apply(self, params: Params) -> Params:
+        """``params`` with this ripple model."""
+        return params.with_(ripple=self.ripple)
 
 
 # --------------------------------------------------------------------------------------
@@ -201,412 +205,6 @@ def ripple_function_error(fitted: RippleParams | Params | None, truth: RipplePar
 
 
 # --------------------------------------------------------------------------------------
-# data preparation
-
-
-@dataclass
-class _Jog:
-    """A ripple run reduced to its steady window and resampled on a uniform x grid."""
-
-    index: int
-    run: Run
-    label: str
-    window: SteadyWindow
-    x: np.ndarray  # mm, mean x of each bin's samples (centre of an empty bin), pitch ~ step
-    u: np.ndarray  # V, bin means (empty bins interpolated): equally spaced for the spectrum
-    count: np.ndarray  # samples per bin
-    x_mid: float  # mm, centre of the window (trend reference)
-    length_mm: float
-    sigma_V: float = float("nan")  # per-sample noise, from the first linear fit
-    nominal_V: float = float("nan")
-
-    @property
-    def resolution_per_mm(self) -> float:
-        return 1.0 / self.length_mm
-
-
-def _prepare(run: Run, index: int, settings: RippleSettings) -> _Jog:
-    label = run.label or run.file or f"ripple run {index}"
-    t = np.asarray(run.t, dtype=float)
-    u = np.asarray(run.u, dtype=float)
-    x = np.asarray(run.x, dtype=float)
-    if t.ndim != 1 or t.shape != u.shape or t.shape != x.shape:
-        raise StageError(f"{label}: t, u and x must be 1-D arrays of the same length")
-    if t.size < 10 or not (np.all(np.isfinite(t)) and np.all(np.isfinite(u)) and np.all(np.isfinite(x))):
-        raise StageError(f"{label}: needs at least 10 finite samples of t, u and x")
-    window = find_steady_window(t, x, settings.steady, name=label)
-    sl = slice(window.start, window.stop)
-    xw, uw = _hold_positions(x, window.start, window.stop), u[sl]
-    step = settings.resample_step_mm
-    direction = 1.0 if window.speed_mm_s > 0 else -1.0
-    backtrack = np.maximum.accumulate(direction * xw) - direction * xw
-    if backtrack.max() > step:
-        raise StageError(f"{label}: x is not monotone in the steady window ({window.t_start_s:.3g}-"
-                         f"{window.t_stop_s:.3g} s): it moves back by {backtrack.max():.3g} mm, more "
-                         f"than the resampling step {step} mm")
-    x_lo, x_hi = float(xw.min()), float(xw.max())
-    n_bins = int(math.floor((x_hi - x_lo) / step))
-    if n_bins < 16:
-        raise StageError(f"{label}: the steady window covers only {x_hi - x_lo:.3g} mm of travel")
-    k = np.clip(((xw - x_lo) / step).astype(np.int64), 0, n_bins - 1)
-    count = np.bincount(k, minlength=n_bins).astype(float)
-    u_sums = np.bincount(k, weights=uw, minlength=n_bins)
-    x_sums = np.bincount(k, weights=xw, minlength=n_bins)
-    centres = x_lo + (np.arange(n_bins) + 0.5) * step
-    # the partly covered end bins are dropped
-    count, u_sums, x_sums, centres = count[1:-1], u_sums[1:-1], x_sums[1:-1], centres[1:-1]
-    filled = count > 0
-    u_grid = np.empty(centres.size)
-    u_grid[filled] = u_sums[filled] / count[filled]
-    if not filled.all():
-        u_grid[~filled] = np.interp(centres[~filled], centres[filled], u_grid[filled])
-    # a bin's mean u belongs to its samples' mean x, not to its centre: samples on a regular
-    # pitch start at the first bin's left edge, so centres would misplace them by ~half a pitch
-    x_grid = centres.copy()
-    x_grid[filled] = x_sums[filled] / count[filled]
-    length = float(centres[-1] - centres[0] + step)
-    return _Jog(index=index, run=run, label=label, window=window, x=x_grid, u=u_grid, count=count,
-                x_mid=float(0.5 * (centres[0] + centres[-1])), length_mm=length)
-
-
-def _hold_positions(x: np.ndarray, start: int, stop: int) -> np.ndarray:
-    """Where each command u[k] of ``start:stop`` acts: the middle of the travel x_k -> x_k+1, mm.
-
-    u[k] is held over [t_k, t_k + T) (campaign sample convention) while the axis moves from
-    x_k to x_k+1, so it balances the ripple averaged over that stretch; placing it at x_k
-    would shift every phase by 2 pi n v T / (2 P).
-    """
-    nxt = x[start + 1:stop + 1]
-    if nxt.size < stop - start:  # the window ends at the last sample: extrapolate one step
-        nxt = np.append(nxt, 2.0 * x[stop - 1] - x[stop - 2])
-    return 0.5 * (x[start:stop] + nxt)
-
-
-def _whole_period_mean(jog: _Jog, period_mm: float) -> tuple[float, int]:
-    """Mean of the resampled u over the largest whole number of periods, centred in the window."""
-    n_periods = int(math.floor(jog.length_mm / period_mm))
-    if n_periods < 1:
-        return float(np.mean(jog.u)), 0
-    half = 0.5 * n_periods * period_mm
-    inside = np.abs(jog.x - jog.x_mid) < half
-    return float(np.mean(jog.u[inside])), n_periods
-
-
-# --------------------------------------------------------------------------------------
-# least squares pieces
-
-
-class _Stack:
-    """The resampled data of all runs stacked for the joint fits (weights sqrt(count)/sigma)."""
-
-    def __init__(self, jogs: Sequence[_Jog], x_ref: float) -> None:
-        self.n_runs = len(jogs)
-        self.x = np.concatenate([j.x for j in jogs])
-        self.u = np.concatenate([j.u for j in jogs])
-        self.run = np.concatenate([np.full(j.x.size, i) for i, j in enumerate(jogs)])
-        self.xc = np.concatenate([j.x - j.x_mid for j in jogs])
-        sigma = np.array([j.sigma_V for j in jogs])
-        self.w = np.concatenate([np.sqrt(j.count) for j in jogs]) / sigma[self.run]
-        self.x_ref = x_ref
-        self.n_used = int(np.count_nonzero(self.w > 0))
-
-
-def _linear_fit(x: np.ndarray, u: np.ndarray, w: np.ndarray, x_mid: float, x_ref: float, period: float,
-                orders: Sequence[int]) -> tuple[np.ndarray, np.ndarray, float]:
-    """Weighted LS of u on [1, x - x_mid, sin, cos of each order] (phase origin x_ref).
-
-    Returns (coefficients, weighted residuals, weighted SSR).
-    """
-    half_length = max(0.5 * float(np.ptp(x)), 1e-9)
-    cols = [np.ones_like(x), (x - x_mid) / half_length]
-    for n in orders:
-        phi = TWO_PI * n * (x - x_ref) / period
-        cols += [np.sin(phi), np.cos(phi)]
-    a = np.column_stack(cols) * w[:, None]
-    coef, _ = _solve_normal(a, u * w)
-    res = u * w - a @ coef
-    coef[1] /= half_length
-    return coef, res, float(res @ res)
-
-
-def _solve_normal(a: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Least squares of a tall, well-conditioned system by the normal equations.
-
-    Returns (coefficients, (A^T A)^-1). The products go through einsum, not BLAS: these
-    problems are small, and a threaded BLAS on a busy machine costs more than it saves.
-    """
-    ata = np.einsum("ki,kj->ij", a, a)
-    aty = np.einsum("ki,k->i", a, y)
-    inv = np.linalg.pinv(ata)
-    return inv @ aty, inv
-
-
-def _refine_period(jogs: Sequence[_Jog], period0: float, orders: Sequence[int]) -> float:
-    """Period minimising the joint SSR of per-run linear harmonic fits (variable projection).
-
-    Scans a grid of P around the spectral estimate (step small enough that the highest
-    order's phase moves < 0.3 rad over the longest window), then a bounded 1-D search.
-    """
-    length = max(j.length_mm for j in jogs)
-    n_max = max(orders)
-    half_width = 0.3 * period0 / min(j.length_mm for j in jogs)
-    step = 0.3 / (TWO_PI * n_max * length / period0)
-    grid = period0 * (1.0 + np.arange(-half_width, half_width + step, step))
-
-    def ssr(period: float) -> float:
-        return sum(_linear_fit(j.x, j.u, np.sqrt(j.count), j.x_mid, j.x_mid, period, orders)[2]
-                   for j in jogs)
-
-    values = np.array([ssr(p) for p in grid])
-    k = int(np.argmin(values))
-    lo = grid[max(k - 1, 0)]
-    hi = grid[min(k + 1, grid.size - 1)]
-    res = minimize_scalar(ssr, bounds=(lo, hi), method="bounded", options={"xatol": period0 * 1e-7})
-    return float(res.x) if res.fun <= values[k] else float(grid[k])
-
-
-def _autocorrelation_factor(residual: np.ndarray, run: np.ndarray, n_runs: int) -> float:
-    """Variance inflation (1 + rho) / (1 - rho) for the residuals' lag-1 autocorrelation rho >= 0."""
-    rhos = []
-    for r in range(n_runs):
-        e = residual[run == r]
-        e = e[e != 0.0]
-        if e.size > 10:
-            rhos.append(float(np.dot(e[1:], e[:-1]) / np.dot(e, e)))
-    rho = min(max(float(np.mean(rhos)) if rhos else 0.0, 0.0), 0.9)
-    return (1.0 + rho) / (1.0 - rho)
-
-
-def _covariance(jac: np.ndarray, residual: np.ndarray, stack: _Stack) -> tuple[np.ndarray, float, float]:
-    """(covariance, residual variance scale s^2, autocorrelation factor) of a weighted fit."""
-    dof = max(stack.n_used - jac.shape[1], 1)
-    s2 = float(residual @ residual) / dof
-    factor = _autocorrelation_factor(residual, stack.run, stack.n_runs)
-    cov = np.linalg.pinv(np.einsum("ki,kj->ij", jac, jac)) * s2 * factor
-    return cov, s2, factor
-
-
-@dataclass
-class _SharedPhaseFit:
-    period: float
-    phase_ref: np.ndarray  # (H,) phase at x_ref
-    amplitude: np.ndarray  # (R, H) signed
-    amplitude_std: np.ndarray
-    offset: np.ndarray
-    slope: np.ndarray
-    nfev: int
-
-
-def _fit_shared_phase(stack: _Stack, orders: Sequence[int], period0: float, phase0: np.ndarray,
-                      amplitude0: np.ndarray, offset0: np.ndarray, slope0: np.ndarray) -> _SharedPhaseFit:
-    """Shared P, shared phase per order, signed amplitude per run and order (Table 1 -> eq. 17)."""
-    n_ord = np.asarray(orders, dtype=float)
-    h, r = n_ord.size, stack.n_runs
-    dx = stack.x - stack.x_ref
-
-    def unpack(p):
-        return (p[0], p[1:1 + h], p[1 + h:1 + h + r * h].reshape(r, h),
-                p[1 + h + r * h:1 + h + r * h + r], p[1 + h + r * h + r:])
-
-    def model_parts(p):
-        period, q, amp, c, e = unpack(p)
-        phi = TWO_PI * np.outer(dx, n_ord) / period + q
-        s, co = np.sin(phi), np.cos(phi)
-        a_rows = amp[stack.run]
-        m = c[stack.run] + e[stack.run] * stack.xc + np.sum(a_rows * s, axis=1)
-        return period, a_rows, s, co, m
-
-    def fun(p):
-        *_, m = model_parts(p)
-        return stack.w * (stack.u - m)
-
-    def jac(p):
-        period, a_rows, s, co, _ = model_parts(p)
-        j = np.zeros((stack.x.size, p.size))
-        dphi_dp = -TWO_PI * np.outer(dx, n_ord) / period ** 2
-        j[:, 0] = np.sum(a_rows * co * dphi_dp, axis=1)
-        j[:, 1:1 + h] = a_rows * co
-        base = 1 + h
-        for k in range(r):
-            rows = stack.run == k
-            j[rows, base + k * h:base + (k + 1) * h] = s[rows]
-            j[rows, base + r * h + k] = 1.0
-            j[rows, base + r * h + r + k] = stack.xc[rows]
-        return -stack.w[:, None] * j
-
-    p0 = np.concatenate([[period0], phase0, amplitude0.ravel(), offset0, slope0])
-    sol = least_squares(fun, p0, jac=jac, x_scale="jac", method="lm")
-    cov, *_ = _covariance(sol.jac, sol.fun, stack)
-    period, q, amp, c, e = unpack(sol.x)
-    amp_std = np.sqrt(np.clip(np.diag(cov)[1 + h:1 + h + r * h], 0, None)).reshape(r, h)
-    return _SharedPhaseFit(float(period), q.copy(), amp.copy(), amp_std, c.copy(), e.copy(), int(sol.nfev))
-
-
-@dataclass
-class _FinalFit:
-    period: float
-    phase_ref: np.ndarray
-    a: np.ndarray
-    b: np.ndarray
-    offset: np.ndarray
-    slope: np.ndarray
-    cov: np.ndarray  # over [P, q (H), a (H if free), b (H), offsets, slopes]
-    slope_free: bool
-    s2: float
-    autocorrelation_factor: float
-    nfev: int
-    residual: np.ndarray
-
-
-def _fit_final(stack: _Stack, orders: Sequence[int], period0: float, phase0: np.ndarray, a0: np.ndarray,
-               b0: np.ndarray, offset0: np.ndarray, slope0: np.ndarray, slope_free: bool) -> _FinalFit:
-    """Eq. 16-17 with the amplitude driven by the commanded u: u = c + e (x - x_mid) + f_r(x, u)."""
-    n_ord = np.asarray(orders, dtype=float)
-    h, r = n_ord.size, stack.n_runs
-    dx = stack.x - stack.x_ref
-    na = h if slope_free else 0
-
-    def unpack(p):
-        period = p[0]
-        q = p[1:1 + h]
-        a = p[1 + h:1 + h + na] if slope_free else np.zeros(h)
-        b = p[1 + h + na:1 + 2 * h + na]
-        c = p[1 + 2 * h + na:1 + 2 * h + na + r]
-        e = p[1 + 2 * h + na + r:]
-        return period, q, a, b, c, e
-
-    def parts(p):
-        period, q, a, b, c, e = unpack(p)
-        phi = TWO_PI * np.outer(dx, n_ord) / period + q
-        s, co = np.sin(phi), np.cos(phi)
-        g = np.outer(stack.u, a) + b
-        m = c[stack.run] + e[stack.run] * stack.xc + np.sum(g * s, axis=1)
-        return period, g, s, co, m
-
-    def fun(p):
-        *_, m = parts(p)
-        return stack.w * (stack.u - m)
-
-    def jac(p):
-        period, g, s, co, _ = parts(p)
-        j = np.zeros((stack.x.size, p.size))
-        dphi_dp = -TWO_PI * np.outer(dx, n_ord) / period ** 2
-        j[:, 0] = np.sum(g * co * dphi_dp, axis=1)
-        j[:, 1:1 + h] = g * co
-        if slope_free:
-            j[:, 1 + h:1 + 2 * h] = stack.u[:, None] * s
-        j[:, 1 + h + na:1 + 2 * h + na] = s
-        base = 1 + 2 * h + na
-        for k in range(r):
-            rows = stack.run == k
-            j[rows, base + k] = 1.0
-            j[rows, base + r + k] = stack.xc[rows]
-        return -stack.w[:, None] * j
-
-    parts0 = [[period0], phase0] + ([a0] if slope_free else []) + [b0, offset0, slope0]
-    p0 = np.concatenate(parts0)
-    sol = least_squares(fun, p0, jac=jac, x_scale="jac", method="lm")
-    cov, s2, factor = _covariance(sol.jac, sol.fun, stack)
-    period, q, a, b, c, e = unpack(sol.x)
-    return _FinalFit(float(period), q.copy(), a.copy(), b.copy(), c.copy(), e.copy(), cov, slope_free,
-                     s2, factor, int(sol.nfev), sol.fun)
-
-
-def _final_harmonics(fit: _FinalFit, orders: Sequence[int],
-                     x_ref: float) -> tuple[list[Harmonic], list[dict]]:
-    """Canonical harmonics with their standard deviations (phases moved to the origin x = 0)."""
-    h = len(orders)
-    na = h if fit.slope_free else 0
-    cov = fit.cov
-    var_p = cov[0, 0]
-    out, stds = [], []
-    for i, n in enumerate(orders):
-        iq = 1 + i
-        ib = 1 + h + na + i
-        # q_origin = q_ref - 2 pi n x_ref / P: gradient wrt (q_ref, P) is (1, 2 pi n x_ref / P^2)
-        grad_p = TWO_PI * n * x_ref / fit.period ** 2
-        var_q = cov[iq, iq] + grad_p ** 2 * var_p + 2 * grad_p * cov[iq, 0]
-        q0 = fit.phase_ref[i] - TWO_PI * n * x_ref / fit.period
-        harmonic = Harmonic(int(n), float(fit.a[i]), float(fit.b[i]), float(q0)).canonical()
-        var_a = cov[1 + h + i, 1 + h + i] if fit.slope_free else 0.0
-        out.append(harmonic)
-        stds.append({"order": int(n), "a": float(math.sqrt(max(var_a, 0.0))),
-                     "b": float(math.sqrt(max(cov[ib, ib], 0.0))),
-                     "phase": float(math.sqrt(max(var_q, 0.0)))})
-    return out, stds
-
-
-def _order_significance(fit: _FinalFit, orders: Sequence[int], nominal: np.ndarray) -> np.ndarray:
-    """Per order: max over runs of |a_n u_r + b_n| / std, u_r the runs' nominal controls."""
-    h = len(orders)
-    na = h if fit.slope_free else 0
-    z = np.zeros(h)
-    for i in range(h):
-        ib = 1 + h + na + i
-        g = fit.a[i] * nominal + fit.b[i]
-        var = np.full(nominal.shape, fit.cov[ib, ib])
-        if fit.slope_free:
-            ia = 1 + h + i
-            var = var + nominal ** 2 * fit.cov[ia, ia] + 2 * nominal * fit.cov[ia, ib]
-        z[i] = float(np.max(np.abs(g) / np.sqrt(np.clip(var, 1e-300, None))))
-    return z
-
-
-def _own_fit(jog: _Jog, orders: Sequence[int],
-             period0: float) -> tuple[float, dict[int, float], dict[int, float]]:
-    """A run's own fit (Table 1): its period, per order amplitude >= 0 and phase at x = 0."""
-    w = np.sqrt(jog.count)
-    x_ref = jog.x_mid
-    n_ord = np.asarray(orders, dtype=float)
-    coef, *_ = _linear_fit(jog.x, jog.u, w, jog.x_mid, x_ref, period0, orders)
-    dx = jog.x - x_ref
-
-    def fun(p):
-        phi = TWO_PI * np.outer(dx, n_ord) / p[0]
-        m = p[1] + p[2] * dx + np.sin(phi) @ p[3::2] + np.cos(phi) @ p[4::2]
-        return w * (jog.u - m)
-
-    def jac(p):
-        phi = TWO_PI * np.outer(dx, n_ord) / p[0]
-        s, co = np.sin(phi), np.cos(phi)
-        dphi_dp = -phi / p[0]
-        j = np.empty((dx.size, p.size))
-        j[:, 0] = np.sum((co * p[3::2] - s * p[4::2]) * dphi_dp, axis=1)
-        j[:, 1] = 1.0
-        j[:, 2] = dx
-        j[:, 3::2] = s
-        j[:, 4::2] = co
-        return -w[:, None] * j
-
-    sol = least_squares(fun, np.concatenate([[period0], coef]), jac=jac, x_scale="jac", method="lm")
-    period = float(sol.x[0])
-    amps, phases = {}, {}
-    for i, n in enumerate(orders):
-        c, d = sol.x[3 + 2 * i], sol.x[4 + 2 * i]
-        amps[int(n)] = float(math.hypot(c, d))
-        phases[int(n)] = float((math.atan2(d, c) - TWO_PI * n * x_ref / period) % TWO_PI)
-    return period, amps, phases
-
-
-def _signed_amplitudes(jog: _Jog, ripple: RippleParams) -> tuple[np.ndarray, np.ndarray, float, float]:
-    """A run's amplitudes against the shared phases (Fig. 17): LS of u on [1, x, sin(theta_n + q_n)].
-
-    Returns (amplitude V, std V, offset V, slope V/mm).
-    """
-    w = np.sqrt(jog.count)
-    half_length = 0.5 * jog.length_mm
-    cols = [np.ones_like(jog.x), (jog.x - jog.x_mid) / half_length]
-    for hm in ripple.harmonics:
-        cols.append(np.sin(TWO_PI * hm.order * jog.x / ripple.period + hm.phase))
-    a = np.column_stack(cols) * w[:, None]
-    coef, inv = _solve_normal(a, jog.u * w)
-    res = jog.u * w - a @ coef
-    dof = max(int(np.count_nonzero(w)) - a.shape[1], 1)
-    std = np.sqrt(np.clip(np.diag(inv) * float(res @ res) / dof, 0, None))
-    return coef[2:], std[2:], float(coef[0]), float(coef[1] / half_length)
-
-
-# --------------------------------------------------------------------------------------
 # the stage
 
 
@@ -616,178 +214,25 @@ def fit_ripple(runs: Sequence[Run], *, settings: RippleSettings = RippleSettings
     See the module docstring for the steps. Raises StageError when there are no ripple
     runs, when a run's steady window covers fewer than ``settings.min_periods`` periods
     (or shows significant content at a longer period), or when nothing significant is
-    found (the pipeline then skips ripple compensation).
+    found. A model whose least-squares fits did not converge is returned with ``success``
+    False and the reason in ``message``.
     """
-    settings.check()
+    if not isinstance(settings, RippleSettings):
+        raise StageError(f"settings must be a RippleSettings, got {type(settings).__name__}")
     ripple_runs = [r for r in runs if r.kind == "ripple"]
     if not ripple_runs:
         raise StageError("ripple stage: the campaign has no 'ripple' runs (constant-speed jogs)")
-    jogs = [_prepare(run, i, settings) for i, run in enumerate(ripple_runs)]
-    search = _spectral_search(jogs, settings)
-    models = _fit_models(jogs, search, settings)
+    jogs = [prepare_jog(run, i, settings) for i, run in enumerate(ripple_runs)]
+    search = spectral_search(jogs, settings)
+    models = fit_models(jogs, search, settings)
     return _result(jogs, search, models, settings)
 
 
-@dataclass
-class _Search:
-    """Step 3: spectra, significant peaks, the fundamental and the candidate orders."""
-
-    frequency: np.ndarray  # cycles/mm, common to every run
-    spectra: list[np.ndarray]  # amplitude V per run
-    peaks: list[spec.SpectralPeak]
-    fundamental: spec.Fundamental
-    candidates: list[int]
-    criterion: str
-
-    @property
-    def period_mm(self) -> float:
-        return 1.0 / self.fundamental.frequency_per_mm
-
-
-def _spectral_search(jogs: Sequence[_Jog], settings: RippleSettings) -> _Search:
-    step = settings.resample_step_mm
-    length_min = min(j.length_mm for j in jogs)
-    n_fft = 1 << int(math.ceil(math.log2(settings.zero_padding * max(j.x.size for j in jogs))))
-    spectra = [spec.amplitude_spectrum(j.u, step, n_fft)[1] for j in jogs]
-    freq = np.fft.rfftfreq(n_fft, step)
-    pooled = np.mean(spectra, axis=0)
-    peak_kw = dict(f_max_per_mm=min(settings.max_frequency_per_mm, 0.4 / step), ratio=settings.peak_ratio,
-                   floor_V=settings.min_amplitude_V, band_bins=settings.noise_band_bins)
-    peaks: list[spec.SpectralPeak] = []
-    for j, amp in zip(jogs, spectra):
-        peaks += spec.significant_peaks(freq, amp, resolution_per_mm=j.resolution_per_mm,
-                                        f_min_per_mm=1.5 * j.resolution_per_mm, source=j.index, **peak_kw)
-    peaks += spec.significant_peaks(freq, pooled, resolution_per_mm=1.0 / length_min,
-                                    f_min_per_mm=1.5 / length_min, source=-1, **peak_kw)
-    criterion = (f"spectral peak > {settings.peak_ratio:g} x median amplitude within "
-                 f"{settings.noise_band_bins:g} resolution bins (1/L) around it and > "
-                 f"{settings.min_amplitude_V:g} V, in at least one run or in the mean spectrum; "
-                 f"then in the final least-squares fit |a_n u + b_n| > {settings.significance_sigma:g} "
-                 f"standard deviations at the nominal control of at least one run")
-    if not peaks:
-        raise StageError("ripple stage: no significant ripple found: no spectral peak of u along x "
-                         f"passes the criterion ({criterion})")
-
-    # the fundamental: at least min_periods periods in the shortest window, within the prior
-    f_low = settings.min_periods / length_min
-    f_high = peak_kw["f_max_per_mm"]
-    prior = settings.period_range_mm
-    if prior is not None:
-        f_low, f_high = max(f_low, 1.0 / prior[1]), min(f_high, 1.0 / prior[0])
-    shortest = min(jogs, key=lambda j: j.length_mm)
-    if f_low >= f_high:
-        raise StageError(f"ripple stage: the shortest steady window ({length_min:.4g} mm, run "
-                         f"'{shortest.label}') covers fewer than {settings.min_periods:g} periods of "
-                         f"every period allowed by period_range_mm={prior}")
-    peak_f = np.array([p.frequency_per_mm for p in peaks])
-    fund = spec.fundamental_frequency(peak_f, np.array([0.6 * p.resolution_per_mm for p in peaks]),
-                                      np.array([p.amplitude_V for p in peaks]), f_low_per_mm=f_low,
-                                      f_high_per_mm=f_high, max_order=settings.max_order)
-    if fund is None:
-        raise StageError(f"ripple stage: no fundamental period fits the significant peaks at "
-                         f"{_fmt_freqs(peak_f)} cycles/mm within the periods "
-                         f"{1 / f_high:.4g}..{1 / f_low:.4g} mm")
-    too_long = [p for p, n in zip(peaks, fund.orders) if n == 0 and p.frequency_per_mm < f_low
-                and (prior is None or p.frequency_per_mm >= 1.0 / prior[1])]
-    if too_long:
-        worst = max(too_long, key=lambda p: p.ratio)
-        long_period = 1.0 / worst.frequency_per_mm
-        raise StageError(f"ripple stage: significant content at a period of {long_period:.4g} mm "
-                         f"({worst.amplitude_V:.3g} V, {worst.ratio:.3g} x the noise floor) is longer than "
-                         f"1/{settings.min_periods:g} of the shortest steady window ({length_min:.4g} mm, "
-                         f"{length_min / long_period:.3g} periods, run '{shortest.label}'): the runs cover "
-                         f"fewer than {settings.min_periods:g} periods of it; use longer jogs (or state "
-                         f"period_range_mm)")
-    period = 1.0 / fund.frequency_per_mm
-    for j in jogs:
-        if j.length_mm < settings.min_periods * period:
-            raise StageError(f"ripple stage: run '{j.label}' covers {j.length_mm / period:.3g} periods of "
-                             f"{period:.4g} mm in steady state, fewer than {settings.min_periods:g} periods")
-    candidates = sorted({int(n) for n in fund.orders if n > 0})
-    if period / candidates[-1] < 8 * step:
-        raise StageError(f"ripple stage: resample_step_mm={step} is not well below the shortest period "
-                         f"of interest ({period / candidates[-1]:.3g} mm, order {candidates[-1]}); "
-                         f"use a step below {period / candidates[-1] / 8:.3g} mm")
-    return _Search(freq, spectra, peaks, fund, candidates, criterion)
-
-
-@dataclass
-class _Models:
-    """Steps 4-5: the fits, from the period refinement to the final model."""
-
-    final: _FinalFit
-    orders: list[int]
-    x_ref: float
-    slope_free: bool
-    regression: dict[str, dict[str, float]]
-    rejected: list[dict]
-    significance: dict[int, float]
-    nfev: int
-
-
-def _fit_models(jogs: Sequence[_Jog], search: _Search, settings: RippleSettings) -> _Models:
-    candidates = search.candidates
-    h = len(candidates)
-    # per-run linear fits at the refined period: noise levels and starting values
-    period = _refine_period(jogs, search.period_mm, candidates)
-    x_ref = float(np.mean(np.concatenate([j.x for j in jogs])))
-    coefs = []
-    for j in jogs:
-        w = np.sqrt(j.count)
-        coef, _, ssr = _linear_fit(j.x, j.u, w, j.x_mid, x_ref, period, candidates)
-        j.sigma_V = max(math.sqrt(ssr / max(int(np.count_nonzero(w)) - coef.size, 1)), 1e-12)
-        coefs.append(coef)
-    coefs = np.array(coefs)
-    c_sin, c_cos = coefs[:, 2::2], coefs[:, 3::2]  # (R, H)
-    phase0 = np.empty(h)
-    for i in range(h):
-        # principal axis of the runs' (c, d) points: the shared phase up to pi, so the
-        # amplitudes keep their sign where g_n(u) crosses zero between loads
-        pts = np.column_stack([c_sin[:, i], c_cos[:, i]])
-        vec = np.linalg.eigh(pts.T @ pts)[1][:, 1]
-        phase0[i] = math.atan2(vec[1], vec[0])
-    amp0 = c_sin * np.cos(phase0) + c_cos * np.sin(phase0)
-    stack = _Stack(jogs, x_ref)
-    shared = _fit_shared_phase(stack, candidates, period, phase0, amp0, coefs[:, 0], coefs[:, 1])
-
-    # eq. 17 on the nominal controls (means over whole periods)
-    for j in jogs:
-        j.nominal_V = _whole_period_mean(j, shared.period)[0]
-    nominal = np.array([j.nominal_V for j in jogs])
-    slope_free = len(jogs) > 1 and float(np.ptp(nominal)) >= settings.min_control_spread_V
-    reg_a, reg_b = _regress_amplitudes(shared.amplitude, shared.amplitude_std, nominal, slope_free)
-    regression = {str(n): {"a": float(reg_a[i]), "b": float(reg_b[i])} for i, n in enumerate(candidates)}
-
-    # the final model, dropping the least significant order until every order is significant
-    orders = list(candidates)
-    start = (shared.period, shared.phase_ref, reg_a, reg_b, shared.offset, shared.slope)
-    rejected: list[dict] = []
-    significance: dict[int, float] = {}
-    nfev = shared.nfev
-    while True:
-        final = _fit_final(stack, orders, *start, slope_free=slope_free)
-        nfev += final.nfev
-        z = _order_significance(final, orders, nominal)
-        significance.update({n: float(zn) for n, zn in zip(orders, z)})
-        k = int(np.argmin(z))
-        if z[k] >= settings.significance_sigma:
-            break
-        rejected.append({"order": int(orders[k]), "stage": "least squares",
-                         "significance_sigma": float(z[k])})
-        keep = [i for i in range(len(orders)) if i != k]
-        if not keep:
-            raise StageError("ripple stage: no significant ripple found: the spectral candidates "
-                             f"{candidates} all fall below {settings.significance_sigma:g} standard "
-                             f"deviations in the least-squares fit ({search.criterion})")
-        orders = [orders[i] for i in keep]
-        start = (final.period, final.phase_ref[keep], final.a[keep], final.b[keep], final.offset, final.slope)
-    return _Models(final, orders, x_ref, slope_free, regression, rejected, significance, nfev)
-
-
-def _result(jogs: Sequence[_Jog], search: _Search, models: _Models, settings: RippleSettings) -> RippleResult:
+def _result(jogs: Sequence[Jog], search: SpectralSearch, models: RippleModels,
+            settings: RippleSettings) -> RippleResult:
     """Step 6 and the report: canonical parameters, Table 1, residuals, artifacts, diagnostics."""
     final, orders = models.final, models.orders
-    harmonics, harmonic_std = _final_harmonics(final, orders, models.x_ref)
+    harmonics, harmonic_std = final_harmonics(final, orders, models.x_ref)
     params = RippleParams(period=final.period, harmonics=tuple(harmonics))
     freq = search.frequency
     shown = freq <= min(freq[-1], (settings.max_order + 2) / params.period)
@@ -796,14 +241,15 @@ def _result(jogs: Sequence[_Jog], search: _Search, models: _Models, settings: Ri
     amplitude_std = np.zeros_like(amplitude)
     residual_rms, resampled_rms, windows = {}, {}, {}
     for j in jogs:
-        j.nominal_V, n_periods = _whole_period_mean(j, params.period)
-        own_period, own_amp, own_phase = _own_fit(j, orders, params.period)
-        amplitude[j.index], amplitude_std[j.index], _, _ = _signed_amplitudes(j, params)
+        j.nominal_V, n_periods = whole_period_mean(j, params.period)
+        own_period, own_amp, own_phase = own_fit(j, orders, params.period)
+        amplitude[j.index], amplitude_std[j.index], _, _ = signed_amplitudes(j, params)
         offset, slope = final.offset[j.index], final.slope[j.index]
-        x_raw = _hold_positions(np.asarray(j.run.x, dtype=float), j.window.start, j.window.stop)
+        x_raw = hold_positions(np.asarray(j.run.x, dtype=float), j.window.start, j.window.stop)
         u_raw = np.asarray(j.run.u, dtype=float)[j.window.start:j.window.stop]
         raw_model = offset + slope * (x_raw - j.x_mid) + params.force(x_raw, u_raw)
-        grid_model = offset + slope * (j.x - j.x_mid) + params.force(j.x, j.u)
+        grid_trend, grid_ripple = offset + slope * (j.x - j.x_mid), params.force(j.x, j.u)
+        grid_model = grid_trend + grid_ripple
         residual_rms[j.label] = float(np.sqrt(np.mean((u_raw - raw_model) ** 2)))
         resampled_rms[j.label] = float(np.sqrt(np.mean((j.u - grid_model)[j.count > 0] ** 2)))
         windows[j.label] = {**j.window.to_dict(), "length_mm": j.length_mm,
@@ -817,21 +263,29 @@ def _result(jogs: Sequence[_Jog], search: _Search, models: _Models, settings: Ri
             residual_rms_V=residual_rms[j.label], speed_mm_s=float(j.window.speed_mm_s),
             window_s=(float(j.window.t_start_s), float(j.window.t_stop_s)),
             periods_covered=float(j.length_mm / params.period)))
-        prefix = f"ripple/{j.index}"
         stride = max(1, int(math.ceil(j.run.t.size / settings.max_raw_points)))
-        artifacts.update({
-            f"{prefix}/x_mm": j.x.copy(),
-            f"{prefix}/u_V": j.u.copy(),
-            f"{prefix}/model_V": grid_model,
-            f"{prefix}/t_s": np.asarray(j.run.t, dtype=float)[::stride].copy(),
-            f"{prefix}/u_raw_V": np.asarray(j.run.u, dtype=float)[::stride].copy(),
-            f"{prefix}/spectrum_frequency_per_mm": freq[shown].copy(),
-            f"{prefix}/spectrum_amplitude_V": search.spectra[j.index][shown].copy(),
-        })
-    artifacts["ripple/nominal_u_V"] = np.array([j.nominal_V for j in jogs])
-    artifacts["ripple/amplitude_V"] = amplitude
-    artifacts["ripple/amplitude_std_V"] = amplitude_std
-    artifacts["ripple/orders"] = np.array(orders, dtype=float)
+        artifacts.update({names.ripple_run(name, j.index): value for name, value in (
+            (names.RIPPLE_RUN_X, j.x.copy()),
+            (names.RIPPLE_RUN_U, j.u.copy()),
+            (names.RIPPLE_RUN_MODEL, grid_model),
+            (names.RIPPLE_RUN_RIPPLE_MEASURED, j.u - grid_trend),
+            (names.RIPPLE_RUN_RIPPLE_MODEL, grid_ripple),
+            (names.RIPPLE_RUN_T, np.asarray(j.run.t, dtype=float)[::stride].copy()),
+            (names.RIPPLE_RUN_U_RAW, np.asarray(j.run.u, dtype=float)[::stride].copy()),
+            (names.RIPPLE_RUN_SPECTRUM_FREQUENCY, freq[shown].copy()),
+            (names.RIPPLE_RUN_SPECTRUM_AMPLITUDE, search.spectra[j.index][shown].copy()),
+        )})
+    nominal = np.array([j.nominal_V for j in jogs])
+    artifacts[names.RIPPLE_NOMINAL_U] = nominal
+    artifacts[names.RIPPLE_AMPLITUDE] = amplitude
+    artifacts[names.RIPPLE_AMPLITUDE_STD] = amplitude_std
+    artifacts[names.RIPPLE_ORDERS] = np.array(orders, dtype=float)
+    # Fig. 17's lines g_n(u) = a_n u + b_n (eq. 17), over the nominal controls and zero
+    curve_u = np.linspace(min(0.0, float(nominal.min())), max(0.0, float(nominal.max())), 50)
+    by_order = {h.order: h for h in params.harmonics}
+    artifacts[names.RIPPLE_AMPLITUDE_CURVE_U] = curve_u
+    artifacts[names.RIPPLE_AMPLITUDE_CURVE] = np.column_stack(
+        [by_order[int(n)].a * curve_u + by_order[int(n)].b for n in orders])
 
     diagnostics = _diagnostics(jogs, search, models, settings)
     diagnostics.update({
@@ -841,20 +295,27 @@ def _result(jogs: Sequence[_Jog], search: _Search, models: _Models, settings: Ri
         "windows": windows,
         "runs": [row.to_dict() for row in rows],
     })
-    uncertainty = {
-        "period_mm": float(math.sqrt(max(final.cov[0, 0], 0.0))),
-        "harmonics": harmonic_std,
-        "method": "standard deviations from the Jacobian of the final weighted least-squares fit, "
-                  "scaled by the residual variance and a lag-1 autocorrelation factor",
-    }
+    diagnostics["uncertainty_method"] = ("standard deviations from the Jacobian of the final weighted "
+                                         "least-squares fit, scaled by the residual variance and a lag-1 "
+                                         "autocorrelation factor")
+    uncertainty = {"period": float(math.sqrt(max(final.cov[0, 0], 0.0))), "harmonics": harmonic_std}
+    problems = list(models.not_converged)
+    if not np.all(np.isfinite(final.cov)):
+        problems.append("the covariance of the final fit is not finite")
     message = (f"period {params.period:.5g} mm, orders {list(orders)}, residual RMS at most "
                f"{max(residual_rms.values()):.3g} V")
-    return RippleResult(params=params, orders=tuple(int(n) for n in orders), table=tuple(rows),
-                        uncertainty=uncertainty, diagnostics=diagnostics, artifacts=artifacts,
-                        success=True, message=message)
+    if problems:
+        message = "not converged: " + "; ".join(problems) + f" ({message})"
+    values = {"period": float(params.period),
+              "harmonics": [{"order": int(h.order), "a": float(h.a), "b": float(h.b), "phase": float(h.phase)}
+                            for h in params.harmonics]}
+    return RippleResult(stage="ripple", success=not problems, message=message, nit=int(models.n_fits),
+                        nfev=int(models.nfev), params=values, uncertainty=uncertainty, diagnostics=diagnostics,
+                        artifacts=artifacts, ripple=params, orders=tuple(int(n) for n in orders),
+                        table=tuple(rows))
 
 
-def _diagnostics(jogs: Sequence[_Jog], search: _Search, models: _Models, settings: RippleSettings) -> dict:
+def _diagnostics(jogs: Sequence[Jog], search: SpectralSearch, models: RippleModels, settings: RippleSettings) -> dict:
     """Orders considered and rejected (with their significance), peaks, fit details; JSON-ready."""
     f1 = search.fundamental.frequency_per_mm
     considered, rejected = [], list(models.rejected)
@@ -899,28 +360,9 @@ def _diagnostics(jogs: Sequence[_Jog], search: _Search, models: _Models, setting
     }
 
 
-def _regress_amplitudes(amplitude: np.ndarray, amplitude_std: np.ndarray, nominal: np.ndarray,
-                        slope_free: bool) -> tuple[np.ndarray, np.ndarray]:
-    """Eq. 17: weighted LS of the signed amplitudes on the nominal control, per order."""
-    h = amplitude.shape[1]
-    a = np.zeros(h)
-    b = np.zeros(h)
-    for i in range(h):
-        w = 1.0 / np.clip(amplitude_std[:, i], 1e-12, None)
-        if slope_free:
-            design = np.column_stack([nominal, np.ones_like(nominal)]) * w[:, None]
-            coef, *_ = np.linalg.lstsq(design, amplitude[:, i] * w, rcond=None)
-            a[i], b[i] = coef
-        else:
-            b[i] = float(np.sum(w ** 2 * amplitude[:, i]) / np.sum(w ** 2))
-    return a, b
-
 
 def _peak_dict(p: spec.SpectralPeak, order: int, labels: Mapping[int, str]) -> dict[str, Any]:
     return {"frequency_per_mm": p.frequency_per_mm, "amplitude_V": p.amplitude_V,
             "noise_floor_V": p.noise_floor_V, "ratio": p.ratio, "order": order,
             "source": "mean spectrum" if p.source < 0 else labels.get(p.source, str(p.source))}
 
-
-def _fmt_freqs(f: np.ndarray) -> str:
-    return ", ".join(f"{v:.4g}" for v in np.sort(f)[:12])

@@ -30,24 +30,29 @@ Search box, derived from the map (F_max = max |F_i|, v_min / v_max = min / max |
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, Callable, Sequence
 
 import numpy as np
 from scipy.optimize import least_squares
 
 from ..errors import StageError
-from ..model.params import FrictionParams, RippleParams
+from ..model import friction as _friction
+from ..model.params import FrictionParams, Params, RippleParams
+from ..model.registry import parameters_of
+from ..schema import names
 from ..units import VB_DEFAULT_MM_S
 from . import pso as _pso
+from ._settings import check_bool, check_float, check_int, check_type
 from ._steady import SteadySettings, SteadyWindow, find_steady_window, mean_over_periods
+from .pso import SwarmSettings
+from .result import StageResult, swarm_optimiser
 
 if TYPE_CHECKING:
     from ..campaign.model import Run
 
-#: Parameter order of the fit vector.
-PARAM_NAMES = ("a0", "a1", "v0", "a2", "a3")
-PARAM_UNITS = {"a0": "V", "a1": "V", "v0": "mm/s", "a2": "V s/mm", "a3": "V"}
+#: Parameter order of the fit vector: the static stage's parameters of the registry.
+PARAM_NAMES = tuple(p.name for p in parameters_of("static"))
 
 
 @dataclass(frozen=True)
@@ -55,8 +60,8 @@ class StaticSettings:
     """Settings of the static stage.
 
     steady: how the steady window of each run is found (`SteadySettings`).
-    n_particles, max_iter, w, c1, c2, stall_iterations, tol: the swarm (eq. 35; 20
-        particles and 200 iterations in the dissertation).
+    swarm: the particle swarm (`SwarmSettings`, eq. 34-36; 20 particles and 200 iterations
+        in the dissertation).
     polish: refine the swarm's optimum with bounded least squares (trust-region reflective).
     period_mm: spatial period over which to average when no ripple model is given (mm);
         with a ripple model its period is used.
@@ -67,19 +72,25 @@ class StaticSettings:
     """
 
     steady: SteadySettings = SteadySettings()
-    n_particles: int = _pso.DEFAULT_N_PARTICLES
-    max_iter: int = _pso.DEFAULT_MAX_ITER
-    w: float = _pso.DEFAULT_W
-    c1: float = _pso.DEFAULT_C1
-    c2: float = _pso.DEFAULT_C2
-    stall_iterations: int = 50
-    tol: float = 1e-10
+    swarm: SwarmSettings = SwarmSettings()
     polish: bool = True
     period_mm: float | None = None
     offset_V: float = 0.0
     vb_mm_s: float = VB_DEFAULT_MM_S
     min_runs: int = 4
     curve_points: int = 401
+
+    def __post_init__(self) -> None:
+        owner = type(self).__name__
+        check_type(owner, "steady", self.steady, SteadySettings)
+        check_type(owner, "swarm", self.swarm, SwarmSettings)
+        check_bool(owner, "polish", self.polish)
+        if self.period_mm is not None:
+            check_float(owner, "period_mm", self.period_mm, minimum=0.0, strict_minimum=True)
+        check_float(owner, "offset_V", self.offset_V)
+        check_float(owner, "vb_mm_s", self.vb_mm_s, minimum=0.0, strict_minimum=True)
+        check_int(owner, "min_runs", self.min_runs, minimum=2)
+        check_int(owner, "curve_points", self.curve_points, minimum=2)
 
 
 @dataclass(frozen=True)
@@ -101,47 +112,40 @@ class StaticPoint:
     n_averaged: int
 
     def to_dict(self) -> dict[str, Any]:
+        """JSON-ready form (the window as its own dict)."""
         return {"file": self.file, "label": self.label,
                 "commanded_speed_mm_s": self.commanded_speed_mm_s, "speed_mm_s": self.speed_mm_s,
                 "friction_V": self.friction_V, "n_periods": self.n_periods,
                 "n_averaged": self.n_averaged, "window": self.window.to_dict()}
 
 
-@dataclass(frozen=True, eq=False)
-class StaticResult:
+@dataclass(frozen=True, eq=False, kw_only=True)
+class StaticResult(StageResult):
     """Static friction parameters (Table 3 of the dissertation) and how they were found.
 
-    a0, a1 (V), v0 (mm/s), a2 (V s/mm), a3 (V). uncertainty: standard deviations from the
-    least-squares Jacobian at the optimum, keys ``<name>_<unit>`` (None where the map has no
-    more points than parameters). map_points: the map, one `StaticPoint` per usable run.
-    pso: the swarm's own result (before the polish). diagnostics: JSON-ready numbers.
-    artifacts: arrays for the report (``static/...``).
+    params: a0, a1 (V), v0 (mm/s), a2 (V s/mm), a3 (V). uncertainty: their standard
+    deviations from the least-squares Jacobian at the optimum (None where the map has no
+    more points than parameters). friction: the static part of the LuGre set (sigma0,
+    sigma1, a3_dyn left to the dynamic stage; vb the chosen ramp width). map_points: the
+    map, one `StaticPoint` per usable run. pso: the swarm's own result (before the polish).
     """
 
-    a0: float
-    a1: float
-    v0: float
-    a2: float
-    a3: float
-    uncertainty: dict[str, float | None]
+    friction: FrictionParams
     map_points: tuple[StaticPoint, ...]
     pso: _pso.PSOResult
-    diagnostics: dict[str, Any] = field(default_factory=dict)
-    artifacts: dict[str, np.ndarray] = field(default_factory=dict)
-    vb: float = VB_DEFAULT_MM_S
 
     @property
     def x(self) -> np.ndarray:
         """(a0, a1, v0, a2, a3) as an array."""
-        return np.array([self.a0, self.a1, self.v0, self.a2, self.a3])
-
-    def friction(self) -> FrictionParams:
-        """The static part of the LuGre set (sigma0, sigma1, a3_dyn left to the dynamic stage)."""
-        return FrictionParams(a0=self.a0, a1=self.a1, v0=self.v0, a2=self.a2, a3=self.a3, vb=self.vb)
+        return np.array([self.params[n] for n in PARAM_NAMES])
 
     def steady_state(self, v_mm_s: np.ndarray) -> np.ndarray:
         """F_ss(v), V (eq. 37 for |v| >= vb)."""
-        return self.friction().steady_state(v_mm_s)
+        return self.friction.steady_state(v_mm_s)
+
+    def apply(self, params: Params) -> Params:
+        """``params`` with the static friction (any dynamic parameters dropped)."""
+        return params.with_(friction=self.friction)
 
 
 # --- the model, vectorised over a swarm -------------------------------------------------------
@@ -149,17 +153,15 @@ class StaticResult:
 def steady_state_friction(theta: np.ndarray, v_mm_s: np.ndarray, vb_mm_s: float = VB_DEFAULT_MM_S) -> np.ndarray:
     """F_ss(v) (V) for parameter rows ``theta`` (m, 5) = (a0, a1, v0, a2, a3) at speeds v (n,).
 
-    Returns (m, n); a 1-D ``theta`` gives (n,). Same formula as `FrictionParams.steady_state`.
+    Returns (m, n); a 1-D ``theta`` gives (n,). The formula is `model.friction.steady_state_friction`
+    (as `FrictionParams.steady_state`), broadcast over the rows.
     """
     th = np.asarray(theta, dtype=float)
     one = th.ndim == 1
     th = np.atleast_2d(th)
     v = np.asarray(v_mm_s, dtype=float)[None, :]
     a0, a1, v0, a2, a3 = (th[:, i:i + 1] for i in range(5))
-    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-        g = a0 + a1 * np.exp(-(v / v0) ** 2)
-    s = np.clip(-v / vb_mm_s, 0.0, 1.0)
-    out = np.sign(v) * g + a2 * v - a3 * s
+    out = _friction.steady_state_friction(a0, a1, v0, a2, a3, v, vb_mm_s)
     return out[0] if one else out
 
 
@@ -197,6 +199,7 @@ class StaticObjective:
         return steady_state_friction(theta, self.speed_mm_s, self.vb_mm_s) - self.friction_V
 
     def jacobian(self, theta: np.ndarray) -> np.ndarray:
+        """d(residuals)/d(a0, a1, v0, a2, a3) at ``theta``: (n_points, 5)."""
         return steady_state_jacobian(theta, self.speed_mm_s, self.vb_mm_s)
 
 
@@ -226,28 +229,6 @@ def map_point(run: Run, *, ripple: RippleParams | None, settings: StaticSettings
     return StaticPoint(file=run.file, label=run.label, commanded_speed_mm_s=commanded,
                        speed_mm_s=window.speed_mm_s, friction_V=mean - settings.offset_V,
                        window=window, n_periods=n_periods, n_averaged=int(sl.stop - sl.start))
-
-
-def _check_settings(settings: StaticSettings) -> None:
-    if not isinstance(settings, StaticSettings):
-        raise StageError(f"settings must be a StaticSettings, got {type(settings).__name__}")
-    if not (math.isfinite(settings.vb_mm_s) and settings.vb_mm_s > 0):
-        raise StageError(f"vb_mm_s must be finite and > 0, got {settings.vb_mm_s}")
-    if not math.isfinite(settings.offset_V):
-        raise StageError(f"offset_V must be finite, got {settings.offset_V}")
-    if settings.period_mm is not None and not (math.isfinite(settings.period_mm) and settings.period_mm > 0):
-        raise StageError(f"period_mm must be finite and > 0 or None, got {settings.period_mm}")
-    if isinstance(settings.min_runs, bool) or not isinstance(settings.min_runs, int) or settings.min_runs < 2:
-        raise StageError(f"min_runs must be an integer >= 2, got {settings.min_runs!r}")
-    if isinstance(settings.curve_points, bool) or not isinstance(settings.curve_points, int) or settings.curve_points < 2:
-        raise StageError(f"curve_points must be an integer >= 2, got {settings.curve_points!r}")
-    settings.steady.check()
-    try:
-        _pso.check_swarm_settings(n_particles=settings.n_particles, max_iter=settings.max_iter,
-                                  w=settings.w, c1=settings.c1, c2=settings.c2,
-                                  stall_iterations=settings.stall_iterations, tol=settings.tol)
-    except ValueError as exc:
-        raise StageError(f"StaticSettings: {exc}") from None
 
 
 # --- the stage --------------------------------------------------------------------------------
@@ -280,7 +261,8 @@ def fit_static(runs: Sequence[Run], *, ripple: RippleParams | None = None,
         Runs whose steady window cannot be found are skipped and listed in
         ``diagnostics["skipped_runs"]``; the error message names them too.
     """
-    _check_settings(settings)
+    if not isinstance(settings, StaticSettings):
+        raise StageError(f"settings must be a StaticSettings, got {type(settings).__name__}")
     try:
         generator, _ = _pso.as_generator(rng)
     except ValueError as exc:
@@ -308,17 +290,16 @@ def fit_static(runs: Sequence[Run], *, ripple: RippleParams | None = None,
 
     def report(state: _pso.SwarmState) -> None:
         if progress is not None:
-            progress(state.iteration, settings.max_iter)
+            progress(state.iteration, settings.swarm.max_iter)
 
-    swarm = _pso.minimize_pso(objective, bounds, n_particles=settings.n_particles,
-                              max_iter=settings.max_iter, w=settings.w, c1=settings.c1, c2=settings.c2,
-                              rng=generator, stall_iterations=settings.stall_iterations, tol=settings.tol,
+    swarm = _pso.minimize_pso(objective, bounds, **settings.swarm.kwargs(), rng=generator,
                               callback=report)
     if not math.isfinite(swarm.fun):
         raise StageError(f"static stage: the swarm found no finite cost ({swarm.message})")
 
     theta = swarm.x.copy()
     polish_info: dict[str, Any] = {"polish": bool(settings.polish)}
+    polish_ok, polish_nfev = True, 0
     lo = np.array([b[0] for b in bounds])
     hi = np.array([b[1] for b in bounds])
     if settings.polish:
@@ -330,6 +311,7 @@ def fit_static(runs: Sequence[Run], *, ripple: RippleParams | None = None,
         if polished_cost <= swarm.fun:
             theta = np.clip(ls.x, lo, hi)
         polish_info["polish_improved"] = bool(polished_cost < swarm.fun)
+        polish_ok, polish_nfev = bool(ls.success), int(ls.nfev)
 
     residuals = objective.residuals(theta)
     cost = float(np.sum(residuals ** 2))
@@ -358,8 +340,7 @@ def fit_static(runs: Sequence[Run], *, ripple: RippleParams | None = None,
         "n_positive": int(n_pos),
         "n_negative": int(n_neg),
         "n_static_runs": len(static_runs),
-        "bounds": {f"{n}_{PARAM_UNITS[n].replace(' ', '_').replace('/', '_per_')}": [float(a), float(b)]
-                   for n, (a, b) in zip(PARAM_NAMES, bounds)},
+        "bounds": {n: [float(a), float(b)] for n, (a, b) in zip(PARAM_NAMES, bounds)},
         "at_bounds": at_bound,
         "pso_fun_V2": float(swarm.fun),
         "pso_x": {n: float(v) for n, v in zip(PARAM_NAMES, swarm.x)},
@@ -375,23 +356,30 @@ def fit_static(runs: Sequence[Run], *, ripple: RippleParams | None = None,
         "warnings": warnings,
     }
     artifacts = {
-        "static/speed_mm_s": speed[order],
-        "static/friction_V": friction[order],
-        "static/residual_V": residuals[order],
-        "static/curve_speed_mm_s": curve_v,
-        "static/curve_friction_V": curve_f,
-        "static/pso_history": swarm.history.copy(),
+        names.STATIC_SPEED: speed[order],
+        names.STATIC_FRICTION: friction[order],
+        names.STATIC_RESIDUAL: residuals[order],
+        names.STATIC_CURVE_SPEED: curve_v,
+        names.STATIC_CURVE_FRICTION: curve_f,
+        names.STATIC_PSO_HISTORY: swarm.history.copy(),
     }
-    a0, a1, v0, a2, a3 = (float(c) for c in theta)
-    return StaticResult(a0=a0, a1=a1, v0=v0, a2=a2, a3=a3, uncertainty=uncertainty,
-                        map_points=tuple(points), pso=swarm, diagnostics=diagnostics,
-                        artifacts=artifacts, vb=float(settings.vb_mm_s))
+    values = {n: float(c) for n, c in zip(PARAM_NAMES, theta)}
+    success = bool(swarm.success and polish_ok)
+    message = f"swarm: {swarm.message}"
+    if settings.polish:
+        message += f"; polish: {polish_info['polish_message'].rstrip('.')}"
+    message += f"; residual RMS {diagnostics['residual_rms_V']:.3g} V over {len(points)} map points"
+    return StaticResult(stage="static", success=success, message=message, nit=int(swarm.nit),
+                        nfev=int(swarm.nfev) + polish_nfev, params=values, uncertainty=uncertainty,
+                        diagnostics=diagnostics, artifacts=artifacts, optimiser=swarm_optimiser(swarm),
+                        friction=FrictionParams(**values, vb=float(settings.vb_mm_s)),
+                        map_points=tuple(points), pso=swarm)
 
 
 def _uncertainty(jac: np.ndarray, cost: float, n_points: int) -> dict[str, float | None]:
-    """Standard deviations sqrt(diag(s^2 (J^T J)^-1)), s^2 = cost / (n - p); keys name units."""
+    """Standard deviations sqrt(diag(s^2 (J^T J)^-1)), s^2 = cost / (n - p), by parameter name."""
     p = jac.shape[1]
-    keys = [f"{n}_{PARAM_UNITS[n].replace(' ', '_').replace('/', '_per_')}" for n in PARAM_NAMES]
+    keys = list(PARAM_NAMES)
     if n_points <= p:
         return {k: None for k in keys}
     s2 = cost / (n_points - p)

@@ -1,24 +1,27 @@
 """Parameter sets of the feed-drive model and their params.json form.
 
-Names and units are those of ``shared/spec/model.md``; the JSON layout is the one of
+Names and units are those of ``docs/model.md``; the JSON layout is the one of
 ``campaign-format.md`` (schema ``mill-ident/params/1``). A stage that did not run leaves
 its part ``None`` here and out of the file.
 """
 
 from __future__ import annotations
 
-import json
 import math
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any, Mapping
 
 import numpy as np
 
 from ..errors import ParamsError
+from ..schema import names
+from ..schema.checks import read_json
 from ..units import VB_DEFAULT_MM_S
+from . import friction as _friction
 
-SCHEMA = "mill-ident/params/1"
+#: Schema id of params.json and of twin truth files (the model part of a fit document).
+SCHEMA = names.PARAMS_SCHEMA
 
 
 @dataclass(frozen=True)
@@ -97,32 +100,46 @@ class FrictionParams:
 
     def stribeck(self, v_mm_s: np.ndarray) -> np.ndarray:
         """g(v) = a0 + a1 exp(-(v/v0)^2), V (eq. 29)."""
-        v = np.asarray(v_mm_s, dtype=float)
-        return self.a0 + self.a1 * np.exp(-(v / self.v0) ** 2)
+        return _friction.stribeck(self.a0, self.a1, self.v0, v_mm_s)
 
     def steady_state(self, v_mm_s: np.ndarray, *, dynamic_asymmetry: bool = False) -> np.ndarray:
-        """F_ss(v) = sign(v) g(v) + a2 v - a3 s(v), V (eq. 37 for |v| >= vb)."""
-        v = np.asarray(v_mm_s, dtype=float)
+        """F_ss(v) = sign(v) g(v) + a2 v - a3 s(v), V (eq. 37 for |v| >= vb).
+
+        ``dynamic_asymmetry``: use a3_dyn (eq. 38) in place of a3 where the dynamic stage gave one.
+        """
         a3 = self.a3_dyn if (dynamic_asymmetry and self.a3_dyn is not None) else self.a3
-        s = np.clip(-v / self.vb, 0.0, 1.0)
-        return np.sign(v) * self.stribeck(v) + self.a2 * v - a3 * s
+        return _friction.steady_state_friction(self.a0, self.a1, self.v0, self.a2, a3, v_mm_s, self.vb)
+
+    def bristle_deflection(self, v_mm_s: float) -> float:
+        """z_ss(v) = sign(v) g(v) / sigma0, mm: the bristle state of steady sliding at v (0 at rest).
+
+        Needs sigma0 (dynamic stage); `simulate.simulated_friction` fills it in for a simulation.
+        """
+        if self.sigma0 is None:
+            raise ParamsError("the bristle deflection needs 'friction.sigma0' (dynamic stage)")
+        return _friction.steady_bristle_deflection(self.a0, self.a1, self.v0, self.sigma0, v_mm_s)
 
 
 @dataclass(frozen=True)
 class Params:
-    """A whole identified (or true) parameter set, as in params.json."""
+    """A whole identified (or true) parameter set: the model part of params.json.
+
+    A stage that did not run leaves its part None. What a fit says beyond the model
+    (uncertainty, diagnostics, provenance) is the fit document's (`mill_ident.schema.fit`).
+    """
 
     campaign: str = ""
     motor: MotorParams | None = None
     ripple: RippleParams | None = None
     friction: FrictionParams | None = None
-    extra: Mapping[str, Any] = field(default_factory=dict)  # uncertainty, diagnostics, provenance
 
     def with_(self, **changes: Any) -> "Params":
+        """A copy with the given fields replaced."""
         return replace(self, **changes)
 
     # --- params.json -------------------------------------------------------------------
     def to_dict(self) -> dict[str, Any]:
+        """The model part of params.json: schema, campaign and the sections of the stages that ran."""
         out: dict[str, Any] = {"schema": SCHEMA, "campaign": self.campaign}
         if self.motor is not None:
             out["motor"] = {k: float(v) for k, v in asdict(self.motor).items()}
@@ -135,18 +152,25 @@ class Params:
         if self.friction is not None:
             fr = {k: v for k, v in asdict(self.friction).items() if v is not None}
             out["friction"] = {k: float(v) for k, v in fr.items()}
-        for key, value in self.extra.items():
-            if key not in out:
-                out[key] = value
         return out
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any], *, source: str = "params") -> "Params":
+        """The model part of a params.json or truth file: schema, campaign, motor, ripple, friction.
+
+        Other top-level keys belong to the document around the model (`mill_ident.schema.fit`
+        reads a fit's; a twin truth file has ``twin``) and are not read here. Errors are
+        ParamsError naming ``source`` and the key.
+        """
         if not isinstance(data, Mapping):
             raise ParamsError(f"{source}: expected a JSON object at the top level")
-        schema = data.get("schema", SCHEMA)
-        if schema != SCHEMA:
-            raise ParamsError(f"{source}: schema is {schema!r}, expected {SCHEMA!r}")
+        if "schema" not in data:
+            raise ParamsError(f"{source}: 'schema' is missing; expected {SCHEMA!r}")
+        if data["schema"] != SCHEMA:
+            raise ParamsError(f"{source}: schema is {data['schema']!r}, expected {SCHEMA!r}")
+        if not isinstance(data.get("campaign"), str):
+            raise ParamsError(f"{source}: 'campaign' must be a string (the campaign's name), "
+                              f"got {data.get('campaign')!r}")
 
         def num(section: str, mapping: Mapping[str, Any], key: str, *, required: bool = True,
                 default: float | None = None) -> float | None:
@@ -202,21 +226,14 @@ class Params:
                 vb=num("friction", f, "vb", required=False, default=VB_DEFAULT_MM_S))
             if friction.v0 <= 0 or friction.vb <= 0:
                 raise ParamsError(f"{source}: 'friction.v0' and 'friction.vb' must be > 0")
-        known = {"schema", "campaign", "motor", "ripple", "friction"}
-        extra = {k: v for k, v in data.items() if k not in known}
-        return cls(campaign=str(data.get("campaign", "")), motor=motor, ripple=ripple,
-                   friction=friction, extra=extra)
+        return cls(campaign=data["campaign"], motor=motor, ripple=ripple, friction=friction)
 
 
 def load_params(path: str | Path) -> Params:
-    """Read a params.json (or a twin truth file); errors name the file."""
+    """The model of a params.json (or a twin truth file); ParamsError naming the file.
+
+    Only the model is read (`Params.from_dict`); `mill_ident.schema.read_fit` reads and checks
+    a whole fit document.
+    """
     p = Path(path)
-    try:
-        text = p.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise ParamsError(f"{p}: cannot read: {exc.strerror or exc}") from None
-    try:
-        data = json.loads(text)
-    except json.JSONDecodeError as exc:
-        raise ParamsError(f"{p}: line {exc.lineno}: not valid JSON: {exc.msg}") from None
-    return Params.from_dict(data, source=str(p))
+    return Params.from_dict(read_json(p, ParamsError), source=str(p))

@@ -1,6 +1,6 @@
 """Slow, obviously-correct twins of the simulation kernels (style habit 5). Not for production.
 
-Written from the formulas of model.md and of the scheme described in `_kernels`, not from
+Written from the formulas of model.md and of the scheme described in `_plant_kernels`, not from
 the kernels' code: plain Python floats, one harmonic at a time with `math.sin`/`math.cos`,
 `math.exp` everywhere, series only where a closed form cancels. Tests compare the kernels
 with these to tight tolerance; `experiments/bench_dynamic.py` times them as baselines.
@@ -21,12 +21,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import _kernels as kern
+from ..units import U_SATURATION_V
+from . import _plant_kernels as kern
 
 
 @dataclass(frozen=True)
 class Plant:
-    """The plant vector of `_kernels` with names (model.md units)."""
+    """The plant vector of `_plant_kernels` with names (model.md units)."""
 
     K: float
     offset: float
@@ -43,6 +44,7 @@ class Plant:
 
     @classmethod
     def from_arrays(cls, plant: np.ndarray, orders, ha, hb, hq) -> Plant:
+        """The plant of a kernel's arguments: the plant vector (`_plant_kernels` layout) and the harmonics."""
         p = [float(value) for value in plant]
         harmonics = tuple((int(round(n)), float(a), float(b), float(q)) for n, a, b, q in zip(orders, ha, hb, hq))
         return cls(K=p[kern.I_K], offset=p[kern.I_OFFSET], period=p[kern.I_P], a0=p[kern.I_A0],
@@ -93,7 +95,7 @@ def _phi1_and_slope(y: float) -> tuple[float, float]:
 
 def substep(p: Plant, x: float, v: float, v_before: float, z: float, drive: float, ripple_slope: float,
             x_sample: float, h: float) -> tuple[float, float, float, float]:
-    """One sub-step of the scheme of `_kernels` (its module docstring), written out.
+    """One sub-step of the scheme of `_plant_kernels` (its module docstring), written out.
 
     ``drive`` = sat(u) - offset - d - f_r(x_sample) (V), ``ripple_slope`` = f_r'(x_sample).
     Returns (x, v, v_before, z) after the sub-step.
@@ -132,8 +134,8 @@ def _sample(p: Plant, x, v, v_before, z, u, dist, substeps, h):
 
 
 def open_loop(plant: Plant, u, sample_time: float, substeps: int, *, x0: float = 0.0, v0: float = 0.0,
-              z0: float = 0.0, disturbance=None) -> tuple[np.ndarray, np.ndarray]:
-    """(x mm, v mm/s) at each sample instant of a free run on u (V), as `_kernels._open_loop`."""
+              z0: float = 0.0, disturbance=None, u_saturation: float = U_SATURATION_V) -> tuple[np.ndarray, np.ndarray]:
+    """(x mm, v mm/s) at each sample instant of a free run on u (V), as `_open_loop_kernels._open_loop`."""
     n = len(u)
     dist = np.zeros(n) if disturbance is None else disturbance
     xs = np.empty(n)
@@ -142,15 +144,15 @@ def open_loop(plant: Plant, u, sample_time: float, substeps: int, *, x0: float =
     h = sample_time / substeps
     for k in range(n):
         xs[k], vs[k] = x, v
-        uk = min(max(float(u[k]), -10.0), 10.0)
+        uk = min(max(float(u[k]), -u_saturation), u_saturation)
         x, v, v_before, z = _sample(plant, x, v, v_before, z, uk, float(dist[k]), substeps, h)
     return xs, vs
 
 
 def open_loop_sse(plant: Plant, u, x_measured, sample_time: float, substeps: int, *, x0: float = 0.0,
-                  v0: float = 0.0, z0: float = 0.0) -> float:
+                  v0: float = 0.0, z0: float = 0.0, u_saturation: float = U_SATURATION_V) -> float:
     """Eq. 33: sum of squared position errors, mm^2."""
-    x, _ = open_loop(plant, u, sample_time, substeps, x0=x0, v0=v0, z0=z0)
+    x, _ = open_loop(plant, u, sample_time, substeps, x0=x0, v0=v0, z0=z0, u_saturation=u_saturation)
     return float(sum((a - b) ** 2 for a, b in zip(x, x_measured)))
 
 
@@ -173,9 +175,9 @@ def closed_loop(plant: Plant, *, sample_time: float, substeps: int, reference, c
                 kp: float = 0.0, ki: float = 0.0, kd: float = 0.0, kv: float = 0.0, u_open=None,
                 compensation=None, compensator: Plant | None = None, u_comp_given=None,
                 encoder_resolution: float = 0.0, measurement_noise=None, dac_lsb: float = 0.0,
-                u_saturation: float = 10.0, disturbance=None, x0: float = 0.0, v0: float = 0.0,
+                u_saturation: float = U_SATURATION_V, disturbance=None, x0: float = 0.0, v0: float = 0.0,
                 z0: float = 0.0) -> dict[str, np.ndarray]:
-    """A sampled loop as `_kernels._closed_loop`: keys x_meas, u, u_comp, x, v.
+    """A sampled loop as `_closed_loop_kernels._closed_loop`: keys x_meas, u, u_comp, x, v.
 
     Controllers (campaign-format.md), e = r - x_meas: p kp e; pi + ki sum(e T);
     pd + kd (e_k - e_k-1)/T; pid both; pv kv (kp e - (x_meas_k - x_meas_k-1)/T).
@@ -237,7 +239,7 @@ def lugre_rhs(plant: Plant, state, u: float, dist: float) -> list[float]:
 
 def ode_open_loop(plant: Plant, u, sample_time: float, *, x0: float = 0.0, v0: float = 0.0,
                   z0: float = 0.0, method: str = "LSODA", rtol: float = 1e-10,
-                  atol: float = 1e-13) -> tuple[np.ndarray, np.ndarray]:
+                  atol: float = 1e-13, u_saturation: float = U_SATURATION_V) -> tuple[np.ndarray, np.ndarray]:
     """(x, v) at each sample of the continuous model, by `solve_ivp` restarted every sample."""
     from scipy.integrate import solve_ivp
 
@@ -247,7 +249,7 @@ def ode_open_loop(plant: Plant, u, sample_time: float, *, x0: float = 0.0, v0: f
     state = [float(x0), float(v0), float(z0)]
     for k in range(n):
         xs[k], vs[k] = state[0], state[1]
-        uk = min(max(float(u[k]), -10.0), 10.0)
+        uk = min(max(float(u[k]), -u_saturation), u_saturation)
         sol = solve_ivp(lambda _t, s, u_held=uk: lugre_rhs(plant, s, u_held, 0.0), (0.0, sample_time), state,
                         method=method, rtol=rtol, atol=atol)
         if not sol.success:

@@ -1,9 +1,10 @@
 """The identification report of one result folder: a self-contained HTML page and a PDF.
 
-`write_report(folder)` reads ``params.json``, ``validate.json`` and their artifacts
-(``fit.h5``, ``validate.h5``), draws every chapter-2 figure they support and writes
-``report.html`` and ``report.pdf`` atomically: on any error (a missing artifact of a stage
-that ran, a malformed file) neither file is written.
+`write_report(folder)` reads the folder's fit and validation documents through
+`mill_ident.schema` (`load`), draws every chapter-2 figure they support (`figures` decides
+what and from which artifacts, `plots` draws), lays out the tables (`tables`) and writes
+``report.html`` (`html`) and ``report.pdf`` (`pdf`) atomically: on any error (a missing
+artifact of a stage that ran, a malformed file) neither file is written.
 """
 
 from __future__ import annotations
@@ -14,18 +15,18 @@ from datetime import datetime
 from pathlib import Path
 
 from ..atomic import atomic_path
-from .figures import DATASETS, LeftOut, ReportFigure, build_figures, figure_png
+from ..schema import names
+from .figures import SPECS, LeftOut, ReportFigure, build_figures
 from .html import render_html
-from .load import ReportData, StageStatus, ValidationRun, load_report_data
+from .load import ReportData, load_report_data
 from .pdf import PdfLayout, write_pdf
+from .plots import figure_png
 
 __all__ = ["write_report", "ReportResult", "load_report_data", "build_figures", "render_html", "write_pdf",
-           "ReportData", "StageStatus", "ValidationRun", "ReportFigure", "LeftOut", "PdfLayout", "DATASETS"]
+           "ReportData", "ReportFigure", "LeftOut", "PdfLayout", "SPECS"]
 
 #: A report is meant to be handed on: readable by others (atomic_path's temp files are 0600).
 REPORT_FILE_MODE = 0o644
-HTML_NAME = "report.html"
-PDF_NAME = "report.pdf"
 
 
 @dataclass(frozen=True)
@@ -51,8 +52,8 @@ def write_report(folder: str | Path, *, html_path: str | Path | None = None, pdf
     figures, left_out = build_figures(data)
     pngs = [figure_png(f.figure) for f in figures]
     html = render_html(data, figures, left_out, generated=generated, pngs=pngs)
-    html_target = Path(html_path) if html_path is not None else root / HTML_NAME
-    pdf_target = Path(pdf_path) if pdf_path is not None else root / PDF_NAME
+    html_target = Path(html_path) if html_path is not None else root / names.REPORT_HTML_FILE
+    pdf_target = Path(pdf_path) if pdf_path is not None else root / names.REPORT_PDF_FILE
     with atomic_path(pdf_target) as tmp_pdf:
         layout = write_pdf(tmp_pdf, data, figures, left_out, generated=generated)
         os.chmod(tmp_pdf, REPORT_FILE_MODE)

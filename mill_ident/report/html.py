@@ -14,9 +14,11 @@ from typing import Any, Sequence
 import jinja2
 
 from .. import __version__
-from .figures import SECTIONS, LeftOut, ReportFigure, figure_png, png_data_uri
-from .load import (GROUP, ReportData, campaign_table, highlights, kinds_line, parameter_table, provenance_tables,
-                   stages_table, validation_detail_tables, validation_table, warnings_count)
+from .figures import SECTIONS, LeftOut, ReportFigure
+from .load import ReportData
+from .plots import figure_png, png_data_uri
+from .tables import (GROUP, campaign_table, highlights, kinds_line, parameter_table, provenance_tables, stages_table,
+                     validation_detail_tables, validation_table, warnings_count)
 
 #: Report section number of the first figure section (1 summary, 2 campaign, 3 stages, 4 parameters).
 FIRST_FIGURE_SECTION = 5
@@ -24,6 +26,8 @@ FIRST_FIGURE_SECTION = 5
 
 @dataclass(frozen=True)
 class FigureItem:
+    """A drawn figure as the template shows it: numbers, title, caption, PNG data URI and size."""
+
     kind: str  # "figure"
     number: int  # running figure number in the report
     label: str  # dissertation figure numbers, "Figs. 13–15"
@@ -36,6 +40,8 @@ class FigureItem:
 
 @dataclass(frozen=True)
 class LeftOutItem:
+    """A figure left out, as the template shows it, with the reason."""
+
     kind: str  # "left_out"
     label: str
     title: str
@@ -80,6 +86,7 @@ def sections_context(figures: Sequence[ReportFigure], left_out: Sequence[LeftOut
 
 
 def generated_text(generated: datetime | None) -> str:
+    """When the report was made, as shown on it (now, UTC, unless ``generated`` is given)."""
     when = generated or datetime.now(timezone.utc)
     return when.strftime("%Y-%m-%d %H:%M UTC") if when.tzinfo else when.strftime("%Y-%m-%d %H:%M")
 
@@ -90,8 +97,8 @@ def render_html(data: ReportData, figures: Sequence[ReportFigure], left_out: Seq
     if pngs is None:
         pngs = [figure_png(f.figure) for f in figures]
     sections = sections_context(figures, left_out, pngs)
-    ran = [s.name for s in data.stages.values() if s.ran]
-    skipped = [s.name for s in data.stages.values() if not s.ran]
+    ran = [s.name for s in data.fit.stages.values() if s.ran]
+    skipped = [s.name for s in data.fit.stages.values() if not s.ran]
     context = {
         "campaign": data.campaign, "folder": str(data.folder), "version": __version__,
         "generated": generated_text(generated), "kinds_line": kinds_line(data), "n_warnings": warnings_count(data),

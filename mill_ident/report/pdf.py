@@ -21,8 +21,9 @@ from matplotlib.figure import Figure
 from .. import __version__
 from .figures import SECTIONS, LeftOut, ReportFigure
 from .html import FIRST_FIGURE_SECTION, generated_text
-from .load import (GROUP, ReportData, Table, campaign_table, highlights, kinds_line, parameter_table,
-                   provenance_tables, stages_table, validation_detail_tables, validation_table, warnings_count)
+from .load import ReportData
+from .tables import (GROUP, Table, campaign_table, highlights, kinds_line, parameter_table, provenance_tables,
+                     stages_table, validation_detail_tables, validation_table, warnings_count)
 
 PAGE_IN = (8.27, 11.69)  # A4 portrait
 MARGIN_IN = 0.6
@@ -183,8 +184,8 @@ def text_pages(data: ReportData, figures: Sequence[ReportFigure], left_out: Sequ
                       f"{__version__}", size=8.0, colour="#5b6673")
 
     _heading(pages, "1 Summary")
-    ran = [s.name for s in data.stages.values() if s.ran]
-    skipped = [s.name for s in data.stages.values() if not s.ran]
+    ran = [s.name for s in data.fit.stages.values() if s.ran]
+    skipped = [s.name for s in data.fit.stages.values() if not s.ran]
     n_warn = warnings_count(data)
     summary = (f"Identification of the feed axis from campaign {data.campaign}: {kinds_line(data)}. "
                f"The campaign check raised {n_warn or 'no'} warning{'s' if n_warn != 1 else ''}. "

@@ -45,6 +45,15 @@ class TwinConfig:
     dynamic_duration: float = 20.0
     dynamic_amplitude_ratio: float = 1.10
     dynamic_frequency: float = 2.0  # Hz
+    #: presliding run (model.md, "the presliding experiment"): the axis held by a PID at x0,
+    #: r = x0 + a sin(2 pi f t) for each amplitude a (mm) in turn, a hold at x0 before each burst and
+    #: after the last; compensation off. The default amplitudes are 0.5, 1, 2, 5, 10, 20, 50 µm.
+    presliding_amplitudes: tuple[float, ...] = (0.0005, 0.001, 0.002, 0.005, 0.01, 0.02, 0.05)
+    presliding_frequency: float = 2.0  # Hz
+    presliding_cycles: int = 3  # whole cycles per burst
+    presliding_hold: float = 0.5  # s at x0 before every burst and after the last
+    #: triple closed-loop pole of the presliding run's PID, rad/s (see experiments.presliding_run)
+    presliding_pid_pole: float = 150.0
     #: step run (2.6.1)
     step_kp: float = 0.5  # V/mm
     step_size: float = -4.0  # mm
@@ -64,6 +73,13 @@ class TwinConfig:
             raise MillIdentError(f"sample_time must be > 0 s, got {self.sample_time}")
         if len(self.ripple_loads) < 1:
             raise MillIdentError("ripple_loads needs at least one load")
+        if not self.presliding_amplitudes or not all(a > 0 for a in self.presliding_amplitudes):
+            raise MillIdentError(f"presliding_amplitudes must be positive (mm), got {self.presliding_amplitudes}")
+        if not self.presliding_frequency > 0 or self.presliding_cycles < 1 or self.presliding_hold < 0:
+            raise MillIdentError(f"presliding bursts need frequency > 0 Hz, cycles >= 1 and hold >= 0 s, got "
+                                 f"{self.presliding_frequency}, {self.presliding_cycles}, {self.presliding_hold}")
+        if not self.presliding_pid_pole > 0:
+            raise MillIdentError(f"presliding_pid_pole must be > 0 rad/s, got {self.presliding_pid_pole}")
         for fmt in (self.long_run_format, self.short_run_format):
             if fmt not in (".csv", ".h5"):
                 raise MillIdentError(f"run format must be .csv or .h5, got {fmt!r}")

@@ -1,4 +1,4 @@
-"""The experiments of dissertation chapter 2 as the twin rig runs and logs them.
+"""The experiments of dissertation chapter 2, and the presliding run of model.md, as the twin rig logs them.
 
 Each function returns ``(entry, columns)``: the ``[[runs]]`` manifest entry and the logged
 columns (t s, u V, x mm, r mm, u_comp V) for `mill_ident.campaign.write_campaign`.
@@ -100,6 +100,52 @@ def dynamic_run(truth: Params, cfg: TwinConfig, rng, rig: Params):
     res = run_loop(truth, cfg, rng, reference=np.zeros(t.size), u_open=u_open, x0=x0)
     entry = {"file": "dynamic", "kind": "dynamic"}
     return entry, _log(t, res, None, False)
+
+
+def presliding_reference(cfg: TwinConfig) -> tuple[np.ndarray, tuple[tuple[float, slice], ...]]:
+    """The presliding protocol as offsets from the hold point x0 (mm), and where each burst is.
+
+    A hold of ``presliding_hold`` s at 0, then for each amplitude a of ``presliding_amplitudes``
+    ``a sin(2 pi f t)`` over ``presliding_cycles`` whole cycles at ``presliding_frequency`` f
+    followed by another hold. Returns (r - x0 per sample, ((a, samples of its burst), ...)).
+    """
+    hold = int(round(cfg.presliding_hold / cfg.sample_time))
+    burst = int(round(cfg.presliding_cycles / cfg.presliding_frequency / cfg.sample_time))
+    phase = 2 * math.pi * cfg.presliding_frequency * np.arange(burst) * cfg.sample_time
+    parts, bursts, start = [np.zeros(hold)], [], hold
+    for amplitude in cfg.presliding_amplitudes:
+        parts += [amplitude * np.sin(phase), np.zeros(hold)]
+        bursts.append((float(amplitude), slice(start, start + burst)))
+        start += burst + hold
+    return np.concatenate(parts), tuple(bursts)
+
+
+def presliding_run(truth: Params, cfg: TwinConfig, rng, rig: Params):
+    """Micro-reversals about a held point under PID, compensation off (model.md, "the presliding experiment").
+
+    The reference is `presliding_reference` about a random x0. The bursts mean what
+    they say only if x follows r: below breakaway the axis is a spring of stiffness
+    sigma0 (V/mm) on the bristles, and the loop moves it by the reference amplitude
+    only where the controller's dynamic stiffness |C(j 2 pi f)| is well above sigma0.
+    The jogs' PID (triple pole at 60 rad/s) has |C| = 54 V/mm at 2 Hz, below the
+    dissertation axis' 120 V/mm, and moves x by only 40 % of the smallest bursts. A
+    triple pole at ``presliding_pid_pole`` = 150 rad/s gives |C| = 790 V/mm (6.6 sigma0;
+    2.6 sigma0 at 300 V/mm): x follows r within a few percent, so the 0.5 and 1 µm bursts
+    deflect the bristles well under (a0 + a1)/sigma0 (2.9 µm) and stay in pre-sliding, the
+    2 µm ones approach it, and the 10-50 µm ones slide. (The ripple force at x0, held by
+    the bristles, preloads them by up to a third of that range.) The pole is still slow
+    against the sampling (pole x T = 0.15 at 1 ms, 0.3 at 2 ms), so the sampled loop
+    behaves as designed, and near the dissertation's tracking loop (|pole| 189 rad/s).
+    Gains from the rig's K.
+    """
+    offsets, _ = presliding_reference(cfg)
+    t = np.arange(offsets.size) * cfg.sample_time
+    x0 = float(rng.uniform(-20.0, 20.0))
+    r = x0 + offsets
+    ctrl = {"type": "pid", **pid_gains(rig.motor.K, cfg.presliding_pid_pole)}
+    res = run_loop(truth, cfg, rng, reference=r, controller=ctrl, x0=x0)
+    entry = {"file": "presliding", "kind": "presliding", "controller": ctrl, "compensation": False}
+    return entry, _log(t, res, r, False)
 
 
 def step_run(truth: Params, cfg: TwinConfig, rng, rig: Params):

@@ -37,7 +37,7 @@ def perturbed_compensator(truth: Params, relative_error: float, rng: np.random.G
                                   v0=abs(scale(friction.v0)), a2=abs(scale(friction.a2)),
                                   a3=abs(scale(friction.a3)), sigma0=friction.sigma0,
                                   sigma1=friction.sigma1, a3_dyn=friction.a3_dyn, vb=friction.vb)
-    return replace(truth, motor=motor, ripple=ripple, friction=friction, extra={})
+    return replace(truth, motor=motor, ripple=ripple, friction=friction)
 
 
 def pid_gains(motor_constant: float, pole_rad_s: float) -> dict[str, float]:

@@ -3,7 +3,8 @@
 from .metrics import FitMetrics, compare, fit_percent
 from .oscillation import (OscillationEstimate, SampledLoopPoles, StepMetrics, analyse_step, estimate_oscillation,
                           ideal_p_loop, sampled_loop_poles)
-from .outputs import dumps_validation, format_table, write_validation
+from ..schema.validation import write_validation
+from .outputs import dumps_validation, format_table
 from .replay import (Replay, RunValidation, ValidateSettings, ValidationResult, replay_run, validate_campaign,
                      validate_run)
 from .tracking import ErrorStats, TrackingMetrics, analyse_tracking

@@ -128,6 +128,7 @@ class OscillationEstimate:
     died_out: bool  # fewer than 3 extrema: growth from the start and end amplitudes
 
     def to_dict(self) -> dict[str, Any]:
+        """JSON-ready form (validate.json); non-finite numbers become null."""
         return {"frequency_hz": finite_or_none(self.frequency_hz),
                 "envelope_growth_per_cycle": finite_or_none(self.growth_per_cycle),
                 "envelope_growth_per_cycle_all": finite_or_none(self.growth_per_cycle_all),
@@ -282,6 +283,7 @@ class StepMetrics:
         return bool(self.frequency_ok_for("measured") and self.frequency_ok_for("replayed"))
 
     def to_dict(self) -> dict[str, Any]:
+        """JSON-ready form (validate.json's ``step`` block), with the replayed-vs-measured frequency error in %."""
         replayed_vs_measured = math.nan
         if math.isfinite(self.measured.frequency_hz) and self.measured.frequency_hz > 0:
             replayed_vs_measured = 100.0 * (self.replayed.frequency_hz / self.measured.frequency_hz - 1.0)

@@ -1,81 +1,20 @@
-"""What `validate` leaves behind: validate.json (metrics, provenance), validate.h5 (signals), a table."""
+"""What `mill-ident validate` prints: the plain-text table of a validation, or validate.json as text.
+
+The files themselves (validate.json, validate.h5) are written by `mill_ident.schema.validation`.
+"""
 
 from __future__ import annotations
 
 import json
 import math
-import re
-from pathlib import Path
 
-import h5py
-import numpy as np
-
-from ..atomic import atomic_path, write_json_atomic
-from .replay import RunValidation, ValidationResult
-
-JSON_NAME = "validate.json"
-H5_NAME = "validate.h5"
-
-
-def h5_group_name(index: int, run: RunValidation) -> str:
-    """HDF5 group of a run: its position and file name with anything but [A-Za-z0-9._-] as '_'."""
-    return f"{index:03d}_{re.sub(r'[^A-Za-z0-9._-]', '_', run.file)}"
-
-
-def validation_dict(result: ValidationResult) -> dict:
-    """validate.json's content: `ValidationResult.to_dict` with each run's HDF5 group named."""
-    data = result.to_dict()
-    for index, (run, entry) in enumerate(zip(result.runs, data["runs"])):
-        entry["group"] = h5_group_name(index, run)
-    data["signals_file"] = H5_NAME
-    return data
-
-
-def write_validation(result: ValidationResult, out_dir: str | Path) -> dict[str, Path]:
-    """Write ``out_dir/validate.json`` and ``out_dir/validate.h5``, each atomically; return their paths.
-
-    validate.h5 has one group per run (see `h5_group_name`, attributes ``file``, ``kind``,
-    ``mode``, ``fit_percent``, ``fit_signal``) with datasets t_s, x_measured_mm, x_replayed_mm,
-    u_measured_V, u_replayed_V, r_mm (closed-loop runs), u_comp_measured_V (when the run
-    logged it), u_comp_replayed_V (closed loop) and x_ideal_mm (step runs under P control).
-    validate.json names each run's group in its row (``group``).
-    """
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    json_path, h5_path = out / JSON_NAME, out / H5_NAME
-    with atomic_path(h5_path) as tmp:
-        with h5py.File(tmp, "w") as h5:
-            h5.attrs["schema"] = "mill-ident/validate-signals/1"
-            h5.attrs["campaign"] = result.campaign
-            for index, run in enumerate(result.runs):
-                group = h5.create_group(h5_group_name(index, run))
-                replay = run.replay
-                group.attrs["file"] = run.file
-                group.attrs["kind"] = run.kind
-                group.attrs["mode"] = replay.mode
-                group.attrs["fit_signal"] = run.fit_signal
-                group.attrs["fit_percent"] = run.fit_percent
-                columns = {"t_s": replay.t, "x_measured_mm": replay.x_measured,
-                           "x_replayed_mm": replay.x_replayed, "u_measured_V": replay.u_measured,
-                           "u_replayed_V": replay.u_replayed}
-                if replay.r is not None:
-                    columns["r_mm"] = replay.r
-                if replay.u_comp_measured is not None:
-                    columns["u_comp_measured_V"] = replay.u_comp_measured
-                if replay.u_comp_replayed is not None:
-                    columns["u_comp_replayed_V"] = replay.u_comp_replayed
-                if run.x_ideal is not None:
-                    columns["x_ideal_mm"] = run.x_ideal
-                for name, values in columns.items():
-                    group.create_dataset(name, data=np.asarray(values, dtype=np.float64), compression="gzip",
-                                         compression_opts=4, shuffle=True)
-    write_json_atomic(json_path, validation_dict(result))
-    return {"json": json_path, "h5": h5_path}
+from ..schema.validation import validation_document
+from .replay import ValidationResult
 
 
 def dumps_validation(result: ValidationResult) -> str:
     """validate.json as text (what ``--json`` prints)."""
-    return json.dumps(validation_dict(result), indent=2, allow_nan=False)
+    return json.dumps(validation_document(result).to_dict(), indent=2, allow_nan=False)
 
 
 def _num(value: float | None, fmt: str) -> str:

@@ -1,9 +1,8 @@
-"""Replay a logged run on an identified plant, as the run was done (dissertation 2.6).
+"""Replay a logged run on an identified plant, as the run was done (dissertation 2.6), and score it.
 
-A closed-loop run (it has a controller and a reference r) is simulated in closed loop with
-its own controller, reference and compensation; an open-loop run is free-run on its logged
-command u. Both start from the measured initial state. The replay sees the rig as ideal
-(no DAC quantisation, no noise) except for the encoder resolution when one is given.
+The simulation itself is `mill_ident.model.replay.simulate_run` (its module docstring gives
+the rules: open or closed loop, compensation source, initial state). A replay sees the rig
+as ideal (no DAC quantisation, no noise) except for the encoder resolution when one is given.
 """
 
 from __future__ import annotations
@@ -17,23 +16,15 @@ import numpy as np
 from .. import __version__
 from ..campaign.model import Campaign, Run
 from ..errors import StageError
-from ..model import _kernels as kern
 from ..model.params import Params
-from ..model.simulate import LoopSettings, plant_arrays, simulate_closed_loop, simulate_open_loop
-from ..units import CONTROLLER_CODES, RUN_KINDS, SUBSTEPS_DEFAULT, U_SATURATION_V, VB_DEFAULT_MM_S
+from ..schema import names
+from ..model.replay import (MODE_CLOSED_LOOP, MODE_OPEN_LOOP, REST_VELOCITY, SAMPLE_TIME_TOLERANCE,  # noqa: F401
+                            initial_velocity, is_closed_loop, simulate_run, uniform_sample_time)
+from ..model.simulate import LoopSettings
+from ..units import RUN_KINDS, SUBSTEPS_DEFAULT, U_SATURATION_V
 from .metrics import FitMetrics, compare, finite_or_none
 from .oscillation import ENVELOPE_CYCLES, HYSTERESIS_FRACTION, StepMetrics, analyse_step
 from .tracking import SETTLE_S, TrackingMetrics, analyse_tracking
-
-#: Largest departure of any sample interval from the median, as a fraction of it, that a
-#: replay (which assumes one sample time) accepts.
-SAMPLE_TIME_TOLERANCE = 0.05
-
-#: mm/s: an initial velocity estimate under this is taken as rest (the asymmetry ramp vb).
-REST_VELOCITY = VB_DEFAULT_MM_S
-
-MODE_CLOSED_LOOP = "closed_loop"
-MODE_OPEN_LOOP = "open_loop"
 
 
 @dataclass(frozen=True, eq=False)
@@ -42,7 +33,7 @@ class Replay:
 
     t: np.ndarray
     x_measured: np.ndarray
-    x_replayed: np.ndarray  # as the encoder reads it (quantised when a resolution is given)
+    x_replayed: np.ndarray  # as the encoder reads it (closed loop; an open-loop free run has no encoder)
     u_measured: np.ndarray
     u_replayed: np.ndarray  # the command the replay sent (= u_measured for an open-loop run)
     r: np.ndarray | None
@@ -55,113 +46,20 @@ class Replay:
     v0: float  # mm/s, initial velocity of the replay
 
 
-def is_closed_loop(run: Run) -> bool:
-    """A run is replayed in closed loop when it names a controller and logs a reference."""
-    return run.controller is not None and run.r is not None
-
-
-def uniform_sample_time(run: Run) -> float:
-    """The run's sample time (s); raises StageError when the sampling is not uniform enough to replay."""
-    if run.n_samples < 2:
-        raise StageError(f"{run.file}: a replay needs at least 2 samples, got {run.n_samples}")
-    dt = np.diff(run.t)
-    sample_time = float(np.median(dt))
-    if not sample_time > 0:
-        raise StageError(f"{run.file}: time must increase, median sample interval is {sample_time} s")
-    worst = float(np.max(np.abs(dt - sample_time)))
-    if worst > SAMPLE_TIME_TOLERANCE * sample_time:
-        raise StageError(f"{run.file}: sampling is not uniform (an interval departs by {worst:.3g} s from the "
-                         f"median {sample_time:.6g} s); a replay needs one sample time")
-    return sample_time
-
-
-def initial_velocity(run: Run, params: Params, sample_time: float, *, encoder_resolution: float = 0.0) -> float:
-    """Velocity at t[0] (mm/s): the first sample's displacement less what the held u[0] added.
-
-    Over the first sample x1 - x0 = v0 T + K (sat(u0) - F(v) - offset) T²/2 (ZOH), so
-    v0 = (x1 - x0)/T - K (sat(u0) - F - offset) T/2, with F the steady-state friction of
-    ``params`` (ripple left out). A run whose first step is at most one encoder count, or
-    whose estimate is under ``REST_VELOCITY`` or two counts per sample (what quantisation
-    alone can produce), starts at rest: 0. Differences over more samples are not used: a
-    closed-loop run can start with a strong transient that bends x within a few samples.
-    """
-    if run.n_samples < 2:
-        return 0.0
-    step = float(run.x[1] - run.x[0])
-    if abs(step) <= encoder_resolution * (1 + 1e-6) + 1e-12:
-        return 0.0
-    forward = step / sample_time
-    motor = params.motor
-    if params.friction is not None:
-        friction = float(params.friction.steady_state(forward))
-    else:
-        friction = math.copysign(motor.f_c, forward) + motor.c_v * forward
-    u0 = min(max(float(run.u[0]), -U_SATURATION_V), U_SATURATION_V)
-    velocity = forward - motor.K * (u0 - friction - motor.offset) * sample_time / 2
-    if abs(velocity) < max(REST_VELOCITY, 2 * encoder_resolution / sample_time):
-        return 0.0
-    return velocity
-
-
-def _initial_bristle(params: Params, velocity: float) -> float:
-    """Bristle state z (mm) of steady sliding at ``velocity`` (0 at rest)."""
-    if velocity == 0.0:
-        return 0.0
-    plant = plant_arrays(params).plant
-    g = plant[kern.I_A0] + plant[kern.I_A1] * math.exp(-(velocity / plant[kern.I_V0]) ** 2)
-    return math.copysign(g / plant[kern.I_SIGMA0], velocity)
-
-
 def replay_run(run: Run, params: Params, *, encoder_resolution: float = 0.0, dac_bits: int = 0,
                substeps: int = SUBSTEPS_DEFAULT) -> Replay:
-    """Simulate ``params`` through ``run`` as the run was done.
+    """Simulate ``params`` through ``run`` as the run was done (`model.replay.simulate_run`).
 
-    Closed loop (`is_closed_loop`): the run's controller type and gains, its logged reference,
-    and its compensation — the logged u_comp where present (switched by ``compensation`` /
-    ``compensation_from`` when the manifest gives either), else ``params`` as feedforward on
-    the samples where compensation was on. Open loop: a free run on the logged u.
-    ``encoder_resolution`` (mm per count, 0: none) and ``dac_bits`` (0: none) set the replayed rig.
+    ``encoder_resolution`` (mm per count, 0: none), ``dac_bits`` (0: none) and ``substeps``
+    set the replayed rig; the drive saturates at units.U_SATURATION_V. Raises StageError
+    when the run or the parameters cannot be replayed.
     """
-    sample_time = uniform_sample_time(run)
-    if encoder_resolution < 0:
-        raise StageError(f"encoder_resolution must be >= 0 mm, got {encoder_resolution}")
-    if substeps < 1:
-        raise StageError(f"substeps must be >= 1, got {substeps}")
-    if params.motor is None:
-        raise StageError("a replay needs the motor constant K ('motor' section of the parameters)")
-    x0 = float(run.x[0])
-    v0 = initial_velocity(run, params, sample_time, encoder_resolution=encoder_resolution)
-    z0 = _initial_bristle(params, v0)
-    if not is_closed_loop(run):
-        free = simulate_open_loop(params, run.u, sample_time, x0=x0, v0=v0, z0=z0, substeps=substeps)
-        return Replay(t=run.t, x_measured=run.x, x_replayed=free.x, u_measured=run.u,
-                      u_replayed=np.array(run.u, dtype=float), r=run.r, u_comp_replayed=None,
-                      u_comp_measured=run.u_comp,
-                      mode=MODE_OPEN_LOOP, compensation_source="none", sample_time=sample_time, x0=x0, v0=v0)
-
-    controller = run.controller
-    if controller.type not in CONTROLLER_CODES or controller.type == "none":
-        raise StageError(f"{run.file}: cannot replay controller type {controller.type!r}")
-    switch_stated = run.compensation is not None or run.compensation_from is not None
-    if run.u_comp is not None:
-        compensation = run.compensation_mask() if switch_stated else np.ones(run.n_samples, dtype=bool)
-        source = "logged" if compensation.any() else "none"
-        u_comp_given, compensator = np.asarray(run.u_comp, dtype=float), None
-    else:
-        compensation = run.compensation_mask()
-        source = "model" if compensation.any() else "none"
-        u_comp_given, compensator = None, params
-    settings = LoopSettings(encoder_resolution=float(encoder_resolution), dac_bits=int(dac_bits),
-                            u_saturation=U_SATURATION_V, substeps=int(substeps))
-    loop = simulate_closed_loop(params, sample_time=sample_time, reference=run.r,
-                                controller_type=controller.type, kp=controller.kp, ki=controller.ki,
-                                kd=controller.kd, kv=controller.kv, compensation=compensation,
-                                compensator=compensator, u_comp_given=u_comp_given, settings=settings,
-                                x0=x0, v0=v0, z0=z0)
-    return Replay(t=run.t, x_measured=run.x, x_replayed=loop.x_meas, u_measured=run.u, u_replayed=loop.u,
-                  r=run.r, u_comp_replayed=loop.u_comp, u_comp_measured=run.u_comp, mode=MODE_CLOSED_LOOP,
-                  compensation_source=source,
-                  sample_time=sample_time, x0=x0, v0=v0)
+    rig = LoopSettings(encoder_resolution=encoder_resolution, dac_bits=dac_bits, u_saturation=U_SATURATION_V,
+                       substeps=substeps)
+    sim = simulate_run(run, params, rig=rig)
+    return Replay(t=run.t, x_measured=run.x, x_replayed=sim.x, u_measured=run.u, u_replayed=sim.u, r=run.r,
+                  u_comp_replayed=sim.u_comp, u_comp_measured=run.u_comp, mode=sim.mode,
+                  compensation_source=sim.compensation_source, sample_time=sim.sample_time, x0=sim.x0, v0=sim.v0)
 
 
 # --- validation of runs and campaigns -----------------------------------------------------
@@ -214,6 +112,7 @@ class ValidateSettings:
             raise StageError(f"tracking_settle_s must be >= 0 s, got {self.tracking_settle_s}")
 
     def to_dict(self) -> dict[str, Any]:
+        """validate.json's ``settings``."""
         out = asdict(self)
         out["kinds"] = list(self.kinds)
         return out
@@ -237,17 +136,44 @@ class RunValidation:
     step: StepMetrics | None = None
     tracking: TrackingMetrics | None = None
     x_ideal: np.ndarray | None = None  # mm, ideal sampled loop (step runs under P control)
+    control: ControlRms | None = None  # tracking runs with a compensation switch
     notes: tuple[str, ...] = ()
 
     @property
     def fit(self) -> FitMetrics:
+        """The metrics of ``fit_signal``."""
         return self.e if self.fit_signal == "e" else self.x
 
     @property
     def fit_percent(self) -> float:
+        """fit % of the replay on ``fit_signal``."""
         return self.fit.fit_percent
 
+    def signals(self) -> dict[str, np.ndarray]:
+        """The run's validate.h5 datasets by name (`mill_ident.schema.names`): measured and
+        replayed x and u, and where the run has them r, the tracking error r - x, the
+        feedforward u_comp, the feedback part u - u_comp, the ideal loop."""
+        rp = self.replay
+        out = {names.VALIDATE_T: rp.t, names.VALIDATE_X_MEASURED: rp.x_measured,
+               names.VALIDATE_X_REPLAYED: rp.x_replayed, names.VALIDATE_U_MEASURED: rp.u_measured,
+               names.VALIDATE_U_REPLAYED: rp.u_replayed}
+        if rp.r is not None:
+            out[names.VALIDATE_R] = rp.r
+            out[names.VALIDATE_E_MEASURED] = rp.r - rp.x_measured
+            out[names.VALIDATE_E_REPLAYED] = rp.r - rp.x_replayed
+        if rp.u_comp_measured is not None:
+            out[names.VALIDATE_U_COMP_MEASURED] = rp.u_comp_measured
+        if rp.u_comp_replayed is not None:
+            out[names.VALIDATE_U_COMP_REPLAYED] = rp.u_comp_replayed
+        if rp.u_comp_measured is not None and rp.u_comp_replayed is not None:
+            out[names.VALIDATE_U_FEEDBACK_MEASURED] = rp.u_measured - rp.u_comp_measured
+            out[names.VALIDATE_U_FEEDBACK_REPLAYED] = rp.u_replayed - rp.u_comp_replayed
+        if self.x_ideal is not None:
+            out[names.VALIDATE_X_IDEAL] = self.x_ideal
+        return out
+
     def to_dict(self) -> dict[str, Any]:
+        """The run's row of validate.json (less its validate.h5 group, which the schema adds)."""
         fit = self.fit
         return {
             "file": self.file, "kind": self.kind,
@@ -265,6 +191,7 @@ class RunValidation:
             "u": self.u.to_dict("V") if self.u is not None else None,
             "step": self.step.to_dict() if self.step is not None else None,
             "tracking": self.tracking.to_dict() if self.tracking is not None else None,
+            "control": self.control.to_dict() if self.control is not None else None,
             "notes": list(self.notes),
         }
 
@@ -284,36 +211,63 @@ class ValidationResult:
         return tuple(r for r in self.runs
                      if not (math.isfinite(r.fit_percent) and r.fit_percent >= fail_under_percent))
 
-    def to_dict(self) -> dict[str, Any]:
+    def summary(self) -> dict[str, Any]:
+        """validate.json's ``summary``: the smallest fit % and its run, the oscillation verdicts,
+        the tracking error reductions (measured and replayed)."""
         fits = [r.fit_percent for r in self.runs if math.isfinite(r.fit_percent)]
         steps = [r.step for r in self.runs if r.step is not None and r.step.envelope_ok is not None]
         trackings = [r.tracking for r in self.runs if r.tracking is not None]
         worst = min(self.runs, key=lambda r: r.fit_percent if math.isfinite(r.fit_percent) else -math.inf)
         return {
-            "schema": SCHEMA,
-            "campaign": self.campaign,
-            "fit_definition": FIT_DEFINITION,
-            "runs": [r.to_dict() for r in self.runs],
-            "skipped": [{"file": f, "kind": k, "reason": why} for f, k, why in self.skipped],
-            "summary": {
-                "n_runs": len(self.runs),
-                "min_fit_percent": finite_or_none(min(fits)) if fits else None,
-                "worst_run": worst.file,
-                "envelope_ok": all(s.envelope_ok for s in steps) if steps else None,
-                "frequency_ok": all(s.frequency_ok for s in steps) if steps else None,
-                "tracking_reduction_measured": [finite_or_none(t.measured.reduction_rms) for t in trackings],
-                "tracking_reduction_replayed": [finite_or_none(t.replayed.reduction_rms) for t in trackings],
-            },
-            "settings": self.settings.to_dict(),
-            "provenance": dict(self.provenance),
+            "n_runs": len(self.runs),
+            "min_fit_percent": finite_or_none(min(fits)) if fits else None,
+            "worst_run": worst.file,
+            "envelope_ok": all(s.envelope_ok for s in steps) if steps else None,
+            "frequency_ok": all(s.frequency_ok for s in steps) if steps else None,
+            "tracking_reduction_measured": [finite_or_none(t.measured.reduction_rms) for t in trackings],
+            "tracking_reduction_replayed": [finite_or_none(t.replayed.reduction_rms) for t in trackings],
         }
 
 
-SCHEMA = "mill-ident/validate/1"
-FIT_DEFINITION = ("fit_percent = 100 (1 - ||y - y_hat|| / ||y - mean(y)||) (MATLAB compare) of the replay against "
-                  "the measurement, on the run's fit_signal: 'x' position (step and open-loop runs), 'e' tracking "
-                  "error r - x (closed-loop runs following a moving reference: tracking, closed-loop rigid); "
-                  "nrmse = ||y - y_hat|| / ||y - mean(y)||")
+@dataclass(frozen=True)
+class ControlRms:
+    """RMS of a tracking run's control signal before and after compensation starts (Fig. 31), V.
+
+    ``signal`` is "u - u_comp" (the feedback part, when the run logged its feedforward) or
+    "u"; off: samples before ``switch_time_s``, on: from it.
+    """
+
+    signal: str
+    switch_time_s: float
+    measured_off_V: float
+    measured_on_V: float
+    replayed_off_V: float
+    replayed_on_V: float
+
+    def to_dict(self) -> dict[str, Any]:
+        """The ``control`` block of a validate.json row."""
+        return {"signal": self.signal, "switch_time_s": self.switch_time_s,
+                "measured": {"rms_off_V": finite_or_none(self.measured_off_V),
+                             "rms_on_V": finite_or_none(self.measured_on_V)},
+                "replayed": {"rms_off_V": finite_or_none(self.replayed_off_V),
+                             "rms_on_V": finite_or_none(self.replayed_on_V)}}
+
+
+def control_rms(replay: Replay, switch_time_s: float) -> ControlRms | None:
+    """`ControlRms` of a replayed tracking run; None when no sample lies on one side of the switch."""
+    t = replay.t
+    off, on = t < switch_time_s, t >= switch_time_s
+    if not off.any() or not on.any():
+        return None
+    u_meas, u_rep, signal = replay.u_measured, replay.u_replayed, "u"
+    if replay.u_comp_measured is not None and replay.u_comp_replayed is not None:
+        u_meas, u_rep, signal = u_meas - replay.u_comp_measured, u_rep - replay.u_comp_replayed, "u - u_comp"
+
+    def rms(x: np.ndarray) -> float:
+        return float(np.sqrt(np.mean(x ** 2)))
+
+    return ControlRms(signal, float(switch_time_s), rms(u_meas[off]), rms(u_meas[on]), rms(u_rep[off]),
+                      rms(u_rep[on]))
 
 
 def validate_run(run: Run, params: Params, *, settings: ValidateSettings = ValidateSettings(),
@@ -362,8 +316,10 @@ def validate_run(run: Run, params: Params, *, settings: ValidateSettings = Valid
                                         run.compensation_mask(), settle_s=settings.tracking_settle_s)
         except StageError as exc:
             notes.append(f"no before/after comparison: {exc}")
+    control = control_rms(replay, tracking.switch_time_s) if tracking is not None else None
     return RunValidation(file=run.file, kind=run.kind, replay=replay, fit_signal=fit_signal, x=x_fit, e=e_fit,
-                         u=u_fit, step=step, tracking=tracking, x_ideal=x_ideal, notes=tuple(notes))
+                         u=u_fit, step=step, tracking=tracking, x_ideal=x_ideal, control=control,
+                         notes=tuple(notes))
 
 
 def validate_campaign(campaign: Campaign, params: Params, *, settings: ValidateSettings = ValidateSettings(),
@@ -386,9 +342,8 @@ def validate_campaign(campaign: Campaign, params: Params, *, settings: ValidateS
         runs.append(validate_run(run, params, settings=settings, encoder_resolution=float(encoder)))
     if not runs:
         raise StageError(f"campaign {campaign.name!r} has no run of kind {', '.join(settings.kinds)} to validate")
-    model = {k: v for k, v in params.to_dict().items() if k in ("schema", "campaign", "motor", "ripple", "friction")}
-    provenance = {"tool": "mill-ident", "version": __version__, "campaign_root": str(campaign.root),
+    provenance = {"tool": "mill-ident", "tool_version": __version__, "campaign_root": str(campaign.root),
                   "input_hashes": campaign.input_hashes(), "params_sha256": params_sha256,
-                  "params": model, "encoder_resolution_mm": float(encoder)}
+                  "params": params.to_dict(), "encoder_resolution_mm": float(encoder)}
     return ValidationResult(campaign=campaign.name, runs=tuple(runs), skipped=tuple(skipped), settings=settings,
                             provenance=provenance)

@@ -41,6 +41,7 @@ class ErrorStats:
         return self.max_before_mm / self.max_after_mm if self.max_after_mm > 0 else math.inf
 
     def to_dict(self) -> dict[str, Any]:
+        """JSON-ready form (mm; reductions as ratios, null when not finite)."""
         return {"rms_before_mm": self.rms_before_mm, "max_before_mm": self.max_before_mm,
                 "rms_after_mm": self.rms_after_mm, "max_after_mm": self.max_after_mm,
                 "reduction_rms": finite_or_none(self.reduction_rms),
@@ -64,6 +65,7 @@ class TrackingMetrics:
         return self.replayed.reduction_rms / self.measured.reduction_rms
 
     def to_dict(self) -> dict[str, Any]:
+        """JSON-ready form (validate.json's ``tracking`` block)."""
         return {"switch_time_s": self.switch_time_s, "settle_s": self.settle_s,
                 "before_window_s": list(self.before_window_s), "after_window_s": list(self.after_window_s),
                 "measured": self.measured.to_dict(), "replayed": self.replayed.to_dict(),
@@ -86,6 +88,7 @@ def compensation_switch(t: np.ndarray, compensation: np.ndarray) -> int:
 
 
 def error_stats(t: np.ndarray, error_mm: np.ndarray, before: np.ndarray, after: np.ndarray) -> ErrorStats:
+    """RMS and max |e| (mm) of ``error_mm`` on the samples of the ``before`` and ``after`` masks."""
     e_before = error_mm[before]
     e_after = error_mm[after]
     return ErrorStats(rms_before_mm=float(np.sqrt(np.mean(e_before ** 2))),

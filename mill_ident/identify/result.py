@@ -1,0 +1,84 @@
+"""The one result shape of every identification stage.
+
+Each stage (ripple, rigid, static, dynamic) returns a subclass of `StageResult`: the same
+fields, keyed by the plain parameter names of the registry (`mill_ident.model.registry`),
+plus typed views (``.ripple``, ``.motor``, ``.friction``) and `StageResult.apply`, which
+puts the stage's parameters into a `Params`.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, field, is_dataclass
+from typing import Any, Mapping
+
+import numpy as np
+
+from ..model.params import Params
+
+#: Stage names in pipeline order.
+STAGE_NAMES = ("ripple", "rigid", "static", "dynamic")
+
+
+@dataclass(frozen=True, eq=False, kw_only=True)
+class StageResult:
+    """What one stage found and how.
+
+    stage: "ripple" | "rigid" | "static" | "dynamic".
+    success: the fit converged and is usable; when False, ``message`` says why.
+    message: one line on the outcome.
+    nit: iterations of the stage's optimiser (least-squares, IV or swarm iterations).
+    nfev: objective (or residual) evaluations.
+    params: plain parameter name -> value (ripple: {"period": P, "harmonics": [{order, a,
+        b, phase}, ...]}), in the units of the registry.
+    uncertainty: standard deviations, same keys (None where not determined).
+    intervals: 0.95 intervals (low, high), same keys; may be empty.
+    diagnostics: JSON-ready details, including every number the report shows.
+    artifacts: fit.h5 dataset path ("ripple/0/x_mm") -> array, for the figures.
+    optimiser: settings and counts of the optimiser that ran (PSO: method, n_particles,
+        ..., seed information), or empty.
+    """
+
+    stage: str
+    success: bool
+    message: str
+    nit: int
+    nfev: int
+    params: Mapping[str, Any]
+    uncertainty: Mapping[str, Any]
+    intervals: Mapping[str, tuple[float, float]] = field(default_factory=dict)
+    diagnostics: Mapping[str, Any] = field(default_factory=dict)
+    artifacts: Mapping[str, np.ndarray] = field(default_factory=dict, repr=False)
+    optimiser: Mapping[str, Any] = field(default_factory=dict)
+
+    def apply(self, params: Params) -> Params:
+        """``params`` with this stage's section set (each subclass knows its section)."""
+        raise NotImplementedError(f"{type(self).__name__}.apply")
+
+
+def jsonable(obj: Any) -> Any:
+    """Plain JSON types: numpy scalars and arrays to Python, non-finite floats to None."""
+    if is_dataclass(obj) and not isinstance(obj, type):
+        return jsonable(asdict(obj))
+    if isinstance(obj, Mapping):
+        return {str(k): jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [jsonable(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return jsonable(obj.tolist())
+    if isinstance(obj, (np.bool_, bool)):
+        return bool(obj)
+    if isinstance(obj, (np.integer, int)):
+        return int(obj)
+    if isinstance(obj, (np.floating, float)):
+        value = float(obj)
+        return value if math.isfinite(value) else None
+    if obj is None or isinstance(obj, str):
+        return obj
+    return str(obj)
+
+
+def swarm_optimiser(pso: Any) -> dict[str, Any]:
+    """The ``optimiser`` block of a swarm stage from its `PSOResult` (JSON-ready)."""
+    return jsonable({"method": "particle swarm (eq. 34-36)", **pso.settings, "nit": pso.nit,
+                     "nfev": pso.nfev, "message": pso.message})

@@ -1,0 +1,113 @@
+"""A run under its controller and feedforward, as a rig executes it (campaign-format.md). Private.
+
+`_feedforward` is the model compensation (ripple eq. 16-17, static friction eq. 37, offset);
+`_closed_loop` one controller update per sample on the scheme of `_plant_kernels`.
+`simulate.simulate_closed_loop` is the public wrapper, `reference.closed_loop` the twin.
+"""
+
+from __future__ import annotations
+
+import math
+
+from ._jit import JIT, njit
+from ._plant_kernels import _prepare, _sample, _saturate
+
+
+@njit(**JIT)
+def _feedforward(x, v_est, u_fb, comp, corders, cha, chb, chq):
+    """Model feedforward (V): ripple + static friction + offset, solved for the ripple's
+    dependence on the total command u = u_fb + u_ff (the amplitude is linear in u).
+
+    comp = [P, a0, a1, v0, a2, a3, vb, offset].
+    """
+    period = comp[0]
+    w = 2.0 * math.pi * x / period
+    sa = 0.0
+    sb = 0.0
+    for i in range(corders.size):
+        sn = math.sin(corders[i] * w + chq[i])
+        sa += cha[i] * sn
+        sb += chb[i] * sn
+    q = v_est / comp[3]
+    g = comp[1] + comp[2] * math.exp(-q * q)
+    if v_est > 0.0:
+        f = g
+    elif v_est < 0.0:
+        f = -g
+    else:
+        f = 0.0
+    s = -v_est / comp[6]
+    if s < 0.0:
+        s = 0.0
+    elif s > 1.0:
+        s = 1.0
+    f += comp[4] * v_est - comp[5] * s
+    denom = 1.0 - sa
+    if denom < 0.2:
+        denom = 0.2
+    u_total = (u_fb + f + comp[7] + sb) / denom
+    return u_total - u_fb
+
+
+@njit(**JIT)
+def _closed_loop(dt, substeps, plant, orders, ha, hb, hq, x0, v0, z0,
+                 ctrl, kp, ki, kd, kv, r, u_open, comp_on, ff_mode, u_ff_given,
+                 comp, corders, cha, chb, chq,
+                 encoder_res, meas_noise, dac_lsb, u_sat, dist,
+                 x_meas_out, u_out, u_ff_out, x_out, v_out):
+    """A run as a rig executes it, one controller update per sample (ZOH).
+
+    ctrl: 0 none, 1 p, 2 pi, 3 pd, 4 pid, 5 pv (campaign-format.md). u = u_open + u_fb + u_ff.
+    ff_mode: 0 none, 1 the given u_ff_given where comp_on, 2 the model `comp` where comp_on.
+    encoder_res mm (0: none), meas_noise mm per sample added before quantisation,
+    dac_lsb V (0: none), u_sat V, dist V per sample (process disturbance).
+    """
+    n = r.size
+    c, w, offset, cq, sq = _prepare(plant, hq, dt, substeps)
+    x, v, vp, z = x0, v0, v0, z0
+    integ = 0.0
+    e_prev = 0.0
+    xm_prev = 0.0
+    for k in range(n):
+        xm = x + meas_noise[k]
+        if encoder_res > 0.0:
+            xm = math.floor(xm / encoder_res + 0.5) * encoder_res
+        if k == 0:
+            xm_prev = xm
+        e = r[k] - xm
+        if k == 0:
+            e_prev = e
+        v_est = (xm - xm_prev) / dt
+        u_fb = 0.0
+        if ctrl == 1:
+            u_fb = kp * e
+        elif ctrl == 2:
+            integ += e * dt
+            u_fb = kp * e + ki * integ
+        elif ctrl == 3:
+            u_fb = kp * e + kd * (e - e_prev) / dt
+        elif ctrl == 4:
+            integ += e * dt
+            u_fb = kp * e + ki * integ + kd * (e - e_prev) / dt
+        elif ctrl == 5:
+            u_fb = kv * (kp * e - v_est)
+        u_fb += u_open[k]
+        u_ff = 0.0
+        if comp_on[k]:
+            if ff_mode == 1:
+                u_ff = u_ff_given[k]
+            elif ff_mode == 2:
+                u_ff = _feedforward(xm, v_est, u_fb, comp, corders, cha, chb, chq)
+        u = u_fb + u_ff
+        if dac_lsb > 0.0:
+            u = math.floor(u / dac_lsb + 0.5) * dac_lsb
+        u = _saturate(u, u_sat)
+        x_meas_out[k] = xm
+        u_out[k] = u
+        u_ff_out[k] = u_ff
+        x_out[k] = x
+        v_out[k] = v
+        x, v, vp, z = _sample(x, v, vp, z, u, dist[k], offset, substeps, c, w, orders, ha, hb, cq, sq)
+        e_prev = e
+        xm_prev = xm
+    return x, v, z

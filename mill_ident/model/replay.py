@@ -1,0 +1,198 @@
+"""Simulate a logged run as it was done (dissertation 2.4 instruments, 2.6 validation): one set of rules.
+
+`simulate_run(run, params, rig=...)` re-creates a run on the plant ``params``:
+
+- **Open or closed loop.** A run that names a controller (other than "none") and logs a
+  reference r is simulated in closed loop with its own controller type, gains and
+  reference; any other run is free-run on its logged command u (`is_closed_loop`).
+- **Compensation** (closed loop). The run's logged u_comp where it has one, switched by
+  ``compensation`` / ``compensation_from`` when the manifest states either (all samples
+  otherwise); without a logged u_comp, ``params`` itself as the model feedforward (ripple,
+  static friction, offset: eq. 16-17, 37) on the samples where compensation was on; else none.
+- **Initial state.** x0 = the first measured position; v0 estimated from the first sample
+  (`initial_velocity`) unless given; z0 the bristle of steady sliding at v0 unless given.
+- **The rig** (`LoopSettings`): encoder resolution and DAC word length of the simulated
+  loop, the drive's saturation, sub-steps. Noise is not simulated.
+
+The run is anything with the attributes of `mill_ident.campaign.Run` (t, u, x, r, u_comp,
+controller, compensation, compensation_from, compensation_mask(), file); model/ does not
+import campaign/. Units: t s, x mm, v mm/s, u V.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from ..errors import StageError
+from ..units import CONTROLLER_CODES, VB_DEFAULT_MM_S
+from .params import Params
+from .simulate import (LoopSettings, check_finite, check_positive, check_signal, simulate_closed_loop,
+                       simulate_open_loop, simulated_friction)
+
+if TYPE_CHECKING:  # a plain dataclass; imported for the annotations only, so model/ needs no campaign/
+    from ..campaign.model import Run
+
+#: Largest departure of any sample interval from the median, as a fraction of it, that a
+#: simulation of a run (which assumes one sample time) accepts.
+SAMPLE_TIME_TOLERANCE = 0.05
+#: mm/s: an initial velocity estimate under this is taken as rest (the asymmetry ramp vb).
+REST_VELOCITY = VB_DEFAULT_MM_S
+
+MODE_CLOSED_LOOP = "closed_loop"
+MODE_OPEN_LOOP = "open_loop"
+#: Where a closed-loop simulation's feedforward comes from.
+COMPENSATION_SOURCES = ("logged", "model", "none")
+
+#: The rig of a replay: ideal (no DAC steps) unless the caller says otherwise.
+IDEAL_RIG = LoopSettings(encoder_resolution=0.0, dac_bits=0)
+
+
+@dataclass(frozen=True, eq=False)
+class RunSimulation:
+    """One run simulated as it was done, sample by sample.
+
+    x: mm, the position as the simulated encoder reads it (closed loop; quantised when the
+    rig has a resolution). An open-loop run has no encoder in its loop: x is x_true there.
+    u: V, the command the simulation applied (open loop: the logged u, which the drive
+    saturates). u_comp: V, the feedforward part of u (None for an open-loop run).
+    """
+
+    t: np.ndarray  # s
+    x: np.ndarray  # mm, as the encoder reads it (see above)
+    x_true: np.ndarray  # mm
+    v: np.ndarray  # mm/s
+    u: np.ndarray  # V
+    u_comp: np.ndarray | None  # V
+    mode: str  # MODE_CLOSED_LOOP or MODE_OPEN_LOOP
+    compensation_source: str  # "logged", "model" or "none"
+    sample_time: float  # s
+    x0: float  # mm
+    v0: float  # mm/s
+    z0: float  # mm
+
+
+def is_closed_loop(run: "Run") -> bool:
+    """A run is simulated in closed loop when it names a controller (not "none") and logs a reference r."""
+    return run.controller is not None and run.controller.type != "none" and run.r is not None
+
+
+def uniform_sample_time(run: "Run") -> float:
+    """The run's sample time (s): the median interval; StageError when sampling is not uniform enough."""
+    if run.t.size < 2:
+        raise StageError(f"{run.file}: a simulation of the run needs at least 2 samples, got {run.t.size}")
+    dt = np.diff(run.t)
+    sample_time = float(np.median(dt))
+    if not sample_time > 0:
+        raise StageError(f"{run.file}: time must increase, median sample interval is {sample_time} s")
+    worst = float(np.max(np.abs(dt - sample_time)))
+    if worst > SAMPLE_TIME_TOLERANCE * sample_time:
+        raise StageError(f"{run.file}: sampling is not uniform (an interval departs by {worst:.3g} s from the "
+                         f"median {sample_time:.6g} s); a replay needs one sample time")
+    return sample_time
+
+
+def initial_velocity(run: "Run", params: Params, sample_time: float, *, encoder_resolution: float = 0.0,
+                     u_saturation: float | None = None) -> float:
+    """Velocity at t[0] (mm/s): the first sample's displacement less what the held u[0] added.
+
+    Over the first sample x1 - x0 = v0 T + K (sat(u0) - F(v) - offset) T²/2 (ZOH), so
+    v0 = (x1 - x0)/T - K (sat(u0) - F - offset) T/2, with F the steady-state friction of
+    ``params`` (eq. 37; ripple left out; Coulomb + viscous of the rigid stage without a
+    friction set). A run whose first step is at most one encoder count, or whose estimate is
+    under ``REST_VELOCITY`` or two counts per sample (what quantisation alone can produce),
+    starts at rest: 0. Differences over more samples are not used: a closed-loop run can
+    start with a strong transient that bends x within a few samples. ``u_saturation``: V,
+    the drive's limit (None: `LoopSettings`' default, units.U_SATURATION_V).
+    """
+    if run.t.size < 2:
+        return 0.0
+    if params.motor is None:
+        raise StageError("the initial velocity needs the motor constant K ('motor' section of the parameters)")
+    limit = LoopSettings().u_saturation if u_saturation is None else check_positive("u_saturation", u_saturation)
+    step = float(run.x[1] - run.x[0])
+    if abs(step) <= encoder_resolution * (1 + 1e-6) + 1e-12:
+        return 0.0
+    forward = step / sample_time
+    motor = params.motor
+    if params.friction is not None:
+        friction = float(params.friction.steady_state(forward))
+    else:
+        friction = math.copysign(motor.f_c, forward) + motor.c_v * forward
+    u0 = min(max(float(run.u[0]), -limit), limit)
+    velocity = forward - motor.K * (u0 - friction - motor.offset) * sample_time / 2
+    if abs(velocity) < max(REST_VELOCITY, 2 * encoder_resolution / sample_time):
+        return 0.0
+    return velocity
+
+
+def initial_bristle(params: Params, velocity: float) -> float:
+    """Bristle state z (mm) of steady sliding at ``velocity`` (mm/s) on the plant a simulation of
+    ``params`` uses (`simulated_friction`); 0 at rest."""
+    return simulated_friction(params).bristle_deflection(velocity)
+
+
+def simulate_run(run: "Run", params: Params, *, rig: LoopSettings = IDEAL_RIG, sample_time: float | None = None,
+                 v0: float | None = None, z0: float | None = None) -> RunSimulation:
+    """Simulate ``params`` through ``run`` as the run was done (rules in the module docstring).
+
+    run: a campaign run (t s, u V, x mm; r mm and controller for a closed-loop run).
+    params: the plant (needs ``motor``); also the model feedforward of a compensated closed
+        loop run that logged no u_comp.
+    rig: the simulated rig (encoder resolution, DAC bits, saturation, sub-steps).
+    sample_time: s; None takes the run's median interval and refuses non-uniform sampling
+        (`uniform_sample_time`).
+    v0: initial velocity, mm/s; None estimates it (`initial_velocity`).
+    z0: initial bristle state, mm; None takes steady sliding at v0 (`initial_bristle`).
+
+    Raises StageError for a run or parameters that cannot be simulated (no motor constant,
+    non-uniform sampling, an unknown controller type, non-finite or mismatched columns).
+    """
+    if params.motor is None:
+        raise StageError("simulating a run needs the motor constant K ('motor' section of the parameters)")
+    if not isinstance(rig, LoopSettings):
+        raise StageError(f"rig must be a LoopSettings, got {type(rig).__name__}")
+    t = np.asarray(run.t, dtype=float)
+    n = t.size
+    u = check_signal(f"{run.file}: u", run.u, n)
+    x_measured = check_signal(f"{run.file}: x", run.x, n)
+    if sample_time is None:
+        sample_time = uniform_sample_time(run)
+    sample_time = check_positive("sample_time", sample_time)
+    x0 = float(x_measured[0])
+    if v0 is None:
+        v0 = initial_velocity(run, params, sample_time, encoder_resolution=rig.encoder_resolution,
+                              u_saturation=rig.u_saturation)
+    v0 = check_finite("v0", v0)
+    z0 = initial_bristle(params, v0) if z0 is None else check_finite("z0", z0)
+
+    if not is_closed_loop(run):
+        free = simulate_open_loop(params, u, sample_time, x0=x0, v0=v0, z0=z0, substeps=rig.substeps,
+                                  u_saturation=rig.u_saturation)
+        return RunSimulation(t=t, x=free.x, x_true=free.x, v=free.v, u=u.copy(), u_comp=None, mode=MODE_OPEN_LOOP,
+                             compensation_source="none", sample_time=sample_time, x0=x0, v0=v0, z0=z0)
+
+    controller = run.controller
+    if controller.type not in CONTROLLER_CODES:
+        raise StageError(f"{run.file}: cannot simulate controller type {controller.type!r}; expected one of "
+                         f"{', '.join(c for c in CONTROLLER_CODES if c != 'none')}")
+    switch_stated = run.compensation is not None or run.compensation_from is not None
+    if run.u_comp is not None:
+        compensation = run.compensation_mask() if switch_stated else np.ones(n, dtype=bool)
+        source = "logged" if compensation.any() else "none"
+        u_comp_given, compensator = check_signal(f"{run.file}: u_comp", run.u_comp, n), None
+    else:
+        compensation = run.compensation_mask()
+        source = "model" if compensation.any() else "none"
+        u_comp_given, compensator = None, params
+    loop = simulate_closed_loop(params, sample_time=sample_time, reference=check_signal(f"{run.file}: r", run.r, n),
+                                controller_type=controller.type, kp=controller.kp, ki=controller.ki,
+                                kd=controller.kd, kv=controller.kv, compensation=compensation,
+                                compensator=compensator, u_comp_given=u_comp_given, settings=rig,
+                                x0=x0, v0=v0, z0=z0)
+    return RunSimulation(t=t, x=loop.x_meas, x_true=loop.x, v=loop.v, u=loop.u, u_comp=loop.u_comp,
+                         mode=MODE_CLOSED_LOOP, compensation_source=source, sample_time=sample_time,
+                         x0=x0, v0=v0, z0=z0)

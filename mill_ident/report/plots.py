@@ -1,0 +1,298 @@
+"""The plots of dissertation chapter 2 as pure functions: arrays in, a new matplotlib Figure out.
+
+Units are in the argument names. Every number drawn is one given; nothing is computed from
+the data here beyond scaling to the axis unit (mm to µm). Figures use the Agg canvas and never
+pyplot, so no global figure state is created or leaked. Which arrays go in is decided by
+`mill_ident.report.figures`.
+"""
+
+from __future__ import annotations
+
+import base64
+import io
+import math
+from dataclasses import dataclass
+from typing import Any, Sequence
+
+import numpy as np
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+
+#: PNG resolution of the HTML figures, dots per inch (figures are 9 in wide).
+PNG_DPI = 110
+FIGURE_WIDTH_IN = 9.0
+
+MEASURED = "#1f3b73"
+MODEL = "#e07b24"
+IDEAL = "#6b6b6b"
+REFERENCE = "#9aa5b1"
+ERROR = "#b3261e"
+ORDER_COLOURS = ("#1f3b73", "#e07b24", "#2e8540", "#8e44ad", "#b3261e", "#00838f")
+
+
+# --- small helpers ------------------------------------------------------------------------
+def _figure(height_in: float) -> Figure:
+    fig = Figure(figsize=(FIGURE_WIDTH_IN, height_in), layout="constrained")
+    FigureCanvasAgg(fig)
+    return fig
+
+
+def plain(text: Any) -> str:
+    """``text`` safe for a matplotlib label: no mathtext (``$``), no legend-hiding leading ``_``."""
+    s = str(text).replace("$", r"\$")
+    return " " + s if s.startswith("_") else s
+
+
+def _style(ax, xlabel: str, ylabel: str) -> None:
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    ax.grid(True, color="#d0d5db", linewidth=0.6)
+    ax.tick_params(labelsize=8.5)
+
+
+def _panel_letter(ax, letter: str) -> None:
+    ax.set_title(f"({letter})", loc="left", fontsize=10, fontweight="bold")
+
+
+def figure_png(fig: Figure, dpi: int = PNG_DPI) -> bytes:
+    """The figure as PNG bytes (Agg)."""
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=dpi, facecolor="white")
+    return buf.getvalue()
+
+
+def png_data_uri(png: bytes) -> str:
+    """A ``data:image/png;base64,...`` URI of PNG bytes."""
+    return "data:image/png;base64," + base64.b64encode(png).decode("ascii")
+
+
+# --- 2.3 force ripple -----------------------------------------------------------------------
+@dataclass(frozen=True)
+class RippleRun:
+    """The arrays of one ripple jog, as the ripple stage wrote them.
+
+    x_mm: equal-distance grid; u_V: control on it; nominal_u_V: its whole-period mean;
+    ripple_measured_V: control less the run's offset and trend; ripple_model_V: f_r(x, u)
+    (eq. 16-17); residual_rms_V: RMS of their difference; the spatial spectrum of u.
+    """
+
+    label: str
+    x_mm: np.ndarray
+    u_V: np.ndarray
+    nominal_u_V: float
+    ripple_measured_V: np.ndarray
+    ripple_model_V: np.ndarray
+    residual_rms_V: float
+    frequency_per_mm: np.ndarray
+    amplitude_V: np.ndarray
+
+
+def plot_ripple_control(runs: Sequence[RippleRun]) -> Figure:
+    """Figs. 13-15: control signal of constant-speed jogs over position, with its mean (u_nominal)."""
+    fig = _figure(0.4 + 1.75 * len(runs))
+    axes = fig.subplots(len(runs), 1, squeeze=False)[:, 0]
+    for ax, run in zip(axes, runs):
+        ax.plot(run.x_mm, run.u_V, color=MEASURED, linewidth=0.7, label="control u")
+        ax.axhline(run.nominal_u_V, color=MODEL, linewidth=1.4, linestyle="--",
+                   label=f"mean u_nom {run.nominal_u_V:.4f} V")
+        ax.set_title(plain(run.label), loc="right", fontsize=9)
+        _style(ax, "position x (mm)", "u (V)")
+        ax.legend(loc="upper right", fontsize=8, framealpha=0.85)
+    return fig
+
+
+def plot_ripple_spectrum(runs: Sequence[RippleRun], orders: Sequence[int], period_mm: float) -> Figure:
+    """Fig. 16: spatial amplitude spectrum of the control signal, chosen harmonic orders marked at n/P."""
+    fig = _figure(4.2)
+    ax = fig.subplots()
+    for j, run in enumerate(runs):
+        ax.plot(run.frequency_per_mm, run.amplitude_V, linewidth=0.9,
+                color=ORDER_COLOURS[j % len(ORDER_COLOURS)], alpha=0.85,
+                label=f"{plain(run.label)} (u_nom {run.nominal_u_V:+.2f} V)")
+    for n in orders:
+        f = n / period_mm
+        ax.axvline(f, color=ERROR, linewidth=0.9, linestyle=":")
+        ax.annotate(f"n = {int(n)}", (f, 1.0), xycoords=("data", "axes fraction"), xytext=(0, 3),
+                    textcoords="offset points", fontsize=8.5, color=ERROR, ha="center", va="bottom")
+    ax.set_xlim(left=0)
+    ax.set_ylim(bottom=0)
+    _style(ax, "spatial frequency (cycles/mm)", "amplitude (V)")
+    ax.legend(loc="center right", fontsize=8, framealpha=0.9)
+    return fig
+
+
+def plot_ripple_amplitude(nominal_u_V: np.ndarray, amplitude_V: np.ndarray, amplitude_std_V: np.ndarray,
+                          orders: Sequence[int], curve_u_V: np.ndarray, curve_V: np.ndarray,
+                          curve_labels: Sequence[str]) -> Figure:
+    """Fig. 17: signed amplitude of each harmonic per run (runs x orders, error bars one standard
+    deviation) against the nominal control, with the identified line g_n(u) = a_n u + b_n (eq. 17)
+    given as ``curve_V`` (points x orders) over ``curve_u_V``, labelled ``curve_labels``."""
+    n_orders = len(orders)
+    cols = min(n_orders, 3)
+    rows = int(math.ceil(n_orders / cols))
+    fig = _figure(0.6 + 2.9 * rows)
+    axes = fig.subplots(rows, cols, squeeze=False).ravel()
+    for j, (ax, order) in enumerate(zip(axes, orders)):
+        colour = ORDER_COLOURS[j % len(ORDER_COLOURS)]
+        ax.errorbar(nominal_u_V, amplitude_V[:, j], yerr=amplitude_std_V[:, j], fmt="o", color=colour,
+                    markersize=5, capsize=2.5, label="per run")
+        ax.plot(curve_u_V, curve_V[:, j], "-", color=IDEAL, linewidth=1.2, label=curve_labels[j])
+        ax.axhline(0, color="#888", linewidth=0.6)
+        ax.set_title(f"order n = {int(order)}", fontsize=10)
+        _style(ax, "nominal control u_nom (V)", "amplitude g_n (V)")
+        ax.legend(fontsize=7.5, loc="best", framealpha=0.85)
+    for ax in axes[n_orders:]:
+        ax.set_visible(False)
+    return fig
+
+
+def plot_ripple_model(runs: Sequence[RippleRun]) -> Figure:
+    """Fig. 18: measured ripple (control less offset and trend) vs the identified model, over position."""
+    fig = _figure(0.4 + 1.75 * len(runs))
+    axes = fig.subplots(len(runs), 1, squeeze=False)[:, 0]
+    for ax, run in zip(axes, runs):
+        ax.plot(run.x_mm, run.ripple_measured_V, color=MEASURED, linewidth=0.7, label="measured ripple")
+        ax.plot(run.x_mm, run.ripple_model_V, color=MODEL, linewidth=1.2,
+                label=f"model (residual rms {run.residual_rms_V * 1e3:.2f} mV)")
+        ax.set_title(plain(run.label), loc="right", fontsize=9)
+        _style(ax, "position x (mm)", "ripple (V)")
+        ax.legend(loc="upper right", fontsize=8, framealpha=0.85)
+    return fig
+
+
+# --- 2.4 rigid body ---------------------------------------------------------------------------
+def _measured_model_error(t_s: np.ndarray, measured: np.ndarray, model: np.ndarray, error: np.ndarray, *,
+                          measured_label: str, model_label: str, model_width: float, ylabel: str,
+                          error_label: str) -> Figure:
+    """Two panels over time: (a) a measured signal and its model, (b) their difference."""
+    fig = _figure(5.6)
+    ax_a, ax_b = fig.subplots(2, 1, sharex=True)
+    ax_a.plot(t_s, measured, color=MEASURED, linewidth=0.9, label=measured_label)
+    ax_a.plot(t_s, model, color=MODEL, linewidth=model_width, linestyle="--", label=model_label)
+    _style(ax_a, "", ylabel)
+    _panel_letter(ax_a, "a")
+    ax_a.legend(fontsize=8, loc="best")
+    ax_b.plot(t_s, error, color=ERROR, linewidth=0.8)
+    _style(ax_b, "time t (s)", error_label)
+    _panel_letter(ax_b, "b")
+    return fig
+
+
+def plot_rigid_velocity(t_s: np.ndarray, v_measured_mm_s: np.ndarray, v_simulated_mm_s: np.ndarray,
+                        v_error_mm_s: np.ndarray) -> Figure:
+    """Fig. 23: (a) measured and simulated velocity, (b) their difference."""
+    return _measured_model_error(t_s, v_measured_mm_s, v_simulated_mm_s, v_error_mm_s,
+                                 measured_label="measured", model_label="simulated (identified model)",
+                                 model_width=1.1,
+                                 ylabel="velocity v (mm/s)", error_label="error (mm/s)")
+
+
+def plot_rigid_acceleration(t_s: np.ndarray, a_measured_mm_s2: np.ndarray, a_predicted_mm_s2: np.ndarray,
+                            a_error_mm_s2: np.ndarray) -> Figure:
+    """Fig. 23 for closed-loop runs: (a) filtered vs predicted acceleration of the regression, (b) error."""
+    return _measured_model_error(t_s, a_measured_mm_s2, a_predicted_mm_s2, a_error_mm_s2,
+                                 measured_label="measured (filtered)", model_label="inverse model",
+                                 model_width=1.0, ylabel="acceleration (mm/s²)",
+                                 error_label="error (mm/s²)")
+
+
+# --- 2.5 friction -------------------------------------------------------------------------------
+def plot_convergence(history: np.ndarray, cost_label: str) -> Figure:
+    """Figs. 24 and 27: best cost of the particle swarm per iteration (eq. 35-36)."""
+    fig = _figure(3.6)
+    ax = fig.subplots()
+    cost = np.asarray(history, dtype=float).ravel()
+    it = np.arange(1, cost.size + 1)
+    ax.plot(it, cost, color=MEASURED, linewidth=1.4, marker="." if cost.size < 60 else None)
+    if cost.size and np.all(cost[np.isfinite(cost)] > 0):
+        ax.set_yscale("log")
+    if cost.size:
+        ax.annotate(f"final {cost[-1]:.4g}", (it[-1], cost[-1]), xytext=(-8, 10), textcoords="offset points",
+                    ha="right", fontsize=8.5)
+    _style(ax, "iteration", cost_label)
+    return fig
+
+
+def plot_static_map(speed_mm_s: np.ndarray, friction_V: np.ndarray, curve_speed_mm_s: np.ndarray,
+                    curve_friction_V: np.ndarray) -> Figure:
+    """Fig. 25: steady-state friction (mean control) per constant speed and the fitted map (eq. 37)."""
+    fig = _figure(4.2)
+    ax = fig.subplots()
+    ax.plot(curve_speed_mm_s, curve_friction_V, color=MODEL, linewidth=1.4, label="identified F_ss(v), eq. 37")
+    ax.plot(speed_mm_s, friction_V, "o", color=MEASURED, markersize=5, label="measured (mean control)")
+    ax.axhline(0, color="#888", linewidth=0.6)
+    ax.axvline(0, color="#888", linewidth=0.6)
+    _style(ax, "velocity v (mm/s)", "friction F (V)")
+    ax.legend(fontsize=8.5, loc="lower right")
+    return fig
+
+
+def plot_dynamic_response(t_s: np.ndarray, u_V: np.ndarray, x_measured_mm: np.ndarray,
+                          x_simulated_mm: np.ndarray) -> Figure:
+    """Figs. 26 and 28: (a) the slow sinusoidal excitation, (b) measured vs simulated position."""
+    fig = _figure(5.6)
+    ax_a, ax_b = fig.subplots(2, 1, sharex=True, height_ratios=(1, 1.6))
+    ax_a.plot(t_s, u_V, color=IDEAL, linewidth=0.9)
+    _style(ax_a, "", "control u (V)")
+    _panel_letter(ax_a, "a")
+    ax_b.plot(t_s, x_measured_mm, color=MEASURED, linewidth=1.0, label="measured")
+    ax_b.plot(t_s, x_simulated_mm, color=MODEL, linewidth=1.0, linestyle="--", label="simulated (LuGre model)")
+    _style(ax_b, "time t (s)", "position x (mm)")
+    _panel_letter(ax_b, "b")
+    ax_b.legend(fontsize=8, loc="best")
+    return fig
+
+
+# --- 2.6 validation -------------------------------------------------------------------------------
+def plot_step_response(t_s: np.ndarray, x_measured_mm: np.ndarray, x_replayed_mm: np.ndarray,
+                       x_ideal_mm: np.ndarray | None, r_mm: np.ndarray) -> Figure:
+    """Fig. 29: closed-loop step response under P control: measured, replayed model, ideal double integrator."""
+    fig = _figure(4.4)
+    ax = fig.subplots()
+    ax.plot(t_s, r_mm, color=REFERENCE, linewidth=1.0, label="reference r")
+    if x_ideal_mm is not None:
+        ax.plot(t_s, x_ideal_mm, color=IDEAL, linewidth=1.0, linestyle=":", label="ideal (perfect compensation)")
+    ax.plot(t_s, x_measured_mm, color=MEASURED, linewidth=0.9, label="measured")
+    ax.plot(t_s, x_replayed_mm, color=MODEL, linewidth=0.9, linestyle="--", label="replayed (identified model)")
+    _style(ax, "time t (s)", "position x (mm)")
+    fig.legend(fontsize=8.5, loc="outside upper center", ncols=4, frameon=False)
+    return fig
+
+
+def _switch_marks(ax, switch_time_s: float | None, t_s: np.ndarray) -> None:
+    if switch_time_s is None or not t_s.size:
+        return
+    ax.axvline(switch_time_s, color="#333", linewidth=1.0, linestyle="--")
+    ax.axvspan(switch_time_s, float(t_s[-1]), color="#2e8540", alpha=0.06)
+    where = ax.get_xaxis_transform()  # x in data, y in axes fraction
+    ax.text(0.5 * (float(t_s[0]) + switch_time_s), 0.97, "compensation off", transform=where, ha="center",
+            va="top", fontsize=9)
+    ax.text(0.5 * (switch_time_s + float(t_s[-1])), 0.97, "compensation on", transform=where, ha="center",
+            va="top", fontsize=9)
+
+
+def plot_tracking_error(t_s: np.ndarray, e_measured_mm: np.ndarray, e_replayed_mm: np.ndarray,
+                        switch_time_s: float | None) -> Figure:
+    """Fig. 30: tracking error r - x with feedforward compensation off, then on (from ``switch_time_s``)."""
+    fig = _figure(4.2)
+    ax = fig.subplots()
+    ax.plot(t_s, 1e3 * e_measured_mm, color=MEASURED, linewidth=0.6, label="measured")
+    ax.plot(t_s, 1e3 * e_replayed_mm, color=MODEL, linewidth=0.6, alpha=0.85, label="replayed (identified model)")
+    _switch_marks(ax, switch_time_s, t_s)
+    _style(ax, "time t (s)", "tracking error r - x (µm)")
+    fig.legend(fontsize=8.5, loc="outside upper center", ncols=2, frameon=False)
+    return fig
+
+
+def plot_tracking_control(t_s: np.ndarray, u_measured_V: np.ndarray, u_replayed_V: np.ndarray,
+                          switch_time_s: float | None, *, signal: str = "u") -> Figure:
+    """Fig. 31: control signal of the tracking run (``signal`` names it, e.g. the feedback part
+    ``u - u_comp``), compensation off, then on."""
+    fig = _figure(4.2)
+    ax = fig.subplots()
+    ax.plot(t_s, u_measured_V, color=MEASURED, linewidth=0.6, label=f"measured {signal}")
+    ax.plot(t_s, u_replayed_V, color=MODEL, linewidth=0.6, alpha=0.85, label=f"replayed {signal}")
+    _switch_marks(ax, switch_time_s, t_s)
+    _style(ax, "time t (s)", f"control {signal} (V)")
+    fig.legend(fontsize=8.5, loc="outside upper center", ncols=2, frameon=False)
+    return fig

@@ -1,0 +1,250 @@
+"""The report's tables: the documents' numbers as rows of text, shared by the HTML page and the PDF.
+
+Every number is one the stages wrote (params.json, validate.json); this module only formats
+and arranges them. Parameter names, units, meanings and equations come from the registry
+(`mill_ident.model.registry`, through `FitDocument.parameter_values`).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any, Mapping
+
+from ..schema import names
+from .load import ReportData
+
+GROUP = "§ "
+
+#: Group heading of each params.json section in the parameter table.
+SECTION_TITLES = {"motor": "Rigid body (2.4)", "ripple": "Force ripple (2.3)", "friction": "LuGre friction (2.5)"}
+
+STAGE_SECTIONS = {"ripple": "2.3 force ripple", "rigid": "2.4 rigid body", "static": "2.5 static friction",
+                  "dynamic": "2.5 dynamic friction"}
+
+#: Name suffixes that carry a unit (longest first) and how the unit is printed.
+UNIT_SUFFIXES: tuple[tuple[str, str], ...] = (
+    ("_mm_per_s2_V", "mm/(s² V)"), ("_V_s_per_mm", "V s/mm"), ("_V_per_mm", "V/mm"), ("_mm_per_s2", "mm/s²"),
+    ("_mm_per_s", "mm/s"), ("_mm_s2", "mm/s²"), ("_mm_s", "mm/s"), ("_per_cycle", "1/cycle"), ("_percent", "%"),
+    ("_V2", "V²"), ("_mm2", "mm²"), ("_hz", "Hz"), ("_Hz", "Hz"), ("_um", "µm"), ("_ms", "ms"), ("_mm", "mm"),
+    ("_rad", "rad"), ("_V", "V"), ("_s", "s"),
+)
+
+#: Columns of the validation table: validate.json row key, header.
+VALIDATION_COLUMNS = (("fit_percent", "fit (%)"), ("fit_signal", "fit on"), ("rmse_mm", "RMSE (mm)"),
+                      ("nrmse", "NRMSE"), ("max_error_mm", "max error (mm)"), ("fit_x_percent", "fit x (%)"),
+                      ("fit_u_percent", "fit u (%)"))
+
+
+@dataclass(frozen=True)
+class Table:
+    """A titled table of already formatted cells; ``numeric[j]`` right-aligns column j.
+
+    A row whose first cell starts with ``GROUP`` is a group heading spanning the table.
+    """
+
+    key: str
+    title: str
+    columns: tuple[str, ...]
+    rows: tuple[tuple[str, ...], ...]
+    numeric: tuple[bool, ...] = ()
+    note: str = ""
+
+
+def is_number(value: Any) -> bool:
+    """True for a finite int or float (not a boolean)."""
+    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(float(value))
+
+
+def pretty_key(key: str) -> str:
+    """``rms_before_mm`` -> ``rms before (mm)``; keys without a unit suffix just lose underscores."""
+    for suffix, unit in UNIT_SUFFIXES:
+        if key.endswith(suffix) and len(key) > len(suffix):
+            return f"{key[:-len(suffix)].replace('_', ' ')} ({unit})"
+    return key.replace("_", " ")
+
+
+def fmt_number(value: Any, digits: int = 4) -> str:
+    """A cell: numbers to ``digits`` significant figures, booleans yes/no, None as an em dash."""
+    if value is None:
+        return "—"
+    if isinstance(value, bool):
+        return "yes" if value else "no"
+    if isinstance(value, int):
+        return str(value)
+    if isinstance(value, float):
+        if not math.isfinite(value):
+            return str(value)
+        if value != 0 and (abs(value) >= 1e6 or abs(value) < 1e-4):
+            return f"{value:.{digits - 1}e}"
+        return f"{value:.{digits}g}"
+    if isinstance(value, (list, tuple)):
+        return ", ".join(f"({fmt_number(v, digits)})" if isinstance(v, (list, tuple)) else fmt_number(v, digits)
+                         for v in value) if value else "—"
+    if isinstance(value, Mapping):
+        return "; ".join(f"{pretty_key(str(k))} = {fmt_number(v, digits)}" for k, v in value.items())
+    return str(value)
+
+
+def _flatten(mapping: Mapping[str, Any], prefix: str = "") -> list[tuple[str, Any]]:
+    out: list[tuple[str, Any]] = []
+    for key, value in mapping.items():
+        name = f"{prefix}{key}"
+        if isinstance(value, Mapping) and value:
+            out.extend(_flatten(value, f"{name} / "))
+        else:
+            out.append((name, value))
+    return out
+
+
+def parameter_table(data: ReportData) -> Table:
+    """Identified parameters (registry order) with their standard deviations, units, meanings, equations."""
+    rows: list[tuple[str, ...]] = []
+    section = None
+    for p in data.fit.parameter_values():
+        if p.spec.section != section:
+            section = p.spec.section
+            rows.append((GROUP + SECTION_TITLES[section],))
+        meaning = p.spec.meaning if p.order is None else f"order {p.order}: {p.spec.meaning}"
+        rows.append((p.label, fmt_number(p.value, 5), fmt_number(p.std, 2) if p.std is not None else "",
+                     p.spec.unit, meaning, p.spec.equation))
+    return Table("parameters", "Identified parameters", ("parameter", "value", "± std", "unit", "meaning",
+                                                          "equation"),
+                 tuple(rows), (False, True, True, False, False, False),
+                 note="Names as in params.json. ± std: standard deviation from the stage's fit where it is "
+                      "known; blank where it is not.")
+
+
+def campaign_table(data: ReportData) -> Table:
+    """One row per campaign run, as the campaign check summarised it."""
+    rows = tuple((r.file, r.kind, fmt_number(r.samples), fmt_number(r.sample_time_ms, 3), fmt_number(r.duration_s, 4),
+                  fmt_number(r.travel_mm, 4), fmt_number(r.speed_min_mm_s, 4), fmt_number(r.speed_max_mm_s, 4),
+                  fmt_number(r.u_min_V, 3), fmt_number(r.u_max_V, 3), "; ".join(r.warnings))
+                 for r in data.fit.campaign_summary)
+    return Table("campaign", "Campaign runs",
+                 ("run file", "kind", "samples", "T (ms)", "duration (s)", "travel (mm)", "v min (mm/s)",
+                  "v max (mm/s)", "u min (V)", "u max (V)", "warnings"),
+                 rows, (False, False) + (True,) * 8 + (False,))
+
+
+def kinds_line(data: ReportData) -> str:
+    """``5 ripple, 1 rigid, ...`` in the order of the campaign, with the total duration."""
+    counts: dict[str, int] = {}
+    for r in data.fit.campaign_summary:
+        counts[r.kind] = counts.get(r.kind, 0) + 1
+    total = sum(r.duration_s for r in data.fit.campaign_summary if r.duration_s is not None)
+    parts = ", ".join(f"{n} {k}" for k, n in counts.items())
+    return f"{sum(counts.values())} runs ({parts}), {total:.1f} s of data"
+
+
+def warnings_count(data: ReportData) -> int:
+    """Warnings of the campaign check over all runs."""
+    return sum(len(r.warnings) for r in data.fit.campaign_summary)
+
+
+def stages_table(data: ReportData) -> Table:
+    """Each identification stage (ran or skipped, and why), then the validation."""
+    rows = []
+    seconds = data.fit.provenance.runtime["stage_seconds"]
+    for name in names.STAGES:
+        st = data.stage(name)
+        if st.ran:
+            status = "ran" if st.success else "ran, not usable"
+            reason = f"{st.message} ({float(seconds[name]):.1f} s)"
+        else:
+            status, reason = st.status, st.reason
+        rows.append((name, STAGE_SECTIONS[name], status, reason))
+    v = data.validation
+    if v is None:
+        rows.append(("validation", "2.6 closed-loop validation", "not run", f"no {names.VALIDATE_FILE} in the folder"))
+    else:
+        kinds = ", ".join(dict.fromkeys(s.kind for s in v.skipped))
+        text = f"{len(v.runs)} run(s) replayed"
+        if v.skipped:
+            text += f"; {len(v.skipped)} not validated ({kinds})"
+        rows.append(("validation", "2.6 closed-loop validation", "ran" if v.runs else "no runs", text))
+    return Table("stages", "Identification stages", ("stage", "dissertation section", "status", "reason"),
+                 tuple(rows), (False, False, False, False))
+
+
+def validation_table(data: ReportData) -> Table:
+    """One row per replayed run: its fit and errors."""
+    rows = tuple((run.file, run.kind) + tuple(fmt_number(run.metric(key)) for key, _ in VALIDATION_COLUMNS)
+                 for run in data.validated_runs)
+    note = ("fit % = 100 (1 - ||y - ŷ|| / ||y - mean y||) of the replay against the measurement, on x (step, "
+            "open loop) or on the tracking error r - x (tracking); NRMSE = ||y - ŷ|| / ||y - mean y||.")
+    return Table("validation", "Validation runs (replayed on the identified model)",
+                 ("run file", "kind") + tuple(label for _, label in VALIDATION_COLUMNS), rows,
+                 (False, False, True, False, True, True, True, True, True), note=note)
+
+
+def _paired_table(key: str, title: str, block: Mapping[str, Any]) -> list[Table]:
+    """A metrics block with ``measured``/``replayed`` sub-objects as a side-by-side table, other
+    entries as name/value rows."""
+    tables = []
+    meas, rep = block["measured"], block["replayed"]
+    metrics = list(dict.fromkeys([*meas.keys(), *rep.keys()]))
+    rows = tuple((pretty_key(n), fmt_number(meas.get(n)), fmt_number(rep.get(n))) for n in metrics)
+    tables.append(Table(key, title, ("metric", "measured", "replayed"), rows, (False, True, True)))
+    other = {k: v for k, v in block.items() if k not in ("measured", "replayed")}
+    if other:
+        rows = tuple((" / ".join(pretty_key(p) for p in name.split(" / ")), fmt_number(v))
+                     for name, v in _flatten(other))
+        tables.append(Table(key + "_other", title + ": test settings and verdicts", ("metric", "value"), rows,
+                            (False, True)))
+    return tables
+
+
+def validation_detail_tables(data: ReportData) -> list[Table]:
+    """Step (2.6.1), tracking (2.6.2) and control-signal metrics of each run, measured beside replayed."""
+    out: list[Table] = []
+    for run in data.validated_runs:
+        for kind, block, title in (("step", run.step, "Closed-loop oscillation test (2.6.1)"),
+                                   ("tracking", run.tracking, "Tracking test (2.6.2)"),
+                                   ("control", run.control, "Control signal, compensation off and on")):
+            if block:
+                out.extend(_paired_table(f"{kind}_{len(out)}", f"{title}, {run.file}", block))
+    v = data.validation
+    skipped = tuple((s.file, s.kind, s.reason) for s in v.skipped) if v is not None else ()
+    notes = tuple((run.file, run.kind, "; ".join(run.notes)) for run in data.validated_runs if run.notes)
+    if skipped or notes:
+        out.append(Table("validation_notes", "Validation: runs left out and notes", ("run file", "kind",
+                                                                                     "reason / note"),
+                         skipped + notes, (False, False, False)))
+    return out
+
+
+def provenance_tables(data: ReportData) -> list[Table]:
+    """Tool version, seed, optimiser settings (flattened), and the input files' SHA-256."""
+    prov = data.fit.provenance.to_dict()
+    hashes = prov.pop("input_hashes")
+    rows = tuple((name, fmt_number(v, 6)) for name, v in _flatten(prov))
+    if data.validation is not None:
+        vprov = {k: v for k, v in data.validation.provenance.items() if k != "input_hashes"}
+        rows += tuple((f"{names.VALIDATE_FILE} / {name}", fmt_number(v, 6)) for name, v in _flatten(vprov))
+    return [Table("provenance", "Provenance", ("item", "value"), rows, (False, False)),
+            Table("hashes", "Input files (SHA-256)", ("file", "sha256"),
+                  tuple((k, v) for k, v in hashes.items()), (False, False))]
+
+
+def highlights(data: ReportData) -> list[tuple[str, str]]:
+    """The few numbers a reader looks for first: (label, value with unit)."""
+    out: list[tuple[str, str]] = []
+    p = data.fit.params
+    if p.motor is not None:
+        out.append(("motor constant K", f"{p.motor.K:.2f} mm/(s² V)"))
+    if p.ripple is not None:
+        orders = ", ".join(str(h.order) for h in p.ripple.harmonics)
+        out.append(("ripple period P", f"{p.ripple.period:.3f} mm, orders {orders}"))
+    if p.friction is not None:
+        out.append(("Coulomb + Stribeck", f"a0 = {p.friction.a0:.4g} V, a1 = {p.friction.a1:.4g} V"))
+        if p.friction.sigma0 is not None:
+            out.append(("bristles", f"σ0 = {p.friction.sigma0:.4g} V/mm, σ1 = {p.friction.sigma1:.4g} V s/mm"))
+    v = data.validation
+    if v is not None and v.summary["min_fit_percent"] is not None:
+        out.append(("worst validation fit", f"{v.summary['min_fit_percent']:.1f} % ({v.summary['worst_run']})"))
+    for run in data.runs_of("tracking"):
+        if run.tracking is not None and is_number(run.tracking["measured"]["reduction_rms"]):
+            out.append(("tracking error reduction", f"{run.tracking['measured']['reduction_rms']:.1f}× rms with "
+                                                    f"compensation ({run.file})"))
+    return out

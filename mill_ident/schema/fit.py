@@ -1,0 +1,501 @@
+"""The fit document: params.json (campaign-format.md, schema ``mill-ident/params/1``) and fit.h5.
+
+params.json holds, in this order::
+
+    schema, campaign, motor, ripple, friction   the model (`Params`; a stage that did not run
+                                                leaves its section out)
+    intervals           {"level": 0.95, <section>: {<name>: [low, high]}}, or {} when none is known
+    poorly_determined   {"<section>.<name>": "why"}
+    uncertainty         <section>: {<name>: standard deviation or null}; ripple also
+                        "harmonics": [{order, a, b, phase}, ...]
+    diagnostics         <stage>: what the stage reports (JSON), the numbers the report shows included
+    stages              <stage>: {status "ok"|"skipped", reason, and for a stage that ran
+                        success, message, nit, nfev}
+    provenance          tool, tool_version, input_hashes {file: sha256}, seed, settings,
+                        optimiser {<stage>: ...}, runtime (what depends on the machine:
+                        stage_seconds {<stage>: s}, the stages' wall times and threads, versions)
+    campaign_summary    one `InspectRow` per run
+
+Parameter names are the plain keys of the registry (`mill_ident.model.registry`).
+`read_fit` checks the schema id, every required key and every parameter name, and raises
+`ParamsError` naming the file and the key; it never guesses a key or a default.
+"""
+
+from __future__ import annotations
+
+import platform
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import TYPE_CHECKING, Any, Mapping
+
+import numpy as np
+
+from .. import __version__
+from ..atomic import atomic_path, write_json_atomic
+from ..campaign.inspect import InspectRow
+from ..errors import MillIdentError, ParamsError, StageError
+from ..identify.result import jsonable as _jsonable
+from ..model.params import Params
+from ..model.registry import HARMONIC_FIELDS, PARAMETERS, ParameterSpec, parameters_of
+from . import names
+from .checks import Checker, read_json
+from .artifacts import ArtifactFile, check_schema, read_all, write_datasets
+
+if TYPE_CHECKING:
+    from ..identify.pipeline import FitResult
+
+#: Probability of the intervals the document states (campaign-format.md).
+INTERVAL_LEVEL = 0.95
+
+#: Diagnostics that describe the run, not the result: kept in provenance.runtime, so that
+#: params.json is identical for a given seed whatever the machine or thread count.
+RUNTIME_DIAGNOSTICS = ("wall_time_s", "threads", "seconds", "elapsed_s")
+
+#: Top-level keys of params.json, in file order.
+DOCUMENT_KEYS = ("schema", "campaign", "motor", "ripple", "friction", "intervals", "poorly_determined",
+                 "uncertainty", "diagnostics", "stages", "provenance", "campaign_summary")
+_MODEL_SECTIONS = ("motor", "ripple", "friction")
+_REQUIRED_KEYS = tuple(k for k in DOCUMENT_KEYS if k not in _MODEL_SECTIONS)
+_PROVENANCE_KEYS = ("tool", "tool_version", "input_hashes", "seed", "settings", "optimiser", "runtime")
+_HARMONIC_KEYS = tuple(f.name for f in HARMONIC_FIELDS)
+_SUMMARY_KEYS = tuple(InspectRow.__dataclass_fields__)
+
+
+@dataclass(frozen=True)
+class StageRecord:
+    """What params.json says of one stage: status "ok" (it ran) or "skipped" (with the reason).
+
+    For a stage that ran: ``success`` (False: the fit is not usable, ``message`` says why),
+    ``message``, iterations ``nit`` and evaluations ``nfev``; None for a skipped stage.
+    """
+
+    name: str
+    status: str
+    reason: str = ""
+    success: bool | None = None
+    message: str = ""
+    nit: int | None = None
+    nfev: int | None = None
+
+    @property
+    def ran(self) -> bool:
+        """True when the stage ran."""
+        return self.status == "ok"
+
+    def to_dict(self) -> dict[str, Any]:
+        """The ``stages.<name>`` entry of params.json."""
+        out: dict[str, Any] = {"status": self.status, "reason": self.reason}
+        if self.ran:
+            out.update(success=self.success, message=self.message, nit=self.nit, nfev=self.nfev)
+        return out
+
+
+@dataclass(frozen=True)
+class ParameterValue:
+    """One identified number for a table: its registry entry, value and standard deviation.
+
+    ``order`` is the harmonic order for the per-harmonic fields a, b, phase (None otherwise).
+    """
+
+    spec: ParameterSpec
+    value: float
+    std: float | None
+    order: int | None = None
+
+    @property
+    def label(self) -> str:
+        """``K``, ``sigma0``; per harmonic ``a_2``, ``phase_6``."""
+        return self.spec.name if self.order is None else f"{self.spec.name}_{self.order}"
+
+
+@dataclass(frozen=True)
+class FitProvenance:
+    """Where a fit came from: tool and version, input files' sha256, seed, settings, optimisers, runtime."""
+
+    tool: str
+    tool_version: str
+    input_hashes: Mapping[str, str]
+    seed: int
+    settings: Mapping[str, Any]
+    optimiser: Mapping[str, Any]
+    runtime: Mapping[str, Any]
+
+    def to_dict(self) -> dict[str, Any]:
+        """The ``provenance`` block of params.json."""
+        return {"tool": self.tool, "tool_version": self.tool_version, "input_hashes": dict(self.input_hashes),
+                "seed": self.seed, "settings": dict(self.settings), "optimiser": dict(self.optimiser),
+                "runtime": dict(self.runtime)}
+
+
+@dataclass(frozen=True, eq=False)
+class FitDocument:
+    """A fit as params.json holds it. ``source`` is the params.json it was read from (None when built)."""
+
+    params: Params
+    uncertainty: Mapping[str, Mapping[str, Any]]
+    intervals: Mapping[str, Any]
+    poorly_determined: Mapping[str, str]
+    diagnostics: Mapping[str, Mapping[str, Any]]
+    stages: Mapping[str, StageRecord]
+    provenance: FitProvenance
+    campaign_summary: tuple[InspectRow, ...]
+    source: Path | None = field(default=None, compare=False)
+
+    @property
+    def campaign(self) -> str:
+        """The campaign's name."""
+        return self.params.campaign
+
+    @property
+    def artifacts_path(self) -> Path:
+        """fit.h5 beside the params.json this was read from."""
+        if self.source is None:
+            raise MillIdentError("this fit document was not read from a file: it has no fit.h5 beside it")
+        return self.source.parent / names.FIT_ARTIFACTS_FILE
+
+    def stage(self, name: str) -> StageRecord:
+        """The record of stage ``name`` (every stage is listed in a valid document)."""
+        return self.stages[name]
+
+    def std(self, section: str, name: str) -> float | None:
+        """Standard deviation of ``section.name``, None where the stage did not determine one."""
+        return self.uncertainty.get(section, {}).get(name)
+
+    def harmonic_std(self, order: int, name: str) -> float | None:
+        """Standard deviation of field ``name`` (a, b, phase) of the ripple harmonic of ``order``."""
+        for h in self.uncertainty.get("ripple", {}).get("harmonics", ()):
+            if h["order"] == order:
+                return h[name]
+        return None
+
+    def diagnostic(self, stage: str, *keys: str) -> Any:
+        """``diagnostics.<stage>.<keys...>``; ParamsError naming the file and the key when absent."""
+        where = f"diagnostics.{stage}"
+        value: Any = self.diagnostics.get(stage)
+        if value is None:
+            raise ParamsError(f"{self.source or 'params.json'}: '{where}' is missing")
+        for key in keys:
+            where += f".{key}"
+            if not isinstance(value, Mapping) or key not in value:
+                raise ParamsError(f"{self.source or 'params.json'}: '{where}' is missing")
+            value = value[key]
+        return value
+
+    def parameter_values(self) -> list[ParameterValue]:
+        """Every identified number in registry order (motor, ripple with its harmonics, friction)."""
+        out: list[ParameterValue] = []
+        p = self.params
+        for section, obj in (("motor", p.motor), ("ripple", p.ripple), ("friction", p.friction)):
+            if obj is None:
+                continue
+            for spec in parameters_of(section):
+                value = getattr(obj, spec.name)
+                if value is not None:
+                    out.append(ParameterValue(spec, float(value), self.std(section, spec.name)))
+            if section == "ripple":
+                for h in obj.harmonics:
+                    for spec in HARMONIC_FIELDS[1:]:
+                        out.append(ParameterValue(spec, float(getattr(h, spec.name)),
+                                                  self.harmonic_std(h.order, spec.name), order=h.order))
+        return out
+
+    # --- building and (de)serialising ------------------------------------------------------
+    @classmethod
+    def from_result(cls, result: "FitResult") -> "FitDocument":
+        """The document of a pipeline result (`mill_ident.identify.identify`)."""
+        uncertainty: dict[str, dict[str, Any]] = {}
+        intervals: dict[str, dict[str, list[float]]] = {}
+        diagnostics: dict[str, dict[str, Any]] = {}
+        optimiser: dict[str, Any] = {}
+        runtime_of: dict[str, dict[str, Any]] = {}
+        stages: dict[str, StageRecord] = {}
+        for name in names.STAGES:
+            outcome = result.stages[name]
+            stage = outcome.result
+            if outcome.status != "ok" or stage is None:
+                stages[name] = StageRecord(name, outcome.status, outcome.reason)
+                continue
+            stages[name] = StageRecord(name, "ok", outcome.reason, bool(stage.success), str(stage.message),
+                                       int(stage.nit), int(stage.nfev))
+            section = names.STAGE_SECTION[name]
+            for key, value in _jsonable(stage.uncertainty).items():
+                _spec_of(section, key, f"stage {name} uncertainty")
+                uncertainty.setdefault(section, {})[key] = value
+            for key, (low, high) in stage.intervals.items():
+                _spec_of(section, key, f"stage {name} intervals")
+                intervals.setdefault(section, {})[key] = [float(low), float(high)]
+            diag = _jsonable(stage.diagnostics)
+            runtime_of[name] = {k: diag.pop(k) for k in RUNTIME_DIAGNOSTICS if k in diag}
+            diagnostics[name] = diag
+            if stage.optimiser:
+                optimiser[name] = _jsonable(stage.optimiser)
+        provenance = FitProvenance(
+            tool="mill-ident", tool_version=__version__, input_hashes=dict(result.input_hashes),
+            seed=int(result.config.seed), settings=result.config.to_dict(), optimiser=optimiser,
+            runtime={"stage_seconds": {n: round(o.seconds, 3) for n, o in result.stages.items()},
+                     "stages": {n: v for n, v in runtime_of.items() if v},
+                     "python": platform.python_version(), "numpy": np.__version__, "numba": _numba_version()})
+        return cls(params=result.params, uncertainty=uncertainty,
+                   intervals={"level": INTERVAL_LEVEL, **intervals} if intervals else {},
+                   poorly_determined={}, diagnostics=diagnostics, stages=stages, provenance=provenance,
+                   campaign_summary=tuple(InspectRow(**{**row, "warnings": tuple(row["warnings"])})
+                                          for row in result.campaign_summary))
+
+    def to_dict(self) -> dict[str, Any]:
+        """params.json's content, keys in `DOCUMENT_KEYS` order."""
+        out = self.params.to_dict()
+        out.update({
+            "intervals": _jsonable(self.intervals),
+            "poorly_determined": dict(self.poorly_determined),
+            "uncertainty": _jsonable(self.uncertainty),
+            "diagnostics": _jsonable(self.diagnostics),
+            "stages": {name: self.stages[name].to_dict() for name in names.STAGES},
+            "provenance": _jsonable(self.provenance.to_dict()),
+            "campaign_summary": [row.to_dict() for row in self.campaign_summary],
+        })
+        return out
+
+    @classmethod
+    def from_dict(cls, data: Any, *, source: str | Path = names.PARAMS_FILE) -> "FitDocument":
+        """Check and read params.json's content; ParamsError naming ``source`` and the key."""
+        c = Checker(str(source), ParamsError)
+        c.document(data, names.PARAMS_SCHEMA, DOCUMENT_KEYS, _REQUIRED_KEYS)
+        params = Params.from_dict(data, source=str(source))
+        stages = _read_stages(c, data)
+        _check_sections_match_stages(c, data, stages)
+        return cls(params=params, uncertainty=_read_uncertainty(c, data), intervals=_read_intervals(c, data),
+                   poorly_determined=_read_poorly_determined(c, data), diagnostics=_read_diagnostics(c, data),
+                   stages=stages, provenance=_read_provenance(c, data),
+                   campaign_summary=_read_summary(c, data), source=Path(source))
+
+
+# --- files ---------------------------------------------------------------------------------
+def fit_artifacts(result: "FitResult") -> dict[str, np.ndarray]:
+    """Every artifact of the stages that ran, by fit.h5 path."""
+    out: dict[str, np.ndarray] = {}
+    for outcome in result.stages.values():
+        if outcome.result is not None:
+            for name, value in outcome.result.artifacts.items():
+                out[name] = np.asarray(value)
+    return out
+
+
+def write_fit(result: "FitResult | FitDocument", out_dir: str | Path, *,
+              artifacts: Mapping[str, np.ndarray] | None = None) -> dict[str, Path]:
+    """Write ``fit.h5`` then ``params.json`` into ``out_dir``, each atomically; return their paths.
+
+    result: a `FitResult` (its stages' artifacts go to fit.h5) or a `FitDocument` with its
+    ``artifacts``. params.json goes last: its presence means the fit is complete. An artifact
+    whose name is not one of `names.FIT_DATASETS` is refused (MillIdentError), before anything
+    is written.
+    """
+    if isinstance(result, FitDocument):
+        document, datasets = result, dict(artifacts or {})
+    else:
+        if artifacts is not None:
+            raise MillIdentError("write_fit: 'artifacts' is only for a FitDocument; a FitResult brings its own")
+        document, datasets = FitDocument.from_result(result), fit_artifacts(result)
+    unknown = sorted(n for n in datasets if not names.is_fit_dataset(n))
+    if unknown:
+        raise MillIdentError(f"{names.FIT_ARTIFACTS_FILE}: artifact(s) {', '.join(unknown)} are not declared in "
+                             f"mill_ident.schema.names.FIT_DATASETS")
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    h5_path = out / names.FIT_ARTIFACTS_FILE
+    with atomic_path(h5_path) as tmp:
+        write_datasets(tmp, datasets, schema=names.FIT_ARTIFACTS_SCHEMA, campaign=document.campaign)
+    json_path = out / names.PARAMS_FILE
+    write_json_atomic(json_path, document.to_dict())
+    return {"params": json_path, "artifacts": h5_path}
+
+
+def read_fit(path: str | Path) -> FitDocument:
+    """The fit document of a result folder or of a params.json; ParamsError naming the file when unusable."""
+    p = Path(path)
+    if p.is_dir():
+        p = p / names.PARAMS_FILE
+        if not p.is_file():
+            raise ParamsError(f"{p.parent}: no {names.PARAMS_FILE} here (run 'mill-ident fit' first)")
+    return FitDocument.from_dict(read_json(p, ParamsError), source=p)
+
+
+def read_fit_artifacts(path: str | Path) -> dict[str, np.ndarray]:
+    """Every dataset of a fit.h5 (a file, or a result folder holding one) by its path."""
+    p = Path(path)
+    if p.is_dir():
+        p = p / names.FIT_ARTIFACTS_FILE
+    return read_all(p, names.FIT_ARTIFACTS_SCHEMA)
+
+
+def open_fit_artifacts(document: FitDocument) -> ArtifactFile:
+    """fit.h5 beside a read document, for reading on demand; StageError when a stage ran and it is unusable."""
+    path = document.artifacts_path
+    ran = [s.name for s in document.stages.values() if s.ran]
+    if ran:
+        if not path.is_file():
+            raise StageError(f"{path}: file is missing; stage(s) {', '.join(ran)} ran and their artifacts "
+                             f"belong there")
+        check_schema(path, names.FIT_ARTIFACTS_SCHEMA)
+    return ArtifactFile(path)
+
+
+# --- reading helpers -------------------------------------------------------------------------
+def _spec_of(section: str, name: str, where: str) -> ParameterSpec:
+    for spec in PARAMETERS:
+        if spec.section == section and spec.name == name:
+            return spec
+    if section == "ripple" and name == "harmonics":
+        return HARMONIC_FIELDS[0]
+    raise MillIdentError(f"{where}: {name!r} is not a parameter of section {section!r} "
+                         f"(mill_ident.model.registry)")
+
+
+def _read_stages(c: Checker, data: Mapping[str, Any]) -> dict[str, StageRecord]:
+    block = c.mapping(data, "stages")
+    c.keys(block, names.STAGES, "stages")
+    out = {}
+    for name in names.STAGES:
+        entry = c.mapping(block, name, "stages")
+        where = f"stages.{name}"
+        status = c.text(entry, "status", where)
+        reason = c.text(entry, "reason", where)
+        if status == "ok":
+            c.keys(entry, ("status", "reason", "success", "message", "nit", "nfev"), where)
+            out[name] = StageRecord(name, status, reason, c.flag(entry, "success", where),
+                                    c.text(entry, "message", where), c.integer(entry, "nit", where),
+                                    c.integer(entry, "nfev", where))
+        elif status == "skipped":
+            c.keys(entry, ("status", "reason"), where)
+            out[name] = StageRecord(name, status, reason)
+        else:
+            raise c.fail(f"{where}.status", f"must be 'ok' or 'skipped', got {status!r}")
+    return out
+
+
+def _check_sections_match_stages(c: Checker, data: Mapping[str, Any], stages: Mapping[str, StageRecord]) -> None:
+    friction = data.get("friction")
+    present = {"ripple": "ripple" in data, "rigid": "motor" in data, "static": "friction" in data,
+               "dynamic": isinstance(friction, Mapping) and "sigma0" in friction}
+    what = {"ripple": "'ripple'", "rigid": "'motor'", "static": "'friction'", "dynamic": "'friction.sigma0'"}
+    for name, there in present.items():
+        if there != stages[name].ran:
+            state = "ran" if stages[name].ran else "was skipped"
+            raise c.fail(f"stages.{name}", f"says the stage {state}, but {what[name]} is "
+                                           f"{'absent' if not there else 'present'}")
+
+
+def _read_uncertainty(c: Checker, data: Mapping[str, Any]) -> dict[str, dict[str, Any]]:
+    block = c.mapping(data, "uncertainty")
+    c.keys(block, _MODEL_SECTIONS, "uncertainty")
+    out: dict[str, dict[str, Any]] = {}
+    for section, entries in block.items():
+        where = f"uncertainty.{section}"
+        if not isinstance(entries, Mapping):
+            raise c.fail(where, "must be an object")
+        allowed = tuple(p.name for p in parameters_of(section)) + (("harmonics",) if section == "ripple" else ())
+        c.keys(entries, allowed, where)
+        values: dict[str, Any] = {}
+        for key, value in entries.items():
+            if key == "harmonics":
+                values[key] = [_read_harmonic_std(c, h, f"{where}.harmonics[{i}]")
+                               for i, h in enumerate(c.sequence(entries, "harmonics", where))]
+            else:
+                values[key] = c.number_or_null(value, f"{where}.{key}")
+        out[section] = values
+    return out
+
+
+def _read_harmonic_std(c: Checker, entry: Any, where: str) -> dict[str, Any]:
+    if not isinstance(entry, Mapping):
+        raise c.fail(where, "must be an object")
+    c.keys(entry, _HARMONIC_KEYS, where)
+    out: dict[str, Any] = {"order": c.integer(entry, "order", where)}
+    for key in _HARMONIC_KEYS[1:]:
+        out[key] = c.number_or_null(c.required(entry, key, where), f"{where}.{key}")
+    return out
+
+
+def _read_intervals(c: Checker, data: Mapping[str, Any]) -> dict[str, Any]:
+    block = c.mapping(data, "intervals")
+    if not block:
+        return {}
+    c.keys(block, ("level", "method") + _MODEL_SECTIONS, "intervals")
+    level = c.number_or_null(c.required(block, "level", "intervals"), "intervals.level")
+    if level is None or not 0 < level < 1:
+        raise c.fail("intervals.level", f"must be a probability in (0, 1), got {level!r}")
+    out: dict[str, Any] = {"level": level}
+    if "method" in block:
+        out["method"] = c.text(block, "method", "intervals")
+    for section in _MODEL_SECTIONS:
+        if section not in block:
+            continue
+        entries = c.mapping(block, section, "intervals")
+        c.keys(entries, tuple(p.name for p in parameters_of(section)), f"intervals.{section}")
+        bounds = {}
+        for key, pair in entries.items():
+            where = f"intervals.{section}.{key}"
+            if not isinstance(pair, list) or len(pair) != 2:
+                raise c.fail(where, f"must be [low, high], got {pair!r}")
+            low, high = (c.number_or_null(v, where) for v in pair)
+            if low is None or high is None or low > high:
+                raise c.fail(where, f"must be [low, high] with low <= high, got {pair!r}")
+            bounds[key] = (low, high)
+        out[section] = bounds
+    return out
+
+
+def _read_poorly_determined(c: Checker, data: Mapping[str, Any]) -> dict[str, str]:
+    block = c.mapping(data, "poorly_determined")
+    qualified = tuple(p.qualified for p in PARAMETERS)
+    c.keys(block, qualified, "poorly_determined")
+    return {key: c.text(block, key, "poorly_determined") for key in block}
+
+
+def _read_diagnostics(c: Checker, data: Mapping[str, Any]) -> dict[str, Mapping[str, Any]]:
+    block = c.mapping(data, "diagnostics")
+    c.keys(block, names.STAGES, "diagnostics")
+    return {name: c.mapping(block, name, "diagnostics") for name in block}
+
+
+def _read_provenance(c: Checker, data: Mapping[str, Any]) -> FitProvenance:
+    block = c.mapping(data, "provenance")
+    c.keys(block, _PROVENANCE_KEYS, "provenance")
+    seconds = c.mapping(c.mapping(block, "runtime", "provenance"), "stage_seconds", "provenance.runtime")
+    for name in names.STAGES:
+        c.number_or_null(c.required(seconds, name, "provenance.runtime.stage_seconds"),
+                         f"provenance.runtime.stage_seconds.{name}")
+    return FitProvenance(tool=c.text(block, "tool", "provenance"),
+                         tool_version=c.text(block, "tool_version", "provenance"),
+                         input_hashes=c.hashes(block, "input_hashes", "provenance"),
+                         seed=c.integer(block, "seed", "provenance"),
+                         settings=c.mapping(block, "settings", "provenance"),
+                         optimiser=c.mapping(block, "optimiser", "provenance"),
+                         runtime=c.mapping(block, "runtime", "provenance"))
+
+
+def _read_summary(c: Checker, data: Mapping[str, Any]) -> tuple[InspectRow, ...]:
+    rows = []
+    for i, row in enumerate(c.sequence(data, "campaign_summary")):
+        where = f"campaign_summary[{i}]"
+        if not isinstance(row, Mapping):
+            raise c.fail(where, "must be an object")
+        c.keys(row, _SUMMARY_KEYS, where)
+        values = {key: c.required(row, key, where) for key in _SUMMARY_KEYS}
+        for key in ("file", "kind", "label", "format"):
+            c.text(row, key, where)
+        c.integer(row, "samples", where)
+        for key in ("sample_time_ms", "duration_s", "travel_mm", "speed_min_mm_s", "speed_max_mm_s", "u_min_V",
+                    "u_max_V"):
+            values[key] = c.number_or_null(values[key], f"{where}.{key}")
+        warnings = c.sequence(row, "warnings", where)
+        if not all(isinstance(w, str) for w in warnings):
+            raise c.fail(f"{where}.warnings", "must be a list of strings")
+        values["warnings"] = tuple(warnings)
+        rows.append(InspectRow(**values))
+    return tuple(rows)
+
+
+def _numba_version() -> str:
+    import numba
+
+    return numba.__version__

@@ -1,0 +1,133 @@
+"""Every name of mill-ident's output files, in one place: schema ids, file names, HDF5 datasets.
+
+The stages write under these names, the report and batch read under them; nothing else
+spells them. Changing a layout means changing the schema id's version here.
+
+fit.h5 holds one dataset per artifact, at the path given below; a ``{index}`` is the
+ripple run's position (0, 1, ...) in the campaign. validate.h5 holds one group per
+validated run (`validate_group`), with the datasets ``VALIDATE_*`` below.
+"""
+
+from __future__ import annotations
+
+import re
+
+# --- schema ids -----------------------------------------------------------------------
+#: params.json (campaign-format.md) and the fit document around it.
+PARAMS_SCHEMA = "mill-ident/params/1"
+#: fit.h5, root attribute ``schema``.
+FIT_ARTIFACTS_SCHEMA = "mill-ident/fit-artifacts/1"
+#: validate.json.
+VALIDATE_SCHEMA = "mill-ident/validate/1"
+#: validate.h5, root attribute ``schema``.
+VALIDATE_SIGNALS_SCHEMA = "mill-ident/validate-signals/1"
+#: batch.json, the per-campaign stamp of a batch.
+BATCH_STAMP_SCHEMA = "mill-ident/batch-stamp/2"
+
+# --- file names -----------------------------------------------------------------------
+PARAMS_FILE = "params.json"
+FIT_ARTIFACTS_FILE = "fit.h5"
+VALIDATE_FILE = "validate.json"
+VALIDATE_ARTIFACTS_FILE = "validate.h5"
+REPORT_HTML_FILE = "report.html"
+REPORT_PDF_FILE = "report.pdf"
+BATCH_STAMP_FILE = "batch.json"
+SUMMARY_CSV_FILE = "summary.csv"
+SUMMARY_HTML_FILE = "summary.html"
+
+#: The identification stages, in pipeline order (dissertation 2.3-2.5).
+STAGES = ("ripple", "rigid", "static", "dynamic")
+#: The params.json section each stage fills.
+STAGE_SECTION = {"ripple": "ripple", "rigid": "motor", "static": "friction", "dynamic": "friction"}
+
+# --- fit.h5: 2.3 force ripple (identify/ripple) ---------------------------------------
+RIPPLE_RUN_X = "ripple/{index}/x_mm"  # equal-distance grid of the steady window
+RIPPLE_RUN_U = "ripple/{index}/u_V"  # control resampled on that grid
+RIPPLE_RUN_MODEL = "ripple/{index}/model_V"  # offset + trend + ripple model on the grid
+RIPPLE_RUN_RIPPLE_MEASURED = "ripple/{index}/ripple_measured_V"  # control less offset and trend
+RIPPLE_RUN_RIPPLE_MODEL = "ripple/{index}/ripple_model_V"  # f_r(x, u) on the grid (eq. 16-17)
+RIPPLE_RUN_T = "ripple/{index}/t_s"  # raw time (thinned)
+RIPPLE_RUN_U_RAW = "ripple/{index}/u_raw_V"  # raw control (thinned)
+RIPPLE_RUN_SPECTRUM_FREQUENCY = "ripple/{index}/spectrum_frequency_per_mm"
+RIPPLE_RUN_SPECTRUM_AMPLITUDE = "ripple/{index}/spectrum_amplitude_V"
+RIPPLE_NOMINAL_U = "ripple/nominal_u_V"  # one per run
+RIPPLE_AMPLITUDE = "ripple/amplitude_V"  # runs x orders, signed, at the model's phase
+RIPPLE_AMPLITUDE_STD = "ripple/amplitude_std_V"  # runs x orders
+RIPPLE_ORDERS = "ripple/orders"
+RIPPLE_AMPLITUDE_CURVE_U = "ripple/amplitude_curve_u_V"  # nominal control of the fitted lines
+RIPPLE_AMPLITUDE_CURVE = "ripple/amplitude_curve_V"  # curve points x orders: a_n u + b_n (eq. 17)
+
+# --- fit.h5: 2.4 rigid body (identify/rigid) ------------------------------------------
+RIGID_T_REGRESSION = "rigid/t_regression_s"
+RIGID_A_MEASURED = "rigid/a_measured_mm_s2"
+RIGID_A_PREDICTED = "rigid/a_predicted_mm_s2"
+RIGID_A_ERROR = "rigid/a_error_mm_s2"
+RIGID_T = "rigid/t_s"
+RIGID_V_MEASURED = "rigid/v_measured_mm_s"
+RIGID_V_SIMULATED = "rigid/v_simulated_mm_s"  # absent when the run could not be simulated
+RIGID_V_ERROR = "rigid/v_error_mm_s"  # likewise
+
+# --- fit.h5: 2.5 LuGre friction (identify/static, identify/dynamic) -------------------
+STATIC_SPEED = "static/speed_mm_s"
+STATIC_FRICTION = "static/friction_V"
+STATIC_RESIDUAL = "static/residual_V"
+STATIC_CURVE_SPEED = "static/curve_speed_mm_s"
+STATIC_CURVE_FRICTION = "static/curve_friction_V"
+STATIC_PSO_HISTORY = "static/pso_history"
+DYNAMIC_T = "dynamic/t_s"
+DYNAMIC_U = "dynamic/u_V"
+DYNAMIC_X_MEASURED = "dynamic/x_measured_mm"
+DYNAMIC_X_SIMULATED = "dynamic/x_simulated_mm"
+DYNAMIC_V_SIMULATED = "dynamic/v_simulated_mm_s"
+DYNAMIC_PSO_HISTORY = "dynamic/pso_history"
+
+#: Every dataset fit.h5 may hold; `write_fit` refuses any other name.
+FIT_DATASETS: tuple[str, ...] = (
+    RIPPLE_RUN_X, RIPPLE_RUN_U, RIPPLE_RUN_MODEL, RIPPLE_RUN_RIPPLE_MEASURED, RIPPLE_RUN_RIPPLE_MODEL, RIPPLE_RUN_T,
+    RIPPLE_RUN_U_RAW, RIPPLE_RUN_SPECTRUM_FREQUENCY, RIPPLE_RUN_SPECTRUM_AMPLITUDE, RIPPLE_NOMINAL_U,
+    RIPPLE_AMPLITUDE, RIPPLE_AMPLITUDE_STD, RIPPLE_ORDERS, RIPPLE_AMPLITUDE_CURVE_U, RIPPLE_AMPLITUDE_CURVE,
+    RIGID_T_REGRESSION, RIGID_A_MEASURED, RIGID_A_PREDICTED, RIGID_A_ERROR, RIGID_T, RIGID_V_MEASURED,
+    RIGID_V_SIMULATED, RIGID_V_ERROR,
+    STATIC_SPEED, STATIC_FRICTION, STATIC_RESIDUAL, STATIC_CURVE_SPEED, STATIC_CURVE_FRICTION, STATIC_PSO_HISTORY,
+    DYNAMIC_T, DYNAMIC_U, DYNAMIC_X_MEASURED, DYNAMIC_X_SIMULATED, DYNAMIC_V_SIMULATED, DYNAMIC_PSO_HISTORY,
+)
+
+_FIT_PATTERN = re.compile("|".join(re.escape(n).replace(re.escape("{index}"), r"\d+") for n in FIT_DATASETS))
+
+
+def ripple_run(name: str, index: int) -> str:
+    """The fit.h5 path of a per-run ripple dataset, e.g. ``ripple_run(RIPPLE_RUN_X, 2)`` -> ``ripple/2/x_mm``."""
+    return name.format(index=int(index))
+
+
+def is_fit_dataset(path: str) -> bool:
+    """True when ``path`` is one of `FIT_DATASETS` (per-run names with any index)."""
+    return _FIT_PATTERN.fullmatch(path) is not None
+
+
+# --- validate.h5: one group per run ------------------------------------------------------
+VALIDATE_T = "t_s"
+VALIDATE_X_MEASURED = "x_measured_mm"
+VALIDATE_X_REPLAYED = "x_replayed_mm"
+VALIDATE_U_MEASURED = "u_measured_V"
+VALIDATE_U_REPLAYED = "u_replayed_V"
+VALIDATE_R = "r_mm"  # closed-loop runs
+VALIDATE_E_MEASURED = "e_measured_mm"  # tracking error r - x, closed-loop runs
+VALIDATE_E_REPLAYED = "e_replayed_mm"
+VALIDATE_U_COMP_MEASURED = "u_comp_measured_V"  # when the run logged its feedforward
+VALIDATE_U_COMP_REPLAYED = "u_comp_replayed_V"  # closed loop
+VALIDATE_U_FEEDBACK_MEASURED = "u_feedback_measured_V"  # u - u_comp, when both are known
+VALIDATE_U_FEEDBACK_REPLAYED = "u_feedback_replayed_V"
+VALIDATE_X_IDEAL = "x_ideal_mm"  # step runs under P control
+
+#: Every dataset a validate.h5 run group may hold.
+VALIDATE_DATASETS: tuple[str, ...] = (
+    VALIDATE_T, VALIDATE_X_MEASURED, VALIDATE_X_REPLAYED, VALIDATE_U_MEASURED, VALIDATE_U_REPLAYED, VALIDATE_R,
+    VALIDATE_E_MEASURED, VALIDATE_E_REPLAYED, VALIDATE_U_COMP_MEASURED, VALIDATE_U_COMP_REPLAYED,
+    VALIDATE_U_FEEDBACK_MEASURED, VALIDATE_U_FEEDBACK_REPLAYED, VALIDATE_X_IDEAL,
+)
+
+
+def validate_group(index: int, file: str) -> str:
+    """validate.h5 group of a run: its position and file name, anything but [A-Za-z0-9._-] as '_'."""
+    return f"{int(index):03d}_{re.sub(r'[^A-Za-z0-9._-]', '_', file)}"
