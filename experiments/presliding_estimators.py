@@ -29,9 +29,10 @@ realistic errors (`perturbed`). Each cost is minimised by a bounded Nelder-Mead 
 On the noisy axis the Fisher information of estimator d's statistics (and of the EKF's
 innovations, the whole record) gives a Cramer-Rao-style sd of sigma0, sigma1.
 
-    python experiments/presliding_estimators.py [--seeds 5] [--members 16] [--json FILE] [--quick]
+    python experiments/presliding_estimators.py [--seeds 5] [--members 16] [--json FILE] [--quick] [--sensitivity]
 
-Seeded; about 5 min on the shared 2-core machine (`--quick`: 2 min; `--sensitivity`: 2 min). Prints a table (estimator x truth: mean +- sd of the relative
+Seeded; 5 min on the shared 2-core machine at load ~3 (`--quick` 1-2 min, `--sensitivity` 2 min).
+Prints a table (estimator x truth: mean +- sd of the relative
 errors of sigma0 and sigma1 in %, ms per cost evaluation) that experiments/README.md records.
 """
 
@@ -51,7 +52,7 @@ from scipy.optimize import minimize, minimize_scalar
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 import _presliding_lib as lib  # noqa: E402
 
-from mill_ident.model.params import FrictionParams, MotorParams, Params, load_params  # noqa: E402
+from mill_ident.model.params import Params, load_params  # noqa: E402
 from mill_ident.model.simulate import LoopSettings, simulate_closed_loop  # noqa: E402
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))

@@ -124,6 +124,34 @@ def _covariance(jac: np.ndarray, residual: np.ndarray, stack: Stack) -> tuple[np
     return cov, s2, factor
 
 
+def _harmonic_model(stack: Stack, dx: np.ndarray, n_ord: np.ndarray, period: float, q: np.ndarray,
+                    amplitude: np.ndarray, offset: np.ndarray, slope: np.ndarray):
+    """(sin, cos, model u) of eq. 16 at every stacked sample: each run's offset and slope plus
+    sum_n amplitude_n sin(2 pi n dx / P + q_n), amplitude (samples, H) in V."""
+    phi = TWO_PI * np.outer(dx, n_ord) / period + q
+    s, co = np.sin(phi), np.cos(phi)
+    m = offset[stack.run] + slope[stack.run] * stack.xc + np.sum(amplitude * s, axis=1)
+    return s, co, m
+
+
+def _period_phase_columns(stack: Stack, dx: np.ndarray, n_ord: np.ndarray, period: float,
+                          amplitude: np.ndarray, co: np.ndarray, n_params: int) -> np.ndarray:
+    """A Jacobian of the model with its period (column 0) and phase (1..H) columns filled."""
+    j = np.zeros((stack.x.size, n_params))
+    dphi_dp = -TWO_PI * np.outer(dx, n_ord) / period ** 2
+    j[:, 0] = np.sum(amplitude * co * dphi_dp, axis=1)
+    j[:, 1:1 + n_ord.size] = amplitude * co
+    return j
+
+
+def _run_columns(j: np.ndarray, stack: Stack, offset_column: int, slope_column: int) -> None:
+    """Fill each run's offset (1) and slope (x - x_mid) columns of a Jacobian, in place."""
+    for k in range(stack.n_runs):
+        rows = stack.run == k
+        j[rows, offset_column + k] = 1.0
+        j[rows, slope_column + k] = stack.xc[rows]
+
+
 @dataclass
 class _SharedPhaseFit:
     period: float
@@ -151,11 +179,8 @@ def _fit_shared_phase(stack: Stack, orders: Sequence[int], period0: float, phase
 
     def model_parts(p):
         period, q, amp, c, e = unpack(p)
-        phi = TWO_PI * np.outer(dx, n_ord) / period + q
-        s, co = np.sin(phi), np.cos(phi)
         a_rows = amp[stack.run]
-        m = c[stack.run] + e[stack.run] * stack.xc + np.sum(a_rows * s, axis=1)
-        return period, a_rows, s, co, m
+        return (period, a_rows, *_harmonic_model(stack, dx, n_ord, period, q, a_rows, c, e))
 
     def fun(p):
         *_, m = model_parts(p)
@@ -163,16 +188,11 @@ def _fit_shared_phase(stack: Stack, orders: Sequence[int], period0: float, phase
 
     def jac(p):
         period, a_rows, s, co, _ = model_parts(p)
-        j = np.zeros((stack.x.size, p.size))
-        dphi_dp = -TWO_PI * np.outer(dx, n_ord) / period ** 2
-        j[:, 0] = np.sum(a_rows * co * dphi_dp, axis=1)
-        j[:, 1:1 + h] = a_rows * co
+        j = _period_phase_columns(stack, dx, n_ord, period, a_rows, co, p.size)
         base = 1 + h
         for k in range(r):
-            rows = stack.run == k
-            j[rows, base + k * h:base + (k + 1) * h] = s[rows]
-            j[rows, base + r * h + k] = 1.0
-            j[rows, base + r * h + r + k] = stack.xc[rows]
+            j[stack.run == k, base + k * h:base + (k + 1) * h] = s[stack.run == k]
+        _run_columns(j, stack, base + r * h, base + r * h + r)
         return -stack.w[:, None] * j
 
     p0 = np.concatenate([[period0], phase0, amplitude0.ravel(), offset0, slope0])
@@ -224,11 +244,8 @@ def _fit_final(stack: Stack, orders: Sequence[int], period0: float, phase0: np.n
 
     def parts(p):
         period, q, a, b, c, e = unpack(p)
-        phi = TWO_PI * np.outer(dx, n_ord) / period + q
-        s, co = np.sin(phi), np.cos(phi)
         g = np.outer(stack.u, a) + b
-        m = c[stack.run] + e[stack.run] * stack.xc + np.sum(g * s, axis=1)
-        return period, g, s, co, m
+        return (period, g, *_harmonic_model(stack, dx, n_ord, period, q, g, c, e))
 
     def fun(p):
         *_, m = parts(p)
@@ -236,18 +253,12 @@ def _fit_final(stack: Stack, orders: Sequence[int], period0: float, phase0: np.n
 
     def jac(p):
         period, g, s, co, _ = parts(p)
-        j = np.zeros((stack.x.size, p.size))
-        dphi_dp = -TWO_PI * np.outer(dx, n_ord) / period ** 2
-        j[:, 0] = np.sum(g * co * dphi_dp, axis=1)
-        j[:, 1:1 + h] = g * co
+        j = _period_phase_columns(stack, dx, n_ord, period, g, co, p.size)
         if slope_free:
             j[:, 1 + h:1 + 2 * h] = stack.u[:, None] * s
         j[:, 1 + h + na:1 + 2 * h + na] = s
         base = 1 + 2 * h + na
-        for k in range(r):
-            rows = stack.run == k
-            j[rows, base + k] = 1.0
-            j[rows, base + r + k] = stack.xc[rows]
+        _run_columns(j, stack, base, base + r)
         return -stack.w[:, None] * j
 
     parts0 = [[period0], phase0] + ([a0] if slope_free else []) + [b0, offset0, slope0]
