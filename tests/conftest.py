@@ -38,10 +38,12 @@ class Fitted:
 
 def _fit(folder, truth):
     from mill_ident.campaign import load_campaign
-    from mill_ident.identify.pipeline import identify
+    from mill_ident.identify.bootstrap import IntervalSettings
+    from mill_ident.identify.pipeline import FitConfig, identify
 
     campaign = load_campaign(folder)
-    return Fitted(folder, truth, campaign, identify(campaign))
+    # the point fit and the stages' own intervals: tests/test_bootstrap.py bootstraps default_fit itself
+    return Fitted(folder, truth, campaign, identify(campaign, FitConfig(intervals=IntervalSettings(method="none"))))
 
 
 @pytest.fixture(scope="session")
@@ -83,6 +85,65 @@ def default_result_folder(default_fit, tmp_path_factory):
     out = tmp_path_factory.mktemp("result") / "thesis-x"
     write_fit(default_fit.result, out)
     write_validation(validate_campaign(default_fit.campaign, default_fit.params), out)
+    return out
+
+
+@pytest.fixture(scope="session")
+def bootstrapped_result_folder(default_fit, default_result_folder, tmp_path_factory):
+    """`default_result_folder` with the interval step run as `mill-ident fit` runs it, a small
+    bootstrap (5 replicates, 2 threads): its intervals in params.json, its replicates in fit.h5."""
+    import dataclasses
+    import shutil
+
+    from mill_ident.identify.bootstrap import IntervalSettings, compute_intervals
+    from mill_ident.schema import write_fit
+
+    settings = IntervalSettings(replicates=5, workers=2)
+    point = default_fit.result
+    intervals = compute_intervals(default_fit.campaign, point, settings)
+    result = dataclasses.replace(point, config=dataclasses.replace(point.config, intervals=settings),
+                                 intervals=intervals)
+    out = tmp_path_factory.mktemp("bootstrapped") / "thesis-x"
+    write_fit(result, out)
+    for name in ("validate.json", "validate.h5"):
+        shutil.copy(default_result_folder / name, out / name)
+    return out
+
+
+#: What `flagged_result_folder` states beyond the pipeline's document: 0.95 intervals as factors of
+#: the estimates (section -> name -> (low factor, high factor)) and the poorly determined parameters.
+FLAGGED_INTERVAL_FACTORS = {"motor": {"K": (0.999, 1.0008)}, "friction": {"a0": (0.99, 1.01), "sigma0": (0.55, 1.3),
+                                                                        "sigma1": (0.0, 2.6)}}
+FLAGGED_REASONS = {
+    "friction.sigma0": "its 95 % interval spans more than a factor of 2 on the stick-slip run alone; a presliding "
+                       "run would pin it",
+    "friction.sigma1": "its 95 % interval reaches the search bound 0; a presliding run would pin it",
+}
+
+
+@pytest.fixture(scope="session")
+def flagged_result_folder(bootstrapped_result_folder, tmp_path_factory):
+    """The real outputs of the shipped campaign (`bootstrapped_result_folder`) with other intervals
+    and two poorly determined parameters: the fit document re-written by the schema writer
+    (`write_fit`) with `FLAGGED_INTERVAL_FACTORS` and `FLAGGED_REASONS`, fit.h5's artifacts and
+    validate.* as they are."""
+    default_result_folder = bootstrapped_result_folder
+    import dataclasses
+    import shutil
+
+    from mill_ident.schema import read_fit, read_fit_artifacts, write_fit
+
+    document = read_fit(default_result_folder)
+    sections = {"motor": document.params.motor, "friction": document.params.friction}
+    intervals = {"level": 0.95, "method": "bootstrap"}
+    for section, factors in FLAGGED_INTERVAL_FACTORS.items():
+        intervals[section] = {name: [getattr(sections[section], name) * lo, getattr(sections[section], name) * hi]
+                              for name, (lo, hi) in factors.items()}
+    flagged = dataclasses.replace(document, intervals=intervals, poorly_determined=dict(FLAGGED_REASONS))
+    out = tmp_path_factory.mktemp("flagged") / "thesis-x"
+    write_fit(flagged, out, artifacts=read_fit_artifacts(default_result_folder))
+    for name in ("validate.json", "validate.h5"):
+        shutil.copy(default_result_folder / name, out / name)
     return out
 
 

@@ -18,6 +18,7 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 from click.testing import CliRunner
 
@@ -169,6 +170,72 @@ def test_summary_html_is_escaped_and_self_contained(first):
     assert html.count("data:image/png;base64,") == 1  # the drift plots, embedded
     assert 'href="c2/report.html"' in html and f'href="{BAD}/report.html"' not in html
     assert "campaign date" in html
+
+
+def test_summary_intervals_and_flags_are_each_campaigns_own(first):
+    """The ``<name>_lo``/``_hi`` and ``poorly_determined`` columns say what each params.json says."""
+    from mill_ident.batch.summary import INTERVAL_COLUMNS, PARAMETERS
+
+    rows = {r["campaign"]: r for r in _rows(first.summary_csv)}
+    header = next(csv.reader(io.StringIO(first.summary_csv)))
+    assert "poorly_determined" in header and {"K_lo", "K_hi", "sigma1_lo", "sigma1_hi"} <= set(header)
+    assert "vb_lo" not in header  # chosen, not fitted
+    assert rows[BAD]["poorly_determined"] == "" and rows[BAD]["K_lo"] == ""
+    for name in GOOD:
+        params = json.loads((first.out / name / "params.json").read_text(encoding="utf-8"))
+        row = rows[name]
+        flagged = [spec.qualified for spec in PARAMETERS if spec.qualified in params["poorly_determined"]]
+        assert row["poorly_determined"] == ";".join(flagged), name
+        for spec, (lo, hi) in zip(PARAMETERS, INTERVAL_COLUMNS):
+            pair = params["intervals"].get(spec.section, {}).get(spec.name)
+            if pair is None:
+                assert row[lo] == row[hi] == "", (name, spec.name)
+            else:
+                assert [float(row[lo]), float(row[hi])] == pair, (name, spec.name)
+
+
+def test_summary_of_flagged_results(flagged_result_folder, default_result_folder, tmp_path):
+    """A campaign with poorly determined parameters and intervals beside one with neither: the CSV
+    columns, the HTML flag cells and the drift plot's marks."""
+    from conftest import FLAGGED_INTERVAL_FACTORS, FLAGGED_REASONS
+    from mill_ident.batch.summary import SummaryRow, drift_figure, result_values, write_csv, write_html
+
+    plain = tmp_path / "plain"
+    shutil.copytree(default_result_folder, plain)
+    doc = json.loads((plain / "params.json").read_text(encoding="utf-8"))
+    doc.update(intervals={}, poorly_determined={})
+    (plain / "params.json").write_text(json.dumps(doc), encoding="utf-8")
+    rows = []
+    for name, folder in (("flagged", flagged_result_folder), ("plain", plain)):
+        rows.append(SummaryRow({**result_values(folder), "campaign": name, "status": "ok"}))
+    write_csv(tmp_path / "summary.csv", rows)
+    write_html(tmp_path / "summary.html", rows, by_date=False, fail_under=None, version="test", generated="now")
+    by_name = {r["campaign"]: r for r in _rows((tmp_path / "summary.csv").read_text(encoding="utf-8"))}
+    flagged, unflagged = by_name["flagged"], by_name["plain"]
+    assert flagged["poorly_determined"] == ";".join(FLAGGED_REASONS) == "friction.sigma0;friction.sigma1"
+    assert unflagged["poorly_determined"] == ""
+    params = json.loads((flagged_result_folder / "params.json").read_text(encoding="utf-8"))
+    for section, factors in FLAGGED_INTERVAL_FACTORS.items():
+        for name in factors:
+            assert [float(flagged[f"{name}_lo"]), float(flagged[f"{name}_hi"])] == params["intervals"][section][name]
+            assert unflagged[f"{name}_lo"] == unflagged[f"{name}_hi"] == ""
+    assert flagged["a1_lo"] == ""  # no interval stated for it
+    page = (tmp_path / "summary.html").read_text(encoding="utf-8")
+    assert '<td class="text flag">⚠ friction.sigma0;friction.sigma1</td>' in page
+    assert page.count('<td class="flagged" title="poorly determined">') == 2  # sigma0 and sigma1 of "flagged"
+    assert "1 with poorly determined parameters" in page
+    fig = drift_figure(rows, by_date=False)
+    sigma0_axis = fig.axes[4]
+    marks = [line for line in sigma0_axis.get_lines() if line.get_label() == "poorly determined"]
+    assert len(marks) == 1 and list(marks[0].get_xdata()) == [0]
+    assert marks[0].get_ydata()[0] == pytest.approx(params["friction"]["sigma0"])
+    # the error bar of the flagged campaign spans its interval, the other's one standard deviation
+    bars = next(c for c in sigma0_axis.collections if len(c.get_segments()) == 2).get_segments()
+    low, high = params["intervals"]["friction"]["sigma0"]
+    np.testing.assert_allclose(bars[0][:, 1], [low, high], rtol=1e-12)
+    std = params["uncertainty"]["friction"]["sigma0"]
+    np.testing.assert_allclose(bars[1][:, 1], [params["friction"]["sigma0"] - std, params["friction"]["sigma0"] + std],
+                               rtol=1e-12)
 
 
 # --- resuming -----------------------------------------------------------------------------

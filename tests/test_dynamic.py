@@ -86,10 +86,25 @@ def test_result_reports_diagnostics_sensitivity_and_artifacts(run, fitted):
         s = d["sensitivity"][name]
         # at the optimum every +-10 % step raises the cost, and visibly on this run
         assert s["relative_cost_increase_minus"] > 0.01 and s["relative_cost_increase_plus"] > 0.01, name
-    assert d["poorly_determined"] == []
-    assert "pre-sliding" in d["identifiability"]
+    assert d["insensitive"] == []
+    assert "pre-sliding" in d["identifiability"] and "add a presliding run" in d["identifiability"]
     assert set(fitted.uncertainty) == {"sigma0", "sigma1", "a3_dyn"}
     assert all(v is not None and v > 0 for v in fitted.uncertainty.values())
+    # the delta method's 0.95 intervals: sigma0 log-normal, the others normal, about the estimate
+    assert d["intervals_method"] == "delta"
+    for name, (low, high) in fitted.intervals.items():
+        value, std = fitted.params[name], fitted.uncertainty[name]
+        assert low < value < high
+        if name == "sigma0":
+            assert math.log(high / value) == pytest.approx(1.959964 * std / value, rel=1e-6)
+        else:
+            assert high - value == pytest.approx(1.959964 * std, rel=1e-6)
+    # one open-loop run, no presliding run: nothing released, no ensemble, every run listed with its cost
+    assert d["runs_used"] == ["dynamic.csv"] and d["released"] == {} and d["members"] == 0
+    (entry,) = d["runs"]
+    assert entry["sse_mm2"] == pytest.approx(d["cost_mm2"])
+    assert entry["cost"] == pytest.approx(entry["sse_mm2"] / entry["scale_mm2"])
+    assert entry["scale_mm2"] == pytest.approx(entry["residual_std_mm"] ** 2 * entry["residual_correlation_samples"])
     arts = fitted.artifacts
     for key in ("dynamic/t_s", "dynamic/u_V", "dynamic/x_measured_mm", "dynamic/x_simulated_mm"):
         assert arts[key].shape == (n,)
@@ -121,8 +136,9 @@ def test_insensitive_parameter_is_reported():
     run = Run(file="pos.csv", kind="dynamic", t=t, u=res.u, x=res.x_meas)
     assert np.all(res.v[1:] > 0)
     out = fit_dynamic(run, BASE, settings=DynamicSettings(swarm=SwarmSettings(max_iter=15, n_particles=10)), rng=1)
-    assert "a3_dyn" in out.diagnostics["poorly_determined"]
-    assert "does not determine" in out.diagnostics["identifiability"]
+    assert "a3_dyn" in out.diagnostics["insensitive"]
+    assert "the runs do not determine it" in out.diagnostics["identifiability"]
+    assert "a3_dyn" in out.poorly_determined and "slips in both directions" in out.poorly_determined["a3_dyn"]
 
 
 def test_cost_is_eq33_and_evaluates_the_swarm_at_once(run):
@@ -168,6 +184,13 @@ def test_bounds_default_to_the_static_breakaway():
     ({"sensitivity_step": 0.0}, "sensitivity_step"),
     ({"threads": 0}, "DynamicSettings: threads must be >= 1"),
     ({"swarm": SwarmSettings(), "log_sigma0": "yes"}, "DynamicSettings: log_sigma0 must be true or false"),
+    ({"members": 0}, "DynamicSettings: members must be >= 1"),
+    ({"final_members": 0}, "final_members must be >= 1"),
+    ({"weight_members": 4}, "weight_members must be >= 8"),
+    ({"noise_std_V": -0.1}, "noise_std_V must be >= 0"),
+    ({"release_band_se": 0.0}, "release_band_se must be > 0"),
+    ({"rounds": 0}, "rounds must be >= 1"),
+    ({"presliding_iterations": 0}, "presliding_iterations must be >= 1"),
 ])
 def test_bad_settings_are_refused(run, change, message):
     with pytest.raises(StageError, match=message):
@@ -195,21 +218,75 @@ def test_encoder_initial_velocity_is_the_first_samples_slope():
     assert dynamic_cost(run, BASE).v0 == 0.0
 
 
-def test_sensitivity_at_a_bound_is_one_sided():
-    from mill_ident.identify.dynamic import _sensitivity
+def test_interval_is_log_normal_for_sigma0_and_clipped_to_the_box():
+    from mill_ident.identify.dynamic import _interval
 
-    class Quadratic:  # cost = sum((theta - centre)^2 / scale^2) + 1 on n = 1000 "samples"
-        x_measured = np.zeros(1000)
+    low, high = _interval("sigma0", 100.0, 10.0, 1.0, 2000.0)
+    assert (low, high) == (pytest.approx(100.0 * math.exp(-0.1959964)), pytest.approx(100.0 * math.exp(0.1959964)))
+    assert _interval("sigma1", 0.5, 0.1, 0.0, 5.0) == (pytest.approx(0.5 - 0.1959964), pytest.approx(0.5 + 0.1959964))
+    assert _interval("sigma1", 0.1, 0.1, 0.0, 5.0) == (0.0, pytest.approx(0.2959964))  # reaches the box
+    assert _interval("a3_dyn", 0.01, None, 0.0, 0.35) is None
 
-        def __call__(self, positions):
-            return np.sum(((positions - [100.0, 1.0, 0.0]) / [10.0, 0.1, 0.01]) ** 2, axis=1) + 1.0
 
-    theta = np.array([100.0, 1.0, 0.0])
-    report, se, weak = _sensitivity(Quadratic(), theta, 1.0, [(1.0, 2000.0), (0.0, 5.0), (0.0, 0.35)], 0.1)
-    assert report["sigma0"]["relative_cost_increase_minus"] == pytest.approx(1.0)  # (10/10)^2
-    assert report["a3_dyn"]["relative_cost_increase_minus"] is None  # a3 - d would leave the box
-    assert report["a3_dyn"]["relative_cost_increase_plus"] == pytest.approx((0.035 / 0.01) ** 2)
-    assert weak == []
-    # curvature 2/scale^2, s^2 = 1/997: se = sqrt(2 s^2 / c'') = scale / sqrt(997)
-    assert se["sigma0"] == pytest.approx(10.0 / math.sqrt(997))
-    assert se["a3_dyn"] == pytest.approx(0.01 / math.sqrt(997))
+def test_flags_name_the_reason_and_the_run_that_would_pin_it():
+    from mill_ident.identify.dynamic import _flags
+
+    lo, hi = np.array([1.0, 0.0, 0.0]), np.array([2000.0, 5.0, 0.35])
+    theta = np.array([100.0, 0.5, 0.01])
+    uncorrelated = np.eye(3)
+    narrow = {"sigma0": (95.0, 105.0), "sigma1": (0.45, 0.55), "a3_dyn": (0.009, 0.011)}
+    assert _flags(("sigma0", "sigma1", "a3"), theta, [2.5, 0.025, 5e-4], narrow, uncorrelated, lo, hi,
+                  False, "dynamic.csv") == {}
+    wide = {**narrow, "sigma0": (40.0, 250.0), "sigma1": (0.0, 1.5)}
+    flags = _flags(("sigma0", "sigma1", "a3"), theta, [40.0, 0.6, 5e-4], wide, uncorrelated, lo, hi, False,
+                   "dynamic.csv")
+    assert set(flags) == {"sigma0", "sigma1"}
+    assert "spans more than a factor of 2" in flags["sigma0"] and "reaches the search box" in flags["sigma1"]
+    assert all(text.endswith("on dynamic.csv: add a presliding run (docs/campaign-format.md).")
+               for text in flags.values())
+    # no standard deviation, an estimate on the box, two parameters trading off
+    correlated = np.array([[1.0, 0.995, 0.0], [0.995, 1.0, 0.0], [0.0, 0.0, 1.0]])
+    flags = _flags(("sigma0", "sigma1", "a3"), np.array([100.0, 0.5, 0.0]), [2.5, 0.025, None], narrow, correlated,
+                   lo, hi, True, "presliding.h5")
+    assert "trades off against sigma1" in flags["sigma0"] and "trades off against sigma0" in flags["sigma1"]
+    assert "on the edge of the search box" in flags["a3_dyn"] and "does not change with it" in flags["a3_dyn"]
+    assert "a presliding run with more bursts" in flags["sigma0"]
+
+
+def test_an_axis_that_does_not_move_gets_no_confident_number():
+    """u all zeros: every candidate re-simulates the same standstill, so nothing is determined."""
+    n = 4000
+    t = np.arange(n) * T
+    x = 5.0 + 2e-5 * np.round(np.random.default_rng(4).standard_normal(n) * 0.3)
+    run = Run(file="still.csv", kind="dynamic", t=t, u=np.zeros(n), x=x)
+    out = fit_dynamic(run, BASE, settings=DynamicSettings(swarm=SwarmSettings(max_iter=5, n_particles=6)), rng=2)
+    assert set(out.poorly_determined) == {"sigma0", "sigma1", "a3_dyn"}
+    for name in ("sigma0", "sigma1"):
+        # only the ripple force's preload of the bristles at x0 depends on them, a little: the
+        # interval is missing, spans a factor of 2 or runs into the search box
+        interval, (lo, hi) = out.intervals.get(name), out.diagnostics["bounds"][name]
+        assert interval is None or interval[0] <= max(lo, 0) or interval[1] >= hi or interval[1] / interval[0] > 2
+        assert out.poorly_determined[name].endswith("add a presliding run (docs/campaign-format.md).")
+
+
+def test_every_run_is_fitted_jointly():
+    runs = [dynamic_run(4.0, seed=1, x0=2.0), dynamic_run(4.0, seed=2, x0=-3.0)]
+    runs[1] = dataclasses.replace(runs[1], file="dynamic_2.csv")
+    out = fit_dynamic(runs, BASE, settings=DynamicSettings(swarm=SwarmSettings(max_iter=30)), rng=5)
+    d = out.diagnostics
+    assert d["runs_used"] == ["dynamic.csv", "dynamic_2.csv"]
+    assert [r["file"] for r in d["runs"]] == d["runs_used"]
+    assert d["joint_cost"] == pytest.approx(sum(r["cost"] for r in d["runs"]))
+    assert [c["file"] for c in d["consistency"]] == d["runs_used"]
+    assert out.artifacts["dynamic/x_measured_mm"].shape == (4000,)
+    np.testing.assert_array_equal(out.artifacts["dynamic/open_loop/1/x_measured_mm"], runs[1].x)
+    errors = (out.x - THETA_TRUE) / THETA_TRUE
+    assert abs(errors[0]) < 0.1 and abs(errors[1]) < 0.3
+
+
+def test_a_run_of_another_kind_is_refused(run):
+    with pytest.raises(StageError, match="not 'static'"):
+        fit_dynamic(dataclasses.replace(run, kind="static"), BASE, rng=0)
+    presliding = dataclasses.replace(run, kind="presliding", file="p.h5")
+    with pytest.raises(StageError, match="p.h5: a presliding run needs its reference r"):
+        fit_dynamic(presliding, BASE, rng=0)

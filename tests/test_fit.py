@@ -20,6 +20,7 @@ from mill_ident.cli import main
 from mill_ident.errors import MillIdentError
 from mill_ident.identify.accuracy import (dynamic_resimulation_error, relative_error, ripple_function_error,
                                           static_map_error)
+from mill_ident.identify.bootstrap import IntervalSettings
 from mill_ident.identify.pipeline import FitConfig
 from mill_ident.model.params import Params
 from mill_ident.schema.fit import read_fit_artifacts, write_fit
@@ -43,7 +44,7 @@ def test_fit_result_carries_plain_parameters_and_provenance(default_fit):
     """FitResult.params holds the model only; the stages' results, config and inputs sit beside it."""
     result = default_fit.result
     assert result.campaign_name == "thesis-x" == result.params.campaign
-    assert result.config == FitConfig()
+    assert result.config == FitConfig(intervals=IntervalSettings(method="none"))  # as conftest's default_fit
     assert result.input_hashes == default_fit.campaign.input_hashes()
     assert len(result.campaign_summary) == len(default_fit.campaign.runs)
     stages = result.stages
@@ -104,7 +105,8 @@ def test_params_json_has_the_format_keys_and_provenance(default_fit, tmp_path):
     assert prov["input_hashes"]["campaign.toml"] == default_fit.campaign.manifest_sha256
     assert len(prov["input_hashes"]) == len(default_fit.campaign.runs) + 1
     assert prov["optimiser"]["static"]["n_particles"] == 20
-    assert prov["optimiser"]["dynamic"]["max_iter"] == 200
+    # with a presliding run the swarm screens (presliding_iterations) before the least-squares polish
+    assert prov["optimiser"]["dynamic"]["max_iter"] == default_fit.result.config.dynamic.presliding_iterations
     assert doc["uncertainty"]["motor"]["K"] > 0
     assert {"a0", "sigma0"} <= set(doc["uncertainty"]["friction"])
     artifacts = read_fit_artifacts(paths["artifacts"])

@@ -336,3 +336,40 @@ def test_swarm_costs_identical_with_one_and_two_threads():
     assert [a["threads"] for a in answers] == [1, 2]
     assert answers[0]["costs"] == answers[1]["costs"]
     assert len(set(answers[0]["costs"])) == 9  # the particles differ
+
+
+# --- the ensemble kernel (model.ensemble) -------------------------------------------------------
+
+def test_ensemble_kernel_lanes_are_closed_loop_runs_for_every_plant_slot():
+    """Particles that move K, the period and the offset (the slots `_prepare` turns into the lane
+    constants w and offset) and an odd pair count (a half-filled last block) stay `_closed_loop` runs."""
+    from mill_ident.model._closed_loop_kernels import _closed_loop
+    from mill_ident.model._ensemble_kernels import LANES, _closed_loop_ensemble
+
+    pa, _ = _plant()
+    n = 1200
+    t = np.arange(n) * T
+    r = 1.0 + 0.02 * np.sin(2 * math.pi * 2.0 * t)
+    names = ("K", "period", "offset", "sigma0")
+    index = pk.slot_index(names)
+    positions = np.array([[342.24, 31.93, 0.0, 120.0], [300.0, 25.0, 0.01, 80.0], [400.0, 40.0, -0.02, 500.0]])
+    noise = np.random.default_rng(21).standard_normal((1, n))
+    assert (positions.shape[0] * noise.shape[0]) % LANES != 0
+    lsb = 20.0 / 2 ** 16
+    u_out = np.empty((3, 1, n))
+    xm_out = np.empty((3, 1, n))
+    _closed_loop_ensemble(T, SUBSTEPS_DEFAULT, pa.plant, pa.orders, pa.ha, pa.hb, pa.hq, 1.0, 0.0, 0.0, 4, 30.67,
+                          613.4, 0.511, 0.0, r, 2e-5, lsb, U_SATURATION_V, positions, index, noise, 0.003,
+                          u_out, xm_out)
+    zeros = np.zeros(n)
+    empty = np.zeros(0)
+    for p in range(3):
+        plant = pa.plant.copy()
+        plant[index] = positions[p]
+        outs = [np.empty(n) for _ in range(5)]
+        _closed_loop(T, SUBSTEPS_DEFAULT, plant, pa.orders, pa.ha, pa.hb, pa.hq, 1.0, 0.0, 0.0, 4, 30.67, 613.4, 0.511,
+                     0.0, r, zeros, np.zeros(n, dtype=np.bool_), 0, zeros, np.zeros(8), empty, empty, empty, empty,
+                     2e-5, zeros, lsb, U_SATURATION_V, 0.003 * noise[0], *outs)
+        np.testing.assert_array_equal(xm_out[p, 0], outs[0])
+        np.testing.assert_array_equal(u_out[p, 0], outs[1])
+    assert np.ptp(u_out[:, 0, -1]) > 1e-3  # the particles differ

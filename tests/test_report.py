@@ -1,12 +1,13 @@
 """The report: content of the HTML page and the PDF, skipped stages, missing artifacts, escaping, CLI.
 
-One report of the real fit + validate outputs of the shipped campaign is written
-once for the module; variants copy the folder and change one thing.
+One report of the real fit (with a small bootstrap) + validate outputs of the shipped campaign
+is written once for the module; variants copy the folder and change one thing.
 """
 
 from __future__ import annotations
 
 import base64
+import html
 import json
 import re
 import shutil
@@ -24,7 +25,7 @@ from click.testing import CliRunner
 from mill_ident.cli import main
 from mill_ident.errors import StageError
 from mill_ident.report import build_figures, load_report_data, render_html, write_report
-from mill_ident.report.figures import SPECS
+from mill_ident.report.figures import NEW_FIGURE_LABEL, SPECS
 
 
 GENERATED = datetime(2026, 1, 15, 9, 30, tzinfo=timezone.utc)
@@ -34,10 +35,10 @@ XSS = "<script>alert(1)</script>"
 
 
 @pytest.fixture(scope="module")
-def folder(tmp_path_factory, default_result_folder) -> Path:
-    """A copy of the real fit + validate outputs of the shipped campaign."""
+def folder(tmp_path_factory, bootstrapped_result_folder) -> Path:
+    """A copy of the real fit (with its bootstrap) + validate outputs of the shipped campaign."""
     out = tmp_path_factory.mktemp("result") / "thesis-x"
-    shutil.copytree(default_result_folder, out)
+    shutil.copytree(bootstrapped_result_folder, out)
     return out
 
 
@@ -101,14 +102,21 @@ def parse(page: str) -> _Tables:
 
 
 def rows_by_first_cell(table: list[list[str]]) -> dict[str, list[str]]:
-    return {row[0]: row for row in table if row}
+    """Rows by their first cell, a flagged parameter's warning icon taken off its name."""
+    return {row[0].removesuffix(" ⚠"): row for row in table if row}
+
+
+def chapter_2(labels) -> list[str]:
+    """The dissertation labels among a report's figure labels (the new figures left out)."""
+    return [label for label in labels if label != NEW_FIGURE_LABEL]
 
 
 # --- the page -----------------------------------------------------------------------------------
 def test_html_is_self_contained(report, page):
     parsed = parse(page)
     assert report.html_path == report.html_path.parent / "report.html"
-    assert len(parsed.images) == len(CHAPTER_2_FIGURES) == len(report.figures)
+    assert len(parsed.images) == len(report.figures)
+    assert len(chapter_2(report.figures)) == len(CHAPTER_2_FIGURES)
     for src in parsed.images:
         assert src.startswith("data:image/png;base64,")
         png = base64.b64decode(src.split(",", 1)[1], validate=True)
@@ -124,42 +132,63 @@ def test_captions_name_every_chapter_2_figure_in_order(report, page):
     captions = parse(page).captions
     labels = ["Figs. 13–15" if n == (13, 14, 15) else "Figs. 26 and 28" if n == (26, 28) else f"Fig. {n[0]}"
               for n in CHAPTER_2_FIGURES]
-    assert [s.numbers for s in SPECS] == CHAPTER_2_FIGURES
-    assert len(captions) == len(labels)
-    for k, (caption, label) in enumerate(zip(captions, labels), start=1):
-        assert caption.startswith(f"Figure {k} ({label} of the dissertation): "), caption
-    assert report.figures == tuple(labels)
+    assert [s.numbers for s in SPECS if s.numbers] == CHAPTER_2_FIGURES
+    assert [(s.key, s.section, s.optional) for s in SPECS if not s.numbers] == [
+        ("presliding", "2.5", True), ("bristle_distribution", "2.5", True)]
+    assert len(captions) == len(report.figures)
+    for k, (caption, label) in enumerate(zip(captions, report.figures), start=1):
+        where = "beyond the dissertation" if label == NEW_FIGURE_LABEL else f"{label} of the dissertation"
+        assert caption.startswith(f"Figure {k} ({where}): "), caption
+    assert chapter_2(report.figures) == labels
     assert report.left_out == ()
 
 
 def test_parameter_table_values_units_and_uncertainty(folder, page):
     """Every parameter of params.json, by its plain name, with the unit, meaning and equation of the
-    registry and the standard deviation params.json gives it."""
+    registry and the standard deviation and interval params.json gives it."""
     from mill_ident.model.registry import HARMONIC_FIELDS, PARAMETERS
 
     params = json.loads((folder / "params.json").read_text())
     unc = params["uncertainty"]
     table = rows_by_first_cell(parse(page).tables["table-parameters"])
-    # parameter | value | ± std | unit | meaning | equation
-    assert table["parameter"] == ["parameter", "value", "± std", "unit", "meaning", "equation"]
+    # parameter | value | ± std | interval | unit | meaning | equation
+    heading = f"{100 * params['intervals']['level']:g} % interval" if params["intervals"] else "interval"
+    assert table["parameter"] == ["parameter", "value", "± std", heading, "unit", "meaning", "equation"]
     for spec in PARAMETERS:
         row = table[spec.name]
         assert float(row[1]) == pytest.approx(params[spec.section][spec.name], rel=1e-4, abs=1e-12)
-        assert row[3:] == [spec.unit, spec.meaning, spec.equation]
+        assert row[4:] == [spec.unit, spec.meaning, spec.equation]
         std = unc.get(spec.section, {}).get(spec.name)
         if std is None:
             assert row[2] == "", spec.name
         else:
             assert float(row[2]) == pytest.approx(std, rel=0.05), spec.name
-    assert table["K"][3] == "mm/(s² V)" and table["sigma0"][3] == "V/mm" and table["period"][3] == "mm"
+        assert interval_cell(row[3]) == approx_interval(params["intervals"].get(spec.section, {}).get(spec.name))
+    assert table["K"][4] == "mm/(s² V)" and table["sigma0"][4] == "V/mm" and table["period"][4] == "mm"
     assert table["vb"][2] == "" and table["offset"][2] == ""  # chosen / fixed: no standard deviation
+    assert table["vb"][3] == ""  # chosen: no interval
     stds = {h["order"]: h for h in unc["ripple"]["harmonics"]}
     for h in params["ripple"]["harmonics"]:
         n = h["order"]
         for spec in HARMONIC_FIELDS[1:]:
             row = table[f"{spec.name}_{n}"]
-            assert float(row[1]) == pytest.approx(h[spec.name], rel=1e-3, abs=1e-12) and row[3] == spec.unit
+            assert float(row[1]) == pytest.approx(h[spec.name], rel=1e-3, abs=1e-12) and row[4] == spec.unit
             assert float(row[2]) == pytest.approx(stds[n][spec.name], rel=0.05)
+
+
+def interval_cell(text: str) -> tuple[float, float] | None:
+    """``[low, high]`` of a table cell as numbers; None for an empty cell."""
+    if not text:
+        return None
+    found = re.fullmatch(r"\[(\S+), (\S+)\]", text)
+    assert found, text
+    return float(found.group(1)), float(found.group(2))
+
+
+def approx_interval(pair):
+    """A params.json interval as the table shows it (4 significant digits at least)."""
+    return None if pair is None else (pytest.approx(pair[0], rel=5e-4, abs=1e-12),
+                                      pytest.approx(pair[1], rel=5e-4, abs=1e-12))
 
 
 def test_campaign_stages_validation_and_provenance_tables(folder, page):
@@ -240,7 +269,7 @@ def test_figures_are_drawn_from_the_artifacts(folder):
         u_feedback = g["u_feedback_measured_V"][()]
     np.testing.assert_array_equal(by_key["tracking_error"].axes[0].get_lines()[0].get_ydata(), e_um)
     np.testing.assert_array_equal(by_key["tracking_control"].axes[0].get_lines()[0].get_ydata(), u_feedback)
-    unit = re.compile(r"\((mm|V|mm/s|mm/s²|µm|s|V²|mm²|cycles/mm)\)$")
+    unit = re.compile(r"\((mm|V|mm/s|mm/s²|µm|s|V²|mm²|cycles/mm|V/mm|V s/mm|1|count)\)$")
     for fig in figures:
         for ax in fig.figure.axes:
             if not ax.get_visible():
@@ -258,9 +287,10 @@ def test_pdf_pages_render_and_none_is_blank(report, tmp_path):
     subprocess.run(["pdftoppm", "-r", "24", "-png", str(report.pdf_path), str(tmp_path / "page")], check=True,
                    timeout=120, capture_output=True)
     pages = sorted(tmp_path.glob("page-*.png"))
-    assert report.pdf.figure_pages == len(CHAPTER_2_FIGURES)
+    assert report.pdf.figure_pages == len(report.figures)
+    assert len(chapter_2(report.figures)) == len(CHAPTER_2_FIGURES)
     assert report.pdf.text_pages >= 2
-    assert len(pages) == report.pdf.text_pages + len(CHAPTER_2_FIGURES)
+    assert len(pages) == report.pdf.text_pages + len(report.figures)
     for page in pages:
         grey = np.asarray(Image.open(page).convert("L"), dtype=float)
         inked = np.mean(grey < 200)
@@ -285,6 +315,185 @@ def test_files_are_readable_by_others(report):
         assert path.stat().st_mode & 0o777 == 0o644
 
 
+def test_presliding_figure_is_drawn_from_the_artifacts(folder):
+    """One row per burst of the shipped campaign's presliding run: u, x about the hold point and the
+    hysteresis loop, each line the dynamic stage's dataset over the burst, as written."""
+    data = load_report_data(folder)
+    figures, _ = build_figures(data)
+    (figure,) = [f for f in figures if f.key == "presliding"]
+    params = json.loads((folder / "params.json").read_text())
+    (run,) = [r for r in params["diagnostics"]["dynamic"]["runs"] if r["kind"] == "presliding"]
+    x0 = run["hold_point_mm"]
+    with h5py.File(folder / "fit.h5") as h5:
+        g = {name: h5[f"dynamic/presliding/0/{name}"][()] for name in h5["dynamic/presliding/0"]}
+    starts, lengths = g["burst_start_index"], g["burst_length"]
+    assert len(starts) == len(run["bursts"]) == 7  # model.md's protocol: 0.5 ... 50 µm
+    axes = figure.figure.axes
+    assert len(axes) == 3 * len(starts)
+    for k, (start, length, burst) in enumerate(zip(starts, lengths, run["bursts"])):
+        part = slice(int(start), int(start + length))
+        ax_u, ax_x, ax_h = axes[3 * k: 3 * k + 3]
+        measured, simulated = ax_u.get_lines()
+        np.testing.assert_array_equal(measured.get_xdata(), g["t_s"][part])
+        np.testing.assert_array_equal(measured.get_ydata(), g["u_measured_V"][part])
+        np.testing.assert_array_equal(simulated.get_ydata(), g["u_simulated_V"][part])
+        reference, x_measured, x_simulated = ax_x.get_lines()
+        np.testing.assert_allclose(reference.get_ydata(), 1e3 * (g["r_mm"][part] - x0), rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(x_measured.get_ydata(), 1e3 * (g["x_measured_mm"][part] - x0), rtol=1e-12,
+                                   atol=1e-12)
+        np.testing.assert_allclose(x_simulated.get_ydata(), 1e3 * (g["x_simulated_mm"][part] - x0), rtol=1e-12,
+                                   atol=1e-12)
+        loop_measured, loop_model = ax_h.get_lines()
+        np.testing.assert_array_equal(loop_measured.get_ydata(), g["friction_measured_V"][part])
+        np.testing.assert_allclose(loop_model.get_xdata(), 1e3 * g["deflection_model_mm"][part], rtol=1e-12)
+        np.testing.assert_array_equal(loop_model.get_ydata(), g["friction_model_V"][part])
+        assert ax_u.get_title(loc="left") == (f"burst {k + 1}: {1e3 * g['burst_amplitude_mm'][k]:.3g} µm, "
+                                              f"χ² {burst['chi2']:.3g}")
+        # the bursts grow from inside pre-sliding to gross sliding: the measured loop widens
+        assert np.ptp(x_measured.get_ydata()) == pytest.approx(2e3 * g["burst_amplitude_mm"][k], rel=0.2)
+    assert figure.title == "Presliding run per burst: measured vs simulated, and the hysteresis loop"
+    assert figure.numbers == () and figure.reference == "beyond the dissertation"
+    assert figure.caption.startswith(f"Run {run['file']}: the axis held at x0 = {x0:.4f} mm")
+    assert f"sigma0 = {params['friction']['sigma0']:.4g} V/mm" in figure.caption
+
+
+def test_without_presliding_artifacts_the_figure_is_simply_absent(folder, tmp_path):
+    copy = _copy(folder, tmp_path)
+    with h5py.File(copy / "fit.h5", "a") as h5:
+        del h5["dynamic/presliding"]
+    figures, left = build_figures(load_report_data(copy))
+    assert "presliding" not in {f.key for f in figures} and left == []
+    assert len(chapter_2(f.label for f in figures)) == len(CHAPTER_2_FIGURES)
+
+
+def test_bristle_distribution_is_the_bootstrap_replicates_as_written(folder, tmp_path):
+    """Histograms of the replicates of sigma0 and sigma1 with the estimate and the interval of
+    params.json marked, and the replicates jointly; absent when fit.h5 keeps no replicates."""
+    data = load_report_data(folder)
+    figures, _ = build_figures(data)
+    (figure,) = [f for f in figures if f.key == "bristle_distribution"]
+    params = json.loads((folder / "params.json").read_text())
+    with h5py.File(folder / "fit.h5") as h5:
+        replicates = {name: h5[f"intervals/replicates/friction.{name}"][()] for name in ("sigma0", "sigma1")}
+    assert replicates["sigma0"].size >= 5
+    axes = figure.figure.axes
+    assert len(axes) == 3
+    for ax, name in zip(axes, ("sigma0", "sigma1")):
+        heights = [patch.get_height() for patch in ax.patches if patch.get_height() > 0 and patch.get_width() > 0
+                   and patch.get_label() != "95 % interval"]
+        assert sum(heights) == np.isfinite(replicates[name]).sum()
+        vertical = {round(float(line.get_xdata()[0]), 12): line.get_linestyle() for line in ax.get_lines()}
+        low, high = params["intervals"]["friction"][name]
+        assert vertical == {round(low, 12): "--", round(high, 12): "--",
+                            round(params["friction"][name], 12): "-"}, name
+    scatter = axes[2].get_lines()[0]
+    np.testing.assert_array_equal(scatter.get_xdata(), replicates["sigma0"])
+    np.testing.assert_array_equal(scatter.get_ydata(), replicates["sigma1"])
+    assert f"{replicates['sigma0'].size} of {replicates['sigma0'].size}" in figure.caption
+    copy = _copy(folder, tmp_path)
+    with h5py.File(copy / "fit.h5", "a") as h5:
+        del h5["intervals/replicates"]
+    figures, left = build_figures(load_report_data(copy))
+    assert "bristle_distribution" not in {f.key for f in figures} and left == []
+
+
+# --- flags and intervals -------------------------------------------------------------------------
+def warning_items(page: str) -> list[str]:
+    """The entries of the warnings box at the top of the page, as text ([] when there is no box)."""
+    box = re.search(r'<section id="warnings" class="warnings"[^>]*>(.*?)</section>', page, re.S)
+    if box is None:
+        return []
+    return [" ".join(html.unescape(re.sub(r"<[^>]+>", "", item)).split())
+            for item in re.findall(r"<li>(.*?)</li>", box.group(1), re.S)]
+
+
+@pytest.fixture(scope="module")
+def flagged_report(flagged_result_folder, tmp_path_factory):
+    """The report of the real outputs with stated intervals and two poorly determined parameters."""
+    out = tmp_path_factory.mktemp("flagged-report") / "thesis-x"
+    shutil.copytree(flagged_result_folder, out)
+    result = write_report(out, generated=GENERATED)
+    return result, result.html_path.read_text(encoding="utf-8")
+
+
+def test_warnings_box_at_the_top_lists_every_flag(flagged_report):
+    from conftest import FLAGGED_REASONS
+
+    _, page = flagged_report
+    assert warning_items(page) == [f"{name}: poorly determined: {reason}" for name, reason in FLAGGED_REASONS.items()]
+    assert page.index('id="warnings"') < page.index('<section id="summary">')  # before everything else
+    assert 'role="alert"' in page
+
+
+def test_a_flagged_parameter_carries_the_warning_beside_it(flagged_report):
+    """The icon beside the name (its reason as the tooltip), the reason in a row right under it;
+    an unflagged parameter has neither."""
+    from conftest import FLAGGED_REASONS
+
+    _, page = flagged_report
+    for qualified, reason in FLAGGED_REASONS.items():
+        name = qualified.split(".")[1]
+        row = re.search(rf'<tr class="flagged" data-flag="{name}"><td class="">{name} <span class="flag-icon" '
+                        rf'role="img" aria-label="warning" title="poorly determined: {re.escape(reason)}">⚠</span>'
+                        rf'</td>.*?</tr>\s*<tr class="flag-note"><td colspan="7">(.*?)</td></tr>', page, re.S)
+        assert row, name
+        note = " ".join(re.sub(r"<[^>]+>", "", row.group(1)).split())
+        assert note == f"⚠ {name} poorly determined: {reason}"
+    assert page.count('<tr class="flagged"') == len(FLAGGED_REASONS)
+    assert page.count('<tr class="flag-note">') == len(FLAGGED_REASONS)
+    table = rows_by_first_cell(parse(page).tables["table-parameters"])
+    assert table["sigma0"][0] == "sigma0 ⚠" and table["K"][0] == "K"
+    glance = re.search(r"<dt>bristles</dt><dd>(.*?)</dd>", page).group(1)
+    assert re.fullmatch(r"σ0 = \S+ V/mm ⚠, σ1 = \S+ V s/mm ⚠", glance), glance
+
+
+def test_interval_column_shows_every_stated_interval(flagged_result_folder, flagged_report):
+    from conftest import FLAGGED_INTERVAL_FACTORS
+
+    _, page = flagged_report
+    params = json.loads((flagged_result_folder / "params.json").read_text())
+    table = rows_by_first_cell(parse(page).tables["table-parameters"])
+    assert table["parameter"][3] == "95 % interval"
+    shown = {name: interval_cell(row[3]) for name, row in table.items() if name != "parameter" and len(row) > 3}
+    expected = {name: params["intervals"][section][name]
+                for section, factors in FLAGGED_INTERVAL_FACTORS.items() for name in factors}
+    assert {name for name, pair in shown.items() if pair is not None} == set(expected)
+    for name, pair in expected.items():
+        assert shown[name] == approx_interval(pair), name
+    assert "(method: bootstrap)" in page
+
+
+def test_pdf_has_the_warnings_the_flags_and_the_intervals(flagged_result_folder, flagged_report):
+    from conftest import FLAGGED_REASONS
+
+    report, _ = flagged_report
+    text = subprocess.run(["pdftotext", "-layout", str(report.pdf_path), "-"], check=True, capture_output=True,
+                          text=True, timeout=120).stdout
+    first = " ".join(text.split("\f")[0].split())
+    assert first.index("⚠ Warnings (2)") < first.index("1 Summary")
+    body = " ".join("\n".join(text.split("\f")[:report.pdf.text_pages]).split())
+    params = json.loads((flagged_result_folder / "params.json").read_text())
+    for qualified, reason in FLAGGED_REASONS.items():
+        name = qualified.split(".")[1]
+        assert f"{qualified}: poorly determined: {reason}" in first
+        assert f"⚠ {name} poorly determined: {reason}" in body
+        low, high = params["intervals"]["friction"][name]
+        assert re.search(rf"{name} ⚠ +\S+ +\S+ +\[{low:.4g}, ", body), name
+    k_low, k_high = params["intervals"]["motor"]["K"]
+    assert re.search(rf"K +\S+ +\S+ +\[{k_low:.5g}, {k_high:.5g}\] +mm/\(s² V\)", body)
+
+
+def test_no_warnings_box_when_there_is_nothing_to_warn_of(folder, tmp_path):
+    """All stages ran, no flags, no campaign warnings: no box; a failed stage brings it back."""
+    copy = _copy(folder, tmp_path)
+    _edit_json(copy / "params.json", lambda p: p.update(poorly_determined={}))
+    page = render_html(load_report_data(copy), [], [], generated=GENERATED)
+    assert 'id="warnings"' not in page and warning_items(page) == []
+    _edit_json(copy / "params.json", lambda p: p["stages"]["static"].update(success=False, message="no convergence"))
+    page = render_html(load_report_data(copy), [], [], generated=GENERATED)
+    assert warning_items(page) == ["stage static: failed, its result is not usable: no convergence"]
+
+
 # --- skipped stages, missing artifacts ----------------------------------------------------------
 def _copy(folder: Path, tmp_path: Path) -> Path:
     out = tmp_path / "copy"
@@ -305,6 +514,8 @@ def test_skipped_stage_and_missing_validation_leave_figures_out_with_the_reason(
         p["stages"]["dynamic"] = {"status": "skipped", "reason": "the campaign has no 'dynamic' run"}
         for key in ("sigma0", "sigma1", "a3_dyn"):
             p["friction"].pop(key)
+            p["intervals"].get("friction", {}).pop(key, None)
+            p["poorly_determined"].pop(f"friction.{key}", None)
 
     _edit_json(copy / "params.json", skip_dynamic)
     with h5py.File(copy / "fit.h5", "a") as h5:
@@ -329,6 +540,7 @@ def test_skipped_stage_and_missing_validation_leave_figures_out_with_the_reason(
     assert stages["dynamic"][2:] == ["skipped", "the campaign has no 'dynamic' run"]
     assert stages["validation"][2:] == ["not run", "no validate.json in the folder"]
     assert "sigma0" not in rows_by_first_cell(parse(page).tables["table-parameters"])
+    assert warning_items(page) == ["stage dynamic: skipped: the campaign has no 'dynamic' run"]
 
 
 def test_rigid_figure_falls_back_to_the_regression_without_a_velocity_simulation(folder, tmp_path):
@@ -407,7 +619,7 @@ def test_names_from_the_folder_are_escaped(folder, tmp_path):
 
 
 # --- CLI -----------------------------------------------------------------------------------------
-def test_cli_writes_both_files_without_pyplot(folder, tmp_path):
+def test_cli_writes_both_files_without_pyplot(folder, report, tmp_path):
     """`mill-ident report DIR --html --pdf` exits 0 and writes both; figures are built on
     matplotlib.figure.Figure with Agg, so pyplot is never imported (checked in a fresh process)."""
     copy = _copy(folder, tmp_path)
@@ -417,7 +629,7 @@ def test_cli_writes_both_files_without_pyplot(folder, tmp_path):
             "except SystemExit as exc:\n    print('exit', exc.code, 'pyplot', 'matplotlib.pyplot' in sys.modules)\n")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=180)
     assert out.stdout.strip().endswith("exit 0 pyplot False"), out.stdout + out.stderr
-    assert f"wrote {html} and {pdf} (12 figures" in out.stdout
+    assert f"wrote {html} and {pdf} ({len(report.figures)} figures" in out.stdout
     assert html.read_text(encoding="utf-8").startswith("<!DOCTYPE html>")
     assert pdf.read_bytes()[:5] == b"%PDF-"
     assert not (copy / "report.html").exists() and not (copy / "report.pdf").exists()

@@ -5,8 +5,10 @@ JavaScript run on a copy of the page with a checker script put first in <head> (
 page's Content-Security-Policy, which forbids every script, taken out); the page itself
 needs no script and is also loaded untouched, with Chromium's console log on stderr.
 
-The result folder's campaign name and run labels carry ``<script>alert(1)</script>``: the
-page must show them as text and never run them.
+The result folder (the real outputs of the shipped campaign, with stated intervals and two
+poorly determined parameters) has a campaign name and run labels that carry
+``<script>alert(1)</script>``: the page must show them as text and never run them. The
+warnings box and the flags beside the parameters must be on screen.
 """
 
 from __future__ import annotations
@@ -21,7 +23,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from conftest import FLAGGED_REASONS
 from mill_ident.report import write_report
+from mill_ident.report.figures import NEW_FIGURE_LABEL
 
 XSS = "<script>alert(1)</script>"
 CHROMIUM_FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
@@ -45,6 +49,18 @@ window.addEventListener('load', function () {
              firstRun: document.querySelector('#table-campaign tbody tr td').textContent,
              tables: document.querySelectorAll('table').length,
              height: document.documentElement.scrollHeight};
+  var box = document.querySelector('#warnings');
+  out.warnings = box ? {items: Array.from(box.querySelectorAll('li')).map(function (l) { return l.textContent; }),
+                        top: box.getBoundingClientRect().top, height: box.getBoundingClientRect().height,
+                        summaryTop: document.querySelector('#summary').getBoundingClientRect().top,
+                        background: getComputedStyle(box).backgroundColor} : null;
+  out.flagged = Array.from(document.querySelectorAll('tr.flagged')).map(function (r) {
+    var icon = r.querySelector('.flag-icon'), note = r.nextElementSibling;
+    return {name: r.dataset.flag, icon: icon ? [icon.textContent, icon.getBoundingClientRect().width,
+                                                 icon.title] : null,
+            note: note && note.className === 'flag-note' ? note.textContent.trim() : null,
+            noteHeight: note ? note.getBoundingClientRect().height : 0};
+  });
   var pre = document.createElement('pre'); pre.id = 'checker-result'; pre.textContent = JSON.stringify(out);
   document.body.appendChild(pre);
 });
@@ -60,10 +76,10 @@ def chromium(tmp_path: Path, name: str, *args: str) -> subprocess.CompletedProce
 
 
 @pytest.fixture(scope="module")
-def report(tmp_path_factory, default_result_folder):
-    """The report of a copy of the real fit + validate outputs, with markup in the names."""
+def report(tmp_path_factory, flagged_result_folder):
+    """The report of a copy of the real fit + validate outputs (with flags), with markup in the names."""
     folder = tmp_path_factory.mktemp("browser") / "campaign"
-    shutil.copytree(default_result_folder, folder)
+    shutil.copytree(flagged_result_folder, folder)
     params = json.loads((folder / "params.json").read_text())
     params["campaign"] = f"X axis {XSS}"
     params["campaign_summary"][0]["file"] = XSS
@@ -94,11 +110,28 @@ def checked(report, tmp_path_factory) -> dict:
 def test_loads_with_no_errors_and_every_image_decodes(report, checked):
     assert checked["errors"] == []
     assert checked["title"] == f"Identification report: X axis {XSS}"
-    assert len(checked["images"]) == len(report.figures) == 12
+    assert len(checked["images"]) == len(report.figures)
+    assert len([label for label in report.figures if label != NEW_FIGURE_LABEL]) == 12
+    assert report.figures.count(NEW_FIGURE_LABEL) == 2  # the presliding run, the bootstrap distribution
     for complete, width, height, shown in checked["images"]:
         assert complete and width > 0 and height > 0
         assert width >= 900 and shown > 300  # decoded at full resolution, laid out at a readable size
     assert checked["tables"] >= 6
+
+
+def test_warnings_box_and_flags_are_on_screen(checked):
+    """The box is the first thing under the header, tinted, listing each flag; each flagged
+    parameter's row shows the icon (its reason as tooltip) and the reason in the row below."""
+    box = checked["warnings"]
+    assert box is not None
+    assert box["items"] == [f"{name}: poorly determined: {reason}" for name, reason in FLAGGED_REASONS.items()]
+    assert 0 < box["top"] < box["summaryTop"] and box["height"] > 40
+    assert box["background"] not in ("rgba(0, 0, 0, 0)", "rgb(255, 255, 255)")
+    assert [row["name"] for row in checked["flagged"]] == [q.split(".")[1] for q in FLAGGED_REASONS]
+    for row, (qualified, reason) in zip(checked["flagged"], FLAGGED_REASONS.items()):
+        text, width, title = row["icon"]
+        assert text == "⚠" and width > 4 and title == f"poorly determined: {reason}"
+        assert row["note"] == f"⚠ {row['name']} poorly determined: {reason}" and row["noteHeight"] > 10
 
 
 def test_names_with_markup_render_as_text_and_never_run(checked):

@@ -1,6 +1,10 @@
 """The batch summary: ``summary.csv`` (one row per campaign) and ``summary.html`` (the table and
 drift plots of K, P, a0, a1, sigma0 across campaigns), from each campaign's stamp and outputs.
 
+Each parameter has its value column, ``<name>_lo`` / ``<name>_hi`` (the bounds of its
+params.json interval), and the drift parameters a standard deviation; ``poorly_determined``
+lists the parameters a campaign does not determine (qualified names, ";"-separated).
+
 Campaigns are in name order, or in date order (then name) when every campaign that ran
 carries a ``date`` in its campaign.toml. The HTML page is self-contained (PNG figures as data
 URIs) and rendered by jinja2 with autoescaping: campaign names and error texts are untrusted.
@@ -41,6 +45,11 @@ DRIFT_PARAMETERS: tuple[ParameterSpec, ...] = (parameter("motor", "K"), paramete
                                                parameter("friction", "sigma0"))
 DRIFT_COLUMNS: tuple[str, ...] = tuple(f"{p.name}_{unit_token(p.unit)}" for p in DRIFT_PARAMETERS)
 STD_COLUMNS: tuple[str, ...] = tuple(f"{p.name}_std_{unit_token(p.unit)}" for p in DRIFT_PARAMETERS)
+#: The bounds of each parameter's interval (params.json ``intervals``), in the parameter's unit.
+INTERVAL_COLUMNS: tuple[tuple[str, str], ...] = tuple((f"{p.name}_lo", f"{p.name}_hi") for p in PARAMETERS)
+#: The parameters the campaign does not determine (params.json ``poorly_determined``), ";"-separated.
+FLAGS_COLUMN = "poorly_determined"
+FLAGS_SEPARATOR = ";"
 
 #: Validated kinds whose smallest replay fit % gets a column.
 FIT_KINDS = ("step", "tracking", "rigid", "dynamic")
@@ -50,14 +59,17 @@ COLUMNS: tuple[str, ...] = (
     + PARAMETER_COLUMNS
     + ("n_harmonics",)
     + STD_COLUMNS
+    + tuple(c for pair in INTERVAL_COLUMNS for c in pair)
+    + (FLAGS_COLUMN,)
     + ("replay_fit_min_percent", "replay_worst_run")
     + tuple(f"replay_fit_{k}_percent" for k in FIT_KINDS)
     + ("fit_check", "result")
 )
 
-#: summary.html's table: the CSV's columns less the standard deviations (the drift plots show
-#: them) and the result folder (the campaign name links to its report).
-HTML_COLUMNS: tuple[str, ...] = tuple(c for c in COLUMNS if c != "result" and c not in STD_COLUMNS)
+#: summary.html's table: the CSV's columns less the standard deviations and interval bounds (the
+#: drift plots show them) and the result folder (the campaign name links to its report).
+_PLOTTED = set(STD_COLUMNS) | {c for pair in INTERVAL_COLUMNS for c in pair}
+HTML_COLUMNS: tuple[str, ...] = tuple(c for c in COLUMNS if c != "result" and c not in _PLOTTED)
 
 #: ``status`` of a row whose campaign ran but whose result documents cannot be read (``error`` says why).
 UNREADABLE = "unreadable"
@@ -74,7 +86,7 @@ class SummaryRow:
 
 
 def result_values(result_dir: Path) -> dict[str, Any]:
-    """The parameter, uncertainty and replay-fit columns of a complete result folder.
+    """The parameter, uncertainty, interval, flag and replay-fit columns of a complete result folder.
 
     Reads params.json and validate.json through `mill_ident.schema`; an unreadable one is a
     MillIdentError naming the file (the caller reports it in the row).
@@ -90,6 +102,11 @@ def result_values(result_dir: Path) -> dict[str, Any]:
         values["n_harmonics"] = len(fit.params.ripple.harmonics)
     for spec, column in zip(DRIFT_PARAMETERS, STD_COLUMNS):
         values[column] = fit.std(spec.section, spec.name)
+    for spec, (lo_column, hi_column) in zip(PARAMETERS, INTERVAL_COLUMNS):
+        interval = fit.interval(spec.section, spec.name)
+        if interval is not None:
+            values[lo_column], values[hi_column] = interval
+    values[FLAGS_COLUMN] = FLAGS_SEPARATOR.join(spec.qualified for spec, _ in fit.flags())
     runs = validation.runs
     if runs:
         # an undefined fit is the worst there is
@@ -146,8 +163,24 @@ def write_csv(path: Path, rows: Sequence[SummaryRow]) -> None:
     write_text_atomic(path, buffer.getvalue())
 
 
+def _error_bar(row: SummaryRow, spec: ParameterSpec, std_column: str) -> tuple[float, float]:
+    """(below, above) of a drift point: to its interval's bounds where there is one, else one std."""
+    value = row[f"{spec.name}_{unit_token(spec.unit)}"]
+    low, high = row[f"{spec.name}_lo"], row[f"{spec.name}_hi"]
+    if low is not None and high is not None:
+        return max(0.0, value - low), max(0.0, high - value)
+    std = row[std_column] or 0.0
+    return std, std
+
+
+def _flagged(row: SummaryRow, spec: ParameterSpec) -> bool:
+    return spec.qualified in (row[FLAGS_COLUMN] or "").split(FLAGS_SEPARATOR)
+
+
 def drift_figure(rows: Sequence[SummaryRow], by_date: bool):
-    """One panel per drift parameter over the campaigns (error bars: one standard deviation).
+    """One panel per drift parameter over the campaigns (error bars: the interval where the
+    campaign states one, else one standard deviation; a poorly determined value as an open red
+    marker).
 
     In name order the x axis has one place per campaign (a failed one leaves a gap, its label
     in red); in date
@@ -171,12 +204,18 @@ def drift_figure(rows: Sequence[SummaryRow], by_date: bool):
         xs = list(range(len(rows)))
     for ax, spec, column, std_column in zip(axes, DRIFT_PARAMETERS, DRIFT_COLUMNS, STD_COLUMNS):
         label = f"{spec.name} ({spec.unit})"
-        points = [(x, r[column], r[std_column]) for x, r in zip(xs, rows) if r[column] is not None]
+        points = [(x, r[column], _error_bar(r, spec, std_column), _flagged(r, spec))
+                  for x, r in zip(xs, rows) if r[column] is not None]
         if points:
-            px, py, ps = zip(*points)
-            errors = [s if s is not None else 0.0 for s in ps]
-            ax.errorbar(px, py, yerr=errors if any(errors) else None, fmt="o-", color="C0", ms=4, lw=1,
-                        capsize=3)
+            px, py, bars, flagged = zip(*points)
+            below, above = [b[0] for b in bars], [b[1] for b in bars]
+            ax.errorbar(px, py, yerr=[below, above] if any(below) or any(above) else None, fmt="o-", color="C0",
+                        ms=4, lw=1, capsize=3)
+            marked = [(x, y) for x, y, f in zip(px, py, flagged) if f]
+            if marked:
+                mx, my = zip(*marked)
+                ax.plot(mx, my, "o", ms=9, mfc="none", mec="C3", mew=1.5, label="poorly determined")
+                ax.legend(fontsize=7, loc="best")
         else:
             ax.text(0.5, 0.5, "not identified in any campaign", transform=ax.transAxes, ha="center",
                     va="center", color="0.4")
@@ -213,6 +252,7 @@ th { background: #f3f3f3; }
 td.text { text-align: left; }
 tr.failed td { background: #fdecea; }
 tr.below td { background: #fff6e0; }
+td.flag, td.flagged { color: #8a5a00; font-weight: 600; background: #fff4d6; }
 .error { white-space: pre-wrap; font-family: monospace; max-width: 40em; text-align: left; }
 img { max-width: 100%; }
 </style>
@@ -220,6 +260,7 @@ img { max-width: 100%; }
 <body>
 <h1>mill-ident batch</h1>
 <p>{{ n }} campaigns ({{ n_reused }} reused from an earlier batch): {{ n_ok }} ok, {{ n_failed }} failed{% if fail_under is not none %}; replay fit under {{ fail_under }} %: {{ n_below }}{% endif %}.
+{% if n_flagged %}{{ n_flagged }} with poorly determined parameters (⚠, column {{ flags_column }}).{% endif %}
 Order: {{ "campaign date" if by_date else "campaign folder name" }}. mill-ident {{ version }}, {{ generated }}.</p>
 <table>
 <thead><tr>{% for c in columns %}<th>{{ c }}</th>{% endfor %}</tr></thead>
@@ -229,6 +270,8 @@ Order: {{ "campaign date" if by_date else "campaign folder name" }}. mill-ident 
 {% for c in columns %}
 {% if c == "campaign" and row.link %}<td class="text"><a href="{{ row.link }}">{{ row.cells[c] }}</a></td>
 {% elif c == "error" %}<td class="error">{{ row.cells[c] }}</td>
+{% elif c == flags_column %}<td class="text{% if row.cells[c] %} flag{% endif %}">{% if row.cells[c] %}⚠ {% endif %}{{ row.cells[c] }}</td>
+{% elif c in row.flagged %}<td class="flagged" title="poorly determined">{{ row.cells[c] }} ⚠</td>
 {% elif c in text_columns %}<td class="text">{{ row.cells[c] }}</td>
 {% else %}<td>{{ row.cells[c] }}</td>{% endif %}
 {% endfor %}
@@ -238,7 +281,8 @@ Order: {{ "campaign date" if by_date else "campaign folder name" }}. mill-ident 
 </table>
 {% if drift %}
 <h2>Drift of the key parameters</h2>
-<p>Error bars: one standard deviation where the stage reports it.</p>
+<p>Error bars: the campaign's interval where params.json states one, else one standard deviation where the
+stage reports it. An open red circle marks a value the campaign does not determine (column poorly_determined).</p>
 <img alt="K, P, a0, a1 and sigma0 across campaigns" src="{{ drift }}">
 {% else %}
 <p>No campaign was identified: no drift plots.</p>
@@ -247,8 +291,8 @@ Order: {{ "campaign date" if by_date else "campaign folder name" }}. mill-ident 
 </html>
 """
 
-_TEXT_COLUMNS = ("campaign", "name", "date", "status", "reused", "failed_stage", "replay_worst_run", "fit_check",
-                 "result")
+_TEXT_COLUMNS = ("campaign", "name", "date", "status", "reused", "failed_stage", FLAGS_COLUMN, "replay_worst_run",
+                 "fit_check", "result")
 
 
 def _html_cell(value: Any) -> str:
@@ -270,12 +314,15 @@ def write_html(path: Path, rows: Sequence[SummaryRow], *, by_date: bool, fail_un
     for row in rows:
         css = "failed" if row["status"] in ("failed", UNREADABLE) else ("below" if row["fit_check"] == "fail" else "")
         link = f"{quote(str(row['campaign']))}/{names.REPORT_HTML_FILE}" if row["status"] == "ok" else None
-        view.append({"css": css, "link": link, "cells": {c: _html_cell(row[c]) for c in HTML_COLUMNS}})
+        flagged = {column for spec, column in zip(PARAMETERS, PARAMETER_COLUMNS) if _flagged(row, spec)}
+        view.append({"css": css, "link": link, "flagged": flagged,
+                     "cells": {c: _html_cell(row[c]) for c in HTML_COLUMNS}})
     env = jinja2.Environment(autoescape=True, undefined=jinja2.StrictUndefined, trim_blocks=True,
                              lstrip_blocks=True)
     html = env.from_string(_TEMPLATE).render(
         n=len(rows), n_ok=sum(r["status"] == "ok" for r in rows), n_failed=sum(r["status"] in ("failed", UNREADABLE) for r in rows),
         n_reused=sum(bool(r["reused"]) for r in rows), n_below=sum(r["fit_check"] == "fail" for r in rows),
         fail_under=fail_under, by_date=by_date, version=version, generated=generated, columns=HTML_COLUMNS,
-        text_columns=_TEXT_COLUMNS, rows=view, drift=drift)
+        text_columns=_TEXT_COLUMNS, rows=view, drift=drift, flags_column=FLAGS_COLUMN,
+        n_flagged=sum(bool(r[FLAGS_COLUMN]) for r in rows))
     write_text_atomic(path, html)

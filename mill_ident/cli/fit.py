@@ -32,6 +32,21 @@ def load_config(path: Path | None, seed: int | None) -> FitConfig:
     return config
 
 
+def with_intervals(config: FitConfig, intervals: bool | None) -> FitConfig:
+    """``config`` with the interval step as ``--intervals`` / ``--no-intervals`` says (None: as configured).
+
+    --intervals keeps a configured "bootstrap" or "delta" and turns "none" into "bootstrap";
+    --no-intervals sets "none" (the point fit alone: only the stages' own intervals).
+    """
+    if intervals is None:
+        return config
+    from dataclasses import replace
+
+    current = config.intervals.method
+    method = ("bootstrap" if current == "none" else current) if intervals else "none"
+    return replace(config, intervals=replace(config.intervals, method=method))
+
+
 class _Bars:
     """One tqdm bar per stage that reports progress (PSO iterations), on stderr."""
 
@@ -58,16 +73,31 @@ class _Bars:
             bar.close()
 
 
+#: Mark of a parameter the campaign does not determine (params.json ``poorly_determined``).
+FLAG_MARK = "!"
+
+
 def summary_table(document: FitDocument) -> str:
-    """The identified parameters with units and standard deviations (registry order), and what
-    each stage did."""
-    rows = [(p.label, f"{p.value:.6g}", f"{p.std:.2g}" if p.std is not None else "", p.spec.unit)
+    """The identified parameters with units, standard deviations and intervals (registry order),
+    a ``!`` on each parameter the campaign does not determine with the reasons under the table,
+    and what each stage did."""
+    level = document.interval_level
+    interval_header = f"{100 * level:g} % interval" if level is not None else "interval"
+    rows = [(f"{p.label} {FLAG_MARK}" if p.flag else p.label, f"{p.value:.6g}",
+             f"{p.std:.2g}" if p.std is not None else "", p.interval_text(), p.spec.unit)
             for p in document.parameter_values()]
-    header = ("parameter", "value", "std", "unit")
-    widths = [max(len(r[i]) for r in rows + [header]) for i in range(4)]
+    header = ("parameter", "value", "std", interval_header, "unit")
+    widths = [max(len(r[i]) for r in rows + [header]) for i in range(len(header))]
     lines = ["  ".join(h.ljust(w) for h, w in zip(header, widths)).rstrip()]
     lines.append("  ".join("-" * w for w in widths))
     lines += ["  ".join(c.ljust(w) for c, w in zip(r, widths)).rstrip() for r in rows]
+    if level is not None:
+        method = document.interval_method
+        lines.append(f"intervals: {100 * level:g} %" + (f", {method}" if method else ""))
+    flags = document.flags()
+    if flags:
+        lines.append("")
+        lines += [f"{FLAG_MARK} poorly determined: {spec.qualified} — {reason}" for spec, reason in flags]
     lines.append("")
     seconds = document.provenance.runtime["stage_seconds"]
     for name, stage in document.stages.items():
@@ -85,14 +115,18 @@ def summary_table(document: FitDocument) -> str:
               help="Folder for params.json and fit.h5.")
 @click.option("--seed", type=int, default=None, help="Seed of the particle swarms (default: config's, else 0).")
 @click.option("--config", "config_file", type=click.Path(exists=True, dir_okay=False, path_type=Path),
-              help="TOML file: 'seed' and tables [ripple], [rigid], [static], [dynamic] of stage settings.")
+              help="TOML file: 'seed', tables [ripple], [rigid], [static], [dynamic] of stage settings and "
+                   "[intervals].")
+@click.option("--intervals/--no-intervals", "intervals", default=None,
+              help="Compute the 0.95 intervals by the parametric bootstrap (the default, or the config's "
+                   "[intervals] method), or skip the interval step (only the stages' own intervals).")
 @click.option("--json", "as_json", is_flag=True, help="Print params.json to stdout instead of the table.")
 @click.option("--quiet", is_flag=True, help="No progress bars.")
 @handle_errors
-def command(campaign: Path, out_dir: Path, seed: int | None, config_file: Path | None, as_json: bool,
-            quiet: bool) -> None:
+def command(campaign: Path, out_dir: Path, seed: int | None, config_file: Path | None, intervals: bool | None,
+            as_json: bool, quiet: bool) -> None:
     """Identify the force ripple, motor constant and LuGre friction of CAMPAIGN (dissertation 2.3-2.5)."""
-    config = load_config(config_file, seed)
+    config = with_intervals(load_config(config_file, seed), intervals)
     loaded = load_campaign(campaign)
     bars = _Bars(enabled=not quiet)
     try:

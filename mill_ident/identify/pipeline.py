@@ -20,6 +20,9 @@ that stage's settings; nested blocks are sub-tables::
     sigma0_bounds = [1.0, 2000.0]
     [dynamic.swarm]         # SwarmSettings of the dynamic stage
     n_particles = 20
+    [intervals]             # IntervalSettings: the 0.95 intervals (identify/bootstrap.py)
+    method = "bootstrap"    # or "delta", "none"
+    replicates = 20
 """
 
 from __future__ import annotations
@@ -34,6 +37,7 @@ from ..campaign.model import Campaign
 from ..errors import MillIdentError
 from ..model.params import Params
 from ._settings import InvalidSetting
+from .bootstrap import IntervalSettings, IntervalsResult, compute_intervals
 from .dynamic import DynamicSettings, fit_dynamic
 from .result import STAGE_NAMES, StageResult, jsonable
 from .rigid import RigidSettings, fit_rigid
@@ -57,11 +61,12 @@ class FitConfig:
     rigid: RigidSettings = field(default_factory=RigidSettings)
     static: StaticSettings = field(default_factory=StaticSettings)
     dynamic: DynamicSettings = field(default_factory=DynamicSettings)
+    intervals: IntervalSettings = field(default_factory=IntervalSettings)
 
     def __post_init__(self) -> None:
         if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
             raise MillIdentError(f"FitConfig: 'seed' must be a non-negative integer, got {self.seed!r}")
-        for name, kind in _SETTINGS_TYPES.items():
+        for name, kind in {**_SETTINGS_TYPES, "intervals": IntervalSettings}.items():
             if not isinstance(getattr(self, name), kind):
                 raise MillIdentError(f"FitConfig: '{name}' must be a {kind.__name__}, "
                                      f"got {type(getattr(self, name)).__name__}")
@@ -81,18 +86,19 @@ class FitConfig:
                 if isinstance(value, bool) or not isinstance(value, int) or value < 0:
                     raise MillIdentError(f"{source}: 'seed' must be a non-negative integer, got {value!r}")
                 changes["seed"] = value
-            elif key in STAGES:
+            elif key in STAGES or key == "intervals":
                 if not isinstance(value, Mapping):
                     raise MillIdentError(f"{source}: [{key}] must be a table")
                 changes[key] = _replace_checked(getattr(config, key), value, source, (key,))
             else:
                 raise MillIdentError(f"{source}: unknown key {key!r}; expected 'seed' or a table of "
-                                     f"{', '.join(STAGES)}")
+                                     f"{', '.join(STAGES)}, intervals")
         return replace(config, **changes)
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready: ``seed`` and each stage's settings (nested blocks as objects)."""
-        return {"seed": self.seed, **{s: jsonable(asdict(getattr(self, s))) for s in STAGES}}
+        return {"seed": self.seed, **{s: jsonable(asdict(getattr(self, s))) for s in STAGES},
+                "intervals": jsonable(asdict(self.intervals))}
 
 
 def _replace_checked(settings: Any, values: Mapping[str, Any], source: str, table: tuple[str, ...]) -> Any:
@@ -145,7 +151,9 @@ class FitResult:
     stages: one `StageOutcome` per stage, in the order ripple, rigid, static, dynamic.
     config: the seed and settings used. campaign_name: the campaign's name. input_hashes:
     file name -> sha256 of the campaign's manifest and run files. campaign_summary: the
-    per-run summary of `inspect_campaign` (JSON-ready).
+    per-run summary of `inspect_campaign` (JSON-ready). intervals: the interval step's
+    result (`IntervalsResult`: params.json ``intervals``, the bootstrap replicates), None when
+    the fit was made without one.
     """
 
     params: Params
@@ -154,6 +162,7 @@ class FitResult:
     campaign_name: str = ""
     input_hashes: Mapping[str, str] = field(default_factory=dict)
     campaign_summary: list[dict] = field(default_factory=list)
+    intervals: IntervalsResult | None = None
 
     def results(self) -> dict[str, StageResult]:
         """The results of the stages that ran, by stage name."""
@@ -165,16 +174,22 @@ class FitResult:
         for result in self.results().values():
             for name, value in result.artifacts.items():
                 out[name] = np.asarray(value)
+        if self.intervals is not None:
+            out.update(self.intervals.artifacts())
         return out
 
 
 def identify(campaign: Campaign, config: FitConfig = FitConfig(), *,
-             progress: Progress | None = None) -> FitResult:
-    """Run every stage the campaign has runs for, in order, each on what the earlier found.
+             progress: Progress | None = None, reuse: Mapping[str, StageResult] | None = None,
+             start: Params | None = None) -> FitResult:
+    """Run every stage the campaign has runs for, in order, each on what the earlier found, then the intervals.
 
-    campaign: a loaded `Campaign`. config: seed and stage settings (`FitConfig`). progress:
-    optional ``progress(stage, done, total)`` as the swarms iterate. Returns a `FitResult`;
-    a stage's `StageError` (unusable data) propagates.
+    campaign: a loaded `Campaign`. config: seed, stage and interval settings (`FitConfig`).
+    progress: optional ``progress(stage, done, total)`` as the swarms iterate (stage
+    "intervals" for the bootstrap's replicates). reuse: stage name -> a result to take as
+    that stage's instead of running it (the bootstrap's replicates reuse the point ripple).
+    start: a bootstrap replicate's warm start, the point fit's parameters: the dynamic stage
+    adds one particle at its sigma0, sigma1, a3_dyn and skips its own intervals. Returns a `FitResult`; a stage's `StageError` (unusable data) propagates.
     """
     from ..campaign.inspect import inspect_campaign
 
@@ -189,7 +204,7 @@ def identify(campaign: Campaign, config: FitConfig = FitConfig(), *,
             outcomes[name] = StageOutcome(name, "skipped", why_skipped)
             return
         started = time.perf_counter()
-        result = call()
+        result = reuse[name] if reuse and name in reuse else call()
         outcomes[name] = StageOutcome(name, "ok", "", result, time.perf_counter() - started)
         params = result.apply(params)
 
@@ -210,21 +225,39 @@ def identify(campaign: Campaign, config: FitConfig = FitConfig(), *,
               lambda: fit_static(static_runs, ripple=params.ripple, settings=static_settings,
                                  rng=rngs["static"], **_progress_kw(progress, "static")))
 
-    dynamic_runs = campaign.runs_of("dynamic")
+    # every dynamic and presliding run, fitted jointly; the held parameters' errors go into its intervals
+    dynamic_runs = campaign.runs_of("dynamic") + campaign.runs_of("presliding")
     if not dynamic_runs:
-        why = "the campaign has no 'dynamic' run"
+        why = "the campaign has no 'dynamic' or 'presliding' run"
     elif params.motor is None:
         why = "needs the motor constant K, but the rigid stage did not run"
     elif params.friction is None:
         why = "needs the static friction map, but the static stage did not run"
     else:
         why = ""
-    run_stage("dynamic", why, lambda: fit_dynamic(dynamic_runs[0], params, settings=config.dynamic,
-                                                  rng=rngs["dynamic"], **_progress_kw(progress, "dynamic")))
+    held_std = {f"{section}.{name}": std for stage, section in (("rigid", "motor"), ("static", "friction"))
+                if outcomes.get(stage) is not None and outcomes[stage].result is not None
+                for name, std in outcomes[stage].result.uncertainty.items()}
+    run_stage("dynamic", why, lambda: fit_dynamic(dynamic_runs, params, settings=config.dynamic,
+                                                  rng=rngs["dynamic"], upstream_std=held_std,
+                                                  encoder_resolution=campaign.encoder_resolution,
+                                                  start=_dynamic_start(start), intervals=start is None,
+                                                  **_progress_kw(progress, "dynamic")))
 
-    return FitResult(params=params, stages=outcomes, config=config, campaign_name=campaign.name,
-                     input_hashes=campaign.input_hashes(),
-                     campaign_summary=inspect_campaign(campaign).to_dict()["runs"])
+    point = FitResult(params=params, stages=outcomes, config=config, campaign_name=campaign.name,
+                      input_hashes=campaign.input_hashes(),
+                      campaign_summary=inspect_campaign(campaign).to_dict()["runs"])
+    intervals = compute_intervals(campaign, point, config.intervals, **_progress_kw(progress, "intervals"))
+    return replace(point, intervals=intervals)
+
+
+def _dynamic_start(start: Params | None) -> dict[str, float] | None:
+    """The dynamic stage's warm start (plain names -> values) from a replicate's ``start``."""
+    fr = start.friction if start is not None else None
+    if fr is None or fr.sigma0 is None:
+        return None
+    values = {"sigma0": fr.sigma0, "sigma1": fr.sigma1, "a3_dyn": fr.a3_dyn}
+    return {k: float(v) for k, v in values.items() if v is not None}
 
 
 def _progress_kw(progress: Progress | None, stage: str) -> dict[str, Any]:

@@ -33,6 +33,8 @@ class StageResult:
         b, phase}, ...]}), in the units of the registry.
     uncertainty: standard deviations, same keys (None where not determined).
     intervals: 0.95 intervals (low, high), same keys; may be empty.
+    poorly_determined: plain parameter name -> one sentence: why the campaign does not
+        determine it, and which run would pin it (campaign-format.md); empty when none.
     diagnostics: JSON-ready details, including every number the report shows.
     artifacts: fit.h5 dataset path ("ripple/0/x_mm") -> array, for the figures.
     optimiser: settings and counts of the optimiser that ran (PSO: method, n_particles,
@@ -47,6 +49,7 @@ class StageResult:
     params: Mapping[str, Any]
     uncertainty: Mapping[str, Any]
     intervals: Mapping[str, tuple[float, float]] = field(default_factory=dict)
+    poorly_determined: Mapping[str, str] = field(default_factory=dict)
     diagnostics: Mapping[str, Any] = field(default_factory=dict)
     artifacts: Mapping[str, np.ndarray] = field(default_factory=dict, repr=False)
     optimiser: Mapping[str, Any] = field(default_factory=dict)

@@ -1,7 +1,9 @@
 """A run under its controller and feedforward, as a rig executes it (campaign-format.md). Private.
 
 `_feedforward` is the model compensation (ripple eq. 16-17, static friction eq. 37, offset);
-`_closed_loop` one controller update per sample on the scheme of `_plant_kernels`.
+`_closed_loop` one controller update per sample on the scheme of `_plant_kernels`. The rig's
+parts (`_encoder`, `_feedback`, `_drive_command`) are inline helpers that
+`_ensemble_kernels` shares, so its runs are these runs bit for bit.
 `simulate.simulate_closed_loop` is the public wrapper, `reference.closed_loop` the twin.
 """
 
@@ -9,8 +11,47 @@ from __future__ import annotations
 
 import math
 
-from ._jit import JIT, njit
+from ._jit import JIT, JIT_INLINE, njit
 from ._plant_kernels import _prepare, _sample, _saturate
+
+
+@njit(**JIT_INLINE)
+def _encoder(x, resolution):
+    """The encoder's reading of x (mm): rounded to whole counts of ``resolution`` (0: exact)."""
+    if resolution > 0.0:
+        return math.floor(x / resolution + 0.5) * resolution
+    return x
+
+
+@njit(**JIT_INLINE)
+def _feedback(ctrl, kp, ki, kd, kv, e, e_prev, integ, v_est, dt):
+    """(u_fb V, integral mm s) of controller ``ctrl`` on the error e (mm; e_prev one sample earlier).
+
+    ctrl: 0 none, 1 p, 2 pi, 3 pd, 4 pid, 5 pv (campaign-format.md); v_est (mm/s) the encoder's
+    backward difference; the integral is updated (pi, pid) before it is used.
+    """
+    u_fb = 0.0
+    if ctrl == 1:
+        u_fb = kp * e
+    elif ctrl == 2:
+        integ += e * dt
+        u_fb = kp * e + ki * integ
+    elif ctrl == 3:
+        u_fb = kp * e + kd * (e - e_prev) / dt
+    elif ctrl == 4:
+        integ += e * dt
+        u_fb = kp * e + ki * integ + kd * (e - e_prev) / dt
+    elif ctrl == 5:
+        u_fb = kv * (kp * e - v_est)
+    return u_fb, integ
+
+
+@njit(**JIT_INLINE)
+def _drive_command(u, dac_lsb, u_sat):
+    """The command the drive applies (V): u on the DAC's grid of ``dac_lsb`` (0: exact), saturated at +-u_sat."""
+    if dac_lsb > 0.0:
+        u = math.floor(u / dac_lsb + 0.5) * dac_lsb
+    return _saturate(u, u_sat)
 
 
 @njit(**JIT)
@@ -69,28 +110,14 @@ def _closed_loop(dt, substeps, plant, orders, ha, hb, hq, x0, v0, z0,
     e_prev = 0.0
     xm_prev = 0.0
     for k in range(n):
-        xm = x + meas_noise[k]
-        if encoder_res > 0.0:
-            xm = math.floor(xm / encoder_res + 0.5) * encoder_res
+        xm = _encoder(x + meas_noise[k], encoder_res)
         if k == 0:
             xm_prev = xm
         e = r[k] - xm
         if k == 0:
             e_prev = e
         v_est = (xm - xm_prev) / dt
-        u_fb = 0.0
-        if ctrl == 1:
-            u_fb = kp * e
-        elif ctrl == 2:
-            integ += e * dt
-            u_fb = kp * e + ki * integ
-        elif ctrl == 3:
-            u_fb = kp * e + kd * (e - e_prev) / dt
-        elif ctrl == 4:
-            integ += e * dt
-            u_fb = kp * e + ki * integ + kd * (e - e_prev) / dt
-        elif ctrl == 5:
-            u_fb = kv * (kp * e - v_est)
+        u_fb, integ = _feedback(ctrl, kp, ki, kd, kv, e, e_prev, integ, v_est, dt)
         u_fb += u_open[k]
         u_ff = 0.0
         if comp_on[k]:
@@ -98,10 +125,7 @@ def _closed_loop(dt, substeps, plant, orders, ha, hb, hq, x0, v0, z0,
                 u_ff = u_ff_given[k]
             elif ff_mode == 2:
                 u_ff = _feedforward(xm, v_est, u_fb, comp, corders, cha, chb, chq)
-        u = u_fb + u_ff
-        if dac_lsb > 0.0:
-            u = math.floor(u / dac_lsb + 0.5) * dac_lsb
-        u = _saturate(u, u_sat)
+        u = _drive_command(u_fb + u_ff, dac_lsb, u_sat)
         x_meas_out[k] = xm
         u_out[k] = u
         u_ff_out[k] = u_ff

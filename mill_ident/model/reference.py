@@ -7,6 +7,7 @@ with these to tight tolerance; `experiments/bench_dynamic.py` times them as base
 
 - `open_loop`, `open_loop_sse`, `closed_loop`: the kernels' discrete scheme (same
   sample convention, same sub-steps), so they agree with the kernels to rounding.
+- `ekf_nll`: the extended Kalman filter of `_ekf_kernels` with numpy matrices.
 - `ode_open_loop`: the continuous model (eq. 14-17, 29, 38) by `scipy.integrate.solve_ivp`,
   restarted at every sample because u is held (ZOH); ripple evaluated at the current x.
   The scheme converges to it as the sub-steps grow.
@@ -256,3 +257,59 @@ def ode_open_loop(plant: Plant, u, sample_time: float, *, x0: float = 0.0, v0: f
             raise RuntimeError(f"solve_ivp failed at sample {k}: {sol.message}")
         state = [float(sol.y[0, -1]), float(sol.y[1, -1]), float(sol.y[2, -1])]
     return xs, vs
+
+
+def ekf_nll(plant: Plant, u, x_measured, sample_time: float, substeps: int, *, noise_std: float, drift_std: float,
+            measurement_variance: float, x0: float = 0.0, v0: float = 0.0,
+            u_saturation: float = U_SATURATION_V) -> tuple[float, np.ndarray]:
+    """(NLL, normalised innovations) of the EKF over (x, v, z, b), as `_ekf_kernels._ekf_nll`.
+
+    State map of one sample: `substep` ``substeps`` times under drive = sat(u) - offset - b -
+    f_r(x_k) - f_r'(x_k)(x - x_k), x_k the filtered position, v_before = v at the sample's start.
+    Jacobians by forward differences (x 1e-7 mm, v 1e-5 mm/s, z 1e-8 mm, b 1e-5 V);
+    P <- F P F^T + G G^T noise_std^2, P_bb += drift_std^2; NLL = sum log S + e^2 / S.
+    """
+    h = sample_time / substeps
+    eps = (1e-7, 1e-5, 1e-8)
+    eps_b = 1e-5
+
+    def state_map(state, drive0, slope, x_filtered):
+        x, v, z, b = state
+        drive = drive0 - b - slope * (x - x_filtered)
+        v_before, x_sample = v, x
+        for _ in range(substeps):
+            x, v, v_before, z = substep(plant, x, v, v_before, z, drive, slope, x_sample, h)
+        return np.array([x, v, z])
+
+    s = np.array([float(x0), float(v0), 0.0, 0.0])
+    P = np.diag([measurement_variance, 1e-3 ** 2, 1e-4 ** 2, 0.02 ** 2])
+    nll = 0.0
+    innovations = np.empty(len(u))
+    for k in range(len(u)):
+        S = P[0, 0] + measurement_variance
+        e = float(x_measured[k]) - s[0]
+        nll += math.log(S) + e * e / S
+        innovations[k] = e / math.sqrt(S)
+        gain = P[:, 0] / S
+        s = s + gain * e
+        P = P - np.outer(gain, P[0, :])
+        uk = min(max(float(u[k]), -u_saturation), u_saturation)
+        x_filtered = s[0]
+        drive0 = uk - plant.offset - plant.ripple(x_filtered, uk)
+        slope = plant.ripple_slope(x_filtered, uk)
+        f0 = state_map(s, drive0, slope, x_filtered)
+        F = np.eye(4)
+        for j in range(3):
+            shifted = s.copy()
+            shifted[j] += eps[j]
+            F[:3, j] = (state_map(shifted, drive0, slope, x_filtered) - f0) / eps[j]
+        shifted = s.copy()
+        shifted[3] += eps_b
+        G = np.zeros(4)
+        G[:3] = (state_map(shifted, drive0, slope, x_filtered) - f0) / eps_b
+        F[:3, 3] = G[:3]
+        P = F @ P @ F.T + np.outer(G, G) * noise_std ** 2
+        P = (P + P.T) / 2
+        P[3, 3] += drift_std ** 2
+        s = np.array([f0[0], f0[1], f0[2], s[3]])
+    return nll, innovations

@@ -12,7 +12,11 @@
 - **Initial state.** x0 = the first measured position; v0 estimated from the first sample
   (`initial_velocity`) unless given; z0 the bristle of steady sliding at v0 unless given.
 - **The rig** (`LoopSettings`): encoder resolution and DAC word length of the simulated
-  loop, the drive's saturation, sub-steps. Noise is not simulated.
+  loop, the drive's saturation, sub-steps.
+- **Noise** (for re-simulating a run as it was done, e.g. a bootstrap replicate): none unless
+  given. ``process_noise_V`` is the disturbance d of eq. 14 per sample (open and closed loop);
+  ``measurement_noise_mm`` is added to the true position before the encoder (closed loop: inside
+  the loop; open loop: x = the rig's encoder reading of x_true + noise).
 
 The run is anything with the attributes of `mill_ident.campaign.Run` (t, u, x, r, u_comp,
 controller, compensation, compensation_from, compensation_mask(), file); model/ does not
@@ -56,7 +60,8 @@ class RunSimulation:
     """One run simulated as it was done, sample by sample.
 
     x: mm, the position as the simulated encoder reads it (closed loop; quantised when the
-    rig has a resolution). An open-loop run has no encoder in its loop: x is x_true there.
+    rig has a resolution). An open-loop run has no encoder in its loop: x is x_true there,
+    unless a measurement noise is given (then the rig's encoder reading of x_true + noise).
     u: V, the command the simulation applied (open loop: the logged u, which the drive
     saturates). u_comp: V, the feedforward part of u (None for an open-loop run).
     """
@@ -135,8 +140,16 @@ def initial_bristle(params: Params, velocity: float) -> float:
     return simulated_friction(params).bristle_deflection(velocity)
 
 
+def _encoder(x: np.ndarray, resolution: float) -> np.ndarray:
+    """The encoder's reading of x (mm): whole counts of ``resolution`` as the closed-loop kernel rounds (0: exact)."""
+    if resolution <= 0:
+        return x
+    return np.floor(x / resolution + 0.5) * resolution
+
+
 def simulate_run(run: "Run", params: Params, *, rig: LoopSettings = IDEAL_RIG, sample_time: float | None = None,
-                 v0: float | None = None, z0: float | None = None) -> RunSimulation:
+                 v0: float | None = None, z0: float | None = None, process_noise_V: np.ndarray | None = None,
+                 measurement_noise_mm: np.ndarray | None = None) -> RunSimulation:
     """Simulate ``params`` through ``run`` as the run was done (rules in the module docstring).
 
     run: a campaign run (t s, u V, x mm; r mm and controller for a closed-loop run).
@@ -147,6 +160,10 @@ def simulate_run(run: "Run", params: Params, *, rig: LoopSettings = IDEAL_RIG, s
         (`uniform_sample_time`).
     v0: initial velocity, mm/s; None estimates it (`initial_velocity`).
     z0: initial bristle state, mm; None takes steady sliding at v0 (`initial_bristle`).
+    process_noise_V: V per sample, the process disturbance d (eq. 14); None: none.
+    measurement_noise_mm: mm per sample, added to the true position before the encoder; None:
+        none. An open-loop run then reads x = the rig's encoder of (x_true + noise); without it
+        an open-loop run's x is x_true, as before.
 
     Raises StageError for a run or parameters that cannot be simulated (no motor constant,
     non-uniform sampling, an unknown controller type, non-finite or mismatched columns).
@@ -168,11 +185,17 @@ def simulate_run(run: "Run", params: Params, *, rig: LoopSettings = IDEAL_RIG, s
                               u_saturation=rig.u_saturation)
     v0 = check_finite("v0", v0)
     z0 = initial_bristle(params, v0) if z0 is None else check_finite("z0", z0)
+    if process_noise_V is not None:
+        process_noise_V = check_signal(f"{run.file}: process_noise_V", process_noise_V, n)
+    if measurement_noise_mm is not None:
+        measurement_noise_mm = check_signal(f"{run.file}: measurement_noise_mm", measurement_noise_mm, n)
 
     if not is_closed_loop(run):
         free = simulate_open_loop(params, u, sample_time, x0=x0, v0=v0, z0=z0, substeps=rig.substeps,
-                                  u_saturation=rig.u_saturation)
-        return RunSimulation(t=t, x=free.x, x_true=free.x, v=free.v, u=u.copy(), u_comp=None, mode=MODE_OPEN_LOOP,
+                                  disturbance=process_noise_V, u_saturation=rig.u_saturation)
+        x_read = free.x if measurement_noise_mm is None else _encoder(free.x + measurement_noise_mm,
+                                                                      rig.encoder_resolution)
+        return RunSimulation(t=t, x=x_read, x_true=free.x, v=free.v, u=u.copy(), u_comp=None, mode=MODE_OPEN_LOOP,
                              compensation_source="none", sample_time=sample_time, x0=x0, v0=v0, z0=z0)
 
     controller = run.controller
@@ -192,7 +215,8 @@ def simulate_run(run: "Run", params: Params, *, rig: LoopSettings = IDEAL_RIG, s
                                 controller_type=controller.type, kp=controller.kp, ki=controller.ki,
                                 kd=controller.kd, kv=controller.kv, compensation=compensation,
                                 compensator=compensator, u_comp_given=u_comp_given, settings=rig,
-                                x0=x0, v0=v0, z0=z0)
+                                x0=x0, v0=v0, z0=z0, measurement_noise=measurement_noise_mm,
+                                disturbance=process_noise_V)
     return RunSimulation(t=t, x=loop.x_meas, x_true=loop.x, v=loop.v, u=loop.u, u_comp=loop.u_comp,
                          mode=MODE_CLOSED_LOOP, compensation_source=source, sample_time=sample_time,
                          x0=x0, v0=v0, z0=z0)

@@ -1,30 +1,44 @@
 """Which chapter-2 figures a report shows, from which artifacts, with which captions.
 
-`SPECS` lists the figures in dissertation order. `build_figures` reads each figure's arrays
-from fit.h5 / validate.h5 under the names of `mill_ident.schema.names`, its numbers from the
-documents (the stages wrote them all), draws it with `mill_ident.report.plots`, and returns
-the drawn figures together with the ones left out because their stage was skipped. An
-artifact missing for a stage that ran is a `StageError` naming the file and the dataset.
+`SPECS` lists the figures in dissertation order, with the figures beyond the dissertation
+(the presliding run, the distribution of the bristle parameters) after the dynamic stage's.
+`build_figures` reads each figure's arrays from fit.h5 / validate.h5 under the names of
+`mill_ident.schema.names`, its numbers from the documents (the stages wrote them all), draws
+it with `mill_ident.report.plots`, and returns the drawn figures together with the ones left
+out because their stage was skipped. An artifact missing for a stage that ran is a
+`StageError` naming the file and the dataset. The figures beyond the dissertation are
+optional: drawn when their artifacts are there (a presliding run was fitted, bootstrap
+replicates were kept), otherwise simply absent.
 """
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass
-from typing import Any, Callable, Sequence
+from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 from matplotlib.figure import Figure
 
-from ..errors import StageError
+from ..errors import ParamsError, StageError
+from ..model.registry import parameter
 from ..schema import names
 from ..schema.validation import ValidatedRun
 from .load import ReportData
-from .plots import (RippleRun, plot_convergence, plot_dynamic_response, plot_rigid_acceleration, plot_rigid_velocity,
-                    plot_ripple_amplitude, plot_ripple_control, plot_ripple_model, plot_ripple_spectrum,
-                    plot_static_map, plot_step_response, plot_tracking_control, plot_tracking_error)
+from .plots import (PreslidingBurst, ReplicateDistribution, RippleRun, plot_convergence, plot_dynamic_response,
+                    plot_presliding_bursts, plot_replicate_distributions, plot_rigid_acceleration,
+                    plot_rigid_velocity, plot_ripple_amplitude, plot_ripple_control, plot_ripple_model,
+                    plot_ripple_spectrum, plot_static_map, plot_step_response, plot_tracking_control,
+                    plot_tracking_error)
 
 #: Most ripple runs drawn as panels of one figure (more are thinned evenly).
 MAX_RIPPLE_PANELS = 6
+#: Most bursts of a presliding run drawn as rows of its figure (more are thinned evenly).
+MAX_BURST_ROWS = 8
+#: The parameters whose replicate distribution the report draws (registry section, name).
+DISTRIBUTION_PARAMETERS = (("friction", "sigma0"), ("friction", "sigma1"))
+#: Label of a figure that has no counterpart in the dissertation.
+NEW_FIGURE_LABEL = "new figure"
 
 
 @dataclass(frozen=True)
@@ -38,8 +52,13 @@ class _Placed:
 
     @property
     def label(self) -> str:
-        """``Fig. 23``, ``Figs. 13–15``."""
-        return dissertation_label(self.numbers)
+        """``Fig. 23``, ``Figs. 13–15``; `NEW_FIGURE_LABEL` for a figure beyond the dissertation."""
+        return dissertation_label(self.numbers) if self.numbers else NEW_FIGURE_LABEL
+
+    @property
+    def reference(self) -> str:
+        """Where the figure stands: ``Fig. 23 of the dissertation``, or that it is beyond it."""
+        return f"{self.label} of the dissertation" if self.numbers else "beyond the dissertation"
 
 
 @dataclass(frozen=True)
@@ -76,6 +95,7 @@ class FigureSpec:
     section: str
     title: str
     stage: str  # an identification stage, or the validated run kind "step" / "tracking"
+    optional: bool = False  # drawn only when its artifacts exist; never listed as left out
 
 
 SECTIONS = {
@@ -96,6 +116,10 @@ SPECS: tuple[FigureSpec, ...] = (
     FigureSpec("static_map", (25,), "2.5", "Static speed-friction map and identified model", "static"),
     FigureSpec("dynamic_convergence", (27,), "2.5", "PSO convergence, dynamic parameters", "dynamic"),
     FigureSpec("dynamic_response", (26, 28), "2.5", "Stick-slip run: measured vs simulated response", "dynamic"),
+    FigureSpec("presliding", (), "2.5", "Presliding run per burst: measured vs simulated, and the hysteresis loop",
+               "dynamic", optional=True),
+    FigureSpec("bristle_distribution", (), "2.5", "Distribution of sigma0 and sigma1 over the bootstrap replicates",
+               "dynamic", optional=True),
     FigureSpec("step", (29,), "2.6", "Closed-loop step response", "step"),
     FigureSpec("tracking_error", (30,), "2.6", "Tracking error, compensation off and on", "tracking"),
     FigureSpec("tracking_control", (31,), "2.6", "Control signal, compensation off and on", "tracking"),
@@ -114,6 +138,13 @@ def _thin(indices: Sequence[int], most: int) -> list[int]:
         return idx
     picks = np.unique(np.round(np.linspace(0, len(idx) - 1, most)).astype(int))
     return [idx[p] for p in picks]
+
+
+def _number(value: Any) -> float | None:
+    """``value`` as a float when it is a finite number (not a boolean), else None."""
+    if isinstance(value, (int, float)) and not isinstance(value, bool) and np.isfinite(value):
+        return float(value)
+    return None
 
 
 def _fmt(value: Any, spec: str = ".3g") -> str:
@@ -207,20 +238,195 @@ def _static_figures(data: ReportData) -> list[_Drawn]:
     ]
 
 
-def _dynamic_figures(data: ReportData) -> list[_Drawn]:
+def _stage_runs(data: ReportData, kind: str) -> list[Mapping[str, Any]]:
+    """The dynamic stage's ``diagnostics.dynamic.runs`` entries of one kind ("dynamic", "presliding")."""
+    runs = data.fit.diagnostics.get("dynamic", {}).get("runs", [])
+    return [r for r in runs if isinstance(r, Mapping) and r.get("kind") == kind]
+
+
+#: Why the stick-slip figure is absent when the dynamic stage fitted presliding runs only.
+NO_OPEN_LOOP_RUN = "the dynamic stage fitted no open-loop 'dynamic' run (presliding runs only)"
+
+
+def _dynamic_figures(data: ReportData) -> tuple[list[tuple[_Drawn, str]], list[tuple[str, str]]]:
+    """The convergence figure and one stick-slip figure per open-loop dynamic run (with its title
+    suffix), and the figures left out (key, reason)."""
     get = _fit_get(data, "dynamic")
     history = get(names.DYNAMIC_PSO_HISTORY)
+    joint = bool(_stage_runs(data, "presliding"))
+    if joint:
+        what = data.fit.provenance.optimiser.get("dynamic", {}).get("cost", "")
+        polished = data.fit.diagnostics["dynamic"].get("joint_cost")
+        convergence = (plot_convergence(history, "swarm cost, normalised (1)"),
+                       f"Best value of the dynamic stage's swarm cost per particle-swarm iteration over sigma0, "
+                       f"sigma1 and a3'" + (f" ({what})" if what else "") + f", {history.size} iterations"
+                       + (f"; the least-squares polish of the joint cost ends at {polished:.4g}" if
+                          isinstance(polished, (int, float)) else "") + ".")
+    else:
+        convergence = (plot_convergence(history, "cost g_dynamic (mm²)"),
+                       f"Best value of the dynamic cost g_dynamic (eq. 33) per particle-swarm iteration over "
+                       f"sigma0, sigma1 and a3', {history.size} iterations.")
+    drawn: list[tuple[_Drawn, str]] = [(("dynamic_convergence",) + convergence, "")]
+    open_loop = _stage_runs(data, "dynamic")
+    if not data.fit_artifacts.has(names.DYNAMIC_T) and joint and not open_loop:
+        return drawn, [("dynamic_response", NO_OPEN_LOOP_RUN)]
     rms_um = 1e3 * float(data.fit.diagnostic("dynamic", "rms_position_error_mm"))
-    return [
-        ("dynamic_convergence", plot_convergence(history, "cost g_dynamic (mm²)"),
-         f"Best value of the dynamic cost g_dynamic (eq. 33) per particle-swarm iteration over sigma0, sigma1 "
-         f"and a3', {history.size} iterations."),
-        ("dynamic_response", plot_dynamic_response(get(names.DYNAMIC_T), get(names.DYNAMIC_U),
-                                                   get(names.DYNAMIC_X_MEASURED), get(names.DYNAMIC_X_SIMULATED)),
-         f"(a) Small, slow sinusoidal open-loop excitation that makes the axis stick and slip (Fig. 26); "
-         f"(b) measured position and the full model (eq. 38) simulated on the same input (Fig. 28); "
-         f"rms difference {rms_um:.2f} µm."),
-    ]
+    first = open_loop[0]["file"] if open_loop else ""
+    drawn.append((("dynamic_response", plot_dynamic_response(get(names.DYNAMIC_T), get(names.DYNAMIC_U),
+                                                             get(names.DYNAMIC_X_MEASURED),
+                                                             get(names.DYNAMIC_X_SIMULATED)),
+                   (f"Run {first}: " if len(open_loop) > 1 else "")
+                   + f"(a) Small, slow sinusoidal open-loop excitation that makes the axis stick and slip (Fig. 26); "
+                     f"(b) measured position and the full model (eq. 38) simulated on the same input (Fig. 28); "
+                     f"rms difference {rms_um:.2f} µm."), first))
+    for j, run in enumerate(open_loop[1:], start=1):
+        def run_get(name: str, j: int = j, file: str = run["file"]) -> np.ndarray:
+            return data.fit_artifacts.get(names.dynamic_run(name, j), needed_by=f"the dynamic run {file}")
+        sse, n = run.get("sse_mm2"), run.get("n_samples")
+        rms = (f"; rms difference {1e3 * (sse / n) ** 0.5:.2f} µm" if isinstance(sse, (int, float))
+               and isinstance(n, int) and n > 0 else "")
+        drawn.append((("dynamic_response", plot_dynamic_response(run_get(names.DYNAMIC_RUN_T),
+                                                                 run_get(names.DYNAMIC_RUN_U),
+                                                                 run_get(names.DYNAMIC_RUN_X_MEASURED),
+                                                                 run_get(names.DYNAMIC_RUN_X_SIMULATED)),
+                       f"Run {run['file']}: (a) the open-loop excitation; (b) measured position and the full model "
+                       f"(eq. 38) simulated on the same input{rms}."), run["file"]))
+    return drawn, []
+
+
+# --- beyond the dissertation: presliding run, replicate distributions ---------------------------
+_PRESLIDING_GROUP = re.compile(names.PRESLIDING_GROUP.replace("{index}", r"(\d+)") + "$")
+
+
+def presliding_indices(data: ReportData) -> list[int]:
+    """The presliding runs the dynamic stage wrote artifacts of (their positions among the
+    campaign's presliding runs), in order; none when fit.h5 has no such group."""
+    if not data.fit_artifacts.file.is_file():
+        return []
+    found = [_PRESLIDING_GROUP.match(g) for g in data.fit_artifacts.groups()]
+    return sorted(int(m.group(1)) for m in found if m)
+
+
+def _presliding_run(data: ReportData, index: int) -> Mapping[str, Any]:
+    """The dynamic stage's diagnostics of its ``index``-th presliding run (file, hold point, bursts);
+    ParamsError naming the key when params.json lacks them."""
+    runs = _stage_runs(data, "presliding")
+    if index >= len(runs):
+        raise ParamsError(f"{data.fit.source}: 'diagnostics.dynamic.runs' lists {len(runs)} presliding run(s), but "
+                          f"{data.fit_artifacts.file} holds '{names.presliding_run(names.PRESLIDING_GROUP, index)}'")
+    run = runs[index]
+    for key in ("file", "hold_point_mm"):
+        if key not in run:
+            raise ParamsError(f"{data.fit.source}: 'diagnostics.dynamic.runs' entry of presliding run {index} has "
+                              f"no '{key}'")
+    return run
+
+
+def _presliding_label(data: ReportData, index: int) -> str:
+    """The file of the ``index``-th presliding run the dynamic stage fitted."""
+    return str(_presliding_run(data, index)["file"])
+
+
+def _bristle_text(data: ReportData) -> str:
+    """σ0 and σ1 as the fit states them: value, interval, flag."""
+    parts = []
+    for p in data.fit.parameter_values():
+        if p.spec.section == "friction" and p.spec.name in ("sigma0", "sigma1"):
+            text = f"{p.spec.name} = {p.value:.4g} {p.spec.unit}"
+            if p.interval is not None:
+                text += f" ({100 * data.fit.interval_level:g} % interval {p.interval_text()})"
+            if p.flag:
+                text += " ⚠ poorly determined"
+            parts.append(text)
+    return "; ".join(parts)
+
+
+def _presliding_figure(data: ReportData, index: int) -> _Drawn:
+    run = _presliding_run(data, index)
+    label = str(run["file"])
+
+    def get(name: str) -> np.ndarray:
+        return data.fit_artifacts.get(names.presliding_run(name, index),
+                                      needed_by=f"the presliding figure of {label}").ravel()
+
+    starts, lengths = get(names.PRESLIDING_BURST_START).astype(int), get(names.PRESLIDING_BURST_LENGTH).astype(int)
+    amplitudes = get(names.PRESLIDING_BURST_AMPLITUDE)
+    if not (starts.size == lengths.size == amplitudes.size) or starts.size == 0:
+        raise StageError(f"{data.fit_artifacts.file}: the bursts of presliding run {index} are inconsistent: "
+                         f"{starts.size} starts, {lengths.size} lengths, {amplitudes.size} amplitudes")
+    series = {n: get(n) for n in (names.PRESLIDING_T, names.PRESLIDING_R, names.PRESLIDING_X_MEASURED,
+                                  names.PRESLIDING_X_SIMULATED, names.PRESLIDING_U_MEASURED,
+                                  names.PRESLIDING_U_SIMULATED, names.PRESLIDING_FRICTION_MEASURED,
+                                  names.PRESLIDING_DEFLECTION_MODEL, names.PRESLIDING_FRICTION_MODEL)}
+    n = series[names.PRESLIDING_T].size
+    if any(v.size != n for v in series.values()) or np.any(starts < 0) or np.any(starts + lengths > n):
+        raise StageError(f"{data.fit_artifacts.file}: the signals of presliding run {index} do not cover its "
+                         f"bursts ({n} samples)")
+    x0 = float(run["hold_point_mm"])
+    burst_diagnostics = run.get("bursts", [])
+    shown = _thin(range(starts.size), MAX_BURST_ROWS)
+    bursts = []
+    for j in shown:
+        part = slice(int(starts[j]), int(starts[j] + lengths[j]))
+        bursts.append(PreslidingBurst(
+            amplitude_mm=float(amplitudes[j]), t_s=series[names.PRESLIDING_T][part],
+            r_mm=series[names.PRESLIDING_R][part], x_measured_mm=series[names.PRESLIDING_X_MEASURED][part],
+            x_simulated_mm=series[names.PRESLIDING_X_SIMULATED][part],
+            u_measured_V=series[names.PRESLIDING_U_MEASURED][part],
+            u_simulated_V=series[names.PRESLIDING_U_SIMULATED][part], x0_mm=x0,
+            friction_measured_V=series[names.PRESLIDING_FRICTION_MEASURED][part],
+            deflection_model_mm=series[names.PRESLIDING_DEFLECTION_MODEL][part],
+            friction_model_V=series[names.PRESLIDING_FRICTION_MODEL][part],
+            chi2=_number(burst_diagnostics[j].get("chi2")) if j < len(burst_diagnostics) else None))
+    shown_note = (f"all {starts.size} bursts" if len(shown) == starts.size
+                  else f"{len(shown)} of {starts.size} bursts, spread over the amplitudes")
+    chi2 = (f" The row titles give each burst's share of the chi-square of the fit (per-burst harmonics of u and "
+            f"r - x against the replays), {run['chi2']:.4g} over {run.get('n_statistics', 'its')} statistics."
+            if _number(run.get("chi2")) is not None else "")
+    caption = (f"Run {label}: the axis held at x0 = {x0:.4f} mm by its position controller, the reference a "
+               f"series of sinusoidal bursts from inside the pre-sliding regime to gross sliding (model.md, \"the "
+               f"presliding experiment\"); {shown_note}. (a) command u, measured and simulated (the mean of the "
+               f"closed-loop replays at the estimate: logged controller on the logged reference, encoder, DAC and "
+               f"process noise); (b) position about x0; (c) the hysteresis loop: measured friction (command less "
+               f"the inertial part) against the measured deflection, and the noise-free model's friction "
+               f"against its deflection.{chi2} {_bristle_text(data)}.")
+    return ("presliding", plot_presliding_bursts(bursts), caption)
+
+
+def _distribution_figure(data: ReportData) -> _Drawn | None:
+    """The replicates of sigma0 and sigma1, when fit.h5 keeps them (None: no figure)."""
+    if not data.fit_artifacts.file.is_file():
+        return None
+    panels = []
+    for section, name in DISTRIBUTION_PARAMETERS:
+        dataset = names.interval_replicates(section, name)
+        value = getattr(data.fit.params.friction, name, None) if data.fit.params.friction is not None else None
+        if value is None or not data.fit_artifacts.has(dataset):
+            continue
+        panels.append(ReplicateDistribution(
+            label=name, unit=parameter(section, name).unit, replicates=data.fit_artifacts.get(dataset).ravel(), estimate=float(value),
+            interval=data.fit.interval(section, name), level=data.fit.interval_level,
+            flag=data.fit.flag(section, name)))
+    if not panels:
+        return None
+    counts = ", ".join(f"{p.label} {int(np.isfinite(p.replicates).sum())} of {p.replicates.size}" for p in panels)
+    joint = " The last panel shows the replicates jointly." if len(panels) == 2 else ""
+    method = data.fit.interval_method
+    caption = (f"The bootstrap replicates (finite: {counts}) with the point estimate (solid line) and the stated "
+               f"interval (band between dashed lines).{joint}" + (f" Method: {method}." if method else "")
+               + f" {_bristle_text(data)}.")
+    return ("bristle_distribution", plot_replicate_distributions(panels), caption)
+
+
+def _optional_dynamic_figures(data: ReportData) -> list[tuple[_Drawn, str]]:
+    """The figures beyond the dissertation the folder supports, with their title suffix."""
+    out: list[tuple[_Drawn, str]] = []
+    for index in presliding_indices(data):
+        out.append((_presliding_figure(data, index), _presliding_label(data, index)))
+    distribution = _distribution_figure(data)
+    if distribution is not None:
+        out.append((distribution, ""))
+    return out
 
 
 # --- 2.6: validate.h5 -------------------------------------------------------------------------
@@ -329,11 +535,19 @@ def build_figures(data: ReportData) -> tuple[list[ReportFigure], list[LeftOut]]:
         for key, fig, caption in items:
             drawn.setdefault(key, []).append((fig, caption, suffix))
 
+    def build_dynamic() -> None:
+        figures, missing = _dynamic_figures(data)
+        for drawn_item, suffix in figures + _optional_dynamic_figures(data):
+            add([drawn_item], suffix)
+        spec_of = {s.key: s for s in SPECS}
+        left.extend(LeftOut(key, spec_of[key].numbers, spec_of[key].section, spec_of[key].title, reason)
+                    for key, reason in missing)
+
     builders: list[tuple[str, Callable[[], None]]] = [
         ("ripple", lambda: add(_ripple_figures(data))),
         ("rigid", lambda: add([_rigid_figure(data)])),
         ("static", lambda: add(_static_figures(data))),
-        ("dynamic", lambda: add(_dynamic_figures(data))),
+        ("dynamic", lambda: build_dynamic()),
         ("step", lambda: [add([_step_figure(data, r)], r.file) for r in data.runs_of("step")]),
         ("tracking", lambda: [add(_tracking_figures(data, r), r.file) for r in data.runs_of("tracking")]),
     ]
@@ -342,7 +556,8 @@ def build_figures(data: ReportData) -> tuple[list[ReportFigure], list[LeftOut]]:
         if reason is None:
             build()
         else:
-            left.extend(LeftOut(s.key, s.numbers, s.section, s.title, reason) for s in SPECS if s.stage == stage)
+            left.extend(LeftOut(s.key, s.numbers, s.section, s.title, reason) for s in SPECS
+                        if s.stage == stage and not s.optional)
     figures: list[ReportFigure] = []
     for spec in SPECS:
         for fig, caption, suffix in drawn.get(spec.key, []):

@@ -17,8 +17,8 @@ from .. import __version__
 from .figures import SECTIONS, LeftOut, ReportFigure
 from .load import ReportData
 from .plots import figure_png, png_data_uri
-from .tables import (GROUP, campaign_table, highlights, kinds_line, parameter_table, provenance_tables, stages_table,
-                     validation_detail_tables, validation_table, warnings_count)
+from .tables import (GROUP, campaign_table, highlights, kinds_line, parameter_table, provenance_tables,
+                     report_warnings, stages_table, validation_detail_tables, validation_table, warnings_count)
 
 #: Report section number of the first figure section (1 summary, 2 campaign, 3 stages, 4 parameters).
 FIRST_FIGURE_SECTION = 5
@@ -31,6 +31,7 @@ class FigureItem:
     kind: str  # "figure"
     number: int  # running figure number in the report
     label: str  # dissertation figure numbers, "Figs. 13–15"
+    reference: str  # "Figs. 13–15 of the dissertation", "beyond the dissertation"
     title: str
     caption: str
     uri: str
@@ -75,8 +76,9 @@ def sections_context(figures: Sequence[ReportFigure], left_out: Sequence[LeftOut
             if spec_fig.section != section:
                 continue
             width, height = _png_size(png) if png else (0, 0)
-            items.append(FigureItem("figure", numbers[id(spec_fig)], spec_fig.label, spec_fig.title,
-                                    spec_fig.caption, png_data_uri(png) if png else "", width, height))
+            items.append(FigureItem("figure", numbers[id(spec_fig)], spec_fig.label, spec_fig.reference,
+                                    spec_fig.title, spec_fig.caption, png_data_uri(png) if png else "", width,
+                                    height))
         for miss in left_out:
             if miss.section == section:
                 items.append(LeftOutItem("left_out", miss.label, miss.title, miss.reason))
@@ -103,10 +105,11 @@ def render_html(data: ReportData, figures: Sequence[ReportFigure], left_out: Seq
         "campaign": data.campaign, "folder": str(data.folder), "version": __version__,
         "generated": generated_text(generated), "kinds_line": kinds_line(data), "n_warnings": warnings_count(data),
         "stages_ran": ran, "stages_skipped": skipped, "figures": list(figures), "left_out": list(left_out),
+        "n_chapter_2": sum(bool(f.numbers) for f in figures), "n_new": sum(not f.numbers for f in figures),
         "highlights": highlights(data), "notes": list(data.notes), "campaign_table": campaign_table(data),
         "stages_table": stages_table(data), "parameter_table": parameter_table(data), "sections": sections,
         "validation_number": FIRST_FIGURE_SECTION + len(SECTIONS), "validation_table": validation_table(data),
         "detail_tables": validation_detail_tables(data), "has_validation": data.validation is not None,
-        "provenance_tables": provenance_tables(data), "group_mark": GROUP,
+        "provenance_tables": provenance_tables(data), "group_mark": GROUP, "warnings": report_warnings(data),
     }
     return _environment().get_template("report.html").render(**context)

@@ -8,7 +8,7 @@ tool is used. Fonts are embedded as TrueType (Type 42) so the text can be search
 from __future__ import annotations
 
 import textwrap
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from datetime import datetime, timezone
 from pathlib import Path
 from typing import Sequence
@@ -23,7 +23,7 @@ from .figures import SECTIONS, LeftOut, ReportFigure
 from .html import FIRST_FIGURE_SECTION, generated_text
 from .load import ReportData
 from .tables import (GROUP, Table, campaign_table, highlights, kinds_line, parameter_table, provenance_tables,
-                     stages_table, validation_detail_tables, validation_table, warnings_count)
+                     report_warnings, stages_table, validation_detail_tables, validation_table, warnings_count)
 
 PAGE_IN = (8.27, 11.69)  # A4 portrait
 MARGIN_IN = 0.6
@@ -32,6 +32,9 @@ LINE_PT = 9.6
 #: Width of a monospaced character as a fraction of the font size (DejaVu Sans Mono).
 MONO_ADVANCE = 0.602
 MAX_TEXT_COLUMN = 46  # characters before a text cell wraps
+WARN_COLOUR = "#8a5a00"
+#: Mark beside a flagged row's first cell (DejaVu has the glyph).
+FLAG_MARK = "⚠"
 
 
 @dataclass
@@ -140,6 +143,9 @@ KEEP_TOGETHER_LINES = 16
 
 
 def _table(pages: _Pages, table: Table) -> None:
+    if table.flags:  # the mark goes into the cell before the columns are measured
+        table = replace(table, rows=tuple((f"{r[0]} {FLAG_MARK}",) + tuple(r[1:]) if table.flag(i) else r
+                                          for i, r in enumerate(table.rows)))
     header, rows, size = _table_lines(table)
     n_lines = len(header) + sum(len(r) for r in rows)
     pages.add(_Line(table.title, size=10.0, weight="bold", family="sans-serif", colour="#1f3b73", space_before=10.0),
@@ -152,7 +158,7 @@ def _table(pages: _Pages, table: Table) -> None:
             pages.add(line, keep_with=len(header_lines) - k + 1)
 
     put_header()
-    for physical in rows:
+    for index, physical in enumerate(rows):
         if physical and physical[0].startswith(GROUP):
             pages.add(_Line(physical[0][len(GROUP):], size=size, weight="bold", colour="#1f3b73",
                             space_before=3.0), keep_with=1)
@@ -166,6 +172,11 @@ def _table(pages: _Pages, table: Table) -> None:
                 pages.add(_Line(f"{table.title} (continued)", size=8.0, family="sans-serif", colour="#5b6673"))
                 put_header()
                 pages.add(last[1])
+        if table.flag(index):
+            name = table.rows[index][0].removesuffix(f" {FLAG_MARK}")
+            for k, chunk in enumerate(textwrap.wrap(f"{FLAG_MARK} {name} {table.flag(index)}",
+                                                    _chars_per_line(size) - 4)):
+                pages.add(_Line(("  " if k == 0 else "    ") + chunk, size=size, colour=WARN_COLOUR))
     if not table.rows:
         pages.add(_Line("(none)", colour="#5b6673"))
     if table.note:
@@ -183,20 +194,29 @@ def text_pages(data: ReportData, figures: Sequence[ReportFigure], left_out: Sequ
     _paragraph(pages, f"Result folder {data.folder} · generated {generated_text(generated)} by mill-ident "
                       f"{__version__}", size=8.0, colour="#5b6673")
 
+    warnings = report_warnings(data)
+    if warnings:
+        pages.add(_Line(f"{FLAG_MARK} Warnings ({len(warnings)})", size=12.5, weight="bold", family="sans-serif",
+                        colour=WARN_COLOUR, space_before=10.0, rule=True), keep_with=min(len(warnings), 6))
+        for w in warnings:
+            _paragraph(pages, f"{w.subject}: {w.text}", colour=WARN_COLOUR)
+
     _heading(pages, "1 Summary")
     ran = [s.name for s in data.fit.stages.values() if s.ran]
     skipped = [s.name for s in data.fit.stages.values() if not s.ran]
     n_warn = warnings_count(data)
+    n_new = sum(not f.numbers for f in figures)
     summary = (f"Identification of the feed axis from campaign {data.campaign}: {kinds_line(data)}. "
                f"The campaign check raised {n_warn or 'no'} warning{'s' if n_warn != 1 else ''}. "
                f"Stages run: {', '.join(ran) or 'none'}" + (f"; skipped: {', '.join(skipped)}" if skipped else "")
-               + f". {len(figures)} figures of dissertation chapter 2 are reproduced"
-               + (f", {len(left_out)} left out." if left_out else "."))
+               + f". {len(figures) - n_new} figures of dissertation chapter 2 are reproduced"
+               + (f", {len(left_out)} left out" if left_out else "")
+               + (f"; {n_new} more go beyond the dissertation." if n_new else "."))
     _paragraph(pages, summary)
     for label, value in highlights(data):
         pages.add(_Line(f"{label:<28s}{value}", size=8.0))
     for note in data.notes:
-        _paragraph(pages, "Note: " + note, colour="#8a5a00")
+        _paragraph(pages, "Note: " + note, colour=WARN_COLOUR)
 
     _heading(pages, "2 Campaign")
     _table(pages, campaign_table(data))
@@ -206,7 +226,8 @@ def text_pages(data: ReportData, figures: Sequence[ReportFigure], left_out: Sequ
     _table(pages, parameter_table(data))
 
     _heading(pages, "Figures")
-    _paragraph(pages, "Each figure follows on its own page, in the order of dissertation chapter 2:")
+    _paragraph(pages, "Each figure follows on its own page, in the order of dissertation chapter 2 (a new figure, "
+                      "beyond the dissertation, beside the section it belongs to):")
     number = 0
     for k, (section, name) in enumerate(SECTIONS.items()):
         pages.add(_Line(f"{FIRST_FIGURE_SECTION + k} {name} (dissertation section {section})", size=8.6,
@@ -219,7 +240,7 @@ def text_pages(data: ReportData, figures: Sequence[ReportFigure], left_out: Sequ
             if miss.section == section:
                 for i, chunk in enumerate(textwrap.wrap(f"{miss.label} ({miss.title}) left out: {miss.reason}.",
                                                         _chars_per_line() - 4)):
-                    pages.add(_Line(("  " if i == 0 else "    ") + chunk, colour="#8a5a00"))
+                    pages.add(_Line(("  " if i == 0 else "    ") + chunk, colour=WARN_COLOUR))
 
     validation_number = FIRST_FIGURE_SECTION + len(SECTIONS)
     _heading(pages, f"{validation_number} Validation metrics")
@@ -260,7 +281,7 @@ def _caption_figure(fig: ReportFigure, number: int, page_number: int, total: int
     top edge stays free for figures whose legend sits above the axes.
     """
     f = fig.figure
-    text = f"Figure {number} ({fig.label} of the dissertation): {fig.title}. {fig.caption}"
+    text = f"Figure {number} ({fig.reference}): {fig.title}. {fig.caption}"
     caption = "\n".join(textwrap.wrap(text, 140)) + f"\n\n{title} · page {page_number} of {total}"
     f.supxlabel(caption.replace("$", r"\$"), fontsize=8.2, x=0.01, ha="left", color="#1d232b")
     return f

@@ -17,6 +17,7 @@ from typing import Any, Sequence
 import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
+from matplotlib.ticker import MaxNLocator
 
 #: PNG resolution of the HTML figures, dots per inch (figures are 9 in wide).
 PNG_DPI = 110
@@ -295,4 +296,123 @@ def plot_tracking_control(t_s: np.ndarray, u_measured_V: np.ndarray, u_replayed_
     _switch_marks(ax, switch_time_s, t_s)
     _style(ax, "time t (s)", f"control {signal} (V)")
     fig.legend(fontsize=8.5, loc="outside upper center", ncols=2, frameon=False)
+    return fig
+
+
+# --- beyond the dissertation: the presliding run, the intervals -------------------------------------
+@dataclass(frozen=True)
+class PreslidingBurst:
+    """One burst of a presliding run (model.md, "the presliding experiment"), as the dynamic stage wrote it.
+
+    amplitude_mm: the burst's reference amplitude; t_s: time; r_mm: reference; x_*_mm: encoder
+    reading measured and simulated (ensemble mean at the estimate), ``u_*_V`` the command
+    measured and simulated; x0_mm: the hold point the bursts are about. The hysteresis loop:
+    ``friction_measured_V`` (the command less the inertial part) against the measured
+    deflection x - x0, and the model's friction ``friction_model_V`` against its deflection
+    ``deflection_model_mm``. chi2: the burst's share of the fit's chi-square (None when not
+    stated).
+    """
+
+    amplitude_mm: float
+    t_s: np.ndarray
+    r_mm: np.ndarray
+    x_measured_mm: np.ndarray
+    x_simulated_mm: np.ndarray
+    u_measured_V: np.ndarray
+    u_simulated_V: np.ndarray
+    x0_mm: float
+    friction_measured_V: np.ndarray
+    deflection_model_mm: np.ndarray
+    friction_model_V: np.ndarray
+    chi2: float | None = None
+
+
+def plot_presliding_bursts(bursts: Sequence[PreslidingBurst]) -> Figure:
+    """A presliding run, one row per burst: (a) command u measured vs simulated over time,
+    (b) position about the hold point x - x0 (µm), reference, measured and simulated,
+    (c) the hysteresis loop, friction against deflection (µm), measured vs model."""
+    fig = _figure(0.7 + 1.75 * len(bursts))
+    axes = fig.subplots(len(bursts), 3, squeeze=False, width_ratios=(1.25, 1.25, 1))
+    for k, (row, burst) in enumerate(zip(axes, bursts)):
+        ax_u, ax_x, ax_h = row
+        amplitude = f"{1e3 * burst.amplitude_mm:.3g} µm"
+        ax_u.plot(burst.t_s, burst.u_measured_V, color=MEASURED, linewidth=0.6, label="measured")
+        ax_u.plot(burst.t_s, burst.u_simulated_V, color=MODEL, linewidth=0.9, linestyle="--",
+                  label="simulated (ensemble mean)")
+        _style(ax_u, "time t (s)" if k == len(bursts) - 1 else "", "u (V)")
+        chi2 = f", χ² {burst.chi2:.3g}" if burst.chi2 is not None else ""
+        ax_u.set_title(f"burst {k + 1}: {amplitude}{chi2}", loc="left", fontsize=9)
+        ax_x.plot(burst.t_s, 1e3 * (burst.r_mm - burst.x0_mm), color=REFERENCE, linewidth=0.9, label="reference r")
+        ax_x.plot(burst.t_s, 1e3 * (burst.x_measured_mm - burst.x0_mm), color=MEASURED, linewidth=0.6,
+                  label="measured")
+        ax_x.plot(burst.t_s, 1e3 * (burst.x_simulated_mm - burst.x0_mm), color=MODEL, linewidth=0.9, linestyle="--",
+                  label="simulated")
+        _style(ax_x, "time t (s)" if k == len(bursts) - 1 else "", "x - x0 (µm)")
+        ax_h.plot(1e3 * (burst.x_measured_mm - burst.x0_mm), burst.friction_measured_V, color=MEASURED,
+                  linewidth=1.4, alpha=0.75, label="measured")
+        ax_h.plot(1e3 * burst.deflection_model_mm, burst.friction_model_V, color=MODEL, linewidth=0.9,
+                  linestyle="--", label="model")
+        _style(ax_h, "deflection x - x0 (µm)" if k == len(bursts) - 1 else "", "friction F (V)")
+        if k == 0:
+            ax_u.legend(fontsize=7.5, loc="upper right", framealpha=0.85)
+            ax_x.legend(fontsize=7.5, loc="upper right", framealpha=0.85)
+            ax_h.legend(fontsize=7.5, loc="upper left", framealpha=0.85)
+            for ax, letter in zip(row, "abc"):
+                ax.set_title(f"({letter})", loc="right", fontsize=10, fontweight="bold")
+    return fig
+
+
+@dataclass(frozen=True)
+class ReplicateDistribution:
+    """The replicates of one parameter (bootstrap), its point estimate and interval as the fit states them.
+
+    label: the parameter's name; unit: its unit; interval: (low, high) at probability ``level``,
+    None when none is stated; flag: why it is poorly determined, None when it is not.
+    """
+
+    label: str
+    unit: str
+    replicates: np.ndarray
+    estimate: float
+    interval: tuple[float, float] | None
+    level: float | None
+    flag: str | None = None
+
+
+def plot_replicate_distributions(panels: Sequence[ReplicateDistribution]) -> Figure:
+    """Histogram of each parameter's replicates with the point estimate and the interval marked;
+    with two parameters of as many replicates, a third panel of one against the other."""
+    pair = len(panels) == 2 and panels[0].replicates.size == panels[1].replicates.size
+    fig = _figure(3.6)
+    axes = fig.subplots(1, len(panels) + (1 if pair else 0), squeeze=False)[0]
+    for ax, panel in zip(axes, panels):
+        values = np.asarray(panel.replicates, dtype=float).ravel()
+        values = values[np.isfinite(values)]
+        ax.hist(values, bins=max(5, min(30, int(np.sqrt(values.size)) + 3)), color=MEASURED, alpha=0.75,
+                edgecolor="white", zorder=2, label=f"{values.size} replicates")
+        if panel.interval is not None:
+            low, high = panel.interval
+            ax.axvspan(low, high, color=MODEL, alpha=0.12,
+                       label=f"{100 * panel.level:g} % interval" if panel.level is not None else "interval")
+            for bound in (low, high):
+                ax.axvline(bound, color=MODEL, linewidth=1.0, linestyle="--")
+        ax.axvline(panel.estimate, color=ERROR, linewidth=1.6, label=f"estimate {panel.estimate:.5g}")
+        title = f"{plain(panel.label)} ({panel.unit})"
+        if panel.flag:
+            title += "  ⚠ poorly determined"
+        ax.set_title(title, fontsize=10, color=ERROR if panel.flag else "black")
+        _style(ax, f"{plain(panel.label)} ({panel.unit})", "replicates (count)")
+        ax.xaxis.set_major_locator(MaxNLocator(5))
+        ax.ticklabel_format(axis="x", useOffset=False)
+        ax.legend(fontsize=7.5, loc="best", framealpha=0.85)
+    if pair:
+        ax = axes[-1]
+        a, b = panels
+        ax.plot(a.replicates, b.replicates, "o", color=MEASURED, markersize=3.5, alpha=0.7, label="replicate")
+        ax.plot([a.estimate], [b.estimate], "*", color=ERROR, markersize=11, label="estimate")
+        _style(ax, f"{plain(a.label)} ({a.unit})", f"{plain(b.label)} ({b.unit})")
+        ax.xaxis.set_major_locator(MaxNLocator(5))
+        ax.ticklabel_format(axis="x", useOffset=False)
+        ax.set_title("replicates jointly", fontsize=10)
+        ax.legend(fontsize=7.5, loc="best", framealpha=0.85)
     return fig

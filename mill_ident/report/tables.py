@@ -41,6 +41,9 @@ class Table:
     """A titled table of already formatted cells; ``numeric[j]`` right-aligns column j.
 
     A row whose first cell starts with ``GROUP`` is a group heading spanning the table.
+    ``flags[i]``, when not empty, is a warning on row i (a parameter the campaign does not
+    determine): the HTML page puts an icon beside the row's first cell and the text under the
+    row, the PDF a ``!`` and the text.
     """
 
     key: str
@@ -49,6 +52,11 @@ class Table:
     rows: tuple[tuple[str, ...], ...]
     numeric: tuple[bool, ...] = ()
     note: str = ""
+    flags: tuple[str, ...] = ()
+
+    def flag(self, index: int) -> str:
+        """The warning on row ``index`` ("" when none)."""
+        return self.flags[index] if index < len(self.flags) else ""
 
 
 def is_number(value: Any) -> bool:
@@ -97,22 +105,68 @@ def _flatten(mapping: Mapping[str, Any], prefix: str = "") -> list[tuple[str, An
     return out
 
 
+def interval_heading(data: ReportData) -> str:
+    """``95 % interval`` at the document's level (``interval`` when it states none)."""
+    level = data.fit.interval_level
+    return f"{100 * level:g} % interval" if level is not None else "interval"
+
+
+def flag_text(reason: str) -> str:
+    """The warning shown on a poorly determined parameter."""
+    return f"poorly determined: {reason}"
+
+
 def parameter_table(data: ReportData) -> Table:
-    """Identified parameters (registry order) with their standard deviations, units, meanings, equations."""
+    """Identified parameters (registry order) with their standard deviations, intervals, units,
+    meanings and equations; a poorly determined parameter's row carries the reason as its flag."""
     rows: list[tuple[str, ...]] = []
+    flags: list[str] = []
     section = None
     for p in data.fit.parameter_values():
         if p.spec.section != section:
             section = p.spec.section
             rows.append((GROUP + SECTION_TITLES[section],))
+            flags.append("")
         meaning = p.spec.meaning if p.order is None else f"order {p.order}: {p.spec.meaning}"
         rows.append((p.label, fmt_number(p.value, 5), fmt_number(p.std, 2) if p.std is not None else "",
-                     p.spec.unit, meaning, p.spec.equation))
-    return Table("parameters", "Identified parameters", ("parameter", "value", "± std", "unit", "meaning",
-                                                          "equation"),
-                 tuple(rows), (False, True, True, False, False, False),
+                     p.interval_text(), p.spec.unit, meaning, p.spec.equation))
+        flags.append(flag_text(p.flag) if p.flag else "")
+    method = data.fit.interval_method
+    interval_note = (f" Interval: holds the true value with probability {data.fit.interval_level:g}, given the "
+                     f"campaign's noise and the errors carried in from earlier stages"
+                     + (f" (method: {method})" if method else "") + "; blank where none is stated."
+                     if data.fit.interval_level is not None else " No stage states an interval.")
+    return Table("parameters", "Identified parameters",
+                 ("parameter", "value", "± std", interval_heading(data), "unit", "meaning", "equation"),
+                 tuple(rows), (False, True, True, True, False, False, False),
                  note="Names as in params.json. ± std: standard deviation from the stage's fit where it is "
-                      "known; blank where it is not.")
+                      "known; blank where it is not." + interval_note,
+                 flags=tuple(flags) if any(flags) else ())
+
+
+@dataclass(frozen=True)
+class ReportWarning:
+    """One entry of the report's warnings box: what it is about, and what is wrong."""
+
+    subject: str  # "friction.sigma1", "stage dynamic", "campaign check"
+    text: str
+
+
+def report_warnings(data: ReportData) -> list[ReportWarning]:
+    """Everything a reader must know before trusting the numbers: each poorly determined
+    parameter, each stage that failed or was skipped, the campaign check's warnings."""
+    out = [ReportWarning(spec.qualified, flag_text(reason)) for spec, reason in data.fit.flags()]
+    for name in names.STAGES:
+        st = data.stage(name)
+        if st.ran and not st.success:
+            out.append(ReportWarning(f"stage {name}", f"failed, its result is not usable: {st.message}"))
+        elif not st.ran:
+            out.append(ReportWarning(f"stage {name}", f"{st.status}: {st.reason}"))
+    n_warn = warnings_count(data)
+    if n_warn:
+        out.append(ReportWarning("campaign check", f"{n_warn} warning{'s' if n_warn != 1 else ''} on the runs "
+                                                   f"(see the campaign table)"))
+    return out
 
 
 def campaign_table(data: ReportData) -> Table:
@@ -239,7 +293,9 @@ def highlights(data: ReportData) -> list[tuple[str, str]]:
     if p.friction is not None:
         out.append(("Coulomb + Stribeck", f"a0 = {p.friction.a0:.4g} V, a1 = {p.friction.a1:.4g} V"))
         if p.friction.sigma0 is not None:
-            out.append(("bristles", f"σ0 = {p.friction.sigma0:.4g} V/mm, σ1 = {p.friction.sigma1:.4g} V s/mm"))
+            marks = {n: " ⚠" if data.fit.flag("friction", n) else "" for n in ("sigma0", "sigma1")}
+            out.append(("bristles", f"σ0 = {p.friction.sigma0:.4g} V/mm{marks['sigma0']}, "
+                                    f"σ1 = {p.friction.sigma1:.4g} V s/mm{marks['sigma1']}"))
     v = data.validation
     if v is not None and v.summary["min_fit_percent"] is not None:
         out.append(("worst validation fit", f"{v.summary['min_fit_percent']:.1f} % ({v.summary['worst_run']})"))

@@ -95,17 +95,33 @@ class ParameterValue:
     """One identified number for a table: its registry entry, value and standard deviation.
 
     ``order`` is the harmonic order for the per-harmonic fields a, b, phase (None otherwise).
+    ``interval``: its (low, high) at the document's `FitDocument.interval_level`, None where
+    none is stated; ``flag``: why the campaign does not determine it (``poorly_determined``),
+    None when it is not flagged.
     """
 
     spec: ParameterSpec
     value: float
     std: float | None
     order: int | None = None
+    interval: tuple[float, float] | None = None
+    flag: str | None = None
 
     @property
     def label(self) -> str:
         """``K``, ``sigma0``; per harmonic ``a_2``, ``phase_6``."""
         return self.spec.name if self.order is None else f"{self.spec.name}_{self.order}"
+
+    def interval_text(self) -> str:
+        """``[low, high]`` with enough significant digits to tell the bounds apart; "" without one."""
+        if self.interval is None:
+            return ""
+        low, high = self.interval
+        digits = 4
+        width, size = high - low, max(abs(low), abs(high))
+        if width > 0 and size > 0 and np.isfinite(size / width):
+            digits = int(min(8, max(4, np.ceil(np.log10(size / width)) + 2)))
+        return f"[{low:.{digits}g}, {high:.{digits}g}]"
 
 
 @dataclass(frozen=True)
@@ -161,6 +177,32 @@ class FitDocument:
         """Standard deviation of ``section.name``, None where the stage did not determine one."""
         return self.uncertainty.get(section, {}).get(name)
 
+    @property
+    def interval_level(self) -> float | None:
+        """Probability of the stated intervals (0.95), None when the document states none."""
+        level = self.intervals.get("level")
+        return float(level) if level is not None else None
+
+    @property
+    def interval_method(self) -> str | None:
+        """How the intervals were found ("bootstrap", "delta", ...), None when not said."""
+        method = self.intervals.get("method")
+        return str(method) if method is not None else None
+
+    def interval(self, section: str, name: str) -> tuple[float, float] | None:
+        """(low, high) of ``section.name`` at `interval_level`, None where none is stated."""
+        pair = self.intervals.get(section, {}).get(name) if section in _MODEL_SECTIONS else None
+        return (float(pair[0]), float(pair[1])) if pair is not None else None
+
+    def flag(self, section: str, name: str) -> str | None:
+        """Why the campaign does not determine ``section.name`` (``poorly_determined``), None if it does."""
+        return self.poorly_determined.get(f"{section}.{name}")
+
+    def flags(self) -> list[tuple[ParameterSpec, str]]:
+        """Every ``poorly_determined`` entry as (registry spec, reason), in registry order."""
+        return [(spec, self.poorly_determined[spec.qualified]) for spec in PARAMETERS
+                if spec.qualified in self.poorly_determined]
+
     def harmonic_std(self, order: int, name: str) -> float | None:
         """Standard deviation of field ``name`` (a, b, phase) of the ripple harmonic of ``order``."""
         for h in self.uncertainty.get("ripple", {}).get("harmonics", ()):
@@ -182,7 +224,8 @@ class FitDocument:
         return value
 
     def parameter_values(self) -> list[ParameterValue]:
-        """Every identified number in registry order (motor, ripple with its harmonics, friction)."""
+        """Every identified number in registry order (motor, ripple with its harmonics, friction),
+        with its standard deviation, interval and flag where the document states them."""
         out: list[ParameterValue] = []
         p = self.params
         for section, obj in (("motor", p.motor), ("ripple", p.ripple), ("friction", p.friction)):
@@ -191,7 +234,9 @@ class FitDocument:
             for spec in parameters_of(section):
                 value = getattr(obj, spec.name)
                 if value is not None:
-                    out.append(ParameterValue(spec, float(value), self.std(section, spec.name)))
+                    out.append(ParameterValue(spec, float(value), self.std(section, spec.name),
+                                              interval=self.interval(section, spec.name),
+                                              flag=self.flag(section, spec.name)))
             if section == "ripple":
                 for h in obj.harmonics:
                     for spec in HARMONIC_FIELDS[1:]:
@@ -205,6 +250,8 @@ class FitDocument:
         """The document of a pipeline result (`mill_ident.identify.identify`)."""
         uncertainty: dict[str, dict[str, Any]] = {}
         intervals: dict[str, dict[str, list[float]]] = {}
+        methods: list[str] = []
+        poorly_determined: dict[str, str] = {}
         diagnostics: dict[str, dict[str, Any]] = {}
         optimiser: dict[str, Any] = {}
         runtime_of: dict[str, dict[str, Any]] = {}
@@ -224,20 +271,38 @@ class FitDocument:
             for key, (low, high) in stage.intervals.items():
                 _spec_of(section, key, f"stage {name} intervals")
                 intervals.setdefault(section, {})[key] = [float(low), float(high)]
+            if stage.intervals:
+                method = stage.diagnostics.get("intervals_method")
+                if isinstance(method, str) and method not in methods:
+                    methods.append(method)
+            for key, why in stage.poorly_determined.items():
+                spec = _spec_of(section, key, f"stage {name} poorly_determined")
+                poorly_determined[spec.qualified] = str(why)
             diag = _jsonable(stage.diagnostics)
             runtime_of[name] = {k: diag.pop(k) for k in RUNTIME_DIAGNOSTICS if k in diag}
             diagnostics[name] = diag
             if stage.optimiser:
                 optimiser[name] = _jsonable(stage.optimiser)
+        runtime_extra: dict[str, Any] = {}
+        if result.intervals is not None:
+            # the interval step (identify/bootstrap.py) supersedes the stages' own intervals
+            intervals = {k: v for k, v in _jsonable(result.intervals.block).items() if k != "level"}
+            if result.intervals.diagnostics:
+                optimiser["intervals"] = _jsonable(result.intervals.diagnostics)
+            for key, why in result.intervals.poorly_determined.items():
+                poorly_determined.setdefault(key, str(why))
+            runtime_extra["intervals_seconds"] = round(result.intervals.seconds, 3)
         provenance = FitProvenance(
             tool="mill-ident", tool_version=__version__, input_hashes=dict(result.input_hashes),
             seed=int(result.config.seed), settings=result.config.to_dict(), optimiser=optimiser,
             runtime={"stage_seconds": {n: round(o.seconds, 3) for n, o in result.stages.items()},
                      "stages": {n: v for n, v in runtime_of.items() if v},
-                     "python": platform.python_version(), "numpy": np.__version__, "numba": _numba_version()})
+                     "python": platform.python_version(), "numpy": np.__version__, "numba": _numba_version(),
+                     **runtime_extra})
         return cls(params=result.params, uncertainty=uncertainty,
-                   intervals={"level": INTERVAL_LEVEL, **intervals} if intervals else {},
-                   poorly_determined={}, diagnostics=diagnostics, stages=stages, provenance=provenance,
+                   intervals=({"level": INTERVAL_LEVEL, **({"method": ", ".join(methods)} if methods else {}),
+                               **intervals} if intervals else {}),
+                   poorly_determined=poorly_determined, diagnostics=diagnostics, stages=stages, provenance=provenance,
                    campaign_summary=tuple(InspectRow(**{**row, "warnings": tuple(row["warnings"])})
                                           for row in result.campaign_summary))
 
@@ -271,12 +336,14 @@ class FitDocument:
 
 # --- files ---------------------------------------------------------------------------------
 def fit_artifacts(result: "FitResult") -> dict[str, np.ndarray]:
-    """Every artifact of the stages that ran, by fit.h5 path."""
+    """Every artifact of the stages that ran and the interval step's replicates, by fit.h5 path."""
     out: dict[str, np.ndarray] = {}
     for outcome in result.stages.values():
         if outcome.result is not None:
             for name, value in outcome.result.artifacts.items():
                 out[name] = np.asarray(value)
+    if result.intervals is not None:
+        out.update(result.intervals.artifacts())
     return out
 
 

@@ -80,6 +80,43 @@ DYNAMIC_X_MEASURED = "dynamic/x_measured_mm"
 DYNAMIC_X_SIMULATED = "dynamic/x_simulated_mm"
 DYNAMIC_V_SIMULATED = "dynamic/v_simulated_mm_s"
 DYNAMIC_PSO_HISTORY = "dynamic/pso_history"
+#: Further open-loop dynamic runs ({index} = 1, 2, ... among the campaign's dynamic runs; the
+#: first one is under the DYNAMIC_* names above).
+DYNAMIC_RUN_T = "dynamic/open_loop/{index}/t_s"
+DYNAMIC_RUN_U = "dynamic/open_loop/{index}/u_V"
+DYNAMIC_RUN_X_MEASURED = "dynamic/open_loop/{index}/x_measured_mm"
+DYNAMIC_RUN_X_SIMULATED = "dynamic/open_loop/{index}/x_simulated_mm"
+
+# --- fit.h5: the presliding runs of the dynamic stage (model.md, "the presliding experiment") --
+#: One group per presliding run, {index} its position (0, 1, ...) among the campaign's presliding runs.
+PRESLIDING_GROUP = "dynamic/presliding/{index}"
+PRESLIDING_T = PRESLIDING_GROUP + "/t_s"
+PRESLIDING_R = PRESLIDING_GROUP + "/r_mm"
+PRESLIDING_X_MEASURED = PRESLIDING_GROUP + "/x_measured_mm"
+#: mean of the closed-loop replay ensemble at the estimate (logged controller on the logged r,
+#: encoder, DAC, process noise at the estimated level)
+PRESLIDING_X_SIMULATED = PRESLIDING_GROUP + "/x_simulated_mm"
+PRESLIDING_U_MEASURED = PRESLIDING_GROUP + "/u_measured_V"
+PRESLIDING_U_SIMULATED = PRESLIDING_GROUP + "/u_simulated_V"
+PRESLIDING_BURST_START = PRESLIDING_GROUP + "/burst_start_index"  # first sample of each burst
+PRESLIDING_BURST_LENGTH = PRESLIDING_GROUP + "/burst_length"  # samples of its whole cycles
+PRESLIDING_BURST_AMPLITUDE = PRESLIDING_GROUP + "/burst_amplitude_mm"  # of r - x0
+#: the hysteresis loop: friction proxy u - a/K - offset (V; friction plus the ripple force, constant
+#: at the hold point) against the deflection x - x0 (mm). Measured: u and a from the zero-phase
+#: low-passed (30 Hz) encoder reading; model: the noise-free, ideal-rig replay at the estimate, a
+#: the mean acceleration over each held sample, x the true position.
+PRESLIDING_FRICTION_MEASURED = PRESLIDING_GROUP + "/friction_measured_V"
+PRESLIDING_FRICTION_MODEL = PRESLIDING_GROUP + "/friction_model_V"
+PRESLIDING_DEFLECTION_MODEL = PRESLIDING_GROUP + "/deflection_model_mm"
+PRESLIDING_DATASETS = (PRESLIDING_T, PRESLIDING_R, PRESLIDING_X_MEASURED, PRESLIDING_X_SIMULATED,
+                       PRESLIDING_U_MEASURED, PRESLIDING_U_SIMULATED, PRESLIDING_BURST_START,
+                       PRESLIDING_BURST_LENGTH, PRESLIDING_BURST_AMPLITUDE, PRESLIDING_FRICTION_MEASURED,
+                       PRESLIDING_FRICTION_MODEL, PRESLIDING_DEFLECTION_MODEL)
+
+# --- fit.h5: interval replicates (identify/intervals) -------------------------------------
+#: One dataset per parameter, {parameter} its qualified name ("friction.sigma0"): the value of
+#: every bootstrap replicate (NaN where a replicate failed), for the distribution figure.
+INTERVAL_REPLICATES = "intervals/replicates/{parameter}"
 
 #: Every dataset fit.h5 may hold; `write_fit` refuses any other name.
 FIT_DATASETS: tuple[str, ...] = (
@@ -90,14 +127,33 @@ FIT_DATASETS: tuple[str, ...] = (
     RIGID_V_SIMULATED, RIGID_V_ERROR,
     STATIC_SPEED, STATIC_FRICTION, STATIC_RESIDUAL, STATIC_CURVE_SPEED, STATIC_CURVE_FRICTION, STATIC_PSO_HISTORY,
     DYNAMIC_T, DYNAMIC_U, DYNAMIC_X_MEASURED, DYNAMIC_X_SIMULATED, DYNAMIC_V_SIMULATED, DYNAMIC_PSO_HISTORY,
+    DYNAMIC_RUN_T, DYNAMIC_RUN_U, DYNAMIC_RUN_X_MEASURED, DYNAMIC_RUN_X_SIMULATED,
+    *PRESLIDING_DATASETS, INTERVAL_REPLICATES,
 )
 
-_FIT_PATTERN = re.compile("|".join(re.escape(n).replace(re.escape("{index}"), r"\d+") for n in FIT_DATASETS))
+_FIT_PATTERN = re.compile("|".join(
+    re.escape(n).replace(re.escape("{index}"), r"\d+").replace(re.escape("{parameter}"), r"[a-z]+\.[A-Za-z0-9_]+")
+    for n in FIT_DATASETS))
 
 
 def ripple_run(name: str, index: int) -> str:
     """The fit.h5 path of a per-run ripple dataset, e.g. ``ripple_run(RIPPLE_RUN_X, 2)`` -> ``ripple/2/x_mm``."""
     return name.format(index=int(index))
+
+
+def presliding_run(name: str, index: int) -> str:
+    """The fit.h5 path of a presliding dataset (or `PRESLIDING_GROUP`) of the ``index``-th presliding run."""
+    return name.format(index=int(index))
+
+
+def dynamic_run(name: str, index: int) -> str:
+    """The fit.h5 path of a ``DYNAMIC_RUN_*`` dataset of the ``index``-th (>= 1) dynamic run."""
+    return name.format(index=int(index))
+
+
+def interval_replicates(section: str, name: str) -> str:
+    """The fit.h5 path of the replicates of parameter ``section.name``, e.g. ``intervals/replicates/friction.sigma0``."""
+    return INTERVAL_REPLICATES.format(parameter=f"{section}.{name}")
 
 
 def is_fit_dataset(path: str) -> bool:

@@ -1,0 +1,636 @@
+"""Honest intervals: a parametric bootstrap of the whole identification (issue 10, campaign-format.md).
+
+The interval of a parameter must follow the noise's correlation in time and the errors an
+earlier stage hands on to a later one (K and the static map into sigma0 and sigma1). Both
+come for free when the whole campaign is made again and the stages re-run on it:
+
+1. **Noise level.** The process disturbance d (V per sample, eq. 14) is estimated from the
+   closed-loop runs at constant speed (``static``, and ``ripple`` with its load): replayed
+   without noise at the identified parameters, a run's command differs from the logged one
+   by the loop's answer to d. Below ``noise_band_hz`` the controller cancels d almost
+   sample by sample, while the encoder's quantisation lands mostly above it. The level is
+   the q whose simulated residual (the run with q * xi, xi standard normal, against the
+   noise-free replay, both through the encoder and DAC) has the logged residual's variance
+   in that band, solved by three fixed-point steps q <- q sqrt(var_logged / var_sim(q)).
+   The campaign's level is the median over those runs (each run's is in the diagnostics).
+   Runs with large nonlinear responses (stick-slip, pre-sliding) are not used: one noise
+   draw moves a slip by whole samples there, so their residual variance says little.
+2. **Replicates.** Replicate i re-simulates every run the re-fitted stages use as it was
+   done (`mill_ident.model.replay.simulate_run`: its logged reference and controller in
+   closed loop, its logged command in open loop, the campaign's encoder and the DAC) at the
+   identified parameters (`run_params`: the static stage's a3 for the runs that stage and
+   the rigid one read, the dynamic stage's a3_dyn for its own), with fresh white noise at
+   that level (and a ripple jog's constant load, estimated as the replay's mean command
+   residual), and re-runs the stages rigid, static and dynamic on it through `identify`,
+   with the point fit's settings. The dynamic stage is warm-started (one particle at the
+   point estimate) and skips its own covariance, which the replicates replace. The ripple
+   stage is re-run only with ``ripple = true``; otherwise its point result is reused (it
+   hardly moves K or the friction, and its replicates would need the jogs' loads).
+3. **Intervals** from the replicates (`intervals.bootstrap_interval`: basic bootstrap with
+   Student-t widths, see that module), for every parameter a re-run stage estimates. The
+   rigid stage's c_v and f_c are its Coulomb + viscous summary of a plant whose friction
+   is the LuGre set: the simulation does not read them, so their replicates scatter about
+   a2 and the map, not about the point; they get the replicates' spread about the point
+   without the pivot. A parameter the bootstrap does not re-estimate (the ripple period
+   without ``ripple``) keeps a stage's own interval, else the normal interval of its
+   standard deviation, and the method string says which.
+
+Seeds: replicate i draws run j's noise from ``SeedSequence(seed, spawn_key=(4, i, 0, j))``
+and seeds its stages with ``SeedSequence(seed, spawn_key=(4, i, 1))`` (the point fit's
+stages use children 0-3). A replicate therefore depends on the seed and its index only:
+the intervals are the same for any number of workers or threads. Replicates run on a thread
+pool of ``workers`` threads (None: every core); each thread sets its numba threads to 1 so
+the swarm kernels (compiled ``nogil``) run side by side instead of competing for the cores.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import time
+from concurrent.futures import ThreadPoolExecutor, as_completed
+from dataclasses import dataclass, field, replace
+from typing import TYPE_CHECKING, Any, Callable, Mapping
+
+import numba
+import numpy as np
+from scipy import signal
+
+from ..campaign.model import Campaign, Run
+from ..errors import MillIdentError, StageError
+from ..model import replay
+from ..model.params import Params
+from ..model.registry import PARAMETERS, ParameterSpec
+from ..model.simulate import LoopSettings
+from ..schema import names
+from ._settings import check_bool, check_choice, check_float, check_int
+from .intervals import bootstrap_interval, normal_interval
+from .result import STAGE_NAMES
+
+if TYPE_CHECKING:
+    from .pipeline import FitConfig, FitResult
+
+#: What `IntervalSettings.method` may be.
+INTERVAL_METHODS = ("bootstrap", "delta", "none")
+#: Fewest replicates a bootstrap accepts (and fewest that must succeed for its intervals).
+MIN_REPLICATES = 5
+#: Probability of every interval (campaign-format.md).
+LEVEL = 0.95
+#: spawn_key prefix of the replicates' streams: the point fit's stages use 0..3.
+REPLICATE_STREAM = len(STAGE_NAMES)
+#: Run kinds whose runs each stage reads (what a replicate must re-simulate).
+STAGE_RUN_KINDS = {"ripple": ("ripple",), "rigid": ("rigid",), "static": ("static",),
+                   "dynamic": ("dynamic", "presliding")}
+#: Closed-loop runs at constant speed: the noise level is estimated on these.
+STEADY_KINDS = ("static", "ripple")
+#: Parameters that never get an interval (set, not fitted).
+_NOT_FITTED = tuple(p for p in PARAMETERS if p.stage == "chosen")
+#: Share of a run left out at its start (the jog's ramp) when estimating the noise level.
+_SKIP_FRACTION = 0.1
+_NOISE_ITERATIONS = 3
+
+#: progress(done, total) as replicates finish.
+Progress = Callable[[int, int], None]
+
+
+@dataclass(frozen=True)
+class IntervalSettings:
+    """The ``[intervals]`` table of a fit config.
+
+    method: "bootstrap" (default: `bootstrap`, then `intervals.bootstrap_interval`), "delta"
+        (no bootstrap: the stages' own intervals, and point ± 1.96 sd for every other
+        parameter with a standard deviation) or "none" (no interval step: only what the
+        stages state themselves). See `compute_intervals`.
+    replicates: bootstrap replicates, >= 5 (experiments/README.md, "Interval coverage", has
+        the cost and the coverage of the default 20).
+    workers: threads running replicates side by side, >= 1; None: every core. The result
+        does not depend on it.
+    ripple: re-fit the ripple stage in every replicate too (else its point result is reused).
+    noise_band_hz: Hz, the band below which the noise level is measured (module docstring).
+    """
+
+    method: str = "bootstrap"
+    replicates: int = 20
+    workers: int | None = None
+    ripple: bool = False
+    noise_band_hz: float = 20.0
+
+    def __post_init__(self) -> None:
+        owner = type(self).__name__
+        check_choice(owner, "method", self.method, INTERVAL_METHODS)
+        check_int(owner, "replicates", self.replicates, minimum=MIN_REPLICATES)
+        if self.workers is not None:
+            check_int(owner, "workers", self.workers, minimum=1)
+        check_bool(owner, "ripple", self.ripple)
+        check_float(owner, "noise_band_hz", self.noise_band_hz, minimum=0.0, strict_minimum=True)
+
+
+@dataclass(frozen=True)
+class NoiseLevel:
+    """The process disturbance a replicate carries.
+
+    noise_std_V: V per sample, white (eq. 14 d), for every re-simulated run.
+    per_run: file -> the level estimated on that run alone (the runs it was estimated on).
+    loads_V: file -> a constant load (V) of a ripple jog, added to its noise.
+    source: one line: which runs, how.
+    """
+
+    noise_std_V: float
+    per_run: Mapping[str, float]
+    loads_V: Mapping[str, float]
+    source: str
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready."""
+        return {"noise_std_V": self.noise_std_V, "per_run": dict(self.per_run), "loads_V": dict(self.loads_V),
+                "source": self.source}
+
+
+@dataclass(frozen=True, eq=False)
+class BootstrapResult:
+    """The replicates of a parametric bootstrap and the intervals from them.
+
+    replicates: qualified name ("friction.sigma0") -> every replicate's estimate in replicate
+        order (NaN where the replicate failed).
+    failed: replicate index -> why the replicate failed (a stage refused its data).
+    noise: the `NoiseLevel` the replicates were made with. stages: the stages re-run.
+    seconds: wall time of the whole bootstrap.
+    """
+
+    replicates: Mapping[str, np.ndarray]
+    failed: Mapping[int, str]
+    noise: NoiseLevel
+    stages: tuple[str, ...]
+    requested: int
+    seconds: float = 0.0
+
+    @property
+    def n_used(self) -> int:
+        """Replicates that succeeded."""
+        return self.requested - len(self.failed)
+
+
+@dataclass(frozen=True, eq=False)
+class IntervalsResult:
+    """What the interval step adds to a fit.
+
+    block: params.json ``intervals`` ({"level", "method", <section>: {<name>: [low, high]}}; {}
+        when none is known). bootstrap: the replicates (None without a bootstrap).
+    diagnostics: JSON-ready details (noise level, replicates used and failed, stages re-run).
+    poorly_determined: "<section>.<name>" -> why, for the parameters the intervals show the
+        campaign does not determine (`bootstrap_flags`), beside those the stages flag.
+    seconds: wall time of the interval step.
+    """
+
+    block: Mapping[str, Any]
+    bootstrap: BootstrapResult | None = None
+    diagnostics: Mapping[str, Any] = field(default_factory=dict)
+    poorly_determined: Mapping[str, str] = field(default_factory=dict)
+    seconds: float = 0.0
+
+    def artifacts(self) -> dict[str, np.ndarray]:
+        """fit.h5 datasets: ``intervals/replicates/<section>.<name>`` per re-estimated parameter."""
+        if self.bootstrap is None:
+            return {}
+        return {names.interval_replicates(*key.split(".")): np.asarray(values, dtype=float)
+                for key, values in self.bootstrap.replicates.items()}
+
+
+# --- the rig and the noise --------------------------------------------------------------------
+
+def campaign_rig(campaign: Campaign) -> LoopSettings:
+    """The simulated rig of a campaign's replicates: its encoder resolution (0 when not stated), the default DAC."""
+    resolution = campaign.encoder_resolution
+    return LoopSettings(encoder_resolution=float(resolution) if resolution else 0.0)
+
+
+def _encoder(x: np.ndarray, resolution: float) -> np.ndarray:
+    """The encoder's reading of x (mm): rounded to whole counts, as the closed-loop kernel does."""
+    if resolution <= 0:
+        return np.asarray(x, dtype=float).copy()
+    return np.floor(np.asarray(x, dtype=float) / resolution + 0.5) * resolution
+
+
+def _lowpass(band_hz: float, sample_time_s: float) -> np.ndarray:
+    nyquist = 0.5 / sample_time_s
+    return signal.butter(4, min(band_hz / nyquist, 0.4), output="sos")
+
+
+def run_params(params: Params, kind: str) -> Params:
+    """The parameters a replicate simulates a run of ``kind`` with.
+
+    The plant has one asymmetry term; the simulation takes a3_dyn where the dynamic stage
+    gave one (eq. 38). A run the dynamic stage does not read (static, rigid, ripple) is
+    made with the static stage's a3 instead, so that each stage's replicates scatter about
+    that stage's own estimate.
+    """
+    fr = params.friction
+    if kind in STAGE_RUN_KINDS["dynamic"] or fr is None or fr.a3_dyn is None:
+        return params
+    return params.with_(friction=replace(fr, a3_dyn=fr.a3))
+
+
+def simulated_parameters(params: Params) -> frozenset[str]:
+    """Qualified names of the parameters a replicate's simulation reads (`model.simulate.plant_arrays`).
+
+    With a friction section the plant's friction is the LuGre set, and the rigid stage's
+    c_v and f_c (its Coulomb + viscous summary of it) are not simulated; without one they are.
+    """
+    names_read = {"motor.K", "motor.offset", "ripple.period"}
+    if params.friction is None:
+        names_read |= {"motor.c_v", "motor.f_c"}
+    else:
+        names_read |= {p.qualified for p in PARAMETERS if p.section == "friction"}
+    return frozenset(names_read)
+
+
+def run_noise_level(run: Run, params: Params, *, rig: LoopSettings, band_hz: float,
+                    xi: np.ndarray) -> tuple[float, float]:
+    """(noise level V per sample, constant load V) of one closed-loop run (module docstring, step 1).
+
+    params: the plant to replay (`run_params` of the run's kind). xi: standard normal numbers,
+    one per sample (common to the fixed-point steps). The load is estimated for a run whose
+    manifest states one (a ripple jog), else 0.
+    """
+    noise_free = np.zeros(run.n_samples)
+    load = 0.0
+    base = replay.simulate_run(run, params, rig=rig)
+    if run.load is not None:
+        load = float(np.mean((np.asarray(run.u) - base.u)[run.n_samples // 2:]))
+        noise_free = np.full(run.n_samples, load)
+        base = replay.simulate_run(run, params, rig=rig, process_noise_V=noise_free)
+    sos = _lowpass(band_hz, base.sample_time)
+    skip = int(_SKIP_FRACTION * run.n_samples)
+
+    def band_variance(u: np.ndarray) -> float:
+        return float(np.var(signal.sosfiltfilt(sos, u - base.u)[skip:]))
+
+    logged = band_variance(np.asarray(run.u, dtype=float))
+    if not logged > 0:
+        return 0.0, load
+    # first guess: the loop cancels d in the band, so the residual is d low-passed
+    q = math.sqrt(logged * 0.5 / (base.sample_time * band_hz))
+    for _ in range(_NOISE_ITERATIONS):
+        sim = replay.simulate_run(run, params, rig=rig, process_noise_V=noise_free + q * xi)
+        simulated = band_variance(sim.u)
+        if not simulated > 0:
+            break
+        q *= math.sqrt(logged / simulated)
+    return float(q), load
+
+
+def estimate_noise_level(campaign: Campaign, params: Params, *, rig: LoopSettings, band_hz: float = 20.0,
+                         seed: int = 0) -> NoiseLevel:
+    """The process-noise level of a campaign at the identified ``params`` (module docstring, step 1).
+
+    Uses the closed-loop ``static`` and ``ripple`` runs; without any, every closed-loop run.
+    Raises StageError when the campaign has no closed-loop run to measure it on.
+    """
+    closed = [(j, r) for j, r in enumerate(campaign.runs) if replay.is_closed_loop(r)]
+    steady = [(j, r) for j, r in closed if r.kind in STEADY_KINDS]
+    used = steady or closed
+    if not used:
+        raise StageError("the bootstrap needs the process-noise level, measured on a closed-loop run; "
+                         "the campaign has none")
+    per_run: dict[str, float] = {}
+    loads: dict[str, float] = {}
+    for j, run in used:
+        xi = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(REPLICATE_STREAM + 1, j))) \
+            .standard_normal(run.n_samples)
+        q, load = run_noise_level(run, run_params(params, run.kind), rig=rig, band_hz=band_hz, xi=xi)
+        per_run[run.file] = q
+        if run.load is not None:
+            loads[run.file] = load
+    # ripple jogs not measured (never: they are steady) keep no load
+    level = float(np.median(list(per_run.values())))
+    kinds = sorted({r.kind for _, r in used})
+    source = (f"median over {len(used)} closed-loop {'/'.join(kinds)} run(s) of the white disturbance whose "
+              f"simulated command residual below {band_hz:g} Hz matches the logged one")
+    return NoiseLevel(noise_std_V=level, per_run=per_run, loads_V=loads, source=source)
+
+
+# --- one replicate ----------------------------------------------------------------------------
+
+def replicate_campaign(campaign: Campaign, params: Params, noise: NoiseLevel, *, rig: LoopSettings,
+                       kinds: tuple[str, ...], seed: int, index: int) -> Campaign:
+    """Replicate ``index`` of ``campaign``: every run of ``kinds`` made again at ``params`` with fresh noise.
+
+    Each run is simulated with `run_params` of its kind.
+    A closed-loop run gets the simulated command and encoder reading; an open-loop run keeps
+    its logged command and gets the simulated encoder reading. Other runs are kept as logged
+    (the stages re-run do not read them). Manifest, files and run order are unchanged.
+    """
+    runs = []
+    for j, run in enumerate(campaign.runs):
+        if run.kind not in kinds:
+            runs.append(run)
+            continue
+        rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(REPLICATE_STREAM, index, 0, j)))
+        noise_V = noise.noise_std_V * rng.standard_normal(run.n_samples) + noise.loads_V.get(run.file, 0.0)
+        sim = replay.simulate_run(run, run_params(params, run.kind), rig=rig, process_noise_V=noise_V)
+        if sim.mode == replay.MODE_CLOSED_LOOP:
+            u, x = sim.u, sim.x
+        else:
+            u, x = np.asarray(run.u, dtype=float).copy(), _encoder(sim.x_true, rig.encoder_resolution)
+        if not (np.all(np.isfinite(x)) and np.all(np.isfinite(u))):
+            raise StageError(f"{run.file}: the re-simulation of replicate {index} diverged")
+        runs.append(replace(run, u=u, x=x, sha256=""))
+    return replace(campaign, runs=tuple(runs))
+
+
+def replicate_seed(seed: int, index: int) -> int:
+    """The stage seed of replicate ``index`` (a `FitConfig.seed`)."""
+    return int(np.random.SeedSequence(seed, spawn_key=(REPLICATE_STREAM, index, 1)).generate_state(1)[0])
+
+
+def _estimates(params: Params, specs: tuple[ParameterSpec, ...]) -> dict[str, float]:
+    out = {}
+    for spec in specs:
+        section = getattr(params, spec.section)
+        value = None if section is None else getattr(section, spec.name, None)
+        out[spec.qualified] = math.nan if value is None else float(value)
+    return out
+
+
+def _single_thread() -> None:
+    numba.set_num_threads(1)
+
+
+@dataclass(frozen=True, eq=False)
+class BootstrapPlan:
+    """Everything a replicate needs, fixed before the first one runs (`plan_bootstrap`).
+
+    point: the fit being bootstrapped. noise: the level the replicates carry. rig: the
+    simulated rig. stages: the stages re-run (pipeline order); reuse: the point results of
+    the others that ran. kinds: the run kinds re-simulated. specs: the parameters recorded.
+    """
+
+    campaign: Campaign
+    point: "FitResult"
+    noise: NoiseLevel
+    rig: LoopSettings
+    stages: tuple[str, ...]
+    reuse: Mapping[str, Any]
+    kinds: tuple[str, ...]
+    specs: tuple[ParameterSpec, ...]
+
+    def replicate(self, index: int) -> dict[str, float] | str:
+        """Replicate ``index``: qualified name -> estimate (NaN where its stage gave none), or
+        the message of the `MillIdentError` a stage raised on the replicate's data.
+
+        Depends only on the point fit's seed and ``index`` (module docstring).
+        """
+        from .pipeline import identify
+
+        seed = self.point.config.seed
+        try:
+            data = replicate_campaign(self.campaign, self.point.params, self.noise, rig=self.rig, kinds=self.kinds,
+                                      seed=seed, index=index)
+            config = replace(replicate_config(self.point), seed=replicate_seed(seed, index))
+            fit = identify(data, config, reuse=self.reuse, start=self.point.params)
+        except MillIdentError as exc:
+            return str(exc)
+        return _estimates(fit.params, self.specs)
+
+
+def plan_bootstrap(campaign: Campaign, point: "FitResult", settings: IntervalSettings = IntervalSettings()) \
+        -> BootstrapPlan:
+    """Estimate the noise level and fix what the replicates re-run (module docstring, steps 1-2)."""
+    rig = campaign_rig(campaign)
+    noise = estimate_noise_level(campaign, point.params, rig=rig, band_hz=settings.noise_band_hz,
+                                 seed=point.config.seed)
+    ran = [name for name in STAGE_NAMES if point.stages[name].status == "ok"]
+    refit = tuple(n for n in ran if n != "ripple" or settings.ripple)
+    return BootstrapPlan(campaign=campaign, point=point, noise=noise, rig=rig, stages=refit,
+                         reuse={n: point.stages[n].result for n in ran if n not in refit},
+                         kinds=tuple(k for n in refit for k in STAGE_RUN_KINDS[n]),
+                         specs=tuple(p for p in PARAMETERS if p.stage in refit and p not in _NOT_FITTED))
+
+
+def bootstrap(campaign: Campaign, point: "FitResult", settings: IntervalSettings = IntervalSettings(), *,
+              progress: Progress | None = None) -> BootstrapResult:
+    """Re-simulate ``campaign`` ``settings.replicates`` times at ``point.params`` and re-run the stages.
+
+    point: the fit of ``campaign`` (`identify`, any interval method). Returns the replicates
+    of every parameter the re-run stages estimate (module docstring), run on
+    ``settings.workers`` threads. A replicate whose stages refuse their data is counted in
+    ``failed`` (NaN in the table). Raises StageError when the noise level cannot be measured.
+    """
+    started = time.perf_counter()
+    plan = plan_bootstrap(campaign, point, settings)
+    n = settings.replicates
+    workers = min(settings.workers or os.cpu_count() or 1, n)
+    results: list[dict[str, float] | str] = [""] * n
+    done = 0
+    if workers == 1:
+        threads_before = numba.get_num_threads()
+        try:
+            _single_thread()
+            for i in range(n):
+                results[i] = plan.replicate(i)
+                done += 1
+                if progress is not None:
+                    progress(done, n)
+        finally:
+            numba.set_num_threads(threads_before)
+    else:
+        with ThreadPoolExecutor(max_workers=workers, initializer=_single_thread) as pool:
+            futures = {pool.submit(plan.replicate, i): i for i in range(n)}
+            for future in as_completed(futures):
+                results[futures[future]] = future.result()
+                done += 1
+                if progress is not None:
+                    progress(done, n)
+    failed = {i: r for i, r in enumerate(results) if isinstance(r, str)}
+    table = {spec.qualified: np.array([math.nan if isinstance(r, str) else r[spec.qualified] for r in results])
+             for spec in plan.specs}
+    # a parameter every successful replicate left undetermined (its stage skipped it) has no row
+    table = {k: v for k, v in table.items() if np.any(np.isfinite(v))}
+    return BootstrapResult(replicates=table, failed=failed, noise=plan.noise, stages=plan.stages, requested=n,
+                           seconds=time.perf_counter() - started)
+
+
+def replicate_config(point: "FitResult") -> "FitConfig":
+    """The settings of a replicate's stages: the point fit's, without an interval step of their own,
+    and with the dynamic stage's process-noise level fixed at the point fit's estimate.
+
+    That level (the EKF's, per presliding run; their median when there are several) is what
+    the point estimate was made with, so the replicates repeat any error it carries and the
+    pivot corrects it; re-estimating it costs a replicate two thirds of its time, for a
+    level that moves sigma1 by 1 % at most when off by a factor of 2 (experiments/README.md,
+    "Presliding estimator study").
+    """
+    config = point.config
+    config = replace(config, intervals=replace(config.intervals, method="none"))
+    outcome = point.stages.get("dynamic")
+    if outcome is None or outcome.result is None or config.dynamic.noise_std_V is not None:
+        return config
+    levels = outcome.result.diagnostics.get("noise_std_V")
+    values = [float(v) for v in (levels.values() if isinstance(levels, Mapping) else ())
+              if isinstance(v, (int, float)) and math.isfinite(v) and v > 0]
+    if not values:
+        return config
+    return replace(config, dynamic=replace(config.dynamic, noise_std_V=float(np.median(values))))
+
+
+# --- the params.json block ----------------------------------------------------------------------
+
+def _lower_limit(spec: ParameterSpec) -> float | None:
+    # every fitted friction parameter and the viscous / Coulomb terms are >= 0 by model.md
+    if spec.section == "friction" or spec.name in ("c_v", "f_c", "K", "period"):
+        return 0.0
+    return None
+
+
+def _point_values(params: Params) -> dict[str, float]:
+    return {k: v for k, v in _estimates(params, PARAMETERS).items() if math.isfinite(v)}
+
+
+def _stage_intervals(point: "FitResult") -> dict[str, tuple[float, float]]:
+    out = {}
+    for name, result in point.results().items():
+        section = names.STAGE_SECTION[name]
+        for key, (low, high) in result.intervals.items():
+            out[f"{section}.{key}"] = (float(low), float(high))
+    return out
+
+
+def _stds(point: "FitResult") -> dict[str, float]:
+    out = {}
+    for name, result in point.results().items():
+        section = names.STAGE_SECTION[name]
+        for key, value in result.uncertainty.items():
+            if isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value):
+                out[f"{section}.{key}"] = float(value)
+    return out
+
+
+def _block(values: Mapping[str, tuple[float, float]], method: str | None) -> dict[str, Any]:
+    """params.json's ``intervals``; without a method the document takes the stages' own description."""
+    if not values:
+        return {}
+    block: dict[str, Any] = {"level": LEVEL}
+    if method is not None:
+        block["method"] = method
+    for spec in PARAMETERS:
+        if spec.qualified in values:
+            low, high = values[spec.qualified]
+            block.setdefault(spec.section, {})[spec.name] = [float(low), float(high)]
+    return block
+
+
+#: An interval wider than this factor (high / low) says the campaign does not determine the parameter.
+FLAG_FACTOR = 2.0
+
+
+def bootstrap_flags(campaign: Campaign, point: "FitResult", intervals: Mapping[str, tuple[float, float]],
+                    replicates: Mapping[str, np.ndarray]) -> dict[str, str]:
+    """sigma0 and sigma1 the bootstrap shows undetermined on a campaign without a presliding run.
+
+    Flagged when the interval spans more than `FLAG_FACTOR` or reaches a bound of the dynamic
+    stage's search box, or a replicate ends on one (issue 10, "flags that fire").
+    """
+    if campaign.runs_of("presliding") or point.stages["dynamic"].status != "ok":
+        return {}
+    bounds = point.stages["dynamic"].result.diagnostics.get("bounds", {})
+    flags = {}
+    for name in ("sigma0", "sigma1"):
+        key = f"friction.{name}"
+        if key not in intervals:
+            continue
+        low, high = intervals[key]
+        box = bounds.get(name)
+        reps = np.asarray(replicates.get(key, ()), dtype=float)
+        reps = reps[np.isfinite(reps)]
+        on_bound = box is not None and (
+            low <= box[0] + 1e-9 * (box[1] - box[0]) or high >= box[1] - 1e-9 * (box[1] - box[0])
+            or bool(np.any((reps <= box[0] + 1e-9 * (box[1] - box[0])) | (reps >= box[1] - 1e-9 * (box[1] - box[0])))))
+        wide = not low > 0 or high / low > FLAG_FACTOR
+        if wide or on_bound:
+            what = (f"spans more than a factor of {FLAG_FACTOR:g}" if wide else
+                    f"reaches the search bound [{box[0]:g}, {box[1]:g}]")
+            flags[key] = (f"its 95 % bootstrap interval [{low:.3g}, {high:.3g}] {what}: the stick-slip run does "
+                          f"not determine it; a presliding run would pin it")
+    return flags
+
+
+def compute_intervals(campaign: Campaign, point: "FitResult", settings: IntervalSettings, *,
+                      progress: Progress | None = None) -> IntervalsResult:
+    """The ``intervals`` block of a fit (``settings.method``), its replicates and diagnostics.
+
+    "none": the stages' own intervals. "delta": those, and point ± 1.96 sd for every other
+    parameter with a standard deviation. "bootstrap": the bootstrap's intervals for every
+    parameter a re-run stage estimates; the stages' own for the others, else the delta one. A
+    bootstrap that cannot run (no closed-loop run for the noise level) or with fewer than
+    `MIN_REPLICATES` successful replicates falls back to "delta" and says why.
+    """
+    started = time.perf_counter()
+    points = _point_values(point.params)
+    stage_values = {k: v for k, v in _stage_intervals(point).items() if k in points}
+    specs = {p.qualified: p for p in PARAMETERS}
+    if settings.method == "none":
+        return IntervalsResult(_block(stage_values, None), None, {"method": "none"},
+                               seconds=time.perf_counter() - started)
+
+    def delta_values() -> dict[str, tuple[float, float]]:
+        out = {}
+        for key, std in _stds(point).items():
+            if key in points and specs[key] not in _NOT_FITTED:
+                out[key] = normal_interval(points[key], std, level=LEVEL, lower_limit=_lower_limit(specs[key]))
+        return out
+
+    diagnostics: dict[str, Any] = {"method": settings.method}
+    if settings.method == "delta":
+        values = {**delta_values(), **stage_values}
+        text = "normal (point ± 1.96 standard deviations) where the stages give no interval of their own"
+        return IntervalsResult(_block(values, text), None, diagnostics, seconds=time.perf_counter() - started)
+
+    boot: BootstrapResult | None = None
+    why = ""
+    try:
+        boot = bootstrap(campaign, point, settings, progress=progress)
+    except StageError as exc:
+        why = str(exc)
+    if boot is not None and boot.n_used < MIN_REPLICATES:
+        why = (f"only {boot.n_used} of {boot.requested} replicates succeeded (at least {MIN_REPLICATES} needed): "
+               f"{'; '.join(sorted(set(boot.failed.values())))[:400]}")
+    if why:
+        values = {**delta_values(), **stage_values}
+        diagnostics.update(fallback=why)
+        text = f"normal (point ± 1.96 standard deviations); the bootstrap did not run: {why}"
+        return IntervalsResult(_block(values, text), boot, diagnostics, seconds=time.perf_counter() - started)
+
+    assert boot is not None
+    delta, simulated = delta_values(), simulated_parameters(point.params)
+    values = {**delta, **stage_values}
+    booted, unpivoted = [], []
+    for key, reps in boot.replicates.items():
+        if key not in points:
+            continue
+        reps = reps[np.isfinite(reps)]
+        if reps.size < MIN_REPLICATES or (np.ptp(reps) == 0 and key not in _stds(point)):
+            continue  # held fixed by its stage (e.g. the offset of a one-direction rigid run)
+        # a parameter the simulation does not read has no value the replicates scatter about:
+        # their spread is used about the point estimate, without the pivot's bias correction
+        method = "basic-t" if key in simulated else "normal"
+        values[key] = bootstrap_interval(points[key], reps, level=LEVEL, lower_limit=_lower_limit(specs[key]),
+                                         method=method)
+        booted.append(key)
+        if method == "normal":
+            unpivoted.append(key)
+    text = (f"parametric bootstrap, {boot.n_used} replicates: the campaign re-simulated at the identified "
+            f"parameters with white process noise of {boot.noise.noise_std_V:.3g} V per sample, stages "
+            f"{', '.join(boot.stages)} re-run; basic interval with Student-t widths")
+    if unpivoted:
+        text += f" ({', '.join(unpivoted)}, which the simulation does not read: about the estimate)"
+    stated = sorted(k for k in values if k not in booted and k in stage_values)
+    normal = sorted(k for k in values if k not in booted and k not in stage_values)
+    if stated:
+        text += f"; {', '.join(stated)}: the stage's own interval"
+    if normal:
+        text += f"; {', '.join(normal)}: normal from the standard deviation"
+    diagnostics.update(replicates_requested=boot.requested, replicates_used=boot.n_used,
+                       failed={str(k): v for k, v in boot.failed.items()}, stages=list(boot.stages),
+                       noise=boot.noise.to_dict(), bootstrapped=booted)
+    flags = bootstrap_flags(campaign, point, {k: values[k] for k in booted}, boot.replicates)
+    return IntervalsResult(_block(values, text), boot, diagnostics, flags, seconds=time.perf_counter() - started)
