@@ -38,7 +38,8 @@ SMALL_TWIN = dict(ripple_loads=(-0.6, 0.0, 0.6), static_speeds=(-10.0, -4.0, -1.
                   static_max_duration=4.0, rigid_duration=2.0, dynamic_duration=5.0, step_duration=2.0,
                   tracking_duration=6.0, tracking_compensation_from=3.0)
 #: A cheap dynamic swarm (the static one is fast at its defaults).
-CHEAP_FIT = "[dynamic.swarm]\nmax_iter = 10\nn_particles = 10\n"
+# batch mechanics, not intervals (tests/test_bootstrap.py covers those): no bootstrap here
+CHEAP_FIT = "[dynamic.swarm]\nmax_iter = 10\nn_particles = 10\n[intervals]\nmethod = \"none\"\n"
 #: Good campaigns: folder -> (seed, date). Dates not in name order, so date order shows.
 GOOD = {"c1": (11, "2026-03-02"), "c2": (12, "2026-01-15"), "c3": (13, "2026-02-10")}
 BAD = "c0-bad"
