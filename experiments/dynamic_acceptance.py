@@ -83,9 +83,10 @@ def main(argv: list[str] | None = None) -> int:
             if outcome.result is not None:
                 doc_intervals = dict(outcome.result.intervals)
                 flags = dict(getattr(outcome.result, "poorly_determined", {}) or {})
-            bootstrap = getattr(fit, "intervals", None)
-            if bootstrap:
-                doc_intervals.update(bootstrap.get("friction", {}))
+            if fit.intervals.block:
+                doc_intervals.update(fit.intervals.block.get("friction", {}))
+                flags.update({k.split(".", 1)[1]: v for k, v in fit.intervals.poorly_determined.items()
+                              if k.startswith("friction.")})
             identified = _fit_points(validate_campaign(campaign, fit.params))
             true_points = _fit_points(validate_campaign(campaign, truth))
             row = {"axis": name, "seconds": seconds}

@@ -9,7 +9,8 @@ interval's width. The replicates are kept, so the table also scores the other co
 of `mill_ident.identify.intervals.bootstrap_interval` (basic on quantiles, percentile, normal)
 on the same fits.
 
-    python experiments/interval_coverage.py [--seeds 0-19] [--replicates 20] [--light] [--json FILE] [--resume]
+    python experiments/interval_coverage.py [--seeds 0-19] [--replicates 20] [--light] [--warm-start]
+                                            [--estimate-noise] [--json FILE] [--resume]
 
 One seed takes about a minute on 2 cores (point fit and 20 replicates). ``--json`` writes every
 seed's intervals and replicates as they finish; ``--resume`` reads that file and skips the seeds
@@ -64,7 +65,8 @@ def _value(params, qualified: str) -> float:
     return math.nan if value is None else float(value)
 
 
-def fit_seed(seed: int, *, replicates: int, light: bool, workers: int | None) -> dict:
+def fit_seed(seed: int, *, replicates: int, light: bool, workers: int | None,
+             settings: IntervalSettings | None = None) -> dict:
     """Log, fit and bootstrap one twin campaign; return its point estimates, intervals and replicates."""
     truth, cfg = preset("thesis-x")
     if light:
@@ -73,7 +75,8 @@ def fit_seed(seed: int, *, replicates: int, light: bool, workers: int | None) ->
         folder = make_campaign(truth, Path(tmp) / "thesis-x", seed=seed, config=cfg)
         campaign = load_campaign(folder)
         started = time.perf_counter()
-        fit = identify(campaign, FitConfig(intervals=IntervalSettings(replicates=replicates, workers=workers)))
+        base = settings or IntervalSettings()
+        fit = identify(campaign, FitConfig(intervals=replace(base, replicates=replicates, workers=workers)))
         seconds = time.perf_counter() - started
     boot = fit.intervals.bootstrap
     block = fit.intervals.block
@@ -149,6 +152,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--replicates", type=int, default=20)
     parser.add_argument("--workers", type=int, default=None)
     parser.add_argument("--light", action="store_true", help="fewer and shorter runs of the same kinds")
+    parser.add_argument("--warm-start", action="store_true", help="IntervalSettings.warm_start = true")
+    parser.add_argument("--estimate-noise", action="store_true", help="IntervalSettings.fixed_noise = false")
     parser.add_argument("--json", type=Path, default=None, help="write every seed's record here as it finishes")
     parser.add_argument("--resume", action="store_true", help="skip the seeds the --json file already holds")
     args = parser.parse_args(argv)
@@ -159,7 +164,9 @@ def main(argv: list[str] | None = None) -> int:
     for seed in _seeds(args.seeds):
         if seed in done:
             continue
-        record = fit_seed(seed, replicates=args.replicates, light=args.light, workers=args.workers)
+        settings = IntervalSettings(warm_start=args.warm_start, fixed_noise=not args.estimate_noise)
+        record = fit_seed(seed, replicates=args.replicates, light=args.light, workers=args.workers,
+                          settings=settings)
         records.append(record)
         inside = " ".join(f"{k.split('.')[1]}:{'in' if r[0] <= record['truth'][k] <= r[1] else 'OUT'}"
                           for k, r in record["interval"].items() if k in TARGETS)

@@ -37,7 +37,8 @@ _SOURCES = {
     "FrictionParams": "mill_ident.model.params", "load_params": "mill_ident.model.params",
     # identification
     "identify": "mill_ident.identify.pipeline", "FitConfig": "mill_ident.identify.pipeline",
-    "FitResult": "mill_ident.identify.pipeline", "write_fit": "mill_ident.schema",
+    "FitResult": "mill_ident.identify.pipeline", "IntervalSettings": "mill_ident.identify.bootstrap",
+    "write_fit": "mill_ident.schema",
     "read_fit": "mill_ident.schema",
     # validation
     "validate_campaign": "mill_ident.validate", "ValidateSettings": "mill_ident.validate",

@@ -40,3 +40,12 @@ class ParamsError(MillIdentError):
 
 class StageError(MillIdentError):
     """An identification, validation or report stage cannot run on the data it was given."""
+
+
+class ContourError(MillIdentError):
+    """A contour path, knot file, feed or contour case is not usable (fewer than 4 knots,
+    repeated knots, non-finite values, feed <= 0, unknown built-in path, ...).
+
+    The message names the file and row when the knots come from a CSV, e.g.
+    ``knots.csv: row 5: knot repeats the previous one (1.0, 2.0) mm``.
+    """

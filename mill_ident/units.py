@@ -1,6 +1,18 @@
-"""Named units, limits and numerical defaults in one place (see docs/model.md)."""
+"""Named units, limits and numerical defaults in one place (see docs/model.md).
+
+Declared units (campaign-format.md "Units and axis type") go through ONE table here:
+`X_UNITS` and `U_UNITS` map each accepted spelling to its dimension and its factor to the
+campaign's canonical unit, which is what every stage works in: mm (linear) or deg (rotary)
+for x, and V, A, N or N m for u. `CampaignUnits` carries a campaign's declared and canonical
+units; `CampaignUnits.label` rewrites a model-unit string ("V s/mm") into the campaign's
+("N·m s/deg").
+"""
 
 from __future__ import annotations
+
+import math
+import re
+from dataclasses import dataclass
 
 #: Drive command saturation, V (model.md: sat(u) = clip(u, -10, 10)).
 U_SATURATION_V = 10.0
@@ -28,24 +40,30 @@ CONTROLLER_GAINS = {
 #: Run kinds of the campaign format.
 RUN_KINDS = ("ripple", "rigid", "static", "dynamic", "presliding", "step", "tracking")
 
-#: Fewest samples a run of each kind must have for its stage (campaign checks). A presliding
-#: run's 2000 are 2 s at the twin's 1 ms: one burst of 3 cycles at 2 Hz (1.5 s) and its holds.
-MIN_SAMPLES_BY_KIND = {"ripple": 2000, "rigid": 500, "static": 500, "dynamic": 2000, "presliding": 2000,
-                       "step": 500, "tracking": 2000}
+#: Shortest run of each kind, s, its stage can use (campaign checks): the span the samples cover,
+#: (n - 1) T plus one median interval T, so 500 samples at the twin's 1 ms are 0.5 s. A presliding
+#: run's 2 s hold one burst of 3 cycles at 2 Hz (1.5 s) and its holds. Physical, not a sample count:
+#: a 15 ms logger needs the same seconds as a 1 ms one.
+MIN_DURATION_S_BY_KIND = {"ripple": 2.0, "rigid": 0.5, "static": 0.5, "dynamic": 2.0, "presliding": 2.0,
+                          "step": 0.5, "tracking": 2.0}
 #: Kinds whose runs must carry a reference column `r` and a `controller`.
 CLOSED_LOOP_KINDS = ("presliding", "step", "tracking")
 #: Kinds logged without feedback: an `r` column there is suspicious.
 OPEN_LOOP_KINDS = ("dynamic",)
 #: Kinds that always move the axis by many millimetres (travel under 1 mm hints at metres).
 MOVING_KINDS = ("ripple", "rigid", "step", "tracking")
-#: Native columns of a run file (campaign-format.md "Run files").
-NATIVE_COLUMNS = ("t", "u", "x", "r", "u_comp")
+#: Native columns of a run file (campaign-format.md "Run files"); u_load only with known_load = { type = "column" }.
+NATIVE_COLUMNS = ("t", "u", "x", "r", "u_comp", "u_load")
+#: Kinds of a known load (campaign-format.md ``known_load``).
+KNOWN_LOAD_TYPES = ("gravity", "constant", "column")
 #: Run-file extensions and the format each names.
 RUN_FILE_FORMATS = {".csv": "CSV", ".h5": "HDF5", ".hdf5": "HDF5", ".mat": "MATLAB",
-                    ".tdms": "TDMS", ".parquet": "Parquet"}
+                    ".tdms": "TDMS", ".parquet": "Parquet", ".txt": "text", ".dat": "text"}
 
 #: |u| at or above this, V, counts as saturated (warning, not error).
 U_SATURATION_WARN_V = 9.99
+#: |u| at or above this fraction of the campaign's ``u_limit`` counts as saturated (9.99 V of 10 V).
+U_SATURATION_WARN_FRACTION = U_SATURATION_WARN_V / U_SATURATION_V
 #: A sample interval beyond these multiples of the median one is a gap / burst: error.
 SAMPLING_GAP_FACTOR = 1.5
 SAMPLING_BURST_FACTOR = 0.5
@@ -59,3 +77,100 @@ TRAVEL_SUSPICIOUS_MM = 1.0
 U_MILLIVOLT_SUSPICIOUS_V = 100.0
 #: Window, s, of the moving average on encoder differences in `mill-ident inspect`.
 INSPECT_SPEED_WINDOW_S = 0.005
+
+#: Every accepted x unit: spelling -> (axis type, factor to the canonical unit of that axis type).
+X_UNITS = {"mm": ("linear", 1.0), "m": ("linear", 1000.0), "um": ("linear", 1e-3), "µm": ("linear", 1e-3),
+           "in": ("linear", 25.4), "deg": ("rotary", 1.0), "rad": ("rotary", 180.0 / math.pi),
+           "rev": ("rotary", 360.0)}
+#: The canonical x unit of each axis type: what the stages see.
+CANONICAL_X = {"linear": "mm", "rotary": "deg"}
+#: Every accepted u unit: spelling -> (canonical unit, factor to it).
+U_UNITS = {"V": ("V", 1.0), "mV": ("V", 1e-3), "A": ("A", 1.0), "mA": ("A", 1e-3), "N": ("N", 1.0),
+           "kN": ("N", 1e3), "N m": ("N m", 1.0), "N·m": ("N m", 1.0), "Nm": ("N m", 1.0), "N*m": ("N m", 1.0),
+           "mN m": ("N m", 1e-3), "mNm": ("N m", 1e-3)}
+#: How a canonical u unit is printed in labels (no space inside a unit).
+U_DISPLAY = {"V": "V", "A": "A", "N": "N", "N m": "N·m"}
+AXIS_TYPES = ("linear", "rotary")
+
+
+@dataclass(frozen=True)
+class CampaignUnits:
+    """A campaign's units: declared in campaign.toml (``units``, ``axis_type``) and canonical.
+
+    declared_x, declared_u: as written (defaults "mm", "V"). axis_type: "linear" | "rotary".
+    x: canonical x unit the stages work in ("mm" | "deg"); u: canonical u unit ("V", "A", "N",
+    "N m"). x_factor, u_factor: canonical units per declared unit (x_canonical = x_declared *
+    x_factor).
+    """
+
+    declared_x: str = "mm"
+    declared_u: str = "V"
+    axis_type: str = "linear"
+    x: str = "mm"
+    u: str = "V"
+    x_factor: float = 1.0
+    u_factor: float = 1.0
+
+    @classmethod
+    def parse(cls, x: str = "mm", u: str = "V", axis_type: str | None = None) -> "CampaignUnits":
+        """Check the spellings against `X_UNITS`/`U_UNITS`; ValueError naming what is wrong."""
+        if x not in X_UNITS:
+            raise ValueError(f"unknown x unit {x!r}; accepted: {', '.join(X_UNITS)}")
+        if u not in U_UNITS:
+            raise ValueError(f"unknown u unit {u!r}; accepted: {', '.join(U_UNITS)}")
+        dimension, x_factor = X_UNITS[x]
+        if axis_type is None:
+            axis_type = dimension
+        if axis_type not in AXIS_TYPES:
+            raise ValueError(f"axis_type must be one of {', '.join(AXIS_TYPES)}, got {axis_type!r}")
+        if axis_type != dimension:
+            raise ValueError(f"axis_type = {axis_type!r} but units.x = {x!r} is a {dimension} unit")
+        canonical_u, u_factor = U_UNITS[u]
+        return cls(declared_x=x, declared_u=u, axis_type=axis_type, x=CANONICAL_X[axis_type], u=canonical_u,
+                   x_factor=x_factor, u_factor=u_factor)
+
+    @property
+    def is_default(self) -> bool:
+        """True for a linear axis in mm and V: what every campaign was before units were declared."""
+        return self.x == "mm" and self.u == "V" and self.axis_type == "linear"
+
+    @property
+    def rotary(self) -> bool:
+        """True on a rotary axis (x in deg)."""
+        return self.axis_type == "rotary"
+
+    @property
+    def u_label(self) -> str:
+        """The canonical u unit as printed ("N·m")."""
+        return U_DISPLAY[self.u]
+
+    def label(self, model_unit: str) -> str:
+        """A unit string of model.md (in mm, µm and V) in this campaign's canonical units.
+
+        ``"V s/mm"`` -> ``"N·m s/deg"``; ``"mm/(s² V)"`` -> ``"deg/(s² N·m)"``; µm becomes
+        mdeg on a rotary axis. Unchanged for the default units.
+        """
+        if self.is_default:
+            return model_unit
+        out = model_unit
+        if self.x != "mm":
+            out = re.sub(r"(?<![A-Za-zµ])µm(?![A-Za-z])", "m" + self.x, out)
+            out = re.sub(r"(?<![A-Za-zµ])mm(?![A-Za-z])", self.x, out)
+        if self.u != "V":
+            out = re.sub(r"(?<![A-Za-z])V(?![A-Za-z])", self.u_label, out)
+        return out
+
+    def to_dict(self) -> dict[str, object]:
+        """params.json ``units``: declared and canonical units and the axis type."""
+        return {"axis_type": self.axis_type, "x": self.x, "u": self.u, "declared_x": self.declared_x,
+                "declared_u": self.declared_u}
+
+    @classmethod
+    def from_dict(cls, data: dict) -> "CampaignUnits":
+        """Inverse of `to_dict` (params.json ``units``); ValueError on an unknown unit."""
+        return cls.parse(str(data.get("declared_x", data.get("x", "mm"))),
+                         str(data.get("declared_u", data.get("u", "V"))), data.get("axis_type"))
+
+
+#: The units of a campaign that declares none.
+DEFAULT_UNITS = CampaignUnits()

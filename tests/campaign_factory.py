@@ -1,6 +1,6 @@
 """Small campaigns for tests: plausible columns per kind, CSV text to break, manifests.
 
-Everything is seeded; sizes default to just above the kind's minimum sample count so
+Everything is seeded; sizes default to 100 samples above the kind's minimum duration so
 that tests stay fast.
 """
 
@@ -12,7 +12,7 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 
 from mill_ident.campaign import dumps_toml, write_campaign
-from mill_ident.units import CLOSED_LOOP_KINDS, MIN_SAMPLES_BY_KIND
+from mill_ident.units import CLOSED_LOOP_KINDS, MIN_DURATION_S_BY_KIND
 
 SAMPLE_TIME_S = 0.001
 ENCODER_MM = 2e-5
@@ -25,7 +25,7 @@ def run_columns(kind: str, *, n: int | None = None, sample_time: float = SAMPLE_
     """t (s), u (V), x (mm, quantised to 20 nm) and, for closed-loop kinds (presliding, step,
     tracking) and ripple/static, r (mm)."""
     rng = np.random.default_rng(seed)
-    n = MIN_SAMPLES_BY_KIND[kind] + 100 if n is None else n
+    n = int(round(MIN_DURATION_S_BY_KIND[kind] / sample_time)) + 100 if n is None else n
     t = np.arange(n) * sample_time
     if kind in SPEED_MM_S:
         speed = SPEED_MM_S[kind]

@@ -77,6 +77,7 @@ def test_too_few_replicates_or_an_unknown_method_is_refused():
     ({"method": "profile"}, "fit.toml: [intervals] method must be one of 'bootstrap', 'delta', 'none', got 'profile'"),
     ({"workers": 0}, "fit.toml: [intervals] workers must be >= 1, got 0"),
     ({"ripple": "yes"}, "fit.toml: [intervals] ripple must be of type bool, got 'yes'"),
+    ({"warm_start": 1}, "fit.toml: [intervals] warm_start must be of type bool, got 1"),
     ({"replicate": 20}, "fit.toml: [intervals] unknown setting 'replicate'"),
     ({"noise_band_hz": -1.0}, "fit.toml: [intervals] noise_band_hz must be > 0, got -1.0"),
 ])
@@ -91,7 +92,7 @@ def test_the_intervals_table_is_read_and_recorded_in_the_settings():
     assert (config.intervals.method, config.intervals.replicates, config.intervals.workers) == ("bootstrap", 40, 1)
     assert config.intervals.ripple is True
     assert config.to_dict()["intervals"] == {"method": "bootstrap", "replicates": 40, "workers": 1, "ripple": True,
-                                             "noise_band_hz": 20.0}
+                                             "warm_start": False, "fixed_noise": True, "noise_band_hz": 20.0}
 
 
 def test_no_intervals_on_the_command_line_turns_the_step_off_and_intervals_back_on():
@@ -190,10 +191,7 @@ def test_every_replicate_succeeded_and_is_recorded(shipped):
         assert boot.replicates[f"{section}.{name}"].shape == (REPLICATES,)
 
 
-# sigma1 is left out here: with only REPLICATES = 6 the percentile interval of sigma1 (about 1 % wide) is not a
-# 95 % interval and misses the shipped truth by 0.4 %; its coverage is measured with 20 replicates over 20 seeds
-# in experiments/interval_coverage.py (90 %, experiments/README.md "Interval coverage").
-@pytest.mark.parametrize("section, name", [t for t in TARGETS if t != ("friction", "sigma1")])
+@pytest.mark.parametrize("section, name", TARGETS)
 def test_the_interval_of_a_target_parameter_contains_the_truth(shipped, section, name):
     fitted, intervals = shipped
     low, high = intervals.block[section][name]
@@ -257,3 +255,35 @@ def test_the_shipped_campaign_fits_from_the_cli_without_intervals(tmp_path):
     assert stored["provenance"]["settings"]["intervals"]["method"] == "none"
     assert "intervals" not in stored["provenance"]["optimiser"] or \
         "replicates_used" not in stored["provenance"]["optimiser"]["intervals"]
+
+
+def test_an_asymmetry_the_dynamic_runs_do_not_determine_flags_a3_dyn_and_sigma1():
+    """a3 and a3_dyn are one physical term (model.md): disjoint intervals mean the dynamic runs missed it."""
+    from mill_ident.identify.bootstrap import asymmetry_flags
+
+    agree = {"friction.a3": (0.0061, 0.0071), "friction.a3_dyn": (0.0063, 0.0070), "friction.sigma1": (0.59, 0.61)}
+    assert asymmetry_flags(agree) == {}
+    assert asymmetry_flags({"friction.a3": (0.0061, 0.0071)}) == {}  # no dynamic stage: nothing to compare
+    # the noisy twin axis of experiments/README.md: a3_dyn collapsed to 0, sigma1 +12 %
+    noisy = {"friction.a3": (0.0060, 0.0072), "friction.a3_dyn": (0.0, 0.00056), "friction.sigma1": (0.657, 0.690)}
+    flags = asymmetry_flags(noisy)
+    assert sorted(flags) == ["friction.a3_dyn", "friction.sigma1"]
+    assert "[0, 0.00056] V" in flags["friction.a3_dyn"] and "[0.006, 0.0072] V" in flags["friction.a3_dyn"]
+    assert all("slips about as far in the negative direction" in why for why in flags.values())
+    touching = {"friction.a3": (0.0060, 0.0072), "friction.a3_dyn": (0.0050, 0.0060)}
+    assert asymmetry_flags(touching) == {}
+
+
+def test_an_unidentified_offset_with_a3_on_zero_flags_the_asymmetry_and_sigma1():
+    """The noisy + 0.01 V offset twin axis (experiments/README.md): a3 pushed onto 0, a3_dyn and sigma1 follow."""
+    from mill_ident.identify.bootstrap import asymmetry_flags
+
+    noisy = {"friction.a3": (0.0, 0.0068), "friction.a3_dyn": (0.0, 0.00056), "friction.sigma1": (0.657, 0.690)}
+    flags = asymmetry_flags(noisy, offset_identified=False)
+    assert sorted(flags) == ["friction.a3", "friction.a3_dyn", "friction.sigma1"]
+    assert all("offset - a3/2" in why and "rigid run in both directions" in why for why in flags.values())
+    # the same intervals with the offset known (identified, fixed or with a prior): a3 = 0 may be the truth
+    assert asymmetry_flags(noisy, offset_identified=True) == {}
+    # a3 clear of 0: nothing to say whatever the offset
+    shipped = {"friction.a3": (0.00657, 0.00663), "friction.a3_dyn": (0.00628, 0.00703)}
+    assert asymmetry_flags(shipped, offset_identified=False) == {}

@@ -15,7 +15,7 @@ from click.testing import CliRunner
 from campaign_factory import csv_lines, entry_for, make_campaign, run_columns, write_csv_run, write_manifest
 from mill_ident.campaign import load_campaign, write_campaign
 from mill_ident.errors import CampaignError
-from mill_ident.units import MIN_SAMPLES_BY_KIND
+from mill_ident.units import MIN_DURATION_S_BY_KIND
 
 
 def _lines(kind: str = "rigid", n: int = 600, seed: int = 0, **extra: np.ndarray) -> list[str]:
@@ -383,12 +383,24 @@ def test_corrupt_mat_v73(tmp_path):
 # --- stage needs -----------------------------------------------------------------------------
 
 
-@pytest.mark.parametrize("kind", sorted(MIN_SAMPLES_BY_KIND))
+@pytest.mark.parametrize("kind", sorted(MIN_DURATION_S_BY_KIND))
 def test_run_shorter_than_its_stage_needs(tmp_path, kind):
-    need = MIN_SAMPLES_BY_KIND[kind]
-    lines = csv_lines(run_columns(kind, n=need - 1))
+    need_s = MIN_DURATION_S_BY_KIND[kind]
+    n = int(round(need_s / 1e-3))  # samples at 1 ms that cover exactly need_s
+    lines = csv_lines(run_columns(kind, n=n - 1))
     exc = _error(write_csv_run(tmp_path, "a.csv", lines, kind=kind))
-    _has(str(exc), "a.csv", f"{need - 1} samples; a '{kind}' run needs at least {need}")
+    _has(str(exc), "a.csv", f"{n - 1} samples over {(n - 1) * 1e-3:.4g} s (at 1 ms); a '{kind}' run needs at "
+                            f"least {need_s:g} s")
+    write_csv_run(tmp_path / "ok", "a.csv", csv_lines(run_columns(kind, n=n)), kind=kind)  # exactly enough
+
+
+def test_minimum_length_is_in_seconds_not_samples(tmp_path):
+    """A 15 ms logger needs the same 0.5 s of a static run as a 1 ms one: 34 samples cover 0.51 s."""
+    columns = run_columns("static", n=34, sample_time=0.015)
+    assert load_campaign(write_csv_run(tmp_path, "a.csv", csv_lines(columns), kind="static")).runs[0].n_samples == 34
+    exc = _error(write_csv_run(tmp_path / "short", "a.csv", csv_lines(run_columns("static", n=33, sample_time=0.015)),
+                               kind="static"))
+    _has(str(exc), "a.csv", "33 samples over 0.495 s (at 15 ms); a 'static' run needs at least 0.5 s")
 
 
 def _presliding(amplitude_mm: float = 0.02, follow: float = 0.98) -> dict[str, np.ndarray]:
@@ -504,9 +516,10 @@ def test_time_in_ms_is_a_warning(tmp_path):
     assert any("median sample interval 1 s: is t in ms?" in w for w in warnings), warnings
 
 
-def test_misspelt_key_is_a_warning(tmp_path):
-    (warning,) = _warnings(write_csv_run(tmp_path, "a.csv", _lines(), compensaton=True))
-    assert warning == "[[runs]] key 'compensaton' is not used (did you mean 'compensation'?)"
+def test_misspelt_key_is_an_error(tmp_path):
+    exc = _error(write_csv_run(tmp_path, "a.csv", _lines(), compensaton=True))
+    _has(str(exc), "campaign.toml", "[[runs]] entry 1 (file 'a.csv')", "unknown key 'compensaton'",
+         "did you mean 'compensation'?")
 
 
 def test_clean_run_has_no_warnings(tmp_path):
@@ -527,7 +540,7 @@ def _cli(folder: Path):
     ("bad_cell", ["a.csv, line 18, column 'x'", "got 'abc'"]),
     ("gap", ["a.csv, line 302, column 't'", "irregular sampling"]),
     ("truncated", ["a.csv, line 601", "truncated last row"]),
-    ("short", ["a.csv: 100 samples; a 'rigid' run needs at least 500"]),
+    ("short", ["a.csv: 100 samples over 0.1 s (at 1 ms); a 'rigid' run needs at least 0.5 s"]),
 ])
 def test_cli_reports_bad_input_in_one_line(tmp_path, breakage, parts):
     lines = _lines()

@@ -40,9 +40,9 @@ def _assert_native(run, expected: dict[str, np.ndarray], *, rtol: float = 0.0) -
 def test_csv_round_trip_keeps_values_to_10_digits_and_every_manifest_key(tmp_path):
     columns = run_columns("tracking", seed=3)
     columns["u_comp"] = 0.1 * columns["u"]
-    entry = entry_for("tracking", "runs/track.csv", label="track A", operator="me", repeat=2)
+    entry = entry_for("tracking", "runs/track.csv", label="track A", notes="operator: me, repeat 2")
     folder = write_campaign(tmp_path / "c", {"name": "n1", "axis": "Y", "encoder_resolution": 2e-5,
-                                             "site": "lab 3"}, [(entry, columns)])
+                                             "description": "lab 3"}, [(entry, columns)])
     campaign = load_campaign(folder)
     run = campaign.runs[0]
     for name in ("t", "u", "x", "r", "u_comp"):
@@ -51,10 +51,10 @@ def test_csv_round_trip_keeps_values_to_10_digits_and_every_manifest_key(tmp_pat
     assert run.kind == "tracking" and run.label == "track A" and run.source_format == "CSV"
     assert run.controller == ControllerSpec(type="pd", kp=103.8, kd=0.771)
     assert run.compensation_from == 1.0
-    assert run.manifest["operator"] == "me" and run.manifest["repeat"] == 2
+    assert run.manifest["notes"] == "operator: me, repeat 2"
     assert set(run.manifest) == set(entry)
     assert campaign.name == "n1" and campaign.axis == "Y" and campaign.encoder_resolution == 2e-5
-    assert campaign.manifest["site"] == "lab 3"
+    assert campaign.manifest["description"] == "lab 3"
     assert run.sha256 == hashlib.sha256((folder / "runs/track.csv").read_bytes()).hexdigest()
     assert campaign.manifest_sha256 == hashlib.sha256((folder / "campaign.toml").read_bytes()).hexdigest()
     assert campaign.input_hashes() == {"campaign.toml": campaign.manifest_sha256, "runs/track.csv": run.sha256}
@@ -206,10 +206,10 @@ def test_tdms_time_from_wf_increment(tmp_path):
 def test_tdms_time_from_sample_time(tmp_path):
     ref = _reference(10)
     _tdms(tmp_path / "s.tdms", "g", {"u": ref["u"], "x": ref["x"]})
-    write_manifest(tmp_path, [{"file": "s.tdms", "kind": "rigid", "sample_time": 0.0005}])
+    write_manifest(tmp_path, [{"file": "s.tdms", "kind": "rigid", "sample_time": 0.001}])
     run = load_campaign(tmp_path).runs[0]
-    np.testing.assert_allclose(run.t, np.arange(N) * 0.0005, rtol=0, atol=1e-15)
-    assert run.sample_time == pytest.approx(5e-4, rel=1e-12)
+    np.testing.assert_allclose(run.t, np.arange(N) * 0.001, rtol=0, atol=1e-15)
+    assert run.sample_time == pytest.approx(1e-3, rel=1e-12)
 
 
 def test_parquet_with_mapping_and_scale_of_time(tmp_path):
@@ -355,7 +355,7 @@ def test_writer_checks_what_it_wrote_and_keeps_the_old_folder_on_failure(tmp_pat
     target = make_campaign(tmp_path / "c", ("rigid",))
     before = (target / "campaign.toml").read_bytes()
     short = run_columns("rigid", n=100)
-    with pytest.raises(CampaignError, match=r"r\.csv: 100 samples; a 'rigid' run needs at least 500"):
+    with pytest.raises(CampaignError, match=r"r\.csv: 100 samples over 0\.1 s \(at 1 ms\); a 'rigid' run needs at least 0\.5 s"):
         write_campaign(target, {"name": "bad"}, [(entry_for("rigid", "r.csv"), short)])
     assert (target / "campaign.toml").read_bytes() == before and _leftovers(tmp_path) == []
 

@@ -116,9 +116,12 @@ def test_fit_table_lists_every_registry_parameter_with_its_unit(default_result_f
     document = read_fit(default_result_folder)
     lines = table_rows(summary_table(document))
     for spec in PARAMETERS:
-        row = lines[spec.name]
         value = getattr({"motor": document.params.motor, "ripple": document.params.ripple,
                          "friction": document.params.friction}[spec.section], spec.name)
+        if value is None:  # a richer static map's term (a0_neg, delta, ...) that model.md's map has not
+            assert spec.name not in lines, spec.name
+            continue
+        row = lines[spec.name]
         assert float(row[1]) == pytest.approx(value, rel=1e-5), spec.name
         assert " ".join(row[-len(spec.unit.split()):]) == spec.unit, spec.name
         interval = document.interval(spec.section, spec.name)

@@ -13,8 +13,12 @@ from conftest import DATASET
 def _fit(tmp_path, threads: str) -> dict:
     out = tmp_path / f"threads{threads}"
     env = dict(os.environ, NUMBA_NUM_THREADS=threads)
+    # The smallest bootstrap (5 replicates, run side by side on the threads): it keeps the
+    # interval step under test, at a quarter of the default cost.
+    config = tmp_path / "fit.toml"
+    config.write_text("[intervals]\nreplicates = 5\n")
     proc = subprocess.run([sys.executable, "-m", "mill_ident.cli", "fit", str(DATASET), "--out", str(out),
-                           "--seed", "3", "--quiet"], env=env, capture_output=True, text=True, timeout=600)
+                           "--seed", "3", "--config", str(config), "--quiet"], env=env, capture_output=True, text=True, timeout=600)
     assert proc.returncode == 0, proc.stderr
     doc = json.loads((out / "params.json").read_text())
     runtime = doc["provenance"].pop("runtime")
@@ -28,3 +32,4 @@ def test_params_json_identical_on_one_and_two_threads(tmp_path):
     assert one["provenance"]["seed"] == 3
     assert runtime_one["stages"]["dynamic"]["threads"] == 1
     assert runtime_two["stages"]["dynamic"]["threads"] == 2
+    assert len(one["intervals"]) > 0, "the bootstrap's intervals are part of what must not depend on threads"

@@ -73,3 +73,33 @@ def test_emps_ls_estimate_is_close_too(emps_campaign):
     assert abs(ls["f_c"] / PUBLISHED["f_c"] - 1.0) < 0.01
     assert abs(ls["offset"] / PUBLISHED["offset"] - 1.0) < 0.03
     assert abs(ls["c_v"] / PUBLISHED["c_v"] - 1.0) < 0.015
+
+
+#: Published standard deviations (PROVENANCE.md's table, converted like the values: / gtau).
+PUBLISHED_STD = {"K": 369.58 * 0.1085 / 95.1089, "c_v": 0.0057895 * 1.1460 / 203.5034,
+                 "f_c": 0.58018 * 0.1012 / 20.3935, "offset": 0.090035 * 0.0444 / 3.1648}
+
+
+def test_emps_intervals_against_the_published_estimates(emps_campaign):
+    """The bootstrap's 0.95 intervals on real data, checked against the benchmark's own estimates.
+
+    The published numbers are another estimator's (IDIM-LS) on the same record, so they are not
+    a truth; what must hold is that the two agree within their combined uncertainty. Measured:
+    the intervals contain the published K, c_v and f_c; the offset's, [-0.0958, -0.0905] V,
+    misses the published -0.0900 V by 0.0004 V: the estimates differ by 1.1 combined sd.
+    """
+    from mill_ident.identify.bootstrap import IntervalSettings
+    from mill_ident.identify.pipeline import FitConfig, identify
+
+    fit = identify(emps_campaign, FitConfig(seed=0, intervals=IntervalSettings(replicates=20)))
+    motor = fit.params.motor
+    fitted = {"K": motor.K, "c_v": motor.c_v, "f_c": motor.f_c, "offset": motor.offset}
+    inside = {}
+    for name, ref in PUBLISHED.items():
+        low, high = fit.intervals.block["motor"][name]
+        half_width_sd = (high - low) / (2 * 1.96)
+        combined = (half_width_sd ** 2 + PUBLISHED_STD[name] ** 2) ** 0.5
+        assert abs(fitted[name] - ref) < 2.0 * combined, (name, fitted[name], ref, combined)
+        assert 0.2 < half_width_sd / PUBLISHED_STD[name] < 5.0, (name, half_width_sd, PUBLISHED_STD[name])
+        inside[name] = low <= ref <= high
+    assert inside == {"K": True, "c_v": True, "f_c": True, "offset": False}, inside

@@ -134,7 +134,9 @@ def test_a_stage_without_runs_is_skipped_and_left_out(tmp_path, default_fit):
 
 def test_cli_json_and_config(tmp_path, default_fit):
     config = tmp_path / "fit.toml"
-    config.write_text("seed = 4\n[static.swarm]\nmax_iter = 30\n[dynamic.swarm]\nmax_iter = 5\nn_particles = 8\n")
+    # [intervals] method = "none": this checks how a config reaches the stages; the bootstrap has its own tests
+    config.write_text("seed = 4\n[static.swarm]\nmax_iter = 30\n[dynamic.swarm]\nmax_iter = 5\nn_particles = 8\n"
+                      "[intervals]\nmethod = \"none\"\n")
     out = tmp_path / "out"
     result = CliRunner().invoke(main, ["fit", str(default_fit.folder), "--out", str(out), "--config", str(config),
                                        "--json", "--quiet"])

@@ -155,6 +155,9 @@ def test_parameter_table_values_units_and_uncertainty(folder, page):
     heading = f"{100 * params['intervals']['level']:g} % interval" if params["intervals"] else "interval"
     assert table["parameter"] == ["parameter", "value", "± std", heading, "unit", "meaning", "equation"]
     for spec in PARAMETERS:
+        if spec.name not in params[spec.section]:  # a richer static map's term model.md's map has not
+            assert spec.name not in table, spec.name
+            continue
         row = table[spec.name]
         assert float(row[1]) == pytest.approx(params[spec.section][spec.name], rel=1e-4, abs=1e-12)
         assert row[4:] == [spec.unit, spec.meaning, spec.equation]

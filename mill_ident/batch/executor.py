@@ -146,8 +146,22 @@ class LocalExecutor(BatchExecutor):
                     yield _failed(job, "worker", f"unexpected {type(exc).__name__}: {exc}", type(exc).__name__)
             finished = True
         finally:
-            # Interrupted (Ctrl-C, or the caller stopped early): do not wait for running jobs.
+            # Interrupted (Ctrl-C, SIGTERM, or the caller stopped early): do not wait for running jobs.
+            if not finished:
+                _terminate_workers(pool)
             pool.shutdown(wait=finished, cancel_futures=True)
+
+
+def _terminate_workers(pool: ProcessPoolExecutor) -> None:
+    """Stop the pool's worker processes now. Ctrl-C reaches the whole process group, but SIGTERM
+    (``timeout``, docker, CI) only the batch process: its workers would finish their campaigns
+    into work folders the batch has already removed."""
+    processes = getattr(pool, "_processes", None) or {}
+    for process in list(processes.values()):
+        try:
+            process.terminate()
+        except (OSError, AttributeError):
+            pass
 
 
 class DaskExecutor(BatchExecutor):

@@ -6,7 +6,10 @@ moved aside to ``OUT/.<name>.batch-old-XXXX`` and removed after), and only then 
 ``OUT/<name>/batch.json`` written, atomically. A result is complete only when its stamp exists
 and every output file the stamp lists exists with the recorded sha256; a batch killed at any
 point leaves at worst a temporary folder, which the next batch removes, or a folder without a
-stamp, which the next batch redoes.
+stamp, which the next batch redoes. The two renames of a commit run with SIGINT and SIGTERM
+held (`atomic.signals_held`), and a ``kill -9`` between them leaves the older result moved aside
+with no result in its place: the next batch moves it back (`remove_leftovers`) instead of
+deleting it.
 """
 
 from __future__ import annotations
@@ -19,7 +22,7 @@ import uuid
 from pathlib import Path
 from typing import Any, Mapping
 
-from ..atomic import sha256_file, write_json_atomic
+from ..atomic import sha256_file, signals_held, write_json_atomic
 from ..schema import names
 
 STAMP_NAME = names.BATCH_STAMP_FILE
@@ -117,12 +120,19 @@ def make_work_dir(out_dir: Path, name: str) -> Path:
 
 
 def commit(work_dir: Path, result_dir: Path) -> None:
-    """Rename ``work_dir`` into place as ``result_dir``, replacing an older result."""
+    """Rename ``work_dir`` into place as ``result_dir``, replacing an older result (signals held;
+    the older result is moved back when the second rename fails)."""
     old = None
-    if result_dir.exists():
-        old = result_dir.with_name(f".{result_dir.name}{_OLD_MARK}{uuid.uuid4().hex[:8]}")
-        os.rename(result_dir, old)
-    os.rename(work_dir, result_dir)
+    with signals_held():
+        if result_dir.exists():
+            old = result_dir.with_name(f".{result_dir.name}{_OLD_MARK}{uuid.uuid4().hex[:8]}")
+            os.rename(result_dir, old)
+        try:
+            os.rename(work_dir, result_dir)
+        except BaseException:
+            if old is not None:
+                os.rename(old, result_dir)
+            raise
     if old is not None:
         shutil.rmtree(old, ignore_errors=True)
 
@@ -138,10 +148,19 @@ def is_leftover(path: Path) -> bool:
 
 
 def remove_leftovers(out_dir: Path) -> list[Path]:
-    """Remove what an interrupted batch left in ``out_dir``; returns what was removed."""
+    """Remove what an interrupted batch left in ``out_dir``; returns what was removed.
+
+    An older result moved aside (``.<name>.batch-old-*``) whose ``<name>`` is missing (the batch
+    died between the two renames of `commit`) is moved back instead.
+    """
     removed = []
     if out_dir.is_dir():
         for path in sorted(out_dir.iterdir()):
+            if path.is_dir() and _OLD_MARK in path.name and path.name.startswith("."):
+                original = out_dir / path.name[1:path.name.index(_OLD_MARK)]
+                if not original.exists():
+                    os.rename(path, original)
+                    continue
             if path.is_dir() and is_leftover(path):
                 shutil.rmtree(path, ignore_errors=True)
                 removed.append(path)

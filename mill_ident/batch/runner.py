@@ -5,7 +5,6 @@ from __future__ import annotations
 import math
 import shutil
 import sys
-import tomllib
 from dataclasses import dataclass, fields, replace
 from pathlib import Path
 from typing import Any, Mapping
@@ -301,10 +300,9 @@ def load_batch_config(path: str | Path | None, seed: int | None = None) -> tuple
     source = "config"
     if path is not None:
         source = str(path)
-        try:
-            data = tomllib.loads(Path(path).read_text(encoding="utf-8"))
-        except tomllib.TOMLDecodeError as exc:
-            raise MillIdentError(f"{path}: not valid TOML: {exc}") from None
+        from ..identify._settings import read_config_file
+
+        data = read_config_file(Path(path))  # names the file on unreadable, non-UTF-8 or bad TOML (issue 15)
     validate_table = data.pop("validate", {})
     if not isinstance(validate_table, Mapping):
         raise MillIdentError(f"{source}: [validate] must be a table")

@@ -23,11 +23,13 @@ from typing import Any, Mapping, Sequence
 from urllib.parse import quote
 
 from ..atomic import write_text_atomic
+from ..display import neutralise_bidi, shorten
+from ..errors import MillIdentError
 from ..model.registry import PARAMETERS as REGISTRY
 from ..model.registry import ParameterSpec, parameter
 from ..schema import names
 from ..schema.fit import read_fit
-from ..schema.validation import read_validation
+from ..schema.validation import params_mismatch, read_validation
 
 
 def unit_token(unit: str) -> str:
@@ -47,12 +49,19 @@ DRIFT_COLUMNS: tuple[str, ...] = tuple(f"{p.name}_{unit_token(p.unit)}" for p in
 STD_COLUMNS: tuple[str, ...] = tuple(f"{p.name}_std_{unit_token(p.unit)}" for p in DRIFT_PARAMETERS)
 #: The bounds of each parameter's interval (params.json ``intervals``), in the parameter's unit.
 INTERVAL_COLUMNS: tuple[tuple[str, str], ...] = tuple((f"{p.name}_lo", f"{p.name}_hi") for p in PARAMETERS)
+#: Validated kinds whose smallest replay fit % gets a column.
+FIT_KINDS = ("step", "tracking", "rigid", "dynamic")
 #: The parameters the campaign does not determine (params.json ``poorly_determined``), ";"-separated.
 FLAGS_COLUMN = "poorly_determined"
 FLAGS_SEPARATOR = ";"
-
-#: Validated kinds whose smallest replay fit % gets a column.
-FIT_KINDS = ("step", "tracking", "rigid", "dynamic")
+#: The fit's warnings (params.json ``warnings``, identify/warnings.py): how many, and each as
+#: ``[class] stage: run: subject: message`` joined by " | " (issue 14: nothing silent).
+WARNINGS_COUNT_COLUMN = "n_warnings"
+WARNINGS_COLUMN = "warnings"
+WARNINGS_SEPARATOR = " | "
+#: The campaign's axis type and units ("linear mm V", "rotary deg N m"): the parameter columns'
+#: unit suffixes are model.md's (mm, V); a rotary campaign's values in them are in deg and its u unit.
+UNITS_COLUMN = "units"
 
 COLUMNS: tuple[str, ...] = (
     ("campaign", "name", "date", "status", "reused", "failed_stage", "error", "time_s")
@@ -60,7 +69,7 @@ COLUMNS: tuple[str, ...] = (
     + ("n_harmonics",)
     + STD_COLUMNS
     + tuple(c for pair in INTERVAL_COLUMNS for c in pair)
-    + (FLAGS_COLUMN,)
+    + (FLAGS_COLUMN, UNITS_COLUMN, WARNINGS_COUNT_COLUMN, WARNINGS_COLUMN)
     + ("replay_fit_min_percent", "replay_worst_run")
     + tuple(f"replay_fit_{k}_percent" for k in FIT_KINDS)
     + ("fit_check", "result")
@@ -93,6 +102,9 @@ def result_values(result_dir: Path) -> dict[str, Any]:
     """
     fit = read_fit(result_dir)
     validation = read_validation(result_dir)
+    stale = params_mismatch(validation, result_dir / names.PARAMS_FILE)
+    if stale:
+        raise MillIdentError(stale)
     values: dict[str, Any] = {}
     sections = {"motor": fit.params.motor, "ripple": fit.params.ripple, "friction": fit.params.friction}
     for spec, column in zip(PARAMETERS, PARAMETER_COLUMNS):
@@ -107,6 +119,10 @@ def result_values(result_dir: Path) -> dict[str, Any]:
         if interval is not None:
             values[lo_column], values[hi_column] = interval
     values[FLAGS_COLUMN] = FLAGS_SEPARATOR.join(spec.qualified for spec, _ in fit.flags())
+    units = fit.units
+    values[UNITS_COLUMN] = f"{units.axis_type} {units.x} {units.u}"
+    values[WARNINGS_COUNT_COLUMN] = len(fit.warnings)
+    values[WARNINGS_COLUMN] = WARNINGS_SEPARATOR.join(w.line() for w in fit.warnings)
     runs = validation.runs
     if runs:
         # an undefined fit is the worst there is
@@ -144,13 +160,12 @@ def order_rows(rows: Sequence[SummaryRow]) -> tuple[tuple[SummaryRow, ...], bool
 
 
 def _cell(value: Any) -> str:
+    # Not report.tables.fmt_number on purpose: a CSV cell keeps every digit (repr) and leaves None empty.
     if value is None:
         return ""
     if isinstance(value, bool):
         return "yes" if value else "no"
-    if isinstance(value, float):
-        return repr(value)
-    return str(value)
+    return repr(value) if isinstance(value, float) else str(value)
 
 
 def write_csv(path: Path, rows: Sequence[SummaryRow]) -> None:
@@ -292,13 +307,19 @@ stage reports it. An open red circle marks a value the campaign does not determi
 """
 
 _TEXT_COLUMNS = ("campaign", "name", "date", "status", "reused", "failed_stage", FLAGS_COLUMN, "replay_worst_run",
-                 "fit_check", "result")
+                 "fit_check", "result", UNITS_COLUMN, WARNINGS_COLUMN)
 
 
 def _html_cell(value: Any) -> str:
+    """A cell of summary.html: floats to 6 digits, names with their bidi controls neutralised and
+    cut to `SUMMARY_TEXT_CHARS` characters (summary.csv keeps them whole)."""
     if isinstance(value, float):
         return f"{value:.6g}"
-    return _cell(value)
+    return neutralise_bidi(shorten(_cell(value), SUMMARY_TEXT_CHARS))
+
+
+#: Characters of a name or message in a summary.html cell.
+SUMMARY_TEXT_CHARS = 300
 
 
 def write_html(path: Path, rows: Sequence[SummaryRow], *, by_date: bool, fail_under: float | None,

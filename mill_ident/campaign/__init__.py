@@ -1,7 +1,7 @@
 """Reading, checking and writing campaign folders (docs/campaign-format.md)."""
 
 from .load import load_campaign
-from .model import Campaign, ControllerSpec, Run
+from .model import Campaign, ControllerSpec, KnownLoad, Run
 from .writer import dumps_toml, write_campaign
 
-__all__ = ["load_campaign", "write_campaign", "dumps_toml", "Campaign", "Run", "ControllerSpec"]
+__all__ = ["load_campaign", "write_campaign", "dumps_toml", "Campaign", "Run", "ControllerSpec", "KnownLoad"]

@@ -12,13 +12,24 @@ from typing import Callable, Mapping
 import numpy as np
 
 from ..errors import CampaignError
-from ..units import (CLOSED_LOOP_KINDS, MIN_SAMPLES_BY_KIND, MOVING_KINDS, OPEN_LOOP_KINDS,
+from ..units import (CLOSED_LOOP_KINDS, MIN_DURATION_S_BY_KIND, MOVING_KINDS, OPEN_LOOP_KINDS,
                      SAMPLE_TIME_SUSPICIOUS_S, SAMPLING_BURST_FACTOR, SAMPLING_GAP_FACTOR,
                      SAMPLING_JITTER_WARN, TRAVEL_SUSPICIOUS_MM, U_MILLIVOLT_SUSPICIOUS_V,
-                     U_SATURATION_V, U_SATURATION_WARN_V)
+                     U_SATURATION_V, U_SATURATION_WARN_FRACTION, U_SATURATION_WARN_V)
 
 #: Maps a 0-based sample index to where a user finds it, e.g. ``"line 18"``.
 RowLabel = Callable[[int], str]
+
+#: Largest magnitude a native column may take after scaling (t s, u V, x mm, r mm, u_comp V):
+#: far beyond any feed axis (3 years, 100 kV, 10 km), well inside float64, so that no
+#: difference, square or speed of them overflows (issue 15: x near 1e307).
+NATIVE_MAGNITUDE_LIMITS = {"t": 1e8, "u": 1e5, "x": 1e7, "r": 1e7, "u_comp": 1e5}
+#: Smallest median sample interval, s (1 GHz): below it t is not a time in seconds.
+MIN_SAMPLE_TIME_S = 1e-9
+#: A scale factor must lie in [1/MAX_SCALE_FACTOR, MAX_SCALE_FACTOR] in magnitude.
+MAX_SCALE_FACTOR = 1e9
+#: Largest magnitude of a controller gain (kp V/mm or 1/s, ki V/(mm s), kd and kv V s/mm).
+MAX_CONTROLLER_GAIN = 1e7
 
 
 def sample_label(index: int) -> str:
@@ -42,6 +53,47 @@ def fail(message: str, *, file: str, where: str | None = None, column: str | Non
     exc = CampaignError(", ".join(parts) + ": " + message)
     exc.file, exc.row, exc.column = file, row, column
     return exc
+
+
+def check_magnitudes(values: Mapping[str, np.ndarray], *, file: str, row_label: RowLabel,
+                     row_number: Callable[[int], int], displays: Mapping[str, str] | None = None) -> None:
+    """Every native column within `NATIVE_MAGNITUDE_LIMITS` (after scaling); error at the first sample beyond."""
+    shown = displays or {}
+    for native, vector in values.items():
+        limit = NATIVE_MAGNITUDE_LIMITS.get(native)
+        if limit is None or vector.size == 0:
+            continue
+        beyond = np.flatnonzero(~(np.abs(vector) <= limit))
+        if beyond.size:
+            i = int(beyond[0])
+            unit = {"t": "s", "u": "V", "u_comp": "V"}.get(native, "mm")
+            raise fail(f"{native} = {_fmt(float(vector[i]))} {unit} is beyond the physically sensible "
+                       f"+-{limit:g} {unit} (after scale; mill_ident.campaign.checks.NATIVE_MAGNITUDE_LIMITS): "
+                       "wrong units or a corrupt file?", file=file, where=row_label(i),
+                       column=shown.get(native, f"'{native}'"), row=row_number(i))
+
+
+def scale_problem(native: str, factor: float) -> str | None:
+    """Why a ``scale`` factor is refused (not finite, zero, or beyond `MAX_SCALE_FACTOR`), or None."""
+    if not (isinstance(factor, (int, float)) and not isinstance(factor, bool)) or not np.isfinite(factor) \
+            or factor == 0:
+        return f"scale.{native} must be a finite non-zero number, got {factor!r}"
+    if not (1.0 / MAX_SCALE_FACTOR <= abs(factor) <= MAX_SCALE_FACTOR):
+        return (f"scale.{native} = {factor!r} is outside the sensible range {1.0 / MAX_SCALE_FACTOR:g} to "
+                f"{MAX_SCALE_FACTOR:g} in magnitude (non-zero)")
+    return None
+
+
+def controller_gain_problem(ctype: str, name: str, gain: float) -> str | None:
+    """Why a controller gain is refused, or None: kp must be > 0, the others >= 0, all below
+    `MAX_CONTROLLER_GAIN` (a negative kp makes a positive feedback loop; issue 15)."""
+    if name == "kp" and not gain > 0:
+        return f"gain kp must be > 0 (negative feedback), got {gain!r}"
+    if gain < 0:
+        return f"gain {name} must be >= 0, got {gain!r}"
+    if gain > MAX_CONTROLLER_GAIN:
+        return f"gain {name} = {gain:g} is beyond the sensible {MAX_CONTROLLER_GAIN:g}"
+    return None
 
 
 def column_display(native: str, in_file: str) -> str:
@@ -73,6 +125,9 @@ def check_time(t: np.ndarray, *, file: str, row_label: RowLabel, row_number: Cal
                    f"sample's {_fmt(t[i - 1])} s", file=file, where=row_label(i), column=column,
                    row=row_number(i))
     median = float(np.median(dt))
+    if median < MIN_SAMPLE_TIME_S:
+        raise fail(f"median sample interval {_fmt(median)} s is below {MIN_SAMPLE_TIME_S:g} s: is t in seconds? "
+                   "(check scale.t)", file=file, column=column)
     ratio = dt / median
     gross = np.flatnonzero((ratio > SAMPLING_GAP_FACTOR) | (ratio < SAMPLING_BURST_FACTOR))
     if gross.size:
@@ -93,12 +148,22 @@ def check_time(t: np.ndarray, *, file: str, row_label: RowLabel, row_number: Cal
     return warnings
 
 
-def check_length(n_samples: int, kind: str, *, file: str) -> None:
-    """A run must hold at least MIN_SAMPLES_BY_KIND[kind] samples for its stage."""
-    need = MIN_SAMPLES_BY_KIND[kind]
-    if n_samples < need:
-        raise fail(f"{n_samples} samples; a '{kind}' run needs at least {need} "
-                   "(units.MIN_SAMPLES_BY_KIND)", file=file)
+def check_length(n_samples: int, kind: str, *, file: str, t: np.ndarray | None = None) -> None:
+    """A run must last at least MIN_DURATION_S_BY_KIND[kind] seconds for its stage.
+
+    The length is the span its samples cover: (n - 1) T + T with T the median interval (a
+    single sample covers nothing). ``t`` (s) gives the times; without it T = 1 ms.
+    """
+    need = MIN_DURATION_S_BY_KIND[kind]
+    if t is not None and t.size > 1:
+        step = float(np.median(np.diff(t)))
+        covered = float(t[-1] - t[0]) + step
+    else:
+        step = 1e-3
+        covered = step * n_samples if n_samples > 1 else 0.0
+    if covered < need * (1.0 - 1e-9):
+        raise fail(f"{n_samples} samples over {_fmt(covered, 4)} s (at {_fmt(step * 1e3, 4)} ms); a '{kind}' run "
+                   f"needs at least {need:g} s (units.MIN_DURATION_S_BY_KIND)", file=file)
 
 
 def check_compensation_from(t: np.ndarray, compensation_from: float | None, *, file: str) -> None:
@@ -163,29 +228,50 @@ def check_presliding(x: np.ndarray, r: np.ndarray, *, encoder_resolution: float 
 
 
 def soft_warnings(*, kind: str, t: np.ndarray, u: np.ndarray, x: np.ndarray, r: np.ndarray | None,
-                  speed: float | None, has_controller: bool) -> list[str]:
-    """Soft problems of one run (native units): saturation, suspicious units, odd columns."""
+                  speed: float | None, has_controller: bool, u_limit: float | None = None,
+                  u_unit: str = "V", x_unit: str = "mm") -> list[str]:
+    """Soft problems of one run (canonical units): saturation, suspicious units, odd columns.
+
+    u_limit: the campaign's or run's drive limit in ``u_unit`` (None: U_SATURATION_V, 10 V);
+    |u| at or above U_SATURATION_WARN_FRACTION of it counts as saturated. x_unit: the
+    canonical x unit ("mm", or "deg" on a rotary axis) the travel and speed messages name.
+    """
     out: list[str] = []
     n = u.size
-    saturated = int(np.count_nonzero(np.abs(u) >= U_SATURATION_WARN_V))
+    limit = U_SATURATION_V if u_limit is None else float(u_limit)
+    warn_at = U_SATURATION_WARN_V if u_limit is None else U_SATURATION_WARN_FRACTION * limit
+    saturated = int(np.count_nonzero(np.abs(u) >= warn_at))
     if saturated:
-        out.append(f"u saturated (|u| >= {U_SATURATION_WARN_V} V) on {saturated} of {n} samples "
+        out.append(f"u saturated (|u| >= {_fmt(warn_at, 6)} {u_unit}) on {saturated} of {n} samples "
                    f"({100.0 * saturated / n:.1f}%)")
     u_peak = float(np.max(np.abs(u)))
-    if u_peak > U_SATURATION_V * (1.0 + 1e-9):
+    if u_peak > limit * (1.0 + 1e-9):
         hint = (": is u in mV? (scale = {u = 0.001} converts)" if u_peak > U_MILLIVOLT_SUSPICIOUS_V
-                else "")
-        out.append(f"u reaches {_fmt(u_peak, 4)} V, beyond the ±{U_SATURATION_V:g} V drive range{hint}")
+                and u_unit == "V" else "")
+        out.append(f"u reaches {_fmt(u_peak, 4)} {u_unit}, beyond the ±{limit:g} {u_unit} drive range{hint}")
+    if x_unit == "mm":
+        travel = float(np.max(x) - np.min(x))
+        duration = float(t[-1] - t[0])
+        expected = abs(speed) * duration if speed is not None else None
+        if travel < TRAVEL_SUSPICIOUS_MM and (
+                kind in MOVING_KINDS or (expected is not None and expected > 100.0 * max(travel, 1e-12))):
+            out.append(f"x travels only {_fmt(travel, 3)} mm: is x in metres? (scale = {{x = 1000.0}} converts)")
+    return out + _soft_motion_warnings(kind=kind, t=t, x=x, r=r, speed=speed, has_controller=has_controller,
+                                       x_unit=x_unit)
+
+
+def _soft_motion_warnings(*, kind: str, t: np.ndarray, x: np.ndarray, r: np.ndarray | None, speed: float | None,
+                          has_controller: bool, x_unit: str) -> list[str]:
+    """The reference, controller and speed warnings of `soft_warnings`, units named as the campaign
+    declares them (x_unit "mm", or "deg" on a rotary axis, which gets no "is x in metres?" guess)."""
+    out: list[str] = []
     travel = float(np.max(x) - np.min(x))
     duration = float(t[-1] - t[0])
-    expected = abs(speed) * duration if speed is not None else None
-    if travel < TRAVEL_SUSPICIOUS_MM and (
-            kind in MOVING_KINDS or (expected is not None and expected > 100.0 * max(travel, 1e-12))):
-        out.append(f"x travels only {_fmt(travel, 3)} mm: is x in metres? (scale = {{x = 1000.0}} converts)")
     if r is not None:
         r_range = float(np.max(r) - np.min(r))
         if travel > 0 and r_range > 0 and not (0.01 < r_range / travel < 100.0):
-            out.append(f"r spans {_fmt(r_range, 3)} mm but x {_fmt(travel, 3)} mm: are r and x in the same units?")
+            out.append(f"r spans {_fmt(r_range, 3)} {x_unit} but x {_fmt(travel, 3)} {x_unit}: are r and x in the "
+                       f"same units?")
         if kind in OPEN_LOOP_KINDS:
             out.append(f"an r column on an open-loop '{kind}' run: kept, not used")
     if has_controller and kind in OPEN_LOOP_KINDS:
@@ -194,6 +280,6 @@ def soft_warnings(*, kind: str, t: np.ndarray, u: np.ndarray, x: np.ndarray, r: 
         mean_speed = float(x[-1] - x[0]) / duration
         ratio = mean_speed / speed
         if not (0.5 <= ratio <= 2.0):
-            out.append(f"commanded speed {_fmt(speed, 4)} mm/s but x moves at {_fmt(mean_speed, 3)} mm/s "
+            out.append(f"commanded speed {_fmt(speed, 4)} {x_unit}/s but x moves at {_fmt(mean_speed, 3)} {x_unit}/s "
                        "on average")
     return out

@@ -8,13 +8,15 @@ from typing import Any
 
 import numpy as np
 
-from ..units import INSPECT_SPEED_WINDOW_S
+from ..units import DEFAULT_UNITS, INSPECT_SPEED_WINDOW_S, CampaignUnits
 from .model import Campaign, Run
 
 
 @dataclass(frozen=True)
 class InspectRow:
-    """One run in numbers (native units)."""
+    """One run in numbers, in the campaign's canonical units (the key names keep the linear axis's
+    mm and V suffixes for compatibility: on a rotary axis travel_mm is in deg, u_min_V in the
+    campaign's u unit; `InspectReport.units` and params.json ``units`` say which)."""
 
     file: str
     kind: str
@@ -43,6 +45,11 @@ _HEADERS = ("file", "kind", "samples", "T (ms)", "duration (s)", "travel (mm)", 
             "warnings")
 
 
+def headers(units: CampaignUnits = DEFAULT_UNITS) -> tuple[str, ...]:
+    """The table's column headers in the campaign's units."""
+    return tuple(units.label(h) for h in _HEADERS)
+
+
 @dataclass(frozen=True)
 class InspectReport:
     """Per-run summary of a campaign, with every warning the checks raised."""
@@ -53,6 +60,8 @@ class InspectReport:
     encoder_resolution: float | None
     rows: tuple[InspectRow, ...]
     warnings: tuple[str, ...]  # campaign-level, then each run's prefixed with its file
+    units: CampaignUnits = DEFAULT_UNITS
+    excluded: tuple[tuple[str, str], ...] = ()  # (file, reason) of runs left out by the user
 
     @property
     def usable(self) -> bool:
@@ -61,13 +70,18 @@ class InspectReport:
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready form (what ``mill-ident inspect --json`` prints)."""
-        return {"name": self.name, "axis": self.axis, "root": str(self.root),
-                "encoder_resolution_mm": self.encoder_resolution, "usable": self.usable,
-                "runs": [row.to_dict() for row in self.rows], "warnings": list(self.warnings)}
+        out = {"name": self.name, "axis": self.axis, "root": str(self.root),
+               "encoder_resolution_mm": self.encoder_resolution, "usable": self.usable,
+               "runs": [row.to_dict() for row in self.rows], "warnings": list(self.warnings)}
+        if not self.units.is_default:
+            out["units"] = self.units.to_dict()
+        if self.excluded:
+            out["excluded"] = [{"file": f, "reason": why} for f, why in self.excluded]
+        return out
 
     def to_table(self) -> str:
         """Fixed-width text table, one line per run, units in the headers, warnings below."""
-        cells = [_HEADERS]
+        cells = [headers(self.units)]
         for row in self.rows:
             cells.append((row.file, row.kind, str(row.samples), f"{row.sample_time_ms:.4g}",
                           f"{row.duration_s:.4g}", f"{row.travel_mm:.4g}",
@@ -81,11 +95,17 @@ class InspectReport:
                              for k, (c, w) in enumerate(zip(line, widths))).rstrip()
 
         axis = f", axis {self.axis}" if self.axis else ""
-        resolution = (f", encoder {self.encoder_resolution * 1e3:g} µm/count"
+        resolution = (f", encoder {self.encoder_resolution * 1e3:g} {self.units.label('µm')}/count"
                       if self.encoder_resolution else "")
-        lines = [f"campaign '{self.name}'{axis}{resolution}: {len(self.rows)} runs in {self.root}", "",
+        u = self.units
+        kind = (f", {u.axis_type} axis, x in {u.x}, u in {u.u_label} (declared {u.declared_x}, {u.declared_u})"
+                if not u.is_default else "")
+        lines = [f"campaign '{self.name}'{axis}{kind}{resolution}: {len(self.rows)} runs in {self.root}", "",
                  fmt(cells[0]), "  ".join("-" * w for w in widths)]
         lines += [fmt(line) for line in cells[1:]]
+        if self.excluded:
+            lines += ["", f"runs left out ({len(self.excluded)}):"]
+            lines += [f"  - {file}: {why}" for file, why in self.excluded]
         if self.warnings:
             lines += ["", f"warnings ({len(self.warnings)}):"]
             lines += [f"  - {w}" for w in self.warnings]
@@ -117,4 +137,6 @@ def inspect_campaign(campaign: Campaign) -> InspectReport:
     """Summarise ``campaign`` run by run (see `InspectRow` for the quantities and units)."""
     return InspectReport(name=campaign.name, axis=campaign.axis, root=Path(campaign.root),
                          encoder_resolution=campaign.encoder_resolution,
-                         rows=tuple(_row(run) for run in campaign.runs), warnings=tuple(campaign.warnings))
+                         rows=tuple(_row(run) for run in campaign.runs), warnings=tuple(campaign.warnings),
+                         units=getattr(campaign, "units", DEFAULT_UNITS),
+                         excluded=tuple(getattr(campaign, "excluded", ())))

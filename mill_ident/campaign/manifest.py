@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import datetime
 import difflib
 import hashlib
 import math
@@ -11,14 +12,28 @@ from pathlib import Path, PurePosixPath, PureWindowsPath
 from typing import Any, Mapping
 
 from ..errors import CampaignError
-from ..units import CLOSED_LOOP_KINDS, CONTROLLER_GAINS, NATIVE_COLUMNS, RUN_FILE_FORMATS, RUN_KINDS
-from .model import ControllerSpec
+from ..units import (CLOSED_LOOP_KINDS, CONTROLLER_GAINS, KNOWN_LOAD_TYPES, NATIVE_COLUMNS, RUN_FILE_FORMATS,
+                     RUN_KINDS, CampaignUnits)
+from .checks import controller_gain_problem, scale_problem
+from .model import ControllerSpec, KnownLoad
 
 MANIFEST_NAME = "campaign.toml"
 
-#: Keys of a [[runs]] entry that the workbench reads; others are kept in Run.manifest.
+#: Keys of a [[runs]] entry; any other key is an error naming it (campaign-format.md).
 RUN_KEYS = ("file", "kind", "speed", "load", "controller", "compensation", "compensation_from",
-            "label", "columns", "scale", "group", "sample_time")
+            "label", "columns", "scale", "group", "sample_time", "signals", "window", "enabled", "u_limit",
+            "notes")
+#: Top-level keys of campaign.toml; any other key is an error naming it. ``source``, ``description``
+#: and ``notes`` are free text (the twin writes ``source``); ``date`` (a TOML date or ISO text) orders
+#: a batch's campaigns (batch/job.py); ``fixed`` and ``priors`` are the known parameters (identify/known.py).
+TOP_KEYS = ("name", "axis", "encoder_resolution", "runs", "units", "axis_type", "u_limit", "known_load",
+            "fixed", "priors", "date", "source", "description", "notes")
+#: Keys of the ``units`` table.
+UNITS_KEYS = ("x", "u")
+#: Keys of ``known_load`` per type.
+KNOWN_LOAD_KEYS = {"gravity": ("type", "amplitude", "phase"), "constant": ("type", "value"), "column": ("type",)}
+#: Native signals a ``signals`` table may name (each a two-column file: time, value).
+SIGNAL_NAMES = ("x", "u", "r", "u_comp", "u_load")
 
 
 @dataclass(frozen=True)
@@ -41,12 +56,18 @@ class RunEntry:
     sample_time: float | None  # s
     raw: Mapping[str, Any] = field(default_factory=dict)
     warnings: tuple[str, ...] = ()
+    #: native name -> (as written, absolute path) of a run given as one two-column file per signal
+    signals: Mapping[str, tuple[str, Path]] = field(default_factory=dict)
+    window: tuple[float, float] | None = None  # s: keep t0 <= t <= t1
+    enabled: bool = True
+    u_limit: float | None = None  # in the campaign's declared u unit
 
 
 @dataclass(frozen=True)
 class Manifest:
     """``campaign.toml`` read and checked."""
 
+    # Parallel to model.Campaign's fields on purpose: here as campaign.toml declares them, there in canonical units.
     root: Path
     name: str
     axis: str | None
@@ -55,6 +76,13 @@ class Manifest:
     document: Mapping[str, Any]
     sha256: str
     warnings: tuple[str, ...] = ()
+    units: CampaignUnits = field(default_factory=CampaignUnits)
+    u_limit: float | None = None  # in the declared u unit; None: units.U_SATURATION_V (10 V)
+    known_load: KnownLoad | None = None  # amplitude/value in the declared u unit, phase in the declared x unit
+    #: ``fixed`` and ``priors`` as identify/known.py's `KnownParameters` (one object holding both
+    #: tables, in both fields); None when the manifest has neither
+    fixed: Any = None
+    priors: Any = None
 
 
 def _error(message: str) -> CampaignError:
@@ -73,7 +101,11 @@ class _EntryReader:
     def __init__(self, entry: Mapping[str, Any], index: int) -> None:
         self.entry = entry
         file = entry.get("file")
-        self.where = f"[[runs]] entry {index}" + (f" (file '{file}')" if isinstance(file, str) else "")
+        signals = entry.get("signals")
+        if file is None and isinstance(signals, dict) and isinstance(signals.get("x"), str):
+            self.where = f"[[runs]] entry {index} (signals x '{signals['x']}')"
+        else:
+            self.where = f"[[runs]] entry {index}" + (f" (file '{file}')" if isinstance(file, str) else "")
 
     def error(self, message: str) -> CampaignError:
         return _error(f"{self.where}: {message}")
@@ -135,6 +167,9 @@ def parse_controller(value: Any, *, where: str = "controller") -> ControllerSpec
     for name, gain in gains.items():
         if not _is_number(gain) or not math.isfinite(gain):
             raise ValueError(f"{where} gain {name} must be a finite number ({allowed[name]}), got {gain!r}")
+        problem = controller_gain_problem(ctype, name, float(gain))  # issue 15: sign and range (checks.py)
+        if problem:
+            raise ValueError(f"{where} {problem} ({allowed[name]})")
     return ControllerSpec(type=ctype, **{k: float(v) for k, v in gains.items()})
 
 
@@ -155,7 +190,10 @@ def resolve_run_path(root: Path, file: str) -> Path:
     that the file exists.
     """
     check_relative_path(file)
-    path = (root / file).resolve()
+    try:
+        path = (root / file).resolve()
+    except (RuntimeError, OSError) as exc:  # a symlink loop (RuntimeError before Python 3.13)
+        raise ValueError(f"'file' '{file}' cannot be resolved: a symlink loop? ({exc})") from None
     try:
         path.relative_to(root)
     except ValueError:
@@ -175,14 +213,135 @@ def _close_match(word: str, choices: list[str]) -> str:
     return f" (did you mean '{match[0]}'?)" if match else ""
 
 
+def check_keys(table: Mapping[str, Any], known: tuple[str, ...] | list[str], where: str) -> None:
+    """Every key of ``table`` is one of ``known``; else an error naming the key (with a suggestion)."""
+    for key in table:
+        if key not in known:
+            hint = _close_match(str(key), list(known))
+            raise _error(f"{where}: unknown key '{key}'{hint}; known keys: {', '.join(known)}")
+
+
+def _parse_signals(root: Path, rd: _EntryReader) -> dict[str, tuple[str, Path]]:
+    table = rd.entry.get("signals")
+    if table is None:
+        return {}
+    for key in table:
+        if key not in SIGNAL_NAMES:
+            hint = _close_match(str(key), list(SIGNAL_NAMES))
+            raise rd.error(f"signals: unknown signal '{key}'{hint}; the signals are {', '.join(SIGNAL_NAMES)} "
+                           "(each file holds time and that signal's value)")
+    if "u" not in table:
+        raise rd.error("signals needs u (the command) as well as x")
+    out: dict[str, tuple[str, Path]] = {}
+    for name, file in table.items():
+        if not isinstance(file, str):
+            raise rd.error(f"signals.{name} must be a file path relative to the campaign folder, got {file!r}")
+        try:
+            out[name] = (file, resolve_run_path(root, file))
+        except ValueError as exc:
+            raise rd.error(f"signals.{name}: {exc}") from None
+    if rd.entry.get("columns") is not None or rd.entry.get("group") is not None:
+        raise rd.error("'columns' and 'group' name columns of one run file; with 'signals' each file holds "
+                       "time and one value")
+    return out
+
+
+def _parse_window(rd: _EntryReader) -> tuple[float, float] | None:
+    value = rd.entry.get("window")
+    if value is None:
+        return None
+    if (not isinstance(value, list) or len(value) != 2 or not all(_is_number(v) and math.isfinite(v) for v in value)
+            or not value[0] < value[1]):
+        raise rd.error(f"'window' must be [t0, t1] in s with t0 < t1, got {value!r}")
+    return float(value[0]), float(value[1])
+
+
+def _parse_units(document: Mapping[str, Any]) -> CampaignUnits:
+    table = document.get("units", {})
+    if not isinstance(table, dict):
+        raise _error(f"'units' must be a table such as units = {{ x = \"deg\", u = \"N m\" }}, got {table!r}")
+    check_keys(table, UNITS_KEYS, "units")
+    for key in UNITS_KEYS:
+        if key in table and not isinstance(table[key], str):
+            raise _error(f"units.{key} must be a string such as \"mm\" or \"deg\", got {table[key]!r}")
+    axis_type = document.get("axis_type")
+    if axis_type is not None and not isinstance(axis_type, str):
+        raise _error(f"'axis_type' must be \"linear\" or \"rotary\", got {axis_type!r}")
+    x_default = "deg" if axis_type == "rotary" else "mm"
+    try:
+        return CampaignUnits.parse(table.get("x", x_default), table.get("u", "V"), axis_type)
+    except ValueError as exc:
+        raise _error(str(exc)) from None
+
+
+def _number(document: Mapping[str, Any], key: str, where: str, *, positive: bool = False) -> float | None:
+    value = document.get(key)
+    if value is None:
+        return None
+    if not _is_number(value) or not math.isfinite(value) or (positive and value <= 0):
+        raise _error(f"{where}{key} must be a finite{' positive' if positive else ''} number, got {value!r}")
+    return float(value)
+
+
+def _parse_known_load(document: Mapping[str, Any], units: CampaignUnits) -> KnownLoad | None:
+    table = document.get("known_load")
+    if table is None:
+        return None
+    if not isinstance(table, dict):
+        raise _error(f"'known_load' must be a table such as known_load = {{ type = \"gravity\", amplitude = 4.0, "
+                     f"phase = 0.0 }}, got {table!r}")
+    kind = table.get("type")
+    if kind not in KNOWN_LOAD_TYPES:
+        hint = _close_match(str(kind), list(KNOWN_LOAD_TYPES))
+        raise _error(f"known_load.type must be one of {', '.join(KNOWN_LOAD_TYPES)}, got {kind!r}{hint}")
+    check_keys(table, KNOWN_LOAD_KEYS[kind], f"known_load (type '{kind}')")
+    if kind == "gravity":
+        if not units.rotary:
+            raise _error("known_load type 'gravity' (amplitude * sin(x + phase)) is for a rotary axis; on a linear "
+                         "axis gravity is a constant: known_load = { type = \"constant\", value = ... }")
+        amplitude = _number(table, "amplitude", "known_load.")
+        if amplitude is None:
+            raise _error(f"known_load type 'gravity' needs amplitude ({units.declared_u})")
+        return KnownLoad("gravity", amplitude=amplitude, phase=_number(table, "phase", "known_load.") or 0.0)
+    if kind == "constant":
+        value = _number(table, "value", "known_load.")
+        if value is None:
+            raise _error(f"known_load type 'constant' needs value ({units.declared_u})")
+        return KnownLoad("constant", value=value)
+    return KnownLoad("column")
+
+
+def _parse_known_parameters(document: Mapping[str, Any]) -> tuple[Any, Any]:
+    """``fixed`` and ``priors`` through identify/known.py when it is there, else the raw tables."""
+    if document.get("fixed") is None and document.get("priors") is None:
+        return None, None
+    try:
+        from ..identify.known import parse_known_parameters
+    except ImportError:
+        return document.get("fixed"), document.get("priors")
+    parsed = parse_known_parameters(document, MANIFEST_NAME)
+    return parsed, parsed
+
+
 def _parse_entry(root: Path, entry: Any, index: int) -> RunEntry:
     if not isinstance(entry, dict):
         raise _error(f"[[runs]] entry {index} must be a table")
     rd = _EntryReader(entry, index)
     warnings: list[str] = []
     file = entry.get("file")
-    if not isinstance(file, str):
-        raise rd.error("needs 'file', the run file's path relative to the campaign folder")
+    has_signals = entry.get("signals") is not None
+    if has_signals and file is not None:
+        raise rd.error("give either 'file' (one file with every column) or 'signals' (one file per signal), "
+                       "not both")
+    if has_signals:
+        signals_table = entry["signals"]
+        if not isinstance(signals_table, dict) or not isinstance(signals_table.get("x"), str):
+            raise rd.error("'signals' must be a table with at least x and u, e.g. "
+                           "signals = { x = \"pos.txt\", u = \"torque.txt\" }")
+        file = signals_table["x"]
+    elif not isinstance(file, str):
+        raise rd.error("needs 'file', the run file's path relative to the campaign folder (or 'signals', "
+                       "one two-column file per signal)")
     kind = entry.get("kind")
     if kind is None:
         raise rd.error(f"needs 'kind', one of {', '.join(RUN_KINDS)}")
@@ -194,7 +353,7 @@ def _parse_entry(root: Path, entry: Any, index: int) -> RunEntry:
     except ValueError as exc:
         raise rd.error(str(exc)) from None
     suffix = PurePosixPath(file).suffix.lower()
-    if suffix not in RUN_FILE_FORMATS:
+    if not has_signals and suffix not in RUN_FILE_FORMATS:
         raise rd.error(f"unsupported file type '{suffix or '(none)'}'; supported: "
                        f"{', '.join(RUN_FILE_FORMATS)}")
     controller = None
@@ -212,14 +371,14 @@ def _parse_entry(root: Path, entry: Any, index: int) -> RunEntry:
             raise rd.error(f"columns.{native} must be the column's name in the file, got {name!r}")
     scale = rd.native_table("scale")
     for native, factor in scale.items():
-        if not _is_number(factor) or not math.isfinite(factor) or factor == 0:
-            raise rd.error(f"scale.{native} must be a finite non-zero number, got {factor!r}")
-    for key in entry:
-        if key not in RUN_KEYS:
-            hint = _close_match(key, list(RUN_KEYS))
-            if hint:
-                warnings.append(f"[[runs]] key '{key}' is not used{hint}")
+        problem = scale_problem(native, factor)  # issue 15: finite, non-zero and in range (checks.py)
+        if problem:
+            raise rd.error(problem)
+    check_keys(entry, RUN_KEYS, rd.where)
+    rd.text("notes")  # free text: only its type is checked
     label = rd.text("label", allow_number=True)
+    signals = _parse_signals(root, rd)
+    u_limit = rd.number("u_limit", positive=True)
     return RunEntry(
         index=index, file=file, path=path, kind=kind,
         columns={native: mapping.get(native, native) for native in NATIVE_COLUMNS},
@@ -228,7 +387,8 @@ def _parse_entry(root: Path, entry: Any, index: int) -> RunEntry:
         compensation=rd.boolean("compensation"), compensation_from=rd.number("compensation_from"),
         label=label if label is not None else PurePosixPath(file).stem,
         group=rd.text("group"), sample_time=rd.number("sample_time", positive=True),
-        raw=dict(entry), warnings=tuple(warnings))
+        raw=dict(entry), warnings=tuple(warnings), signals=signals, window=_parse_window(rd),
+        enabled=rd.boolean("enabled") is not False, u_limit=u_limit)
 
 
 def read_manifest(folder: str | Path) -> Manifest:
@@ -264,16 +424,34 @@ def read_manifest(folder: str | Path) -> Manifest:
     resolution = document.get("encoder_resolution")
     if resolution is not None:
         if not _is_number(resolution) or not math.isfinite(resolution) or resolution <= 0:
-            raise _error(f"'encoder_resolution' must be a positive number (mm per count), got {resolution!r}")
+            raise _error(f"'encoder_resolution' must be a positive number (x unit per count: mm, or deg on a "
+                         f"rotary axis), got {resolution!r}")
         resolution = float(resolution)
+    check_keys(document, TOP_KEYS, "top level")
+    for key in ("source", "description", "notes"):
+        if document.get(key) is not None and not isinstance(document[key], str):
+            raise _error(f"'{key}' must be a string (free text), got {document[key]!r}")
+    if document.get("date") is not None and not isinstance(document["date"], (str, datetime.date)):
+        raise _error(f"'date' must be a TOML date (2026-12-01) or ISO text, got {document['date']!r}")
+    units = _parse_units(document)
+    known_load = _parse_known_load(document, units)
+    u_limit = _number(document, "u_limit", "", positive=True)
+    fixed, priors = _parse_known_parameters(document)
     entries = document.get("runs")
     if entries is None:
         raise _error("no [[runs]] entries: a campaign needs at least one run")
     if not isinstance(entries, list) or not entries:
         raise _error("'runs' must be a non-empty array of tables ([[runs]])")
     runs = tuple(_parse_entry(root, entry, i + 1) for i, entry in enumerate(entries))
+    if known_load is None or known_load.type != "column":
+        for run in runs:
+            named = "u_load" in run.signals or "u_load" in run.raw.get("columns", {})
+            if named:
+                raise _error(f"[[runs]] entry {run.index} (file '{run.file}'): names a u_load signal, but the "
+                             "campaign has no known_load = { type = \"column\" }: it would not be used")
     labels = [r.label for r in runs]
     for label in sorted({lb for lb in labels if labels.count(lb) > 1}):
         warnings.append(f"label '{label}' is used by {labels.count(label)} runs")
     return Manifest(root=root, name=name, axis=axis, encoder_resolution=resolution, runs=runs,
-                    document=document, sha256=hashlib.sha256(raw).hexdigest(), warnings=tuple(warnings))
+                    document=document, sha256=hashlib.sha256(raw).hexdigest(), warnings=tuple(warnings),
+                    units=units, u_limit=u_limit, known_load=known_load, fixed=fixed, priors=priors)

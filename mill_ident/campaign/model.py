@@ -8,6 +8,8 @@ from typing import Any, Mapping
 
 import numpy as np
 
+from ..units import DEFAULT_UNITS, U_SATURATION_V, CampaignUnits
+
 
 @dataclass(frozen=True)
 class ControllerSpec:
@@ -24,9 +26,48 @@ class ControllerSpec:
     kv: float = 0.0
 
 
+@dataclass(frozen=True)
+class KnownLoad:
+    """A known load subtracted from u before any stage sees it (campaign-format.md ``known_load``).
+
+    type "gravity": u_load(x) = amplitude * sin(x + phase) on a rotary axis (x and phase in rad);
+    "constant": u_load = value; "column": each run's logged ``u_load`` column. amplitude and
+    value are in the campaign's declared u unit, phase in its declared x unit, as written in
+    campaign.toml (`evaluate` takes canonical x and gives canonical u).
+    """
+
+    type: str
+    amplitude: float = 0.0
+    phase: float = 0.0
+    value: float = 0.0
+
+    def evaluate(self, x: np.ndarray, units: CampaignUnits = DEFAULT_UNITS) -> np.ndarray:
+        """u_load (canonical u unit) at the canonical positions ``x`` (mm or deg); not for "column"."""
+        x = np.asarray(x, dtype=np.float64)
+        if self.type == "gravity":
+            phase_deg = self.phase * units.x_factor  # declared x unit -> deg
+            return units.u_factor * self.amplitude * np.sin(np.deg2rad(x + phase_deg))
+        if self.type == "constant":
+            return np.full(x.shape, units.u_factor * self.value)
+        raise ValueError("a 'column' known load is read from the runs, not evaluated")
+
+    def to_dict(self) -> dict[str, Any]:
+        """As campaign.toml writes it."""
+        if self.type == "gravity":
+            return {"type": "gravity", "amplitude": self.amplitude, "phase": self.phase}
+        if self.type == "constant":
+            return {"type": "constant", "value": self.value}
+        return {"type": "column"}
+
+
 @dataclass(frozen=True, eq=False)
 class Run:
-    """One logged experiment, in native units (t s, u V, x mm, r mm, u_comp V)."""
+    """One logged experiment, in the campaign's canonical units (t s; x, r mm, or deg on a rotary
+    axis; u, u_comp, u_load V or the declared u unit, units.CampaignUnits).
+
+    ``u`` is the effective command u - u_load when the campaign declares a known load (the raw
+    command is ``u + u_load``); ``u_load`` is None without one.
+    """
 
     file: str  # path relative to the campaign folder, as in campaign.toml
     kind: str
@@ -44,7 +85,11 @@ class Run:
     sha256: str = ""
     manifest: Mapping[str, Any] = field(default_factory=dict)  # every key of the [[runs]] entry
     warnings: tuple[str, ...] = ()  # soft problems found by the campaign checks
-    source_format: str = ""  # e.g. "CSV", "HDF5", "MATLAB v5", "MATLAB v7.3", "TDMS", "Parquet"
+    source_format: str = ""  # e.g. "CSV", "HDF5", "MATLAB v5", "MATLAB v7.3", "TDMS", "Parquet", "text"
+    u_load: np.ndarray | None = None  # the known load subtracted from u (canonical u unit)
+    u_limit: float | None = None  # drive limit, canonical u unit (the run's, else the campaign's); None: 10 V
+    signal_files: Mapping[str, str] = field(default_factory=dict)  # other files of a `signals` run -> sha256
+    window: tuple[float, float] | None = None  # s: the crop applied to the file's samples
 
     @property
     def n_samples(self) -> int:
@@ -71,6 +116,7 @@ class Run:
 class Campaign:
     """A campaign folder read and checked: manifest fields and its runs in file order."""
 
+    # Parallel to manifest.Manifest's fields on purpose: there as declared, here in canonical units (load.py converts).
     root: Path
     name: str
     axis: str | None
@@ -79,6 +125,26 @@ class Campaign:
     manifest: Mapping[str, Any] = field(default_factory=dict)
     manifest_sha256: str = ""
     warnings: tuple[str, ...] = ()  # campaign-level ones, then each run's prefixed with its file
+    units: CampaignUnits = field(default_factory=CampaignUnits)
+    u_limit: float | None = None  # canonical u unit; None: units.U_SATURATION_V (10 V)
+    known_load: KnownLoad | None = None
+    #: the manifest's ``fixed`` and ``priors`` as identify/known.py's `KnownParameters` (both fields
+    #: hold the same object, which carries both tables), None when the manifest has neither
+    fixed: Any = None
+    priors: Any = None
+    #: runs left out by the user, (file, reason): ``enabled = false`` or not selected by ``--runs``
+    excluded: tuple[tuple[str, str], ...] = ()
+
+    @property
+    def axis_type(self) -> str:
+        """"linear" or "rotary"."""
+        return self.units.axis_type
+
+    def limit_of(self, run: Run) -> float:
+        """The drive limit of ``run`` (canonical u unit): its own, the campaign's, else 10 V."""
+        if run.u_limit is not None:
+            return run.u_limit
+        return self.u_limit if self.u_limit is not None else U_SATURATION_V
 
     def runs_of(self, kind: str) -> tuple[Run, ...]:
         """The runs of one kind (``"ripple"``, ``"rigid"``, ...), in file order."""
@@ -87,5 +153,7 @@ class Campaign:
     def input_hashes(self) -> dict[str, str]:
         """sha256 of campaign.toml and of every run file, by relative path."""
         out = {"campaign.toml": self.manifest_sha256}
-        out.update({r.file: r.sha256 for r in self.runs})
+        for r in self.runs:
+            out[r.file] = r.sha256
+            out.update(r.signal_files)
         return out

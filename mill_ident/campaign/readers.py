@@ -4,24 +4,35 @@ Each reader returns a `RawTable`: the requested columns as float64 vectors, the 
 the file holds (for "missing column" messages) and how to name a sample's place in the
 file. Any exception of the underlying library becomes a `CampaignError` naming the file
 and the format; the heavy libraries are imported only when a file of theirs is read.
+
+Before any data are read, the sizes the file declares (HDF5 dataset shapes and chunk
+counts, Parquet row counts, MATLAB variable shapes, TDMS channel lengths, CSV file size)
+are compared with `mill_ident.limits.max_input_bytes` (issue 15: a 1.9 KB HDF5 file may
+declare 3e8 chunks). An HDF5 run may not reach outside its file: external links, external
+raw-data storage and virtual datasets are refused, so the run file's sha256 covers every
+byte read. Integers beyond 2^53 (not exactly representable as float64) are refused.
 """
 
 from __future__ import annotations
 
 import csv
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Mapping
 
 import numpy as np
 
-from ..errors import CampaignError
+from ..errors import CampaignError, MillIdentError
+from ..limits import MAX_HDF5_CHUNKS, ResourceLimitError, check_declared_bytes
 from ..units import RUN_FILE_FORMATS
 from .checks import RowLabel, fail, sample_label
 
 HDF5_SIGNATURE = b"\x89HDF\r\n\x1a\n"
 #: MATLAB v7.3 files are HDF5 behind a 512-byte user block holding the MAT header.
 MAT73_USERBLOCK = 512
+#: Largest integer a float64 holds exactly; integer columns beyond it are refused.
+FLOAT64_EXACT_INT = 2 ** 53
 
 
 @dataclass
@@ -61,7 +72,31 @@ def as_vector(value: Any, *, file: str, display: str) -> np.ndarray:
     if squeezed.ndim != 1:
         raise fail(f"has shape {array.shape}: expected a vector (one value per sample)",
                    file=file, column=display)
+    check_exact_integers(squeezed, file=file, display=display)
     return np.ascontiguousarray(squeezed, dtype=np.float64)
+
+
+def check_exact_integers(values: np.ndarray, *, file: str, display: str) -> None:
+    """Integer data must be within +-2^53, where float64 holds every integer exactly."""
+    if values.dtype.kind not in "iu" or values.size == 0 or values.dtype.itemsize < 8:
+        return
+    beyond = np.flatnonzero((values > FLOAT64_EXACT_INT) | ((values < -FLOAT64_EXACT_INT)
+                                                            if values.dtype.kind == "i" else False))
+    if beyond.size:
+        i = int(beyond[0])
+        raise fail(f"integer {int(values[i])} is beyond 2^53 and cannot be represented exactly as a "
+                   f"float64 (at {sample_label(i)}); store the column as float64 or offset it",
+                   file=file, column=display)
+
+
+def _declared(file: str, what: str, n_values: float) -> None:
+    """`check_declared_bytes` for ``n_values`` values, as a CampaignError naming the file."""
+    try:
+        check_declared_bytes(8.0 * n_values, file=file, what=what)
+    except ResourceLimitError as exc:
+        raise fail(str(exc).removeprefix(f"{file}: "), file=file) from None
+    except MillIdentError as exc:  # the limit itself is unusable (MILL_IDENT_MAX_INPUT_BYTES)
+        raise fail(str(exc), file=file) from None
 
 
 # --- CSV ---------------------------------------------------------------------------------
@@ -80,8 +115,10 @@ def _read_csv(path: Path, file: str, wanted: Mapping[str, str], group: str | Non
     """Header row, then one row per sample, ',' separated, '.' decimal point (pandas C engine)."""
     import pandas as pd
 
-    if path.stat().st_size == 0:
+    size = path.stat().st_size
+    if size == 0:
         raise fail("empty file: expected a header row (t,u,x,...) and one row per sample", file=file)
+    _declared(file, "the CSV text", size / 8.0)
     try:
         with open(path, encoding="utf-8-sig", newline="") as fh:
             header_line = fh.readline()
@@ -163,6 +200,67 @@ def _read_csv(path: Path, file: str, wanted: Mapping[str, str], group: str | Non
 # --- HDF5 and MATLAB v7.3 ----------------------------------------------------------------
 
 
+def _hdf5_link_problem(fh: Any, path: str) -> str | None:
+    """Why the object at ``path`` (inside an open HDF5 file) must not be read, or None.
+
+    Each component of the path is looked at without following it: an external link (data
+    outside the campaign's file, outside its sha256) is refused; a soft link is followed
+    (it stays in the file) and its target checked the same way, at most 32 deep.
+    """
+    import h5py
+
+    parts = [p for p in path.split("/") if p]
+    current = ""
+    depth = 0
+    i = 0
+    while i < len(parts):
+        candidate = f"{current}/{parts[i]}"
+        link = fh.get(candidate, getlink=True)
+        if link is None:
+            return None  # absent: the caller reports a missing column
+        if isinstance(link, h5py.ExternalLink):
+            return (f"'{candidate.lstrip('/')}' is an HDF5 external link to '{link.path}' in file "
+                    f"'{link.filename}': a run's data must be inside its own file (the campaign's sha256 covers "
+                    f"only that file)")
+        if isinstance(link, h5py.SoftLink):
+            depth += 1
+            if depth > 32:
+                return f"'{path}' goes through more than 32 soft links (a loop?)"
+            target = link.path if link.path.startswith("/") else f"{current}/{link.path}"
+            parts = [p for p in target.split("/") if p] + parts[i + 1:]
+            current, i = "", 0
+            continue
+        current = candidate
+        i += 1
+    return None
+
+
+def _hdf5_dataset_problem(obj: Any) -> str | None:
+    """Why a dataset must not be read (storage outside the file), or None."""
+    if getattr(obj, "is_virtual", False):
+        return "is a virtual dataset (its data live in other files)"
+    try:
+        if obj.id.get_create_plist().get_external_count() > 0:
+            return "stores its raw data in an external file"
+    except Exception:  # noqa: BLE001 - a library without the call: nothing to refuse
+        pass
+    return None
+
+
+def _check_hdf5_size(obj: Any, *, file: str, display: str) -> None:
+    """Declared size and chunk count of one dataset against `mill_ident.limits`."""
+    shape = tuple(int(n) for n in (obj.shape or ()))
+    n_values = float(np.prod([float(n) for n in shape])) if shape else 1.0
+    _declared(file, f"dataset {display} of shape {shape}", n_values)
+    chunks = obj.chunks
+    if chunks:
+        n_chunks = float(np.prod([math.ceil(n / c) for n, c in zip(shape, chunks)])) if shape else 1.0
+        if n_chunks > MAX_HDF5_CHUNKS:
+            raise fail(f"dataset of shape {shape} declares {n_chunks:.3g} chunks of shape {tuple(chunks)}, more "
+                       f"than {MAX_HDF5_CHUNKS:g} (mill_ident.limits.MAX_HDF5_CHUNKS); rewrite it with "
+                       "larger chunks", file=file, column=display)
+
+
 def _read_hdf5_like(path: Path, file: str, wanted: Mapping[str, str], group: str | None, *,
                     matlab: bool) -> RawTable:
     import h5py
@@ -172,18 +270,41 @@ def _read_hdf5_like(path: Path, file: str, wanted: Mapping[str, str], group: str
         with h5py.File(path, "r") as fh:
             node = fh
             if group is not None:
+                problem = _hdf5_link_problem(fh, group)
+                if problem:
+                    raise fail(f"group {problem}", file=file)
                 node = fh.get(group)
                 if not isinstance(node, h5py.Group):
-                    groups = [k for k, v in fh.items() if isinstance(v, h5py.Group)]
+                    groups = [k for k in fh if isinstance(fh.get(k, getlink=True), h5py.HardLink)
+                              and isinstance(fh.get(k), h5py.Group)]
                     raise fail(f"no group '{group}'; groups at the root: {', '.join(groups) or '(none)'}",
                                file=file)
-            found = [k for k, v in node.items() if isinstance(v, h5py.Dataset)]
-            subgroups = [k for k, v in node.items() if isinstance(v, h5py.Group) and not k.startswith("#")]
+            prefix = node.name.rstrip("/")
+            # classify the members without following external links (they may point anywhere)
+            found, subgroups = [], []
+            for k in node:
+                if isinstance(node.get(k, getlink=True), h5py.ExternalLink):
+                    found.append(k)
+                    continue
+                member = node.get(k)
+                if isinstance(member, h5py.Dataset):
+                    found.append(k)
+                elif isinstance(member, h5py.Group) and not k.startswith("#"):
+                    subgroups.append(k)
             columns: dict[str, np.ndarray] = {}
             for name, display in wanted.items():
-                obj = node.get(name.replace(".", "/") if matlab else name)
+                inner = name.replace(".", "/") if matlab else name
+                problem = _hdf5_link_problem(fh, f"{prefix}/{inner}")
+                if problem:
+                    raise fail(problem, file=file, column=display)
+                obj = node.get(inner)
                 if not isinstance(obj, h5py.Dataset):
                     continue
+                problem = _hdf5_dataset_problem(obj)
+                if problem:
+                    raise fail(f"dataset {problem}: a run's data must be inside its own file", file=file,
+                               column=display)
+                _check_hdf5_size(obj, file=file, display=display)
                 if matlab:
                     mclass = obj.attrs.get("MATLAB_class", b"double")
                     mclass = mclass.decode() if isinstance(mclass, bytes) else str(mclass)
@@ -244,7 +365,12 @@ def _read_mat(path: Path, file: str, wanted: Mapping[str, str], group: str | Non
         variables = scipy.io.whosmat(str(path))
         found = [name for name, _shape, _cls in variables]
         tops = sorted({name.split(".")[0] for name in wanted} & set(found))
+        declared = sum(float(np.prod([float(n) for n in shape])) for name, shape, _cls in variables
+                       if name in tops)
+        _declared(file, f"the variable(s) {', '.join(tops)}", declared)
         data = scipy.io.loadmat(str(path), variable_names=tops, simplify_cells=True) if tops else {}
+    except CampaignError:
+        raise
     except Exception as exc:  # noqa: BLE001
         raise fail(f"cannot read as MATLAB v5 ({type(exc).__name__}: {exc})", file=file) from None
     columns: dict[str, np.ndarray] = {}
@@ -272,9 +398,27 @@ def _read_tdms(path: Path, file: str, wanted: Mapping[str, str], group: str | No
     Where no channel carries time, the channels' waveform properties (``wf_increment``,
     ``wf_start_offset``) give it; the loader falls back on the manifest's ``sample_time``.
     """
-    from nptdms import TdmsFile
+    import logging
 
+    from nptdms import TdmsFile
+    from nptdms.log import log_manager
+
+    # nptdms logs what it finds odd in a corrupt file on stderr; the error below says it once
+    level = log_manager.log_level
+    log_manager.set_level(logging.CRITICAL)
     try:
+        return _read_tdms_quietly(TdmsFile, path, file, wanted, group)
+    finally:
+        log_manager.set_level(level)
+
+
+def _read_tdms_quietly(TdmsFile: Any, path: Path, file: str, wanted: Mapping[str, str],  # noqa: N803
+                       group: str | None) -> RawTable:
+    try:
+        metadata = TdmsFile.read_metadata(str(path))
+        lengths = [float(len(c)) for g in metadata.groups() for c in g.channels()
+                   if g.name == group or group is None]
+        _declared(file, f"{len(lengths)} channel(s)", sum(lengths))
         tdms = TdmsFile.read(str(path))
         groups = tdms.groups()
         group_names = [g.name for g in groups]
@@ -284,6 +428,8 @@ def _read_tdms(path: Path, file: str, wanted: Mapping[str, str], group: str | No
             chosen = tdms[group]
         elif len(groups) == 1:
             chosen = groups[0]
+        elif not groups:
+            raise fail("no groups: not a TDMS file, or one without data", file=file)
         else:
             raise fail(f"{len(groups)} groups ({', '.join(group_names) or 'none'}): "
                        "say which with group = \"...\" in campaign.toml", file=file)
@@ -325,7 +471,16 @@ def _read_parquet(path: Path, file: str, wanted: Mapping[str, str], group: str |
     try:
         parquet = pq.ParquetFile(str(path))
         found = list(parquet.schema_arrow.names)
-        present = [name for name in wanted if name in found]
+    except Exception as exc:  # noqa: BLE001
+        raise fail(f"cannot read as Parquet ({type(exc).__name__}: {exc})", file=file) from None
+    present = [name for name in wanted if name in found]
+    for name in present:
+        if found.count(name) > 1:
+            raise fail(f"the file has {found.count(name)} columns named '{name}': expected one",
+                       file=file, column=wanted[name])
+    _declared(file, f"{len(present)} column(s) of {parquet.metadata.num_rows} rows",
+              float(parquet.metadata.num_rows) * len(present))
+    try:
         table = parquet.read(columns=present) if present else None
     except Exception as exc:  # noqa: BLE001
         raise fail(f"cannot read as Parquet ({type(exc).__name__}: {exc})", file=file) from None
@@ -335,7 +490,11 @@ def _read_parquet(path: Path, file: str, wanted: Mapping[str, str], group: str |
         display = wanted[name]
         if pa.types.is_timestamp(column.type):
             columns[name] = as_vector(column.to_numpy(), file=file, display=display)
-        elif pa.types.is_integer(column.type) or pa.types.is_floating(column.type):
+        elif pa.types.is_integer(column.type):
+            values = column.to_numpy()  # with nulls: float64 with NaN
+            check_exact_integers(values, file=file, display=display)
+            columns[name] = np.ascontiguousarray(values, dtype=np.float64)
+        elif pa.types.is_floating(column.type):
             values = pc.cast(column, pa.float64()).to_numpy()  # nulls become NaN
             columns[name] = np.ascontiguousarray(values, dtype=np.float64)
         else:
@@ -360,4 +519,8 @@ def read_table(path: Path, *, file: str, wanted: Mapping[str, str], group: str |
                    file=file)
     if fmt != "CSV" and path.stat().st_size == 0:
         raise fail(f"empty file: cannot read as {fmt}", file=file)
+    if fmt == "text":  # whitespace-separated text (campaign/text_signals.py)
+        from .text_signals import read_text_table
+
+        return read_text_table(path, file, wanted, group)
     return READERS[fmt](path, file, wanted, group)

@@ -24,8 +24,8 @@ from ..units import CONTROLLER_GAINS
 from .manifest import MANIFEST_NAME, check_relative_path
 from .model import ControllerSpec
 
-#: Extensions `write_campaign` writes (the reader reads more).
-WRITABLE_EXTENSIONS = (".csv", ".h5", ".hdf5")
+#: Extensions `write_campaign` writes (the reader reads more); ``.txt`` is whitespace-separated text.
+WRITABLE_EXTENSIONS = (".csv", ".h5", ".hdf5", ".txt")
 #: CSV number format: 10 significant digits.
 CSV_FLOAT_FORMAT = "%.10g"
 #: HDF5 dataset filters: gzip level 9 after byte shuffle.
@@ -137,9 +137,55 @@ def _check_column_name(name: Any, *, file: str, suffix: str) -> str:
     return name
 
 
+def _prepare_signals(entry: Mapping[str, Any], columns: Any, index: int) -> tuple[dict[str, Any], dict[str, Any]]:
+    """A ``signals`` run: file name -> (t, values) of each two-column file. A column is a 1-D array
+    on the shared ``columns["t"]`` or its own ``(t, values)`` pair (a signal logged on its own clock)."""
+    signals = entry["signals"]
+    if not isinstance(signals, Mapping) or not isinstance(columns, Mapping):
+        raise CampaignError(f"run {index}: 'signals' and columns must be mappings")
+    out: dict[str, Any] = {}
+    for native, file in signals.items():
+        if not isinstance(file, str):
+            raise CampaignError(f"run {index}: signals.{native} must be a file name, got {file!r}")
+        try:
+            check_relative_path(file)
+        except ValueError as exc:
+            raise CampaignError(str(exc), file=file) from None
+        value = columns.get(native)
+        if value is None:
+            raise CampaignError(f"run {index}: signals names {native} but columns has no {native}", file=file)
+        if isinstance(value, tuple) and len(value) == 2:
+            t, v = (np.ascontiguousarray(a, dtype=np.float64) for a in value)
+        else:
+            if "t" not in columns:
+                raise CampaignError(f"run {index}: columns needs t for signal {native} (or give it as (t, values))",
+                                    file=file)
+            t, v = (np.ascontiguousarray(columns["t"], dtype=np.float64), np.ascontiguousarray(value, dtype=np.float64))
+        if t.ndim != 1 or t.shape != v.shape or t.size == 0:
+            raise CampaignError(f"signal {native}: t and values must be 1-D of the same non-zero length", file=file)
+        out[file] = (t, v)
+    return _plain(dict(entry)), out
+
+
+def _write_signal(path: Path, t: np.ndarray, values: np.ndarray) -> None:
+    """A two-column text file: ``# t_s value`` then one ``t value`` row per sample (``%.10g``)."""
+    with open(path, "wb") as fh:
+        np.savetxt(fh, np.column_stack([t, values]), fmt=CSV_FLOAT_FORMAT, delimiter=" ", newline="\n",
+                   header="t_s value", comments="# ")
+
+
+def _write_text(path: Path, arrays: Mapping[str, np.ndarray]) -> None:
+    """A whitespace-separated text run file: a header row of names, then one row per sample."""
+    with open(path, "wb") as fh:
+        np.savetxt(fh, np.column_stack(list(arrays.values())), fmt=CSV_FLOAT_FORMAT, delimiter=" ", newline="\n",
+                   header=" ".join(arrays), comments="")
+
+
 def _prepare_run(entry: Any, columns: Any, index: int) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
     if not isinstance(entry, Mapping):
         raise CampaignError(f"run {index}: entry must be a mapping of [[runs]] keys, got {type(entry).__name__}")
+    if entry.get("signals") is not None:
+        return _prepare_signals(entry, columns, index)
     file = entry.get("file")
     if not isinstance(file, str):
         raise CampaignError(f"run {index}: entry needs 'file', a relative path ending in "
@@ -198,8 +244,10 @@ def write_campaign(folder: str | Path, manifest: Mapping[str, Any],
     load, controller as dict or `ControllerSpec`, compensation, compensation_from, ...;
     None values left out), ``columns`` column name -> 1-D array in the file's units. The
     extension of ``entry["file"]`` picks the format: ``.csv`` (header row, ``%.10g``,
-    ``\\n``) or ``.h5``/``.hdf5`` (one dataset per column at the root, gzip 9 + shuffle, no
-    timestamps). With ``check`` the finished folder is read back with `load_campaign`
+    ``\\n``), ``.txt`` (the same, space-separated) or ``.h5``/``.hdf5`` (one dataset per column
+    at the root, gzip 9 + shuffle, no timestamps). An entry with ``signals = {native: file}``
+    instead of ``file`` is written as one two-column text file (``# t_s value`` header) per
+    signal; its ``columns`` hold ``t`` and each native signal, or a signal's own ``(t, values)``. With ``check`` the finished folder is read back with `load_campaign`
     before it replaces anything, so a campaign this writes is one the workbench reads.
 
     The folder is built in a temporary folder beside ``folder`` and renamed onto it; an
@@ -214,7 +262,8 @@ def write_campaign(folder: str | Path, manifest: Mapping[str, Any],
     if not runs:
         raise CampaignError("a campaign needs at least one run")
     prepared = [_prepare_run(entry, columns, i + 1) for i, (entry, columns) in enumerate(runs)]
-    files = [entry["file"] for entry, _ in prepared]
+    files = [f for entry, arrays in prepared
+             for f in ((entry["file"],) if entry.get("signals") is None else tuple(arrays))]
     duplicates = sorted({f for f in files if files.count(f) > 1})
     if duplicates:
         raise CampaignError(f"two runs would be written to the same file: {', '.join(duplicates)}")
@@ -234,10 +283,17 @@ def write_campaign(folder: str | Path, manifest: Mapping[str, Any],
     try:
         os.chmod(staging, 0o755)
         for entry, arrays in prepared:
+            if entry.get("signals") is not None:
+                for file, (t, values) in arrays.items():
+                    (staging / file).parent.mkdir(parents=True, exist_ok=True)
+                    _write_signal(staging / file, t, values)
+                continue
             path = staging / entry["file"]
             path.parent.mkdir(parents=True, exist_ok=True)
             if path.suffix.lower() == ".csv":
                 _write_csv(path, arrays)
+            elif path.suffix.lower() == ".txt":
+                _write_text(path, arrays)
             else:
                 _write_hdf5(path, arrays)
         with open(staging / MANIFEST_NAME, "w", encoding="utf-8", newline="\n") as fh:

@@ -4,26 +4,23 @@ from __future__ import annotations
 
 import json
 import sys
-import tomllib
 from pathlib import Path
 
 import click
 
 from ..campaign import load_campaign
-from ..errors import MillIdentError
 from ..identify.pipeline import FitConfig, identify
 from ..schema.fit import FitDocument, fit_artifacts, write_fit
-from ._common import handle_errors
+from ._common import SEED, check_outputs, check_run_files, handle_errors, neutral
 
 
 def load_config(path: Path | None, seed: int | None) -> FitConfig:
     """The fit settings of a TOML file (none: the defaults), with ``seed`` overriding the file's."""
     data: dict = {}
     if path is not None:
-        try:
-            data = tomllib.loads(path.read_text(encoding="utf-8"))
-        except tomllib.TOMLDecodeError as exc:
-            raise MillIdentError(f"{path}: not valid TOML: {exc}") from None
+        from ..identify._settings import read_config_file
+
+        data = read_config_file(path)  # names the file on unreadable, non-UTF-8 or bad TOML (issue 15)
     config = FitConfig.from_mapping(data, source=str(path) if path else "config")
     if seed is not None:
         from dataclasses import replace
@@ -73,6 +70,10 @@ class _Bars:
             bar.close()
 
 
+#: What `fit` writes into --out, and what it removes there when stale (schema.fit.stale_after_fit).
+OUTPUTS = ("params.json", "fit.h5")
+STALE = ("validate.json", "validate.h5", "report.html", "report.pdf")
+
 #: Mark of a parameter the campaign does not determine (params.json ``poorly_determined``).
 FLAG_MARK = "!"
 
@@ -84,7 +85,7 @@ def summary_table(document: FitDocument) -> str:
     level = document.interval_level
     interval_header = f"{100 * level:g} % interval" if level is not None else "interval"
     rows = [(f"{p.label} {FLAG_MARK}" if p.flag else p.label, f"{p.value:.6g}",
-             f"{p.std:.2g}" if p.std is not None else "", p.interval_text(), p.spec.unit)
+             f"{p.std:.2g}" if p.std is not None else "", p.interval_text(), document.unit_of(p.spec))
             for p in document.parameter_values()]
     header = ("parameter", "value", "std", interval_header, "unit")
     widths = [max(len(r[i]) for r in rows + [header]) for i in range(len(header))]
@@ -106,14 +107,45 @@ def summary_table(document: FitDocument) -> str:
         else:
             state = f"skipped: {stage.reason}"
         lines.append(f"stage {name:8s} {state}")
+    lines += static_map_lines(document)
+    lines += warnings_lines(document)
     return "\n".join(lines)
+
+
+def static_map_lines(document: FitDocument) -> list[str]:
+    """The static map form and the information-criterion scores (identify/static.py), when the
+    fit chose among forms or the form is not model.md's; nothing otherwise."""
+    info = document.diagnostics.get("static", {}).get("static_map")
+    if not info:
+        return []
+    out = [f"\nstatic map: {info['form']} ({info['reason']})"]
+    crit = str(info.get("criterion", "bic"))
+    u = document.units.u_label if not document.units.is_default else "V"
+    for form, score in info.get("scores", {}).items():
+        mark = "*" if form == info["form"] else " "
+        out.append(f"  {mark} {form:12s} k={score['k']}  RSS={score['rss_V2']:.4g} {u}²  AIC={score['aic']:.1f}  "
+                   f"BIC={score['bic']:.1f}" + ("" if crit == "bic" else f"  ({crit.upper()} chooses)"))
+    return out
+
+
+def warnings_lines(document: FitDocument) -> list[str]:
+    """The fit's warnings (params.json ``warnings``), one per line, after the units line (issue 14)."""
+    out = []
+    if not document.units.is_default:
+        u = document.units
+        out.append(f"\nunits: {u.axis_type} axis, x in {u.x}, u in {u.u_label} (declared {u.declared_x}, "
+                   f"{u.declared_u})")
+    if document.warnings:
+        out.append(f"\nwarnings ({len(document.warnings)}):")
+        out += [f"  - {w.line()}" for w in document.warnings]
+    return out
 
 
 @click.command("fit")
 @click.argument("campaign", type=click.Path(path_type=Path))
 @click.option("--out", "out_dir", required=True, type=click.Path(file_okay=False, path_type=Path),
               help="Folder for params.json and fit.h5.")
-@click.option("--seed", type=int, default=None, help="Seed of the particle swarms (default: config's, else 0).")
+@click.option("--seed", type=SEED, default=None, help="Seed of the particle swarms, >= 0 (default: config's, else 0).")
 @click.option("--config", "config_file", type=click.Path(exists=True, dir_okay=False, path_type=Path),
               help="TOML file: 'seed', tables [ripple], [rigid], [static], [dynamic] of stage settings and "
                    "[intervals].")
@@ -122,21 +154,40 @@ def summary_table(document: FitDocument) -> str:
                    "[intervals] method), or skip the interval step (only the stages' own intervals).")
 @click.option("--json", "as_json", is_flag=True, help="Print params.json to stdout instead of the table.")
 @click.option("--quiet", is_flag=True, help="No progress bars.")
+@click.option("--runs", "runs", multiple=True, metavar="GLOB",
+              help="Fit only the runs whose file path, file name or label matches GLOB (repeatable).")
+@click.option("--strict", is_flag=True, help="Exit 1 when the fit raised any warning (they are listed).")
 @handle_errors
 def command(campaign: Path, out_dir: Path, seed: int | None, config_file: Path | None, intervals: bool | None,
-            as_json: bool, quiet: bool) -> None:
-    """Identify the force ripple, motor constant and LuGre friction of CAMPAIGN (dissertation 2.3-2.5)."""
+            as_json: bool, quiet: bool, runs: tuple[str, ...] = (), strict: bool = False) -> None:
+    """Identify the force ripple, motor constant and LuGre friction of CAMPAIGN (dissertation 2.3-2.5).
+
+    params.json and fit.h5 replace the folder's earlier pair as one transaction; a validation
+    of other parameters and the earlier report in OUT are removed with it (they would be stale).
+    """
+    check_outputs(out_dir, campaign=campaign, outputs=OUTPUTS, inputs=(config_file,))
     config = with_intervals(load_config(config_file, seed), intervals)
-    loaded = load_campaign(campaign)
+    loaded = load_campaign(campaign, select=runs or None)
+    check_run_files(out_dir, loaded)
     bars = _Bars(enabled=not quiet)
     try:
         result = identify(loaded, config, progress=bars)
     finally:
         bars.close()
     document = FitDocument.from_result(result)
+    before = {name for name in STALE if (out_dir / name).exists()}
     paths = write_fit(document, out_dir, artifacts=fit_artifacts(result))
+    removed = sorted(name for name in before if not (out_dir / name).exists())
     if as_json:
         click.echo(json.dumps(document.to_dict(), indent=2))
     else:
-        click.echo(summary_table(document))
+        click.echo(neutral(summary_table(document)))
+        if result.excluded:
+            click.echo(f"\nruns left out ({len(result.excluded)}): "
+                       + "; ".join(f"{file}: {why}" for file, why in result.excluded))
         click.echo(f"\nwrote {paths['params']} and {paths['artifacts']}")
+    if removed:
+        click.echo(f"removed the stale {', '.join(removed)} of the earlier fit from {out_dir}", err=as_json)
+    if strict and document.warnings:
+        click.echo(f"--strict: {len(document.warnings)} warning(s)", err=True)
+        sys.exit(1)

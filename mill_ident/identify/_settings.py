@@ -3,14 +3,23 @@
 A bad value raises `InvalidSetting`, which names the dataclass and the setting
 (``SwarmSettings: n_particles must be >= 2, got 0``); `FitConfig.from_mapping` re-words it
 with the config file and table (``fit.toml: [dynamic.swarm] n_particles must be >= 2, got 0``).
+
+A settings dataclass declares each field's check beside it with `setting` (``cutoff_hz:
+float = setting(100.0, "float", minimum=0.0, strict_minimum=True)``) and derives from
+`CheckedSettings`, whose ``__post_init__`` runs `check_settings`: every declared check, in
+field order. A check no `setting` expresses goes in the class's own ``__post_init__``, after
+``super().__post_init__()``.
 """
 
 from __future__ import annotations
 
 import math
+from dataclasses import field, fields
+from pathlib import Path
 from typing import Any, Sequence
 
-from ..errors import StageError
+from ..errors import MillIdentError, StageError
+from ..limits import MAX_SETTING_COUNT, MAX_SETTING_MAGNITUDE
 
 
 class InvalidSetting(StageError):
@@ -32,9 +41,15 @@ def _is_number(value: Any) -> bool:
 
 def check_int(owner: str, name: str, value: Any, *, minimum: int | None = None,
               maximum: int | None = None) -> None:
-    """An integer (not a bool) within [minimum, maximum]."""
+    """An integer (not a bool) within [minimum, maximum].
+
+    Without a ``maximum``, `mill_ident.limits.MAX_SETTING_COUNT` caps it: every count a user
+    gives (iterations, particles, members, replicates) bounds a loop (issue 15).
+    """
     if isinstance(value, bool) or not isinstance(value, int):
         raise InvalidSetting(owner, name, f"must be an integer, got {value!r}")
+    if maximum is None:
+        maximum = MAX_SETTING_COUNT
     if minimum is not None and value < minimum:
         raise InvalidSetting(owner, name, f"must be >= {minimum}, got {value!r}")
     if maximum is not None and value > maximum:
@@ -44,9 +59,12 @@ def check_int(owner: str, name: str, value: Any, *, minimum: int | None = None,
 def check_float(owner: str, name: str, value: Any, *, minimum: float | None = None,
                 maximum: float | None = None, strict_minimum: bool = False,
                 strict_maximum: bool = False) -> None:
-    """A finite number within the given (closed or open) bounds."""
+    """A finite number within the given (closed or open) bounds, and at most
+    `mill_ident.limits.MAX_SETTING_MAGNITUDE` in magnitude."""
     if not _is_number(value) or not math.isfinite(value):
         raise InvalidSetting(owner, name, f"must be a finite number, got {value!r}")
+    if abs(value) > MAX_SETTING_MAGNITUDE:
+        raise InvalidSetting(owner, name, f"must be at most {MAX_SETTING_MAGNITUDE:g} in magnitude, got {value!r}")
     if minimum is not None and (value <= minimum if strict_minimum else value < minimum):
         raise InvalidSetting(owner, name, f"must be {'>' if strict_minimum else '>='} {minimum:g}, got {value!r}")
     if maximum is not None and (value >= maximum if strict_maximum else value > maximum):
@@ -71,6 +89,8 @@ def check_interval(owner: str, name: str, value: Any, *, minimum: float | None =
     if (not isinstance(value, (tuple, list)) or len(value) != 2
             or not all(_is_number(v) and math.isfinite(v) for v in value) or not value[0] < value[1]):
         raise InvalidSetting(owner, name, f"must be two finite numbers low < high, got {value!r}")
+    if max(abs(value[0]), abs(value[1])) > MAX_SETTING_MAGNITUDE:
+        raise InvalidSetting(owner, name, f"must be at most {MAX_SETTING_MAGNITUDE:g} in magnitude, got {value!r}")
     if minimum is not None and (value[0] <= minimum if strict_minimum else value[0] < minimum):
         raise InvalidSetting(owner, name, f"must have low {'>' if strict_minimum else '>='} {minimum:g}, "
                                           f"got {value!r}")
@@ -80,3 +100,59 @@ def check_type(owner: str, name: str, value: Any, kind: type) -> None:
     """An instance of ``kind`` (a nested settings block)."""
     if not isinstance(value, kind):
         raise InvalidSetting(owner, name, f"must be a {kind.__name__}, got {type(value).__name__}")
+
+
+_CHECKS = {"float": check_float, "int": check_int, "bool": check_bool, "choice": check_choice,
+           "interval": check_interval, "type": check_type}
+
+
+def setting(default: Any, check: str, *, optional: bool = False, **bounds: Any) -> Any:
+    """A dataclass field with default ``default`` whose value `check_settings` checks.
+
+    check: "float", "int", "bool", "choice", "interval" or "type" (`check_float`, `check_int`,
+    ...); bounds: that function's keyword arguments (``minimum``, ``strict_minimum``, ...,
+    ``choices`` of "choice", ``kind`` of "type"); optional: None is accepted as well.
+    """
+    if check not in _CHECKS:
+        raise ValueError(f"unknown setting check {check!r}; expected one of {', '.join(_CHECKS)}")
+    return field(default=default, metadata={"check": (check, optional, bounds)})
+
+
+def check_settings(settings: Any) -> None:
+    """Run the check every field of the dataclass instance ``settings`` declares with `setting`,
+    in field order; InvalidSetting naming the dataclass and the first bad setting."""
+    owner = type(settings).__name__
+    for f in fields(settings):
+        if "check" not in f.metadata:
+            continue
+        check, optional, bounds = f.metadata["check"]
+        value = getattr(settings, f.name)
+        if not (optional and value is None):
+            _CHECKS[check](owner, f.name, value, **bounds)
+
+
+class CheckedSettings:
+    """Base of the settings dataclasses: ``__post_init__`` runs `check_settings`."""
+
+    def __post_init__(self) -> None:
+        check_settings(self)
+
+
+def read_config_file(path: Path) -> dict[str, Any]:
+    """The TOML document of a fit config file, as a dict; MillIdentError naming the file when it
+    cannot be read, is not UTF-8 (the byte and its offset) or is not TOML.
+
+    `mill_ident.identify.pipeline.FitConfig.from_mapping` (with ``source=str(path)``) then
+    checks every table and setting, naming the file too.
+    """
+    import tomllib
+
+    from ..schema.checks import read_utf8_text
+
+    text = read_utf8_text(path, MillIdentError)
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise MillIdentError(f"{path}: not valid TOML: {exc}") from None
+    except RecursionError:
+        raise MillIdentError(f"{path}: not valid TOML: nested too deeply") from None

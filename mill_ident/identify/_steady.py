@@ -2,8 +2,15 @@
 
 Shared by the stages that read constant-speed runs (static friction map, eq. 32; the
 force-ripple spectrum). A constant-speed run under closed loop starts with a transient
-(the axis accelerating, the integrator winding up) and may end with a stop; the steady
-part is where the smoothed encoder velocity stays close to its median. On that window:
+(the axis accelerating, the integrator winding up) and may end with a stop, or stop in
+between (a joint that hit its limit, a log cropped late); the steady part is where the
+smoothed encoder velocity stays close to its plateau. Every threshold is physical, in the
+campaign's units: seconds (skip, smoothing, shortest window), a speed band (a fraction of
+the plateau speed and a floor in x-unit/s) -- nothing counts samples, so a 3 s run logged
+at 15 ms is as usable as one logged at 1 ms. The plateau is the median of the smoothed
+velocity after the skip; when the run is stopped for much of its length that median is
+not the plateau, and the finder falls back to the median over the moving samples (those
+faster than the band's floor), or the commanded speed when one is given. On that window:
 
 - the speed is the least-squares slope of x over t (`fit_speed`), which uses every
   encoder count and is not biased by quantisation;
@@ -22,11 +29,11 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from ..errors import StageError
-from ._settings import check_float
+from ._settings import CheckedSettings, setting
 
 
 @dataclass(frozen=True)
-class SteadySettings:
+class SteadySettings(CheckedSettings):
     """How to find the steady window of a constant-speed run.
 
     skip_s: start transient always skipped, s (at most half the run).
@@ -36,18 +43,11 @@ class SteadySettings:
     min_window_s: shortest acceptable steady window, s.
     """
 
-    skip_s: float = 0.5
-    smoothing_s: float = 0.05
-    tolerance_fraction: float = 0.1
-    tolerance_mm_s: float = 0.05
-    min_window_s: float = 0.5
-
-    def __post_init__(self) -> None:
-        owner = type(self).__name__
-        for name in ("skip_s", "tolerance_fraction", "tolerance_mm_s"):
-            check_float(owner, name, getattr(self, name), minimum=0.0)
-        for name in ("smoothing_s", "min_window_s"):
-            check_float(owner, name, getattr(self, name), minimum=0.0, strict_minimum=True)
+    skip_s: float = setting(0.5, "float", minimum=0.0)
+    smoothing_s: float = setting(0.05, "float", minimum=0.0, strict_minimum=True)
+    tolerance_fraction: float = setting(0.1, "float", minimum=0.0)
+    tolerance_mm_s: float = setting(0.05, "float", minimum=0.0)
+    min_window_s: float = setting(0.5, "float", minimum=0.0, strict_minimum=True)
 
 
 @dataclass(frozen=True)
@@ -120,14 +120,18 @@ def fit_speed(t: np.ndarray, x: np.ndarray) -> float:
 
 
 def find_steady_window(t: np.ndarray, x: np.ndarray, settings: SteadySettings = SteadySettings(),
-                       *, name: str = "run") -> SteadyWindow:
+                       *, name: str = "run", commanded_speed: float | None = None) -> SteadyWindow:
     """The longest stretch after the start transient where the speed stays near its median.
 
     1. smoothed velocity (`smoothed_velocity`);
     2. its median over the samples after ``skip_s`` (the candidate part);
     3. the longest contiguous run of candidate samples within the tolerance band;
     4. that run shrunk by half a smoothing window at each end, where the moving average
-       still sees samples outside it.
+       still sees samples outside it;
+    5. if that median is inside its own band (the axis stood still for most of the run) or
+       the window is shorter than ``min_window_s``: steps 3-4 again around the commanded
+       speed ``commanded_speed`` (x-unit/s, optional), then around the median of the moving
+       samples (|v| above ``tolerance_mm_s``); the first that gives a long enough window wins.
 
     Raises StageError (naming ``name``) when the window is shorter than ``min_window_s``
     or the axis does not move.
@@ -145,14 +149,28 @@ def find_steady_window(t: np.ndarray, x: np.ndarray, settings: SteadySettings = 
     candidate = v[skip:]
     median = float(np.median(candidate))
     tolerance = max(settings.tolerance_fraction * abs(median), settings.tolerance_mm_s)
+    half = max(1, int(round(0.5 * settings.smoothing_s / dt)))
+    start, stop = _band_window(candidate, median, tolerance, skip, half)
+    if (abs(median) <= tolerance or not _long_enough(t, start, stop, settings.min_window_s)):
+        # a run stopped for much of its length, or cropped: the plateau of the moving samples
+        moving = np.abs(candidate) > settings.tolerance_mm_s
+        references = []
+        if commanded_speed is not None and abs(commanded_speed) > settings.tolerance_mm_s:
+            references.append(float(commanded_speed))
+        if moving.any():
+            references.append(float(np.median(candidate[moving])))
+        for reference in references:
+            tol = max(settings.tolerance_fraction * abs(reference), settings.tolerance_mm_s)
+            s0, s1 = _band_window(candidate, reference, tol, skip, half)
+            if _long_enough(t, s0, s1, settings.min_window_s):
+                # the plateau of the window found, for the record
+                median, tolerance, start, stop = reference, tol, s0, s1
+                break
     if abs(median) <= tolerance:
         raise StageError(f"{name}: the axis does not move at a steady speed (median velocity "
-                         f"{median:.3g} mm/s after the first {settings.skip_s} s)")
-    inside = np.abs(candidate - median) <= tolerance
-    start, stop = _longest_true_run(inside)
-    half = max(1, int(round(0.5 * settings.smoothing_s / dt)))
-    start, stop = skip + start + half, skip + stop - half
-    if stop - start < 3 or (t[stop - 1] - t[start]) < settings.min_window_s:
+                         f"{median:.3g} mm/s after the first {settings.skip_s} s, band "
+                         f"{tolerance:.3g} mm/s)")
+    if not _long_enough(t, start, stop, settings.min_window_s):
         length = max(0.0, float(t[max(stop - 1, start)] - t[min(start, n - 1)]))
         raise StageError(f"{name}: steady-speed window is only {length:.3g} s long, needs at least "
                          f"{settings.min_window_s} s (velocity within {tolerance:.3g} mm/s of its "
@@ -162,6 +180,19 @@ def find_steady_window(t: np.ndarray, x: np.ndarray, settings: SteadySettings = 
                         t_stop_s=float(t[stop - 1]), median_velocity_mm_s=median,
                         tolerance_mm_s=float(tolerance), speed_mm_s=speed,
                         velocity_std_mm_s=float(np.std(v[start:stop])))
+
+
+def _band_window(candidate: np.ndarray, reference: float, tolerance: float, skip: int,
+                 half: int) -> tuple[int, int]:
+    """(start, stop) in run samples of the longest stretch of ``candidate`` within ``tolerance`` of
+    ``reference``, shrunk by ``half`` samples (half a smoothing window) at each end."""
+    start, stop = _longest_true_run(np.abs(candidate - reference) <= tolerance)
+    return skip + start + half, skip + stop - half
+
+
+def _long_enough(t: np.ndarray, start: int, stop: int, min_window_s: float) -> bool:
+    """The window start:stop spans at least ``min_window_s`` (and 3 samples, to fit a slope)."""
+    return stop - start >= 3 and (t[stop - 1] - t[start]) >= min_window_s
 
 
 def _longest_true_run(mask: np.ndarray) -> tuple[int, int]:

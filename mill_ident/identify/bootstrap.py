@@ -22,10 +22,13 @@ come for free when the whole campaign is made again and the stages re-run on it:
    the rigid one read, the dynamic stage's a3_dyn for its own), with fresh white noise at
    that level (and a ripple jog's constant load, estimated as the replay's mean command
    residual), and re-runs the stages rigid, static and dynamic on it through `identify`,
-   with the point fit's settings. The dynamic stage is warm-started (one particle at the
-   point estimate) and skips its own covariance, which the replicates replace. The ripple
-   stage is re-run only with ``ripple = true``; otherwise its point result is reused (it
-   hardly moves K or the friction, and its replicates would need the jogs' loads).
+   with the point fit's settings and its own seed (`replicate_config`). The dynamic stage
+   runs as in the point fit, swarm included (its optimiser scatter is part of the point
+   estimate's error, so the replicates must carry it too), with two savings: the process
+   noise of its ensembles is fixed at the point fit's estimate, and its own covariance,
+   which the replicates replace, is skipped. The ripple stage is re-run only with
+   ``ripple = true``; otherwise its point result is reused (its estimation error moves K,
+   a0, a1 and v0 by under 6 % of their spread, experiments/README.md).
 3. **Intervals** from the replicates (`intervals.bootstrap_interval`: basic bootstrap with
    Student-t widths, see that module), for every parameter a re-run stage estimates. The
    rigid stage's c_v and f_c are its Coulomb + viscous summary of a plant whose friction
@@ -106,6 +109,14 @@ class IntervalSettings:
     workers: threads running replicates side by side, >= 1; None: every core. The result
         does not depend on it.
     ripple: re-fit the ripple stage in every replicate too (else its point result is reused).
+    warm_start: start each replicate's dynamic stage at the point estimate instead of
+        running its swarm: 40 % cheaper, but the replicates then stay near the point and
+        understate the spread of sigma0, sigma1 and a3_dyn by 25-40 % (experiments/README.md,
+        "Interval coverage"), so it is off by default.
+    fixed_noise: fix the process-noise level of each replicate's dynamic stage at the point
+        fit's estimate (`replicate_config`); false lets every replicate estimate it as the point
+        fit did (the exact point procedure: about twice the cost, sigma intervals up to 20 %
+        narrower, a3_dyn's a third as wide).
     noise_band_hz: Hz, the band below which the noise level is measured (module docstring).
     """
 
@@ -113,6 +124,8 @@ class IntervalSettings:
     replicates: int = 20
     workers: int | None = None
     ripple: bool = False
+    warm_start: bool = False
+    fixed_noise: bool = True
     noise_band_hz: float = 20.0
 
     def __post_init__(self) -> None:
@@ -122,6 +135,8 @@ class IntervalSettings:
         if self.workers is not None:
             check_int(owner, "workers", self.workers, minimum=1)
         check_bool(owner, "ripple", self.ripple)
+        check_bool(owner, "warm_start", self.warm_start)
+        check_bool(owner, "fixed_noise", self.fixed_noise)
         check_float(owner, "noise_band_hz", self.noise_band_hz, minimum=0.0, strict_minimum=True)
 
 
@@ -373,6 +388,8 @@ class BootstrapPlan:
     reuse: Mapping[str, Any]
     kinds: tuple[str, ...]
     specs: tuple[ParameterSpec, ...]
+    warm_start: bool = False
+    fixed_noise: bool = True
 
     def replicate(self, index: int) -> dict[str, float] | str:
         """Replicate ``index``: qualified name -> estimate (NaN where its stage gave none), or
@@ -386,8 +403,10 @@ class BootstrapPlan:
         try:
             data = replicate_campaign(self.campaign, self.point.params, self.noise, rig=self.rig, kinds=self.kinds,
                                       seed=seed, index=index)
-            config = replace(replicate_config(self.point), seed=replicate_seed(seed, index))
-            fit = identify(data, config, reuse=self.reuse, start=self.point.params)
+            config = replace(replicate_config(self.point, fixed_noise=self.fixed_noise),
+                             seed=replicate_seed(seed, index))
+            fit = identify(data, config, reuse=self.reuse, start=self.point.params if self.warm_start else None,
+                           replicate=True)
         except MillIdentError as exc:
             return str(exc)
         return _estimates(fit.params, self.specs)
@@ -404,7 +423,8 @@ def plan_bootstrap(campaign: Campaign, point: "FitResult", settings: IntervalSet
     return BootstrapPlan(campaign=campaign, point=point, noise=noise, rig=rig, stages=refit,
                          reuse={n: point.stages[n].result for n in ran if n not in refit},
                          kinds=tuple(k for n in refit for k in STAGE_RUN_KINDS[n]),
-                         specs=tuple(p for p in PARAMETERS if p.stage in refit and p not in _NOT_FITTED))
+                         specs=tuple(p for p in PARAMETERS if p.stage in refit and p not in _NOT_FITTED),
+                         warm_start=settings.warm_start, fixed_noise=settings.fixed_noise)
 
 
 def bootstrap(campaign: Campaign, point: "FitResult", settings: IntervalSettings = IntervalSettings(), *,
@@ -450,20 +470,21 @@ def bootstrap(campaign: Campaign, point: "FitResult", settings: IntervalSettings
                            seconds=time.perf_counter() - started)
 
 
-def replicate_config(point: "FitResult") -> "FitConfig":
+def replicate_config(point: "FitResult", *, fixed_noise: bool = True) -> "FitConfig":
     """The settings of a replicate's stages: the point fit's, without an interval step of their own,
-    and with the dynamic stage's process-noise level fixed at the point fit's estimate.
+    and (``fixed_noise``) with the dynamic stage's process-noise level fixed at the point fit's estimate.
 
     That level (the EKF's, per presliding run; their median when there are several) is what
     the point estimate was made with, so the replicates repeat any error it carries and the
-    pivot corrects it; re-estimating it costs a replicate two thirds of its time, for a
-    level that moves sigma1 by 1 % at most when off by a factor of 2 (experiments/README.md,
-    "Presliding estimator study").
+    pivot corrects it; re-estimating it (and the polish round after it) costs a replicate
+    half its time, for a level that moves sigma1 by 1 % at most when off by a factor of 2
+    (experiments/README.md, "Presliding estimator study"; "Interval coverage" has the effect
+    on the intervals).
     """
     config = point.config
     config = replace(config, intervals=replace(config.intervals, method="none"))
     outcome = point.stages.get("dynamic")
-    if outcome is None or outcome.result is None or config.dynamic.noise_std_V is not None:
+    if not fixed_noise or outcome is None or outcome.result is None or config.dynamic.noise_std_V is not None:
         return config
     levels = outcome.result.diagnostics.get("noise_std_V")
     values = [float(v) for v in (levels.values() if isinstance(levels, Mapping) else ())
@@ -475,8 +496,11 @@ def replicate_config(point: "FitResult") -> "FitConfig":
 
 # --- the params.json block ----------------------------------------------------------------------
 
-def _lower_limit(spec: ParameterSpec) -> float | None:
-    # every fitted friction parameter and the viscous / Coulomb terms are >= 0 by model.md
+def _lower_limit(spec: ParameterSpec, point: float | None = None) -> float | None:
+    # every fitted friction parameter and the viscous / Coulomb terms are >= 0 by model.md; the
+    # richer static maps' Stribeck excess a1 (a1_neg) may be negative (a breakaway below Coulomb)
+    if spec.name in ("a1", "a1_neg") and point is not None and point < 0:
+        return None
     if spec.section == "friction" or spec.name in ("c_v", "f_c", "K", "period"):
         return 0.0
     return None
@@ -554,6 +578,65 @@ def bootstrap_flags(campaign: Campaign, point: "FitResult", intervals: Mapping[s
     return flags
 
 
+def asymmetry_flags(intervals: Mapping[str, tuple[float, float]], *, offset_identified: bool = True) \
+        -> dict[str, str]:
+    """a3, a3_dyn and sigma1 when the campaign does not determine the friction's asymmetry.
+
+    a3 (static map) and a3_dyn (refitted on the dynamic runs, eq. 38) are the same physical
+    term (model.md), and sigma1 shapes the same slips, so it absorbs what a3_dyn misses. Two
+    cases are flagged:
+
+    - their 0.95 intervals do not even overlap: the dynamic runs have not determined it;
+    - a3's interval reaches its bound 0 while the rigid stage could not identify a constant
+      offset (``offset_identified`` false): steady runs at +-v determine only offset - a3/2
+      (u(+v) = g + offset, -u(-v) = g + a3 - offset), so an unmodelled constant load has
+      pushed a3 onto 0 and a3_dyn and sigma1 follow. Measured on the twin axis with 5x noise
+      and a 0.01 V offset: a3 = 0, a3_dyn 0.0002 V (truth 0.0066), sigma1 +12 % with a
+      bootstrap interval that misses the truth (experiments/README.md, "Dynamic stage
+      acceptance"); replicates made at the point estimate cannot show this bias.
+    """
+    static, dynamic = intervals.get("friction.a3"), intervals.get("friction.a3_dyn")
+    if static is None or not all(map(math.isfinite, static)):
+        return {}
+    remedy = ("a dynamic run that slips about as far in the negative direction as in the positive one "
+              "(campaign-format.md, kind 'dynamic') would determine it")
+    if not offset_identified and static[0] <= 0.0:
+        why = (f"the static stage's a3 interval [{static[0]:.3g}, {static[1]:.3g}] V reaches 0 and the rigid stage "
+               f"could not identify a constant offset: steady runs at +-v determine only offset - a3/2, so a constant "
+               f"load may have pushed a3 onto 0")
+        offset_remedy = ("a rigid run in both directions and a run slower than the asymmetry ramp vb (or a hold with "
+                         "the loop open) would separate the offset from a3")
+        flags = {"friction.a3": f"{why}; {offset_remedy}"}
+        if dynamic is not None:
+            flags["friction.a3_dyn"] = f"{why}, and a3_dyn follows it on the same slips; {offset_remedy}"
+            flags["friction.sigma1"] = (f"{why}; sigma1 trades against a3_dyn on the same slips, so it may be biased "
+                                        f"beyond its interval; {offset_remedy}")
+        return flags
+    if dynamic is None or not all(map(math.isfinite, dynamic)):
+        return {}
+    if static[0] <= dynamic[1] and dynamic[0] <= static[1]:
+        return {}
+    why = (f"the dynamic runs' a3_dyn interval [{dynamic[0]:.3g}, {dynamic[1]:.3g}] V and the static stage's a3 "
+           f"interval [{static[0]:.3g}, {static[1]:.3g}] V do not overlap")
+    return {"friction.a3_dyn": f"{why}: the dynamic runs do not determine the asymmetry; {remedy}",
+            "friction.sigma1": f"{why}, and sigma1 trades against a3_dyn on the same slips, so it may be biased "
+                               f"beyond its interval; {remedy}"}
+
+
+def _offset_identified(campaign: Campaign, point: "FitResult") -> bool:
+    """Whether the constant offset is known: fixed or given a prior (identify/known.py), or identified by
+    the rigid stage (False when that stage did not run)."""
+    from .pipeline import known_parameters
+
+    known = known_parameters(campaign, point.config)
+    if "offset" in known.fixed or "offset" in known.priors:
+        return True
+    outcome = point.stages.get("rigid")
+    if outcome is None or outcome.result is None:
+        return False
+    return bool(outcome.result.diagnostics.get("offset_identifiable", False))
+
+
 def compute_intervals(campaign: Campaign, point: "FitResult", settings: IntervalSettings, *,
                       progress: Progress | None = None) -> IntervalsResult:
     """The ``intervals`` block of a fit (``settings.method``), its replicates and diagnostics.
@@ -576,14 +659,17 @@ def compute_intervals(campaign: Campaign, point: "FitResult", settings: Interval
         out = {}
         for key, std in _stds(point).items():
             if key in points and specs[key] not in _NOT_FITTED:
-                out[key] = normal_interval(points[key], std, level=LEVEL, lower_limit=_lower_limit(specs[key]))
+                out[key] = normal_interval(points[key], std, level=LEVEL,
+                                           lower_limit=_lower_limit(specs[key], points[key]))
         return out
 
     diagnostics: dict[str, Any] = {"method": settings.method}
     if settings.method == "delta":
         values = {**delta_values(), **stage_values}
         text = "normal (point ± 1.96 standard deviations) where the stages give no interval of their own"
-        return IntervalsResult(_block(values, text), None, diagnostics, seconds=time.perf_counter() - started)
+        flags = asymmetry_flags(values, offset_identified=_offset_identified(campaign, point))
+        return IntervalsResult(_block(values, text), None, diagnostics, flags,
+                               seconds=time.perf_counter() - started)
 
     boot: BootstrapResult | None = None
     why = ""
@@ -598,7 +684,9 @@ def compute_intervals(campaign: Campaign, point: "FitResult", settings: Interval
         values = {**delta_values(), **stage_values}
         diagnostics.update(fallback=why)
         text = f"normal (point ± 1.96 standard deviations); the bootstrap did not run: {why}"
-        return IntervalsResult(_block(values, text), boot, diagnostics, seconds=time.perf_counter() - started)
+        flags = asymmetry_flags(values, offset_identified=_offset_identified(campaign, point))
+        return IntervalsResult(_block(values, text), boot, diagnostics, flags,
+                               seconds=time.perf_counter() - started)
 
     assert boot is not None
     delta, simulated = delta_values(), simulated_parameters(point.params)
@@ -613,8 +701,8 @@ def compute_intervals(campaign: Campaign, point: "FitResult", settings: Interval
         # a parameter the simulation does not read has no value the replicates scatter about:
         # their spread is used about the point estimate, without the pivot's bias correction
         method = "basic-t" if key in simulated else "normal"
-        values[key] = bootstrap_interval(points[key], reps, level=LEVEL, lower_limit=_lower_limit(specs[key]),
-                                         method=method)
+        values[key] = bootstrap_interval(points[key], reps, level=LEVEL,
+                                         lower_limit=_lower_limit(specs[key], points[key]), method=method)
         booted.append(key)
         if method == "normal":
             unpivoted.append(key)
@@ -633,4 +721,6 @@ def compute_intervals(campaign: Campaign, point: "FitResult", settings: Interval
                        failed={str(k): v for k, v in boot.failed.items()}, stages=list(boot.stages),
                        noise=boot.noise.to_dict(), bootstrapped=booted)
     flags = bootstrap_flags(campaign, point, {k: values[k] for k in booted}, boot.replicates)
+    asymmetry = asymmetry_flags(values, offset_identified=_offset_identified(campaign, point))
+    flags.update({k: v for k, v in asymmetry.items() if k not in flags})
     return IntervalsResult(_block(values, text), boot, diagnostics, flags, seconds=time.perf_counter() - started)

@@ -84,8 +84,7 @@ from ..schema import names
 from ..units import DAC_BITS, SUBSTEPS_DEFAULT
 from . import pso as _pso
 from ._filters import filtered_derivatives, lowpass_zero_phase
-from ._settings import (InvalidSetting, check_bool, check_choice, check_float, check_int, check_interval,
-                        check_type)
+from ._settings import CheckedSettings, InvalidSetting, check_int, setting
 from .presliding import (QUICK_DRIFT_STD_V, PreslidingObjective, burst_basis, burst_statistics, estimate_noise, find_bursts,
                          hold_point, statistic_spread)
 from .pso import SwarmSettings
@@ -136,7 +135,7 @@ POLISH_COST_TOLERANCE = 0.5
 
 
 @dataclass(frozen=True)
-class DynamicSettings:
+class DynamicSettings(CheckedSettings):
     """Settings of the dynamic stage.
 
     sigma0_bounds: search range of the bristle stiffness, V/mm. The default [1, 2000] spans
@@ -187,67 +186,40 @@ class DynamicSettings:
     threads: numba threads for the swarm (None: numba's current setting); restored afterwards.
     """
 
-    sigma0_bounds: tuple[float, float] = (1.0, 2000.0)
-    sigma1_bounds: tuple[float, float] = (0.0, 5.0)
-    a3_dyn_bounds: tuple[float, float] | None = None
-    swarm: SwarmSettings = SwarmSettings()
-    presliding_particles: int = 12
-    presliding_iterations: int = 20
-    members: int = 4
-    final_members: int = 8
-    weight_members: int = 48
-    noise_std_V: float | None = None
-    release_static: bool | None = False
-    release_band_se: float = 5.0
-    dac_bits: int = DAC_BITS
-    swarm_search: bool = True
-    polish: bool = True
-    polish_max_nfev: int = 25
-    rounds: int = 5
-    estimate_drift: bool = True
-    substeps: int = SUBSTEPS_DEFAULT
-    log_sigma0: bool = True
-    seed_particle: bool = True
-    initial_velocity: str = "zero"
-    initial_velocity_samples: int = 20
-    stuck_speed_mm_s: float = 0.1
-    sensitivity_step: float = 0.1
-    threads: int | None = None
+    sigma0_bounds: tuple[float, float] = setting((1.0, 2000.0), "interval")  # low > 0 too
+    sigma1_bounds: tuple[float, float] = setting((0.0, 5.0), "interval", minimum=0.0)
+    a3_dyn_bounds: tuple[float, float] | None = setting(None, "interval", optional=True, minimum=0.0)
+    swarm: SwarmSettings = setting(SwarmSettings(), "type", kind=SwarmSettings)
+    presliding_particles: int = setting(12, "int", minimum=2)
+    presliding_iterations: int = setting(20, "int", minimum=1)
+    members: int = setting(4, "int", minimum=1)
+    final_members: int = setting(8, "int", minimum=1)
+    weight_members: int = setting(48, "int", minimum=8)
+    noise_std_V: float | None = setting(None, "float", optional=True, minimum=0.0)
+    release_static: bool | None = setting(False, "bool", optional=True)
+    release_band_se: float = setting(5.0, "float", minimum=0.0, strict_minimum=True)
+    dac_bits: int = setting(DAC_BITS, "int", minimum=0)
+    swarm_search: bool = setting(True, "bool")
+    polish: bool = setting(True, "bool")
+    polish_max_nfev: int = setting(25, "int", minimum=1)
+    rounds: int = setting(5, "int", minimum=1)
+    estimate_drift: bool = setting(True, "bool")
+    substeps: int = setting(SUBSTEPS_DEFAULT, "int", minimum=1)
+    log_sigma0: bool = setting(True, "bool")
+    seed_particle: bool = setting(True, "bool")
+    initial_velocity: str = setting("zero", "choice", choices=("zero", "encoder"))
+    initial_velocity_samples: int = setting(20, "int", minimum=2)
+    stuck_speed_mm_s: float = setting(0.1, "float", minimum=0.0)
+    sensitivity_step: float = setting(0.1, "float", minimum=0.0, maximum=1.0, strict_minimum=True,
+                                      strict_maximum=True)
+    threads: int | None = None  # checked in __post_init__: its maximum is numba's thread count when built
 
     def __post_init__(self) -> None:
+        super().__post_init__()
         owner = type(self).__name__
-        check_interval(owner, "sigma0_bounds", self.sigma0_bounds)
         if not self.sigma0_bounds[0] > 0:
             raise InvalidSetting(owner, "sigma0_bounds", f"must have low > 0 (the bristle stiffness must stay > 0), "
                                                          f"got {self.sigma0_bounds!r}")
-        check_interval(owner, "sigma1_bounds", self.sigma1_bounds, minimum=0.0)
-        if self.a3_dyn_bounds is not None:
-            check_interval(owner, "a3_dyn_bounds", self.a3_dyn_bounds, minimum=0.0)
-        check_type(owner, "swarm", self.swarm, SwarmSettings)
-        check_int(owner, "presliding_particles", self.presliding_particles, minimum=2)
-        check_int(owner, "presliding_iterations", self.presliding_iterations, minimum=1)
-        check_int(owner, "members", self.members, minimum=1)
-        check_int(owner, "final_members", self.final_members, minimum=1)
-        check_int(owner, "weight_members", self.weight_members, minimum=8)
-        if self.noise_std_V is not None:
-            check_float(owner, "noise_std_V", self.noise_std_V, minimum=0.0)
-        if self.release_static is not None:
-            check_bool(owner, "release_static", self.release_static)
-        check_float(owner, "release_band_se", self.release_band_se, minimum=0.0, strict_minimum=True)
-        check_int(owner, "dac_bits", self.dac_bits, minimum=0)
-        check_bool(owner, "swarm_search", self.swarm_search)
-        check_bool(owner, "polish", self.polish)
-        check_int(owner, "polish_max_nfev", self.polish_max_nfev, minimum=1)
-        check_int(owner, "rounds", self.rounds, minimum=1)
-        check_bool(owner, "estimate_drift", self.estimate_drift)
-        check_int(owner, "substeps", self.substeps, minimum=1)
-        check_bool(owner, "log_sigma0", self.log_sigma0)
-        check_bool(owner, "seed_particle", self.seed_particle)
-        check_choice(owner, "initial_velocity", self.initial_velocity, ("zero", "encoder"))
-        check_int(owner, "initial_velocity_samples", self.initial_velocity_samples, minimum=2)
-        check_float(owner, "stuck_speed_mm_s", self.stuck_speed_mm_s, minimum=0.0)
-        check_float(owner, "sensitivity_step", self.sensitivity_step, minimum=0.0, maximum=1.0,
-                    strict_minimum=True, strict_maximum=True)
         if self.threads is not None:
             check_int(owner, "threads", self.threads, minimum=1, maximum=numba.config.NUMBA_NUM_THREADS)
 
@@ -384,7 +356,8 @@ def _base_plant(base: Params) -> PlantArrays:
     fr = base.friction
     # The positions overwrite sigma0, sigma1 and a3; give plant_arrays a complete set meanwhile.
     guess = base.with_(friction=FrictionParams(a0=fr.a0, a1=fr.a1, v0=fr.v0, a2=fr.a2, a3=fr.a3,
-                                            sigma0=1.0, sigma1=0.0, a3_dyn=None, vb=fr.vb))
+                                            sigma0=1.0, sigma1=0.0, a3_dyn=None, vb=fr.vb,
+                                            **fr.general))  # the static map form identified
     return plant_arrays(guess)
 
 
@@ -616,7 +589,8 @@ def _presliding_objective(run: Run, plant: PlantArrays, parameters: tuple[str, .
     basis = burst_basis(bursts, r.size, T)
     ctrl = run.controller
     rig = LoopSettings(encoder_resolution=float(encoder_resolution), dac_bits=int(settings.dac_bits),
-                       substeps=int(settings.substeps))
+                       substeps=int(settings.substeps),
+                       **({"u_saturation": float(run.u_limit)} if getattr(run, "u_limit", None) else {}))  # issue 14
     return PreslidingObjective(
         file=run.file, plant=plant, parameters=tuple(parameters), sample_time_s=T, reference_mm=r,
         controller_type=ctrl.type, gains={"kp": float(ctrl.kp), "ki": float(ctrl.ki), "kd": float(ctrl.kd),

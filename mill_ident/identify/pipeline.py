@@ -20,6 +20,12 @@ that stage's settings; nested blocks are sub-tables::
     sigma0_bounds = [1.0, 2000.0]
     [dynamic.swarm]         # SwarmSettings of the dynamic stage
     n_particles = 20
+    [static]
+    map = "auto"            # the static map form: "model" (default), "asymmetric", "generalized", "auto"
+    [fixed]                 # known parameters held at a value (identify/known.py)
+    K = 561.7
+    [priors]                # Gaussian priors: a penalty (value - mean) / std in the stage's fit
+    a0 = { mean = 0.16, std = 0.01 }
     [intervals]             # IntervalSettings: the 0.95 intervals (identify/bootstrap.py)
     method = "bootstrap"    # or "delta", "none"
     replicates = 20
@@ -36,10 +42,14 @@ import numpy as np
 from ..campaign.model import Campaign
 from ..errors import MillIdentError
 from ..model.params import Params
+from ..units import DEFAULT_UNITS, CampaignUnits
 from ._settings import InvalidSetting
 from .bootstrap import IntervalSettings, IntervalsResult, compute_intervals
 from .dynamic import DynamicSettings, fit_dynamic
+from .known import (KNOWN_KEYS, NO_KNOWN, KnownParameters, check_supported, hold_in_boxes, mark_fixed,
+                    parse_known_parameters)
 from .result import STAGE_NAMES, StageResult, jsonable
+from .warnings import FitWarning, campaign_warnings, collect_stage_warnings, merge
 from .rigid import RigidSettings, fit_rigid
 from .ripple import RippleSettings, fit_ripple
 from .static import StaticSettings, fit_static
@@ -62,6 +72,8 @@ class FitConfig:
     static: StaticSettings = field(default_factory=StaticSettings)
     dynamic: DynamicSettings = field(default_factory=DynamicSettings)
     intervals: IntervalSettings = field(default_factory=IntervalSettings)
+    #: fixed parameters and priors of the config's ``[fixed]`` and ``[priors]`` tables (identify/known.py)
+    known: KnownParameters = NO_KNOWN
 
     def __post_init__(self) -> None:
         if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
@@ -86,19 +98,27 @@ class FitConfig:
                 if isinstance(value, bool) or not isinstance(value, int) or value < 0:
                     raise MillIdentError(f"{source}: 'seed' must be a non-negative integer, got {value!r}")
                 changes["seed"] = value
+            elif key in KNOWN_KEYS:
+                continue  # read below, both tables together (identify/known.py)
             elif key in STAGES or key == "intervals":
                 if not isinstance(value, Mapping):
                     raise MillIdentError(f"{source}: [{key}] must be a table")
                 changes[key] = _replace_checked(getattr(config, key), value, source, (key,))
             else:
                 raise MillIdentError(f"{source}: unknown key {key!r}; expected 'seed' or a table of "
-                                     f"{', '.join(STAGES)}, intervals")
+                                     f"{', '.join(STAGES)}, intervals, fixed, priors")
+        if any(key in data for key in KNOWN_KEYS):
+            changes["known"] = parse_known_parameters(data, source)
         return replace(config, **changes)
 
     def to_dict(self) -> dict[str, Any]:
-        """JSON-ready: ``seed`` and each stage's settings (nested blocks as objects)."""
-        return {"seed": self.seed, **{s: jsonable(asdict(getattr(self, s))) for s in STAGES},
-                "intervals": jsonable(asdict(self.intervals))}
+        """JSON-ready: ``seed`` and each stage's settings (nested blocks as objects); the known
+        parameters (``fixed``, ``priors``) when the config has any."""
+        out = {"seed": self.seed, **{s: jsonable(asdict(getattr(self, s))) for s in STAGES},
+               "intervals": jsonable(asdict(self.intervals))}
+        if not self.known.empty:
+            out.update(self.known.to_dict())
+        return out
 
 
 def _replace_checked(settings: Any, values: Mapping[str, Any], source: str, table: tuple[str, ...]) -> Any:
@@ -153,7 +173,11 @@ class FitResult:
     file name -> sha256 of the campaign's manifest and run files. campaign_summary: the
     per-run summary of `inspect_campaign` (JSON-ready). intervals: the interval step's
     result (`IntervalsResult`: params.json ``intervals``, the bootstrap replicates), None when
-    the fit was made without one.
+    the fit was made without one. warnings: every `FitWarning` of the fit (identify/warnings.py:
+    dropped runs, fallbacks, parameters on a bound, poorly determined ones, stage notes,
+    campaign checks, physics sanity), in that order; params.json ``warnings``. units: the
+    campaign's units (params.json ``units`` when not the default mm and V). excluded: runs the
+    user left out, (file, reason): ``enabled = false`` or ``--runs``.
     """
 
     params: Params
@@ -163,6 +187,9 @@ class FitResult:
     input_hashes: Mapping[str, str] = field(default_factory=dict)
     campaign_summary: list[dict] = field(default_factory=list)
     intervals: IntervalsResult | None = None
+    warnings: tuple[FitWarning, ...] = ()
+    units: CampaignUnits = DEFAULT_UNITS
+    excluded: tuple[tuple[str, str], ...] = ()
 
     def results(self) -> dict[str, StageResult]:
         """The results of the stages that ran, by stage name."""
@@ -181,7 +208,7 @@ class FitResult:
 
 def identify(campaign: Campaign, config: FitConfig = FitConfig(), *,
              progress: Progress | None = None, reuse: Mapping[str, StageResult] | None = None,
-             start: Params | None = None) -> FitResult:
+             start: Params | None = None, replicate: bool = False) -> FitResult:
     """Run every stage the campaign has runs for, in order, each on what the earlier found, then the intervals.
 
     campaign: a loaded `Campaign`. config: seed, stage and interval settings (`FitConfig`).
@@ -189,7 +216,9 @@ def identify(campaign: Campaign, config: FitConfig = FitConfig(), *,
     "intervals" for the bootstrap's replicates). reuse: stage name -> a result to take as
     that stage's instead of running it (the bootstrap's replicates reuse the point ripple).
     start: a bootstrap replicate's warm start, the point fit's parameters: the dynamic stage
-    adds one particle at its sigma0, sigma1, a3_dyn and skips its own intervals. Returns a `FitResult`; a stage's `StageError` (unusable data) propagates.
+    starts its polish at their sigma0, sigma1, a3_dyn instead of running its swarm.
+    replicate: a bootstrap replicate: the dynamic stage skips its own covariance and intervals
+    (the replicates replace them). Returns a `FitResult`; a stage's `StageError` (unusable data) propagates.
     """
     from ..campaign.inspect import inspect_campaign
 
@@ -208,22 +237,27 @@ def identify(campaign: Campaign, config: FitConfig = FitConfig(), *,
         outcomes[name] = StageOutcome(name, "ok", "", result, time.perf_counter() - started)
         params = result.apply(params)
 
+    known = known_parameters(campaign, config)
+
     ripple_runs = campaign.runs_of("ripple")
     run_stage("ripple", "" if ripple_runs else "the campaign has no 'ripple' runs",
               lambda: fit_ripple(ripple_runs, settings=config.ripple))
 
     rigid_runs = campaign.runs_of("rigid")
     run_stage("rigid", "" if rigid_runs else "the campaign has no 'rigid' runs",
-              lambda: fit_rigid(rigid_runs, ripple=params.ripple, settings=config.rigid))
+              lambda: fit_rigid(rigid_runs, ripple=params.ripple, settings=config.rigid,
+                                **({"known": known} if not known.empty else {})))
 
     static_runs = campaign.runs_of("static")
     static_settings = config.static
+    if "vb" in known.fixed:  # the asymmetry ramp's width is chosen, not fitted: a fixed value sets it
+        static_settings = replace(static_settings, vb_mm_s=known.fixed["vb"])
     if params.motor is not None and static_settings.offset_V == 0.0:
         # the rigid stage's constant disturbance is not friction: keep it out of the map
         static_settings = replace(static_settings, offset_V=params.motor.offset)
     run_stage("static", "" if static_runs else "the campaign has no 'static' runs",
               lambda: fit_static(static_runs, ripple=params.ripple, settings=static_settings,
-                                 rng=rngs["static"], **_progress_kw(progress, "static")))
+                                 rng=rngs["static"], known=known, **_progress_kw(progress, "static")))
 
     # every dynamic and presliding run, fitted jointly; the held parameters' errors go into its intervals
     dynamic_runs = campaign.runs_of("dynamic") + campaign.runs_of("presliding")
@@ -238,17 +272,62 @@ def identify(campaign: Campaign, config: FitConfig = FitConfig(), *,
     held_std = {f"{section}.{name}": std for stage, section in (("rigid", "motor"), ("static", "friction"))
                 if outcomes.get(stage) is not None and outcomes[stage].result is not None
                 for name, std in outcomes[stage].result.uncertainty.items()}
-    run_stage("dynamic", why, lambda: fit_dynamic(dynamic_runs, params, settings=config.dynamic,
-                                                  rng=rngs["dynamic"], upstream_std=held_std,
-                                                  encoder_resolution=campaign.encoder_resolution,
-                                                  start=_dynamic_start(start), intervals=start is None,
-                                                  **_progress_kw(progress, "dynamic")))
+    # fixed sigma0, sigma1, a3_dyn: held in their search boxes, then written exactly (identify/known.py)
+    run_stage("dynamic", why, lambda: mark_fixed(fit_dynamic(dynamic_runs, params,
+                                                             settings=hold_in_boxes(config.dynamic, known),
+                                                             rng=rngs["dynamic"], upstream_std=held_std,
+                                                             encoder_resolution=campaign.encoder_resolution,
+                                                             start=_dynamic_start(start), intervals=not replicate,
+                                                             **_progress_kw(progress, "dynamic")), known))
 
     point = FitResult(params=params, stages=outcomes, config=config, campaign_name=campaign.name,
                       input_hashes=campaign.input_hashes(),
-                      campaign_summary=inspect_campaign(campaign).to_dict()["runs"])
+                      campaign_summary=inspect_campaign(campaign).to_dict()["runs"],
+                      units=getattr(campaign, "units", DEFAULT_UNITS), excluded=tuple(getattr(campaign, "excluded", ())))
     intervals = compute_intervals(campaign, point, config.intervals, **_progress_kw(progress, "intervals"))
-    return replace(point, intervals=intervals)
+    given = {"ripple": ripple_runs, "rigid": rigid_runs, "static": static_runs, "dynamic": dynamic_runs}
+    point = replace(point, intervals=intervals)
+    return replace(point, warnings=fit_warnings(campaign, point, given))
+
+
+def fit_warnings(campaign: Campaign, fit: FitResult, given: Mapping[str, tuple]) -> tuple[FitWarning, ...]:
+    """Every warning of a fit (identify/warnings.py), in order: each stage's (what its result
+    reports, and each run it was given but did not use, or could not run on), the interval
+    step's poorly determined parameters, the campaign checks', then the physics-sanity checks'."""
+    out: list[FitWarning] = []
+    for name in STAGES:
+        outcome = fit.stages[name]
+        if outcome.result is not None:
+            out += collect_stage_warnings(name, outcome.result, given.get(name, ()))
+        elif given.get(name):  # a stage with runs that could not run: every run of it is unused
+            out += [FitWarning("dropped_run", f"not used: the {name} stage did not run ({outcome.reason})",
+                               stage=name, run=run.file) for run in given[name]]
+    if fit.intervals is not None:
+        flagged = {w.subject for w in out if w.cls == "poorly_determined"}
+        out += [FitWarning("poorly_determined", str(why), stage="intervals", subject=key)
+                for key, why in fit.intervals.poorly_determined.items() if key not in flagged]
+    out += campaign_warnings(campaign)
+    out += _sanity_warnings(campaign, fit)
+    return merge(out)
+
+
+def _sanity_warnings(campaign: Campaign, fit: FitResult) -> tuple[FitWarning, ...]:
+    """Physics-sanity warnings: identify/sanity.py's ``sanity_warnings(campaign, fit)`` (an iterable
+    of `FitWarning`, class "sanity"), when that module is there."""
+    try:
+        from .sanity import sanity_warnings  # type: ignore[import-not-found]
+    except ImportError:
+        return ()
+    return tuple(sanity_warnings(campaign, fit))
+
+
+def known_parameters(campaign: Campaign, config: FitConfig) -> KnownParameters:
+    """The campaign manifest's ``fixed``/``priors`` merged with the config's (the config wins per name)."""
+    from_manifest = getattr(campaign, "fixed", None)
+    base = from_manifest if isinstance(from_manifest, KnownParameters) else NO_KNOWN
+    known = base.merged(config.known)
+    check_supported(known)
+    return known
 
 
 def _dynamic_start(start: Params | None) -> dict[str, float] | None:

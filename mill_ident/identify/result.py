@@ -39,6 +39,8 @@ class StageResult:
     artifacts: fit.h5 dataset path ("ripple/0/x_mm") -> array, for the figures.
     optimiser: settings and counts of the optimiser that ran (PSO: method, n_particles,
         ..., seed information), or empty.
+    warnings: `mill_ident.identify.warnings.FitWarning` objects the stage raises itself
+        (beyond what `collect_stage_warnings` reads from its diagnostics); empty when none.
     """
 
     stage: str
@@ -53,6 +55,7 @@ class StageResult:
     diagnostics: Mapping[str, Any] = field(default_factory=dict)
     artifacts: Mapping[str, np.ndarray] = field(default_factory=dict, repr=False)
     optimiser: Mapping[str, Any] = field(default_factory=dict)
+    warnings: tuple[Any, ...] = ()
 
     def apply(self, params: Params) -> Params:
         """``params`` with this stage's section set (each subclass knows its section)."""

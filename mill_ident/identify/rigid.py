@@ -81,7 +81,7 @@ from ..model.params import MotorParams, Params, RippleParams
 from ..schema import names
 from ..model.replay import IDEAL_RIG, simulate_run
 from . import _filters as flt
-from ._settings import check_bool, check_choice, check_float, check_int
+from ._settings import CheckedSettings, setting
 from .result import StageResult
 
 _ESTIMATORS = ("ls", "iv")
@@ -98,7 +98,7 @@ EIV_NOTE = (
 
 
 @dataclass(frozen=True)
-class RigidSettings:
+class RigidSettings(CheckedSettings):
     """Numerical settings of the rigid-body stage (defaults: the EMPS benchmark's recipe).
 
     cutoff_hz: Butterworth cut-off, Hz, capped at ``max_cutoff_fraction_of_nyquist`` of Nyquist.
@@ -126,42 +126,26 @@ class RigidSettings:
     min_samples: fewest decimated samples the regression accepts.
     """
 
-    cutoff_hz: float = 100.0
-    filter_order: int = 4
-    max_cutoff_fraction_of_nyquist: float = 0.4
-    decimated_rate_hz: float = 100.0
-    edge_time_s: float = 0.5
-    min_speed_fraction: float = 0.01
-    min_speed_mm_s: float = 0.0
-    min_peak_speed_mm_s: float = 1.0
-    low_speed_guard_s: float = 0.0
-    sign_regressor: str = "filtered"
-    zoh_alignment: bool = True
-    estimator: str = "iv"
-    iv_max_iterations: int = 20
-    iv_tolerance: float = 1e-7
-    min_samples_per_direction: int = 20
-    max_condition_number: float = 1e4
-    warn_condition_number: float = 100.0
-    warn_relative_std: float = 0.05
-    min_samples: int = 20
-
-    def __post_init__(self) -> None:
-        owner = type(self).__name__
-        for name in ("cutoff_hz", "decimated_rate_hz", "max_condition_number", "warn_condition_number",
-                     "warn_relative_std", "iv_tolerance"):
-            check_float(owner, name, getattr(self, name), minimum=0.0, strict_minimum=True)
-        for name in ("edge_time_s", "min_speed_mm_s", "min_peak_speed_mm_s", "low_speed_guard_s"):
-            check_float(owner, name, getattr(self, name), minimum=0.0)
-        check_float(owner, "min_speed_fraction", self.min_speed_fraction, minimum=0.0, maximum=1.0,
-                    strict_maximum=True)
-        check_float(owner, "max_cutoff_fraction_of_nyquist", self.max_cutoff_fraction_of_nyquist, minimum=0.0,
-                    maximum=1.0, strict_minimum=True, strict_maximum=True)
-        for name in ("filter_order", "iv_max_iterations", "min_samples_per_direction", "min_samples"):
-            check_int(owner, name, getattr(self, name), minimum=1)
-        check_bool(owner, "zoh_alignment", self.zoh_alignment)
-        check_choice(owner, "estimator", self.estimator, _ESTIMATORS)
-        check_choice(owner, "sign_regressor", self.sign_regressor, _SIGN_REGRESSORS)
+    cutoff_hz: float = setting(100.0, "float", minimum=0.0, strict_minimum=True)
+    filter_order: int = setting(4, "int", minimum=1)
+    max_cutoff_fraction_of_nyquist: float = setting(0.4, "float", minimum=0.0, maximum=1.0, strict_minimum=True,
+                                                    strict_maximum=True)
+    decimated_rate_hz: float = setting(100.0, "float", minimum=0.0, strict_minimum=True)
+    edge_time_s: float = setting(0.5, "float", minimum=0.0)
+    min_speed_fraction: float = setting(0.01, "float", minimum=0.0, maximum=1.0, strict_maximum=True)
+    min_speed_mm_s: float = setting(0.0, "float", minimum=0.0)
+    min_peak_speed_mm_s: float = setting(1.0, "float", minimum=0.0)
+    low_speed_guard_s: float = setting(0.0, "float", minimum=0.0)
+    sign_regressor: str = setting("filtered", "choice", choices=_SIGN_REGRESSORS)
+    zoh_alignment: bool = setting(True, "bool")
+    estimator: str = setting("iv", "choice", choices=_ESTIMATORS)
+    iv_max_iterations: int = setting(20, "int", minimum=1)
+    iv_tolerance: float = setting(1e-7, "float", minimum=0.0, strict_minimum=True)
+    min_samples_per_direction: int = setting(20, "int", minimum=1)
+    max_condition_number: float = setting(1e4, "float", minimum=0.0, strict_minimum=True)
+    warn_condition_number: float = setting(100.0, "float", minimum=0.0, strict_minimum=True)
+    warn_relative_std: float = setting(0.05, "float", minimum=0.0, strict_minimum=True)
+    min_samples: int = setting(20, "int", minimum=1)
 
 
 @dataclass(frozen=True, eq=False, kw_only=True)
@@ -428,12 +412,14 @@ def discrete_time_form(motor: MotorParams, sample_time_s: float) -> dict[str, fl
 
 
 def fit_rigid(runs: Sequence[Run], *, ripple: RippleParams | None = None,
-              settings: RigidSettings = RigidSettings()) -> RigidResult:
+              settings: RigidSettings = RigidSettings(), known: Any = None) -> RigidResult:
     """Fit K, c_v, f_c and offset on every ``rigid`` run (section 2.4, eq. 21-28; model.md).
 
     runs: campaign runs; those of kind ``rigid`` are used, all in one regression.
     ripple: an identified ripple model subtracted from u (eq. 18), or None to leave the ripple in.
     settings: `RigidSettings`.
+    known: fixed parameters and priors (`identify.known.KnownParameters`) of K, c_v, f_c,
+        offset, or None; applied by `_constrained` on the final regression.
 
     Raises `StageError` when there is no rigid run, too little motion, or the regression is
     rank-deficient beyond the offset/Coulomb collinearity handled in the diagnostics.
@@ -497,6 +483,15 @@ def fit_rigid(runs: Sequence[Run], *, ripple: RippleParams | None = None,
         else:
             messages.append("IDIM-IV failed (" + iv_info.get("message", "") + "); the LS estimate is returned")
 
+    known_info: dict[str, Any] = {}
+    fixed_names: tuple[str, ...] = ()
+    if known is not None and not known.for_names(_THETA_MOTOR_NAMES).empty:
+        z = phi
+        if estimator_used == "iv":
+            inst = _instruments(preps, _theta_to_motor(theta), ripple, settings)
+            z = _design(inst, with_offset)[0] if inst is not None else phi
+        theta, cov, known_info = _constrained(phi, y, z, theta, known, with_offset)
+        fixed_names = tuple(known_info["fixed"])
     motor = _theta_to_motor(theta)
     if not motor.K > 0:
         raise StageError(f"rigid-body stage: identified K = {motor.K:.4g} <= 0 mm/(s^2 V)")
@@ -512,6 +507,7 @@ def fit_rigid(runs: Sequence[Run], *, ripple: RippleParams | None = None,
     names = ["K", "c_v", "f_c", "offset"][: theta.size]
     std = np.sqrt(np.maximum(np.diag(cov_motor), 0.0))
     uncertainty = {n: float(s) for n, s in zip(names, std)}
+    uncertainty.update({n: 0.0 for n in fixed_names if n in uncertainty})
     values = _motor_dict(motor)
     for name in names:
         if values[name] != 0 and uncertainty[name] > settings.warn_relative_std * abs(values[name]):
@@ -570,6 +566,8 @@ def fit_rigid(runs: Sequence[Run], *, ripple: RippleParams | None = None,
     }
     if iv_info:
         diagnostics["iv"] = iv_info
+    if known_info:
+        diagnostics["known"] = known_info
     if not with_offset:
         diagnostics["offset_note"] = messages[0] if messages else "offset fixed to 0"
 
@@ -584,7 +582,97 @@ def fit_rigid(runs: Sequence[Run], *, ripple: RippleParams | None = None,
         message += f"; IDIM-IV: {iv_info.get('message', 'not converged')}"
     return RigidResult(stage="rigid", success=success, message=message, nit=iterations, nfev=1 + iterations,
                        params=values, uncertainty=uncertainty, diagnostics=diagnostics, artifacts=artifacts,
+                       intervals={n: (values[n], values[n]) for n in fixed_names if n in values},
                        motor=motor, condition_number=cond, relative_error_percent=rel_err)
+
+
+#: The motor parameters in theta order (theta = K * [1, c_v, f_c, offset]).
+_THETA_MOTOR_NAMES = ("K", "c_v", "f_c", "offset")
+
+
+def _constrained(phi: np.ndarray, y: np.ndarray, z: np.ndarray, theta_hat: np.ndarray, known: Any,
+                 with_offset: bool) -> tuple[np.ndarray, np.ndarray, dict[str, Any]]:
+    """The regression with known motor parameters (identify/known.py): (theta, cov, diagnostics).
+
+    Fixed values are linear constraints on theta = [K, K c_v, K f_c, K offset]: theta_0 = K,
+    theta_j = p_j theta_0, so theta = T beta + t0 over the free beta. A prior N(m, std^2) on K
+    is the row theta_0 = m weighted by s/std; on p_j (j >= 1) the row theta_j - m theta_0 = 0
+    weighted by s/(std K_hat) (linearised at the unconstrained K_hat); s^2 is the residual
+    variance of the unconstrained fit. Instruments z (z = phi for least squares) enter as
+    two-stage least squares, P_z phi and P_z y, which for as many instruments as parameters
+    is the IV estimate itself. A fixed offset on a one-direction campaign is ignored (offset
+    is not in the regression then).
+    """
+    p = phi.shape[1]
+    names = _THETA_MOTOR_NAMES[:p]
+    fixed = {n: float(v) for n, v in known.fixed.items() if n in names}
+    priors = {n: pr for n, pr in known.priors.items() if n in names and n not in fixed}
+    resid0 = y - phi @ theta_hat
+    n_rows = y.size
+    s = math.sqrt(float(resid0 @ resid0) / max(n_rows - p, 1))
+    # theta = T beta + t0
+    columns: list[np.ndarray] = []
+    t0 = np.zeros(p)
+    if "K" in fixed:
+        t0[0] = fixed["K"]
+        for j in range(1, p):
+            if names[j] in fixed:
+                t0[j] = fixed[names[j]] * fixed["K"]
+            else:
+                col = np.zeros(p)
+                col[j] = 1.0
+                columns.append(col)
+    else:
+        col0 = np.zeros(p)
+        col0[0] = 1.0
+        for j in range(1, p):
+            if names[j] in fixed:
+                col0[j] = fixed[names[j]]
+        columns.append(col0)
+        for j in range(1, p):
+            if names[j] not in fixed:
+                col = np.zeros(p)
+                col[j] = 1.0
+                columns.append(col)
+    T = np.column_stack(columns) if columns else np.zeros((p, 0))
+    if z is phi:
+        phi_t, y_t = phi, y
+    else:
+        zz = np.linalg.pinv(z.T @ z)
+        phi_t = z @ (zz @ (z.T @ phi))
+        y_t = z @ (zz @ (z.T @ y))
+    rows_a = [phi_t @ T]
+    rows_b = [y_t - phi_t @ t0]
+    k_hat = float(theta_hat[0])
+    for name, prior in priors.items():
+        j = names.index(name)
+        e = np.zeros(p)
+        if j == 0:
+            e[0] = s / prior.std
+            target = s * prior.mean / prior.std
+        else:
+            e[j] = 1.0
+            e[0] = -prior.mean
+            e *= s / (prior.std * k_hat)
+            target = 0.0
+        rows_a.append((e @ T)[None, :])
+        rows_b.append(np.array([target - e @ t0]))
+    a = np.vstack(rows_a)
+    b = np.concatenate(rows_b)
+    if T.shape[1]:
+        beta, *_ = np.linalg.lstsq(a, b, rcond=None)
+        theta = T @ beta + t0
+        resid = y - phi @ theta
+        # with a prior the data's variance is the unconstrained fit's (the prior rows' scale)
+        s2 = s * s if priors else float(resid @ resid) / max(n_rows - T.shape[1], 1)
+        cov = T @ (s2 * np.linalg.pinv(a.T @ a)) @ T.T
+    else:
+        theta, cov = t0.copy(), np.zeros((p, p))
+    info = {"fixed": {n: v for n, v in fixed.items()}, "priors": {n: pr.to_dict() for n, pr in priors.items()},
+            "ignored": sorted(n for n in list(known.fixed) + list(known.priors)
+                              if n in _THETA_MOTOR_NAMES and n not in names),
+            "unconstrained": _motor_dict(_theta_to_motor(theta_hat)), "source": known.source}
+    return theta, cov, info
 
 
 def _refine_iv(preps, phi, y, theta_ls, with_offset, ripple, settings):

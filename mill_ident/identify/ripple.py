@@ -50,7 +50,7 @@ from ..errors import StageError
 from ..model.params import Params, RippleParams
 from ..schema import names
 from . import _spectrum as spec
-from ._settings import InvalidSetting, check_float, check_int, check_interval, check_type
+from ._settings import CheckedSettings, InvalidSetting, setting
 from ._steady import SteadySettings
 from .result import StageResult
 from .ripple_grid import Jog, hold_positions, prepare_jog, whole_period_mean
@@ -59,7 +59,7 @@ from .ripple_spectrum import SpectralSearch, spectral_search
 
 
 @dataclass(frozen=True)
-class RippleSettings:
+class RippleSettings(CheckedSettings):
     """Numerical choices of the ripple stage (units in the names).
 
     max_order: highest harmonic order considered (orders 1..max_order).
@@ -84,40 +84,29 @@ class RippleSettings:
         and the result says so (``success`` False).
     """
 
-    max_order: int = 12
-    resample_step_mm: float = 0.02
-    steady: SteadySettings = SteadySettings(skip_s=1.0)
-    min_periods: float = 3.0
-    period_range_mm: tuple[float, float] | None = None
-    peak_ratio: float = 6.0
-    noise_band_bins: float = 25.0
-    min_amplitude_V: float = 3e-4
-    significance_sigma: float = 4.0
-    zero_padding: int = 8
-    max_frequency_per_mm: float = 5.0
-    min_control_spread_V: float = 0.05
-    max_raw_points: int = 5000
+    max_order: int = setting(12, "int", minimum=1, maximum=200)
+    # below 10 nm a bin holds no encoder count (issue 15: 1e-9 mm asked for 891 GiB)
+    resample_step_mm: float = setting(0.02, "float", minimum=1e-5)
+    steady: SteadySettings = setting(SteadySettings(skip_s=1.0), "type", kind=SteadySettings)
+    min_periods: float = setting(3.0, "float", minimum=0.0, strict_minimum=True)
+    period_range_mm: tuple[float, float] | None = setting(None, "interval", optional=True, minimum=0.0,
+                                                          strict_minimum=True)
+    peak_ratio: float = setting(6.0, "float", minimum=0.0, strict_minimum=True)
+    noise_band_bins: float = setting(25.0, "float", minimum=0.0, strict_minimum=True)  # > MAIN_LOBE_BINS + 2 too
+    min_amplitude_V: float = setting(3e-4, "float", minimum=0.0)
+    significance_sigma: float = setting(4.0, "float", minimum=0.0, strict_minimum=True)
+    zero_padding: int = setting(8, "int", minimum=1, maximum=64)
+    max_frequency_per_mm: float = setting(5.0, "float", minimum=0.0, strict_minimum=True)
+    min_control_spread_V: float = setting(0.05, "float", minimum=0.0)
+    max_raw_points: int = setting(5000, "int", minimum=10)
 
-    max_nfev: int | None = None
+    max_nfev: int | None = setting(None, "int", optional=True, minimum=1)
 
     def __post_init__(self) -> None:
-        owner = type(self).__name__
-        check_int(owner, "max_order", self.max_order, minimum=1, maximum=200)
-        for name in ("resample_step_mm", "min_periods", "peak_ratio", "noise_band_bins",
-                     "significance_sigma", "max_frequency_per_mm"):
-            check_float(owner, name, getattr(self, name), minimum=0.0, strict_minimum=True)
-        for name in ("min_amplitude_V", "min_control_spread_V"):
-            check_float(owner, name, getattr(self, name), minimum=0.0)
+        super().__post_init__()
         if self.noise_band_bins <= spec.MAIN_LOBE_BINS + 2:
-            raise InvalidSetting(owner, "noise_band_bins", f"must exceed {spec.MAIN_LOBE_BINS + 2}, "
-                                                           f"got {self.noise_band_bins!r}")
-        check_int(owner, "zero_padding", self.zero_padding, minimum=1)
-        check_int(owner, "max_raw_points", self.max_raw_points, minimum=10)
-        if self.period_range_mm is not None:
-            check_interval(owner, "period_range_mm", self.period_range_mm, minimum=0.0, strict_minimum=True)
-        check_type(owner, "steady", self.steady, SteadySettings)
-        if self.max_nfev is not None:
-            check_int(owner, "max_nfev", self.max_nfev, minimum=1)
+            raise InvalidSetting(type(self).__name__, "noise_band_bins", f"must exceed {spec.MAIN_LOBE_BINS + 2}, "
+                                                                         f"got {self.noise_band_bins!r}")
 
 
 @dataclass(frozen=True)

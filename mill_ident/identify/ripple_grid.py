@@ -16,6 +16,7 @@ import numpy as np
 
 from ..campaign.model import Run
 from ..errors import StageError
+from ..limits import MAX_GRID_POINTS, check_count
 from ._steady import SteadyWindow, find_steady_window
 
 if TYPE_CHECKING:
@@ -70,6 +71,8 @@ def prepare_jog(run: Run, index: int, settings: RippleSettings) -> Jog:
                          f"{window.t_stop_s:.3g} s): it moves back by {backtrack.max():.3g} mm, more "
                          f"than the resampling step {step} mm")
     x_lo, x_hi = float(xw.min()), float(xw.max())
+    check_count((x_hi - x_lo) / step, MAX_GRID_POINTS, what=f"{run.file or label}: resampling {x_hi - x_lo:.4g} mm of travel "
+                f"in bins of resample_step_mm = {step:g} mm", hint="use a larger [ripple] resample_step_mm")
     n_bins = int(math.floor((x_hi - x_lo) / step))
     if n_bins < 16:
         raise StageError(f"{label}: the steady window covers only {x_hi - x_lo:.3g} mm of travel")

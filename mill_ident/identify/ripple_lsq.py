@@ -165,6 +165,28 @@ class _SharedPhaseFit:
     status: str
 
 
+def _weighted_problem(stack: Stack, dx: np.ndarray, n_ord: np.ndarray, parts, amplitude_columns,
+                      run_base: int):
+    """The weighted residual w (u - model) and its Jacobian for `least_squares`, for either fit.
+
+    parts(p) -> (period, amplitude per sample and order, sin, cos, model); amplitude_columns(j, sin)
+    fills the amplitude parameters' columns; the run offsets and slopes start at column ``run_base``.
+    """
+
+    def fun(p):
+        *_, model = parts(p)
+        return stack.w * (stack.u - model)
+
+    def jac(p):
+        period, amplitude, s, co, _ = parts(p)
+        j = _period_phase_columns(stack, dx, n_ord, period, amplitude, co, p.size)
+        amplitude_columns(j, s)
+        _run_columns(j, stack, run_base, run_base + stack.n_runs)
+        return -stack.w[:, None] * j
+
+    return fun, jac
+
+
 def _fit_shared_phase(stack: Stack, orders: Sequence[int], period0: float, phase0: np.ndarray,
                       amplitude0: np.ndarray, offset0: np.ndarray, slope0: np.ndarray, *,
                       max_nfev: int | None = None) -> _SharedPhaseFit:
@@ -182,18 +204,11 @@ def _fit_shared_phase(stack: Stack, orders: Sequence[int], period0: float, phase
         a_rows = amp[stack.run]
         return (period, a_rows, *_harmonic_model(stack, dx, n_ord, period, q, a_rows, c, e))
 
-    def fun(p):
-        *_, m = model_parts(p)
-        return stack.w * (stack.u - m)
-
-    def jac(p):
-        period, a_rows, s, co, _ = model_parts(p)
-        j = _period_phase_columns(stack, dx, n_ord, period, a_rows, co, p.size)
-        base = 1 + h
+    def amplitude_columns(j, s):
         for k in range(r):
-            j[stack.run == k, base + k * h:base + (k + 1) * h] = s[stack.run == k]
-        _run_columns(j, stack, base + r * h, base + r * h + r)
-        return -stack.w[:, None] * j
+            j[stack.run == k, 1 + h + k * h:1 + h + (k + 1) * h] = s[stack.run == k]
+
+    fun, jac = _weighted_problem(stack, dx, n_ord, model_parts, amplitude_columns, 1 + h + r * h)
 
     p0 = np.concatenate([[period0], phase0, amplitude0.ravel(), offset0, slope0])
     sol = least_squares(fun, p0, jac=jac, x_scale="jac", method="lm", max_nfev=max_nfev)
@@ -247,19 +262,12 @@ def _fit_final(stack: Stack, orders: Sequence[int], period0: float, phase0: np.n
         g = np.outer(stack.u, a) + b
         return (period, g, *_harmonic_model(stack, dx, n_ord, period, q, g, c, e))
 
-    def fun(p):
-        *_, m = parts(p)
-        return stack.w * (stack.u - m)
-
-    def jac(p):
-        period, g, s, co, _ = parts(p)
-        j = _period_phase_columns(stack, dx, n_ord, period, g, co, p.size)
+    def amplitude_columns(j, s):
         if slope_free:
             j[:, 1 + h:1 + 2 * h] = stack.u[:, None] * s
         j[:, 1 + h + na:1 + 2 * h + na] = s
-        base = 1 + 2 * h + na
-        _run_columns(j, stack, base, base + r)
-        return -stack.w[:, None] * j
+
+    fun, jac = _weighted_problem(stack, dx, n_ord, parts, amplitude_columns, 1 + 2 * h + na)
 
     parts0 = [[period0], phase0] + ([a0] if slope_free else []) + [b0, offset0, slope0]
     p0 = np.concatenate(parts0)

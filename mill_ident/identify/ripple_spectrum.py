@@ -17,6 +17,7 @@ from typing import TYPE_CHECKING, Sequence
 import numpy as np
 
 from ..errors import StageError
+from ..limits import MAX_FFT_POINTS, check_count
 from . import _spectrum as spec
 from .ripple_grid import Jog
 
@@ -50,7 +51,11 @@ def spectral_search(jogs: Sequence[Jog], settings: RippleSettings) -> SpectralSe
     """
     step = settings.resample_step_mm
     length_min = min(j.length_mm for j in jogs)
-    n_fft = 1 << int(math.ceil(math.log2(settings.zero_padding * max(j.x.size for j in jogs))))
+    points = settings.zero_padding * max(j.x.size for j in jogs)
+    check_count(points, MAX_FFT_POINTS, what=f"ripple stage: an FFT of zero_padding = {settings.zero_padding} x "
+                f"{max(j.x.size for j in jogs)} resampled points", hint="use a smaller [ripple] zero_padding or a "
+                "larger resample_step_mm")
+    n_fft = 1 << int(math.ceil(math.log2(points)))
     spectra = [spec.amplitude_spectrum(j.u, step, n_fft)[1] for j in jogs]
     freq = np.fft.rfftfreq(n_fft, step)
     pooled = np.mean(spectra, axis=0)

@@ -25,13 +25,48 @@ Search box, derived from the map (F_max = max |F_i|, v_min / v_max = min / max |
     v0 in [0.1 v_min, 2 v_max]  below 0.1 v_min the Stribeck term is invisible in the data
     a2 in [0, 2 F_max / v_max]  a2 v_max <= F_max, with a factor 2 of margin
     a3 in [0, F_max]            a3 = |F(v<0)| - g - a2 |v| <= F_max
+
+Static map forms and the information criterion (model.md "Static map forms")
+----------------------------------------------------------------------------
+``[static] map`` chooses the form of F_ss (`model.friction`, general form per direction d):
+
+    "model"        model.md's map above (a0, a1 >= 0, v0, a2, a3): the default
+    "asymmetric"   per-direction a0, a1, v0, a2 and a0_neg, a1_neg, v0_neg, a2_neg (a3 = 0)
+    "generalized"  model.md's map with the Stribeck exponent delta free: exp(-|v/v0|^delta)
+    "auto"         all three fitted to the same map points; the information criterion picks
+
+In the two richer forms a1 (a1_neg) may be negative, down to -F_max: a breakaway level below
+Coulomb, friction rising from low speed. g_d(0) = a0_d + a1_d must stay >= 1 % of F_max (the
+bristle model divides by g), enforced by a penalty residual; delta in [0.25, 6].
+
+The criterion (``[static] criterion``, default "bic") scores a form with k free parameters
+and residual sum of squares RSS on the n map points, Gaussian errors of unknown variance:
+
+    BIC = n ln(RSS/n) + k ln n,   AIC = n ln(RSS/n) + 2 k   (AICc = AIC + 2k(k+1)/(n-k-1))
+
+BIC is the default because the question is which form is *true* (BIC is consistent: it
+picks the true form with probability -> 1 as points are added; AIC is made for prediction
+and keeps a fixed chance of an over-rich form), and a static map has 20-40 points, where
+ln n = 3-3.7 per parameter guards against the richer forms fitting the noise. A richer form
+must moreover beat the simplest form within ``criterion_margin`` (default 2) of the lowest
+score: the form with the fewest parameters among those within the margin is chosen (a BIC
+difference below 2 is "not worth more than a bare mention", Kass & Raftery 1995). The scores
+of every form fitted, the choice and why are in ``diagnostics["static_map"]``.
+
+Known parameters and priors (`identify.known`): a fixed parameter is held at its value and
+left out of the swarm and the polish (standard deviation 0); a prior N(mean, std^2) adds the
+residual s (value - mean) / std to the least squares, s^2 the residual variance of the fit
+without the prior, so the polish is the MAP estimate and the standard deviations (from the
+Jacobian with the prior's rows) reflect data and prior together. The criterion counts only
+the free parameters and only the data residuals.
 """
 
 from __future__ import annotations
 
+import itertools
 import math
-from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any, Callable, Sequence
+from dataclasses import dataclass, fields
+from typing import TYPE_CHECKING, Any, Callable, Mapping, Sequence
 
 import numpy as np
 from scipy.optimize import least_squares
@@ -39,24 +74,37 @@ from scipy.optimize import least_squares
 from ..errors import StageError
 from ..model import friction as _friction
 from ..model.params import FrictionParams, Params, RippleParams
-from ..model.registry import parameters_of
 from ..schema import names
 from ..units import VB_DEFAULT_MM_S
 from . import pso as _pso
-from ._settings import check_bool, check_float, check_int, check_type
+from ._settings import CheckedSettings, setting
 from ._steady import SteadySettings, SteadyWindow, find_steady_window, mean_over_periods
+from .known import NO_KNOWN, KnownParameters
 from .pso import SwarmSettings
 from .result import StageResult, swarm_optimiser
 
 if TYPE_CHECKING:
     from ..campaign.model import Run
 
-#: Parameter order of the fit vector: the static stage's parameters of the registry.
-PARAM_NAMES = tuple(p.name for p in parameters_of("static"))
+#: Parameter order of the fit vector of model.md's map (the "model" form).
+PARAM_NAMES = ("a0", "a1", "v0", "a2", "a3")
+#: The static map forms (module docstring), and what ``[static] map`` may say.
+MAP_FORMS = ("model", "asymmetric", "generalized")
+MAP_CHOICES = MAP_FORMS + ("auto",)
+#: The fitted parameters of each form, in fit-vector order (registry names).
+FORM_PARAMETERS = {
+    "model": PARAM_NAMES,
+    "asymmetric": ("a0", "a1", "v0", "a2", "a0_neg", "a1_neg", "v0_neg", "a2_neg"),
+    "generalized": ("a0", "a1", "v0", "a2", "a3", "delta"),
+}
+#: Information criteria ``[static] criterion`` may name (module docstring).
+CRITERIA = ("bic", "aic")
+#: Smallest breakaway level g_d(0) = a0_d + a1_d of the richer forms, as a fraction of F_max.
+MIN_BREAKAWAY_FRACTION = 0.01
 
 
 @dataclass(frozen=True)
-class StaticSettings:
+class StaticSettings(CheckedSettings):
     """Settings of the static stage.
 
     steady: how the steady window of each run is found (`SteadySettings`).
@@ -69,28 +117,24 @@ class StaticSettings:
     vb_mm_s: width of the asymmetry ramp s(v), mm/s (chosen, not fitted).
     min_runs: fewest usable static runs (with both signs of speed) the fit accepts.
     curve_points: points of the fitted curve in the artifacts.
+    map: form of the static map, one of `MAP_CHOICES` ("model": model.md's, the default;
+        "auto": the information criterion picks among `MAP_FORMS`).
+    criterion: "bic" (default) or "aic": the information criterion of ``map = "auto"``.
+    criterion_margin: the simplest form whose score is within this of the lowest is chosen
+        (2: "positive evidence" on Kass and Raftery's scale is needed for more terms).
     """
 
-    steady: SteadySettings = SteadySettings()
-    swarm: SwarmSettings = SwarmSettings()
-    polish: bool = True
-    period_mm: float | None = None
-    offset_V: float = 0.0
-    vb_mm_s: float = VB_DEFAULT_MM_S
-    min_runs: int = 4
-    curve_points: int = 401
-
-    def __post_init__(self) -> None:
-        owner = type(self).__name__
-        check_type(owner, "steady", self.steady, SteadySettings)
-        check_type(owner, "swarm", self.swarm, SwarmSettings)
-        check_bool(owner, "polish", self.polish)
-        if self.period_mm is not None:
-            check_float(owner, "period_mm", self.period_mm, minimum=0.0, strict_minimum=True)
-        check_float(owner, "offset_V", self.offset_V)
-        check_float(owner, "vb_mm_s", self.vb_mm_s, minimum=0.0, strict_minimum=True)
-        check_int(owner, "min_runs", self.min_runs, minimum=2)
-        check_int(owner, "curve_points", self.curve_points, minimum=2)
+    steady: SteadySettings = setting(SteadySettings(), "type", kind=SteadySettings)
+    swarm: SwarmSettings = setting(SwarmSettings(), "type", kind=SwarmSettings)
+    polish: bool = setting(True, "bool")
+    period_mm: float | None = setting(None, "float", optional=True, minimum=0.0, strict_minimum=True)
+    offset_V: float = setting(0.0, "float")
+    vb_mm_s: float = setting(VB_DEFAULT_MM_S, "float", minimum=0.0, strict_minimum=True)
+    min_runs: int = setting(4, "int", minimum=2)
+    curve_points: int = setting(401, "int", minimum=2)
+    map: str = setting("model", "choice", choices=MAP_CHOICES)
+    criterion: str = setting("bic", "choice", choices=CRITERIA)
+    criterion_margin: float = setting(2.0, "float", minimum=0.0)
 
 
 @dataclass(frozen=True)
@@ -112,11 +156,9 @@ class StaticPoint:
     n_averaged: int
 
     def to_dict(self) -> dict[str, Any]:
-        """JSON-ready form (the window as its own dict)."""
-        return {"file": self.file, "label": self.label,
-                "commanded_speed_mm_s": self.commanded_speed_mm_s, "speed_mm_s": self.speed_mm_s,
-                "friction_V": self.friction_V, "n_periods": self.n_periods,
-                "n_averaged": self.n_averaged, "window": self.window.to_dict()}
+        """JSON-ready form: every field in field order, the window last, as its own dict."""
+        out = {f.name: getattr(self, f.name) for f in fields(self) if f.name != "window"}
+        return {**out, "window": self.window.to_dict()}
 
 
 @dataclass(frozen=True, eq=False, kw_only=True)
@@ -136,8 +178,13 @@ class StaticResult(StageResult):
 
     @property
     def x(self) -> np.ndarray:
-        """(a0, a1, v0, a2, a3) as an array."""
-        return np.array([self.params[n] for n in PARAM_NAMES])
+        """The fitted parameters of the chosen form (`FORM_PARAMETERS`; model.md: a0, a1, v0, a2, a3) as an array."""
+        return np.array([self.params[n] for n in FORM_PARAMETERS[self.map_form]])
+
+    @property
+    def map_form(self) -> str:
+        """The static map form identified (`MAP_FORMS`)."""
+        return str(self.diagnostics.get("static_map", {}).get("form", "model"))
 
     def steady_state(self, v_mm_s: np.ndarray) -> np.ndarray:
         """F_ss(v), V (eq. 37 for |v| >= vb)."""
@@ -219,16 +266,357 @@ def search_bounds(speed_mm_s: np.ndarray, friction_V: np.ndarray) -> list[tuple[
 def map_point(run: Run, *, ripple: RippleParams | None, settings: StaticSettings) -> StaticPoint:
     """One map point from one static run (steady window, encoder speed, period mean)."""
     name = run.label or run.file or "static run"
-    window = find_steady_window(run.t, run.x, settings.steady, name=name)
+    commanded = None if run.speed is None else float(run.speed)
+    window = find_steady_window(run.t, run.x, settings.steady, name=name, commanded_speed=commanded)
     u = np.asarray(run.u, dtype=float)
     x = np.asarray(run.x, dtype=float)
     compensated = u - ripple.force(x, u) if ripple is not None else u
     period = ripple.period if ripple is not None else settings.period_mm
     mean, n_periods, sl = mean_over_periods(compensated, x, window, period)
-    commanded = None if run.speed is None else float(run.speed)
     return StaticPoint(file=run.file, label=run.label, commanded_speed_mm_s=commanded,
                        speed_mm_s=window.speed_mm_s, friction_V=mean - settings.offset_V,
                        window=window, n_periods=n_periods, n_averaged=int(sl.stop - sl.start))
+
+
+#: Grid of the variable-projection search of the richer forms: Stribeck velocities per decade
+#: of the map's speed range (log-spaced over the v0 box) and exponents (log-spaced over the delta box).
+V0_GRID_POINTS = 240
+DELTA_GRID_POINTS = 48
+#: The linear parameters of each direction of the richer forms (eq. 37 is linear in them at
+#: fixed v0 and delta), and the nonlinear ones.
+_LINEAR = ("a0", "a1", "a2", "a3")
+
+
+def _projected_search(speed: np.ndarray, friction: np.ndarray, vb_mm_s: float, names_: Sequence[str],
+                      fixed: Mapping[str, float], box: Mapping[str, tuple[float, float]],
+                      suffix: str = "") -> tuple[dict[str, float], float, int]:
+    """Variable projection over one direction's (or a symmetric form's) map points.
+
+    ``names_``: the parameters in play (a0, a1, v0, a2[, a3][, delta], each with ``suffix``).
+    For every v0 (and delta) of a log-spaced grid the linear parameters (a0, a1, a2, a3) come
+    from least squares in closed form (fixed ones moved to the right-hand side); the grid
+    point with the smallest residual wins. Returns (values by name, its cost V^2, grid size).
+    """
+    name = lambda base: base + suffix  # noqa: E731
+    v = np.asarray(speed, dtype=float)
+    sg = np.sign(v)
+    ramp = np.clip(-v / vb_mm_s, 0.0, 1.0)
+    v0_lo, v0_hi = box[name("v0")]
+    v0s = (np.array([fixed[name("v0")]]) if name("v0") in fixed
+           else np.geomspace(v0_lo, v0_hi, V0_GRID_POINTS))
+    if "delta" in names_:
+        d_lo, d_hi = box["delta"]
+        deltas = (np.array([fixed["delta"]]) if "delta" in fixed
+                  else np.geomspace(d_lo, d_hi, DELTA_GRID_POINTS))
+    else:
+        deltas = np.array([_friction.DELTA_MODEL])
+    q = np.abs(v)[None, None, :] / v0s[None, :, None]
+    e = np.exp(-q ** deltas[:, None, None])  # (D, G, n)
+    shape = e.shape
+    cols = {"a0": np.broadcast_to(sg, shape), "a1": sg * e, "a2": np.broadcast_to(v, shape),
+            "a3": np.broadcast_to(-ramp, shape)}
+    linear = [b for b in _LINEAR if name(b) in names_ or (b == "a3" and "a3" in names_)]
+    key = lambda b: "a3" if b == "a3" else name(b)  # noqa: E731
+    rhs = np.broadcast_to(friction, shape).copy()
+    free_linear = []
+    for b in linear:
+        if key(b) in fixed:
+            rhs -= fixed[key(b)] * cols[b]
+        else:
+            free_linear.append(b)
+    # the sign constraints of the box (a0, a2, a3 >= 0; a1 too where its box starts at 0), exactly:
+    # every subset of them held at 0 is solved, and each grid point keeps its best feasible one
+    nonneg = [b for b in free_linear if box.get(key(b), (0.0, 0.0))[0] >= 0.0]
+    best_cost = np.full(shape[:2], np.inf)
+    beta = np.zeros(shape[:2] + (len(free_linear),))
+    for dropped in itertools.product((False, True), repeat=len(nonneg)):
+        zero = {b for b, drop in zip(nonneg, dropped) if drop}
+        kept = [b for b in free_linear if b not in zero]
+        if kept:
+            X = np.stack([cols[b] for b in kept], axis=-1)  # (D, G, n, p)
+            xtx = np.einsum("dgnp,dgnq->dgpq", X, X)
+            xty = np.einsum("dgnp,dgn->dgp", X, rhs)
+            with np.errstate(over="ignore", divide="ignore", invalid="ignore"):
+                coef = (np.linalg.pinv(xtx, hermitian=True) @ xty[..., None])[..., 0]
+            resid = rhs - np.einsum("dgnp,dgp->dgn", X, coef)
+        else:
+            coef = np.zeros(shape[:2] + (0,))
+            resid = rhs
+        cost_here = np.sum(resid ** 2, axis=-1)
+        feasible = np.ones(shape[:2], dtype=bool)
+        for i, b in enumerate(kept):
+            if b in nonneg:
+                feasible &= coef[..., i] >= 0.0
+        better = feasible & (cost_here < best_cost)
+        best_cost = np.where(better, cost_here, best_cost)
+        full = np.zeros(shape[:2] + (len(free_linear),))
+        for i, b in enumerate(kept):
+            full[..., free_linear.index(b)] = coef[..., i]
+        beta = np.where(better[..., None], full, beta)
+    cost = best_cost
+    d, g = np.unravel_index(int(np.argmin(cost)), cost.shape)
+    values = {key(b): float(beta[d, g, i]) for i, b in enumerate(free_linear)}
+    values.update({k: v for k, v in fixed.items() if k in names_})
+    values[name("v0")] = float(v0s[g])
+    if "delta" in names_:
+        values["delta"] = float(deltas[d])
+    return values, float(cost[d, g]), int(cost.size)
+
+
+def _projected_start(objective: MapObjective, box: Mapping[str, tuple[float, float]]) -> tuple[Any, np.ndarray]:
+    """The richer forms' global search (variable projection, `_projected_search`), as a `PSOResult`.
+
+    asymmetric: one search per direction on that direction's points; generalized: one over
+    every point with (v0, delta) gridded. The start is clipped into the search box; the result
+    records the grid size as nfev and the joined cost as fun.
+    """
+    speed, friction, form = objective.speed_mm_s, objective.friction_V, objective.form
+    fixed = dict(objective.held)
+    values: dict[str, float] = {}
+    n_grid = 0
+    if form == "asymmetric":
+        for suffix, mask in (("", speed >= 0), ("_neg", speed < 0)):
+            names_ = tuple(n + suffix for n in ("a0", "a1", "v0", "a2"))
+            found, _, size = _projected_search(speed[mask], friction[mask], objective.vb_mm_s, names_,
+                                               {k: v for k, v in fixed.items() if k in names_}, box, suffix)
+            values.update(found)
+            n_grid += size
+    else:
+        values, _, n_grid = _projected_search(speed, friction, objective.vb_mm_s, FORM_PARAMETERS[form],
+                                              fixed, box)
+    theta = np.array([np.clip(values[n], box[n][0], box[n][1]) for n in objective.free])
+    fun = float(objective(theta))
+    result = _pso.PSOResult(x=theta.copy(), fun=fun, success=bool(math.isfinite(fun)),
+                            message=(f"variable projection: {n_grid} grid points of the Stribeck velocity"
+                                     + (" and exponent" if form == "generalized" else "")
+                                     + ", the linear terms by least squares at each"),
+                            nfev=n_grid, nit=1, history=np.array([fun]),
+                            settings={"method": "variable projection", "v0_grid_points": V0_GRID_POINTS,
+                                      "delta_grid_points": DELTA_GRID_POINTS if form == "generalized" else 0})
+    return result, theta
+
+
+# --- the stage --------------------------------------------------------------------------------
+
+# --- the richer map forms ---------------------------------------------------------------------
+
+def form_values(form: str, theta_columns: Mapping[str, Any]) -> dict[str, Any]:
+    """The arguments of `model.friction.steady_state_friction` for ``form`` from named values.
+
+    ``theta_columns``: name -> value (scalars or (m, 1) columns) of every parameter of the
+    form; a3 is 0 where the form has none; the general map's names missing from the form
+    stay None (model.md's).
+    """
+    args: dict[str, Any] = {name: theta_columns[name] for name in ("a0", "a1", "v0", "a2")}
+    args["a3"] = theta_columns.get("a3", 0.0)
+    for name in _friction.GENERAL_NAMES:
+        args[name] = theta_columns.get(name)
+    return args
+
+
+def form_friction(form: str, values: Mapping[str, Any], v_mm_s: np.ndarray,
+                  vb_mm_s: float = VB_DEFAULT_MM_S) -> np.ndarray:
+    """F_ss(v), V, of map ``form`` with parameters ``values`` (name -> value) at speeds v (mm/s)."""
+    args = form_values(form, values)
+    general = {name: args.pop(name) for name in _friction.GENERAL_NAMES}
+    return _friction.steady_state_friction(args["a0"], args["a1"], args["v0"], args["a2"], args["a3"],
+                                           np.asarray(v_mm_s, dtype=float), vb_mm_s, **general)
+
+
+def form_bounds(form: str, speed_mm_s: np.ndarray, friction_V: np.ndarray) -> dict[str, tuple[float, float]]:
+    """The search box of ``form`` by parameter name (module docstring)."""
+    model = dict(zip(PARAM_NAMES, search_bounds(speed_mm_s, friction_V)))
+    if form == "model":
+        return model
+    f_max = float(np.max(np.abs(friction_V)))
+    rich = {**model, "a1": (-f_max, 3.0 * f_max), "delta": (0.25, 6.0)}
+    for name in ("a0", "a1", "v0", "a2"):
+        rich[f"{name}_neg"] = rich[name]
+    return {name: rich[name] for name in FORM_PARAMETERS[form]}
+
+
+@dataclass(frozen=True, eq=False)
+class MapObjective:
+    """g_static (V^2) of eq. 32 for any map form, with fixed parameters held and priors as residuals.
+
+    positions (m, k) over the ``free`` parameters -> cost (m,). The residual vector is the
+    map residuals F_ss(v_i) - F_i (V), then the richer forms' breakaway penalty
+    (``penalty_weight`` times how far g_d(0) falls below `MIN_BREAKAWAY_FRACTION` F_max), then
+    one row ``prior_scale (value - mean) / std`` per prior. Picklable, like `StaticObjective`.
+    """
+
+    form: str
+    speed_mm_s: np.ndarray
+    friction_V: np.ndarray
+    vb_mm_s: float
+    free: tuple[str, ...]
+    held: Mapping[str, float]
+    priors: tuple[tuple[str, float, float], ...] = ()  # (name, mean, std)
+    prior_scale: float = 0.0  # V: the residual standard deviation s
+    penalty_weight: float = 1e3
+
+    def _named(self, pos: np.ndarray) -> dict[str, Any]:
+        cols = {name: pos[:, i:i + 1] for i, name in enumerate(self.free)}
+        cols.update({name: float(value) for name, value in self.held.items()})
+        return cols
+
+    def residual_rows(self, positions: np.ndarray) -> np.ndarray:
+        """Every residual for each position row: (m, n_points + penalties + priors)."""
+        pos = np.atleast_2d(np.asarray(positions, dtype=float))
+        named = self._named(pos)
+        parts = [form_friction(self.form, named, self.speed_mm_s[None, :], self.vb_mm_s)
+                 - self.friction_V[None, :]]
+        if self.form != "model":
+            floor = MIN_BREAKAWAY_FRACTION * float(np.max(np.abs(self.friction_V)))
+            pairs = [("a0", "a1")] + ([("a0_neg", "a1_neg")] if self.form == "asymmetric" else [])
+            for a0, a1 in pairs:
+                breakaway = np.broadcast_to(named[a0] + named[a1], (pos.shape[0], 1))
+                parts.append(self.penalty_weight * np.maximum(0.0, floor - breakaway))
+        for name, mean, std in self.priors:
+            value = np.broadcast_to(named[name], (pos.shape[0], 1))
+            parts.append(self.prior_scale * (value - mean) / std)
+        return np.concatenate(parts, axis=1)
+
+    def __call__(self, positions: np.ndarray) -> np.ndarray:
+        pos = np.asarray(positions, dtype=float)
+        cost = np.sum(self.residual_rows(pos) ** 2, axis=1)
+        return cost[0] if pos.ndim == 1 else cost
+
+    def residuals(self, theta: np.ndarray) -> np.ndarray:
+        """The residual vector at one position (V)."""
+        return self.residual_rows(np.asarray(theta, dtype=float)[None, :])[0]
+
+    def data_residuals(self, theta: np.ndarray) -> np.ndarray:
+        """F_ss(v_i) - F_i, V: the map residuals only."""
+        return self.residuals(theta)[:self.speed_mm_s.size]
+
+    def jacobian(self, theta: np.ndarray) -> np.ndarray:
+        """d(residuals)/d(free parameters) by central differences, (n_residuals, k)."""
+        th = np.asarray(theta, dtype=float)
+        k = th.size
+        step = 1e-6 * np.maximum(np.abs(th), 1e-3)
+        rows = np.concatenate([th[None, :] + np.diag(step), th[None, :] - np.diag(step)])
+        r = self.residual_rows(rows)
+        return ((r[:k] - r[k:]) / (2.0 * step[:, None])).T
+
+
+@dataclass(frozen=True)
+class FormFit:
+    """One map form fitted to the map points: its parameters, costs and information criteria.
+
+    values: every parameter of the form (fixed ones included), registry units. free: the
+    fitted ones. rss_V2: sum of squared map residuals (V^2). aic, aicc, bic: the criteria
+    (module docstring; aicc None when n <= k + 1).
+    """
+
+    form: str
+    values: Mapping[str, float]
+    free: tuple[str, ...]
+    fixed: Mapping[str, float]
+    rss_V2: float
+    n_points: int
+    aic: float
+    aicc: float | None
+    bic: float
+    theta: np.ndarray
+    bounds: tuple[tuple[float, float], ...]
+    objective: Any
+    swarm: Any
+    polish_info: Mapping[str, Any]
+    polish_ok: bool
+    polish_nfev: int
+
+    @property
+    def k(self) -> int:
+        """Free parameters."""
+        return len(self.free)
+
+    def score(self, criterion: str) -> float:
+        """The criterion's value ("bic" or "aic")."""
+        return self.bic if criterion == "bic" else self.aic
+
+    def scores(self) -> dict[str, Any]:
+        """JSON-ready: k, rss_V2, aic, aicc, bic."""
+        return {"k": self.k, "rss_V2": float(self.rss_V2), "aic": float(self.aic),
+                "aicc": None if self.aicc is None else float(self.aicc), "bic": float(self.bic)}
+
+
+def information_criteria(rss_V2: float, n_points: int, k: int, f_max_V: float) -> tuple[float, float | None, float]:
+    """(AIC, AICc, BIC) of a least-squares fit with Gaussian errors of unknown variance (module docstring).
+
+    RSS is floored at n (1e-12 F_max)^2, so an exact fit scores finitely.
+    """
+    n = n_points
+    rss = max(float(rss_V2), n * (1e-12 * f_max_V) ** 2, 1e-300)
+    base = n * math.log(rss / n)
+    aic = base + 2 * k
+    aicc = aic + 2 * k * (k + 1) / (n - k - 1) if n > k + 1 else None
+    return aic, aicc, base + k * math.log(n)
+
+
+def _fit_form(form: str, speed: np.ndarray, friction: np.ndarray, settings: StaticSettings,
+              generator: np.random.Generator, known: KnownParameters,
+              report: Callable[[_pso.SwarmState], None]) -> FormFit:
+    """Swarm, polish (and the prior's MAP polish) of one map form on the map points."""
+    names_ = FORM_PARAMETERS[form]
+    fixed = {n: float(v) for n, v in known.fixed.items() if n in names_}
+    priors = {n: p for n, p in known.priors.items() if n in names_}
+    free = tuple(n for n in names_ if n not in fixed)
+    box = form_bounds(form, speed, friction)
+    projected = form != "model" or settings.map == "auto"
+    if form == "model" and not fixed and not priors and not projected:
+        # model.md's map as it always was: the analytic Jacobian, the same operations
+        objective: Any = StaticObjective(speed, friction, settings.vb_mm_s)
+        bounds = search_bounds(speed, friction)
+    else:
+        objective = MapObjective(form, speed, friction, float(settings.vb_mm_s), free, fixed)
+        bounds = [box[n] for n in free]
+    if not free:
+        raise StageError(f"static stage: every parameter of the {form!r} map is fixed "
+                         f"({', '.join(sorted(fixed))}); nothing to fit")
+    if projected:
+        # linear in a0, a1, a2, a3 at fixed v0, delta: a grid search over those, the rest exact. Every
+        # candidate of "auto" (model.md's map too) is searched the same way, so none loses by its optimiser.
+        swarm, theta = _projected_start(objective, box)
+    else:
+        swarm = _pso.minimize_pso(objective, bounds, **settings.swarm.kwargs(), rng=generator, callback=report)
+        theta = swarm.x.copy()
+    if not math.isfinite(swarm.fun):
+        raise StageError(f"static stage: the swarm found no finite cost ({swarm.message})")
+    polish_info: dict[str, Any] = {"polish": bool(settings.polish)}
+    polish_ok, polish_nfev = True, 0
+    lo = np.array([b[0] for b in bounds])
+    hi = np.array([b[1] for b in bounds])
+    if settings.polish:
+        ls = least_squares(objective.residuals, theta, jac=objective.jacobian, bounds=(lo, hi),
+                           method="trf", x_scale="jac", xtol=1e-12, ftol=1e-12, gtol=1e-12)
+        polished_cost = float(np.sum(ls.fun ** 2))
+        polish_info.update({"polish_message": str(ls.message), "polish_nfev": int(ls.nfev),
+                            "polished_cost_V2": polished_cost})
+        if polished_cost <= swarm.fun:
+            theta = np.clip(ls.x, lo, hi)
+        polish_info["polish_improved"] = bool(polished_cost < swarm.fun)
+        polish_ok, polish_nfev = bool(ls.success), int(ls.nfev)
+    n = speed.size
+    if priors:
+        # the MAP polish: the prior's rows weighted by the residual scale of the data-only fit
+        rss0 = float(np.sum(np.asarray(objective.residuals(theta))[:n] ** 2))
+        scale = math.sqrt(rss0 / (n - len(free))) if n > len(free) else math.sqrt(rss0 / n)
+        scale = max(scale, 1e-9 * float(np.max(np.abs(friction))))
+        objective = MapObjective(form, speed, friction, float(settings.vb_mm_s), free, fixed,
+                                 priors=tuple((nm, p.mean, p.std) for nm, p in priors.items()),
+                                 prior_scale=scale)
+        ls = least_squares(objective.residuals, theta, jac=objective.jacobian, bounds=(lo, hi),
+                           method="trf", x_scale="jac", xtol=1e-12, ftol=1e-12, gtol=1e-12)
+        theta = np.clip(ls.x, lo, hi)
+        polish_info.update({"prior_scale_V": scale, "prior_polish_message": str(ls.message)})
+        polish_nfev += int(ls.nfev)
+    rss = float(np.sum(np.asarray(objective.residuals(theta))[:n] ** 2))
+    aic, aicc, bic = information_criteria(rss, n, len(free), float(np.max(np.abs(friction))))
+    values = {name: (fixed[name] if name in fixed else float(theta[free.index(name)])) for name in names_}
+    return FormFit(form=form, values=values, free=free, fixed=fixed, rss_V2=rss, n_points=n, aic=aic,
+                   aicc=aicc, bic=bic, theta=theta, bounds=tuple(bounds), objective=objective, swarm=swarm,
+                   polish_info=polish_info, polish_ok=polish_ok, polish_nfev=polish_nfev)
 
 
 # --- the stage --------------------------------------------------------------------------------
@@ -236,8 +624,9 @@ def map_point(run: Run, *, ripple: RippleParams | None, settings: StaticSettings
 def fit_static(runs: Sequence[Run], *, ripple: RippleParams | None = None,
                settings: StaticSettings = StaticSettings(),
                rng: np.random.Generator | int,
-               progress: Callable[[int, int], Any] | None = None) -> StaticResult:
-    """Fit a0, a1, v0, a2, a3 of F_ss (eq. 37) to the static map of the ``static`` runs (eq. 32).
+               progress: Callable[[int, int], Any] | None = None,
+               known: KnownParameters = NO_KNOWN) -> StaticResult:
+    """Fit the static map F_ss (eq. 37; ``settings.map``'s form) to the map of the ``static`` runs (eq. 32).
 
     Parameters
     ----------
@@ -248,21 +637,25 @@ def fit_static(runs: Sequence[Run], *, ripple: RippleParams | None = None,
         Identified force ripple (eq. 16-17) taken out of the control before averaging; None
         averages the raw control (over whole periods of ``settings.period_mm`` if set).
     settings
-        `StaticSettings`.
+        `StaticSettings` (``map``: the form or "auto"; ``criterion`` for "auto").
     rng
         Generator or int seed for the swarm.
     progress
         Optional ``progress(iterations_done, max_iter)`` after each swarm iteration (a progress bar).
+    known
+        Fixed parameters and priors (`identify.known`); the static map's names are used.
 
     Raises
     ------
     StageError
         Fewer than ``settings.min_runs`` usable static runs, or not both signs of speed.
         Runs whose steady window cannot be found are skipped and listed in
-        ``diagnostics["skipped_runs"]``; the error message names them too.
+        ``diagnostics["skipped_runs"]`` with the reason; the error message names them too.
     """
     if not isinstance(settings, StaticSettings):
         raise StageError(f"settings must be a StaticSettings, got {type(settings).__name__}")
+    if not isinstance(known, KnownParameters):
+        raise StageError(f"known must be a KnownParameters, got {type(known).__name__}")
     try:
         generator, _ = _pso.as_generator(rng)
     except ValueError as exc:
@@ -285,40 +678,41 @@ def fit_static(runs: Sequence[Run], *, ripple: RippleParams | None = None,
 
     speed = np.array([p.speed_mm_s for p in points])
     friction = np.array([p.friction_V for p in points])
-    objective = StaticObjective(speed, friction, settings.vb_mm_s)
-    bounds = search_bounds(speed, friction)
+    forms = MAP_FORMS if settings.map == "auto" else (settings.map,)
+    static_known = known.for_names(set().union(*(FORM_PARAMETERS[f] for f in forms)))
 
-    def report(state: _pso.SwarmState) -> None:
-        if progress is not None:
-            progress(state.iteration, settings.swarm.max_iter)
-
-    swarm = _pso.minimize_pso(objective, bounds, **settings.swarm.kwargs(), rng=generator,
-                              callback=report)
-    if not math.isfinite(swarm.fun):
-        raise StageError(f"static stage: the swarm found no finite cost ({swarm.message})")
-
-    theta = swarm.x.copy()
-    polish_info: dict[str, Any] = {"polish": bool(settings.polish)}
-    polish_ok, polish_nfev = True, 0
+    fits: dict[str, FormFit] = {}
+    for i, form in enumerate(forms):
+        def report(state: _pso.SwarmState, _offset: int = i * settings.swarm.max_iter) -> None:
+            if progress is not None:
+                progress(_offset + state.iteration, len(forms) * settings.swarm.max_iter)
+        fits[form] = _fit_form(form, speed, friction, settings, generator, static_known, report)
+    best = min(fits[f].score(settings.criterion) for f in forms)
+    # the simplest form within ``criterion_margin`` of the best score: a richer form must earn its terms
+    close = [f for f in forms if fits[f].score(settings.criterion) <= best + settings.criterion_margin]
+    chosen = min(close, key=lambda f: (fits[f].k, fits[f].score(settings.criterion), MAP_FORMS.index(f)))
+    fit = fits[chosen]
+    swarm, theta, bounds, objective = fit.swarm, fit.theta, fit.bounds, fit.objective
+    free = fit.free
     lo = np.array([b[0] for b in bounds])
     hi = np.array([b[1] for b in bounds])
-    if settings.polish:
-        ls = least_squares(objective.residuals, theta, jac=objective.jacobian, bounds=(lo, hi),
-                           method="trf", x_scale="jac", xtol=1e-12, ftol=1e-12, gtol=1e-12)
-        polished_cost = float(np.sum(ls.fun ** 2))
-        polish_info.update({"polish_message": str(ls.message), "polish_nfev": int(ls.nfev),
-                            "polished_cost_V2": polished_cost})
-        if polished_cost <= swarm.fun:
-            theta = np.clip(ls.x, lo, hi)
-        polish_info["polish_improved"] = bool(polished_cost < swarm.fun)
-        polish_ok, polish_nfev = bool(ls.success), int(ls.nfev)
 
-    residuals = objective.residuals(theta)
+    residuals = np.asarray(objective.residuals(theta))[:len(points)]
     cost = float(np.sum(residuals ** 2))
-    uncertainty = _uncertainty(objective.jacobian(theta), cost, len(points))
-    at_bound = [name for name, value, a, b in zip(PARAM_NAMES, theta, lo, hi)
+    jac = objective.jacobian(theta)
+    # with a prior, the data's residual variance is the one of the fit without it (the prior's scale)
+    scale = getattr(objective, "prior_scale", 0.0) if getattr(objective, "priors", ()) else 0.0
+    uncertainty = _uncertainty(jac, cost, len(points), free, s2=scale ** 2 if scale > 0 else None)
+    at_bound = [name for name, value, a, b in zip(free, theta, lo, hi)
                 if np.isclose(value, a, rtol=0, atol=1e-9 * max(b - a, 1e-300))
                 or np.isclose(value, b, rtol=0, atol=1e-9 * max(b - a, 1e-300))]
+    values = {n: float(fit.values[n]) for n in FORM_PARAMETERS[chosen]}
+    if "a3" not in values:
+        values["a3"] = 0.0  # not part of the form: the negative direction has its own terms
+    for name in fit.fixed:
+        uncertainty[name] = 0.0
+    if "a3" not in uncertainty:
+        uncertainty["a3"] = 0.0
 
     warnings = []
     for p in points:
@@ -326,10 +720,16 @@ def fit_static(runs: Sequence[Run], *, ripple: RippleParams | None = None,
         if c is not None and abs(p.speed_mm_s - c) > 0.1 * abs(c):
             warnings.append(f"{p.file}: measured speed {p.speed_mm_s:.4g} mm/s differs from the "
                             f"commanded {c:.4g} mm/s by more than 10%")
+    friction_params = FrictionParams(
+        a0=values["a0"], a1=values["a1"], v0=values["v0"], a2=values["a2"], a3=values["a3"],
+        vb=float(settings.vb_mm_s), **{n: values[n] for n in _friction.GENERAL_NAMES if n in values})
+    g0 = [values["a0"] + values["a1"]] + ([values["a0_neg"] + values["a1_neg"]] if chosen == "asymmetric" else [])
+    if min(g0) <= 0:
+        warnings.append(f"the {chosen} map's breakaway level a0 + a1 is {min(g0):.3g} <= 0 in one direction")
 
     v_max = float(np.max(np.abs(speed)))
     curve_v = np.linspace(-1.05 * v_max, 1.05 * v_max, settings.curve_points)
-    curve_f = steady_state_friction(theta, curve_v, settings.vb_mm_s)
+    curve_f = friction_params.steady_state(curve_v)
     order = np.argsort(speed)
 
     diagnostics = {
@@ -340,14 +740,14 @@ def fit_static(runs: Sequence[Run], *, ripple: RippleParams | None = None,
         "n_positive": int(n_pos),
         "n_negative": int(n_neg),
         "n_static_runs": len(static_runs),
-        "bounds": {n: [float(a), float(b)] for n, (a, b) in zip(PARAM_NAMES, bounds)},
+        "bounds": {n: [float(a), float(b)] for n, (a, b) in zip(free, bounds)},
         "at_bounds": at_bound,
         "pso_fun_V2": float(swarm.fun),
-        "pso_x": {n: float(v) for n, v in zip(PARAM_NAMES, swarm.x)},
+        "pso_x": {n: float(v) for n, v in zip(free, swarm.x)},
         "pso_nit": int(swarm.nit),
         "pso_nfev": int(swarm.nfev),
         "pso_message": swarm.message,
-        **polish_info,
+        **fit.polish_info,
         "ripple_compensated": ripple is not None,
         "offset_V": float(settings.offset_V),
         "vb_mm_s": float(settings.vb_mm_s),
@@ -355,6 +755,20 @@ def fit_static(runs: Sequence[Run], *, ripple: RippleParams | None = None,
         "skipped_runs": skipped,
         "warnings": warnings,
     }
+    if settings.map != "model" or chosen != "model":
+        ranked = sorted(forms, key=lambda f: fits[f].score(settings.criterion))
+        diagnostics["static_map"] = {
+            "form": chosen, "choice": settings.map, "criterion": settings.criterion,
+            "n_points": len(points),
+            "scores": {f: fits[f].scores() for f in forms},
+            "criterion_margin": float(settings.criterion_margin),
+            "reason": _choice_reason(settings, fits, ranked, chosen),
+        }
+    if not static_known.empty:
+        diagnostics["known"] = {"fixed": {n: float(v) for n, v in fit.fixed.items()},
+                                "priors": {n: p.to_dict() for n, p in static_known.priors.items()
+                                           if n in FORM_PARAMETERS[chosen]},
+                                "source": static_known.source}
     artifacts = {
         names.STATIC_SPEED: speed[order],
         names.STATIC_FRICTION: friction[order],
@@ -363,26 +777,50 @@ def fit_static(runs: Sequence[Run], *, ripple: RippleParams | None = None,
         names.STATIC_CURVE_FRICTION: curve_f,
         names.STATIC_PSO_HISTORY: swarm.history.copy(),
     }
-    values = {n: float(c) for n, c in zip(PARAM_NAMES, theta)}
-    success = bool(swarm.success and polish_ok)
+    success = bool(swarm.success and fit.polish_ok)
     message = f"swarm: {swarm.message}"
     if settings.polish:
-        message += f"; polish: {polish_info['polish_message'].rstrip('.')}"
+        message += f"; polish: {fit.polish_info['polish_message'].rstrip('.')}"
     message += f"; residual RMS {diagnostics['residual_rms_V']:.3g} V over {len(points)} map points"
-    return StaticResult(stage="static", success=success, message=message, nit=int(swarm.nit),
-                        nfev=int(swarm.nfev) + polish_nfev, params=values, uncertainty=uncertainty,
+    if "static_map" in diagnostics:
+        message += f"; map {chosen} ({diagnostics['static_map']['reason']})"
+    intervals = {n: (float(v), float(v)) for n, v in fit.fixed.items()}
+    nfev = sum(int(f.swarm.nfev) + f.polish_nfev for f in fits.values())
+    nit = sum(int(f.swarm.nit) for f in fits.values())
+    return StaticResult(stage="static", success=success, message=message, nit=nit,
+                        nfev=nfev, params=values, uncertainty=uncertainty, intervals=intervals,
                         diagnostics=diagnostics, artifacts=artifacts, optimiser=swarm_optimiser(swarm),
-                        friction=FrictionParams(**values, vb=float(settings.vb_mm_s)),
-                        map_points=tuple(points), pso=swarm)
+                        friction=friction_params, map_points=tuple(points), pso=swarm)
 
 
-def _uncertainty(jac: np.ndarray, cost: float, n_points: int) -> dict[str, float | None]:
-    """Standard deviations sqrt(diag(s^2 (J^T J)^-1)), s^2 = cost / (n - p), by parameter name."""
+def _choice_reason(settings: StaticSettings, fits: Mapping[str, FormFit], ranked: Sequence[str], chosen: str) -> str:
+    """One line on why ``chosen`` is the map (diagnostics, CLI message)."""
+    if settings.map != "auto":
+        return f"user choice [static] map = {settings.map!r}"
+    crit = settings.criterion.upper()
+    score = {f: fits[f].score(settings.criterion) for f in ranked}
+    if ranked[0] == chosen:
+        nxt = ranked[1] if len(ranked) > 1 else None
+        after = f" ({nxt} {score[nxt] - score[chosen]:.3g} higher)" if nxt else ""
+        return f"lowest {crit} of {', '.join(ranked)}{after}"
+    return (f"{crit} within {settings.criterion_margin:g} of the lowest ({ranked[0]}, "
+            f"{score[chosen] - score[ranked[0]]:.3g} lower) with fewer parameters")
+
+
+def _uncertainty(jac: np.ndarray, cost: float, n_points: int,
+                 keys: Sequence[str] = PARAM_NAMES, s2: float | None = None) -> dict[str, float | None]:
+    """Standard deviations sqrt(diag(s^2 (J^T J)^-1)), s^2 = cost / (n - p), by parameter name.
+
+    ``jac`` may carry a prior's rows (`MapObjective`) below the map's: then the covariance is
+    the posterior's (data and prior), with ``s2`` the residual variance of the fit without the
+    prior (the rows' scale). p is the number of columns (free parameters).
+    """
     p = jac.shape[1]
-    keys = list(PARAM_NAMES)
-    if n_points <= p:
+    keys = list(keys)
+    if n_points <= p and s2 is None:
         return {k: None for k in keys}
-    s2 = cost / (n_points - p)
+    if s2 is None:
+        s2 = cost / (n_points - p)
     cov = s2 * np.linalg.pinv(jac.T @ jac)
     sd = np.sqrt(np.clip(np.diag(cov), 0.0, None))
     return {k: float(v) for k, v in zip(keys, sd)}

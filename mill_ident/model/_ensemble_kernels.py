@@ -24,11 +24,11 @@ from numba import prange
 
 from ._closed_loop_kernels import _drive_command, _encoder, _feedback
 from ._jit import JIT_PARALLEL, njit
-from ._plant_kernels import I_OFFSET, I_P, _constants, _ripple_affine, _substep
+from ._plant_kernels import I_OFFSET, I_P, N_CONSTANTS, _constants, _ripple_affine, _substep
 
 #: Pairs integrated side by side in one block (2 and 4 gave the same speed, 1 is 1.4x slower).
 LANES = 2
-_N_CONSTANTS = 11  # the length of `_plant_kernels._constants`
+_N_CONSTANTS = N_CONSTANTS  # the length of `_plant_kernels._constants`
 
 
 @njit(**JIT_PARALLEL)
@@ -96,5 +96,6 @@ def _closed_loop_ensemble(dt, substeps, plant, orders, ha, hb, hq, x0, v0, z0, c
             for _ in range(substeps):
                 for j in range(nl):
                     c = (cons[j, 0], cons[j, 1], cons[j, 2], cons[j, 3], cons[j, 4], cons[j, 5], cons[j, 6],
-                         cons[j, 7], cons[j, 8], cons[j, 9], cons[j, 10])
+                         cons[j, 7], cons[j, 8], cons[j, 9], cons[j, 10], cons[j, 11], cons[j, 12],
+                         cons[j, 13], cons[j, 14], cons[j, 15])
                     x[j], v[j], vp[j], z[j] = _substep(x[j], v[j], vp[j], z[j], drive[j], fr1[j], xk[j], c)

@@ -5,6 +5,15 @@ Plant vector layout (float64, filled by `simulate.plant_arrays`; `PLANT_NAMES` i
     0 K (mm/(s^2 V))   1 offset (V)   2 P (mm)
     3 a0 (V)  4 a1 (V)  5 v0 (mm/s)  6 a2 (V s/mm)  7 a3 (V, the asymmetry in force)
     8 sigma0 (V/mm)  9 sigma1 (V s/mm)  10 vb (mm/s)
+    11 a0_neg (V)  12 a1_neg (V)  13 v0_neg (mm/s)  14 a2_neg (V s/mm)  15 delta (-)
+
+Slots 11-15 are the general static map (`model.friction`, model.md "Static map forms"): the
+negative direction's own Coulomb, Stribeck excess, Stribeck velocity and viscous terms, and
+the Stribeck exponent. A NaN in slots 11-14 means "as the positive direction" (resolved once
+per run in `_constants`, so replacing a0 in a plant vector moves both directions of
+model.md's map); model.md's map is NaN there and delta = 2 (what `simulate.plant_arrays`
+fills in when the parameters have none): then the sub-step does exactly the operations it
+did before these slots existed.
 
 Harmonics come as four arrays (order, a, b, phase); orders are positive integers (stored
 as floats). Sample convention of every kernel: row k holds x measured at t_k and the
@@ -23,11 +32,11 @@ is taken affine in x about x_k: f_r(x) = f_r(x_k) + f_r'(x_k) (x - x_k). One sub
 (x, v, z), with v_p the velocity one sub-step earlier (v_p = v at the start of a run):
 
 1. Midpoint velocity predicted by extrapolation: v_m = v + (v - v_p) / 2.
-2. At v_m frozen: g = g(v_m), beta = sigma0 |v_m| / g, z_ss = sgn(v_m) g / sigma0
-   (sgn(0) = +1), y = beta h. The bristle flow is then exact:
+2. At v_m frozen: g = g_d(v_m) (the direction d of v_m's sign, exponent delta),
+   beta = sigma0 |v_m| / g, z_ss = sgn(v_m) g / sigma0 (sgn(0) = +1), y = beta h. The bristle flow is then exact:
    dz = (z_ss - z)(1 - e^-y),  int z dt = h (z_ss + (z - z_ss) phi1(y)),  phi1 = (1 - e^-y)/y.
 3. Friction impulse over the sub-step (eq. 38):
-   J(v_m) = sigma0 int z dt + sigma1 dz + (a2 v_m - a3 s(v_m)) h,
+   J(v_m) = sigma0 int z dt + sigma1 dz + (a2_d v_m - a3 s(v_m)) h,
    and its slope J' = dJ/dv_m (g' neglected; s' = -1/vb inside the ramp).
 4. Velocity by the trapezoidal rule on the impulse linearised about v_m, v_bar = (v + v_new)/2:
    v_new = v + K [(sat(u) - offset - d - f_r(x + h v_m/2)) h - J - J' (v_bar - v_m)],
@@ -50,9 +59,13 @@ import numpy as np
 from ._jit import JIT_INLINE, njit
 
 #: Names of the plant vector's slots, in order (units in the module docstring).
-PLANT_NAMES = ("K", "offset", "period", "a0", "a1", "v0", "a2", "a3", "sigma0", "sigma1", "vb")
+PLANT_NAMES = ("K", "offset", "period", "a0", "a1", "v0", "a2", "a3", "sigma0", "sigma1", "vb",
+               "a0_neg", "a1_neg", "v0_neg", "a2_neg", "delta")
 N_PLANT = len(PLANT_NAMES)
-I_K, I_OFFSET, I_P, I_A0, I_A1, I_V0, I_A2, I_A3, I_SIGMA0, I_SIGMA1, I_VB = range(N_PLANT)
+(I_K, I_OFFSET, I_P, I_A0, I_A1, I_V0, I_A2, I_A3, I_SIGMA0, I_SIGMA1, I_VB,
+ I_A0N, I_A1N, I_V0N, I_A2N, I_DELTA) = range(N_PLANT)
+#: Length of the `_constants` tuple.
+N_CONSTANTS = 16
 
 
 def slot_index(names) -> np.ndarray:
@@ -109,9 +122,29 @@ def _exp_neg(y):
 
 @njit(**JIT_INLINE)
 def _constants(plant, h):
-    """The plant scalars the sub-step needs, with reciprocals taken once."""
+    """The plant scalars the sub-step needs, with reciprocals taken once (`N_CONSTANTS` of them)."""
+    a0n, a1n, v0n, a2n = _negative_direction(plant)
     return (plant[I_K], plant[I_A0], plant[I_A1], 1.0 / plant[I_V0], plant[I_A2], plant[I_A3],
-            plant[I_SIGMA0], 1.0 / plant[I_SIGMA0], plant[I_SIGMA1], 1.0 / plant[I_VB], h)
+            plant[I_SIGMA0], 1.0 / plant[I_SIGMA0], plant[I_SIGMA1], 1.0 / plant[I_VB], h,
+            a0n, a1n, 1.0 / v0n, a2n, plant[I_DELTA])
+
+
+@njit(**JIT_INLINE)
+def _negative_direction(plant):
+    """(a0, a1, v0, a2) of the negative direction: slots 11-14, a NaN there taking the positive one's."""
+    a0n = plant[I_A0N]
+    a1n = plant[I_A1N]
+    v0n = plant[I_V0N]
+    a2n = plant[I_A2N]
+    if math.isnan(a0n):
+        a0n = plant[I_A0]
+    if math.isnan(a1n):
+        a1n = plant[I_A1]
+    if math.isnan(v0n):
+        v0n = plant[I_V0]
+    if math.isnan(a2n):
+        a2n = plant[I_A2]
+    return a0n, a1n, v0n, a2n
 
 
 @njit(**JIT_INLINE)
@@ -128,10 +161,18 @@ def _substep(x, v, vp, z, drive, fr1, xk, c):
     drive = sat(u) - offset - d - f_r(x_k) (V); fr1 = f_r'(x_k) (V/mm); c = `_constants`.
     Returns (x, v, v_previous, z) after the sub-step.
     """
-    K, a0, a1, inv_v0, a2, a3, sigma0, inv_sigma0, sigma1, inv_vb, h = c
+    K, a0, a1, inv_v0, a2, a3, sigma0, inv_sigma0, sigma1, inv_vb, h, a0n, a1n, inv_v0n, a2n, delta = c
     vm = v + 0.5 * (v - vp)
+    if vm < 0.0:  # the negative direction's own terms (the same values in model.md's map)
+        a0 = a0n
+        a1 = a1n
+        inv_v0 = inv_v0n
+        a2 = a2n
     q = vm * inv_v0
-    qq = q * q
+    if delta == 2.0:
+        qq = q * q
+    else:
+        qq = abs(q) ** delta
     if qq < 1e-3:
         gauss = 1.0 - qq * (1.0 - qq * (0.5 - qq * (1.0 / 6.0 - qq * (1.0 / 24.0))))
     elif qq > 50.0:

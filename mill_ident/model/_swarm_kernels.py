@@ -19,8 +19,8 @@ import numpy as np
 from numba import prange
 
 from ._jit import JIT, JIT_INLINE, JIT_PARALLEL, njit
-from ._plant_kernels import (I_A0, I_A1, I_A2, I_A3, I_K, I_OFFSET, I_P, I_SIGMA0, I_SIGMA1, I_V0, I_VB,
-                             _saturate)
+from ._plant_kernels import (I_A0, I_A1, I_A2, I_A3, I_DELTA, I_K, I_OFFSET, I_P, I_SIGMA0, I_SIGMA1, I_V0,
+                             I_VB, _negative_direction, _saturate)
 
 _LN2_INV = 1.0 / math.log(2.0)
 _LN2_HI = 6.93147180369123816490e-01  # ln 2 split so that k * _LN2_HI is exact for k < 2^20
@@ -57,8 +57,9 @@ def _exp_neg_lanes(y):
 
 @njit(**JIT_INLINE)
 def _substep_lanes(st, par, smp, h, nl):
-    """`_substep` on every lane: st (4, nl) = x, v, v_previous, z; par (10, nl) = K, a0, a1,
-    1/v0, a2, a3, sigma0, 1/sigma0, sigma1, 1/vb; smp (3, nl) = drive, f_r', x_k."""
+    """`_substep` on every lane: st (4, nl) = x, v, v_previous, z; par (15, nl) = K, a0, a1,
+    1/v0, a2, a3, sigma0, 1/sigma0, sigma1, 1/vb, a0_neg, a1_neg, 1/v0_neg, a2_neg, delta;
+    smp (3, nl) = drive, f_r', x_k."""
     for j in range(nl):
         x = st[0, j]
         v = st[1, j]
@@ -68,12 +69,14 @@ def _substep_lanes(st, par, smp, h, nl):
         sigma1 = par[8, j]
         inv_vb = par[9, j]
         vm = v + 0.5 * (v - st[2, j])
-        q = vm * par[3, j]
-        qq = q * q
+        neg = vm < 0.0  # the negative direction's own terms (the same values in model.md's map)
+        q = vm * (par[12, j] if neg else par[3, j])
+        delta = par[14, j]
+        qq = q * q if delta == 2.0 else abs(q) ** delta
         gauss_series = 1.0 - qq * (1.0 - qq * (0.5 - qq * (1.0 / 6.0 - qq * (1.0 / 24.0))))
         gauss_exp = _exp_neg_lanes(qq)
         gauss = gauss_series if qq < 1e-3 else gauss_exp
-        g = par[1, j] + par[2, j] * gauss
+        g = (par[10, j] + par[11, j] * gauss) if neg else (par[1, j] + par[2, j] * gauss)
         sign = 1.0 if vm >= 0.0 else -1.0
         z_ss = sign * g * par[7, j]
         dbeta = sign * sigma0 / g
@@ -92,7 +95,7 @@ def _substep_lanes(st, par, smp, h, nl):
         ramp = -vm * inv_vb
         s = min(max(ramp, 0.0), 1.0)
         ds = -inv_vb if (ramp > 0.0 and ramp < 1.0) else 0.0
-        a2 = par[4, j]
+        a2 = par[13, j] if neg else par[4, j]
         a3 = par[5, j]
         impulse = sigma0 * int_z + sigma1 * dz + (a2 * vm - a3 * s) * h
         slope = -sigma0 * gap * dphi1 * h * h * dbeta + sigma1 * ddz + (a2 - a3 * ds) * h
@@ -116,7 +119,7 @@ def _block_sse(u, x_meas, dt, substeps, plant, orders, ha, hb, cq, sq, x0, v0, z
     w = 2.0 * math.pi / plant[I_P]
     offset = plant[I_OFFSET]
     st = np.empty((4, nl))
-    par = np.empty((10, nl))
+    par = np.empty((15, nl))
     smp = np.empty((3, nl))
     ph = np.empty((4, nl))  # cos, sin of w x; cos, sin of n w x
     sse = np.zeros(nl)
@@ -135,6 +138,12 @@ def _block_sse(u, x_meas, dt, substeps, plant, orders, ha, hb, cq, sq, x0, v0, z
         par[7, j] = 1.0 / pl[I_SIGMA0]
         par[8, j] = pl[I_SIGMA1]
         par[9, j] = 1.0 / pl[I_VB]
+        a0n, a1n, v0n, a2n = _negative_direction(pl)
+        par[10, j] = a0n
+        par[11, j] = a1n
+        par[12, j] = 1.0 / v0n
+        par[13, j] = a2n
+        par[14, j] = pl[I_DELTA]
         st[0, j] = x0
         st[1, j] = v0
         st[2, j] = v0

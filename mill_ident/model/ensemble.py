@@ -27,8 +27,8 @@ from ..units import CONTROLLER_CODES, SUBSTEPS_DEFAULT, U_SATURATION_V
 from ._ekf_kernels import _ekf_nll
 from ._ensemble_kernels import _closed_loop_ensemble
 from .params import Params
-from .simulate import (LoopSettings, PlantArrays, _slots, as_plant, check_count, check_finite, check_positive,
-                       check_signal)
+from .simulate import (LoopSettings, PlantArrays, _slots, as_plant, check_count, check_finite, check_loop_arguments,
+                       check_positive, check_signal)
 
 __all__ = ["EnsembleResult", "NoiseEstimate", "closed_loop_ensemble", "process_noise_nll",
            "estimate_process_noise", "NOISE_STD_BOUNDS_V", "DRIFT_STD_BOUNDS_V"]
@@ -85,16 +85,11 @@ def closed_loop_ensemble(plant: Params | PlantArrays, *, sample_time_s: float, r
     Returns u_V and x_measured_mm, each (P, M, n) float64. Raises StageError for an unknown or
     open-loop controller type, mismatched shapes or non-finite values.
     """
-    if controller_type not in ENSEMBLE_CONTROLLERS:
-        raise StageError(f"closed_loop_ensemble cannot run controller type {controller_type!r}; expected one of "
-                         f"{', '.join(ENSEMBLE_CONTROLLERS)}")
-    if not isinstance(rig, LoopSettings):
-        raise StageError(f"rig must be a LoopSettings, got {type(rig).__name__}")
-    r = check_signal("reference_mm", reference_mm)
+    r, sample_time_s, (kp, ki, kd, kv), (x0_mm, v0_mm_s, z0_mm) = check_loop_arguments(
+        controller=(controller_type, ENSEMBLE_CONTROLLERS, "closed_loop_ensemble cannot run"), settings=("rig", rig),
+        reference=("reference_mm", reference_mm), sample_time=("sample_time_s", sample_time_s), gains=(kp, ki, kd, kv),
+        state=(("x0_mm", x0_mm), ("v0_mm_s", v0_mm_s), ("z0_mm", z0_mm)))
     n = r.size
-    sample_time_s = check_positive("sample_time_s", sample_time_s)
-    kp, ki, kd, kv = (check_finite(name, g) for name, g in (("kp", kp), ("ki", ki), ("kd", kd), ("kv", kv)))
-    x0_mm, v0_mm_s, z0_mm = check_finite("x0_mm", x0_mm), check_finite("v0_mm_s", v0_mm_s), check_finite("z0_mm", z0_mm)
     noise_std_V = check_finite("noise_std_V", noise_std_V)
     if noise_std_V < 0:
         raise StageError(f"noise_std_V must be >= 0 V, got {noise_std_V!r}")

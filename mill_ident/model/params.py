@@ -16,7 +16,7 @@ import numpy as np
 
 from ..errors import ParamsError
 from ..schema import names
-from ..schema.checks import read_json
+from ..schema.checks import check_model_values, physical_problems, read_json
 from ..units import VB_DEFAULT_MM_S
 from . import friction as _friction
 
@@ -82,8 +82,15 @@ class FrictionParams:
 
     a0, a1 (V), v0 (mm/s), a2 (V s/mm), a3 (V) come from the static stage; sigma0 (V/mm),
     sigma1 (V s/mm), a3_dyn (V) from the dynamic stage and are ``None`` until it ran.
+
+    The richer static maps (model.md "Static map forms"; `model.friction`): a0_neg, a1_neg (V),
+    v0_neg (mm/s), a2_neg (V s/mm) are the negative direction's own Coulomb, Stribeck excess
+    (negative: friction rising from low speed), Stribeck velocity and viscous terms, and delta
+    the Stribeck exponent; ``None`` (the default, left out of params.json) is model.md's map:
+    the positive direction's values and delta = 2.
     """
 
+    # reference.Plant repeats these fields on purpose: that twin is written apart from this code (style habit 5).
     a0: float
     a1: float
     v0: float
@@ -93,14 +100,36 @@ class FrictionParams:
     sigma1: float | None = None
     a3_dyn: float | None = None
     vb: float = VB_DEFAULT_MM_S
+    a0_neg: float | None = None
+    a1_neg: float | None = None
+    v0_neg: float | None = None
+    a2_neg: float | None = None
+    delta: float | None = None
+
+    @property
+    def general(self) -> dict[str, float | None]:
+        """The general map's extra parameters by name (`model.friction.GENERAL_NAMES`), None = as model.md."""
+        return {name: getattr(self, name) for name in _friction.GENERAL_NAMES}
+
+    @property
+    def is_model_map(self) -> bool:
+        """True for model.md's map (no per-direction terms, delta = 2)."""
+        return _friction.is_model_map(**self.general)
+
+    def negative_direction(self) -> tuple[float, float, float, float]:
+        """(a0, a1, v0, a2) of the negative direction, V, V, mm/s, V s/mm (a3 not included)."""
+        pick = lambda own, pos: pos if own is None else own  # noqa: E731
+        return (pick(self.a0_neg, self.a0), pick(self.a1_neg, self.a1), pick(self.v0_neg, self.v0),
+                pick(self.a2_neg, self.a2))
 
     @property
     def has_dynamic(self) -> bool:
         return self.sigma0 is not None and self.sigma1 is not None
 
     def stribeck(self, v_mm_s: np.ndarray) -> np.ndarray:
-        """g(v) = a0 + a1 exp(-(v/v0)^2), V (eq. 29)."""
-        return _friction.stribeck(self.a0, self.a1, self.v0, v_mm_s)
+        """g_d(v) = a0_d + a1_d exp(-|v/v0_d|^delta), V (eq. 29; model.md: a0 + a1 exp(-(v/v0)^2))."""
+        return _friction.directional_stribeck(self.a0, self.a1, self.v0, v_mm_s, self.a0_neg, self.a1_neg,
+                                              self.v0_neg, self.delta)
 
     def steady_state(self, v_mm_s: np.ndarray, *, dynamic_asymmetry: bool = False) -> np.ndarray:
         """F_ss(v) = sign(v) g(v) + a2 v - a3 s(v), V (eq. 37 for |v| >= vb).
@@ -108,7 +137,8 @@ class FrictionParams:
         ``dynamic_asymmetry``: use a3_dyn (eq. 38) in place of a3 where the dynamic stage gave one.
         """
         a3 = self.a3_dyn if (dynamic_asymmetry and self.a3_dyn is not None) else self.a3
-        return _friction.steady_state_friction(self.a0, self.a1, self.v0, self.a2, a3, v_mm_s, self.vb)
+        return _friction.steady_state_friction(self.a0, self.a1, self.v0, self.a2, a3, v_mm_s, self.vb,
+                                               **self.general)
 
     def bristle_deflection(self, v_mm_s: float) -> float:
         """z_ss(v) = sign(v) g(v) / sigma0, mm: the bristle state of steady sliding at v (0 at rest).
@@ -117,7 +147,8 @@ class FrictionParams:
         """
         if self.sigma0 is None:
             raise ParamsError("the bristle deflection needs 'friction.sigma0' (dynamic stage)")
-        return _friction.steady_bristle_deflection(self.a0, self.a1, self.v0, self.sigma0, v_mm_s)
+        return _friction.steady_bristle_deflection(self.a0, self.a1, self.v0, self.sigma0, v_mm_s,
+                                                   self.a0_neg, self.a1_neg, self.v0_neg, self.delta)
 
 
 @dataclass(frozen=True)
@@ -171,6 +202,7 @@ class Params:
         if not isinstance(data.get("campaign"), str):
             raise ParamsError(f"{source}: 'campaign' must be a string (the campaign's name), "
                               f"got {data.get('campaign')!r}")
+        check_model_values(data, source, ParamsError)  # issue 15: magnitudes and harmonic orders
 
         def num(section: str, mapping: Mapping[str, Any], key: str, *, required: bool = True,
                 default: float | None = None) -> float | None:
@@ -223,9 +255,14 @@ class Params:
                 sigma0=num("friction", f, "sigma0", required=False),
                 sigma1=num("friction", f, "sigma1", required=False),
                 a3_dyn=num("friction", f, "a3_dyn", required=False),
-                vb=num("friction", f, "vb", required=False, default=VB_DEFAULT_MM_S))
+                vb=num("friction", f, "vb", required=False, default=VB_DEFAULT_MM_S),
+                **{name: num("friction", f, name, required=False) for name in _friction.GENERAL_NAMES})
             if friction.v0 <= 0 or friction.vb <= 0:
                 raise ParamsError(f"{source}: 'friction.v0' and 'friction.vb' must be > 0")
+            for name in ("v0_neg", "delta"):
+                value = getattr(friction, name)
+                if value is not None and not value > 0:
+                    raise ParamsError(f"{source}: 'friction.{name}' must be > 0, got {value}")
         return cls(campaign=data["campaign"], motor=motor, ripple=ripple, friction=friction)
 
 
@@ -236,4 +273,7 @@ def load_params(path: str | Path) -> Params:
     a whole fit document.
     """
     p = Path(path)
-    return Params.from_dict(read_json(p, ParamsError), source=str(p))
+    params = Params.from_dict(read_json(p, ParamsError), source=str(p))
+    for key, what in physical_problems(params)[:1]:  # issue 15: a replay needs a physical model
+        raise ParamsError(f"{p}: '{key}' {what}")
+    return params

@@ -30,6 +30,7 @@ from . import _plant_kernels as kern
 class Plant:
     """The plant vector of `_plant_kernels` with names (model.md units)."""
 
+    # Repeats params.FrictionParams' fields on purpose: this twin is written apart from the production code (habit 5).
     K: float
     offset: float
     period: float
@@ -42,16 +43,26 @@ class Plant:
     sigma1: float
     vb: float
     harmonics: tuple[tuple[int, float, float, float], ...]  # (order, a, b, phase)
+    # the general static map (model.md "Static map forms"); None: model.md's map
+    a0_neg: float | None = None
+    a1_neg: float | None = None
+    v0_neg: float | None = None
+    a2_neg: float | None = None
+    delta: float | None = None
 
     @classmethod
     def from_arrays(cls, plant: np.ndarray, orders, ha, hb, hq) -> Plant:
         """The plant of a kernel's arguments: the plant vector (`_plant_kernels` layout) and the harmonics."""
         p = [float(value) for value in plant]
         harmonics = tuple((int(round(n)), float(a), float(b), float(q)) for n, a, b, q in zip(orders, ha, hb, hq))
+
+        def own(slot: int, positive: int) -> float:  # NaN: as the positive direction
+            return p[positive] if math.isnan(p[slot]) else p[slot]
         return cls(K=p[kern.I_K], offset=p[kern.I_OFFSET], period=p[kern.I_P], a0=p[kern.I_A0],
                    a1=p[kern.I_A1], v0=p[kern.I_V0], a2=p[kern.I_A2], a3=p[kern.I_A3],
                    sigma0=p[kern.I_SIGMA0], sigma1=p[kern.I_SIGMA1], vb=p[kern.I_VB],
-                   harmonics=harmonics)
+                   harmonics=harmonics, a0_neg=own(kern.I_A0N, kern.I_A0), a1_neg=own(kern.I_A1N, kern.I_A1),
+                   v0_neg=own(kern.I_V0N, kern.I_V0), a2_neg=own(kern.I_A2N, kern.I_A2), delta=p[kern.I_DELTA])
 
     def ripple(self, x: float, u: float) -> float:
         """f_r(x, u) = sum (a u + b) sin(2 pi n x / P + q), V (eq. 16-17)."""
@@ -64,8 +75,16 @@ class Plant:
                    for n, a, b, q in self.harmonics)
 
     def stribeck(self, v: float) -> float:
-        """g(v) = a0 + a1 exp(-(v/v0)^2), V (eq. 29)."""
-        return self.a0 + self.a1 * math.exp(-(v / self.v0) ** 2)
+        """g_d(v) = a0_d + a1_d exp(-|v/v0_d|^delta), V (eq. 29; model.md: a0 + a1 exp(-(v/v0)^2))."""
+        a0, a1, v0 = self.a0, self.a1, self.v0
+        if v < 0 and self.a0_neg is not None:
+            a0, a1, v0 = self.a0_neg, self.a1_neg, self.v0_neg
+        delta = 2.0 if self.delta is None else self.delta
+        return a0 + a1 * math.exp(-abs(v / v0) ** delta)
+
+    def viscous(self, v: float) -> float:
+        """a2_d, V s/mm: the viscous coefficient of v's direction."""
+        return self.a2_neg if (v < 0 and self.a2_neg is not None) else self.a2
 
     def asymmetry(self, v: float) -> float:
         """s(v) = clip(-v/vb, 0, 1) (eq. 38 as settled in model.md)."""
@@ -116,8 +135,9 @@ def substep(p: Plant, x: float, v: float, v_before: float, z: float, drive: floa
     dint_z_dv = h * (z - z_ss) * dphi1 * h * dbeta_dv
     s = p.asymmetry(vm)
     ds_dv = -1 / p.vb if 0 < -vm / p.vb < 1 else 0.0
-    impulse = p.sigma0 * int_z + p.sigma1 * dz + (p.a2 * vm - p.a3 * s) * h  # 3. eq. 38 over h
-    slope = p.sigma0 * dint_z_dv + p.sigma1 * ddz_dv + (p.a2 - p.a3 * ds_dv) * h
+    a2 = p.viscous(vm)
+    impulse = p.sigma0 * int_z + p.sigma1 * dz + (a2 * vm - p.a3 * s) * h  # 3. eq. 38 over h
+    slope = p.sigma0 * dint_z_dv + p.sigma1 * ddz_dv + (a2 - p.a3 * ds_dv) * h
     force = (drive - ripple_slope * (x + h * vm / 2 - x_sample)) * h
     # 4. v_new = v + K (force - impulse - slope ((v + v_new)/2 - vm)), solved for v_new
     v_new = (v + p.K * (force - impulse - slope * (v / 2 - vm))) / (1 + p.K * slope / 2)
@@ -233,7 +253,7 @@ def lugre_rhs(plant: Plant, state, u: float, dist: float) -> list[float]:
     x, v, z = state
     g = p.stribeck(v)
     dz = v - p.sigma0 * abs(v) * z / g
-    friction = p.sigma0 * z + p.sigma1 * dz + p.a2 * v - p.a3 * p.asymmetry(v)
+    friction = p.sigma0 * z + p.sigma1 * dz + p.viscous(v) * v - p.a3 * p.asymmetry(v)
     dv = p.K * (u - p.ripple(x, u) - friction - p.offset - dist)
     return [v, dv, dz]
 

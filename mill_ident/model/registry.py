@@ -9,7 +9,12 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from typing import TYPE_CHECKING
+
 from ..errors import MillIdentError
+
+if TYPE_CHECKING:
+    from ..units import CampaignUnits
 
 #: params.json sections, in file order.
 SECTIONS = ("motor", "ripple", "friction")
@@ -23,7 +28,8 @@ class ParameterSpec:
 
     section: params.json section ("motor" | "ripple" | "friction").
     name: plain params.json key within the section.
-    unit: unit of the value (the model's units: V, mm, s).
+    unit: unit of the value in the model's units (V, mm, s); `unit_for` gives it in a
+        campaign's declared units (deg, N m, ...).
     meaning: one line saying what it is.
     equation: where the dissertation defines it, e.g. "eq. 29, 38".
     stage: the stage that fits it, or "chosen" (set, not fitted).
@@ -40,6 +46,11 @@ class ParameterSpec:
     def qualified(self) -> str:
         """Section-qualified name, e.g. ``"friction.sigma0"``."""
         return f"{self.section}.{self.name}"
+
+    def unit_for(self, units: "CampaignUnits | None" = None) -> str:
+        """`unit` in a campaign's units (units.CampaignUnits): ``V s/mm`` -> ``N·m s/deg`` on a
+        rotary axis in deg and N m; unchanged for the default mm and V (or ``units`` None)."""
+        return self.unit if units is None else units.label(self.unit)
 
 
 PARAMETERS: tuple[ParameterSpec, ...] = (
@@ -62,6 +73,17 @@ PARAMETERS: tuple[ParameterSpec, ...] = (
                   "eq. 38", "dynamic"),
     ParameterSpec("friction", "vb", "mm/s", "width of the asymmetry ramp s(v)", "eq. 38, section 2.5.3",
                   "chosen"),
+    # the richer static maps (model.md "Static map forms"); absent from params.json for model.md's map
+    ParameterSpec("friction", "a0_neg", "V", "Coulomb level in the negative direction (asymmetric map)",
+                  "eq. 29, 37 per direction", "static"),
+    ParameterSpec("friction", "a1_neg", "V", "Stribeck excess in the negative direction (asymmetric map)",
+                  "eq. 29, 37 per direction", "static"),
+    ParameterSpec("friction", "v0_neg", "mm/s", "Stribeck velocity in the negative direction (asymmetric map)",
+                  "eq. 29, 37 per direction", "static"),
+    ParameterSpec("friction", "a2_neg", "V s/mm", "viscous coefficient in the negative direction (asymmetric map)",
+                  "eq. 37 per direction", "static"),
+    ParameterSpec("friction", "delta", "", "Stribeck exponent (generalized map; model.md: 2)",
+                  "eq. 29 generalised", "static"),
 )
 
 #: The fields of one ripple harmonic (params.json ``ripple.harmonics[i]``), eq. 16-17.
@@ -97,6 +119,6 @@ def parameters_of(stage_or_section: str) -> tuple[ParameterSpec, ...]:
                          f"{', '.join(SECTIONS + STAGES)}")
 
 
-def unit(section: str, name: str) -> str:
-    """Unit of ``section.name`` (shorthand for ``parameter(section, name).unit``)."""
-    return parameter(section, name).unit
+def unit(section: str, name: str, units: "CampaignUnits | None" = None) -> str:
+    """Unit of ``section.name`` in the campaign's ``units`` (None: model.md's mm and V)."""
+    return parameter(section, name).unit_for(units)

@@ -21,7 +21,7 @@ from __future__ import annotations
 import math
 import numbers
 from dataclasses import dataclass
-from typing import Mapping
+from typing import Collection, Mapping
 
 import numpy as np
 
@@ -30,6 +30,10 @@ from ..units import CONTROLLER_CODES, DAC_BITS, SUBSTEPS_DEFAULT, U_SATURATION_V
 from ._closed_loop_kernels import _closed_loop
 from ._open_loop_kernels import _open_loop
 from ._plant_kernels import N_PLANT, PLANT_NAMES, slot_index
+from .friction import DELTA_MODEL
+
+#: Plant slots of the negative direction's own static map terms (NaN: as the positive direction).
+NEGATIVE_DIRECTION_SLOTS = ("a0_neg", "a1_neg", "v0_neg", "a2_neg")
 from .params import FrictionParams, Params
 
 #: Pre-sliding displacement (mm) assumed for bristle stiffness when a parameter set has
@@ -89,7 +93,8 @@ class PlantArrays:
 
     Values are read and replaced by the names of `PLANT_NAMES` (model.md units): K, offset,
     period, a0, a1, v0, a2, a3 (the asymmetry the simulation uses: a3_dyn where the dynamic
-    stage gave one), sigma0, sigma1, vb.
+    stage gave one), sigma0, sigma1, vb, and the general static map's a0_neg, a1_neg, v0_neg,
+    a2_neg (NaN: as the positive direction, model.md's map) and delta (model.md: 2).
     """
 
     plant: np.ndarray  # (N_PLANT,), slots in PLANT_NAMES order
@@ -135,7 +140,7 @@ def simulated_friction(params: Params) -> FrictionParams:
     sigma0 = fr.sigma0 if fr.sigma0 is not None else max(fr.a0 + fr.a1, 1e-6) / DEFAULT_PRESLIDING_MM
     sigma1 = fr.sigma1 if fr.sigma1 is not None else 0.0
     return FrictionParams(a0=fr.a0, a1=fr.a1, v0=fr.v0, a2=fr.a2, a3=fr.a3, sigma0=sigma0, sigma1=sigma1,
-                          a3_dyn=fr.a3_dyn, vb=fr.vb)
+                          a3_dyn=fr.a3_dyn, vb=fr.vb, **fr.general)
 
 
 def plant_arrays(params: Params, *, dynamic_asymmetry: bool = True) -> PlantArrays:
@@ -153,9 +158,15 @@ def plant_arrays(params: Params, *, dynamic_asymmetry: bool = True) -> PlantArra
     period = ripple.period if ripple is not None else 1.0
     values = {"K": params.motor.K, "offset": params.motor.offset, "period": period, "a0": fr.a0, "a1": fr.a1,
               "v0": fr.v0, "a2": fr.a2, "a3": a3, "sigma0": fr.sigma0, "sigma1": fr.sigma1, "vb": fr.vb}
+    # the general static map's slots (model.md "Static map forms"): NaN = as the positive direction
+    values["delta"] = DELTA_MODEL if fr.delta is None else fr.delta
     plant = np.zeros(N_PLANT)
     for i, name in enumerate(PLANT_NAMES):
-        plant[i] = check_finite(f"plant parameter {name}", values[name])
+        if name in NEGATIVE_DIRECTION_SLOTS:
+            value = getattr(fr, name)
+            plant[i] = math.nan if value is None else check_finite(f"plant parameter {name}", value)
+        else:
+            plant[i] = check_finite(f"plant parameter {name}", values[name])
     if ripple is not None and ripple.harmonics:
         orders, ha, hb, hq = ripple.arrays()
         if np.any(orders < 1) or np.any(orders != np.round(orders)):
@@ -277,6 +288,32 @@ class ClosedLoopResult:
     v: np.ndarray  # mm/s, true velocity
 
 
+def check_loop_arguments(*, controller: tuple[str, Collection[str], str], settings: tuple[str, object],
+                         reference: tuple[str, np.ndarray], sample_time: tuple[str, float],
+                         gains: tuple[float, float, float, float], state: tuple[tuple[str, float], ...]
+                         ) -> tuple[np.ndarray, float, tuple[float, ...], tuple[float, ...]]:
+    """The argument checks shared by the closed-loop simulators (`simulate_closed_loop`,
+    `ensemble.closed_loop_ensemble`); each argument is (its name in the caller, its value), so
+    error messages name the caller's own argument.
+
+    controller: (the controller type, the types the caller runs, the words its refusal starts
+    with, e.g. "unknown"); settings: must be a `LoopSettings`; reference: r per sample (mm),
+    finite; sample_time: s, > 0; gains: kp, ki, kd, kv (units.CONTROLLER_GAINS), finite; state:
+    the initial state (mm, mm/s, mm), finite. Returns (r as float64 array, sample time s, gains,
+    state values). Raises StageError.
+    """
+    controller_type, controllers, refusal = controller
+    if controller_type not in controllers:
+        raise StageError(f"{refusal} controller type {controller_type!r}; expected one of {', '.join(controllers)}")
+    settings_name, settings_value = settings
+    if not isinstance(settings_value, LoopSettings):
+        raise StageError(f"{settings_name} must be a LoopSettings, got {type(settings_value).__name__}")
+    r = check_signal(*reference)
+    dt = check_positive(*sample_time)
+    gain_values = tuple(check_finite(name, g) for name, g in zip(("kp", "ki", "kd", "kv"), gains))
+    return r, dt, gain_values, tuple(check_finite(name, value) for name, value in state)
+
+
 def simulate_closed_loop(params: Params | PlantArrays, *, sample_time: float, reference: np.ndarray,
                          controller_type: str = "none", kp: float = 0.0, ki: float = 0.0,
                          kd: float = 0.0, kv: float = 0.0, u_open: np.ndarray | None = None,
@@ -296,16 +333,11 @@ def simulate_closed_loop(params: Params | PlantArrays, *, sample_time: float, re
     disturbance (V, process) are per sample; gains in the units of units.CONTROLLER_GAINS;
     x0 (mm), v0 (mm/s), z0 (mm) the state at the first sample.
     """
-    if controller_type not in CONTROLLER_CODES:
-        raise StageError(f"unknown controller type {controller_type!r}; expected one of "
-                         f"{', '.join(CONTROLLER_CODES)}")
-    if not isinstance(settings, LoopSettings):
-        raise StageError(f"settings must be a LoopSettings, got {type(settings).__name__}")
-    r = check_signal("reference", reference)
+    r, sample_time, (kp, ki, kd, kv), (x0, v0, z0) = check_loop_arguments(
+        controller=(controller_type, CONTROLLER_CODES, "unknown"), settings=("settings", settings),
+        reference=("reference", reference), sample_time=("sample_time", sample_time), gains=(kp, ki, kd, kv),
+        state=(("x0", x0), ("v0", v0), ("z0", z0)))
     n = r.size
-    sample_time = check_positive("sample_time", sample_time)
-    kp, ki, kd, kv = (check_finite(name, g) for name, g in (("kp", kp), ("ki", ki), ("kd", kd), ("kv", kv)))
-    x0, v0, z0 = check_finite("x0", x0), check_finite("v0", v0), check_finite("z0", z0)
 
     def signal(name, a):
         return np.zeros(n) if a is None else check_signal(name, a, n)

@@ -14,11 +14,13 @@ from typing import Any, Sequence
 import jinja2
 
 from .. import __version__
+from .contour import add_contour_section
 from .figures import SECTIONS, LeftOut, ReportFigure
 from .load import ReportData
 from .plots import figure_png, png_data_uri
-from .tables import (GROUP, campaign_table, highlights, kinds_line, parameter_table, provenance_tables,
-                     report_warnings, stages_table, validation_detail_tables, validation_table, warnings_count)
+from .tables import (GROUP, axis_phrase, campaign_table, highlights, kinds_line, parameter_table, provenance_tables,
+                     report_warnings, stages_table, static_map_tables, validation_detail_tables, validation_table,
+                     warnings_count)
 
 #: Report section number of the first figure section (1 summary, 2 campaign, 3 stages, 4 parameters).
 FIRST_FIGURE_SECTION = 5
@@ -111,5 +113,7 @@ def render_html(data: ReportData, figures: Sequence[ReportFigure], left_out: Seq
         "validation_number": FIRST_FIGURE_SECTION + len(SECTIONS), "validation_table": validation_table(data),
         "detail_tables": validation_detail_tables(data), "has_validation": data.validation is not None,
         "provenance_tables": provenance_tables(data), "group_mark": GROUP, "warnings": report_warnings(data),
+        "axis_phrase": axis_phrase(data), "static_map_tables": static_map_tables(data),
     }
-    return _environment().get_template("report.html").render(**context)
+    page = _environment().get_template("report.html").render(**context)
+    return add_contour_section(page, data.contour)

@@ -2,7 +2,9 @@
 
 Title, summary, parameter, validation and provenance tables are typeset as monospaced text
 on A4 portrait pages; then one figure per page with its title and caption. No external PDF
-tool is used. Fonts are embedded as TrueType (Type 42) so the text can be searched and copied.
+tool is used. Fonts are embedded (Type 42) so the text can be searched and copied: DejaVu, with
+Noto Sans CJK as the fallback where installed (`fonts`); every text goes through
+`fonts.renderable`, so a character no font has prints as ``[U+XXXX]``, never as a blank box.
 """
 
 from __future__ import annotations
@@ -11,7 +13,7 @@ import textwrap
 from dataclasses import dataclass, field, replace
 from datetime import datetime, timezone
 from pathlib import Path
-from typing import Sequence
+from typing import BinaryIO, Sequence
 
 import matplotlib
 from matplotlib.lines import Line2D
@@ -19,10 +21,12 @@ from matplotlib.backends.backend_pdf import PdfPages
 from matplotlib.figure import Figure
 
 from .. import __version__
+from . import fonts
 from .figures import SECTIONS, LeftOut, ReportFigure
 from .html import FIRST_FIGURE_SECTION, generated_text
 from .load import ReportData
-from .tables import (GROUP, Table, campaign_table, highlights, kinds_line, parameter_table, provenance_tables,
+from .contour import contour_pdf_pages
+from .tables import (GROUP, Table, axis_phrase, campaign_table, highlights, kinds_line, parameter_table, provenance_tables,
                      report_warnings, stages_table, validation_detail_tables, validation_table, warnings_count)
 
 PAGE_IN = (8.27, 11.69)  # A4 portrait
@@ -206,7 +210,7 @@ def text_pages(data: ReportData, figures: Sequence[ReportFigure], left_out: Sequ
     skipped = [s.name for s in data.fit.stages.values() if not s.ran]
     n_warn = warnings_count(data)
     n_new = sum(not f.numbers for f in figures)
-    summary = (f"Identification of the feed axis from campaign {data.campaign}: {kinds_line(data)}. "
+    summary = (f"Identification of the {axis_phrase(data)} from campaign {data.campaign}: {kinds_line(data)}. "
                f"The campaign check raised {n_warn or 'no'} warning{'s' if n_warn != 1 else ''}. "
                f"Stages run: {', '.join(ran) or 'none'}" + (f"; skipped: {', '.join(skipped)}" if skipped else "")
                + f". {len(figures) - n_new} figures of dissertation chapter 2 are reproduced"
@@ -263,13 +267,15 @@ def _draw_text_page(lines: list[tuple[float, _Line]], page_number: int, total: i
     width_pt, height_pt = PAGE_IN[0] * 72, PAGE_IN[1] * 72
     x0 = MARGIN_IN * 72 / width_pt
     for y_pt, line in lines:
-        fig.text(x0, y_pt / height_pt, line.text, fontsize=line.size, fontweight=line.weight, family=line.family,
+        fig.text(x0, y_pt / height_pt, fonts.renderable(line.text), fontsize=line.size, fontweight=line.weight,
+                 family=fonts.families(line.family),
                  color=line.colour, va="baseline", ha="left", parse_math=False)
         if line.rule:
             y = (y_pt - 3.0) / height_pt
             fig.add_artist(Line2D([x0, 1 - x0], [y, y], color="#b9c2cc", linewidth=0.6))
     footer = f"{title} · page {page_number} of {total}"
-    fig.text(0.5, (MARGIN_IN * 72 - 6) / height_pt, footer, fontsize=7, color="#5b6673", ha="center",
+    fig.text(0.5, (MARGIN_IN * 72 - 6) / height_pt, fonts.renderable(footer), fontsize=7, color="#5b6673",
+             ha="center", family=fonts.families(),
              parse_math=False)
     return fig
 
@@ -283,7 +289,8 @@ def _caption_figure(fig: ReportFigure, number: int, page_number: int, total: int
     f = fig.figure
     text = f"Figure {number} ({fig.reference}): {fig.title}. {fig.caption}"
     caption = "\n".join(textwrap.wrap(text, 140)) + f"\n\n{title} · page {page_number} of {total}"
-    f.supxlabel(caption.replace("$", r"\$"), fontsize=8.2, x=0.01, ha="left", color="#1d232b")
+    f.supxlabel(fonts.renderable(caption).replace("$", r"\$"), fontsize=8.2, x=0.01, ha="left", color="#1d232b",
+                family=fonts.families())
     return f
 
 
@@ -299,20 +306,24 @@ class PdfLayout:
         return self.text_pages + self.figure_pages
 
 
-def write_pdf(path: str | Path, data: ReportData, figures: Sequence[ReportFigure], left_out: Sequence[LeftOut], *,
-              generated: datetime | None = None) -> PdfLayout:
-    """Write the PDF to ``path`` (not atomically; the caller gives a temporary path). Returns its layout."""
+def write_pdf(path: "str | Path | BinaryIO", data: ReportData, figures: Sequence[ReportFigure],
+              left_out: Sequence[LeftOut], *, generated: datetime | None = None) -> PdfLayout:
+    """Write the PDF to ``path`` or a binary file object (not atomically: `write_report` writes it to
+    memory and commits it). Returns its layout."""
     laid_out = text_pages(data, figures, left_out, generated=generated)
-    total = len(laid_out) + len(figures)
+    contour_pages = contour_pdf_pages(data.contour, page_size_in=PAGE_IN)
+    total = len(laid_out) + len(figures) + len(contour_pages)
     when = generated or datetime.now(timezone.utc)
     title = f"mill-ident report: {data.campaign}"
     metadata = {"Title": title, "Creator": f"mill-ident {__version__}", "Subject": "feed-axis identification",
                 "CreationDate": when if when.tzinfo else when.replace(tzinfo=timezone.utc), "ModDate": None}
-    with matplotlib.rc_context({"pdf.fonttype": 42, "font.family": "DejaVu Sans"}):
+    with matplotlib.rc_context({"pdf.fonttype": 42, **fonts.rc()}):
         with PdfPages(path, metadata=metadata) as pdf:
             for i, lines in enumerate(laid_out):
                 pdf.savefig(_draw_text_page(lines, i + 1, total, title))
             for k, fig in enumerate(figures):
                 page = len(laid_out) + k + 1
                 pdf.savefig(_caption_figure(fig, k + 1, page, total, title))
-    return PdfLayout(len(laid_out), len(figures))
+            for page_fig in contour_pages:
+                pdf.savefig(page_fig)
+    return PdfLayout(len(laid_out), len(figures) + len(contour_pages))

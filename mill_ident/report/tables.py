@@ -64,16 +64,22 @@ def is_number(value: Any) -> bool:
     return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(float(value))
 
 
-def pretty_key(key: str) -> str:
-    """``rms_before_mm`` -> ``rms before (mm)``; keys without a unit suffix just lose underscores."""
+def pretty_key(key: str, units: Any = None) -> str:
+    """``rms_before_mm`` -> ``rms before (mm)``; keys without a unit suffix just lose underscores.
+
+    units: the campaign's `units.CampaignUnits` (None: mm and V): the unit is shown in them,
+    ``rms before (deg)`` on a rotary axis.
+    """
     for suffix, unit in UNIT_SUFFIXES:
         if key.endswith(suffix) and len(key) > len(suffix):
-            return f"{key[:-len(suffix)].replace('_', ' ')} ({unit})"
+            shown = units.label(unit) if units is not None else unit
+            return f"{key[:-len(suffix)].replace('_', ' ')} ({shown})"
     return key.replace("_", " ")
 
 
 def fmt_number(value: Any, digits: int = 4) -> str:
     """A cell: numbers to ``digits`` significant figures, booleans yes/no, None as an em dash."""
+    # Not batch.summary._cell on purpose: a report cell is rounded and shows None as a dash; the CSV keeps every digit.
     if value is None:
         return "—"
     if isinstance(value, bool):
@@ -129,7 +135,7 @@ def parameter_table(data: ReportData) -> Table:
             flags.append("")
         meaning = p.spec.meaning if p.order is None else f"order {p.order}: {p.spec.meaning}"
         rows.append((p.label, fmt_number(p.value, 5), fmt_number(p.std, 2) if p.std is not None else "",
-                     p.interval_text(), p.spec.unit, meaning, p.spec.equation))
+                     p.interval_text(), _unit(data, p.spec.unit), meaning, p.spec.equation))
         flags.append(flag_text(p.flag) if p.flag else "")
     method = data.fit.interval_method
     interval_note = (f" Interval: holds the true value with probability {data.fit.interval_level:g}, given the "
@@ -152,10 +158,39 @@ class ReportWarning:
     text: str
 
 
+def _units(data: ReportData) -> Any:
+    from ..units import DEFAULT_UNITS
+
+    return getattr(data.fit, "units", DEFAULT_UNITS)
+
+
+def _unit(data: ReportData, model_unit: str) -> str:
+    """A unit of model.md (mm, µm, V) in the campaign's units (deg, mdeg, N·m on a rotary axis)."""
+    return _units(data).label(model_unit)
+
+
+def axis_phrase(data: ReportData) -> str:
+    """``feed axis`` (linear, mm and V) or ``rotary axis (x in deg, u in N·m)``: what the report identifies."""
+    u = _units(data)
+    if u.is_default:
+        return "feed axis"
+    return f"{u.axis_type} axis (x in {u.x}, u in {u.u_label})"
+
+
+def warning_subject(w: Any) -> str:
+    """The subject of a `FitWarning` in the box: the parameter, else the run, else the stage."""
+    return w.subject or (f"run {w.run}" if w.run else f"stage {w.stage}" if w.stage else w.cls)
+
+
 def report_warnings(data: ReportData) -> list[ReportWarning]:
-    """Everything a reader must know before trusting the numbers: each poorly determined
-    parameter, each stage that failed or was skipped, the campaign check's warnings."""
-    out = [ReportWarning(spec.qualified, flag_text(reason)) for spec, reason in data.fit.flags()]
+    """Everything a reader must know before trusting the numbers: every warning of the fit
+    (params.json ``warnings``: dropped runs with their reasons, fallbacks, parameters on a bound,
+    poorly determined parameters, physics sanity, ...), each poorly determined parameter, each
+    stage that failed or was skipped, the campaign check's warnings."""
+    fit_warnings = tuple(getattr(data.fit, "warnings", ()))
+    out = [ReportWarning(warning_subject(w), f"{w.cls.replace('_', ' ')}: {w.message}") for w in fit_warnings
+           if w.cls not in ("poorly_determined", "campaign_check", "stage_failed")]
+    out += [ReportWarning(spec.qualified, flag_text(reason)) for spec, reason in data.fit.flags()]
     for name in names.STAGES:
         st = data.stage(name)
         if st.ran and not st.success:
@@ -176,8 +211,9 @@ def campaign_table(data: ReportData) -> Table:
                   fmt_number(r.u_min_V, 3), fmt_number(r.u_max_V, 3), "; ".join(r.warnings))
                  for r in data.fit.campaign_summary)
     return Table("campaign", "Campaign runs",
-                 ("run file", "kind", "samples", "T (ms)", "duration (s)", "travel (mm)", "v min (mm/s)",
-                  "v max (mm/s)", "u min (V)", "u max (V)", "warnings"),
+                 ("run file", "kind", "samples", "T (ms)", "duration (s)") + tuple(
+                     _unit(data, h) for h in ("travel (mm)", "v min (mm/s)", "v max (mm/s)", "u min (V)",
+                                              "u max (V)")) + ("warnings",),
                  rows, (False, False) + (True,) * 8 + (False,))
 
 
@@ -221,6 +257,21 @@ def stages_table(data: ReportData) -> Table:
                  tuple(rows), (False, False, False, False))
 
 
+def static_map_tables(data: ReportData) -> list[Table]:
+    """The static map forms scored by the information criterion (identify/static.py), when the fit
+    chose among forms or the form is not model.md's; empty otherwise."""
+    info = (data.fit.diagnostics.get("static") or {}).get("static_map")
+    if not info:
+        return []
+    u = _unit(data, "V")
+    rows = tuple((form + (" (chosen)" if form == info["form"] else ""), str(score["k"]),
+                  fmt_number(score["rss_V2"]), fmt_number(score["aic"]), fmt_number(score["bic"]))
+                 for form, score in info.get("scores", {}).items())
+    return [Table("static_map", f"Static map form: {info['form']}", ("form", "free parameters", f"RSS ({u}²)",
+                                                                      "AIC", "BIC"),
+                  rows, (False, True, True, True, True), note=str(info.get("reason", "")))]
+
+
 def validation_table(data: ReportData) -> Table:
     """One row per replayed run: its fit and errors."""
     rows = tuple((run.file, run.kind) + tuple(fmt_number(run.metric(key)) for key, _ in VALIDATION_COLUMNS)
@@ -228,21 +279,21 @@ def validation_table(data: ReportData) -> Table:
     note = ("fit % = 100 (1 - ||y - ŷ|| / ||y - mean y||) of the replay against the measurement, on x (step, "
             "open loop) or on the tracking error r - x (tracking); NRMSE = ||y - ŷ|| / ||y - mean y||.")
     return Table("validation", "Validation runs (replayed on the identified model)",
-                 ("run file", "kind") + tuple(label for _, label in VALIDATION_COLUMNS), rows,
+                 ("run file", "kind") + tuple(_unit(data, label) for _, label in VALIDATION_COLUMNS), rows,
                  (False, False, True, False, True, True, True, True, True), note=note)
 
 
-def _paired_table(key: str, title: str, block: Mapping[str, Any]) -> list[Table]:
+def _paired_table(key: str, title: str, block: Mapping[str, Any], units: Any = None) -> list[Table]:
     """A metrics block with ``measured``/``replayed`` sub-objects as a side-by-side table, other
     entries as name/value rows."""
     tables = []
     meas, rep = block["measured"], block["replayed"]
     metrics = list(dict.fromkeys([*meas.keys(), *rep.keys()]))
-    rows = tuple((pretty_key(n), fmt_number(meas.get(n)), fmt_number(rep.get(n))) for n in metrics)
+    rows = tuple((pretty_key(n, units), fmt_number(meas.get(n)), fmt_number(rep.get(n))) for n in metrics)
     tables.append(Table(key, title, ("metric", "measured", "replayed"), rows, (False, True, True)))
     other = {k: v for k, v in block.items() if k not in ("measured", "replayed")}
     if other:
-        rows = tuple((" / ".join(pretty_key(p) for p in name.split(" / ")), fmt_number(v))
+        rows = tuple((" / ".join(pretty_key(p, units) for p in name.split(" / ")), fmt_number(v))
                      for name, v in _flatten(other))
         tables.append(Table(key + "_other", title + ": test settings and verdicts", ("metric", "value"), rows,
                             (False, True)))
@@ -257,7 +308,7 @@ def validation_detail_tables(data: ReportData) -> list[Table]:
                                    ("tracking", run.tracking, "Tracking test (2.6.2)"),
                                    ("control", run.control, "Control signal, compensation off and on")):
             if block:
-                out.extend(_paired_table(f"{kind}_{len(out)}", f"{title}, {run.file}", block))
+                out.extend(_paired_table(f"{kind}_{len(out)}", f"{title}, {run.file}", block, _units(data)))
     v = data.validation
     skipped = tuple((s.file, s.kind, s.reason) for s in v.skipped) if v is not None else ()
     notes = tuple((run.file, run.kind, "; ".join(run.notes)) for run in data.validated_runs if run.notes)
@@ -285,17 +336,22 @@ def highlights(data: ReportData) -> list[tuple[str, str]]:
     """The few numbers a reader looks for first: (label, value with unit)."""
     out: list[tuple[str, str]] = []
     p = data.fit.params
+    u = _units(data)
+    if not u.is_default:
+        out.append(("axis", f"{u.axis_type} axis, x in {u.x}, u in {u.u_label} (declared {u.declared_x}, "
+                            f"{u.declared_u})"))
     if p.motor is not None:
-        out.append(("motor constant K", f"{p.motor.K:.2f} mm/(s² V)"))
+        out.append(("motor constant K", f"{p.motor.K:.2f} {u.label('mm/(s² V)')}"))
     if p.ripple is not None:
         orders = ", ".join(str(h.order) for h in p.ripple.harmonics)
-        out.append(("ripple period P", f"{p.ripple.period:.3f} mm, orders {orders}"))
+        out.append(("ripple period P", f"{p.ripple.period:.3f} {u.label('mm')}, orders {orders}"))
     if p.friction is not None:
-        out.append(("Coulomb + Stribeck", f"a0 = {p.friction.a0:.4g} V, a1 = {p.friction.a1:.4g} V"))
+        out.append(("Coulomb + Stribeck", f"a0 = {p.friction.a0:.4g} {u.label('V')}, a1 = {p.friction.a1:.4g} "
+                                          f"{u.label('V')}"))
         if p.friction.sigma0 is not None:
             marks = {n: " ⚠" if data.fit.flag("friction", n) else "" for n in ("sigma0", "sigma1")}
-            out.append(("bristles", f"σ0 = {p.friction.sigma0:.4g} V/mm{marks['sigma0']}, "
-                                    f"σ1 = {p.friction.sigma1:.4g} V s/mm{marks['sigma1']}"))
+            out.append(("bristles", f"σ0 = {p.friction.sigma0:.4g} {u.label('V/mm')}{marks['sigma0']}, "
+                                    f"σ1 = {p.friction.sigma1:.4g} {u.label('V s/mm')}{marks['sigma1']}"))
     v = data.validation
     if v is not None and v.summary["min_fit_percent"] is not None:
         out.append(("worst validation fit", f"{v.summary['min_fit_percent']:.1f} % ({v.summary['worst_run']})"))

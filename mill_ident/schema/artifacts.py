@@ -33,6 +33,23 @@ def write_datasets(path: Path, datasets: Mapping[str, np.ndarray], *, schema: st
                                  track_times=False)
 
 
+def _check_size(path: Path, name: str, obj: h5py.Dataset) -> None:
+    """A dataset's declared size and chunk count within `mill_ident.limits`, before it is read (issue 15)."""
+    from ..limits import MAX_HDF5_CHUNKS, ResourceLimitError, check_declared_bytes
+
+    shape = tuple(int(n) for n in (obj.shape or ()))
+    n_values = float(np.prod([float(n) for n in shape])) if shape else 1.0
+    try:
+        check_declared_bytes(8.0 * n_values, file=str(path), what=f"dataset '{name}' of shape {shape}")
+    except ResourceLimitError as exc:
+        raise StageError(str(exc)) from None
+    if obj.chunks and shape:
+        n_chunks = float(np.prod([-(-n // c) for n, c in zip(shape, obj.chunks)]))
+        if n_chunks > MAX_HDF5_CHUNKS:
+            raise StageError(f"{path}: dataset '{name}' declares {n_chunks:.3g} chunks, more than "
+                             f"{MAX_HDF5_CHUNKS:g} (mill_ident.limits.MAX_HDF5_CHUNKS); not read")
+
+
 def _open(path: Path) -> h5py.File:
     try:
         return h5py.File(path, "r")
@@ -61,6 +78,7 @@ def read_all(path: Path, expected_schema: str) -> dict[str, np.ndarray]:
     with _open(path) as h5:
         def visit(name: str, obj: Any) -> None:
             if isinstance(obj, h5py.Dataset):
+                _check_size(path, name, obj)
                 out[name] = obj[()]
         h5.visititems(visit)
     return out
@@ -98,6 +116,7 @@ class ArtifactFile:
             obj = h5.get(self._full(name))
             if not isinstance(obj, h5py.Dataset):
                 raise StageError(f"{self.file}: dataset '{self._full(name)}' is missing{why}")
+            _check_size(self.file, self._full(name), obj)
             try:
                 value = np.asarray(obj[()], dtype=float)
             except (TypeError, ValueError) as exc:

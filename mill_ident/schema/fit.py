@@ -23,6 +23,8 @@ Parameter names are the plain keys of the registry (`mill_ident.model.registry`)
 
 from __future__ import annotations
 
+import hashlib
+import json
 import platform
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -31,14 +33,17 @@ from typing import TYPE_CHECKING, Any, Mapping
 import numpy as np
 
 from .. import __version__
-from ..atomic import atomic_path, write_json_atomic
+from ..atomic import ResultTransaction, json_text
 from ..campaign.inspect import InspectRow
 from ..errors import MillIdentError, ParamsError, StageError
 from ..identify.result import jsonable as _jsonable
+from ..identify.warnings import FitWarning, read_warnings
+from ..units import DEFAULT_UNITS, CampaignUnits
+from ..limits import MAX_HARMONIC_ORDER
 from ..model.params import Params
 from ..model.registry import HARMONIC_FIELDS, PARAMETERS, ParameterSpec, parameters_of
 from . import names
-from .checks import Checker, read_json
+from .checks import Checker, read_result_json
 from .artifacts import ArtifactFile, check_schema, read_all, write_datasets
 
 if TYPE_CHECKING:
@@ -54,6 +59,10 @@ RUNTIME_DIAGNOSTICS = ("wall_time_s", "threads", "seconds", "elapsed_s")
 #: Top-level keys of params.json, in file order.
 DOCUMENT_KEYS = ("schema", "campaign", "motor", "ripple", "friction", "intervals", "poorly_determined",
                  "uncertainty", "diagnostics", "stages", "provenance", "campaign_summary")
+#: Keys after `DOCUMENT_KEYS`, written only when they say something (issue 14): ``units`` when not
+#: the default linear mm and V, ``warnings`` (identify/warnings.py `FitWarning.to_dict`) when there
+#: is at least one. A document without them has the default units and no warnings.
+OPTIONAL_DOCUMENT_KEYS = ("units", "warnings")
 _MODEL_SECTIONS = ("motor", "ripple", "friction")
 _REQUIRED_KEYS = tuple(k for k in DOCUMENT_KEYS if k not in _MODEL_SECTIONS)
 _PROVENANCE_KEYS = ("tool", "tool_version", "input_hashes", "seed", "settings", "optimiser", "runtime")
@@ -156,6 +165,12 @@ class FitDocument:
     provenance: FitProvenance
     campaign_summary: tuple[InspectRow, ...]
     source: Path | None = field(default=None, compare=False)
+    warnings: tuple[FitWarning, ...] = ()  # every warning of the fit (identify/warnings.py)
+    units: CampaignUnits = DEFAULT_UNITS  # the campaign's units: every value is in units.x / units.u
+
+    def unit_of(self, spec: ParameterSpec) -> str:
+        """The unit of a registry parameter in this fit's campaign units ("N·m s/deg" on a rotary axis)."""
+        return self.units.label(spec.unit)
 
     @property
     def campaign(self) -> str:
@@ -304,7 +319,8 @@ class FitDocument:
                                **intervals} if intervals else {}),
                    poorly_determined=poorly_determined, diagnostics=diagnostics, stages=stages, provenance=provenance,
                    campaign_summary=tuple(InspectRow(**{**row, "warnings": tuple(row["warnings"])})
-                                          for row in result.campaign_summary))
+                                          for row in result.campaign_summary),
+                   warnings=tuple(getattr(result, "warnings", ())), units=getattr(result, "units", DEFAULT_UNITS))
 
     def to_dict(self) -> dict[str, Any]:
         """params.json's content, keys in `DOCUMENT_KEYS` order."""
@@ -318,20 +334,25 @@ class FitDocument:
             "provenance": _jsonable(self.provenance.to_dict()),
             "campaign_summary": [row.to_dict() for row in self.campaign_summary],
         })
+        if not self.units.is_default:
+            out["units"] = self.units.to_dict()
+        if self.warnings:
+            out["warnings"] = [w.to_dict() for w in self.warnings]
         return out
 
     @classmethod
     def from_dict(cls, data: Any, *, source: str | Path = names.PARAMS_FILE) -> "FitDocument":
         """Check and read params.json's content; ParamsError naming ``source`` and the key."""
         c = Checker(str(source), ParamsError)
-        c.document(data, names.PARAMS_SCHEMA, DOCUMENT_KEYS, _REQUIRED_KEYS)
+        c.document(data, names.PARAMS_SCHEMA, DOCUMENT_KEYS + OPTIONAL_DOCUMENT_KEYS, _REQUIRED_KEYS)
         params = Params.from_dict(data, source=str(source))
         stages = _read_stages(c, data)
         _check_sections_match_stages(c, data, stages)
         return cls(params=params, uncertainty=_read_uncertainty(c, data), intervals=_read_intervals(c, data),
                    poorly_determined=_read_poorly_determined(c, data), diagnostics=_read_diagnostics(c, data),
                    stages=stages, provenance=_read_provenance(c, data),
-                   campaign_summary=_read_summary(c, data), source=Path(source))
+                   campaign_summary=_read_summary(c, data), source=Path(source),
+                   warnings=_read_warnings(c, data), units=_read_units(c, data))
 
 
 # --- files ---------------------------------------------------------------------------------
@@ -349,12 +370,16 @@ def fit_artifacts(result: "FitResult") -> dict[str, np.ndarray]:
 
 def write_fit(result: "FitResult | FitDocument", out_dir: str | Path, *,
               artifacts: Mapping[str, np.ndarray] | None = None) -> dict[str, Path]:
-    """Write ``fit.h5`` then ``params.json`` into ``out_dir``, each atomically; return their paths.
+    """Write ``fit.h5`` and ``params.json`` into ``out_dir``, all or nothing; return their paths.
 
     result: a `FitResult` (its stages' artifacts go to fit.h5) or a `FitDocument` with its
-    ``artifacts``. params.json goes last: its presence means the fit is complete. An artifact
-    whose name is not one of `names.FIT_DATASETS` is refused (MillIdentError), before anything
-    is written.
+    ``artifacts``. Both files are made in memory first (a NaN in the document is a ValueError
+    and an artifact whose name is not one of `names.FIT_DATASETS` a MillIdentError, before
+    anything is written), then swapped in by one `ResultTransaction`: after any interruption
+    the folder holds the old pair or the new pair. The same transaction removes what the new
+    parameters make stale (`stale_after_fit`): a validate.json / validate.h5 that replayed other
+    parameters, and report.html / report.pdf of the earlier fit. A write that fails (full
+    disk, read-only folder) is an `OutputError` naming the file.
     """
     if isinstance(result, FitDocument):
         document, datasets = result, dict(artifacts or {})
@@ -367,23 +392,64 @@ def write_fit(result: "FitResult | FitDocument", out_dir: str | Path, *,
         raise MillIdentError(f"{names.FIT_ARTIFACTS_FILE}: artifact(s) {', '.join(unknown)} are not declared in "
                              f"mill_ident.schema.names.FIT_DATASETS")
     out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    h5_path = out / names.FIT_ARTIFACTS_FILE
-    with atomic_path(h5_path) as tmp:
-        write_datasets(tmp, datasets, schema=names.FIT_ARTIFACTS_SCHEMA, campaign=document.campaign)
-    json_path = out / names.PARAMS_FILE
-    write_json_atomic(json_path, document.to_dict())
+    h5_path, json_path = out / names.FIT_ARTIFACTS_FILE, out / names.PARAMS_FILE
+    text = json_text(document.to_dict())
+    h5_bytes = hdf5_bytes(lambda h5: write_datasets(h5, datasets, schema=names.FIT_ARTIFACTS_SCHEMA,
+                                                    campaign=attribute_text(document.campaign)))
+    with ResultTransaction() as txn:
+        txn.write_bytes(h5_path, h5_bytes)
+        txn.write_text(json_path, text)
+        for stale in stale_after_fit(out, hashlib.sha256(text.encode("utf-8")).hexdigest()):
+            txn.remove(stale)
     return {"params": json_path, "artifacts": h5_path}
+
+
+#: Longest text stored as an HDF5 attribute (an attribute must fit the 64 KiB object header);
+#: a longer campaign name is cut there, the whole name stays in params.json.
+MAX_ATTRIBUTE_CHARS = 4096
+
+
+def attribute_text(text: str) -> str:
+    """``text`` cut to `MAX_ATTRIBUTE_CHARS` characters for an HDF5 attribute (unchanged when shorter)."""
+    return text if len(text) <= MAX_ATTRIBUTE_CHARS else text[:MAX_ATTRIBUTE_CHARS - 1] + "\u2026"
+
+
+def hdf5_bytes(fill: Any) -> bytes:
+    """The bytes of an HDF5 file made in memory by ``fill(buffer)`` (a `io.BytesIO` h5py opens).
+
+    HDF5 is written to memory, and the bytes reach the disk through plain Python I/O, so that
+    a full disk is one clean OSError rather than a cascade of HDF5 errors in native code.
+    """
+    import io
+
+    buffer = io.BytesIO()
+    fill(buffer)
+    return buffer.getvalue()
+
+
+def stale_after_fit(out_dir: str | Path, params_sha256: str) -> list[Path]:
+    """What a new params.json of sha256 ``params_sha256`` makes stale in ``out_dir``: the
+    validation when it replayed other parameters (validate.json records their sha256; one
+    that cannot be read counts as other), and the report files of the folder."""
+    out = Path(out_dir)
+    stale: list[Path] = []
+    validation = out / names.VALIDATE_FILE
+    if validation.is_file() or (out / names.VALIDATE_ARTIFACTS_FILE).exists():
+        recorded = None
+        try:
+            recorded = json.loads(validation.read_text(encoding="utf-8"))["provenance"]["params_sha256"]
+        except (OSError, ValueError, KeyError, TypeError):
+            pass
+        if recorded != params_sha256:
+            stale += [validation, out / names.VALIDATE_ARTIFACTS_FILE]
+    stale += [out / names.REPORT_HTML_FILE, out / names.REPORT_PDF_FILE]
+    return stale
 
 
 def read_fit(path: str | Path) -> FitDocument:
     """The fit document of a result folder or of a params.json; ParamsError naming the file when unusable."""
-    p = Path(path)
-    if p.is_dir():
-        p = p / names.PARAMS_FILE
-        if not p.is_file():
-            raise ParamsError(f"{p.parent}: no {names.PARAMS_FILE} here (run 'mill-ident fit' first)")
-    return FitDocument.from_dict(read_json(p, ParamsError), source=p)
+    p, data = read_result_json(path, names.PARAMS_FILE, command="fit", error=ParamsError)
+    return FitDocument.from_dict(data, source=p)
 
 
 def read_fit_artifacts(path: str | Path) -> dict[str, np.ndarray]:
@@ -429,8 +495,8 @@ def _read_stages(c: Checker, data: Mapping[str, Any]) -> dict[str, StageRecord]:
         if status == "ok":
             c.keys(entry, ("status", "reason", "success", "message", "nit", "nfev"), where)
             out[name] = StageRecord(name, status, reason, c.flag(entry, "success", where),
-                                    c.text(entry, "message", where), c.integer(entry, "nit", where),
-                                    c.integer(entry, "nfev", where))
+                                    c.text(entry, "message", where), c.integer(entry, "nit", where, minimum=0),
+                                    c.integer(entry, "nfev", where, minimum=0))
         elif status == "skipped":
             c.keys(entry, ("status", "reason"), where)
             out[name] = StageRecord(name, status, reason)
@@ -476,7 +542,7 @@ def _read_harmonic_std(c: Checker, entry: Any, where: str) -> dict[str, Any]:
     if not isinstance(entry, Mapping):
         raise c.fail(where, "must be an object")
     c.keys(entry, _HARMONIC_KEYS, where)
-    out: dict[str, Any] = {"order": c.integer(entry, "order", where)}
+    out: dict[str, Any] = {"order": c.integer(entry, "order", where, minimum=1, maximum=MAX_HARMONIC_ORDER)}
     for key in _HARMONIC_KEYS[1:]:
         out[key] = c.number_or_null(c.required(entry, key, where), f"{where}.{key}")
     return out
@@ -534,7 +600,7 @@ def _read_provenance(c: Checker, data: Mapping[str, Any]) -> FitProvenance:
     return FitProvenance(tool=c.text(block, "tool", "provenance"),
                          tool_version=c.text(block, "tool_version", "provenance"),
                          input_hashes=c.hashes(block, "input_hashes", "provenance"),
-                         seed=c.integer(block, "seed", "provenance"),
+                         seed=c.integer(block, "seed", "provenance", minimum=0),
                          settings=c.mapping(block, "settings", "provenance"),
                          optimiser=c.mapping(block, "optimiser", "provenance"),
                          runtime=c.mapping(block, "runtime", "provenance"))
@@ -550,7 +616,7 @@ def _read_summary(c: Checker, data: Mapping[str, Any]) -> tuple[InspectRow, ...]
         values = {key: c.required(row, key, where) for key in _SUMMARY_KEYS}
         for key in ("file", "kind", "label", "format"):
             c.text(row, key, where)
-        c.integer(row, "samples", where)
+        c.integer(row, "samples", where, minimum=0)
         for key in ("sample_time_ms", "duration_s", "travel_mm", "speed_min_mm_s", "speed_max_mm_s", "u_min_V",
                     "u_max_V"):
             values[key] = c.number_or_null(values[key], f"{where}.{key}")
@@ -560,6 +626,26 @@ def _read_summary(c: Checker, data: Mapping[str, Any]) -> tuple[InspectRow, ...]
         values["warnings"] = tuple(warnings)
         rows.append(InspectRow(**values))
     return tuple(rows)
+
+
+def _read_warnings(c: Checker, data: Mapping[str, Any]) -> tuple[FitWarning, ...]:
+    try:
+        return read_warnings(data, "warnings")
+    except ValueError as exc:
+        raise c.fail("warnings", str(exc).removeprefix("warnings: ")) from None
+
+
+def _read_units(c: Checker, data: Mapping[str, Any]) -> CampaignUnits:
+    block = data.get("units")
+    if block is None:
+        return DEFAULT_UNITS
+    if not isinstance(block, Mapping):
+        raise c.fail("units", "must be an object")
+    c.keys(block, ("axis_type", "x", "u", "declared_x", "declared_u"), "units")
+    try:
+        return CampaignUnits.from_dict(dict(block))
+    except ValueError as exc:
+        raise c.fail("units", str(exc)) from None
 
 
 def _numba_version() -> str:

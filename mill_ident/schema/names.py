@@ -187,3 +187,37 @@ VALIDATE_DATASETS: tuple[str, ...] = (
 def validate_group(index: int, file: str) -> str:
     """validate.h5 group of a run: its position and file name, anything but [A-Za-z0-9._-] as '_'."""
     return f"{int(index):03d}_{re.sub(r'[^A-Za-z0-9._-]', '_', file)}"
+
+
+# --- contour lab (mill-ident contour, dissertation ch. 3) ---------------------------------
+#: contour.json.
+CONTOUR_SCHEMA = "mill-ident/contour/1"
+#: contour.h5, root attribute ``schema``.
+CONTOUR_SIGNALS_SCHEMA = "mill-ident/contour-signals/1"
+CONTOUR_FILE = "contour.json"
+CONTOUR_SIGNALS_FILE = "contour.h5"
+#: Folder of the contour figures (PNG) beside contour.json.
+CONTOUR_FIGURES_DIR = "contour-figures"
+#: contour.h5: one group per case (`contour_group`), with these datasets; (n, 2) columns X, Y.
+CONTOUR_T = "t_s"
+CONTOUR_REFERENCE = "reference_mm"
+CONTOUR_X = "x_mm"  # true position
+CONTOUR_X_MEASURED = "x_measured_mm"  # encoder
+CONTOUR_U = "u_V"
+CONTOUR_U_FF = "u_ff_V"
+CONTOUR_S = "s_mm_s"  # DSMCC sliding variable (tangent, normal)
+CONTOUR_ERROR = "contour_error_um"  # exact, signed
+CONTOUR_DATASETS: tuple[str, ...] = (CONTOUR_T, CONTOUR_REFERENCE, CONTOUR_X, CONTOUR_X_MEASURED, CONTOUR_U,
+                                     CONTOUR_U_FF, CONTOUR_S, CONTOUR_ERROR)
+#: contour.h5 of the R^3 suite (dissertation ch. 4; `contour.r3_suite`), (n, 3) columns X, Y, Z:
+#: the rotation theta_k of eq. 101 (rad), the frame cost of eq. 96 per sample (-), the outer loop's
+#: error in the frame (e_t, e_n or eps_n, e_b or eps_b) in mm (eq. 103 / 108).
+CONTOUR_THETA = "theta_rad"
+CONTOUR_FRAME_COST = "frame_cost"
+CONTOUR_ESTIMATE = "estimate_mm"
+CONTOUR_R3_DATASETS: tuple[str, ...] = (CONTOUR_THETA, CONTOUR_FRAME_COST, CONTOUR_ESTIMATE)
+
+
+def contour_group(case_id: str) -> str:
+    """contour.h5 group of a case: ``cases/<id>``, anything but [A-Za-z0-9._-] in the id as '_'."""
+    return f"cases/{re.sub(r'[^A-Za-z0-9._-]', '_', case_id)}"

@@ -29,7 +29,7 @@ from typing import TYPE_CHECKING, Any, Mapping
 import h5py
 import numpy as np
 
-from ..atomic import atomic_path, write_json_atomic
+from ..atomic import ResultTransaction, json_text
 from ..errors import StageError
 from . import names
 from .checks import Checker, read_json
@@ -189,18 +189,26 @@ def validation_document(result: "ValidationResult") -> ValidationDocument:
 
 
 def write_validation(result: "ValidationResult", out_dir: str | Path) -> dict[str, Path]:
-    """Write ``out_dir/validate.h5`` then ``out_dir/validate.json``, each atomically; return their paths.
+    """Write ``out_dir/validate.h5`` and ``out_dir/validate.json``, all or nothing; return their paths.
 
-    Keys of the returned mapping: "json" and "h5".
+    Keys of the returned mapping: "json" and "h5". Both files are made in memory, then swapped
+    in by one `ResultTransaction` (mill_ident/atomic.py), which also removes the folder's
+    report.html and report.pdf: they showed the earlier validation. validate.json's
+    ``provenance.params_sha256`` is the sha256 of the params.json replayed (the caller's
+    ``params_sha256``); report and batch compare it with the folder's params.json.
+    A write that fails is an `OutputError` naming the file.
     """
+    from .fit import attribute_text, hdf5_bytes
+
     document = validation_document(result)
     out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
     json_path, h5_path = out / names.VALIDATE_FILE, out / names.VALIDATE_ARTIFACTS_FILE
-    with atomic_path(h5_path) as tmp:
-        with h5py.File(tmp, "w") as h5:
+    text = json_text(document.to_dict())
+
+    def fill(buffer: Any) -> None:
+        with h5py.File(buffer, "w") as h5:
             h5.attrs["schema"] = names.VALIDATE_SIGNALS_SCHEMA
-            h5.attrs["campaign"] = result.campaign
+            h5.attrs["campaign"] = attribute_text(result.campaign)
             for entry, run in zip(document.runs, result.runs):
                 group = h5.create_group(entry.group)
                 group.attrs["file"] = run.file
@@ -214,8 +222,36 @@ def write_validation(result: "ValidationResult", out_dir: str | Path) -> dict[st
                                          f"mill_ident.schema.names.VALIDATE_DATASETS")
                     group.create_dataset(name, data=np.asarray(values, dtype=np.float64), compression="gzip",
                                          compression_opts=4, shuffle=True)
-    write_json_atomic(json_path, document.to_dict())
+
+    h5_bytes = hdf5_bytes(fill)
+    with ResultTransaction() as txn:
+        txn.write_bytes(h5_path, h5_bytes)
+        txn.write_text(json_path, text)
+        txn.remove(out / names.REPORT_HTML_FILE)
+        txn.remove(out / names.REPORT_PDF_FILE)
     return {"json": json_path, "h5": h5_path}
+
+
+def params_mismatch(validation: "ValidationDocument", params_path: str | Path) -> str:
+    """'' when ``validation`` replayed the params.json at ``params_path`` (same sha256), else why not.
+
+    A validation that recorded no hash (``params_sha256`` null: made by a library call without
+    one) cannot be told apart and passes.
+    """
+    from ..atomic import sha256_file
+
+    recorded = validation.provenance.get("params_sha256")
+    if recorded is None:
+        return ""
+    try:
+        actual = sha256_file(params_path)
+    except OSError:
+        return ""
+    if recorded == actual:
+        return ""
+    where = validation.source or names.VALIDATE_FILE
+    return (f"{where} replayed other parameters (params.json sha256 {str(recorded)[:12]}…) than {params_path} "
+            f"(sha256 {actual[:12]}…); run 'mill-ident validate' again")
 
 
 def read_validation(path: str | Path) -> ValidationDocument:

@@ -83,10 +83,16 @@ def _named(run, fmt):
 
 
 def make_campaign(truth: Params, out_dir: str | Path, *, seed: int = 0,
-                  config: TwinConfig | None = None) -> Path:
-    """Write a whole twin campaign to ``out_dir`` and its truth to `truth_path(out_dir)`."""
-    from ..campaign import write_campaign
+                  config: "TwinConfig | RotaryConfig | None" = None) -> Path:
+    """Write a whole twin campaign to ``out_dir`` and its truth to `truth_path(out_dir)`.
 
+    ``config`` a `twin.rotary.RotaryConfig` (preset "rotary") writes the rotary rig's campaign instead.
+    """
+    from ..campaign import write_campaign
+    from .rotary import RotaryConfig, make_rotary_campaign
+
+    if isinstance(config, RotaryConfig):
+        return make_rotary_campaign(truth, out_dir, seed=seed, config=config)
     cfg = config or TwinConfig()
     manifest, runs, rig = campaign_runs(truth, seed=seed, config=cfg)
     out = Path(out_dir)

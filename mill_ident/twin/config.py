@@ -85,13 +85,19 @@ class TwinConfig:
                 raise MillIdentError(f"run format must be .csv or .h5, got {fmt!r}")
 
 
-PRESETS = ("thesis-x",)
+PRESETS = ("thesis-x", "rotary")
 
 
-def preset(name: str) -> tuple[Params, TwinConfig]:
-    """The truth and rig settings of a named preset ('thesis-x': the dissertation's X axis, model.md)."""
+def preset(name: str):
+    """The truth and rig settings of a named preset: 'thesis-x' (the dissertation's X axis,
+    model.md; a `TwinConfig`) or 'rotary' (a direct-drive joint in deg and N m with gravity and
+    rising low-speed friction, 15 ms text logs; a `twin.rotary.RotaryConfig`)."""
     if name not in PRESETS:
         raise MillIdentError(f"unknown preset {name!r}; expected one of {', '.join(PRESETS)}")
+    if name == "rotary":
+        from .rotary import ROTARY_TRUTH, RotaryConfig
+
+        return ROTARY_TRUTH, RotaryConfig()
     text = resources.files("mill_ident.twin").joinpath("presets", f"{name}.json").read_text(encoding="utf-8")
     truth = Params.from_dict(json.loads(text), source=f"preset {name}")
     return truth, TwinConfig(name=name)

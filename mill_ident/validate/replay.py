@@ -51,11 +51,13 @@ def replay_run(run: Run, params: Params, *, encoder_resolution: float = 0.0, dac
     """Simulate ``params`` through ``run`` as the run was done (`model.replay.simulate_run`).
 
     ``encoder_resolution`` (mm per count, 0: none), ``dac_bits`` (0: none) and ``substeps``
-    set the replayed rig; the drive saturates at units.U_SATURATION_V. Raises StageError
+    set the replayed rig; the drive saturates at the run's ``u_limit`` (campaign.toml), else
+    units.U_SATURATION_V. Raises StageError
     when the run or the parameters cannot be replayed.
     """
-    rig = LoopSettings(encoder_resolution=encoder_resolution, dac_bits=dac_bits, u_saturation=U_SATURATION_V,
-                       substeps=substeps)
+    limit = getattr(run, "u_limit", None)  # the campaign's or run's u_limit (issue 14), else 10 V
+    rig = LoopSettings(encoder_resolution=encoder_resolution, dac_bits=dac_bits,
+                       u_saturation=float(limit) if limit else U_SATURATION_V, substeps=substeps)
     sim = simulate_run(run, params, rig=rig)
     return Replay(t=run.t, x_measured=run.x, x_replayed=sim.x, u_measured=run.u, u_replayed=sim.u, r=run.r,
                   u_comp_replayed=sim.u_comp, u_comp_measured=run.u_comp, mode=sim.mode,
@@ -323,14 +325,16 @@ def validate_run(run: Run, params: Params, *, settings: ValidateSettings = Valid
 
 
 def validate_campaign(campaign: Campaign, params: Params, *, settings: ValidateSettings = ValidateSettings(),
-                      params_sha256: str | None = None) -> ValidationResult:
+                      params_sha256: str | None = None, params_source: str | None = None) -> ValidationResult:
     """Replay every run of ``settings.kinds`` in ``campaign`` on ``params`` and score it (2.6).
 
     Raises StageError when ``params`` has no motor constant or the campaign has no run to
-    validate. ``params_sha256`` (of the params file, when there is one) goes to the provenance.
+    validate. ``params_sha256`` (of the params file, when there is one) goes to the provenance;
+    ``params_source`` (that file's name) is named in the error of a missing motor section.
     """
     if params.motor is None:
-        raise StageError("validation needs the motor constant K ('motor' section of the parameters)")
+        where = f"{params_source}: " if params_source else ""
+        raise StageError(f"{where}validation needs the motor constant K ('motor' section of the parameters)")
     encoder = settings.encoder_resolution
     if encoder is None:
         encoder = campaign.encoder_resolution or 0.0

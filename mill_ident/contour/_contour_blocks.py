@@ -1,0 +1,59 @@
+"""Blocks shared by the contour kernels (private; `_contour_sim_kernels`, `r3_simulate`).
+
+`plant_step`: one held sample of one axis's plant (`model.blocks.sample`: model.md eq. 14-17,
+29, 38) on the kernels' per-axis state arrays; inlined at numba-IR level (`model._jit.JIT_INLINE`).
+
+`drop_stale_cache`: numba checks a cached kernel against its own file only (see `model._jit`):
+an edit of `model._plant_kernels` (or `_closed_loop_kernels`, `_jit`), or of this module's
+`plant_step`, all inlined into the contour kernels, would otherwise leave a stale compiled loop
+(a wrong plant-vector layout). It keeps a stamp of those files' sha256 beside the module's cache
+and deletes the module's cached kernels when it no longer matches.
+"""
+
+from __future__ import annotations
+
+import hashlib
+from pathlib import Path
+
+from ..model._jit import JIT_INLINE, njit
+from ..model.blocks import KERNEL_FILES
+from ..model.blocks import sample as _sample
+
+#: The files inlined into a contour kernel: the plant's and rig's blocks and this module.
+INLINED_FILES = (*KERNEL_FILES, Path(__file__))
+
+
+@njit(**JIT_INLINE)
+def plant_step(x, v, vp, z, i, u, dist, consts, substeps, orders, ha, hb):
+    """Advance axis ``i`` of the state arrays x (mm), v, vp (mm/s), z (bristle, mm) over one held
+    sample under the command u (V) and disturbance dist (V, eq. 14's d).
+
+    consts: that axis's `model.blocks.prepare` tuple (c, w, offset, cq, sq); orders, ha, hb (axes, H):
+    the harmonics of every axis (row i is used).
+    """
+    c, w, off, cq, sq = consts
+    x[i], v[i], vp[i], z[i] = _sample(x[i], v[i], vp[i], z[i], u, dist, off, substeps, c, w, orders[i], ha[i], hb[i],
+                                      cq, sq)
+
+
+def drop_stale_cache(module_file: str | Path) -> None:
+    """Delete the numba cache of ``module_file`` when the plant kernels it inlines have changed.
+
+    The stamp ``__pycache__/<stem>.deps`` beside the cache holds the sha256 of `INLINED_FILES`;
+    unwritable caches are left alone.
+    """
+    digest = hashlib.sha256()
+    for file in INLINED_FILES:
+        digest.update(file.read_bytes())
+    module = Path(module_file)
+    cache = module.parent / "__pycache__"
+    stamp = cache / f"{module.stem}.deps"
+    try:
+        if stamp.is_file() and stamp.read_text() == digest.hexdigest():
+            return
+        for old in cache.glob(f"{module.stem}.*.nb[ic]"):
+            old.unlink(missing_ok=True)
+        cache.mkdir(exist_ok=True)
+        stamp.write_text(digest.hexdigest())
+    except OSError:
+        pass

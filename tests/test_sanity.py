@@ -1,0 +1,164 @@
+"""Physics sanity (issue 15, item 5): results that cannot be physical are flagged, refused by --strict.
+
+The functions of `mill_ident.identify.sanity` are checked on hand-made inputs with known
+answers; one fit end to end (the shipped rigid run with a Coulomb term of the wrong sign
+forced into u) checks that the warning reaches params.json and that ``fit --strict`` exits 1.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import replace
+from pathlib import Path
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+from mill_ident.campaign import load_campaign, write_campaign
+from mill_ident.campaign.model import Run
+from mill_ident.cli import main
+from mill_ident.identify.sanity import (BOUND_TOLERANCE, EXCITATION_COUNTS, bound_warnings, dac_step_V,
+                                        run_warnings, sanity_warnings, sign_warnings)
+from mill_ident.model.params import FrictionParams, MotorParams, Params, load_params
+
+REPO = Path(__file__).resolve().parents[1]
+GOLDEN = REPO / "tests" / "golden" / "thesis-x" / "params.json"
+ENCODER_MM = 2e-5
+
+
+def _run(u, x, file="r.csv", kind="rigid"):
+    t = np.arange(len(x)) * 1e-3
+    return Run(file=file, kind=kind, t=t, u=np.asarray(u, float), x=np.asarray(x, float))
+
+
+def test_dac_step_is_20_V_over_2_to_the_16():
+    assert dac_step_V() == pytest.approx(20.0 / 65536)
+
+
+def test_the_golden_fit_raises_no_sanity_warning():
+    params = load_params(GOLDEN)
+    assert sign_warnings(params) == []
+    doc = json.loads(GOLDEN.read_text(encoding="utf-8"))
+    section = {"rigid": "motor", "static": "friction", "dynamic": "friction", "ripple": "ripple"}
+    for stage, diag in doc["diagnostics"].items():
+        assert bound_warnings(stage, SimpleNamespace(diagnostics=diag, params=doc[section[stage]])) == []
+
+
+@pytest.mark.parametrize("section, name, value", [("motor", "f_c", -2.97), ("motor", "c_v", -1e-3),
+                                                  ("friction", "a0", -0.1), ("friction", "a2", -0.004)])
+def test_a_negative_coulomb_or_viscous_term_is_flagged(section, name, value):
+    motor = MotorParams(K=389.0, c_v=0.005, f_c=0.17)
+    friction = FrictionParams(a0=0.16, a1=0.19, v0=2.0, a2=0.005, a3=0.0066)
+    params = Params(motor=motor, friction=friction)
+    if section == "motor":
+        params = params.with_(motor=replace(motor, **{name: value}))
+    else:
+        params = params.with_(friction=replace(friction, **{name: value}))
+    warnings = sign_warnings(params)
+    assert [(w.cls, w.subject) for w in warnings] == [("sanity", f"{section}.{name}")]
+    assert f"{value:.6g}" in warnings[0].message and "negative" in warnings[0].message
+
+
+def test_zero_friction_is_not_flagged():
+    params = Params(motor=MotorParams(K=389.0, c_v=0.0, f_c=0.0))
+    assert sign_warnings(params) == []
+
+
+def _dynamic(sigma0, at_bounds=()):
+    return SimpleNamespace(params={"sigma0": sigma0, "sigma1": 0.6, "a3_dyn": 0.1},
+                           diagnostics={"bounds": {"sigma0": [1.0, 2000.0], "sigma1": [0.0, 5.0],
+                                                   "a3_dyn": [0.0, 0.35]}, "at_bounds": list(at_bounds)})
+
+
+def test_sigma0_on_its_lower_bound_is_flagged():
+    # u all zeros on the dynamic run: sigma0 = 1.000, the lower bound, was unflagged
+    warnings = bound_warnings("dynamic", _dynamic(1.0 + 0.5 * BOUND_TOLERANCE * 1999.0))
+    assert [(w.cls, w.stage, w.subject) for w in warnings] == [("sanity", "dynamic", "friction.sigma0")]
+    assert "lower edge" in warnings[0].message and "[1, 2000]" in warnings[0].message
+
+
+def test_a_bound_the_stage_reported_itself_is_not_repeated_and_the_inside_is_quiet():
+    assert bound_warnings("dynamic", _dynamic(1.0, at_bounds=["sigma0"])) == []
+    assert bound_warnings("dynamic", _dynamic(1.0 + 2 * BOUND_TOLERANCE * 1999.0)) == []
+    assert bound_warnings("dynamic", _dynamic(120.0)) == []
+
+
+def test_upper_bound_is_flagged_too():
+    result = _dynamic(2000.0)
+    (warning,) = bound_warnings("dynamic", result)
+    assert "upper edge" in warning.message
+
+
+def test_constant_u_while_the_axis_moves_is_flagged():
+    x = np.round(np.linspace(0.0, 50.0, 500) / ENCODER_MM) * ENCODER_MM
+    warnings = run_warnings([_run(np.zeros(500), x, file="rigid.csv")], ENCODER_MM)
+    assert [(w.cls, w.run) for w in warnings] == [("sanity", "rigid.csv")]
+    assert "u is constant" in warnings[0].message and "50 mm" in warnings[0].message
+    # a u that varies by more than a DAC step is fine
+    u = 0.3 + 2 * dac_step_V() * np.sin(np.arange(500))
+    assert run_warnings([_run(u, x)], ENCODER_MM) == []
+
+
+def test_constant_u_at_rest_is_not_a_constant_u_warning():
+    # the axis does not move: u = 0 is right; only the excitation check speaks (x spans 0 counts)
+    warnings = run_warnings([_run(np.zeros(500), np.full(500, 3.0))], ENCODER_MM)
+    assert [w.message.split(" ")[0] for w in warnings] == ["x"]
+
+
+def test_an_excitation_below_a_few_encoder_counts_is_flagged():
+    x = 5.0 + ENCODER_MM * np.round(1.4 * np.sin(np.linspace(0, 20, 500)))  # -1, 0, 1 counts: spans 2
+    warnings = run_warnings([_run(np.sin(np.arange(500)), x, file="dyn.csv", kind="dynamic")], ENCODER_MM)
+    assert [(w.cls, w.run) for w in warnings] == [("sanity", "dyn.csv")]
+    assert "x spans 4e-05 mm, 2 encoder counts of 2e-05 mm" in warnings[0].message
+    x_big = 5.0 + ENCODER_MM * np.round(EXCITATION_COUNTS * np.sin(np.linspace(0, 20, 500)))
+    assert run_warnings([_run(np.sin(np.arange(500)), x_big, kind="dynamic")], ENCODER_MM) == []
+
+
+def test_sanity_warnings_gathers_every_check():
+    x = np.round(np.linspace(0.0, 50.0, 500) / ENCODER_MM) * ENCODER_MM
+    campaign = SimpleNamespace(runs=(_run(np.zeros(500), x, file="rigid.csv"),), encoder_resolution=ENCODER_MM)
+    fit = SimpleNamespace(params=Params(motor=MotorParams(K=389.0, c_v=0.005, f_c=-2.97)),
+                          stages={"dynamic": SimpleNamespace(result=_dynamic(1.0))})
+    got = [(w.run, w.subject) for w in sanity_warnings(campaign, fit)]
+    assert got == [("rigid.csv", ""), ("", "motor.f_c"), ("", "friction.sigma0")]
+
+
+@pytest.fixture(scope="module")
+def wrong_coulomb_campaign(tmp_path_factory):
+    """The shipped rigid run with u - 0.4 sign(v): the rigid fit gives f_c = 0.167 - 0.4 < 0."""
+    shipped = load_campaign(REPO / "datasets" / "thesis-x")
+    run = shipped.runs_of("rigid")[0]
+    v = np.gradient(run.x, run.t)
+    folder = tmp_path_factory.mktemp("sanity") / "wrong-coulomb"
+    write_campaign(folder, {"name": "wrong-coulomb", "encoder_resolution": shipped.encoder_resolution},
+                   [({"file": "rigid.csv", "kind": "rigid"}, {"t": run.t, "u": run.u - 0.4 * np.sign(v), "x": run.x})])
+    return folder
+
+
+def test_a_negative_coulomb_fit_is_flagged_in_params_json_and_refused_by_strict(wrong_coulomb_campaign, tmp_path):
+    args = ["fit", str(wrong_coulomb_campaign), "--quiet", "--no-intervals", "--out", str(tmp_path / "a"), "--strict"]
+    strict = CliRunner().invoke(main, args)
+    assert strict.exit_code == 1, strict.stderr
+    assert "motor.f_c" in strict.output
+    # the result is written all the same, the warning in it
+    document = json.loads((tmp_path / "a" / "params.json").read_text(encoding="utf-8"))
+    assert document["motor"]["f_c"] == pytest.approx(-0.2046, abs=2e-3)
+    sanity = [w for w in document["warnings"] if w["class"] == "sanity"]
+    assert [w["subject"] for w in sanity] == ["motor.f_c"]
+
+
+def test_u_all_zeros_on_the_rigid_run_is_flagged_twice():
+    """Issue 15: u all zeros on the rigid run while the axis moves gave a negative f_c, unflagged.
+    Now the run (u constant while x moves) and the result (f_c < 0) are both sanity warnings."""
+    from mill_ident.identify.bootstrap import IntervalSettings
+    from mill_ident.identify.pipeline import FitConfig, identify
+
+    shipped = load_campaign(REPO / "datasets" / "thesis-x")
+    runs = tuple(replace(r, u=np.zeros_like(r.u)) if r.kind == "rigid" else r
+                 for r in shipped.runs if r.kind in ("ripple", "rigid"))
+    result = identify(replace(shipped, runs=runs), FitConfig(intervals=IntervalSettings(method="none")))
+    assert result.params.motor.f_c < -1.0  # the nonsense the data force (about -5 V)
+    sanity = [(w.run, w.subject) for w in result.warnings if w.cls == "sanity"]
+    assert sanity == [("rigid.csv", ""), ("", "motor.f_c")]

@@ -1,0 +1,176 @@
+"""Issue 15: real signals sent to `mill-ident fit` / `validate` / `report` subprocesses at chosen
+points of their write (the ``MILL_IDENT_TEST_PAUSE_AT`` hook of mill_ident/atomic.py).
+
+After SIGINT or SIGTERM the folder holds the complete old result or the complete new one and no
+temp file; after ``kill -9`` the next run's recovery (`atomic.recover_folder`) restores one of
+the two. One small twin campaign is fitted and validated once per module, in-process.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import threading
+from pathlib import Path
+
+import pytest
+from click.testing import CliRunner
+
+from mill_ident import atomic
+from mill_ident.cli import main
+
+REPO = Path(__file__).resolve().parents[1]
+SMALL_TWIN = dict(ripple_loads=(-0.6, 0.0, 0.6), static_speeds=(-10.0, -4.0, -1.0, 1.0, 4.0, 10.0),
+                  static_max_duration=4.0, rigid_duration=2.0, dynamic_duration=5.0, step_duration=2.0,
+                  tracking_duration=6.0, tracking_compensation_from=3.0)
+CHEAP = "[dynamic.swarm]\nmax_iter = 10\nn_particles = 10\n"
+
+
+def tree_hash(folder: Path) -> dict[str, str]:
+    return {p.relative_to(folder).as_posix(): ("dir" if p.is_dir() else hashlib.sha256(p.read_bytes()).hexdigest())
+            for p in sorted(folder.rglob("*"))}
+
+
+def hidden(folder: Path) -> list[str]:
+    return [p.name for p in folder.iterdir() if p.name.startswith(".")]
+
+
+@dataclasses.dataclass(frozen=True)
+class Setup:
+    campaign: Path
+    result_dir: Path
+    config: Path
+
+
+@pytest.fixture(scope="module")
+def setup(tmp_path_factory) -> Setup:
+    from mill_ident.twin import make_campaign, preset
+
+    base = tmp_path_factory.mktemp("signals")
+    truth, cfg = preset("thesis-x")
+    campaign = make_campaign(truth, base / "campaign", seed=1, config=dataclasses.replace(cfg, **SMALL_TWIN))
+    config = base / "cheap.toml"
+    config.write_text(CHEAP, encoding="utf-8")
+    out = base / "result"
+    runner = CliRunner()
+    fit = runner.invoke(main, ["fit", str(campaign), "--out", str(out), "--no-intervals", "--quiet", "--config",
+                               str(config)])
+    assert fit.exit_code == 0, fit.output
+    val = runner.invoke(main, ["validate", str(campaign), "--params", str(out / "params.json"), "--out", str(out)])
+    assert val.exit_code == 0, val.output
+    return Setup(campaign, out, config)
+
+
+@pytest.fixture
+def folder(setup, tmp_path) -> Path:
+    out = tmp_path / "result"
+    shutil.copytree(setup.result_dir, out)
+    return out
+
+
+def run_until(args: list[str], phase: str, sig: int, timeout: float = 240.0) -> tuple[int, str]:
+    """Run ``mill-ident args`` until it pauses at ``phase``, send ``sig``; (exit code, stderr)."""
+    env = {**os.environ, atomic.PAUSE_ENV: phase, atomic.PAUSE_SECONDS_ENV: "60", "NUMBA_NUM_THREADS": "1",
+           "PYTHONPATH": str(REPO) + os.pathsep + os.environ.get("PYTHONPATH", "")}
+    proc = subprocess.Popen([sys.executable, "-m", "mill_ident.cli", *args], stdout=subprocess.DEVNULL,
+                            stderr=subprocess.PIPE, text=True, env=env, cwd=REPO)
+    lines: list[str] = []
+    paused = threading.Event()
+
+    def read() -> None:
+        for line in proc.stderr:
+            lines.append(line)
+            if f"paused at {phase}" in line:
+                paused.set()
+        paused.set()
+
+    reader = threading.Thread(target=read, daemon=True)
+    reader.start()
+    if not paused.wait(timeout) or proc.poll() is not None:
+        proc.kill()
+        pytest.fail(f"never paused at {phase}: {''.join(lines)}")
+    proc.send_signal(sig)
+    code = proc.wait(timeout=60)
+    reader.join(timeout=10)
+    return code, "".join(lines)
+
+
+def fit_args(setup: Setup, out: Path, seed: int = 5) -> list[str]:
+    return ["fit", str(setup.campaign), "--out", str(out), "--no-intervals", "--quiet", "--config", str(setup.config),
+            "--seed", str(seed)]
+
+
+def test_sigterm_before_the_commit_leaves_the_old_result(setup, folder):
+    before = tree_hash(folder)
+    code, err = run_until(fit_args(setup, folder), "staged", signal.SIGTERM)
+    assert code == 128 + signal.SIGTERM, err
+    assert [line for line in err.splitlines() if line.startswith("error:")] == [
+        "error: interrupted by SIGTERM: every output folder holds its old result or the complete new one"]
+    assert "Traceback" not in err
+    assert tree_hash(folder) == before and not hidden(folder)
+
+
+def test_sigint_just_after_fit_h5_is_renamed_completes_the_new_pair(setup, folder):
+    """The issue's case: Ctrl-C right after fit.h5 is in place. The signal waits for the commit:
+    the folder holds the new fit.h5 with the new params.json, the stale validation gone."""
+    before = tree_hash(folder)
+    code, err = run_until(fit_args(setup, folder), "after-fit.h5-renamed", signal.SIGINT)
+    assert code == 128 + signal.SIGINT, err
+    assert "Traceback" not in err
+    after = tree_hash(folder)
+    assert after["fit.h5"] != before["fit.h5"] and after["params.json"] != before["params.json"]
+    assert json.loads((folder / "params.json").read_text(encoding="utf-8"))["provenance"]["seed"] == 5
+    assert sorted(after) == ["fit.h5", "params.json"]  # validate.json/.h5 replayed the old parameters
+    from mill_ident.schema import read_fit
+    from mill_ident.schema.fit import open_fit_artifacts
+
+    open_fit_artifacts(read_fit(folder))
+
+
+def test_sigterm_while_validate_moves_old_files_aside_completes_the_new_pair(setup, folder):
+    before = tree_hash(folder)
+    code, err = run_until(["validate", str(setup.campaign), "--params", str(folder / "params.json"), "--out",
+                           str(folder)], "old-moved-aside", signal.SIGTERM)
+    assert code == 128 + signal.SIGTERM, err
+    from mill_ident.schema import read_validation
+
+    read_validation(folder)
+    assert tree_hash(folder)["params.json"] == before["params.json"] and not hidden(folder)
+
+
+@pytest.mark.parametrize("phase,expect", [("old-moved-aside", "old"), ("after-validate.h5-renamed", "new")])
+def test_kill_9_mid_commit_is_recovered_by_the_next_run(setup, folder, phase, expect):
+    """SIGKILL cannot be caught: before the commit marker the next run rolls back (old pair), after
+    it the next run finishes (new pair); no staging folder or lock is left."""
+    (folder / "report.html").write_text("old report", encoding="utf-8")
+    before = tree_hash(folder)
+    code, _ = run_until(["validate", str(setup.campaign), "--params", str(folder / "params.json"), "--out",
+                         str(folder)], phase, signal.SIGKILL)
+    assert code == -signal.SIGKILL
+    assert hidden(folder)  # the dead writer's staging folder and lock
+    done = atomic.recover_folder(folder)
+    assert len(done) == 1 and ("rolled back" if expect == "old" else "finished") in done[0]
+    after = tree_hash(folder)
+    assert not hidden(folder)
+    if expect == "old":
+        assert after == before
+    else:
+        assert "report.html" not in after and after["params.json"] == before["params.json"]
+        from mill_ident.schema import read_validation
+
+        read_validation(folder)
+
+
+def test_sigint_while_report_writes_leaves_the_old_report(setup, folder):
+    (folder / "report.html").write_text("old report", encoding="utf-8")
+    (folder / "report.pdf").write_bytes(b"%PDF old")
+    before = tree_hash(folder)
+    code, err = run_until(["report", str(folder)], "staged", signal.SIGINT)
+    assert code == 128 + signal.SIGINT, err
+    assert tree_hash(folder) == before and not hidden(folder)

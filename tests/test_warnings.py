@@ -1,0 +1,224 @@
+"""Nothing silent (issue 14): every warning class reaches the CLI summary, params.json, the report's
+warnings box, the batch summary columns, and makes ``--strict`` exit 1.
+
+The real fit is the EMPS benchmark (one rigid run, a few seconds). Real causes where they are cheap:
+a `dynamic` run that no stage can use (dropped_run), a drive limit the EMPS command exceeds
+(campaign_check), a rigid stage whose IDIM-IV fails (fallback), a tight relative-std threshold
+(stage_note). The remaining classes (on_bound, poorly_determined, stage_failed, sanity) are put
+into the rigid stage's result as a stage reports them, and travel the same path.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import importlib
+import json
+import re
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+from campaign_factory import csv_lines, run_columns
+from mill_ident.cli import main
+from mill_ident.identify.warnings import (WARNING_CLASSES, FitWarning, collect_stage_warnings, merge,
+                                          read_warnings)
+
+REPO = Path(__file__).resolve().parents[1]
+EMPS = REPO / "datasets" / "EMPS"
+
+
+def _emps(tmp_path: Path, *, top: str = "", extra_runs: str = "") -> Path:
+    """A copy of datasets/EMPS with ``top`` put before its first [[runs]] and ``extra_runs`` appended."""
+    folder = tmp_path / "emps"
+    shutil.copytree(EMPS, folder, ignore=shutil.ignore_patterns("DATA_EMPS_PULSES.mat", "PROVENANCE.md"))
+    text = (folder / "campaign.toml").read_text()
+    head, runs = text.split("[[runs]]", 1)
+    (folder / "campaign.toml").write_text(head + top + "\n[[runs]]" + runs + extra_runs)
+    return folder
+
+
+def _fit(folder: Path, out: Path, *args: str):
+    return CliRunner().invoke(main, ["fit", str(folder), "--out", str(out), "--no-intervals", "--quiet", *args])
+
+
+class _Stage:
+    """A minimal StageResult-like object for `collect_stage_warnings`."""
+
+    def __init__(self, **kw):
+        self.success = kw.pop("success", True)
+        self.message = kw.pop("message", "")
+        self.params = kw.pop("params", {})
+        self.poorly_determined = kw.pop("poorly_determined", {})
+        self.diagnostics = kw.pop("diagnostics", {})
+        self.warnings = kw.pop("warnings", ())
+
+
+class _RunStub:
+    def __init__(self, file, kind="static", label=None):
+        self.file, self.kind, self.label = file, kind, label or Path(file).stem
+
+
+# --- the collector, class by class ----------------------------------------------------------------
+def test_each_stage_report_becomes_its_warning_class():
+    stage = _Stage(success=False, message="no convergence", params={"a1": 0.0, "v0": 2.0},
+                   poorly_determined={"v0": "the runs never go below 5 mm/s"},
+                   diagnostics={"skipped_runs": [{"file": "s1.csv", "reason": "no steady window of 0.5 s"}],
+                                "at_bounds": ["a1"], "bounds": {"a1": [0.0, 1.0]}, "warnings": ["speed off by 12 %"],
+                                "estimator": "ls", "settings": {"estimator": "iv"}, "messages": ["IDIM-IV failed (x)"]})
+    got = collect_stage_warnings("static", stage, [_RunStub("s1.csv"), _RunStub("s2.csv"), _RunStub("s3.csv")])
+    assert [w.cls for w in got] == ["stage_failed", "dropped_run", "fallback", "on_bound", "poorly_determined",
+                                    "stage_note"]
+    by_cls = {w.cls: w for w in got}
+    assert by_cls["dropped_run"] == FitWarning("dropped_run", "not used: no steady window of 0.5 s", "static", "s1.csv")
+    assert by_cls["on_bound"].subject == "friction.a1"
+    assert "0 on the edge of its search box [0, 1]" in by_cls["on_bound"].message
+    assert by_cls["fallback"].message == "IV was asked for, LS was used: IDIM-IV failed (x)"
+    assert by_cls["poorly_determined"].subject == "friction.v0"
+
+
+def test_a_run_the_stage_neither_used_nor_named_is_a_dropped_run():
+    """The dynamic stage lists the runs it used; one of three dynamic runs missing there is said."""
+    stage = _Stage(diagnostics={"runs_used": ["d1.csv", "d3.csv"]})
+    runs = [_RunStub("d1.csv", "dynamic"), _RunStub("d2.csv", "dynamic"), _RunStub("d3.csv", "dynamic")]
+    (w,) = collect_stage_warnings("dynamic", stage, runs)
+    assert (w.cls, w.run, w.stage) == ("dropped_run", "d2.csv", "dynamic")
+    assert collect_stage_warnings("dynamic", _Stage(diagnostics={"runs_used": ["d1.csv", "d2.csv", "d3.csv"]}),
+                                  runs) == ()
+    # a stage that names its runs by label (the ripple stage) counts them as used
+    assert collect_stage_warnings("ripple", _Stage(diagnostics={"runs": [{"label": "d1"}, {"label": "d2"},
+                                                                         {"label": "d3"}]}), runs) == ()
+
+
+def test_warning_round_trip_and_bad_entries():
+    w = FitWarning("on_bound", "ended at 0", stage="dynamic", subject="friction.sigma1")
+    assert FitWarning.from_dict(w.to_dict()) == w
+    assert w.line() == "[on_bound] dynamic: friction.sigma1: ended at 0"
+    assert read_warnings({"warnings": [w.to_dict()]}) == (w,)
+    assert read_warnings({}) == ()
+    with pytest.raises(ValueError, match=r"warnings\[0\]: unknown key\(s\) extra"):
+        read_warnings({"warnings": [{**w.to_dict(), "extra": 1}]})
+    with pytest.raises(ValueError, match="unknown warning class 'oops'"):
+        FitWarning("oops", "x")
+    assert merge([w, w], [w]) == (w,)
+
+
+# --- real fits: CLI, params.json, report, --strict ------------------------------------------------
+@pytest.fixture(scope="module")
+def clean(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("clean")
+    folder = _emps(tmp)
+    result = _fit(folder, tmp / "out", "--strict")
+    return folder, tmp / "out", result
+
+
+def test_a_clean_fit_has_no_warnings_and_strict_passes(clean):
+    _, out, result = clean
+    assert result.exit_code == 0, result.output
+    assert "warnings (" not in result.output
+    assert "warnings" not in json.loads((out / "params.json").read_text())  # the key only when there is one
+
+
+def _cause_everything(monkeypatch, tmp_path: Path) -> Path:
+    """EMPS with a real cause for dropped_run, campaign_check, fallback and stage_note, and the rigid
+    result carrying on_bound, poorly_determined, stage_failed and a sanity warning."""
+    pipeline = importlib.import_module("mill_ident.identify.pipeline")
+    rigid = importlib.import_module("mill_ident.identify.rigid")
+
+    dyn = tmp_path / "dyn.csv"
+    dyn.write_text("\n".join(csv_lines(run_columns("dynamic"))) + "\n")
+    folder = _emps(tmp_path, top="u_limit = 4.0\n",
+                   extra_runs='\n[[runs]]\nfile = "dyn.csv"\nkind = "dynamic"\n')
+    shutil.move(dyn, folder / "dyn.csv")
+    monkeypatch.setattr(rigid, "_refine_iv", lambda *a, **k: (None, None, {"message": "instruments diverged"}))
+    real = pipeline.fit_rigid
+
+    def fit_rigid(*args, **kwargs):
+        result = real(*args, **kwargs)
+        diag = {**result.diagnostics, "at_bounds": ["offset"], "bounds": {"offset": [0.0, 1.0]}}
+        return dataclasses.replace(result, success=False, message="forced: not usable", diagnostics=diag,
+                                   poorly_determined={"f_c": "one direction only"},
+                                   warnings=(FitWarning("sanity", "K implies a moving mass of -1 kg",
+                                                        stage="sanity", subject="motor.K"),))
+
+    monkeypatch.setattr(pipeline, "fit_rigid", fit_rigid)
+    return folder
+
+
+def test_every_class_reaches_cli_params_report_and_strict(monkeypatch, tmp_path):
+    from mill_ident.report.html import render_html
+    from mill_ident.report.load import load_report_data
+
+    folder = _cause_everything(monkeypatch, tmp_path)
+    (tmp_path / "fit.toml").write_text("[rigid]\nwarn_relative_std = 1e-12\n")
+    result = _fit(folder, tmp_path / "out", "--strict", "--config", str(tmp_path / "fit.toml"))
+    assert result.exit_code == 1, result.output
+    assert "--strict: " in result.output
+    lines = [line.strip() for line in result.output.splitlines() if line.strip().startswith("- [")]
+    classes = {re.match(r"- \[(\w+)\]", line).group(1) for line in lines}
+    assert classes == set(WARNING_CLASSES), (classes, result.output)
+    assert "- [dropped_run] dynamic: dyn.csv: not used: the dynamic stage did not run" in result.output
+    assert "- [fallback] rigid: IV was asked for, LS was used: IDIM-IV failed (instruments diverged)" in result.output
+    assert re.search(r"- \[campaign_check\] campaign: DATA_EMPS\.mat: u saturated \(\|u\| >= 3\.996 V\)", result.output)
+    assert "u reaches 4.326 V, beyond the ±4 V drive range" in result.output
+    # params.json holds the same list
+    params = json.loads((tmp_path / "out" / "params.json").read_text())
+    written = [FitWarning.from_dict(e).line() for e in params["warnings"]]
+    assert [f"- {w}" for w in written] == lines
+    # the report's warnings box, at the top, names each (poorly determined, failed stage and
+    # campaign check in their own words)
+    page = render_html(load_report_data(tmp_path / "out"), [], [])
+    box = re.search(r'<section id="warnings" class="warnings"[^>]*>(.*?)</section>', page, re.S).group(1)
+    text = " ".join(re.sub(r"<[^>]+>", " ", box).split()).replace(" :", ":")
+    for needle in ("run dyn.csv: dropped run: not used", "stage rigid: fallback: IV was asked for",
+                   "on the edge of its search box [0, 1]", "motor.f_c: poorly determined: one direction",
+                   "stage rigid: failed, its result is not usable: forced: not usable",
+                   "motor.K: sanity: K implies a moving mass", "stage rigid: stage note: K is poorly determined",
+                   "campaign check: 2 warnings on the runs"):
+        assert needle in text, (needle, text)
+    assert re.search(r"motor\.offset: on bound: ended at -?\d[\d.e-]* on the edge", text)
+    assert page.index('id="warnings"') < page.index('<section id="summary">')
+
+
+@pytest.mark.parametrize("cls", sorted(WARNING_CLASSES))
+def test_strict_exits_1_on_each_class_alone(cls, clean, monkeypatch, tmp_path):
+    """The fit of `clean` with exactly one warning of ``cls``: printed, written, and exit 1 under --strict
+    (0 without it)."""
+    cli_fit = importlib.import_module("mill_ident.cli.fit")
+    from mill_ident.identify.pipeline import identify as real_identify
+
+    folder, _, _ = clean
+    warning = FitWarning(cls, f"a {cls} warning", stage="rigid")
+    monkeypatch.setattr(cli_fit, "identify", lambda *a, **k: dataclasses.replace(real_identify(*a, **k),
+                                                                                 warnings=(warning,)))
+    strict = _fit(folder, tmp_path / "a", "--strict")
+    assert strict.exit_code == 1 and f"- [{cls}] rigid: a {cls} warning" in strict.output
+    relaxed = _fit(folder, tmp_path / "b")
+    assert relaxed.exit_code == 0 and f"- [{cls}] rigid: a {cls} warning" in relaxed.output
+    assert json.loads((tmp_path / "b" / "params.json").read_text())["warnings"] == [warning.to_dict()]
+
+
+def test_batch_summary_columns_and_strict(tmp_path):
+    """summary.csv counts and lists each campaign's warnings and names its units; batch --strict exits 1
+    when a campaign has any (a drive limit the EMPS command exceeds), 0 without --strict."""
+    import csv
+    import io
+
+    folder = _emps(tmp_path, top="u_limit = 4.0\n")
+    root = tmp_path / "root"
+    root.mkdir()
+    shutil.move(folder, root / "emps")
+    (tmp_path / "batch.toml").write_text('[intervals]\nmethod = "none"\n')
+    args = ["batch", str(root), "--out", str(tmp_path / "out"), "--jobs", "1", "--no-report", "--quiet",
+            "--config", str(tmp_path / "batch.toml")]
+    relaxed = CliRunner().invoke(main, args)
+    assert relaxed.exit_code == 0, relaxed.output
+    rows = list(csv.DictReader(io.StringIO((tmp_path / "out" / "summary.csv").read_text())))
+    assert rows[0]["n_warnings"] == "2" and rows[0]["units"] == "linear mm V"
+    assert rows[0]["warnings"].split(" | ")[0].startswith(
+        "[campaign_check] campaign: DATA_EMPS.mat: u saturated (|u| >= 3.996 V)")
+    strict = CliRunner().invoke(main, args + ["--strict"])  # reused result, same warnings
+    assert strict.exit_code == 1, strict.output
+    assert "warnings emps: 2" in strict.output
