@@ -6,6 +6,7 @@ that tests stay fast.
 
 from __future__ import annotations
 
+import tomllib
 from pathlib import Path
 from typing import Any, Mapping, Sequence
 
@@ -109,3 +110,41 @@ def write_csv_run(folder: Path, file: str, lines: Sequence[str], *, kind: str = 
     (folder / file).write_text(text, encoding="utf-8")
     write_manifest(folder, [entry_for(kind, file, **entry)])
     return folder
+
+
+# --- a small twin campaign, fitted and validated -------------------------------------------------
+
+#: Short runs, three loads, six static speeds: every stage of a twin campaign runs in seconds.
+SMALL_TWIN = dict(ripple_loads=(-0.6, 0.0, 0.6), static_speeds=(-10.0, -4.0, -1.0, 1.0, 4.0, 10.0),
+                  static_max_duration=4.0, rigid_duration=2.0, dynamic_duration=5.0, step_duration=2.0,
+                  tracking_duration=6.0, tracking_compensation_from=3.0)
+#: A cheap dynamic swarm (the static one is fast at its defaults) and no interval step: for tests of
+#: mechanics (batch, outputs, signals), not of intervals (tests/test_bootstrap.py covers those).
+CHEAP_FIT_TOML = "[dynamic.swarm]\nmax_iter = 10\nn_particles = 10\n[intervals]\nmethod = \"none\"\n"
+
+
+def small_validated_result(base: Path, *, seed: int = 1):
+    """A `SMALL_TWIN` campaign of the thesis-x truth under ``base``, fitted with `CHEAP_FIT_TOML` and
+    validated through the CLI. Returns (campaign folder, result folder, config file, FitResult)."""
+    import dataclasses
+
+    from click.testing import CliRunner
+
+    from mill_ident.campaign import load_campaign
+    from mill_ident.cli import main
+    from mill_ident.identify.pipeline import FitConfig, identify
+    from mill_ident.schema import write_fit
+    from mill_ident.twin import make_campaign, preset
+
+    truth, cfg = preset("thesis-x")
+    campaign = make_campaign(truth, base / "campaign", seed=seed, config=dataclasses.replace(cfg, **SMALL_TWIN))
+    config = base / "cheap.toml"
+    config.write_text(CHEAP_FIT_TOML, encoding="utf-8")
+    result = identify(load_campaign(campaign),
+                      FitConfig.from_mapping(tomllib.loads(CHEAP_FIT_TOML), source=str(config)))
+    out = base / "result"
+    write_fit(result, out)
+    run = CliRunner().invoke(main, ["validate", str(campaign), "--params", str(out / "params.json"),
+                                    "--out", str(out)])
+    assert run.exit_code == 0, run.output
+    return campaign, out, config, result

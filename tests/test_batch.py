@@ -22,6 +22,7 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 
+from campaign_factory import CHEAP_FIT_TOML, SMALL_TWIN
 from mill_ident import __version__
 from mill_ident.atomic import sha256_file
 from mill_ident.batch import STAMP_NAME, discover_campaigns, load_batch_config, read_stamp, run_batch
@@ -33,13 +34,8 @@ from mill_ident.errors import MillIdentError
 from mill_ident.model.params import Params
 from mill_ident.schema import read_fit, read_validation
 
-#: Short runs, three loads, six static speeds: every stage runs, in seconds.
-SMALL_TWIN = dict(ripple_loads=(-0.6, 0.0, 0.6), static_speeds=(-10.0, -4.0, -1.0, 1.0, 4.0, 10.0),
-                  static_max_duration=4.0, rigid_duration=2.0, dynamic_duration=5.0, step_duration=2.0,
-                  tracking_duration=6.0, tracking_compensation_from=3.0)
-#: A cheap dynamic swarm (the static one is fast at its defaults).
-# batch mechanics, not intervals (tests/test_bootstrap.py covers those): no bootstrap here
-CHEAP_FIT = "[dynamic.swarm]\nmax_iter = 10\nn_particles = 10\n[intervals]\nmethod = \"none\"\n"
+#: batch mechanics, not intervals: campaign_factory's cheap swarm without the bootstrap
+CHEAP_FIT = CHEAP_FIT_TOML
 #: Good campaigns: folder -> (seed, date). Dates not in name order, so date order shows.
 GOOD = {"c1": (11, "2026-03-02"), "c2": (12, "2026-01-15"), "c3": (13, "2026-02-10")}
 BAD = "c0-bad"

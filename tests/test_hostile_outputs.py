@@ -13,23 +13,21 @@ import dataclasses
 import errno
 import hashlib
 import json
+import re
 import os
 import shutil
 import subprocess
-import time
 import warnings
 from pathlib import Path
 
 import pytest
 from click.testing import CliRunner
 
+from campaign_factory import small_validated_result
 from mill_ident import atomic
 from mill_ident.cli import main
+from mill_ident.display import TITLE_CHARS
 
-#: Short runs, three loads, six static speeds (as tests/test_batch.py): every stage runs in seconds.
-SMALL_TWIN = dict(ripple_loads=(-0.6, 0.0, 0.6), static_speeds=(-10.0, -4.0, -1.0, 1.0, 4.0, 10.0),
-                  static_max_duration=4.0, rigid_duration=2.0, dynamic_duration=5.0, step_duration=2.0,
-                  tracking_duration=6.0, tracking_compensation_from=3.0)
 #: A campaign name of every hostile kind: CJK, an emoji DejaVu has, one no font has, RTL override.
 HOSTILE = "軸の同定 테스트 😀🧪 \u202eevil\u202c ok"
 
@@ -64,24 +62,7 @@ class Fitted:
 
 @pytest.fixture(scope="module")
 def fitted(tmp_path_factory) -> Fitted:
-    from mill_ident.campaign import load_campaign
-    from mill_ident.identify.bootstrap import IntervalSettings
-    from mill_ident.identify.pipeline import FitConfig
-    from mill_ident.identify.pipeline import identify
-    from mill_ident.schema import write_fit
-    from mill_ident.twin import make_campaign, preset
-
-    base = tmp_path_factory.mktemp("hostile")
-    truth, cfg = preset("thesis-x")
-    campaign = make_campaign(truth, base / "campaign", seed=1, config=dataclasses.replace(cfg, **SMALL_TWIN))
-    config = FitConfig.from_mapping({"dynamic": {"swarm": {"max_iter": 10, "n_particles": 10}}}, source="test")
-    config = dataclasses.replace(config, intervals=IntervalSettings(method="none"))
-    result = identify(load_campaign(campaign), config)
-    out = base / "result"
-    write_fit(result, out)
-    run = CliRunner().invoke(main, ["validate", str(campaign), "--params", str(out / "params.json"), "--out",
-                                    str(out)])
-    assert run.exit_code == 0, run.output
+    campaign, out, _, result = small_validated_result(tmp_path_factory.mktemp("hostile"))
     return Fitted(campaign, out, result)
 
 
@@ -295,14 +276,16 @@ def test_validate_json_records_the_params_sha256_and_batch_refuses_a_mismatch(fo
 
 # --- text that renders, names shortened --------------------------------------------------------------
 
-def test_bidi_and_length_of_names_in_titles():
+def test_bidi_and_length_of_names_in_titles(monkeypatch):
+    from mill_ident import display
     from mill_ident.display import display_name, neutralise_bidi
 
     assert neutralise_bidi("a\u202eb\u2066c\u200fd\u061c") == "a[U+202E]b[U+2066]c[U+200F]d[U+061C]"
-    long = "x" * 2_000_000
-    started = time.perf_counter()
-    shown = display_name(long)
-    assert time.perf_counter() - started < 0.1
+    # the name is cut before any per-character work, so a 2 MB name costs what an 80-character one does
+    seen: list[int] = []
+    monkeypatch.setattr(display, "neutralise_bidi", lambda text: seen.append(len(text)) or neutralise_bidi(text))
+    shown = display_name("x" * 2_000_000)
+    assert seen == [80]
     assert len(shown) == 80 and shown.endswith("…")
 
 
@@ -328,19 +311,19 @@ def test_hostile_two_megabyte_name_report(folder):
     name = HOSTILE + "x" * (2 * 2 ** 20 - len(HOSTILE))
     params["campaign"] = name
     (folder / "params.json").write_text(json.dumps(params), encoding="utf-8")
-    started = time.perf_counter()
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         result = CliRunner().invoke(main, ["report", str(folder)])
-    seconds = time.perf_counter() - started
     assert not [str(w.message) for w in caught if "Glyph" in str(w.message) or "findfont" in str(w.message)]
     assert result.exit_code == 0, result.output
-    assert seconds < 60
     assert [line for line in result.stderr.splitlines()] == [
         line for line in result.stderr.splitlines() if line.startswith("warning:")]
     assert len(result.stderr.splitlines()) == 1 and "replayed other parameters" in result.stderr
     html = (folder / "report.html").read_text(encoding="utf-8")
     assert "\u202e" not in html and "[U+202E]" in html and "軸の同定" in html
+    # what keeps the report's cost bounded: titles carry the name cut to TITLE_CHARS, never the whole of it
+    title = re.search(r"<title>(.*?)</title>", html, flags=re.S).group(1)
+    assert len(title) < TITLE_CHARS + 200, len(title)
     assert len(html) < 2 ** 20 + 5 * 2 ** 20  # the name is not repeated: the page is its usual size
     assert json.loads((folder / "params.json").read_text(encoding="utf-8"))["campaign"] == name
     assert "2,097,152 characters" in html

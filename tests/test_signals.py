@@ -23,13 +23,10 @@ import pytest
 from click.testing import CliRunner
 
 from mill_ident import atomic
+from campaign_factory import small_validated_result
 from mill_ident.cli import main
 
 REPO = Path(__file__).resolve().parents[1]
-SMALL_TWIN = dict(ripple_loads=(-0.6, 0.0, 0.6), static_speeds=(-10.0, -4.0, -1.0, 1.0, 4.0, 10.0),
-                  static_max_duration=4.0, rigid_duration=2.0, dynamic_duration=5.0, step_duration=2.0,
-                  tracking_duration=6.0, tracking_compensation_from=3.0)
-CHEAP = "[dynamic.swarm]\nmax_iter = 10\nn_particles = 10\n"
 
 
 def tree_hash(folder: Path) -> dict[str, str]:
@@ -50,20 +47,7 @@ class Setup:
 
 @pytest.fixture(scope="module")
 def setup(tmp_path_factory) -> Setup:
-    from mill_ident.twin import make_campaign, preset
-
-    base = tmp_path_factory.mktemp("signals")
-    truth, cfg = preset("thesis-x")
-    campaign = make_campaign(truth, base / "campaign", seed=1, config=dataclasses.replace(cfg, **SMALL_TWIN))
-    config = base / "cheap.toml"
-    config.write_text(CHEAP, encoding="utf-8")
-    out = base / "result"
-    runner = CliRunner()
-    fit = runner.invoke(main, ["fit", str(campaign), "--out", str(out), "--no-intervals", "--quiet", "--config",
-                               str(config)])
-    assert fit.exit_code == 0, fit.output
-    val = runner.invoke(main, ["validate", str(campaign), "--params", str(out / "params.json"), "--out", str(out)])
-    assert val.exit_code == 0, val.output
+    campaign, out, config, _ = small_validated_result(tmp_path_factory.mktemp("signals"))
     return Setup(campaign, out, config)
 
 

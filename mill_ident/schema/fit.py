@@ -24,7 +24,6 @@ Parameter names are the plain keys of the registry (`mill_ident.model.registry`)
 from __future__ import annotations
 
 import hashlib
-import json
 import platform
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -435,12 +434,9 @@ def stale_after_fit(out_dir: str | Path, params_sha256: str) -> list[Path]:
     stale: list[Path] = []
     validation = out / names.VALIDATE_FILE
     if validation.is_file() or (out / names.VALIDATE_ARTIFACTS_FILE).exists():
-        recorded = None
-        try:
-            recorded = json.loads(validation.read_text(encoding="utf-8"))["provenance"]["params_sha256"]
-        except (OSError, ValueError, KeyError, TypeError):
-            pass
-        if recorded != params_sha256:
+        from .validation import replayed_params_sha256  # validation.py's reader owns validate.json
+
+        if replayed_params_sha256(validation) != params_sha256:
             stale += [validation, out / names.VALIDATE_ARTIFACTS_FILE]
     stale += [out / names.REPORT_HTML_FILE, out / names.REPORT_PDF_FILE]
     return stale

@@ -254,6 +254,23 @@ def params_mismatch(validation: "ValidationDocument", params_path: str | Path) -
             f"(sha256 {actual[:12]}…); run 'mill-ident validate' again")
 
 
+def replayed_params_sha256(path: str | Path) -> str | None:
+    """The sha256 of the params.json the validate.json at ``path`` replayed (``provenance.params_sha256``).
+
+    None when the file is missing, cannot be read as a validation document, or recorded no hash:
+    `schema.fit.stale_after_fit` then counts that validation as one of other parameters.
+    """
+    p = Path(path)
+    if not p.is_file():
+        return None
+    try:
+        document = ValidationDocument.from_dict(read_json(p, StageError), source=p)
+    except StageError:
+        return None
+    recorded = document.provenance.get("params_sha256")
+    return recorded if isinstance(recorded, str) else None
+
+
 def read_validation(path: str | Path) -> ValidationDocument:
     """The validation document of a result folder or of a validate.json; StageError naming the file.
 
