@@ -6,7 +6,9 @@ that tests stay fast.
 
 from __future__ import annotations
 
+import hashlib
 import tomllib
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Mapping, Sequence
 
@@ -123,9 +125,26 @@ SMALL_TWIN = dict(ripple_loads=(-0.6, 0.0, 0.6), static_speeds=(-10.0, -4.0, -1.
 CHEAP_FIT_TOML = "[dynamic.swarm]\nmax_iter = 10\nn_particles = 10\n[intervals]\nmethod = \"none\"\n"
 
 
-def small_validated_result(base: Path, *, seed: int = 1):
+@dataclass(frozen=True)
+class SmallResult:
+    """What `small_validated_result` made: the campaign folder, the result folder (params.json, fit.h5,
+    validate.json, validate.h5), the fit config file and the `FitResult`."""
+
+    campaign: Path
+    result_dir: Path
+    config: Path
+    fit_result: Any
+
+
+def tree_hash(folder: Path) -> dict[str, str]:
+    """sha256 of every file under ``folder`` (hidden ones too), by relative path; folders as "dir"."""
+    return {p.relative_to(folder).as_posix(): ("dir" if p.is_dir() else hashlib.sha256(p.read_bytes()).hexdigest())
+            for p in sorted(folder.rglob("*"))}
+
+
+def small_validated_result(base: Path, *, seed: int = 1) -> SmallResult:
     """A `SMALL_TWIN` campaign of the thesis-x truth under ``base``, fitted with `CHEAP_FIT_TOML` and
-    validated through the CLI. Returns (campaign folder, result folder, config file, FitResult)."""
+    validated through the CLI."""
     import dataclasses
 
     from click.testing import CliRunner
@@ -147,4 +166,4 @@ def small_validated_result(base: Path, *, seed: int = 1):
     run = CliRunner().invoke(main, ["validate", str(campaign), "--params", str(out / "params.json"),
                                     "--out", str(out)])
     assert run.exit_code == 0, run.output
-    return campaign, out, config, result
+    return SmallResult(campaign, out, config, result)

@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import dataclasses
 import errno
-import hashlib
 import json
 import re
 import os
@@ -23,22 +22,13 @@ from pathlib import Path
 import pytest
 from click.testing import CliRunner
 
-from campaign_factory import small_validated_result
+from campaign_factory import SmallResult, small_validated_result, tree_hash
 from mill_ident import atomic
 from mill_ident.cli import main
 from mill_ident.display import TITLE_CHARS
 
 #: A campaign name of every hostile kind: CJK, an emoji DejaVu has, one no font has, RTL override.
 HOSTILE = "軸の同定 테스트 😀🧪 \u202eevil\u202c ok"
-
-
-def tree_hash(folder: Path) -> dict[str, str]:
-    """sha256 of every file under ``folder`` (hidden ones too), by relative path; folders as "dir"."""
-    out = {}
-    for p in sorted(folder.rglob("*")):
-        rel = p.relative_to(folder).as_posix()
-        out[rel] = "dir" if p.is_dir() else hashlib.sha256(p.read_bytes()).hexdigest()
-    return out
 
 
 def one_error(result, *names: str) -> str:
@@ -53,17 +43,9 @@ def one_error(result, *names: str) -> str:
     return errors[0]
 
 
-@dataclasses.dataclass(frozen=True)
-class Fitted:
-    campaign: Path
-    result_dir: Path
-    fit_result: object
-
-
 @pytest.fixture(scope="module")
-def fitted(tmp_path_factory) -> Fitted:
-    campaign, out, _, result = small_validated_result(tmp_path_factory.mktemp("hostile"))
-    return Fitted(campaign, out, result)
+def fitted(tmp_path_factory) -> SmallResult:
+    return small_validated_result(tmp_path_factory.mktemp("hostile"))
 
 
 @pytest.fixture

@@ -8,8 +8,6 @@ the two. One small twin campaign is fitted and validated once per module, in-pro
 
 from __future__ import annotations
 
-import dataclasses
-import hashlib
 import json
 import os
 import shutil
@@ -23,32 +21,19 @@ import pytest
 from click.testing import CliRunner
 
 from mill_ident import atomic
-from campaign_factory import small_validated_result
+from campaign_factory import SmallResult, small_validated_result, tree_hash
 from mill_ident.cli import main
 
 REPO = Path(__file__).resolve().parents[1]
-
-
-def tree_hash(folder: Path) -> dict[str, str]:
-    return {p.relative_to(folder).as_posix(): ("dir" if p.is_dir() else hashlib.sha256(p.read_bytes()).hexdigest())
-            for p in sorted(folder.rglob("*"))}
 
 
 def hidden(folder: Path) -> list[str]:
     return [p.name for p in folder.iterdir() if p.name.startswith(".")]
 
 
-@dataclasses.dataclass(frozen=True)
-class Setup:
-    campaign: Path
-    result_dir: Path
-    config: Path
-
-
 @pytest.fixture(scope="module")
-def setup(tmp_path_factory) -> Setup:
-    campaign, out, config, _ = small_validated_result(tmp_path_factory.mktemp("signals"))
-    return Setup(campaign, out, config)
+def setup(tmp_path_factory) -> SmallResult:
+    return small_validated_result(tmp_path_factory.mktemp("signals"))
 
 
 @pytest.fixture
@@ -85,7 +70,7 @@ def run_until(args: list[str], phase: str, sig: int, timeout: float = 240.0) -> 
     return code, "".join(lines)
 
 
-def fit_args(setup: Setup, out: Path, seed: int = 5) -> list[str]:
+def fit_args(setup: SmallResult, out: Path, seed: int = 5) -> list[str]:
     return ["fit", str(setup.campaign), "--out", str(out), "--no-intervals", "--quiet", "--config", str(setup.config),
             "--seed", str(seed)]
 
