@@ -120,9 +120,14 @@ def write_csv_run(folder: Path, file: str, lines: Sequence[str], *, kind: str = 
 SMALL_TWIN = dict(ripple_loads=(-0.6, 0.0, 0.6), static_speeds=(-10.0, -4.0, -1.0, 1.0, 4.0, 10.0),
                   static_max_duration=4.0, rigid_duration=2.0, dynamic_duration=5.0, step_duration=2.0,
                   tracking_duration=6.0, tracking_compensation_from=3.0)
-#: A cheap dynamic swarm (the static one is fast at its defaults) and no interval step: for tests of
-#: mechanics (batch, outputs, signals), not of intervals (tests/test_bootstrap.py covers those).
-CHEAP_FIT_TOML = "[dynamic.swarm]\nmax_iter = 10\nn_particles = 10\n[intervals]\nmethod = \"none\"\n"
+#: A cheap dynamic stage (small swarms, one estimation round on two-member ensembles, a short
+#: polish; the static swarm is fast at its defaults) and no interval step: for tests of mechanics
+#: (batch, outputs, signals), not of accuracy or intervals (test_presliding_fit, test_bootstrap).
+#: About half the default point fit's time on a SMALL_TWIN campaign.
+CHEAP_DYNAMIC_TOML = ("[dynamic]\nmembers = 2\nfinal_members = 2\nweight_members = 8\nrounds = 1\n"
+                      "polish_max_nfev = 4\npresliding_particles = 6\npresliding_iterations = 4\n"
+                      "[dynamic.swarm]\nmax_iter = 10\nn_particles = 10\n")
+CHEAP_FIT_TOML = CHEAP_DYNAMIC_TOML + "[intervals]\nmethod = \"none\"\n"
 
 
 @dataclass(frozen=True)

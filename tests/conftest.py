@@ -88,26 +88,38 @@ def default_result_folder(default_fit, tmp_path_factory):
     return out
 
 
+#: The xdist group of the modules that read `shipped_outputs` (one worker makes it once for all).
+SHIPPED_OUTPUTS_GROUP = "shipped-outputs"
+
+
+@pytest.hookimpl(tryfirst=True)
+def pytest_collection_modifyitems(config, items):
+    """Every test module is its own xdist group (``--dist loadgroup``: a module's fixtures are made
+    once, as with loadfile) unless it names a shared group (`SHIPPED_OUTPUTS_GROUP`)."""
+    for item in items:
+        if item.get_closest_marker("xdist_group") is None:
+            item.add_marker(pytest.mark.xdist_group(item.module.__name__))
+
+
 @pytest.fixture(scope="session")
-def bootstrapped_result_folder(default_fit, default_result_folder, tmp_path_factory):
-    """`default_result_folder` with the interval step run as `mill-ident fit` runs it, a small
-    bootstrap (5 replicates, 2 threads): its intervals in params.json, its replicates in fit.h5."""
-    import dataclasses
-    import shutil
+def shipped_outputs(tmp_path_factory):
+    """What the README's `mill-ident fit` (seed 0, the default bootstrap) and `mill-ident validate`
+    write for datasets/thesis-x (tests/golden/regenerate.py `produce`): the golden test's fresh
+    outputs and the report tests' real result folder. Read-only: copy it before changing anything.
+    The modules that use it share the xdist group `SHIPPED_OUTPUTS_GROUP`."""
+    import importlib.util
 
-    from mill_ident.identify.bootstrap import IntervalSettings, compute_intervals
-    from mill_ident.schema import write_fit
+    spec = importlib.util.spec_from_file_location("golden_regenerate", REPO / "tests" / "golden" / "regenerate.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module.produce(tmp_path_factory.mktemp("shipped") / "thesis-x")
 
-    settings = IntervalSettings(replicates=5, workers=2)
-    point = default_fit.result
-    intervals = compute_intervals(default_fit.campaign, point, settings)
-    result = dataclasses.replace(point, config=dataclasses.replace(point.config, intervals=settings),
-                                 intervals=intervals)
-    out = tmp_path_factory.mktemp("bootstrapped") / "thesis-x"
-    write_fit(result, out)
-    for name in ("validate.json", "validate.h5"):
-        shutil.copy(default_result_folder / name, out / name)
-    return out
+
+@pytest.fixture(scope="session")
+def bootstrapped_result_folder(shipped_outputs):
+    """The shipped campaign's fit with the interval step as `mill-ident fit` runs it (20 replicates:
+    intervals in params.json, replicates in fit.h5) and its validation: `shipped_outputs`."""
+    return shipped_outputs
 
 
 #: What `flagged_result_folder` states beyond the pipeline's document: 0.95 intervals as factors of
@@ -121,30 +133,41 @@ FLAGGED_REASONS = {
 }
 
 
-@pytest.fixture(scope="session")
-def flagged_result_folder(bootstrapped_result_folder, tmp_path_factory):
-    """The real outputs of the shipped campaign (`bootstrapped_result_folder`) with other intervals
-    and two poorly determined parameters: the fit document re-written by the schema writer
-    (`write_fit`) with `FLAGGED_INTERVAL_FACTORS` and `FLAGGED_REASONS`, fit.h5's artifacts and
+def _flagged_copy(base: Path, out: Path) -> Path:
+    """The fit document of the result folder ``base`` re-written by the schema writer (`write_fit`)
+    into ``out`` with `FLAGGED_INTERVAL_FACTORS` and `FLAGGED_REASONS`; fit.h5's artifacts and
     validate.* as they are."""
-    default_result_folder = bootstrapped_result_folder
     import dataclasses
     import shutil
 
     from mill_ident.schema import read_fit, read_fit_artifacts, write_fit
 
-    document = read_fit(default_result_folder)
+    document = read_fit(base)
     sections = {"motor": document.params.motor, "friction": document.params.friction}
     intervals = {"level": 0.95, "method": "bootstrap"}
     for section, factors in FLAGGED_INTERVAL_FACTORS.items():
         intervals[section] = {name: [getattr(sections[section], name) * lo, getattr(sections[section], name) * hi]
                               for name, (lo, hi) in factors.items()}
     flagged = dataclasses.replace(document, intervals=intervals, poorly_determined=dict(FLAGGED_REASONS))
-    out = tmp_path_factory.mktemp("flagged") / "thesis-x"
-    write_fit(flagged, out, artifacts=read_fit_artifacts(default_result_folder))
+    write_fit(flagged, out, artifacts=read_fit_artifacts(base))
     for name in ("validate.json", "validate.h5"):
-        shutil.copy(default_result_folder / name, out / name)
+        shutil.copy(base / name, out / name)
     return out
+
+
+@pytest.fixture(scope="session")
+def flagged_result_folder(default_result_folder, tmp_path_factory):
+    """The real outputs of the shipped campaign without a bootstrap (`default_result_folder`: the CLI
+    and batch tests need no interval step) with stated intervals and two poorly determined
+    parameters (`_flagged_copy`)."""
+    return _flagged_copy(default_result_folder, tmp_path_factory.mktemp("flagged") / "thesis-x")
+
+
+@pytest.fixture(scope="session")
+def flagged_bootstrapped_folder(bootstrapped_result_folder, tmp_path_factory):
+    """`flagged_result_folder` made from `bootstrapped_result_folder`: its fit.h5 keeps the
+    bootstrap's replicates, so the report draws every figure (the report and browser tests)."""
+    return _flagged_copy(bootstrapped_result_folder, tmp_path_factory.mktemp("flagged-boot") / "thesis-x")
 
 
 @pytest.fixture(autouse=True)

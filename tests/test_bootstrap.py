@@ -248,8 +248,13 @@ def test_the_shipped_campaign_fits_from_the_cli_without_intervals(tmp_path):
 
     from mill_ident.cli import main
 
+    from campaign_factory import CHEAP_DYNAMIC_TOML
+
     out = tmp_path / "out"
-    result = CliRunner().invoke(main, ["fit", str(DATASET), "--out", str(out), "--no-intervals", "--quiet"])
+    config = tmp_path / "cheap.toml"  # the flag is under test, not the dynamic stage
+    config.write_text(CHEAP_DYNAMIC_TOML, encoding="utf-8")
+    result = CliRunner().invoke(main, ["fit", str(DATASET), "--out", str(out), "--no-intervals", "--quiet",
+                                       "--config", str(config)])
     assert result.exit_code == 0, result.output
     stored = json.loads((out / names.PARAMS_FILE).read_text())
     assert stored["provenance"]["settings"]["intervals"]["method"] == "none"

@@ -204,11 +204,11 @@ def test_report_shows_the_contour_section(default_result_folder, axis_files, tmp
 
     folder = tmp_path / "result"
     shutil.copytree(default_result_folder, folder)
-    plain = write_report(folder)
     result = _invoke(["--x", folder / "params.json", "--y", axis_files["Y"], "--path", "circle", "--no-figures",
                       "--out", folder])
     assert result.exit_code == 0, result.stderr
     with_contour = write_report(folder)
     page = with_contour.html_path.read_text(encoding="utf-8")
     assert 'id="contour"' in page and "Contour lab" in page
-    assert with_contour.pdf.total == plain.pdf.total + 2  # the table page and the circle's figure
+    # after chapter 2's figure pages, the contour table page and the circle's figure
+    assert with_contour.pdf.figure_pages == len(with_contour.figures) + 2

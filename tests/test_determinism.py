@@ -7,16 +7,18 @@ import os
 import subprocess
 import sys
 
+from campaign_factory import CHEAP_DYNAMIC_TOML
 from conftest import DATASET
 
 
 def _fit(tmp_path, threads: str) -> dict:
     out = tmp_path / f"threads{threads}"
     env = dict(os.environ, NUMBA_NUM_THREADS=threads)
-    # The smallest bootstrap (5 replicates, run side by side on the threads): it keeps the
-    # interval step under test, at a quarter of the default cost.
+    # The smallest bootstrap (5 replicates, run side by side on the threads) over campaign_factory's
+    # cheap dynamic stage: every kernel and the interval step stay under test, at a fifth of the
+    # default cost.
     config = tmp_path / "fit.toml"
-    config.write_text("[intervals]\nreplicates = 5\n")
+    config.write_text(CHEAP_DYNAMIC_TOML + "[intervals]\nreplicates = 5\n")
     proc = subprocess.run([sys.executable, "-m", "mill_ident.cli", "fit", str(DATASET), "--out", str(out),
                            "--seed", "3", "--config", str(config), "--quiet"], env=env, capture_output=True, text=True, timeout=600)
     assert proc.returncode == 0, proc.stderr

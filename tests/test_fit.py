@@ -135,8 +135,8 @@ def test_a_stage_without_runs_is_skipped_and_left_out(tmp_path, default_fit):
 def test_cli_json_and_config(tmp_path, default_fit):
     config = tmp_path / "fit.toml"
     # [intervals] method = "none": this checks how a config reaches the stages; the bootstrap has its own tests
-    config.write_text("seed = 4\n[static.swarm]\nmax_iter = 30\n[dynamic.swarm]\nmax_iter = 5\nn_particles = 8\n"
-                      "[intervals]\nmethod = \"none\"\n")
+    config.write_text("seed = 4\n[static.swarm]\nmax_iter = 30\n[dynamic]\nrounds = 1\nmembers = 2\nfinal_members = 2\n"
+                      "weight_members = 8\n[dynamic.swarm]\nmax_iter = 5\nn_particles = 8\n[intervals]\nmethod = \"none\"\n")
     out = tmp_path / "out"
     result = CliRunner().invoke(main, ["fit", str(default_fit.folder), "--out", str(out), "--config", str(config),
                                        "--json", "--quiet"])
@@ -147,6 +147,8 @@ def test_cli_json_and_config(tmp_path, default_fit):
     assert doc["provenance"]["optimiser"]["dynamic"]["n_particles"] == 8
     assert doc["provenance"]["optimiser"]["static"]["max_iter"] == 30
     assert doc["provenance"]["settings"]["dynamic"]["swarm"]["max_iter"] == 5
+    assert doc["provenance"]["settings"]["dynamic"]["rounds"] == 1
+    assert doc["provenance"]["settings"]["dynamic"]["final_members"] == 2
     with h5py.File(out / "fit.h5") as f:
         assert f["dynamic/pso_history"].shape[0] <= 5
 

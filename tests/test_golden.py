@@ -11,7 +11,6 @@ ones under the same comparison, and its HTML names this tool version.
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import math
 import re
@@ -22,6 +21,9 @@ from typing import Any
 import pytest
 
 import mill_ident
+from conftest import SHIPPED_OUTPUTS_GROUP
+
+pytestmark = pytest.mark.xdist_group(SHIPPED_OUTPUTS_GROUP)
 
 REPO = Path(__file__).resolve().parents[1]
 GOLDEN_DIR = Path(__file__).resolve().parent / "golden"
@@ -52,13 +54,6 @@ TOLERANCES = (
 DEFAULT = ("rel", 1e-6)
 #: Below this magnitude a relative tolerance is read as absolute (numbers that are zero up to rounding).
 ABS_FLOOR = 1e-12
-
-
-def _load_regenerate():
-    spec = importlib.util.spec_from_file_location("golden_regenerate", GOLDEN_DIR / "regenerate.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
 
 
 def is_excluded(path: str) -> bool:
@@ -177,9 +172,10 @@ def test_tolerance_table_covers_the_documented_classes():
 
 
 @pytest.fixture(scope="module")
-def fresh_outputs(tmp_path_factory):
-    """params.json and validate.json of the README's fit + validate on datasets/thesis-x, seed 0."""
-    return _load_regenerate().produce(tmp_path_factory.mktemp("golden") / "thesis-x")
+def fresh_outputs(shipped_outputs):
+    """params.json and validate.json of the README's fit + validate on datasets/thesis-x, seed 0
+    (conftest's `shipped_outputs`: `regenerate.produce`)."""
+    return shipped_outputs
 
 
 @pytest.mark.parametrize("name", DOCUMENTS)

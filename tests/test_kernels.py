@@ -9,6 +9,7 @@ import os
 import subprocess
 import sys
 import textwrap
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -182,6 +183,27 @@ def test_closed_loop_feedforward_and_quantisation_match_reference():
                                 v0=12.5)
     np.testing.assert_allclose(given.x, out_given["x"], rtol=0, atol=1e-9)
     np.testing.assert_array_equal(given.u_comp, model.u_comp)
+
+
+def test_the_feedforward_compensates_a_per_direction_map_as_the_reference_does():
+    """An identified asymmetric / generalized static map (issue 14) in the compensator: the kernel's
+    feedforward equals the NumPy reference's in each direction, and differs from the model map's."""
+    from mill_ident.model._closed_loop_kernels import _feedforward
+
+    rich = TRUTH.with_(friction=dataclasses.replace(TRUTH.friction, a0_neg=0.25, a1_neg=-0.05, v0_neg=2.0,
+                                                    a2_neg=0.004, delta=1.3))
+    arrays = compensator_arrays(rich)
+    plain = compensator_arrays(TRUTH)
+    c = arrays[0]
+    assert c.size == 13 and np.all(np.isnan(plain[0][8:12])) and plain[0][12] == 2.0
+    comp_plant = ref.Plant(K=1.0, offset=c[7], period=c[0], a0=c[1], a1=c[2], v0=c[3], a2=c[4], a3=c[5], sigma0=1.0,
+                           sigma1=0.0, vb=c[6], a0_neg=c[8], a1_neg=c[9], v0_neg=c[10], a2_neg=c[11], delta=c[12],
+                           harmonics=tuple((int(o), a, b, q) for o, a, b, q in zip(*arrays[1:])))
+    for v in (-40.0, -3.0, -0.5, -0.01, 0.0, 0.02, 1.5, 30.0):
+        got = _feedforward(12.3, v, 0.4, *arrays)
+        assert got == pytest.approx(ref.feedforward(12.3, v, 0.4, comp_plant), abs=1e-12), v
+        if v < 0:
+            assert abs(got - _feedforward(12.3, v, 0.4, *plain)) > 1e-3, v
 
 
 @pytest.mark.parametrize("m", [1, 7, 20, 41])
@@ -373,3 +395,35 @@ def test_ensemble_kernel_lanes_are_closed_loop_runs_for_every_plant_slot():
         np.testing.assert_array_equal(xm_out[p, 0], outs[0])
         np.testing.assert_array_equal(u_out[p, 0], outs[1])
     assert np.ptp(u_out[:, 0, -1]) > 1e-3  # the particles differ
+
+
+def test_an_edited_inlined_file_drops_the_cached_kernels_of_its_users(tmp_path):
+    """numba checks a cached kernel against its own file only: `_jit.drop_stale_cache` deletes a
+    module's .nbi/.nbc when a file it inlines changed (its sha256 stamp), and keeps them otherwise."""
+    from mill_ident.model._jit import drop_stale_cache
+
+    module, helper = tmp_path / "_kernels.py", tmp_path / "_helpers.py"
+    module.write_text("# a kernel module\n")
+    helper.write_text("def _step(): return 1\n")
+    cache = tmp_path / "__pycache__"
+    cache.mkdir()
+
+    def cached():
+        for name in ("_kernels.run-12.py311.nbi", "_kernels.run-12.py311.1.nbc"):
+            (cache / name).write_bytes(b"compiled")
+        (cache / "_other.run-3.py311.nbi").write_bytes(b"another module's")
+
+    cached()
+    drop_stale_cache(module, (helper,))  # no stamp yet: whatever is cached may be stale
+    assert sorted(p.name for p in cache.iterdir()) == ["_kernels.deps", "_other.run-3.py311.nbi"]
+    cached()
+    drop_stale_cache(module, (helper,))  # unchanged helper: the cache stays
+    assert len(list(cache.glob("_kernels.*.nb[ic]"))) == 2
+    helper.write_text("def _step(): return 2\n")
+    drop_stale_cache(module, (helper,))
+    assert list(cache.glob("_kernels.*.nb[ic]")) == [] and (cache / "_other.run-3.py311.nbi").is_file()
+    # every model kernel module that inlines another file's helpers is stamped when imported
+    import mill_ident.model.ensemble  # noqa: F401  (imports _ensemble_kernels, _closed_loop_kernels)
+
+    stamped = {p.stem for p in (Path(pk.__file__).parent / "__pycache__").glob("*.deps")}
+    assert {"_closed_loop_kernels", "_ensemble_kernels", "_swarm_kernels", "_open_loop_kernels"} <= stamped

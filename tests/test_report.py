@@ -1,7 +1,8 @@
 """The report: content of the HTML page and the PDF, skipped stages, missing artifacts, escaping, CLI.
 
-One report of the real fit (with a small bootstrap) + validate outputs of the shipped campaign
-is written once for the module; variants copy the folder and change one thing.
+One report of the real fit (with the default bootstrap) + validate outputs of the shipped campaign
+(conftest's `shipped_outputs`, shared with the golden and browser tests) is written once for the
+module; variants copy the folder and change one thing.
 """
 
 from __future__ import annotations
@@ -22,11 +23,14 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 
+from conftest import SHIPPED_OUTPUTS_GROUP
 from mill_ident.cli import main
 from mill_ident.errors import StageError
 from mill_ident.report import build_figures, load_report_data, render_html, write_report
 from mill_ident.report.figures import NEW_FIGURE_LABEL, SPECS
 
+
+pytestmark = pytest.mark.xdist_group(SHIPPED_OUTPUTS_GROUP)  # its result folder is conftest's shipped_outputs
 
 GENERATED = datetime(2026, 1, 15, 9, 30, tzinfo=timezone.utc)
 #: Every figure of dissertation chapter 2 the brief lists, by the figure numbers each report figure reproduces.
@@ -411,10 +415,10 @@ def warning_items(page: str) -> list[str]:
 
 
 @pytest.fixture(scope="module")
-def flagged_report(flagged_result_folder, tmp_path_factory):
+def flagged_report(flagged_bootstrapped_folder, tmp_path_factory):
     """The report of the real outputs with stated intervals and two poorly determined parameters."""
     out = tmp_path_factory.mktemp("flagged-report") / "thesis-x"
-    shutil.copytree(flagged_result_folder, out)
+    shutil.copytree(flagged_bootstrapped_folder, out)
     result = write_report(out, generated=GENERATED)
     return result, result.html_path.read_text(encoding="utf-8")
 
@@ -450,11 +454,11 @@ def test_a_flagged_parameter_carries_the_warning_beside_it(flagged_report):
     assert re.fullmatch(r"σ0 = \S+ V/mm ⚠, σ1 = \S+ V s/mm ⚠", glance), glance
 
 
-def test_interval_column_shows_every_stated_interval(flagged_result_folder, flagged_report):
+def test_interval_column_shows_every_stated_interval(flagged_bootstrapped_folder, flagged_report):
     from conftest import FLAGGED_INTERVAL_FACTORS
 
     _, page = flagged_report
-    params = json.loads((flagged_result_folder / "params.json").read_text())
+    params = json.loads((flagged_bootstrapped_folder / "params.json").read_text())
     table = rows_by_first_cell(parse(page).tables["table-parameters"])
     assert table["parameter"][3] == "95 % interval"
     shown = {name: interval_cell(row[3]) for name, row in table.items() if name != "parameter" and len(row) > 3}
@@ -466,7 +470,7 @@ def test_interval_column_shows_every_stated_interval(flagged_result_folder, flag
     assert "(method: bootstrap)" in page
 
 
-def test_pdf_has_the_warnings_the_flags_and_the_intervals(flagged_result_folder, flagged_report):
+def test_pdf_has_the_warnings_the_flags_and_the_intervals(flagged_bootstrapped_folder, flagged_report):
     from conftest import FLAGGED_REASONS
 
     report, _ = flagged_report
@@ -475,7 +479,7 @@ def test_pdf_has_the_warnings_the_flags_and_the_intervals(flagged_result_folder,
     first = " ".join(text.split("\f")[0].split())
     assert first.index("⚠ Warnings (2)") < first.index("1 Summary")
     body = " ".join("\n".join(text.split("\f")[:report.pdf.text_pages]).split())
-    params = json.loads((flagged_result_folder / "params.json").read_text())
+    params = json.loads((flagged_bootstrapped_folder / "params.json").read_text())
     for qualified, reason in FLAGGED_REASONS.items():
         name = qualified.split(".")[1]
         assert f"{qualified}: poorly determined: {reason}" in first

@@ -23,9 +23,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from conftest import FLAGGED_REASONS
+from conftest import FLAGGED_REASONS, SHIPPED_OUTPUTS_GROUP
 from mill_ident.report import write_report
 from mill_ident.report.figures import NEW_FIGURE_LABEL
+
+pytestmark = pytest.mark.xdist_group(SHIPPED_OUTPUTS_GROUP)  # its result folder is conftest's shipped_outputs
 
 XSS = "<script>alert(1)</script>"
 CHROMIUM_FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
@@ -76,10 +78,10 @@ def chromium(tmp_path: Path, name: str, *args: str) -> subprocess.CompletedProce
 
 
 @pytest.fixture(scope="module")
-def report(tmp_path_factory, flagged_result_folder):
+def report(tmp_path_factory, flagged_bootstrapped_folder):
     """The report of a copy of the real fit + validate outputs (with flags), with markup in the names."""
     folder = tmp_path_factory.mktemp("browser") / "campaign"
-    shutil.copytree(flagged_result_folder, folder)
+    shutil.copytree(flagged_bootstrapped_folder, folder)
     params = json.loads((folder / "params.json").read_text())
     params["campaign"] = f"X axis {XSS}"
     params["campaign_summary"][0]["file"] = XSS

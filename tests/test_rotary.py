@@ -51,7 +51,7 @@ def test_campaign_is_logged_as_the_rig_does(rotary):
     assert sorted({abs(r["speed"]) for r in static}) == sorted(ROTARY_SPEEDS)
     assert min(ROTARY_SPEEDS) == 0.1 and max(ROTARY_SPEEDS) == 90.0
     first = static[0]
-    assert set(first["signals"]) == {"x", "u"}
+    assert set(first["signals"]) == {"x", "u", "r"}  # r: the speed loop's reference (controller.period_s replays it)
     data = np.loadtxt(campaign / first["signals"]["x"], comments="#", skiprows=2)
     assert data.shape[1] == 2
     assert np.allclose(np.diff(data[:, 0]), 0.015, atol=1e-6)  # a 15 ms logger
@@ -82,6 +82,21 @@ def test_per_direction_coulomb_and_viscous_within_3_percent(rotary):
     # the fixed offset of the manifest is held: zero-width
     assert params["motor"]["offset"] == 0.0
     assert params["uncertainty"]["motor"]["offset"] == 0.0
+
+
+def test_the_validation_table_names_degrees(rotary, tmp_path):
+    """The rigid run replayed in its 1 ms loop (controller.period_s) with gravity as the known load:
+    the CLI table's lengths in deg, and the replay follows the joint."""
+    campaign, params, _, _ = rotary
+    params_file = tmp_path / "params.json"
+    params_file.write_text(json.dumps(params), encoding="utf-8")
+    result = CliRunner().invoke(main, ["validate", str(campaign), "--params", str(params_file), "--out",
+                                       str(tmp_path / "val")])
+    assert result.exit_code == 0, result.output
+    header = next(line for line in result.output.splitlines() if line.startswith("file "))
+    assert "rmse deg" in header and "max deg" in header and " mm" not in header
+    rigid = json.loads((tmp_path / "val" / "validate.json").read_text())["runs"][0]
+    assert rigid["kind"] == "rigid" and rigid["fit_percent"] > 90.0
 
 
 def test_gravity_formula_and_preset():

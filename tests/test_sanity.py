@@ -22,6 +22,7 @@ from mill_ident.cli import main
 from mill_ident.identify.sanity import (BOUND_TOLERANCE, EXCITATION_COUNTS, bound_warnings, dac_step_V,
                                         run_warnings, sanity_warnings, sign_warnings)
 from mill_ident.model.params import FrictionParams, MotorParams, Params, load_params
+from mill_ident.units import DEFAULT_UNITS, CampaignUnits
 
 REPO = Path(__file__).resolve().parents[1]
 GOLDEN = REPO / "tests" / "golden" / "thesis-x" / "params.json"
@@ -118,11 +119,28 @@ def test_an_excitation_below_a_few_encoder_counts_is_flagged():
 
 def test_sanity_warnings_gathers_every_check():
     x = np.round(np.linspace(0.0, 50.0, 500) / ENCODER_MM) * ENCODER_MM
-    campaign = SimpleNamespace(runs=(_run(np.zeros(500), x, file="rigid.csv"),), encoder_resolution=ENCODER_MM)
+    campaign = SimpleNamespace(runs=(_run(np.zeros(500), x, file="rigid.csv"),), encoder_resolution=ENCODER_MM,
+                               units=DEFAULT_UNITS, limit_of=lambda run: 10.0)
     fit = SimpleNamespace(params=Params(motor=MotorParams(K=389.0, c_v=0.005, f_c=-2.97)),
                           stages={"dynamic": SimpleNamespace(result=_dynamic(1.0))})
     got = [(w.run, w.subject) for w in sanity_warnings(campaign, fit)]
     assert got == [("rigid.csv", ""), ("", "motor.f_c"), ("", "friction.sigma0")]
+
+
+def test_a_rotary_campaigns_warnings_name_its_units_and_its_drive_limit():
+    """A joint in deg and N·m with a 15 N·m drive: the messages say deg and N·m, and "constant" means
+    below one step of a DAC over ±15 N·m (a u that varies by 1.2 steps of a ±10 V DAC still is)."""
+    x = np.round(np.linspace(0.0, 50.0, 500) / ENCODER_MM) * ENCODER_MM
+    u = 0.6 * dac_step_V() * np.sign(np.sin(np.arange(500)))  # peak to peak 1.2 steps of 20 V / 2^16
+    rotary = CampaignUnits.parse("deg", "N m", "rotary")
+    campaign = SimpleNamespace(runs=(_run(u, x, file="rigid.txt"),), encoder_resolution=ENCODER_MM, units=rotary,
+                               limit_of=lambda run: 15.0)
+    fit = SimpleNamespace(params=Params(motor=MotorParams(K=1145.9, c_v=-0.005, f_c=1.9)), stages={})
+    constant, negative = sanity_warnings(campaign, fit)
+    assert constant.message.startswith("u is constant (") and f"one DAC step of {30 / 65536:.3g} N·m" in constant.message
+    assert "while x moves 50 deg" in constant.message
+    assert negative.message.startswith("c_v = -0.005 N·m s/deg is negative")
+    assert run_warnings(campaign.runs, ENCODER_MM) == []  # over ±10 V the same u is not constant
 
 
 @pytest.fixture(scope="module")

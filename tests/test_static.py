@@ -346,3 +346,31 @@ def test_bad_arguments_raise_before_any_work():
         fit_static([], ripple=RIPPLE, rng=None)
     with pytest.raises(StageError, match="settings must be a StaticSettings"):
         fit_static([], ripple=RIPPLE, settings=SwarmSettings(), rng=0)
+
+
+def test_the_steady_window_of_any_short_coarse_run_is_found_or_refused_by_name():
+    """Runs of 15 ms samples whose speed wanders (as a bootstrap replicate of a badly replayed run
+    does): a window or a StageError naming the run, never an IndexError. The longest band run at
+    the very end, shorter than a smoothing window, once indexed past the end."""
+    from hypothesis import given, settings as hsettings, strategies as st
+
+    @hsettings(max_examples=150, deadline=None, derandomize=True)
+    @given(st.lists(st.floats(-20.0, 20.0), min_size=8, max_size=220), st.sampled_from([0.001, 0.015]))
+    def check(speeds, dt):
+        v = np.asarray(speeds)
+        t = np.arange(v.size) * dt
+        x = np.concatenate([[0.0], np.cumsum(v[:-1] * dt)])
+        try:
+            window = find_steady_window(t, x, SteadySettings(), name="static_p0_1")
+        except StageError as exc:
+            assert str(exc).startswith("static_p0_1: ")
+        else:
+            assert 0 <= window.start < window.stop <= v.size
+
+    check()
+    # hypothesis's shrunk case of the IndexError (3000 examples against the old code): a stand-still
+    # with one step, whose band run shrunk by half a smoothing window lies past the end
+    v = np.array([0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0])
+    t = np.arange(v.size) * 0.001
+    with pytest.raises(StageError, match="static_p0_1: "):
+        find_steady_window(t, np.concatenate([[0.0], np.cumsum(v[:-1] * 0.001)]), SteadySettings(), name="static_p0_1")

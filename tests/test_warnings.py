@@ -222,3 +222,25 @@ def test_batch_summary_columns_and_strict(tmp_path):
     strict = CliRunner().invoke(main, args + ["--strict"])  # reused result, same warnings
     assert strict.exit_code == 1, strict.output
     assert "warnings emps: 2" in strict.output
+
+
+def test_a_bootstrap_that_cannot_run_is_a_fallback_warning(clean, monkeypatch, tmp_path):
+    """Asked for the bootstrap, given the stages' normal intervals: said in the CLI and params.json,
+    and --strict exits 1 (it once said so only in the intervals' method text)."""
+    from mill_ident.errors import StageError
+
+    bootstrap = importlib.import_module("mill_ident.identify.bootstrap")
+
+    def refuse(*args, **kwargs):
+        raise StageError("DATA_EMPS.mat: the noise level cannot be measured")
+
+    monkeypatch.setattr(bootstrap, "bootstrap", refuse)
+    folder, _, _ = clean
+    result = CliRunner().invoke(main, ["fit", str(folder), "--out", str(tmp_path / "out"), "--quiet", "--strict"])
+    assert result.exit_code == 1, result.output
+    line = ("- [fallback] intervals: the bootstrap did not run, the intervals are the stages' normal ones: "
+            "DATA_EMPS.mat: the noise level cannot be measured")
+    assert line in result.output
+    params = json.loads((tmp_path / "out" / "params.json").read_text())
+    assert [e["class"] for e in params["warnings"]] == ["fallback"]
+    assert params["intervals"]["method"].startswith("normal (point ± 1.96 standard deviations); the bootstrap did not")

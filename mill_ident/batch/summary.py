@@ -3,7 +3,9 @@ drift plots of K, P, a0, a1, sigma0 across campaigns), from each campaign's stam
 
 Each parameter has its value column, ``<name>_lo`` / ``<name>_hi`` (the bounds of its
 params.json interval), and the drift parameters a standard deviation; ``poorly_determined``
-lists the parameters a campaign does not determine (qualified names, ";"-separated).
+lists the parameters a campaign does not determine (qualified names, ";"-separated);
+``n_warnings`` / ``warnings`` the fit's warnings, ``n_excluded`` / ``excluded`` the runs the
+user left out (``enabled = false``: information, not warnings).
 
 Campaigns are in name order, or in date order (then name) when every campaign that ran
 carries a ``date`` in its campaign.toml. The HTML page is self-contained (PNG figures as data
@@ -62,6 +64,10 @@ WARNINGS_SEPARATOR = " | "
 #: The campaign's axis type and units ("linear mm V", "rotary deg N m"): the parameter columns'
 #: unit suffixes are model.md's (mm, V); a rotary campaign's values in them are in deg and its u unit.
 UNITS_COLUMN = "units"
+#: The runs the user left out (params.json ``excluded``: ``enabled = false`` in campaign.toml): how
+#: many, and each as ``file: reason`` joined by " | ". Information, not warnings: ``--strict`` ignores them.
+EXCLUDED_COUNT_COLUMN = "n_excluded"
+EXCLUDED_COLUMN = "excluded"
 
 COLUMNS: tuple[str, ...] = (
     ("campaign", "name", "date", "status", "reused", "failed_stage", "error", "time_s")
@@ -69,7 +75,7 @@ COLUMNS: tuple[str, ...] = (
     + ("n_harmonics",)
     + STD_COLUMNS
     + tuple(c for pair in INTERVAL_COLUMNS for c in pair)
-    + (FLAGS_COLUMN, UNITS_COLUMN, WARNINGS_COUNT_COLUMN, WARNINGS_COLUMN)
+    + (FLAGS_COLUMN, UNITS_COLUMN, WARNINGS_COUNT_COLUMN, WARNINGS_COLUMN, EXCLUDED_COUNT_COLUMN, EXCLUDED_COLUMN)
     + ("replay_fit_min_percent", "replay_worst_run")
     + tuple(f"replay_fit_{k}_percent" for k in FIT_KINDS)
     + ("fit_check", "result")
@@ -123,6 +129,8 @@ def result_values(result_dir: Path) -> dict[str, Any]:
     values[UNITS_COLUMN] = f"{units.axis_type} {units.x} {units.u}"
     values[WARNINGS_COUNT_COLUMN] = len(fit.warnings)
     values[WARNINGS_COLUMN] = WARNINGS_SEPARATOR.join(w.line() for w in fit.warnings)
+    values[EXCLUDED_COUNT_COLUMN] = len(fit.excluded)
+    values[EXCLUDED_COLUMN] = WARNINGS_SEPARATOR.join(f"{file}: {why}" for file, why in fit.excluded)
     runs = validation.runs
     if runs:
         # an undefined fit is the worst there is
@@ -307,7 +315,7 @@ stage reports it. An open red circle marks a value the campaign does not determi
 """
 
 _TEXT_COLUMNS = ("campaign", "name", "date", "status", "reused", "failed_stage", FLAGS_COLUMN, "replay_worst_run",
-                 "fit_check", "result", UNITS_COLUMN, WARNINGS_COLUMN)
+                 "fit_check", "result", UNITS_COLUMN, WARNINGS_COLUMN, EXCLUDED_COLUMN)
 
 
 def _html_cell(value: Any) -> str:

@@ -138,5 +138,5 @@ def inspect_campaign(campaign: Campaign) -> InspectReport:
     return InspectReport(name=campaign.name, axis=campaign.axis, root=Path(campaign.root),
                          encoder_resolution=campaign.encoder_resolution,
                          rows=tuple(_row(run) for run in campaign.runs), warnings=tuple(campaign.warnings),
-                         units=getattr(campaign, "units", DEFAULT_UNITS),
-                         excluded=tuple(getattr(campaign, "excluded", ())))
+                         units=campaign.units,
+                         excluded=tuple(campaign.excluded))

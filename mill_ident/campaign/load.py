@@ -22,7 +22,7 @@ from ..errors import CampaignError
 from ..units import CLOSED_LOOP_KINDS, CampaignUnits
 from .checks import (check_compensation_from, check_kind, check_length, check_magnitudes, check_time,
                      column_display, fail, soft_warnings)
-from .manifest import MANIFEST_NAME, Manifest, RunEntry, read_manifest
+from .manifest import MANIFEST_NAME, Manifest, RunEntry, check_control_period, read_manifest
 from .model import Campaign, ControllerSpec, KnownLoad, Run
 from .readers import RawTable, read_table
 
@@ -187,6 +187,8 @@ def _finish_run(root: Path, entry: RunEntry, table: RawTable, other_hashes: dict
     warnings += check_time(t, file=file, row_label=table.row_label, row_number=table.row_number,
                            column=displays["t"] if time_source is None else f"t (from {time_source})")
     check_length(n_samples, entry.kind, file=file, t=t)
+    if n_samples > 1:
+        check_control_period(entry, float(np.median(np.diff(t))))  # controller.period_s divides the interval
     check_compensation_from(t, entry.compensation_from, file=file)
     check_kind(entry.kind, x=arrays["x"], r=arrays.get("r"), encoder_resolution=encoder_resolution, file=file,
                displays=displays)

@@ -32,6 +32,10 @@ TOP_KEYS = ("name", "axis", "encoder_resolution", "runs", "units", "axis_type", 
 UNITS_KEYS = ("x", "u")
 #: Keys of ``known_load`` per type.
 KNOWN_LOAD_KEYS = {"gravity": ("type", "amplitude", "phase"), "constant": ("type", "value"), "column": ("type",)}
+#: The ``controller`` key of the loop's period (s), besides ``type`` and the gains.
+CONTROL_PERIOD_KEY = "period_s"
+#: How far (relative) the median sample interval / ``period_s`` may be from a whole number.
+CONTROL_PERIOD_RTOL = 1e-6
 #: Native signals a ``signals`` table may name (each a two-column file: time, value).
 SIGNAL_NAMES = ("x", "u", "r", "u_comp", "u_load")
 
@@ -157,11 +161,15 @@ def parse_controller(value: Any, *, where: str = "controller") -> ControllerSpec
     if ctype not in CONTROLLER_GAINS:
         raise ValueError(f"{where} type {ctype!r} is not one of {', '.join(CONTROLLER_GAINS)}")
     allowed = CONTROLLER_GAINS[ctype]
-    gains = {k: v for k, v in value.items() if k != "type"}
+    gains = {k: v for k, v in value.items() if k not in ("type", CONTROL_PERIOD_KEY)}
+    period = value.get(CONTROL_PERIOD_KEY)
+    if period is not None and (not _is_number(period) or not math.isfinite(period) or period <= 0):
+        raise ValueError(f"{where}.{CONTROL_PERIOD_KEY} must be a positive number of seconds (the period the "
+                         f"loop ran at), got {period!r}")
     unknown = [k for k in gains if k not in allowed]
     if unknown:
-        raise ValueError(f"{where} type '{ctype}' takes {', '.join(allowed)}; unknown gain(s) "
-                         f"{', '.join(map(repr, unknown))}")
+        raise ValueError(f"{where} type '{ctype}' takes {', '.join(allowed)} (and {CONTROL_PERIOD_KEY}, s); "
+                         f"unknown gain(s) {', '.join(map(repr, unknown))}")
     if "kp" not in gains:
         raise ValueError(f"{where} type '{ctype}' needs kp ({allowed['kp']})")
     for name, gain in gains.items():
@@ -170,7 +178,25 @@ def parse_controller(value: Any, *, where: str = "controller") -> ControllerSpec
         problem = controller_gain_problem(ctype, name, float(gain))  # issue 15: sign and range (checks.py)
         if problem:
             raise ValueError(f"{where} {problem} ({allowed[name]})")
-    return ControllerSpec(type=ctype, **{k: float(v) for k, v in gains.items()})
+    return ControllerSpec(type=ctype, **{k: float(v) for k, v in gains.items()},
+                          period_s=float(period) if period is not None else None)
+
+
+def check_control_period(entry: RunEntry, sample_time: float) -> None:
+    """The run's median sample interval ``sample_time`` (s) is a whole multiple of its
+    ``controller.period_s`` (within `CONTROL_PERIOD_RTOL`); else a CampaignError naming
+    campaign.toml, the run and the key. Nothing to check without a period."""
+    period = entry.controller.period_s if entry.controller is not None else None
+    if period is None:
+        return
+    ratio = sample_time / period
+    k = round(ratio)
+    if k < 1 or abs(ratio - k) > CONTROL_PERIOD_RTOL * ratio:
+        where = _EntryReader(entry.raw, entry.index).where
+        raise _error(f"{where}: controller.{CONTROL_PERIOD_KEY} = {period:g} s, but the run's median sample "
+                     f"interval is {sample_time:.9g} s ({ratio:.6g} periods): expected a period that divides "
+                     f"the sample interval a whole number of times (the loop runs k >= 1 times per logged "
+                     f"sample), e.g. period_s = {sample_time / max(k, 1):.9g}")
 
 
 def check_relative_path(file: str) -> None:

@@ -17,6 +17,10 @@ class ControllerSpec:
 
     ``type`` is one of p, pi, pd, pid (gains kp V/mm, ki V/(mm s), kd V s/mm) or pv
     (kp 1/s, kv V s/mm). Absent gains are 0.
+
+    ``period_s``: s, the period the loop ran at when it is shorter than the logged sample
+    interval (a drive closing its loop at 1 ms, logged every 15 ms; the run's median sample
+    interval is a whole multiple of it). None: the loop ran at the run's sample time.
     """
 
     type: str
@@ -24,6 +28,7 @@ class ControllerSpec:
     ki: float = 0.0
     kd: float = 0.0
     kv: float = 0.0
+    period_s: float | None = None  # s; None: the run's sample time
 
 
 @dataclass(frozen=True)

@@ -114,6 +114,8 @@ def _plain(value: Any) -> Any:
         out = {"type": value.type}
         out.update({f.name: getattr(value, f.name) for f in fields(value)
                     if f.name in gains and (f.name == "kp" or getattr(value, f.name) != 0.0)})
+        if value.period_s is not None:
+            out["period_s"] = value.period_s
         return out
     if is_dataclass(value) and not isinstance(value, type):
         return {f.name: _plain(getattr(value, f.name)) for f in fields(value) if getattr(value, f.name) is not None}

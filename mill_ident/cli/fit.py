@@ -81,7 +81,7 @@ FLAG_MARK = "!"
 def summary_table(document: FitDocument) -> str:
     """The identified parameters with units, standard deviations and intervals (registry order),
     a ``!`` on each parameter the campaign does not determine with the reasons under the table,
-    and what each stage did."""
+    what each stage did, the runs the user left out (`excluded_lines`) and the warnings."""
     level = document.interval_level
     interval_header = f"{100 * level:g} % interval" if level is not None else "interval"
     rows = [(f"{p.label} {FLAG_MARK}" if p.flag else p.label, f"{p.value:.6g}",
@@ -107,9 +107,20 @@ def summary_table(document: FitDocument) -> str:
         else:
             state = f"skipped: {stage.reason}"
         lines.append(f"stage {name:8s} {state}")
+    lines += excluded_lines(document)
     lines += static_map_lines(document)
     lines += warnings_lines(document)
     return "\n".join(lines)
+
+
+def excluded_lines(document: FitDocument) -> list[str]:
+    """One line per run the user left out (params.json ``excluded``): ``run dyn2.csv not used:
+    enabled = false in campaign.toml``; nothing when every run was used. These runs were left out
+    on purpose (``enabled = false``, ``--runs``): information, not warnings, so they do not make
+    ``--strict`` exit 1 (issue 14)."""
+    if not document.excluded:
+        return []
+    return [""] + [f"run {file} not used: {why}" for file, why in document.excluded]
 
 
 def static_map_lines(document: FitDocument) -> list[str]:
@@ -156,7 +167,8 @@ def warnings_lines(document: FitDocument) -> list[str]:
 @click.option("--quiet", is_flag=True, help="No progress bars.")
 @click.option("--runs", "runs", multiple=True, metavar="GLOB",
               help="Fit only the runs whose file path, file name or label matches GLOB (repeatable).")
-@click.option("--strict", is_flag=True, help="Exit 1 when the fit raised any warning (they are listed).")
+@click.option("--strict", is_flag=True, help="Exit 1 when the fit raised any warning (they are listed). Runs left "
+                                             "out by enabled = false or --runs are not warnings.")
 @handle_errors
 def command(campaign: Path, out_dir: Path, seed: int | None, config_file: Path | None, intervals: bool | None,
             as_json: bool, quiet: bool, runs: tuple[str, ...] = (), strict: bool = False) -> None:
@@ -164,6 +176,9 @@ def command(campaign: Path, out_dir: Path, seed: int | None, config_file: Path |
 
     params.json and fit.h5 replace the folder's earlier pair as one transaction; a validation
     of other parameters and the earlier report in OUT are removed with it (they would be stale).
+    Each run left out (enabled = false in campaign.toml, or not matched by --runs) is listed as
+    "run FILE not used: REASON" and kept in params.json "excluded"; being deliberate, these are
+    information, not warnings: --strict exits 1 on warnings only.
     """
     check_outputs(out_dir, campaign=campaign, outputs=OUTPUTS, inputs=(config_file,))
     config = with_intervals(load_config(config_file, seed), intervals)
@@ -182,9 +197,6 @@ def command(campaign: Path, out_dir: Path, seed: int | None, config_file: Path |
         click.echo(json.dumps(document.to_dict(), indent=2))
     else:
         click.echo(neutral(summary_table(document)))
-        if result.excluded:
-            click.echo(f"\nruns left out ({len(result.excluded)}): "
-                       + "; ".join(f"{file}: {why}" for file, why in result.excluded))
         click.echo(f"\nwrote {paths['params']} and {paths['artifacts']}")
     if removed:
         click.echo(f"removed the stale {', '.join(removed)} of the earlier fit from {out_dir}", err=as_json)

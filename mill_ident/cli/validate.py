@@ -52,7 +52,7 @@ def command(campaign: str, params_file: str, out_dir: str, fail_under: float | N
     if as_json:
         click.echo(paths["json"].read_text(encoding="utf-8"), nl=False)
     else:
-        click.echo(neutral(format_table(result, fail_under_percent=fail_under)))
+        click.echo(neutral(format_table(result, fail_under_percent=fail_under, units=loaded.units)))
     folder_params = Path(out_dir) / "params.json"
     if folder_params.is_file() and sha256_file(folder_params) != sha256_file(params_file):
         click.echo(f"warning: {folder_params} is not the params.json validated ({params_file}); a report of "

@@ -6,16 +6,15 @@
 `drop_stale_cache`: numba checks a cached kernel against its own file only (see `model._jit`):
 an edit of `model._plant_kernels` (or `_closed_loop_kernels`, `_jit`), or of this module's
 `plant_step`, all inlined into the contour kernels, would otherwise leave a stale compiled loop
-(a wrong plant-vector layout). It keeps a stamp of those files' sha256 beside the module's cache
-and deletes the module's cached kernels when it no longer matches.
+(a wrong plant-vector layout); `model._jit.drop_stale_cache` against those files.
 """
 
 from __future__ import annotations
 
-import hashlib
 from pathlib import Path
 
 from ..model._jit import JIT_INLINE, njit
+from ..model._jit import drop_stale_cache as _drop_stale_cache
 from ..model.blocks import KERNEL_FILES
 from ..model.blocks import sample as _sample
 
@@ -37,23 +36,5 @@ def plant_step(x, v, vp, z, i, u, dist, consts, substeps, orders, ha, hb):
 
 
 def drop_stale_cache(module_file: str | Path) -> None:
-    """Delete the numba cache of ``module_file`` when the plant kernels it inlines have changed.
-
-    The stamp ``__pycache__/<stem>.deps`` beside the cache holds the sha256 of `INLINED_FILES`;
-    unwritable caches are left alone.
-    """
-    digest = hashlib.sha256()
-    for file in INLINED_FILES:
-        digest.update(file.read_bytes())
-    module = Path(module_file)
-    cache = module.parent / "__pycache__"
-    stamp = cache / f"{module.stem}.deps"
-    try:
-        if stamp.is_file() and stamp.read_text() == digest.hexdigest():
-            return
-        for old in cache.glob(f"{module.stem}.*.nb[ic]"):
-            old.unlink(missing_ok=True)
-        cache.mkdir(exist_ok=True)
-        stamp.write_text(digest.hexdigest())
-    except OSError:
-        pass
+    """`model._jit.drop_stale_cache` of ``module_file`` against `INLINED_FILES`."""
+    _drop_stale_cache(module_file, INLINED_FILES)

@@ -171,7 +171,8 @@ def find_steady_window(t: np.ndarray, x: np.ndarray, settings: SteadySettings = 
                          f"{median:.3g} mm/s after the first {settings.skip_s} s, band "
                          f"{tolerance:.3g} mm/s)")
     if not _long_enough(t, start, stop, settings.min_window_s):
-        length = max(0.0, float(t[max(stop - 1, start)] - t[min(start, n - 1)]))
+        # the band's run shrunk by half a smoothing window at each end can be empty, even past the end
+        length = max(0.0, float(t[min(max(stop - 1, start), n - 1)] - t[min(start, n - 1)]))
         raise StageError(f"{name}: steady-speed window is only {length:.3g} s long, needs at least "
                          f"{settings.min_window_s} s (velocity within {tolerance:.3g} mm/s of its "
                          f"median {median:.3g} mm/s)")

@@ -81,7 +81,7 @@ from ..model.simulate import (DEFAULT_PRESLIDING_MM, LoopSettings, PlantArrays, 
                               simulate_open_loop)
 from ..model.swarm import open_loop_costs
 from ..schema import names
-from ..units import DAC_BITS, SUBSTEPS_DEFAULT
+from ..units import DAC_BITS, SUBSTEPS_DEFAULT, U_SATURATION_V
 from . import pso as _pso
 from ._filters import filtered_derivatives, lowpass_zero_phase
 from ._settings import CheckedSettings, InvalidSetting, check_int, setting
@@ -278,7 +278,8 @@ class DynamicObjective:
 
     positions hold the plant slots ``parameters`` per particle (default (sigma0 V/mm,
     sigma1 V s/mm, a3_dyn V)). A diverged run costs +inf. `simulate` gives one parameter
-    set's trajectory, `residuals` x' - x (mm).
+    set's trajectory, `residuals` x' - x (mm). The drive saturates u at +-``u_saturation`` (V:
+    the run's ``u_limit``, `dynamic_cost`) in the swarm's costs, in `simulate` and so in the polish.
     """
 
     u: np.ndarray  # V, the run's measured command
@@ -290,6 +291,7 @@ class DynamicObjective:
     v0: float  # mm/s
     parameters: tuple[str, ...] = PLANT_PARAMETERS
     file: str = ""
+    u_saturation: float = U_SATURATION_V  # V, the drive's limit (the run's u_limit)
 
     def __call__(self, positions: np.ndarray) -> np.ndarray:
         pos = np.ascontiguousarray(positions, dtype=np.float64)
@@ -297,12 +299,14 @@ class DynamicObjective:
             raise StageError(f"dynamic cost: positions must have shape (m, {len(self.parameters)}), "
                              f"got {pos.shape}")
         return open_loop_costs(self.plant, self.u, self.x_measured, self.sample_time, pos,
-                               parameters=self.parameters, x0=self.x0, v0=self.v0, substeps=self.substeps)
+                               parameters=self.parameters, x0=self.x0, v0=self.v0, substeps=self.substeps,
+                               u_saturation=self.u_saturation)
 
     def simulate(self, theta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(x mm, v mm/s) of the run re-simulated with theta (values of ``parameters``)."""
         plant = self.plant.with_values(dict(zip(self.parameters, np.asarray(theta, dtype=np.float64))))
-        run = simulate_open_loop(plant, self.u, self.sample_time, x0=self.x0, v0=self.v0, substeps=self.substeps)
+        run = simulate_open_loop(plant, self.u, self.sample_time, x0=self.x0, v0=self.v0, substeps=self.substeps,
+                                 u_saturation=self.u_saturation)
         return run.x, run.v
 
     def residuals(self, theta: np.ndarray) -> np.ndarray:
@@ -365,7 +369,8 @@ def dynamic_cost(run: Run, base: Params, settings: DynamicSettings = DynamicSett
                  parameters: tuple[str, ...] = PLANT_PARAMETERS) -> DynamicObjective:
     """The objective of eq. 33 on the open-loop ``run`` with everything but ``parameters`` from ``base``.
 
-    ``objective(positions (m, p)) -> costs (m,)`` in mm^2 (for the optimizer shootout).
+    ``objective(positions (m, p)) -> costs (m,)`` in mm^2 (for the optimizer shootout). The drive
+    saturates at the run's ``u_limit`` (V), else units.U_SATURATION_V (10 V).
     """
     _check_common(base, settings)
     _check_run(run, closed_loop=False)
@@ -378,7 +383,12 @@ def dynamic_cost(run: Run, base: Params, settings: DynamicSettings = DynamicSett
         v0 = float(np.polyfit(np.arange(k) * dt, x[:k], 1)[0])
     return DynamicObjective(u=u, x_measured=x, sample_time=float(dt), substeps=int(settings.substeps),
                             plant=_base_plant(base), x0=float(x[0]), v0=v0, parameters=tuple(parameters),
-                            file=run.file)
+                            file=run.file, u_saturation=_u_limit(run))
+
+
+def _u_limit(run: Run) -> float:
+    """The drive limit of ``run``, V: its ``u_limit`` (the run's, else the campaign's), else 10 V."""
+    return U_SATURATION_V if run.u_limit is None else float(run.u_limit)
 
 
 def _correlation_time(residual: np.ndarray) -> float:
@@ -589,8 +599,7 @@ def _presliding_objective(run: Run, plant: PlantArrays, parameters: tuple[str, .
     basis = burst_basis(bursts, r.size, T)
     ctrl = run.controller
     rig = LoopSettings(encoder_resolution=float(encoder_resolution), dac_bits=int(settings.dac_bits),
-                       substeps=int(settings.substeps),
-                       **({"u_saturation": float(run.u_limit)} if getattr(run, "u_limit", None) else {}))  # issue 14
+                       substeps=int(settings.substeps), u_saturation=_u_limit(run))
     return PreslidingObjective(
         file=run.file, plant=plant, parameters=tuple(parameters), sample_time_s=T, reference_mm=r,
         controller_type=ctrl.type, gains={"kp": float(ctrl.kp), "ki": float(ctrl.ki), "kd": float(ctrl.kd),
@@ -619,7 +628,7 @@ def _noise_level(obj: PreslidingObjective, run: Run, theta: np.ndarray, settings
     plant = obj.plant.with_values(dict(zip(obj.parameters, theta)))
     found = estimate_noise(plant, u_V=run.u, x_measured_mm=run.x, sample_time_s=obj.sample_time_s,
                            encoder_resolution_mm=obj.rig.encoder_resolution, x0_mm=obj.x0_mm,
-                           drift_std_V=QUICK_DRIFT_STD_V if quick else None)
+                           drift_std_V=QUICK_DRIFT_STD_V if quick else None, u_saturation_V=obj.rig.u_saturation)
     return float(found.noise_std_V), float(found.drift_std_V), float(found.nll)
 
 
@@ -945,9 +954,10 @@ def fit_dynamic(runs: Run | Sequence[Run], base: Params, *, settings: DynamicSet
                                                           settings.presliding_iterations))
         log = settings.log_sigma0
         if settings.swarm_search and start is None:
-            ideal = LoopSettings(encoder_resolution=0.0, dac_bits=0, substeps=int(settings.substeps))
             screens = []
             for i, (obj, r) in enumerate(zip(pres_list, pres_runs)):
+                ideal = LoopSettings(encoder_resolution=0.0, dac_bits=0, substeps=int(settings.substeps),
+                                     u_saturation=obj.rig.u_saturation)  # the run's drive limit
                 q, _, _ = _noise_level(obj, r, theta0, settings, quick=True)
                 w, _ = _weights(obj.with_(noise_std_V=q), theta0, generator, settings.weight_members)
                 screens.append(obj.with_(parameters=PLANT_PARAMETERS, weights=w, noise_std_V=0.0, rig=ideal,
@@ -1196,7 +1206,8 @@ def fit_dynamic(runs: Run | Sequence[Run], base: Params, *, settings: DynamicSet
             clean = simulate_closed_loop(plant_hat, sample_time=obj.sample_time_s, reference=obj.reference_mm,
                                          controller_type=obj.controller_type, **obj.gains,
                                          settings=LoopSettings(encoder_resolution=0.0, dac_bits=0,
-                                                               substeps=obj.rig.substeps), x0=obj.x0_mm)
+                                                               substeps=obj.rig.substeps,
+                                                               u_saturation=obj.rig.u_saturation), x0=obj.x0_mm)
             x_hold = hold_point(obj.reference_mm)
             # the mean acceleration over each held sample (ZOH): the sample's mean friction, no kink spikes
             a_model = np.append(np.diff(clean.v), 0.0) / obj.sample_time_s

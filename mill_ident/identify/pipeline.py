@@ -49,10 +49,11 @@ from .dynamic import DynamicSettings, fit_dynamic
 from .known import (KNOWN_KEYS, NO_KNOWN, KnownParameters, check_supported, hold_in_boxes, mark_fixed,
                     parse_known_parameters)
 from .result import STAGE_NAMES, StageResult, jsonable
-from .warnings import FitWarning, campaign_warnings, collect_stage_warnings, merge
 from .rigid import RigidSettings, fit_rigid
 from .ripple import RippleSettings, fit_ripple
+from .sanity import sanity_warnings
 from .static import StaticSettings, fit_static
+from .warnings import FitWarning, campaign_warnings, collect_stage_warnings, merge
 
 STAGES = STAGE_NAMES
 _SETTINGS_TYPES = {"ripple": RippleSettings, "rigid": RigidSettings, "static": StaticSettings,
@@ -177,7 +178,8 @@ class FitResult:
     dropped runs, fallbacks, parameters on a bound, poorly determined ones, stage notes,
     campaign checks, physics sanity), in that order; params.json ``warnings``. units: the
     campaign's units (params.json ``units`` when not the default mm and V). excluded: runs the
-    user left out, (file, reason): ``enabled = false`` or ``--runs``.
+    user left out, (file, reason): ``enabled = false`` or ``--runs`` (params.json ``excluded``);
+    deliberate, so information and not warnings.
     """
 
     params: Params
@@ -283,7 +285,8 @@ def identify(campaign: Campaign, config: FitConfig = FitConfig(), *,
     point = FitResult(params=params, stages=outcomes, config=config, campaign_name=campaign.name,
                       input_hashes=campaign.input_hashes(),
                       campaign_summary=inspect_campaign(campaign).to_dict()["runs"],
-                      units=getattr(campaign, "units", DEFAULT_UNITS), excluded=tuple(getattr(campaign, "excluded", ())))
+                      units=campaign.units,
+                      excluded=tuple(campaign.excluded))  # information, not warnings
     intervals = compute_intervals(campaign, point, config.intervals, **_progress_kw(progress, "intervals"))
     given = {"ripple": ripple_runs, "rigid": rigid_runs, "static": static_runs, "dynamic": dynamic_runs}
     point = replace(point, intervals=intervals)
@@ -297,12 +300,18 @@ def fit_warnings(campaign: Campaign, fit: FitResult, given: Mapping[str, tuple])
     out: list[FitWarning] = []
     for name in STAGES:
         outcome = fit.stages[name]
-        if outcome.result is not None:
-            out += collect_stage_warnings(name, outcome.result, given.get(name, ()))
+        if outcome.result is not None:  # worded in model.md's units (mm, µm, V): say them in the campaign's
+            out += [replace(w, message=campaign.units.label(w.message))
+                    for w in collect_stage_warnings(name, outcome.result, given.get(name, ()))]
         elif given.get(name):  # a stage with runs that could not run: every run of it is unused
             out += [FitWarning("dropped_run", f"not used: the {name} stage did not run ({outcome.reason})",
                                stage=name, run=run.file) for run in given[name]]
     if fit.intervals is not None:
+        fallback = fit.intervals.diagnostics.get("fallback")
+        if fallback:  # asked for the bootstrap, got the stages' normal intervals
+            out.append(FitWarning("fallback", campaign.units.label(
+                f"the bootstrap did not run, the intervals are the stages' normal ones: {fallback}"),
+                stage="intervals"))
         flagged = {w.subject for w in out if w.cls == "poorly_determined"}
         out += [FitWarning("poorly_determined", str(why), stage="intervals", subject=key)
                 for key, why in fit.intervals.poorly_determined.items() if key not in flagged]
@@ -312,19 +321,13 @@ def fit_warnings(campaign: Campaign, fit: FitResult, given: Mapping[str, tuple])
 
 
 def _sanity_warnings(campaign: Campaign, fit: FitResult) -> tuple[FitWarning, ...]:
-    """Physics-sanity warnings: identify/sanity.py's ``sanity_warnings(campaign, fit)`` (an iterable
-    of `FitWarning`, class "sanity"), when that module is there."""
-    try:
-        from .sanity import sanity_warnings  # type: ignore[import-not-found]
-    except ImportError:
-        return ()
+    """Physics-sanity warnings: identify/sanity.py's ``sanity_warnings(campaign, fit)`` (class "sanity")."""
     return tuple(sanity_warnings(campaign, fit))
 
 
 def known_parameters(campaign: Campaign, config: FitConfig) -> KnownParameters:
     """The campaign manifest's ``fixed``/``priors`` merged with the config's (the config wins per name)."""
-    from_manifest = getattr(campaign, "fixed", None)
-    base = from_manifest if isinstance(from_manifest, KnownParameters) else NO_KNOWN
+    base = campaign.fixed if isinstance(campaign.fixed, KnownParameters) else NO_KNOWN
     known = base.merged(config.known)
     check_supported(known)
     return known

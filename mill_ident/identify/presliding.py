@@ -40,6 +40,7 @@ import numpy as np
 from ..errors import StageError
 from ..model.ensemble import closed_loop_ensemble, estimate_process_noise
 from ..model.simulate import LoopSettings, PlantArrays
+from ..units import U_SATURATION_V
 
 #: The statistics of one burst, in order (u in V, e = r - x in mm).
 BURST_STATISTICS = ("u1c", "u1s", "u3c", "u3s", "e1c", "e1s")
@@ -295,13 +296,15 @@ def statistic_spread(objective: PreslidingObjective, theta: np.ndarray, noise: n
 
 
 def estimate_noise(plant: PlantArrays, *, u_V: np.ndarray, x_measured_mm: np.ndarray, sample_time_s: float,
-                   encoder_resolution_mm: float, x0_mm: float, drift_std_V: float | None = None):
+                   encoder_resolution_mm: float, x0_mm: float, drift_std_V: float | None = None,
+                   u_saturation_V: float = U_SATURATION_V):
     """Process-noise level of a logged run by `mill_ident.model.ensemble.estimate_process_noise`
     (EKF maximum likelihood over (x, v, z, b) on the logged u -> encoder x): a `NoiseEstimate`.
 
     drift_std_V: the random-walk std of the offset b (V per sample) held fixed (a quick
-    estimate); None estimates it jointly with the white level."""
+    estimate); None estimates it jointly with the white level. u_saturation_V: the drive's
+    limit, V (the run's u_limit; default units.U_SATURATION_V)."""
     return estimate_process_noise(plant, sample_time_s=sample_time_s, u_V=np.ascontiguousarray(u_V, dtype=float),
                                   x_measured_mm=np.ascontiguousarray(x_measured_mm, dtype=float),
                                   encoder_resolution_mm=float(encoder_resolution_mm), x0_mm=float(x0_mm),
-                                  drift_std_V=drift_std_V)
+                                  drift_std_V=drift_std_V, u_saturation_V=float(u_saturation_V))

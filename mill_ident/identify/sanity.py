@@ -25,7 +25,8 @@ What is flagged:
 from __future__ import annotations
 
 import math
-from typing import Any, Iterable, Mapping
+from dataclasses import replace
+from typing import Any, Callable, Iterable, Mapping
 
 import numpy as np
 
@@ -98,11 +99,15 @@ def bound_warnings(stage: str, result: Any) -> list[FitWarning]:
     return out
 
 
-def run_warnings(runs: Iterable[Any], encoder_resolution: float | None) -> list[FitWarning]:
-    """Per run (`Run`): u constant while x moves; x excitation smaller than a few encoder counts."""
+def run_warnings(runs: Iterable[Any], encoder_resolution: float | None,
+                 limit_of: Callable[[Any], float] | None = None) -> list[FitWarning]:
+    """Per run (`Run`): u constant while x moves; x excitation smaller than a few encoder counts.
+
+    limit_of: the run's drive limit (`Campaign.limit_of`; default 10 V), whose DAC step is the
+    "constant" threshold."""
     out = []
-    step = dac_step_V()
     for run in runs:
+        step = dac_step_V(full_scale_V=limit_of(run) if limit_of is not None else U_SATURATION_V)
         x = np.asarray(run.x, dtype=float)
         u = np.asarray(run.u, dtype=float)
         if x.size < 2:
@@ -123,11 +128,11 @@ def run_warnings(runs: Iterable[Any], encoder_resolution: float | None) -> list[
 
 
 def sanity_warnings(campaign: Any, result: Any) -> tuple[FitWarning, ...]:
-    """Every physics-sanity warning of a fit: ``campaign`` a `Campaign`, ``result`` a `FitResult`."""
-    out = run_warnings(getattr(campaign, "runs", ()), getattr(campaign, "encoder_resolution", None))
+    """Every physics-sanity warning of a fit: ``campaign`` a `Campaign`, ``result`` a `FitResult`;
+    worded in model.md's units, said in the campaign's (`CampaignUnits.label`)."""
+    out = run_warnings(campaign.runs, campaign.encoder_resolution, campaign.limit_of)
     out += sign_warnings(result.params)
     for name, outcome in result.stages.items():
-        stage_result = getattr(outcome, "result", None)
-        if stage_result is not None:
-            out += bound_warnings(name, stage_result)
-    return tuple(out)
+        if outcome.result is not None:
+            out += bound_warnings(name, outcome.result)
+    return tuple(replace(w, message=campaign.units.label(w.message)) for w in out)

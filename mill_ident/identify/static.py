@@ -660,7 +660,7 @@ def fit_static(runs: Sequence[Run], *, ripple: RippleParams | None = None,
         generator, _ = _pso.as_generator(rng)
     except ValueError as exc:
         raise StageError(f"static stage: {exc}") from None
-    static_runs = [r for r in runs if getattr(r, "kind", None) == "static"]
+    static_runs = [r for r in runs if r.kind == "static"]
     points: list[StaticPoint] = []
     skipped: list[dict[str, str]] = []
     for run in static_runs:

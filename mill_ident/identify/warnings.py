@@ -44,7 +44,7 @@ class FitWarning:
     """One warning of a fit.
 
     cls: one of `WARNING_CLASSES`. message: one sentence, units in it. stage: the stage it
-    concerns ("ripple", "rigid", "static", "dynamic", "campaign", "sanity" or ""). run: the
+    concerns ("ripple", "rigid", "static", "dynamic", "intervals", "campaign", "sanity" or ""). run: the
     run file it concerns, or "". subject: the parameter it concerns as ``section.name``
     (``friction.a1``), or "".
     """
@@ -161,7 +161,7 @@ def collect_stage_warnings(stage: str, result: Any, given_runs: Sequence[Any] = 
 
 def campaign_warnings(campaign: Any) -> tuple[FitWarning, ...]:
     """The campaign checks' soft warnings (`Campaign.warnings`) as ``campaign_check`` warnings."""
-    return tuple(FitWarning("campaign_check", str(w), stage="campaign") for w in getattr(campaign, "warnings", ()))
+    return tuple(FitWarning("campaign_check", str(w), stage="campaign") for w in campaign.warnings)
 
 
 def read_warnings(data: Any, source: str = "params.json") -> tuple[FitWarning, ...]:

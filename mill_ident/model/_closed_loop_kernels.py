@@ -10,9 +10,14 @@ parts (`_encoder`, `_feedback`, `_drive_command`) are inline helpers that
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
-from ._jit import JIT, JIT_INLINE, njit
+from ._jit import JIT, JIT_INLINE, drop_stale_cache, njit
 from ._plant_kernels import _prepare, _sample, _saturate
+
+# helpers of these files are inlined here: numba's cache must follow them (`_jit.drop_stale_cache`)
+_INLINED = tuple(Path(__file__).with_name(name) for name in ("_plant_kernels.py", "_jit.py"))
+drop_stale_cache(__file__, _INLINED)
 
 
 @njit(**JIT_INLINE)
@@ -59,7 +64,9 @@ def _feedforward(x, v_est, u_fb, comp, corders, cha, chb, chq):
     """Model feedforward (V): ripple + static friction + offset, solved for the ripple's
     dependence on the total command u = u_fb + u_ff (the amplitude is linear in u).
 
-    comp = [P, a0, a1, v0, a2, a3, vb, offset].
+    comp = [P, a0, a1, v0, a2, a3, vb, offset, a0_neg, a1_neg, v0_neg, a2_neg, delta]
+    (`model.simulate.compensator_arrays`): the identified static map in any of its forms, a NaN
+    negative-direction term taking the positive one's (model.md's map: all NaN, delta 2).
     """
     period = comp[0]
     w = 2.0 * math.pi * x / period
@@ -69,8 +76,25 @@ def _feedforward(x, v_est, u_fb, comp, corders, cha, chb, chq):
         sn = math.sin(corders[i] * w + chq[i])
         sa += cha[i] * sn
         sb += chb[i] * sn
-    q = v_est / comp[3]
-    g = comp[1] + comp[2] * math.exp(-q * q)
+    a0 = comp[1]
+    a1 = comp[2]
+    v0 = comp[3]
+    a2 = comp[4]
+    if v_est < 0.0:
+        if not math.isnan(comp[8]):
+            a0 = comp[8]
+        if not math.isnan(comp[9]):
+            a1 = comp[9]
+        if not math.isnan(comp[10]):
+            v0 = comp[10]
+        if not math.isnan(comp[11]):
+            a2 = comp[11]
+    q = v_est / v0
+    if comp[12] == 2.0:
+        qq = q * q
+    else:
+        qq = abs(q) ** comp[12]
+    g = a0 + a1 * math.exp(-qq)
     if v_est > 0.0:
         f = g
     elif v_est < 0.0:
@@ -82,7 +106,7 @@ def _feedforward(x, v_est, u_fb, comp, corders, cha, chb, chq):
         s = 0.0
     elif s > 1.0:
         s = 1.0
-    f += comp[4] * v_est - comp[5] * s
+    f += a2 * v_est - comp[5] * s
     denom = 1.0 - sa
     if denom < 0.2:
         denom = 0.2

@@ -2,12 +2,15 @@
 
 from __future__ import annotations
 
+import hashlib
+from pathlib import Path
+
 import numba
 
 #: Options for every serial kernel. cache=True: a second process pays no compilation.
-#: Numba checks a cached kernel against its own file only: after editing `_plant_kernels.py`
-#: (whose helpers the other kernel files inline), touch those files or delete the
-#: ``__pycache__/*.nbi``/``*.nbc`` files, or a stale compiled kernel is loaded.
+#: Numba checks a cached kernel against its own file only, so every kernel module that inlines
+#: helpers of another file calls `drop_stale_cache` at import: an edit of `_plant_kernels.py`
+#: then recompiles its users instead of loading a stale kernel.
 #: fastmath stays off: every kernel is IEEE-exact in its own operation order, so a particle's
 #: cost does not depend on how many threads evaluate the swarm.
 JIT = dict(cache=True, nogil=True, fastmath=False, error_model="numpy")
@@ -18,3 +21,27 @@ JIT_PARALLEL = dict(JIT, parallel=True)
 JIT_INLINE = dict(JIT, inline="always")
 
 njit = numba.njit
+
+
+def drop_stale_cache(module_file: str | Path, inlined: tuple[str | Path, ...]) -> None:
+    """Delete the numba cache of ``module_file`` when a file it inlines (``inlined``) has changed.
+
+    The stamp ``__pycache__/<stem>.deps`` beside the cache holds the sha256 of the ``inlined``
+    files' bytes; a mismatch deletes ``<stem>.*.nbi``/``.nbc``, and numba recompiles at first
+    call. An unwritable cache folder (an installed package) is left alone.
+    """
+    digest = hashlib.sha256()
+    for file in inlined:
+        digest.update(Path(file).read_bytes())
+    module = Path(module_file)
+    cache = module.parent / "__pycache__"
+    stamp = cache / f"{module.stem}.deps"
+    try:
+        if stamp.is_file() and stamp.read_text() == digest.hexdigest():
+            return
+        for old in cache.glob(f"{module.stem}.*.nb[ic]"):
+            old.unlink(missing_ok=True)
+        cache.mkdir(exist_ok=True)
+        stamp.write_text(digest.hexdigest())
+    except OSError:
+        pass

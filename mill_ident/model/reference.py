@@ -187,7 +187,7 @@ def feedforward(x: float, v_est: float, u_fb: float, compensator: Plant) -> floa
     sa = sum(a * math.sin(2 * math.pi * n * x / c.period + q) for n, a, b, q in c.harmonics)
     sb = sum(b * math.sin(2 * math.pi * n * x / c.period + q) for n, a, b, q in c.harmonics)
     sign = (v_est > 0) - (v_est < 0)
-    f_ss = sign * c.stribeck(v_est) + c.a2 * v_est - c.a3 * c.asymmetry(v_est)
+    f_ss = sign * c.stribeck(v_est) + c.viscous(v_est) * v_est - c.a3 * c.asymmetry(v_est)
     u_total = (u_fb + f_ss + c.offset + sb) / max(1 - sa, 0.2)
     return u_total - u_fb
 

@@ -12,24 +12,54 @@
 - **Initial state.** x0 = the first measured position; v0 estimated from the first sample
   (`initial_velocity`) unless given; z0 the bristle of steady sliding at v0 unless given.
 - **The rig** (`LoopSettings`): encoder resolution and DAC word length of the simulated
-  loop, the drive's saturation, sub-steps.
+  loop, the drive's saturation, sub-steps. The drive saturates at the run's own ``u_limit``
+  (campaign.toml: the run's, else the campaign's) when the run states one, else at the rig's
+  ``u_saturation`` (units.U_SATURATION_V, 10 V, by default).
+- **Known load** (model.md "known load": dv/dt = K (sat(u) - u_load(x) - f_r - F - offset - d)).
+  A run's ``u`` is the effective command u - u_load and ``u_load`` the load the loader
+  subtracted (None without a known load). An open-loop run is driven by its logged u_eff as it
+  stands (the load is already in it). In closed loop the run's controller computes the command
+  the drive is sent, so the load is applied to the simulated plant as the disturbance
+  d = u_load (plus any process noise), with sat() acting on the command. The load is
+  evaluated on the run's *logged* path x (``run.u_load``), not on the simulated one: a
+  first-order approximation, exact for a constant load and as good as the replay's x
+  elsewhere. ``RunSimulation.u`` is then the effective command, command - u_load, so it
+  compares with the run's ``u``. Without a known load nothing changes.
+- **Control period** (closed loop). A run whose controller states ``period_s`` shorter than
+  its sample time T (a drive closing its loop at 1 ms, logged every 15 ms) is simulated at
+  h = period_s, k = T / h control periods per logged sample (`control_substeps`), over the
+  run's span, and returned at the logged instants (every k-th control period): the loop of
+  the run, not a k times slower one. On the fine grid the reference r is a cubic spline
+  through the logged r (its slope continuous: a chord-wise linear r kicks the D term by
+  kd r'' T / 2 at every logged instant, 4.8 N m on the rotary twin's rigid run;
+  ``reference_interpolation = "linear"`` for a reference that steps between samples, where a
+  spline would ring); a logged u_comp, the known load u_load and the measurement noise are
+  linearly interpolated; all are exact at the logged instants. The compensation switch and
+  the process noise are held over the k periods that follow their sample. Holding keeps the
+  noise's physical level: d is a force (V) applied over time, white at std q per logged
+  sample of T s, i.e. the density q² T the noise level of the bootstrap assumes (its first guess q = sqrt(var / (2 T band))); the same value over
+  the k periods gives each logged sample the same impulse K d T, so ``process_noise_V``
+  stays "V per logged sample" whatever the loop's period. Without ``period_s`` (or with
+  period_s = T) the loop runs at T, as before. Open-loop runs are unaffected: their logged
+  u is all that is known of the command.
 - **Noise** (for re-simulating a run as it was done, e.g. a bootstrap replicate): none unless
   given. ``process_noise_V`` is the disturbance d of eq. 14 per sample (open and closed loop);
   ``measurement_noise_mm`` is added to the true position before the encoder (closed loop: inside
   the loop; open loop: x = the rig's encoder reading of x_true + noise).
 
 The run is anything with the attributes of `mill_ident.campaign.Run` (t, u, x, r, u_comp,
-controller, compensation, compensation_from, compensation_mask(), file); model/ does not
+u_load, u_limit, controller, compensation, compensation_from, compensation_mask(), file); model/ does not
 import campaign/. Units: t s, x mm, v mm/s, u V.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import TYPE_CHECKING
 
 import numpy as np
+from scipy import interpolate
 
 from ..errors import StageError
 from ..units import CONTROLLER_CODES, VB_DEFAULT_MM_S
@@ -43,6 +73,10 @@ if TYPE_CHECKING:  # a plain dataclass; imported for the annotations only, so mo
 #: Largest departure of any sample interval from the median, as a fraction of it, that a
 #: simulation of a run (which assumes one sample time) accepts.
 SAMPLE_TIME_TOLERANCE = 0.05
+#: How a closed-loop run's logged reference reaches a shorter control period (`simulate_run`).
+REFERENCE_INTERPOLATIONS = ("cubic", "linear")
+#: How far (relative) T / controller.period_s may be from a whole number (campaign.toml's check).
+CONTROL_PERIOD_RTOL = 1e-6
 #: mm/s: an initial velocity estimate under this is taken as rest (the asymmetry ramp vb).
 REST_VELOCITY = VB_DEFAULT_MM_S
 
@@ -63,7 +97,9 @@ class RunSimulation:
     rig has a resolution). An open-loop run has no encoder in its loop: x is x_true there,
     unless a measurement noise is given (then the rig's encoder reading of x_true + noise).
     u: V, the command the simulation applied (open loop: the logged u, which the drive
-    saturates). u_comp: V, the feedforward part of u (None for an open-loop run).
+    saturates; closed loop under a known load: the command less the run's u_load, i.e. the
+    effective command the run's ``u`` holds). u_comp: V, the feedforward part of the command
+    (None for an open-loop run).
     """
 
     t: np.ndarray  # s
@@ -98,6 +134,40 @@ def uniform_sample_time(run: "Run") -> float:
         raise StageError(f"{run.file}: sampling is not uniform (an interval departs by {worst:.3g} s from the "
                          f"median {sample_time:.6g} s); a replay needs one sample time")
     return sample_time
+
+
+def control_substeps(run: "Run", sample_time: float) -> int:
+    """Control periods per logged sample, k = T / controller.period_s (1 without a period).
+
+    T: s, the run's sample time. A period at least T (within 1e-6) is 1; otherwise T must be a
+    whole multiple of it within 1e-6 relative (campaign/load.py checks the same), else StageError.
+    """
+    period = run.controller.period_s if run.controller is not None else None
+    if period is None:
+        return 1
+    period = check_positive(f"{run.file}: controller.period_s", period)
+    ratio = sample_time / period
+    k = round(ratio)
+    if k < 1 or abs(ratio - k) > CONTROL_PERIOD_RTOL * ratio:
+        raise StageError(f"{run.file}: controller.period_s = {period:g} s does not divide the sample time "
+                         f"{sample_time:.9g} s a whole number of times ({ratio:.6g}); expected T / period_s "
+                         f"a whole number >= 1")
+    return int(k)
+
+
+def _fine(values: np.ndarray, k: int, *, how: str) -> np.ndarray:
+    """Per-sample ``values`` on a grid k times finer, (n - 1) k + 1 points, equal at the samples:
+    "hold" (each value over the k points from its sample), "linear" or "cubic" (scipy's
+    not-a-knot `CubicSpline`: a continuous slope, which the D term of a loop differentiates)."""
+    m = (values.size - 1) * k + 1
+    if how == "hold":
+        return np.ascontiguousarray(values[np.arange(m) // k])
+    if how == "linear" or values.size < 3:
+        return np.interp(np.arange(m) / k, np.arange(values.size), values)
+    spline = interpolate.CubicSpline(np.arange(values.size, dtype=float), values)
+    fine = spline(np.arange(m) / k)
+    fine[::k] = values  # exact at the logged instants
+    return np.ascontiguousarray(fine)
 
 
 def initial_velocity(run: "Run", params: Params, sample_time: float, *, encoder_resolution: float = 0.0,
@@ -149,13 +219,15 @@ def _encoder(x: np.ndarray, resolution: float) -> np.ndarray:
 
 def simulate_run(run: "Run", params: Params, *, rig: LoopSettings = IDEAL_RIG, sample_time: float | None = None,
                  v0: float | None = None, z0: float | None = None, process_noise_V: np.ndarray | None = None,
-                 measurement_noise_mm: np.ndarray | None = None) -> RunSimulation:
+                 measurement_noise_mm: np.ndarray | None = None,
+                 reference_interpolation: str = "cubic") -> RunSimulation:
     """Simulate ``params`` through ``run`` as the run was done (rules in the module docstring).
 
     run: a campaign run (t s, u V, x mm; r mm and controller for a closed-loop run).
     params: the plant (needs ``motor``); also the model feedforward of a compensated closed
         loop run that logged no u_comp.
-    rig: the simulated rig (encoder resolution, DAC bits, saturation, sub-steps).
+    rig: the simulated rig (encoder resolution, DAC bits, saturation, sub-steps); the run's
+        own ``u_limit`` (V, when not None) replaces ``rig.u_saturation``.
     sample_time: s; None takes the run's median interval and refuses non-uniform sampling
         (`uniform_sample_time`).
     v0: initial velocity, mm/s; None estimates it (`initial_velocity`).
@@ -165,6 +237,13 @@ def simulate_run(run: "Run", params: Params, *, rig: LoopSettings = IDEAL_RIG, s
         none. An open-loop run then reads x = the rig's encoder of (x_true + noise); without it
         an open-loop run's x is x_true, as before.
 
+    reference_interpolation: "cubic" or "linear", how the logged r reaches the control periods
+        of a run whose ``controller.period_s`` is shorter than its sample time (module
+        docstring, "Control period"); no effect on any other run.
+
+    A closed-loop run with a known load (``run.u_load`` not None) is driven against it (module
+    docstring, "Known load").
+
     Raises StageError for a run or parameters that cannot be simulated (no motor constant,
     non-uniform sampling, an unknown controller type, non-finite or mismatched columns).
     """
@@ -172,6 +251,8 @@ def simulate_run(run: "Run", params: Params, *, rig: LoopSettings = IDEAL_RIG, s
         raise StageError("simulating a run needs the motor constant K ('motor' section of the parameters)")
     if not isinstance(rig, LoopSettings):
         raise StageError(f"rig must be a LoopSettings, got {type(rig).__name__}")
+    if run.u_limit is not None and float(run.u_limit) != rig.u_saturation:
+        rig = replace(rig, u_saturation=check_positive(f"{run.file}: u_limit", run.u_limit))
     t = np.asarray(run.t, dtype=float)
     n = t.size
     u = check_signal(f"{run.file}: u", run.u, n)
@@ -211,12 +292,39 @@ def simulate_run(run: "Run", params: Params, *, rig: LoopSettings = IDEAL_RIG, s
         compensation = run.compensation_mask()
         source = "model" if compensation.any() else "none"
         u_comp_given, compensator = None, params
-    loop = simulate_closed_loop(params, sample_time=sample_time, reference=check_signal(f"{run.file}: r", run.r, n),
+    # the known load on the logged path (module docstring): d = u_load (+ process noise), V per sample
+    u_load = None if run.u_load is None else check_signal(f"{run.file}: u_load", run.u_load, n)
+    reference = check_signal(f"{run.file}: r", run.r, n)
+    k = control_substeps(run, sample_time)
+    if reference_interpolation not in REFERENCE_INTERPOLATIONS:
+        raise StageError(f"reference_interpolation must be one of {', '.join(REFERENCE_INTERPOLATIONS)}, "
+                         f"got {reference_interpolation!r}")
+    noise = process_noise_V
+    if k > 1:  # the loop's own period (module docstring, "Control period")
+        reference = _fine(reference, k, how=reference_interpolation)
+        compensation = _fine(compensation, k, how="hold")
+        if u_comp_given is not None:
+            u_comp_given = _fine(u_comp_given, k, how="linear")
+        if measurement_noise_mm is not None:
+            measurement_noise_mm = _fine(measurement_noise_mm, k, how="linear")
+        if noise is not None:
+            noise = _fine(noise, k, how="hold")
+    load_fine = None if u_load is None else (u_load if k == 1 else _fine(u_load, k, how="linear"))
+    disturbance = noise
+    if load_fine is not None:
+        disturbance = load_fine if noise is None else load_fine + noise
+    loop = simulate_closed_loop(params, sample_time=sample_time / k, reference=reference,
                                 controller_type=controller.type, kp=controller.kp, ki=controller.ki,
                                 kd=controller.kd, kv=controller.kv, compensation=compensation,
                                 compensator=compensator, u_comp_given=u_comp_given, settings=rig,
                                 x0=x0, v0=v0, z0=z0, measurement_noise=measurement_noise_mm,
-                                disturbance=process_noise_V)
-    return RunSimulation(t=t, x=loop.x_meas, x_true=loop.x, v=loop.v, u=loop.u, u_comp=loop.u_comp,
+                                disturbance=disturbance)
+    x_meas, x_true, v, u_loop = loop.x_meas, loop.x, loop.v, loop.u
+    u_comp_loop = loop.u_comp
+    if k > 1:  # back at the logged instants: every k-th control period
+        x_meas, x_true, v, u_loop = x_meas[::k], x_true[::k], v[::k], u_loop[::k]
+        u_comp_loop = None if u_comp_loop is None else u_comp_loop[::k]
+    u_effective = u_loop if u_load is None else u_loop - u_load
+    return RunSimulation(t=t, x=x_meas, x_true=x_true, v=v, u=u_effective, u_comp=u_comp_loop,
                          mode=MODE_CLOSED_LOOP, compensation_source=source, sample_time=sample_time,
                          x0=x0, v0=v0, z0=z0)

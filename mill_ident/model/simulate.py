@@ -186,18 +186,24 @@ def as_plant(params: Params | PlantArrays) -> PlantArrays:
 def compensator_arrays(params: Params) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """The feedforward of ``params`` for `_closed_loop_kernels._feedforward`: (comp, orders, a, b, phase).
 
-    Ripple (eq. 16-17), static friction F_ss (eq. 37, with a3) and the constant offset.
-    Missing parts contribute nothing. comp = [P, a0, a1, v0, a2, a3, vb, offset].
+    Ripple (eq. 16-17), static friction F_ss (eq. 37, with a3, in the identified map's form:
+    per-direction terms, exponent delta) and the constant offset. Missing parts contribute
+    nothing. comp = [P, a0, a1, v0, a2, a3, vb, offset, a0_neg, a1_neg, v0_neg, a2_neg, delta],
+    NaN where a negative-direction term is the positive one's.
     """
-    comp = np.zeros(8)
+    comp = np.zeros(13)
     comp[0] = 1.0
     comp[3] = 1.0
     comp[6] = 0.05
+    comp[8:12] = np.nan
+    comp[12] = DELTA_MODEL
     if params.ripple is not None:
         comp[0] = params.ripple.period
     fr = params.friction
     if fr is not None:
         comp[1:7] = [fr.a0, fr.a1, fr.v0, fr.a2, fr.a3, fr.vb]
+        comp[8:12] = [np.nan if value is None else value for value in (fr.a0_neg, fr.a1_neg, fr.v0_neg, fr.a2_neg)]
+        comp[12] = DELTA_MODEL if fr.delta is None else fr.delta
     elif params.motor is not None:
         comp[1] = params.motor.f_c
         comp[4] = params.motor.c_v

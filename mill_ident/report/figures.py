@@ -9,6 +9,10 @@ out because their stage was skipped. An artifact missing for a stage that ran is
 `StageError` naming the file and the dataset. The figures beyond the dissertation are
 optional: drawn when their artifacts are there (a presliding run was fitted, bootstrap
 replicates were kept), otherwise simply absent.
+
+Every unit a label or caption names is the campaign's (`FitDocument.units`, through
+`CampaignUnits.label`): mm, µm, mm/s and V on a linear axis in V, deg, mdeg, deg/s and N·m on a
+rotary axis in N m. The plot functions get the units object as their ``units`` keyword.
 """
 
 from __future__ import annotations
@@ -29,7 +33,7 @@ from .plots import (PreslidingBurst, ReplicateDistribution, RippleRun, plot_conv
                     plot_presliding_bursts, plot_replicate_distributions, plot_rigid_acceleration,
                     plot_rigid_velocity, plot_ripple_amplitude, plot_ripple_control, plot_ripple_model,
                     plot_ripple_spectrum, plot_static_map, plot_step_response, plot_tracking_control,
-                    plot_tracking_error)
+                    plot_tracking_error, squared_unit)
 
 #: Most ripple runs drawn as panels of one figure (more are thinned evenly).
 MAX_RIPPLE_PANELS = 6
@@ -160,6 +164,7 @@ def _fit_get(data: ReportData, stage: str):
 
 def _ripple_figures(data: ReportData) -> list[_Drawn]:
     get = _fit_get(data, "ripple")
+    units = data.fit.units
     ripple = data.fit.params.ripple
     nominal = get(names.RIPPLE_NOMINAL_U).ravel()
     orders = [int(h.order) for h in ripple.harmonics]
@@ -188,21 +193,23 @@ def _ripple_figures(data: ReportData) -> list[_Drawn]:
                   else f"{len(shown)} of {len(runs)} runs, spread over the applied loads")
     lines = [f"{h.a:.4g} u {'+' if h.b >= 0 else '-'} {abs(h.b):.4g}" for h in ripple.harmonics]
     amplitude = plot_ripple_amplitude(nominal, get(names.RIPPLE_AMPLITUDE), get(names.RIPPLE_AMPLITUDE_STD), orders,
-                                      get(names.RIPPLE_AMPLITUDE_CURVE_U), get(names.RIPPLE_AMPLITUDE_CURVE), lines)
+                                      get(names.RIPPLE_AMPLITUDE_CURVE_U), get(names.RIPPLE_AMPLITUDE_CURVE), lines,
+                                      units=units)
     orders_text = ", ".join(str(o) for o in orders)
     return [
-        ("ripple_control", plot_ripple_control(shown),
+        ("ripple_control", plot_ripple_control(shown, units=units),
          f"Control signal of the PI-controlled constant-speed jogs, resampled at equal distances, and its mean "
          f"over whole periods (the nominal control u_nom); {shown_note}, ordered by u_nom. The variation about "
          f"the mean is the force ripple."),
-        ("ripple_spectrum", plot_ripple_spectrum(runs, orders, ripple.period),
+        ("ripple_spectrum", plot_ripple_spectrum(runs, orders, ripple.period, units=units),
          f"Amplitude spectrum of the control signal over spatial frequency, one line per run. Dotted lines mark "
-         f"the harmonic orders kept in the model (n = {orders_text}) at n/P, P = {ripple.period:.3f} mm."),
+         f"the harmonic orders kept in the model (n = {orders_text}) at n/P, P = {ripple.period:.3f} "
+         f"{units.label('mm')}."),
         ("ripple_amplitude", amplitude,
          "Signed amplitude of each harmonic per run (at the common phase of the model, error bars one standard "
          "deviation) against the run's nominal control, with the identified linear amplitude function "
          "g_n(u) = a_n u + b_n (eq. 17). A flat line is a current-independent harmonic."),
-        ("ripple_model", plot_ripple_model(shown),
+        ("ripple_model", plot_ripple_model(shown, units=units),
          f"Measured ripple (control less the run's offset and linear trend) and the identified model f_r(x, u) "
          f"(eq. 16-17) over position; {shown_note}."),
     ]
@@ -210,15 +217,18 @@ def _ripple_figures(data: ReportData) -> list[_Drawn]:
 
 def _rigid_figure(data: ReportData) -> _Drawn:
     get = _fit_get(data, "rigid")
-    k_text = f" Identified K = {data.fit.params.motor.K:.2f} mm/(s² V)."
+    units = data.fit.units
+    k_text = f" Identified K = {data.fit.params.motor.K:.2f} {units.label('mm/(s² V)')}."
     if data.fit_artifacts.has(names.RIGID_V_SIMULATED):
         rel = data.fit.diagnostic("rigid", "figure", "velocity_relative_error_percent")
         return ("rigid", plot_rigid_velocity(get(names.RIGID_T), get(names.RIGID_V_MEASURED),
-                                             get(names.RIGID_V_SIMULATED), get(names.RIGID_V_ERROR)),
+                                             get(names.RIGID_V_SIMULATED), get(names.RIGID_V_ERROR),
+                                             units=units),
                 f"(a) Measured velocity of the rigid-body run and the identified model simulated on the same "
                 f"input; (b) their difference (relative error {rel:.2f} %).{k_text}")
     return ("rigid", plot_rigid_acceleration(get(names.RIGID_T_REGRESSION), get(names.RIGID_A_MEASURED),
-                                             get(names.RIGID_A_PREDICTED), get(names.RIGID_A_ERROR)),
+                                             get(names.RIGID_A_PREDICTED), get(names.RIGID_A_ERROR),
+                                             units=units),
             "(a) Filtered measured acceleration of the rigid-body run and the inverse dynamic model's prediction "
             "dv/dt = K (u - c_v v - f_c sign(v) - offset); (b) their difference. (No velocity simulation: "
             f"{data.fit.diagnostic('rigid', 'figure', 'velocity')}.){k_text}")
@@ -227,12 +237,13 @@ def _rigid_figure(data: ReportData) -> _Drawn:
 def _static_figures(data: ReportData) -> list[_Drawn]:
     get = _fit_get(data, "static")
     history, speed = get(names.STATIC_PSO_HISTORY), get(names.STATIC_SPEED)
+    units = data.fit.units
     return [
-        ("static_convergence", plot_convergence(history, "cost g_static (V²)"),
+        ("static_convergence", plot_convergence(history, f"cost g_static ({squared_unit(units, 'V')})"),
          f"Best value of the static cost g_static (eq. 32, with the asymmetry term of eq. 37) per particle-swarm "
          f"iteration, {history.size} iterations."),
         ("static_map", plot_static_map(speed, get(names.STATIC_FRICTION), get(names.STATIC_CURVE_SPEED),
-                                       get(names.STATIC_CURVE_FRICTION)),
+                                       get(names.STATIC_CURVE_FRICTION), units=units),
          f"Static speed-friction map: mean control of {speed.size} constant-speed runs (both directions) and the "
          f"identified steady-state friction F_ss(v) = sign(v) g(v) + a2 v - a3 s(v) (eq. 37)."),
     ]
@@ -252,6 +263,7 @@ def _dynamic_figures(data: ReportData) -> tuple[list[tuple[_Drawn, str]], list[t
     """The convergence figure and one stick-slip figure per open-loop dynamic run (with its title
     suffix), and the figures left out (key, reason)."""
     get = _fit_get(data, "dynamic")
+    units = data.fit.units
     history = get(names.DYNAMIC_PSO_HISTORY)
     joint = bool(_stage_runs(data, "presliding"))
     if joint:
@@ -263,7 +275,7 @@ def _dynamic_figures(data: ReportData) -> tuple[list[tuple[_Drawn, str]], list[t
                        + (f"; the least-squares polish of the joint cost ends at {polished:.4g}" if
                           isinstance(polished, (int, float)) else "") + ".")
     else:
-        convergence = (plot_convergence(history, "cost g_dynamic (mm²)"),
+        convergence = (plot_convergence(history, f"cost g_dynamic ({squared_unit(units, 'mm')})"),
                        f"Best value of the dynamic cost g_dynamic (eq. 33) per particle-swarm iteration over "
                        f"sigma0, sigma1 and a3', {history.size} iterations.")
     drawn: list[tuple[_Drawn, str]] = [(("dynamic_convergence",) + convergence, "")]
@@ -274,21 +286,22 @@ def _dynamic_figures(data: ReportData) -> tuple[list[tuple[_Drawn, str]], list[t
     first = open_loop[0]["file"] if open_loop else ""
     drawn.append((("dynamic_response", plot_dynamic_response(get(names.DYNAMIC_T), get(names.DYNAMIC_U),
                                                              get(names.DYNAMIC_X_MEASURED),
-                                                             get(names.DYNAMIC_X_SIMULATED)),
+                                                             get(names.DYNAMIC_X_SIMULATED), units=units),
                    (f"Run {first}: " if len(open_loop) > 1 else "")
                    + f"(a) Small, slow sinusoidal open-loop excitation that makes the axis stick and slip (Fig. 26); "
                      f"(b) measured position and the full model (eq. 38) simulated on the same input (Fig. 28); "
-                     f"rms difference {rms_um:.2f} µm."), first))
+                     f"rms difference {rms_um:.2f} {units.label('µm')}."), first))
     for j, run in enumerate(open_loop[1:], start=1):
         def run_get(name: str, j: int = j, file: str = run["file"]) -> np.ndarray:
             return data.fit_artifacts.get(names.dynamic_run(name, j), needed_by=f"the dynamic run {file}")
         sse, n = run.get("sse_mm2"), run.get("n_samples")
-        rms = (f"; rms difference {1e3 * (sse / n) ** 0.5:.2f} µm" if isinstance(sse, (int, float))
+        rms = (f"; rms difference {1e3 * (sse / n) ** 0.5:.2f} {units.label('µm')}" if isinstance(sse, (int, float))
                and isinstance(n, int) and n > 0 else "")
         drawn.append((("dynamic_response", plot_dynamic_response(run_get(names.DYNAMIC_RUN_T),
                                                                  run_get(names.DYNAMIC_RUN_U),
                                                                  run_get(names.DYNAMIC_RUN_X_MEASURED),
-                                                                 run_get(names.DYNAMIC_RUN_X_SIMULATED)),
+                                                                 run_get(names.DYNAMIC_RUN_X_SIMULATED),
+                                                                 units=units),
                        f"Run {run['file']}: (a) the open-loop excitation; (b) measured position and the full model "
                        f"(eq. 38) simulated on the same input{rms}."), run["file"]))
     return drawn, []
@@ -328,11 +341,11 @@ def _presliding_label(data: ReportData, index: int) -> str:
 
 
 def _bristle_text(data: ReportData) -> str:
-    """σ0 and σ1 as the fit states them: value, interval, flag."""
+    """σ0 and σ1 as the fit states them: value (in the campaign's units), interval, flag."""
     parts = []
     for p in data.fit.parameter_values():
         if p.spec.section == "friction" and p.spec.name in ("sigma0", "sigma1"):
-            text = f"{p.spec.name} = {p.value:.4g} {p.spec.unit}"
+            text = f"{p.spec.name} = {p.value:.4g} {data.fit.unit_of(p.spec)}"
             if p.interval is not None:
                 text += f" ({100 * data.fit.interval_level:g} % interval {p.interval_text()})"
             if p.flag:
@@ -383,14 +396,14 @@ def _presliding_figure(data: ReportData, index: int) -> _Drawn:
     chi2 = (f" The row titles give each burst's share of the chi-square of the fit (per-burst harmonics of u and "
             f"r - x against the replays), {run['chi2']:.4g} over {run.get('n_statistics', 'its')} statistics."
             if _number(run.get("chi2")) is not None else "")
-    caption = (f"Run {label}: the axis held at x0 = {x0:.4f} mm by its position controller, the reference a "
-               f"series of sinusoidal bursts from inside the pre-sliding regime to gross sliding (model.md, \"the "
-               f"presliding experiment\"); {shown_note}. (a) command u, measured and simulated (the mean of the "
-               f"closed-loop replays at the estimate: logged controller on the logged reference, encoder, DAC and "
-               f"process noise); (b) position about x0; (c) the hysteresis loop: measured friction (command less "
-               f"the inertial part) against the measured deflection, and the noise-free model's friction "
-               f"against its deflection.{chi2} {_bristle_text(data)}.")
-    return ("presliding", plot_presliding_bursts(bursts), caption)
+    caption = (f"Run {label}: the axis held at x0 = {x0:.4f} {data.fit.units.label('mm')} by its position "
+               f"controller, the reference a series of sinusoidal bursts from inside the pre-sliding regime to "
+               f"gross sliding (model.md, \"the presliding experiment\"); {shown_note}. (a) command u, measured "
+               f"and simulated (the mean of the closed-loop replays at the estimate: logged controller on the "
+               f"logged reference, encoder, DAC and process noise); (b) position about x0; (c) the hysteresis "
+               f"loop: measured friction (command less the inertial part) against the measured deflection, and "
+               f"the noise-free model's friction against its deflection.{chi2} {_bristle_text(data)}.")
+    return ("presliding", plot_presliding_bursts(bursts, units=data.fit.units), caption)
 
 
 def _distribution_figure(data: ReportData) -> _Drawn | None:
@@ -404,7 +417,8 @@ def _distribution_figure(data: ReportData) -> _Drawn | None:
         if value is None or not data.fit_artifacts.has(dataset):
             continue
         panels.append(ReplicateDistribution(
-            label=name, unit=parameter(section, name).unit, replicates=data.fit_artifacts.get(dataset).ravel(), estimate=float(value),
+            label=name, unit=data.fit.unit_of(parameter(section, name)),
+            replicates=data.fit_artifacts.get(dataset).ravel(), estimate=float(value),
             interval=data.fit.interval(section, name), level=data.fit.interval_level,
             flag=data.fit.flag(section, name)))
     if not panels:
@@ -445,18 +459,19 @@ def _run_signals(data: ReportData, run: ValidatedRun):
 def _step_figure(data: ReportData, run: ValidatedRun) -> _Drawn:
     get, optional = _run_signals(data, run)
     ideal = optional(names.VALIDATE_X_IDEAL)
+    units = data.fit.units
     fig = plot_step_response(get(names.VALIDATE_T), get(names.VALIDATE_X_MEASURED), get(names.VALIDATE_X_REPLAYED),
-                             ideal, get(names.VALIDATE_R))
+                             ideal, get(names.VALIDATE_R), units=units)
     text = f"Run {run.file}: step of the reference under P control"
     if run.step is None:
         text += (" with the identified ripple and friction as feedforward. No oscillation test: "
                  + "; ".join(run.notes) + ".")
     else:
         meas, rep = run.step["measured"], run.step["replayed"]
-        text += (f" (kp = {run.step['kp_V_per_mm']:.4g} V/mm) with the identified ripple and friction as "
-                 f"feedforward. With perfect compensation the loop is K kp / (s² + K kp) (eq. 42): an undamped "
-                 f"oscillation. Oscillation frequency measured {_fmt(meas['frequency_hz'], '.4g')} Hz, replayed "
-                 f"{_fmt(rep['frequency_hz'], '.4g')} Hz; envelope growth per cycle measured "
+        text += (f" (kp = {run.step['kp_V_per_mm']:.4g} {units.label('V/mm')}) with the identified ripple and "
+                 f"friction as feedforward. With perfect compensation the loop is K kp / (s² + K kp) (eq. 42): "
+                 f"an undamped oscillation. Oscillation frequency measured {_fmt(meas['frequency_hz'], '.4g')} "
+                 f"Hz, replayed {_fmt(rep['frequency_hz'], '.4g')} Hz; envelope growth per cycle measured "
                  f"{_fmt(meas['envelope_growth_per_cycle'], '+.2%')}, replayed "
                  f"{_fmt(rep['envelope_growth_per_cycle'], '+.2%')}.")
     if ideal is None:
@@ -467,6 +482,8 @@ def _step_figure(data: ReportData, run: ValidatedRun) -> _Drawn:
 def _tracking_figures(data: ReportData, run: ValidatedRun) -> list[_Drawn]:
     get, optional = _run_signals(data, run)
     t = get(names.VALIDATE_T)
+    units = data.fit.units
+    u_unit, um_unit = units.label("V"), units.label("µm")
     tracking, control = run.tracking, run.control
     switch = tracking["switch_time_s"] if tracking is not None else None
     switch_text = f"from t = {switch:g} s (dashed line)" if switch is not None else "part way (switch time unknown)"
@@ -480,25 +497,25 @@ def _tracking_figures(data: ReportData, run: ValidatedRun) -> list[_Drawn]:
     control_stats = ""
     if control is not None:
         m, r = control["measured"], control["replayed"]
-        control_stats = (f" RMS of {control['signal']}: measured {_fmt(m['rms_off_V'])} V off, "
-                         f"{_fmt(m['rms_on_V'])} V on; replayed {_fmt(r['rms_off_V'])} V off, "
-                         f"{_fmt(r['rms_on_V'])} V on.")
+        control_stats = (f" RMS of {control['signal']}: measured {_fmt(m['rms_off_V'])} {u_unit} off, "
+                         f"{_fmt(m['rms_on_V'])} {u_unit} on; replayed {_fmt(r['rms_off_V'])} {u_unit} off, "
+                         f"{_fmt(r['rms_on_V'])} {u_unit} on.")
     stats = ""
     if tracking is not None:
         m, rp = tracking["measured"], tracking["replayed"]
 
         def um(v: Any) -> str:
-            return f"{1e3 * v:.2f} µm" if isinstance(v, (int, float)) and not isinstance(v, bool) else "n/a"
+            return f"{1e3 * v:.2f} {um_unit}" if isinstance(v, (int, float)) and not isinstance(v, bool) else "n/a"
 
         stats = (f" RMS error measured {um(m['rms_before_mm'])} off, {um(m['rms_after_mm'])} on "
                  f"(factor {_fmt(m['reduction_rms'])}); replayed {um(rp['rms_before_mm'])} off, "
                  f"{um(rp['rms_after_mm'])} on (factor {_fmt(rp['reduction_rms'])}).")
     return [
         ("tracking_error", plot_tracking_error(t, get(names.VALIDATE_E_MEASURED), get(names.VALIDATE_E_REPLAYED),
-                                               switch),
+                                               switch, units=units),
          f"Run {run.file}: tracking error of the pole-placement controller on a sinusoidal reference, feedforward "
          f"compensation off, then on {switch_text}; measured and replayed on the identified model.{stats}"),
-        ("tracking_control", plot_tracking_control(t, u_meas, u_rep, switch, signal=signal),
+        ("tracking_control", plot_tracking_control(t, u_meas, u_rep, switch, signal=signal, units=units),
          f"Run {run.file}: {control_text} of the same run. Without compensation the controller supplies the "
          f"friction and ripple besides the inertial force; with compensation on {switch_text} the feedforward "
          f"takes friction and ripple over.{control_stats}"),

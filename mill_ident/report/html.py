@@ -89,6 +89,19 @@ def sections_context(figures: Sequence[ReportFigure], left_out: Sequence[LeftOut
     return out
 
 
+def axis_kind(data: ReportData) -> str:
+    """The report's kicker: ``Feed-axis`` on a linear axis, ``Rotary-axis`` on a rotary one (params.json ``units``)."""
+    return "Rotary-axis" if data.fit.units.rotary else "Feed-axis"
+
+
+def units_context(data: ReportData) -> dict[str, str]:
+    """The campaign's units as the page names them (``unit_u`` V, ``unit_x`` mm, ``unit_v`` mm/s on a
+    linear axis in V; N·m, deg, deg/s on a rotary one) and the kicker (`axis_kind`)."""
+    units = data.fit.units
+    return {"axis_kind": axis_kind(data), "unit_u": units.label("V"), "unit_x": units.label("mm"),
+            "unit_v": units.label("mm/s")}
+
+
 def generated_text(generated: datetime | None) -> str:
     """When the report was made, as shown on it (now, UTC, unless ``generated`` is given)."""
     when = generated or datetime.now(timezone.utc)
@@ -113,7 +126,7 @@ def render_html(data: ReportData, figures: Sequence[ReportFigure], left_out: Seq
         "validation_number": FIRST_FIGURE_SECTION + len(SECTIONS), "validation_table": validation_table(data),
         "detail_tables": validation_detail_tables(data), "has_validation": data.validation is not None,
         "provenance_tables": provenance_tables(data), "group_mark": GROUP, "warnings": report_warnings(data),
-        "axis_phrase": axis_phrase(data), "static_map_tables": static_map_tables(data),
+        "axis_phrase": axis_phrase(data), "static_map_tables": static_map_tables(data), **units_context(data),
     }
     page = _environment().get_template("report.html").render(**context)
     return add_contour_section(page, data.contour)

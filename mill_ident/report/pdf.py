@@ -23,7 +23,7 @@ from matplotlib.figure import Figure
 from .. import __version__
 from . import fonts
 from .figures import SECTIONS, LeftOut, ReportFigure
-from .html import FIRST_FIGURE_SECTION, generated_text
+from .html import FIRST_FIGURE_SECTION, axis_kind, generated_text
 from .load import ReportData
 from .contour import contour_pdf_pages
 from .tables import (GROUP, Table, axis_phrase, campaign_table, highlights, kinds_line, parameter_table, provenance_tables,
@@ -191,8 +191,8 @@ def text_pages(data: ReportData, figures: Sequence[ReportFigure], left_out: Sequ
                generated: datetime | None = None) -> list[list[tuple[float, _Line]]]:
     """The laid-out text part of the PDF (a list of pages of (baseline pt, line))."""
     pages = _Pages()
-    pages.add(_Line("FEED-AXIS IDENTIFICATION REPORT · DISSERTATION CHAPTER 2", size=8.0, family="sans-serif",
-                    colour="#5b6673"))
+    pages.add(_Line(f"{axis_kind(data).upper()} IDENTIFICATION REPORT · DISSERTATION CHAPTER 2", size=8.0,
+                    family="sans-serif", colour="#5b6673"))
     for chunk in textwrap.wrap(data.campaign, 60) or [""]:
         pages.add(_Line(chunk, size=17.0, weight="bold", family="sans-serif"))
     _paragraph(pages, f"Result folder {data.folder} · generated {generated_text(generated)} by mill-ident "
@@ -315,7 +315,8 @@ def write_pdf(path: "str | Path | BinaryIO", data: ReportData, figures: Sequence
     total = len(laid_out) + len(figures) + len(contour_pages)
     when = generated or datetime.now(timezone.utc)
     title = f"mill-ident report: {data.campaign}"
-    metadata = {"Title": title, "Creator": f"mill-ident {__version__}", "Subject": "feed-axis identification",
+    metadata = {"Title": title, "Creator": f"mill-ident {__version__}",
+                "Subject": f"{axis_kind(data).lower()} identification",
                 "CreationDate": when if when.tzinfo else when.replace(tzinfo=timezone.utc), "ModDate": None}
     with matplotlib.rc_context({"pdf.fonttype": 42, **fonts.rc()}):
         with PdfPages(path, metadata=metadata) as pdf:

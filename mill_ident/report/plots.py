@@ -1,8 +1,12 @@
 """The plots of dissertation chapter 2 as pure functions: arrays in, a new matplotlib Figure out.
 
-Units are in the argument names. Every number drawn is one given; nothing is computed from
-the data here beyond scaling to the axis unit (mm to µm). Figures use the Agg canvas and never
-pyplot, so no global figure state is created or leaked. Which arrays go in is decided by
+Units are in the argument names, in model.md's units (mm, V; the campaign's canonical units
+on another rig: deg and N·m on a rotary axis, the same numbers). Every label that names a unit
+goes through the ``units`` keyword (`mill_ident.units.CampaignUnits.label`, default mm and V),
+so a rotary campaign's figures say deg, deg/s, N·m. Every number drawn is one given; nothing is
+computed from the data here beyond scaling to the axis unit (mm to µm by 1e3, which on a rotary
+axis is deg to mdeg, the unit `CampaignUnits.label` gives for µm). Figures use the Agg canvas and
+never pyplot, so no global figure state is created or leaked. Which arrays go in is decided by
 `mill_ident.report.figures`.
 """
 
@@ -18,6 +22,8 @@ import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.ticker import MaxNLocator
+
+from ..units import DEFAULT_UNITS, CampaignUnits
 
 #: PNG resolution of the HTML figures, dots per inch (figures are 9 in wide).
 PNG_DPI = 110
@@ -42,6 +48,17 @@ def plain(text: Any) -> str:
     """``text`` safe for a matplotlib label: no mathtext (``$``), no legend-hiding leading ``_``."""
     s = str(text).replace("$", r"\$")
     return " " + s if s.startswith("_") else s
+
+
+def squared_unit(units: CampaignUnits, model_unit: str) -> str:
+    """The square of a model unit in the campaign's units: ``V²``, ``mm²``; ``(N·m)²`` for a compound one."""
+    shown = units.label(model_unit)
+    return f"({shown})²" if any(c in shown for c in " ·/") else f"{shown}²"
+
+
+def milli_u(units: CampaignUnits) -> str:
+    """A thousandth of the campaign's u unit, as printed: ``mV`` (default), ``mN·m``, ``mA``."""
+    return "m" + units.u_label
 
 
 def _style(ax, xlabel: str, ylabel: str) -> None:
@@ -88,28 +105,31 @@ class RippleRun:
     amplitude_V: np.ndarray
 
 
-def plot_ripple_control(runs: Sequence[RippleRun]) -> Figure:
-    """Figs. 13-15: control signal of constant-speed jogs over position, with its mean (u_nominal)."""
+def plot_ripple_control(runs: Sequence[RippleRun], *, units: CampaignUnits = DEFAULT_UNITS) -> Figure:
+    """Figs. 13-15: control signal of constant-speed jogs over position, with its mean (u_nominal).
+    units: the campaign's units, for the labels."""
     fig = _figure(0.4 + 1.75 * len(runs))
     axes = fig.subplots(len(runs), 1, squeeze=False)[:, 0]
     for ax, run in zip(axes, runs):
         ax.plot(run.x_mm, run.u_V, color=MEASURED, linewidth=0.7, label="control u")
         ax.axhline(run.nominal_u_V, color=MODEL, linewidth=1.4, linestyle="--",
-                   label=f"mean u_nom {run.nominal_u_V:.4f} V")
+                   label=f"mean u_nom {run.nominal_u_V:.4f} {units.label('V')}")
         ax.set_title(plain(run.label), loc="right", fontsize=9)
-        _style(ax, "position x (mm)", "u (V)")
+        _style(ax, units.label("position x (mm)"), units.label("u (V)"))
         ax.legend(loc="upper right", fontsize=8, framealpha=0.85)
     return fig
 
 
-def plot_ripple_spectrum(runs: Sequence[RippleRun], orders: Sequence[int], period_mm: float) -> Figure:
-    """Fig. 16: spatial amplitude spectrum of the control signal, chosen harmonic orders marked at n/P."""
+def plot_ripple_spectrum(runs: Sequence[RippleRun], orders: Sequence[int], period_mm: float, *,
+                         units: CampaignUnits = DEFAULT_UNITS) -> Figure:
+    """Fig. 16: spatial amplitude spectrum of the control signal, chosen harmonic orders marked at n/P.
+    units: the campaign's units, for the labels."""
     fig = _figure(4.2)
     ax = fig.subplots()
     for j, run in enumerate(runs):
         ax.plot(run.frequency_per_mm, run.amplitude_V, linewidth=0.9,
                 color=ORDER_COLOURS[j % len(ORDER_COLOURS)], alpha=0.85,
-                label=f"{plain(run.label)} (u_nom {run.nominal_u_V:+.2f} V)")
+                label=f"{plain(run.label)} (u_nom {run.nominal_u_V:+.2f} {units.label('V')})")
     for n in orders:
         f = n / period_mm
         ax.axvline(f, color=ERROR, linewidth=0.9, linestyle=":")
@@ -117,17 +137,18 @@ def plot_ripple_spectrum(runs: Sequence[RippleRun], orders: Sequence[int], perio
                     textcoords="offset points", fontsize=8.5, color=ERROR, ha="center", va="bottom")
     ax.set_xlim(left=0)
     ax.set_ylim(bottom=0)
-    _style(ax, "spatial frequency (cycles/mm)", "amplitude (V)")
+    _style(ax, units.label("spatial frequency (cycles/mm)"), units.label("amplitude (V)"))
     ax.legend(loc="center right", fontsize=8, framealpha=0.9)
     return fig
 
 
 def plot_ripple_amplitude(nominal_u_V: np.ndarray, amplitude_V: np.ndarray, amplitude_std_V: np.ndarray,
                           orders: Sequence[int], curve_u_V: np.ndarray, curve_V: np.ndarray,
-                          curve_labels: Sequence[str]) -> Figure:
+                          curve_labels: Sequence[str], *, units: CampaignUnits = DEFAULT_UNITS) -> Figure:
     """Fig. 17: signed amplitude of each harmonic per run (runs x orders, error bars one standard
     deviation) against the nominal control, with the identified line g_n(u) = a_n u + b_n (eq. 17)
-    given as ``curve_V`` (points x orders) over ``curve_u_V``, labelled ``curve_labels``."""
+    given as ``curve_V`` (points x orders) over ``curve_u_V``, labelled ``curve_labels``.
+    units: the campaign's units, for the labels."""
     n_orders = len(orders)
     cols = min(n_orders, 3)
     rows = int(math.ceil(n_orders / cols))
@@ -140,23 +161,24 @@ def plot_ripple_amplitude(nominal_u_V: np.ndarray, amplitude_V: np.ndarray, ampl
         ax.plot(curve_u_V, curve_V[:, j], "-", color=IDEAL, linewidth=1.2, label=curve_labels[j])
         ax.axhline(0, color="#888", linewidth=0.6)
         ax.set_title(f"order n = {int(order)}", fontsize=10)
-        _style(ax, "nominal control u_nom (V)", "amplitude g_n (V)")
+        _style(ax, units.label("nominal control u_nom (V)"), units.label("amplitude g_n (V)"))
         ax.legend(fontsize=7.5, loc="best", framealpha=0.85)
     for ax in axes[n_orders:]:
         ax.set_visible(False)
     return fig
 
 
-def plot_ripple_model(runs: Sequence[RippleRun]) -> Figure:
-    """Fig. 18: measured ripple (control less offset and trend) vs the identified model, over position."""
+def plot_ripple_model(runs: Sequence[RippleRun], *, units: CampaignUnits = DEFAULT_UNITS) -> Figure:
+    """Fig. 18: measured ripple (control less offset and trend) vs the identified model, over position
+    (the residual in thousandths of the u unit, `milli_u`). units: the campaign's units, for the labels."""
     fig = _figure(0.4 + 1.75 * len(runs))
     axes = fig.subplots(len(runs), 1, squeeze=False)[:, 0]
     for ax, run in zip(axes, runs):
         ax.plot(run.x_mm, run.ripple_measured_V, color=MEASURED, linewidth=0.7, label="measured ripple")
         ax.plot(run.x_mm, run.ripple_model_V, color=MODEL, linewidth=1.2,
-                label=f"model (residual rms {run.residual_rms_V * 1e3:.2f} mV)")
+                label=f"model (residual rms {run.residual_rms_V * 1e3:.2f} {milli_u(units)})")
         ax.set_title(plain(run.label), loc="right", fontsize=9)
-        _style(ax, "position x (mm)", "ripple (V)")
+        _style(ax, units.label("position x (mm)"), units.label("ripple (V)"))
         ax.legend(loc="upper right", fontsize=8, framealpha=0.85)
     return fig
 
@@ -180,21 +202,22 @@ def _measured_model_error(t_s: np.ndarray, measured: np.ndarray, model: np.ndarr
 
 
 def plot_rigid_velocity(t_s: np.ndarray, v_measured_mm_s: np.ndarray, v_simulated_mm_s: np.ndarray,
-                        v_error_mm_s: np.ndarray) -> Figure:
-    """Fig. 23: (a) measured and simulated velocity, (b) their difference."""
+                        v_error_mm_s: np.ndarray, *, units: CampaignUnits = DEFAULT_UNITS) -> Figure:
+    """Fig. 23: (a) measured and simulated velocity, (b) their difference. units: the campaign's units."""
     return _measured_model_error(t_s, v_measured_mm_s, v_simulated_mm_s, v_error_mm_s,
                                  measured_label="measured", model_label="simulated (identified model)",
                                  model_width=1.1,
-                                 ylabel="velocity v (mm/s)", error_label="error (mm/s)")
+                                 ylabel=units.label("velocity v (mm/s)"), error_label=units.label("error (mm/s)"))
 
 
 def plot_rigid_acceleration(t_s: np.ndarray, a_measured_mm_s2: np.ndarray, a_predicted_mm_s2: np.ndarray,
-                            a_error_mm_s2: np.ndarray) -> Figure:
-    """Fig. 23 for closed-loop runs: (a) filtered vs predicted acceleration of the regression, (b) error."""
+                            a_error_mm_s2: np.ndarray, *, units: CampaignUnits = DEFAULT_UNITS) -> Figure:
+    """Fig. 23 for closed-loop runs: (a) filtered vs predicted acceleration of the regression, (b) error.
+    units: the campaign's units, for the labels."""
     return _measured_model_error(t_s, a_measured_mm_s2, a_predicted_mm_s2, a_error_mm_s2,
                                  measured_label="measured (filtered)", model_label="inverse model",
-                                 model_width=1.0, ylabel="acceleration (mm/s²)",
-                                 error_label="error (mm/s²)")
+                                 model_width=1.0, ylabel=units.label("acceleration (mm/s²)"),
+                                 error_label=units.label("error (mm/s²)"))
 
 
 # --- 2.5 friction -------------------------------------------------------------------------------
@@ -215,30 +238,32 @@ def plot_convergence(history: np.ndarray, cost_label: str) -> Figure:
 
 
 def plot_static_map(speed_mm_s: np.ndarray, friction_V: np.ndarray, curve_speed_mm_s: np.ndarray,
-                    curve_friction_V: np.ndarray) -> Figure:
-    """Fig. 25: steady-state friction (mean control) per constant speed and the fitted map (eq. 37)."""
+                    curve_friction_V: np.ndarray, *, units: CampaignUnits = DEFAULT_UNITS) -> Figure:
+    """Fig. 25: steady-state friction (mean control) per constant speed and the fitted map (eq. 37).
+    units: the campaign's units, for the labels."""
     fig = _figure(4.2)
     ax = fig.subplots()
     ax.plot(curve_speed_mm_s, curve_friction_V, color=MODEL, linewidth=1.4, label="identified F_ss(v), eq. 37")
     ax.plot(speed_mm_s, friction_V, "o", color=MEASURED, markersize=5, label="measured (mean control)")
     ax.axhline(0, color="#888", linewidth=0.6)
     ax.axvline(0, color="#888", linewidth=0.6)
-    _style(ax, "velocity v (mm/s)", "friction F (V)")
+    _style(ax, units.label("velocity v (mm/s)"), units.label("friction F (V)"))
     ax.legend(fontsize=8.5, loc="lower right")
     return fig
 
 
 def plot_dynamic_response(t_s: np.ndarray, u_V: np.ndarray, x_measured_mm: np.ndarray,
-                          x_simulated_mm: np.ndarray) -> Figure:
-    """Figs. 26 and 28: (a) the slow sinusoidal excitation, (b) measured vs simulated position."""
+                          x_simulated_mm: np.ndarray, *, units: CampaignUnits = DEFAULT_UNITS) -> Figure:
+    """Figs. 26 and 28: (a) the slow sinusoidal excitation, (b) measured vs simulated position.
+    units: the campaign's units, for the labels."""
     fig = _figure(5.6)
     ax_a, ax_b = fig.subplots(2, 1, sharex=True, height_ratios=(1, 1.6))
     ax_a.plot(t_s, u_V, color=IDEAL, linewidth=0.9)
-    _style(ax_a, "", "control u (V)")
+    _style(ax_a, "", units.label("control u (V)"))
     _panel_letter(ax_a, "a")
     ax_b.plot(t_s, x_measured_mm, color=MEASURED, linewidth=1.0, label="measured")
     ax_b.plot(t_s, x_simulated_mm, color=MODEL, linewidth=1.0, linestyle="--", label="simulated (LuGre model)")
-    _style(ax_b, "time t (s)", "position x (mm)")
+    _style(ax_b, "time t (s)", units.label("position x (mm)"))
     _panel_letter(ax_b, "b")
     ax_b.legend(fontsize=8, loc="best")
     return fig
@@ -246,8 +271,10 @@ def plot_dynamic_response(t_s: np.ndarray, u_V: np.ndarray, x_measured_mm: np.nd
 
 # --- 2.6 validation -------------------------------------------------------------------------------
 def plot_step_response(t_s: np.ndarray, x_measured_mm: np.ndarray, x_replayed_mm: np.ndarray,
-                       x_ideal_mm: np.ndarray | None, r_mm: np.ndarray) -> Figure:
-    """Fig. 29: closed-loop step response under P control: measured, replayed model, ideal double integrator."""
+                       x_ideal_mm: np.ndarray | None, r_mm: np.ndarray, *,
+                       units: CampaignUnits = DEFAULT_UNITS) -> Figure:
+    """Fig. 29: closed-loop step response under P control: measured, replayed model, ideal double integrator.
+    units: the campaign's units, for the labels."""
     fig = _figure(4.4)
     ax = fig.subplots()
     ax.plot(t_s, r_mm, color=REFERENCE, linewidth=1.0, label="reference r")
@@ -255,7 +282,7 @@ def plot_step_response(t_s: np.ndarray, x_measured_mm: np.ndarray, x_replayed_mm
         ax.plot(t_s, x_ideal_mm, color=IDEAL, linewidth=1.0, linestyle=":", label="ideal (perfect compensation)")
     ax.plot(t_s, x_measured_mm, color=MEASURED, linewidth=0.9, label="measured")
     ax.plot(t_s, x_replayed_mm, color=MODEL, linewidth=0.9, linestyle="--", label="replayed (identified model)")
-    _style(ax, "time t (s)", "position x (mm)")
+    _style(ax, "time t (s)", units.label("position x (mm)"))
     fig.legend(fontsize=8.5, loc="outside upper center", ncols=4, frameon=False)
     return fig
 
@@ -273,28 +300,30 @@ def _switch_marks(ax, switch_time_s: float | None, t_s: np.ndarray) -> None:
 
 
 def plot_tracking_error(t_s: np.ndarray, e_measured_mm: np.ndarray, e_replayed_mm: np.ndarray,
-                        switch_time_s: float | None) -> Figure:
-    """Fig. 30: tracking error r - x with feedforward compensation off, then on (from ``switch_time_s``)."""
+                        switch_time_s: float | None, *, units: CampaignUnits = DEFAULT_UNITS) -> Figure:
+    """Fig. 30: tracking error r - x with feedforward compensation off, then on (from ``switch_time_s``),
+    drawn in µm (mdeg on a rotary axis: the same factor 1e3). units: the campaign's units, for the labels."""
     fig = _figure(4.2)
     ax = fig.subplots()
     ax.plot(t_s, 1e3 * e_measured_mm, color=MEASURED, linewidth=0.6, label="measured")
     ax.plot(t_s, 1e3 * e_replayed_mm, color=MODEL, linewidth=0.6, alpha=0.85, label="replayed (identified model)")
     _switch_marks(ax, switch_time_s, t_s)
-    _style(ax, "time t (s)", "tracking error r - x (µm)")
+    _style(ax, "time t (s)", units.label("tracking error r - x (µm)"))
     fig.legend(fontsize=8.5, loc="outside upper center", ncols=2, frameon=False)
     return fig
 
 
 def plot_tracking_control(t_s: np.ndarray, u_measured_V: np.ndarray, u_replayed_V: np.ndarray,
-                          switch_time_s: float | None, *, signal: str = "u") -> Figure:
+                          switch_time_s: float | None, *, signal: str = "u",
+                          units: CampaignUnits = DEFAULT_UNITS) -> Figure:
     """Fig. 31: control signal of the tracking run (``signal`` names it, e.g. the feedback part
-    ``u - u_comp``), compensation off, then on."""
+    ``u - u_comp``), compensation off, then on. units: the campaign's units, for the labels."""
     fig = _figure(4.2)
     ax = fig.subplots()
     ax.plot(t_s, u_measured_V, color=MEASURED, linewidth=0.6, label=f"measured {signal}")
     ax.plot(t_s, u_replayed_V, color=MODEL, linewidth=0.6, alpha=0.85, label=f"replayed {signal}")
     _switch_marks(ax, switch_time_s, t_s)
-    _style(ax, "time t (s)", f"control {signal} (V)")
+    _style(ax, "time t (s)", f"control {signal} ({units.label('V')})")
     fig.legend(fontsize=8.5, loc="outside upper center", ncols=2, frameon=False)
     return fig
 
@@ -327,19 +356,20 @@ class PreslidingBurst:
     chi2: float | None = None
 
 
-def plot_presliding_bursts(bursts: Sequence[PreslidingBurst]) -> Figure:
+def plot_presliding_bursts(bursts: Sequence[PreslidingBurst], *, units: CampaignUnits = DEFAULT_UNITS) -> Figure:
     """A presliding run, one row per burst: (a) command u measured vs simulated over time,
     (b) position about the hold point x - x0 (µm), reference, measured and simulated,
-    (c) the hysteresis loop, friction against deflection (µm), measured vs model."""
+    (c) the hysteresis loop, friction against deflection (µm), measured vs model.
+    units: the campaign's units, for the labels (µm is mdeg on a rotary axis: the same factor 1e3)."""
     fig = _figure(0.7 + 1.75 * len(bursts))
     axes = fig.subplots(len(bursts), 3, squeeze=False, width_ratios=(1.25, 1.25, 1))
     for k, (row, burst) in enumerate(zip(axes, bursts)):
         ax_u, ax_x, ax_h = row
-        amplitude = f"{1e3 * burst.amplitude_mm:.3g} µm"
+        amplitude = f"{1e3 * burst.amplitude_mm:.3g} {units.label('µm')}"
         ax_u.plot(burst.t_s, burst.u_measured_V, color=MEASURED, linewidth=0.6, label="measured")
         ax_u.plot(burst.t_s, burst.u_simulated_V, color=MODEL, linewidth=0.9, linestyle="--",
                   label="simulated (ensemble mean)")
-        _style(ax_u, "time t (s)" if k == len(bursts) - 1 else "", "u (V)")
+        _style(ax_u, "time t (s)" if k == len(bursts) - 1 else "", units.label("u (V)"))
         chi2 = f", χ² {burst.chi2:.3g}" if burst.chi2 is not None else ""
         ax_u.set_title(f"burst {k + 1}: {amplitude}{chi2}", loc="left", fontsize=9)
         ax_x.plot(burst.t_s, 1e3 * (burst.r_mm - burst.x0_mm), color=REFERENCE, linewidth=0.9, label="reference r")
@@ -347,12 +377,13 @@ def plot_presliding_bursts(bursts: Sequence[PreslidingBurst]) -> Figure:
                   label="measured")
         ax_x.plot(burst.t_s, 1e3 * (burst.x_simulated_mm - burst.x0_mm), color=MODEL, linewidth=0.9, linestyle="--",
                   label="simulated")
-        _style(ax_x, "time t (s)" if k == len(bursts) - 1 else "", "x - x0 (µm)")
+        _style(ax_x, "time t (s)" if k == len(bursts) - 1 else "", units.label("x - x0 (µm)"))
         ax_h.plot(1e3 * (burst.x_measured_mm - burst.x0_mm), burst.friction_measured_V, color=MEASURED,
                   linewidth=1.4, alpha=0.75, label="measured")
         ax_h.plot(1e3 * burst.deflection_model_mm, burst.friction_model_V, color=MODEL, linewidth=0.9,
                   linestyle="--", label="model")
-        _style(ax_h, "deflection x - x0 (µm)" if k == len(bursts) - 1 else "", "friction F (V)")
+        _style(ax_h, units.label("deflection x - x0 (µm)") if k == len(bursts) - 1 else "",
+               units.label("friction F (V)"))
         if k == 0:
             ax_u.legend(fontsize=7.5, loc="upper right", framealpha=0.85)
             ax_x.legend(fontsize=7.5, loc="upper right", framealpha=0.85)
@@ -366,7 +397,8 @@ def plot_presliding_bursts(bursts: Sequence[PreslidingBurst]) -> Figure:
 class ReplicateDistribution:
     """The replicates of one parameter (bootstrap), its point estimate and interval as the fit states them.
 
-    label: the parameter's name; unit: its unit; interval: (low, high) at probability ``level``,
+    label: the parameter's name; unit: its unit as printed, already in the campaign's units
+    (`FitDocument.unit_of`: ``N·m/deg`` for sigma0 on a rotary axis); interval: (low, high) at probability ``level``,
     None when none is stated; flag: why it is poorly determined, None when it is not.
     """
 

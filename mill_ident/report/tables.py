@@ -159,9 +159,8 @@ class ReportWarning:
 
 
 def _units(data: ReportData) -> Any:
-    from ..units import DEFAULT_UNITS
-
-    return getattr(data.fit, "units", DEFAULT_UNITS)
+    """The campaign's `units.CampaignUnits` (`FitDocument.units`: mm and V when params.json declares none)."""
+    return data.fit.units
 
 
 def _unit(data: ReportData, model_unit: str) -> str:
@@ -210,11 +209,12 @@ def campaign_table(data: ReportData) -> Table:
                   fmt_number(r.travel_mm, 4), fmt_number(r.speed_min_mm_s, 4), fmt_number(r.speed_max_mm_s, 4),
                   fmt_number(r.u_min_V, 3), fmt_number(r.u_max_V, 3), "; ".join(r.warnings))
                  for r in data.fit.campaign_summary)
-    return Table("campaign", "Campaign runs",
+    table = Table("campaign", "Campaign runs",
                  ("run file", "kind", "samples", "T (ms)", "duration (s)") + tuple(
                      _unit(data, h) for h in ("travel (mm)", "v min (mm/s)", "v max (mm/s)", "u min (V)",
                                               "u max (V)")) + ("warnings",),
                  rows, (False, False) + (True,) * 8 + (False,))
+    return excluded_runs_note(data, table)
 
 
 def kinds_line(data: ReportData) -> str:
@@ -360,3 +360,19 @@ def highlights(data: ReportData) -> list[tuple[str, str]]:
             out.append(("tracking error reduction", f"{run.tracking['measured']['reduction_rms']:.1f}× rms with "
                                                     f"compensation ({run.file})"))
     return out
+
+
+def excluded_runs_note(data: ReportData, table: Table) -> Table:
+    """``table`` (the campaign table) with a note under it naming each run the user left out
+    (params.json ``excluded``: ``enabled = false``, ``--runs``): ``not used: dyn2.csv — enabled =
+    false in campaign.toml``, joined by "; " (bidi controls of the names neutralised). Information,
+    not warnings (issue 14). Unchanged when every run was used."""
+    if not data.fit.excluded:
+        return table
+    from dataclasses import replace
+
+    from ..display import neutralise_bidi
+
+    text = "; ".join(f"not used: {neutralise_bidi(file)} — {neutralise_bidi(why)}"
+                     for file, why in data.fit.excluded)
+    return replace(table, note=f"{table.note} {text}".strip())

@@ -15,6 +15,11 @@ params.json holds, in this order::
                         optimiser {<stage>: ...}, runtime (what depends on the machine:
                         stage_seconds {<stage>: s}, the stages' wall times and threads, versions)
     campaign_summary    one `InspectRow` per run
+    units               optional: the campaign's units, when not the default linear mm and V
+    warnings            optional: [{class, stage, run, subject, message}], when there is any
+    excluded            optional: [{"file", "reason"}] of the runs the user left out
+                        (``enabled = false``, ``--runs``), when there is any; information, not
+                        warnings
 
 Parameter names are the plain keys of the registry (`mill_ident.model.registry`).
 `read_fit` checks the schema id, every required key and every parameter name, and raises
@@ -60,8 +65,13 @@ DOCUMENT_KEYS = ("schema", "campaign", "motor", "ripple", "friction", "intervals
                  "uncertainty", "diagnostics", "stages", "provenance", "campaign_summary")
 #: Keys after `DOCUMENT_KEYS`, written only when they say something (issue 14): ``units`` when not
 #: the default linear mm and V, ``warnings`` (identify/warnings.py `FitWarning.to_dict`) when there
-#: is at least one. A document without them has the default units and no warnings.
-OPTIONAL_DOCUMENT_KEYS = ("units", "warnings")
+#: is at least one, ``excluded`` (the runs the user left out, `Campaign.excluded`: ``enabled = false``
+#: in campaign.toml or not matched by ``--runs``; a list of {"file", "reason"}) when there is at least
+#: one. A document without them has the default units, no warnings and every run of the campaign used.
+#: Excluded runs are the user's choice: information, not warnings (``fit --strict`` ignores them).
+OPTIONAL_DOCUMENT_KEYS = ("units", "warnings", "excluded")
+#: Keys of one ``excluded`` entry.
+EXCLUDED_KEYS = ("file", "reason")
 _MODEL_SECTIONS = ("motor", "ripple", "friction")
 _REQUIRED_KEYS = tuple(k for k in DOCUMENT_KEYS if k not in _MODEL_SECTIONS)
 _PROVENANCE_KEYS = ("tool", "tool_version", "input_hashes", "seed", "settings", "optimiser", "runtime")
@@ -166,6 +176,8 @@ class FitDocument:
     source: Path | None = field(default=None, compare=False)
     warnings: tuple[FitWarning, ...] = ()  # every warning of the fit (identify/warnings.py)
     units: CampaignUnits = DEFAULT_UNITS  # the campaign's units: every value is in units.x / units.u
+    #: the runs the user left out, (file, reason), in campaign.toml order: information, not warnings
+    excluded: tuple[tuple[str, str], ...] = ()
 
     def unit_of(self, spec: ParameterSpec) -> str:
         """The unit of a registry parameter in this fit's campaign units ("N·m s/deg" on a rotary axis)."""
@@ -276,8 +288,9 @@ class FitDocument:
             if outcome.status != "ok" or stage is None:
                 stages[name] = StageRecord(name, outcome.status, outcome.reason)
                 continue
-            stages[name] = StageRecord(name, "ok", outcome.reason, bool(stage.success), str(stage.message),
-                                       int(stage.nit), int(stage.nfev))
+            # the stages word their messages in model.md's units (mm, µm, V): say them in the campaign's
+            stages[name] = StageRecord(name, "ok", outcome.reason, bool(stage.success),
+                                       result.units.label(str(stage.message)), int(stage.nit), int(stage.nfev))
             section = names.STAGE_SECTION[name]
             for key, value in _jsonable(stage.uncertainty).items():
                 _spec_of(section, key, f"stage {name} uncertainty")
@@ -301,6 +314,8 @@ class FitDocument:
         if result.intervals is not None:
             # the interval step (identify/bootstrap.py) supersedes the stages' own intervals
             intervals = {k: v for k, v in _jsonable(result.intervals.block).items() if k != "level"}
+            if isinstance(intervals.get("method"), str):  # worded in model.md's units (its noise level in V)
+                intervals["method"] = result.units.label(intervals["method"])
             if result.intervals.diagnostics:
                 optimiser["intervals"] = _jsonable(result.intervals.diagnostics)
             for key, why in result.intervals.poorly_determined.items():
@@ -319,7 +334,8 @@ class FitDocument:
                    poorly_determined=poorly_determined, diagnostics=diagnostics, stages=stages, provenance=provenance,
                    campaign_summary=tuple(InspectRow(**{**row, "warnings": tuple(row["warnings"])})
                                           for row in result.campaign_summary),
-                   warnings=tuple(getattr(result, "warnings", ())), units=getattr(result, "units", DEFAULT_UNITS))
+                   warnings=tuple(result.warnings), units=result.units,
+                   excluded=tuple((str(f), str(why)) for f, why in result.excluded))
 
     def to_dict(self) -> dict[str, Any]:
         """params.json's content, keys in `DOCUMENT_KEYS` order."""
@@ -337,6 +353,8 @@ class FitDocument:
             out["units"] = self.units.to_dict()
         if self.warnings:
             out["warnings"] = [w.to_dict() for w in self.warnings]
+        if self.excluded:
+            out["excluded"] = [{"file": file, "reason": why} for file, why in self.excluded]
         return out
 
     @classmethod
@@ -351,7 +369,8 @@ class FitDocument:
                    poorly_determined=_read_poorly_determined(c, data), diagnostics=_read_diagnostics(c, data),
                    stages=stages, provenance=_read_provenance(c, data),
                    campaign_summary=_read_summary(c, data), source=Path(source),
-                   warnings=_read_warnings(c, data), units=_read_units(c, data))
+                   warnings=_read_warnings(c, data), units=_read_units(c, data),
+                   excluded=_read_excluded(c, data))
 
 
 # --- files ---------------------------------------------------------------------------------
@@ -642,6 +661,23 @@ def _read_units(c: Checker, data: Mapping[str, Any]) -> CampaignUnits:
         return CampaignUnits.from_dict(dict(block))
     except ValueError as exc:
         raise c.fail("units", str(exc)) from None
+
+
+def _read_excluded(c: Checker, data: Mapping[str, Any]) -> tuple[tuple[str, str], ...]:
+    """``excluded`` (absent: no run left out): a non-empty list of {"file": str, "reason": str}."""
+    if "excluded" not in data:
+        return ()
+    entries = c.sequence(data, "excluded")
+    if not entries:
+        raise c.fail("excluded", "must list at least one run (the key is left out when no run is)")
+    out = []
+    for i, entry in enumerate(entries):
+        where = f"excluded[{i}]"
+        if not isinstance(entry, Mapping):
+            raise c.fail(where, f"must be an object {{file, reason}}, got {type(entry).__name__}")
+        c.keys(entry, EXCLUDED_KEYS, where)
+        out.append((c.text(entry, "file", where), c.text(entry, "reason", where)))
+    return tuple(out)
 
 
 def _numba_version() -> str:

@@ -13,7 +13,9 @@ The joint (model.md's plant in deg and N m; K in deg/(s^2 N m)) runs at the driv
 period ``sample_time`` (1 ms) under a PID; the logger keeps every ``log_period / sample_time``-th
 sample of the encoder angle and of the torque command, both at the same instant. The logged
 u is therefore not held over the log period: fit the rigid stage with ``[rigid]
-zoh_alignment = false`` (`ROTARY_FIT_CONFIG`). Gravity enters as the load torque
+zoh_alignment = false`` (`ROTARY_FIT_CONFIG`). Every run's ``controller`` table says what the
+loop ran at: ``period_s = sample_time`` (campaign-format.md), so a replay runs the PID at 1 ms,
+not at the logger's 15 ms (`mill_ident.model.replay`). Gravity enters as the load torque
 A sin(x + phi) (phi in deg), evaluated at the true angle in the middle of each control
 period; the closed loop is re-run with the load of the previous pass until the angle stops
 changing (three passes reach 1e-9 deg), since the kernels take a load per sample, not per
@@ -22,7 +24,9 @@ position.
 Runs (``kind``):
 
 - ``static``: constant-velocity runs at ``static_speeds`` (0.1 ... 90 deg/s, both directions:
-  40 runs of ``static_duration`` s), PID on a ramped reference: the static map.
+  40 runs of ``static_duration`` s), PID on a ramped reference: the static map. Logged with
+  their reference (signal ``r``), so that a replay (the bootstrap's replicates) runs them in
+  their loop rather than free on the logged torque.
 - ``rigid``: a back-and-forth sinusoid under PID at high speed (``rigid_amplitude`` deg,
   ``rigid_frequency`` Hz): K, viscous and Coulomb of the rigid-body model. Logged with its
   reference (signal ``r``).
@@ -142,6 +146,8 @@ def rotary_runs(truth: Params, cfg: RotaryConfig, seed: int = 0) -> list[tuple[d
     if truth.motor is None or truth.friction is None or not truth.friction.has_dynamic:
         raise MillIdentError("the rotary twin needs a full truth: motor, friction with sigma0 and sigma1")
     gains = pid_gains(truth.motor.K, cfg.pid_pole)
+    # the loop ran at the drive's control period, not at the logger's (campaign-format.md controller.period_s)
+    controller = {"type": "pid", **gains, "period_s": cfg.sample_time}
     step = cfg.decimation
     runs = []
     speeds = [s * v for v in cfg.static_speeds for s in (1.0, -1.0)]
@@ -154,8 +160,8 @@ def rotary_runs(truth: Params, cfg: RotaryConfig, seed: int = 0) -> list[tuple[d
         res = _loop(truth, cfg, rng, r, gains, x0)
         label = f"static_{'p' if speed > 0 else 'm'}{abs(speed):g}".replace(".", "_")
         entry = {"label": label, "kind": "static", "speed": float(speed),
-                 "controller": {"type": "pid", **gains}}
-        runs.append((entry, {"t": t[::step], "x": res.x_meas[::step], "u": res.u[::step]}))
+                 "controller": controller}
+        runs.append((entry, {"t": t[::step], "x": res.x_meas[::step], "u": res.u[::step], "r": r[::step]}))
     if cfg.rigid_duration <= 0:
         return runs  # static runs only
     rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(3,)))
@@ -166,7 +172,7 @@ def rotary_runs(truth: Params, cfg: RotaryConfig, seed: int = 0) -> list[tuple[d
     # a smooth start: the amplitude grows over the first period
     r = x0 + cfg.rigid_amplitude * np.sin(w * t) * np.clip(t * cfg.rigid_frequency, 0.0, 1.0)
     res = _loop(truth, cfg, rng, r, gains, x0)
-    entry = {"label": "rigid", "kind": "rigid", "controller": {"type": "pid", **gains}}
+    entry = {"label": "rigid", "kind": "rigid", "controller": controller}
     runs.append((entry, {"t": t[::step], "x": res.x_meas[::step], "u": res.u[::step],
                          "r": r[::step]}))
     return runs

@@ -9,6 +9,7 @@ import json
 import math
 
 from ..schema.validation import validation_document
+from ..units import DEFAULT_UNITS, CampaignUnits
 from .replay import ValidationResult
 
 
@@ -23,11 +24,13 @@ def _num(value: float | None, fmt: str) -> str:
     return format(value, fmt)
 
 
-def format_table(result: ValidationResult, *, fail_under_percent: float | None = None) -> str:
-    """A plain-text table: one line per run, then the oscillation and tracking tests."""
+def format_table(result: ValidationResult, *, fail_under_percent: float | None = None,
+                 units: CampaignUnits = DEFAULT_UNITS) -> str:
+    """A plain-text table: one line per run, then the oscillation and tracking tests; lengths in the
+    campaign's x unit (``units``: mm, or deg on a rotary axis)."""
     lines = [f"validation of campaign {result.campaign!r} ({len(result.runs)} runs)"]
-    header = (f"{'file':<28} {'kind':<9} {'mode':<11} {'fit %':>8} {'on':>2} {'rmse mm':>10} {'max mm':>10} "
-              f"{'fit u %':>8}")
+    header = (f"{'file':<28} {'kind':<9} {'mode':<11} {'fit %':>8} {'on':>2} {units.label('rmse mm'):>10} "
+              f"{units.label('max mm'):>10} {'fit u %':>8}")
     lines += [header, "-" * len(header)]
     for run in result.runs:
         fit = run.fit
@@ -50,8 +53,8 @@ def format_table(result: ValidationResult, *, fail_under_percent: float | None =
         if run.tracking is not None:
             tr = run.tracking
             lines.append(f"tracking {run.file}: rms e before/after measured {tr.measured.rms_before_mm:.3g}/"
-                         f"{tr.measured.rms_after_mm:.3g} mm (x{_num(tr.measured.reduction_rms, '.3g')}), "
-                         f"replayed {tr.replayed.rms_before_mm:.3g}/{tr.replayed.rms_after_mm:.3g} mm "
+                         f"{tr.measured.rms_after_mm:.3g} {units.x} (x{_num(tr.measured.reduction_rms, '.3g')}), "
+                         f"replayed {tr.replayed.rms_before_mm:.3g}/{tr.replayed.rms_after_mm:.3g} {units.x} "
                          f"(x{_num(tr.replayed.reduction_rms, '.3g')})")
         for note in run.notes:
             lines.append(f"note {run.file}: {note}")

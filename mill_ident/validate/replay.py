@@ -1,8 +1,9 @@
 """Replay a logged run on an identified plant, as the run was done (dissertation 2.6), and score it.
 
 The simulation itself is `mill_ident.model.replay.simulate_run` (its module docstring gives
-the rules: open or closed loop, compensation source, initial state). A replay sees the rig
-as ideal (no DAC quantisation, no noise) except for the encoder resolution when one is given.
+the rules: open or closed loop, compensation source, initial state, drive limit, known load).
+A replay sees the rig as ideal (no DAC quantisation, no noise) except for the encoder
+resolution when one is given and the drive's limit (the run's ``u_limit``).
 """
 
 from __future__ import annotations
@@ -35,7 +36,7 @@ class Replay:
     x_measured: np.ndarray
     x_replayed: np.ndarray  # as the encoder reads it (closed loop; an open-loop free run has no encoder)
     u_measured: np.ndarray
-    u_replayed: np.ndarray  # the command the replay sent (= u_measured for an open-loop run)
+    u_replayed: np.ndarray  # the command the replay sent, less any known load (= u_measured open loop)
     r: np.ndarray | None
     u_comp_replayed: np.ndarray | None  # V, feedforward part of u_replayed (closed loop)
     u_comp_measured: np.ndarray | None  # V, the run's logged feedforward, when it has one
@@ -51,13 +52,17 @@ def replay_run(run: Run, params: Params, *, encoder_resolution: float = 0.0, dac
     """Simulate ``params`` through ``run`` as the run was done (`model.replay.simulate_run`).
 
     ``encoder_resolution`` (mm per count, 0: none), ``dac_bits`` (0: none) and ``substeps``
-    set the replayed rig; the drive saturates at the run's ``u_limit`` (campaign.toml), else
-    units.U_SATURATION_V. Raises StageError
+    set the replayed rig; the drive saturates at the run's ``u_limit`` (V, campaign.toml: the
+    run's, else the campaign's), else units.U_SATURATION_V (10 V). A closed-loop run of a
+    campaign with a known load is replayed against it: the replayed controller's command
+    drives the plant as command - u_load, with u_load evaluated on the run's logged x
+    (``run.u_load``; a first-order approximation, `model.replay` module docstring), and
+    ``u_replayed`` is that effective command, like the run's ``u``. Raises StageError
     when the run or the parameters cannot be replayed.
     """
-    limit = getattr(run, "u_limit", None)  # the campaign's or run's u_limit (issue 14), else 10 V
-    rig = LoopSettings(encoder_resolution=encoder_resolution, dac_bits=dac_bits,
-                       u_saturation=float(limit) if limit else U_SATURATION_V, substeps=substeps)
+    limit = U_SATURATION_V if run.u_limit is None else float(run.u_limit)  # V (issue 14)
+    rig = LoopSettings(encoder_resolution=encoder_resolution, dac_bits=dac_bits, u_saturation=limit,
+                       substeps=substeps)
     sim = simulate_run(run, params, rig=rig)
     return Replay(t=run.t, x_measured=run.x, x_replayed=sim.x, u_measured=run.u, u_replayed=sim.u, r=run.r,
                   u_comp_replayed=sim.u_comp, u_comp_measured=run.u_comp, mode=sim.mode,
