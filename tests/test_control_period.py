@@ -150,3 +150,17 @@ def test_the_rotary_bootstrap_runs_and_covers_the_coulomb_levels(rotary_bootstra
     method = params["intervals"]["method"]
     assert re.search(r"white process noise of [\d.e-]+ N·m per sample", method), method
     assert not re.search(r"(?<![A-Za-z])V(?![A-Za-z])", method), method
+
+
+def test_a_presliding_run_logged_slower_than_its_loop_is_refused_by_the_dynamic_stage():
+    """The dynamic stage's ensemble replays close the loop once per logged sample: a presliding run
+    whose controller.period_s is shorter than its sample time is refused by name, not fitted wrongly."""
+    from mill_ident.errors import StageError
+    from mill_ident.identify.dynamic import fit_dynamic
+
+    cols = run_columns("presliding")
+    run = Run(file="presliding.csv", kind="presliding", t=cols["t"], u=cols["u"], x=cols["x"], r=cols["r"],
+              controller=ControllerSpec(type="pid", kp=100.0, ki=2000.0, kd=0.5, period_s=0.0005))
+    with pytest.raises(StageError, match=r"presliding\.csv: the dynamic stage replays a presliding run's loop at "
+                                         r"its logged sample time \(0\.001 s\).*controller\.period_s = 0\.0005 s"):
+        fit_dynamic([run], TRUTH_THESIS, rng=np.random.default_rng(0))

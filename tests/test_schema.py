@@ -117,3 +117,24 @@ def test_from_dict_round_trip_is_exact(default_result_folder):
     raw = json.loads((default_result_folder / names.PARAMS_FILE).read_text())
     again = FitDocument.from_dict(json.loads(json.dumps(FitDocument.from_dict(raw).to_dict())))
     assert again.to_dict() == raw
+
+
+def test_stage_messages_and_reasons_are_written_in_the_campaigns_units(default_fit):
+    """The stages word their messages and reasons in model.md's units; params.json says them in the
+    campaign's (a rotary axis: µm -> mdeg, V -> N·m), values untouched."""
+    import dataclasses
+
+    from mill_ident.units import CampaignUnits
+
+    result = default_fit.result
+    rigid = result.stages["rigid"]
+    worded = dataclasses.replace(rigid.result, message="residual 3 µm over 12 mm at 0.2 V",
+                                 poorly_determined={"f_c": "only 0.2 V of it"})
+    rotary = dataclasses.replace(result, units=CampaignUnits.parse("deg", "N m", "rotary"),
+                                 stages={**result.stages, "rigid": dataclasses.replace(rigid, result=worded)})
+    doc = FitDocument.from_result(rotary)
+    assert doc.stages["rigid"].message == "residual 3 mdeg over 12 deg at 0.2 N·m"
+    assert doc.poorly_determined["motor.f_c"] == "only 0.2 N·m of it"
+    assert doc.params.motor == result.params.motor
+    linear = FitDocument.from_result(dataclasses.replace(result, stages=rotary.stages))
+    assert linear.stages["rigid"].message == "residual 3 µm over 12 mm at 0.2 V"

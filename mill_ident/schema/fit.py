@@ -304,7 +304,7 @@ class FitDocument:
                     methods.append(method)
             for key, why in stage.poorly_determined.items():
                 spec = _spec_of(section, key, f"stage {name} poorly_determined")
-                poorly_determined[spec.qualified] = str(why)
+                poorly_determined[spec.qualified] = result.units.label(str(why))
             diag = _jsonable(stage.diagnostics)
             runtime_of[name] = {k: diag.pop(k) for k in RUNTIME_DIAGNOSTICS if k in diag}
             diagnostics[name] = diag
