@@ -144,6 +144,13 @@ def test_initial_velocity_at_rest_and_under_quantisation():
     assert initial_velocity(faster, TRUTH, T) == pytest.approx(0.1 - 342.24 * (
         float(TRUTH.friction.steady_state(2e-5 / T)) - float(TRUTH.friction.steady_state(0.1))) * T / 2, rel=1e-12)
     assert initial_velocity(faster, TRUTH, T, encoder_resolution=1e-4) == 0.0
+    # a presliding run logged at 2 ms that creeps 2 counts in its first sample under a near-zero u:
+    # at rest (the sliding friction of the correction does not act). It once came out 0.14 mm/s, a
+    # slide, so the bootstrap's replicates started sliding and their sigma0 came out 2 % high.
+    slow = 2e-3
+    creeping = Run(file="presliding.csv", kind="presliding", t=np.arange(10) * slow, u=np.full(10, 3e-4),
+                   x=np.r_[0.0, np.full(9, 4e-5)])
+    assert 4e-5 / slow < REST_VELOCITY and initial_velocity(creeping, TRUTH, slow, encoder_resolution=2e-5) == 0.0
 
 
 def test_bristle_of_a_set_without_dynamic_stage_is_the_default_stiff_one():

@@ -177,9 +177,9 @@ def initial_velocity(run: "Run", params: Params, sample_time: float, *, encoder_
     Over the first sample x1 - x0 = v0 T + K (sat(u0) - F(v) - offset) T²/2 (ZOH), so
     v0 = (x1 - x0)/T - K (sat(u0) - F - offset) T/2, with F the steady-state friction of
     ``params`` (eq. 37; ripple left out; Coulomb + viscous of the rigid stage without a
-    friction set). A run whose first step is at most one encoder count, or whose estimate is
-    under ``REST_VELOCITY`` or two counts per sample (what quantisation alone can produce),
-    starts at rest: 0. Differences over more samples are not used: a closed-loop run can
+    friction set). A run whose first step is at most one encoder count, or whose first step or
+    estimate is under ``REST_VELOCITY`` or two counts per sample (what quantisation alone can
+    produce), starts at rest: 0. Differences over more samples are not used: a closed-loop run can
     start with a strong transient that bends x within a few samples. ``u_saturation``: V,
     the drive's limit (None: `LoopSettings`' default, units.U_SATURATION_V).
     """
@@ -192,6 +192,10 @@ def initial_velocity(run: "Run", params: Params, sample_time: float, *, encoder_
     if abs(step) <= encoder_resolution * (1 + 1e-6) + 1e-12:
         return 0.0
     forward = step / sample_time
+    if abs(forward) < max(REST_VELOCITY, 2 * encoder_resolution / sample_time):
+        # creeping by a few counts: presliding, where the sliding friction of the correction below
+        # does not act (at 2 ms it turned a 0.02 mm/s creep into a 0.14 mm/s slide)
+        return 0.0
     motor = params.motor
     if params.friction is not None:
         friction = float(params.friction.steady_state(forward))
