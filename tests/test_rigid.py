@@ -418,3 +418,22 @@ def test_twin_campaign_rigid_run(twin_thesis):
     assert rel(res.motor.c_v, fr.a2) < 0.02
     assert rel(res.motor.f_c, fr.a0 + fr.a3) < 0.02
     assert res.diagnostics["offset_identifiable"] is False
+
+
+def test_the_triangle_average_smooths_a_sampled_command_as_two_central_differences_smooth_x():
+    """A 2.5 Hz motion logged at 15 ms (the rotary twin's rigid run): np.gradient twice damps x'' by
+    sinc²(ωT) = 0.9816; `triangle_average` of the sampled x'' damps it by cos²(ωT/2) = 0.9862, so the
+    regression's two sides differ by 0.5 % instead of the raw samples' 1.8 %."""
+    from mill_ident.identify.rigid import triangle_average
+
+    T, w = 0.015, 2 * np.pi * 2.5
+    t = np.arange(400) * T
+    inner = slice(5, -5)
+    double_gradient = np.gradient(np.gradient(np.sin(w * t), T), T)[inner]
+    true_second = -w ** 2 * np.sin(w * t)
+    gap_raw = np.max(np.abs(true_second[inner] - double_gradient)) / w ** 2
+    gap_tri = np.max(np.abs(triangle_average(true_second)[inner] - double_gradient)) / w ** 2
+    assert gap_raw == pytest.approx(1 - np.sinc(w * T / np.pi) ** 2, rel=1e-3)
+    assert gap_tri == pytest.approx(np.cos(w * T / 2) ** 2 - np.sinc(w * T / np.pi) ** 2, rel=1e-2)
+    assert gap_tri < 0.3 * gap_raw
+    assert triangle_average(np.array([0.0, 4.0, 0.0]))[1] == 2.0 and triangle_average(np.array([1.0]))[0] == 1.0

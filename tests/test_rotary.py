@@ -79,6 +79,9 @@ def test_per_direction_coulomb_and_viscous_within_3_percent(rotary):
     # and the rising low-speed branch: the breakaway level a0 + a1 per direction within 3 %
     for a0, a1 in (("a0", "a1"), ("a0_neg", "a1_neg")):
         assert got[a0] + got[a1] == pytest.approx(true[a0] + true[a1], rel=0.03)
+    # K from the 15 ms log (zoh_alignment = false: the sampled torque through the same triangle
+    # average as the double-gradient acceleration): -2.6 %, was -4.2 % (the same twin logged at 1 ms: -0.4 %)
+    assert params["motor"]["K"] == pytest.approx(truth["motor"]["K"], rel=0.035)
     # the fixed offset of the manifest is held: zero-width
     assert params["motor"]["offset"] == 0.0
     assert params["uncertainty"]["motor"]["offset"] == 0.0

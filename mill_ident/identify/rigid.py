@@ -209,14 +209,30 @@ def _columns(x: np.ndarray, u_eff: np.ndarray, sample_time_s: float, factor: int
     kw = dict(max_fraction_of_nyquist=settings.max_cutoff_fraction_of_nyquist)
     _, v, a = flt.filtered_derivatives(x, sample_time_s, settings.cutoff_hz, settings.filter_order, **kw)
     u_f = flt.lowpass_zero_phase(u_eff, sample_time_s, settings.cutoff_hz, settings.filter_order, **kw)
+    sign = np.sign(v)
+    v_r = v
+    if not settings.zoh_alignment:
+        # u sampled, not held: the acceleration (np.gradient twice) is the triangle average of
+        # half-width 2T of x''; put the right-hand side's columns through the same average
+        u_f, v_r, sign = (triangle_average(y) for y in (u_f, v, sign))
     a_d = flt.decimate_zero_phase(a, factor)
-    v_d = flt.decimate_zero_phase(v, factor)
+    v_d = flt.decimate_zero_phase(v_r, factor)
     u_d = flt.decimate_zero_phase(u_f, factor)
     if settings.sign_regressor == "filtered":
-        s_d = flt.decimate_zero_phase(np.sign(v), factor)
+        s_d = flt.decimate_zero_phase(sign, factor)
     else:
         s_d = np.sign(v_d)
     return _Columns(a_d, v_d, s_d, u_d), v
+
+
+def triangle_average(y: np.ndarray) -> np.ndarray:
+    """(y[k-1] + 2 y[k] + y[k+1]) / 4: the trapezoid rule of the triangle average of half-width 2T,
+    which is what the acceleration of `_filters.filtered_derivatives` (central differences twice,
+    gain sinc²(ωT)) makes of x''. Its gain cos²(ωT/2) matches that to second order in ωT."""
+    y = np.asarray(y, dtype=np.float64)
+    out = y.copy()
+    out[1:-1] = 0.25 * (y[:-2] + 2.0 * y[1:-1] + y[2:])
+    return out
 
 
 def zoh_centred(u: np.ndarray) -> np.ndarray:
