@@ -115,7 +115,9 @@ class RigidSettings(CheckedSettings):
     min_peak_speed_mm_s: a run whose peak |v| stays below this, mm/s, has too little motion.
     sign_regressor: ``"filtered"`` (sign(v) at the full rate, then decimated like every column)
         or ``"decimated"`` (sign of the decimated velocity).
-    zoh_alignment: centre the held command on the sample instants, (u[k-1] + u[k]) / 2.
+    zoh_alignment: centre the held command on the sample instants, (u[k-1] + u[k]) / 2. False:
+        u is taken as sampled (a fast loop logged slowly), and u', v and sign(v) pass through
+        `triangle_average`, the smoothing the double-difference acceleration applies to x''.
     estimator: ``"ls"`` (IDIM-LS) or ``"iv"`` (IDIM-IV refinement, see the module docstring).
     iv_max_iterations, iv_tolerance: IV stops when the relative change of theta is below it.
     min_samples_per_direction: decimated samples needed in each direction for the offset to
