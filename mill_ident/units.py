@@ -37,6 +37,21 @@ CONTROLLER_GAINS = {
     "pv": {"kp": "1/s", "kv": "V s/mm"},
 }
 
+#: How far (relative) a run's sample interval / its ``controller.period_s`` may be from a whole number.
+CONTROL_PERIOD_RTOL = 1e-6
+
+
+def control_periods_per_sample(sample_time_s: float, period_s: float) -> int | None:
+    """k = T / period_s, the loop's periods per logged sample (campaign-format.md
+    ``controller.period_s``), or None when T is not a whole multiple k >= 1 of the period (within
+    `CONTROL_PERIOD_RTOL`). The one rule the campaign check, the replays and the dynamic stage share."""
+    ratio = sample_time_s / period_s
+    k = round(ratio)
+    if k < 1 or abs(ratio - k) > CONTROL_PERIOD_RTOL * ratio:
+        return None
+    return int(k)
+
+
 #: Run kinds of the campaign format.
 RUN_KINDS = ("ripple", "rigid", "static", "dynamic", "presliding", "step", "tracking")
 
@@ -148,7 +163,8 @@ class CampaignUnits:
         """A unit string of model.md (in mm, µm and V) in this campaign's canonical units.
 
         ``"V s/mm"`` -> ``"N·m s/deg"``; ``"mm/(s² V)"`` -> ``"deg/(s² N·m)"``; µm becomes
-        mdeg on a rotary axis. Unchanged for the default units.
+        mdeg on a rotary axis, mV becomes mN·m, and the square of a compound unit is bracketed
+        (``"V²"`` -> ``"(N·m)²"``). Unchanged for the default units. Works on whole messages too.
         """
         if self.is_default:
             return model_unit
@@ -157,7 +173,11 @@ class CampaignUnits:
             out = re.sub(r"(?<![A-Za-zµ])µm(?![A-Za-z])", "m" + self.x, out)
             out = re.sub(r"(?<![A-Za-zµ])mm(?![A-Za-z])", self.x, out)
         if self.u != "V":
-            out = re.sub(r"(?<![A-Za-z])V(?![A-Za-z])", self.u_label, out)
+            u = self.u_label
+            squared = f"({u})²" if any(c in u for c in " ·/") else f"{u}²"
+            out = re.sub(r"(?<![A-Za-z])mV(?![A-Za-z])", "m" + u, out)
+            out = re.sub(r"(?<![A-Za-z])V²", squared, out)
+            out = re.sub(r"(?<![A-Za-z])V(?![A-Za-z])", u, out)
         return out
 
     def to_dict(self) -> dict[str, object]:

@@ -102,6 +102,15 @@ def test_report_names_them_under_the_campaign_table(fitted):
     assert 0 < html.index(note) - table_end < 40  # directly under the campaign table
 
 
+def test_an_excluded_runs_name_reaches_the_report_with_its_bidi_controls_neutralised(fitted):
+    """The report's one display copy of the document (`report.load.display_copy`) makes the excluded
+    runs' names safe, as it does every other file name."""
+    from mill_ident.report.load import display_copy
+
+    document = dataclasses.replace(read_fit(fitted.out), excluded=(("dyn\u202e2.csv", "enabled = false"),))
+    assert display_copy(document).excluded == (("dyn[U+202E]2.csv", "enabled = false"),)
+
+
 def test_batch_summary_columns_count_them(fitted):
     from mill_ident.batch.summary import COLUMNS, result_values
 

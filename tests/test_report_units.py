@@ -30,7 +30,6 @@ from mill_ident.campaign import load_campaign
 from mill_ident.identify.pipeline import FitConfig, identify
 from mill_ident.report import build_figures, load_report_data, render_html, write_report
 from mill_ident.report.pdf import text_pages
-from mill_ident.report.plots import milli_u, squared_unit
 from mill_ident.schema import names, write_fit
 from mill_ident.twin.rotary import ROTARY_FIT_CONFIG, ROTARY_TRUTH, RotaryConfig, make_rotary_campaign
 from mill_ident.units import DEFAULT_UNITS, CampaignUnits
@@ -113,9 +112,10 @@ def declared_rotary(linear_folder, tmp_path_factory) -> Path:
 
 # --- the unit helpers ----------------------------------------------------------------------------------
 def test_squares_and_thousandths_of_the_units():
-    assert squared_unit(DEFAULT_UNITS, "V") == "V²" and squared_unit(DEFAULT_UNITS, "mm") == "mm²"
-    assert squared_unit(ROTARY, "V") == "(N·m)²" and squared_unit(ROTARY, "mm") == "deg²"
-    assert milli_u(DEFAULT_UNITS) == "mV" and milli_u(ROTARY) == "mN·m"
+    assert DEFAULT_UNITS.label("V²") == "V²" and DEFAULT_UNITS.label("mm²") == "mm²"
+    assert ROTARY.label("V²") == "(N·m)²" and ROTARY.label("mm²") == "deg²"
+    assert DEFAULT_UNITS.label("mV") == "mV" and ROTARY.label("mV") == "mN·m"
+    assert ROTARY.label("residual 2 mV, cost 3 V² at 1 V") == "residual 2 mN·m, cost 3 (N·m)² at 1 N·m"
     assert ROTARY.label("µm") == "mdeg"  # what the plots' factor 1e3 turns deg into
 
 

@@ -19,6 +19,7 @@ from click.testing import CliRunner
 from mill_ident.campaign import load_campaign, write_campaign
 from mill_ident.campaign.model import Run
 from mill_ident.cli import main
+from mill_ident.identify.pipeline import STAGES, fit_warnings
 from mill_ident.identify.sanity import (BOUND_TOLERANCE, EXCITATION_COUNTS, bound_warnings, dac_step_V,
                                         run_warnings, sanity_warnings, sign_warnings)
 from mill_ident.model.params import FrictionParams, MotorParams, Params, load_params
@@ -134,9 +135,10 @@ def test_a_rotary_campaigns_warnings_name_its_units_and_its_drive_limit():
     u = 0.6 * dac_step_V() * np.sign(np.sin(np.arange(500)))  # peak to peak 1.2 steps of 20 V / 2^16
     rotary = CampaignUnits.parse("deg", "N m", "rotary")
     campaign = SimpleNamespace(runs=(_run(u, x, file="rigid.txt"),), encoder_resolution=ENCODER_MM, units=rotary,
-                               limit_of=lambda run: 15.0)
-    fit = SimpleNamespace(params=Params(motor=MotorParams(K=1145.9, c_v=-0.005, f_c=1.9)), stages={})
-    constant, negative = sanity_warnings(campaign, fit)
+                               limit_of=lambda run: 15.0, warnings=())
+    fit = SimpleNamespace(params=Params(motor=MotorParams(K=1145.9, c_v=-0.005, f_c=1.9)), intervals=None,
+                          stages={name: SimpleNamespace(result=None, reason="") for name in STAGES})
+    constant, negative = fit_warnings(campaign, fit, {})  # sanity's words, relabelled once by the pipeline
     assert constant.message.startswith("u is constant (") and f"one DAC step of {30 / 65536:.3g} N·m" in constant.message
     assert "while x moves 50 deg" in constant.message
     assert negative.message.startswith("c_v = -0.005 N·m s/deg is negative")

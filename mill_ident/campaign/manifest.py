@@ -13,7 +13,7 @@ from typing import Any, Mapping
 
 from ..errors import CampaignError
 from ..units import (CLOSED_LOOP_KINDS, CONTROLLER_GAINS, KNOWN_LOAD_TYPES, NATIVE_COLUMNS, RUN_FILE_FORMATS,
-                     RUN_KINDS, CampaignUnits)
+                     RUN_KINDS, CampaignUnits, control_periods_per_sample)
 from .checks import controller_gain_problem, scale_problem
 from .model import ControllerSpec, KnownLoad
 
@@ -34,8 +34,6 @@ UNITS_KEYS = ("x", "u")
 KNOWN_LOAD_KEYS = {"gravity": ("type", "amplitude", "phase"), "constant": ("type", "value"), "column": ("type",)}
 #: The ``controller`` key of the loop's period (s), besides ``type`` and the gains.
 CONTROL_PERIOD_KEY = "period_s"
-#: How far (relative) the median sample interval / ``period_s`` may be from a whole number.
-CONTROL_PERIOD_RTOL = 1e-6
 #: Native signals a ``signals`` table may name (each a two-column file: time, value).
 SIGNAL_NAMES = ("x", "u", "r", "u_comp", "u_load")
 
@@ -184,14 +182,13 @@ def parse_controller(value: Any, *, where: str = "controller") -> ControllerSpec
 
 def check_control_period(entry: RunEntry, sample_time: float) -> None:
     """The run's median sample interval ``sample_time`` (s) is a whole multiple of its
-    ``controller.period_s`` (within `CONTROL_PERIOD_RTOL`); else a CampaignError naming
+    ``controller.period_s`` (`units.control_periods_per_sample`); else a CampaignError naming
     campaign.toml, the run and the key. Nothing to check without a period."""
     period = entry.controller.period_s if entry.controller is not None else None
     if period is None:
         return
-    ratio = sample_time / period
-    k = round(ratio)
-    if k < 1 or abs(ratio - k) > CONTROL_PERIOD_RTOL * ratio:
+    if control_periods_per_sample(sample_time, period) is None:
+        ratio, k = sample_time / period, round(sample_time / period)
         where = _EntryReader(entry.raw, entry.index).where
         raise _error(f"{where}: controller.{CONTROL_PERIOD_KEY} = {period:g} s, but the run's median sample "
                      f"interval is {sample_time:.9g} s ({ratio:.6g} periods): expected a period that divides "

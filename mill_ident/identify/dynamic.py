@@ -77,6 +77,7 @@ from ..campaign.model import Run
 from ..errors import StageError
 from ..model.params import FrictionParams, Params
 from ..model.registry import parameters_of
+from ..model.replay import control_substeps
 from ..model.simulate import (DEFAULT_PRESLIDING_MM, LoopSettings, PlantArrays, plant_arrays, simulate_closed_loop,
                               simulate_open_loop)
 from ..model.swarm import open_loop_costs
@@ -343,13 +344,12 @@ def _check_run(run: Run, *, closed_loop: bool) -> None:
         if run.controller is None or run.controller.type == "none":
             raise StageError(f"{run.file}: a presliding run needs the controller it ran under ('controller' in "
                              f"campaign.toml)")
-        period, sample_time = run.controller.period_s, float(np.median(np.diff(run.t)))
-        if period is not None and period < sample_time * (1 - 1e-6):
+        if control_substeps(run, run.sample_time) > 1:
             # the ensemble replays close the loop once per logged sample (model.ensemble), unlike simulate_run
             raise StageError(f"{run.file}: the dynamic stage replays a presliding run's loop at its logged sample "
-                             f"time ({sample_time:g} s); this run was logged slower than its loop "
-                             f"(controller.period_s = {period:g} s), which it does not support yet: log the "
-                             f"presliding run at the loop's period")
+                             f"time ({run.sample_time:g} s); this run was logged slower than its loop "
+                             f"(controller.period_s = {run.controller.period_s:g} s), which it does not support "
+                             f"yet: log the presliding run at the loop's period")
 
 
 def search_bounds(base: Params, settings: DynamicSettings) -> list[tuple[float, float]]:

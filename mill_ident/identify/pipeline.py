@@ -296,28 +296,28 @@ def identify(campaign: Campaign, config: FitConfig = FitConfig(), *,
 def fit_warnings(campaign: Campaign, fit: FitResult, given: Mapping[str, tuple]) -> tuple[FitWarning, ...]:
     """Every warning of a fit (identify/warnings.py), in order: each stage's (what its result
     reports, and each run it was given but did not use, or could not run on), the interval
-    step's poorly determined parameters, the campaign checks', then the physics-sanity checks'."""
+    step's poorly determined parameters, the campaign checks', then the physics-sanity checks';
+    each message in the campaign's units (`CampaignUnits.label`)."""
     out: list[FitWarning] = []
     for name in STAGES:
         outcome = fit.stages[name]
-        if outcome.result is not None:  # worded in model.md's units (mm, µm, V): say them in the campaign's
-            out += [replace(w, message=campaign.units.label(w.message))
-                    for w in collect_stage_warnings(name, outcome.result, given.get(name, ()))]
+        if outcome.result is not None:
+            out += collect_stage_warnings(name, outcome.result, given.get(name, ()))
         elif given.get(name):  # a stage with runs that could not run: every run of it is unused
             out += [FitWarning("dropped_run", f"not used: the {name} stage did not run ({outcome.reason})",
                                stage=name, run=run.file) for run in given[name]]
     if fit.intervals is not None:
         fallback = fit.intervals.diagnostics.get("fallback")
         if fallback:  # asked for the bootstrap, got the stages' normal intervals
-            out.append(FitWarning("fallback", campaign.units.label(
-                f"the bootstrap did not run, the intervals are the stages' normal ones: {fallback}"),
-                stage="intervals"))
+            out.append(FitWarning("fallback", f"the bootstrap did not run, the intervals are the stages' normal "
+                                              f"ones: {fallback}", stage="intervals"))
         flagged = {w.subject for w in out if w.cls == "poorly_determined"}
         out += [FitWarning("poorly_determined", str(why), stage="intervals", subject=key)
                 for key, why in fit.intervals.poorly_determined.items() if key not in flagged]
     out += campaign_warnings(campaign)
     out += _sanity_warnings(campaign, fit)
-    return merge(out)
+    # every message is worded in model.md's units (mm, µm, V): say them in the campaign's, once, here
+    return tuple(replace(w, message=campaign.units.label(w.message)) for w in merge(out))
 
 
 def _sanity_warnings(campaign: Campaign, fit: FitResult) -> tuple[FitWarning, ...]:

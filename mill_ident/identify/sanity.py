@@ -25,7 +25,6 @@ What is flagged:
 from __future__ import annotations
 
 import math
-from dataclasses import replace
 from typing import Any, Callable, Iterable, Mapping
 
 import numpy as np
@@ -129,10 +128,10 @@ def run_warnings(runs: Iterable[Any], encoder_resolution: float | None,
 
 def sanity_warnings(campaign: Any, result: Any) -> tuple[FitWarning, ...]:
     """Every physics-sanity warning of a fit: ``campaign`` a `Campaign`, ``result`` a `FitResult`;
-    worded in model.md's units, said in the campaign's (`CampaignUnits.label`)."""
+    worded in model.md's units (the pipeline's `fit_warnings` says them in the campaign's)."""
     out = run_warnings(campaign.runs, campaign.encoder_resolution, campaign.limit_of)
     out += sign_warnings(result.params)
     for name, outcome in result.stages.items():
         if outcome.result is not None:
             out += bound_warnings(name, outcome.result)
-    return tuple(replace(w, message=campaign.units.label(w.message)) for w in out)
+    return tuple(out)

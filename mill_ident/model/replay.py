@@ -62,7 +62,7 @@ import numpy as np
 from scipy import interpolate
 
 from ..errors import StageError
-from ..units import CONTROLLER_CODES, VB_DEFAULT_MM_S
+from ..units import CONTROLLER_CODES, VB_DEFAULT_MM_S, control_periods_per_sample
 from .params import Params
 from .simulate import (LoopSettings, check_finite, check_positive, check_signal, simulate_closed_loop,
                        simulate_open_loop, simulated_friction)
@@ -75,8 +75,6 @@ if TYPE_CHECKING:  # a plain dataclass; imported for the annotations only, so mo
 SAMPLE_TIME_TOLERANCE = 0.05
 #: How a closed-loop run's logged reference reaches a shorter control period (`simulate_run`).
 REFERENCE_INTERPOLATIONS = ("cubic", "linear")
-#: How far (relative) T / controller.period_s may be from a whole number (campaign.toml's check).
-CONTROL_PERIOD_RTOL = 1e-6
 #: mm/s: an initial velocity estimate under this is taken as rest (the asymmetry ramp vb).
 REST_VELOCITY = VB_DEFAULT_MM_S
 
@@ -139,20 +137,19 @@ def uniform_sample_time(run: "Run") -> float:
 def control_substeps(run: "Run", sample_time: float) -> int:
     """Control periods per logged sample, k = T / controller.period_s (1 without a period).
 
-    T: s, the run's sample time. A period at least T (within 1e-6) is 1; otherwise T must be a
-    whole multiple of it within 1e-6 relative (campaign/load.py checks the same), else StageError.
+    T: s, the run's sample time, a whole multiple of the period (`units.control_periods_per_sample`,
+    the rule campaign/load.py checks at read), else StageError.
     """
     period = run.controller.period_s if run.controller is not None else None
     if period is None:
         return 1
     period = check_positive(f"{run.file}: controller.period_s", period)
-    ratio = sample_time / period
-    k = round(ratio)
-    if k < 1 or abs(ratio - k) > CONTROL_PERIOD_RTOL * ratio:
+    k = control_periods_per_sample(sample_time, period)
+    if k is None:
         raise StageError(f"{run.file}: controller.period_s = {period:g} s does not divide the sample time "
-                         f"{sample_time:.9g} s a whole number of times ({ratio:.6g}); expected T / period_s "
-                         f"a whole number >= 1")
-    return int(k)
+                         f"{sample_time:.9g} s a whole number of times ({sample_time / period:.6g}); expected "
+                         f"T / period_s a whole number >= 1")
+    return k
 
 
 def _fine(values: np.ndarray, k: int, *, how: str) -> np.ndarray:

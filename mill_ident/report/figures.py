@@ -33,7 +33,7 @@ from .plots import (PreslidingBurst, ReplicateDistribution, RippleRun, plot_conv
                     plot_presliding_bursts, plot_replicate_distributions, plot_rigid_acceleration,
                     plot_rigid_velocity, plot_ripple_amplitude, plot_ripple_control, plot_ripple_model,
                     plot_ripple_spectrum, plot_static_map, plot_step_response, plot_tracking_control,
-                    plot_tracking_error, squared_unit)
+                    plot_tracking_error)
 
 #: Most ripple runs drawn as panels of one figure (more are thinned evenly).
 MAX_RIPPLE_PANELS = 6
@@ -239,7 +239,7 @@ def _static_figures(data: ReportData) -> list[_Drawn]:
     history, speed = get(names.STATIC_PSO_HISTORY), get(names.STATIC_SPEED)
     units = data.fit.units
     return [
-        ("static_convergence", plot_convergence(history, f"cost g_static ({squared_unit(units, 'V')})"),
+        ("static_convergence", plot_convergence(history, f"cost g_static ({units.label('V²')})"),
          f"Best value of the static cost g_static (eq. 32, with the asymmetry term of eq. 37) per particle-swarm "
          f"iteration, {history.size} iterations."),
         ("static_map", plot_static_map(speed, get(names.STATIC_FRICTION), get(names.STATIC_CURVE_SPEED),
@@ -275,7 +275,7 @@ def _dynamic_figures(data: ReportData) -> tuple[list[tuple[_Drawn, str]], list[t
                        + (f"; the least-squares polish of the joint cost ends at {polished:.4g}" if
                           isinstance(polished, (int, float)) else "") + ".")
     else:
-        convergence = (plot_convergence(history, f"cost g_dynamic ({squared_unit(units, 'mm')})"),
+        convergence = (plot_convergence(history, f"cost g_dynamic ({units.label('mm²')})"),
                        f"Best value of the dynamic cost g_dynamic (eq. 33) per particle-swarm iteration over "
                        f"sigma0, sigma1 and a3', {history.size} iterations.")
     drawn: list[tuple[_Drawn, str]] = [(("dynamic_convergence",) + convergence, "")]

@@ -98,13 +98,14 @@ def load_report_data(folder: str | Path) -> ReportData:
 
 def display_copy(fit: FitDocument) -> FitDocument:
     """``fit`` as the report shows it: campaign name and run labels shortened, bidi controls of
-    names, files and warnings neutralised (the numbers untouched)."""
+    names, files (those of the excluded runs too) and warnings neutralised (the numbers untouched)."""
     rows = tuple(replace(r, file=neutralise_bidi(r.file), label=display_name(r.label),
                          warnings=tuple(neutralise_bidi(w) for w in r.warnings)) for r in fit.campaign_summary)
     stages = {k: replace(v, reason=neutralise_bidi(v.reason), message=neutralise_bidi(v.message))
               for k, v in fit.stages.items()}
+    excluded = tuple((neutralise_bidi(file), neutralise_bidi(why)) for file, why in fit.excluded)
     return replace(fit, params=replace(fit.params, campaign=display_name(fit.campaign)), campaign_summary=rows,
-                   stages=stages)
+                   stages=stages, excluded=excluded)
 
 
 def display_validation(validation: ValidationDocument) -> ValidationDocument:

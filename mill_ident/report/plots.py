@@ -50,17 +50,6 @@ def plain(text: Any) -> str:
     return " " + s if s.startswith("_") else s
 
 
-def squared_unit(units: CampaignUnits, model_unit: str) -> str:
-    """The square of a model unit in the campaign's units: ``V²``, ``mm²``; ``(N·m)²`` for a compound one."""
-    shown = units.label(model_unit)
-    return f"({shown})²" if any(c in shown for c in " ·/") else f"{shown}²"
-
-
-def milli_u(units: CampaignUnits) -> str:
-    """A thousandth of the campaign's u unit, as printed: ``mV`` (default), ``mN·m``, ``mA``."""
-    return "m" + units.u_label
-
-
 def _style(ax, xlabel: str, ylabel: str) -> None:
     ax.set_xlabel(xlabel)
     ax.set_ylabel(ylabel)
@@ -170,13 +159,13 @@ def plot_ripple_amplitude(nominal_u_V: np.ndarray, amplitude_V: np.ndarray, ampl
 
 def plot_ripple_model(runs: Sequence[RippleRun], *, units: CampaignUnits = DEFAULT_UNITS) -> Figure:
     """Fig. 18: measured ripple (control less offset and trend) vs the identified model, over position
-    (the residual in thousandths of the u unit, `milli_u`). units: the campaign's units, for the labels."""
+    (the residual in thousandths of the u unit, ``units.label('mV')``). units: the campaign's units, for the labels."""
     fig = _figure(0.4 + 1.75 * len(runs))
     axes = fig.subplots(len(runs), 1, squeeze=False)[:, 0]
     for ax, run in zip(axes, runs):
         ax.plot(run.x_mm, run.ripple_measured_V, color=MEASURED, linewidth=0.7, label="measured ripple")
         ax.plot(run.x_mm, run.ripple_model_V, color=MODEL, linewidth=1.2,
-                label=f"model (residual rms {run.residual_rms_V * 1e3:.2f} {milli_u(units)})")
+                label=f"model (residual rms {run.residual_rms_V * 1e3:.2f} {units.label('mV')})")
         ax.set_title(plain(run.label), loc="right", fontsize=9)
         _style(ax, units.label("position x (mm)"), units.label("ripple (V)"))
         ax.legend(loc="upper right", fontsize=8, framealpha=0.85)

@@ -365,14 +365,11 @@ def highlights(data: ReportData) -> list[tuple[str, str]]:
 def excluded_runs_note(data: ReportData, table: Table) -> Table:
     """``table`` (the campaign table) with a note under it naming each run the user left out
     (params.json ``excluded``: ``enabled = false``, ``--runs``): ``not used: dyn2.csv — enabled =
-    false in campaign.toml``, joined by "; " (bidi controls of the names neutralised). Information,
-    not warnings (issue 14). Unchanged when every run was used."""
+    false in campaign.toml``, joined by "; " (names as `load.display_copy` made them safe).
+    Information, not warnings (issue 14). Unchanged when every run was used."""
     if not data.fit.excluded:
         return table
     from dataclasses import replace
 
-    from ..display import neutralise_bidi
-
-    text = "; ".join(f"not used: {neutralise_bidi(file)} — {neutralise_bidi(why)}"
-                     for file, why in data.fit.excluded)
+    text = "; ".join(f"not used: {file} — {why}" for file, why in data.fit.excluded)
     return replace(table, note=f"{table.note} {text}".strip())
