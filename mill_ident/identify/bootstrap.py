@@ -578,8 +578,8 @@ def bootstrap_flags(campaign: Campaign, point: "FitResult", intervals: Mapping[s
     return flags
 
 
-def asymmetry_flags(intervals: Mapping[str, tuple[float, float]], *, offset_identified: bool = True) \
-        -> dict[str, str]:
+def asymmetry_flags(intervals: Mapping[str, tuple[float, float]], *, offset_identified: bool = True,
+                    apparent_offset_V: float = 0.0) -> dict[str, str]:
     """a3, a3_dyn and sigma1 when the campaign does not determine the friction's asymmetry.
 
     a3 (static map) and a3_dyn (refitted on the dynamic runs, eq. 38) are the same physical
@@ -591,10 +591,29 @@ def asymmetry_flags(intervals: Mapping[str, tuple[float, float]], *, offset_iden
       offset (``offset_identified`` false): steady runs at +-v determine only offset - a3/2
       (u(+v) = g + offset, -u(-v) = g + a3 - offset), so an unmodelled constant load has
       pushed a3 onto 0 and a3_dyn and sigma1 follow. Measured on the twin axis with 5x noise
-      and a 0.01 V offset: a3 = 0, a3_dyn 0.0002 V (truth 0.0066), sigma1 +12 % with a
-      bootstrap interval that misses the truth (experiments/README.md, "Dynamic stage
-      acceptance"); replicates made at the point estimate cannot show this bias.
+      and a 0.01 V offset, before the static stage took out its apparent offset: a3 = 0,
+      a3_dyn 0.0002 V (truth 0.0066), sigma1 +12 % with a bootstrap interval that misses the
+      truth (experiments/README.md, "Dynamic stage acceptance"); replicates made at the point
+      estimate cannot show this bias. (Now that case is the next one, unless the user's map
+      form has no a3, or a0 or a3 is held.)
+    - the static stage took an apparent offset out of the map (``apparent_offset_V`` > 0,
+      `identify.static.apparent_offset`): the smallest one that explains the map with a3 >= 0;
+      the offset, a3, a3_dyn and sigma1 are flagged, since only offset - a3/2 is determined.
     """
+    remedy_offset = ("a rigid run in both directions and a run slower than the asymmetry ramp vb (or a hold with "
+                     "the loop open) would separate the offset from a3")
+    if apparent_offset_V > 0.0:
+        why = (f"the rigid stage could not identify a constant offset and the static map needs one: "
+               f"{apparent_offset_V:.3g} V is the smallest that explains it with a3 >= 0, but steady runs at +-v "
+               f"determine only offset - a3/2")
+        flags = {"motor.offset": f"{why}; the true offset may be larger (a3 = 2 (offset - {apparent_offset_V:.3g} V)); "
+                                 f"{remedy_offset}",
+                 "friction.a3": f"{why}, so a3 = 0 is the smallest value it may have; {remedy_offset}"}
+        if intervals.get("friction.a3_dyn") is not None:
+            flags["friction.a3_dyn"] = f"{why}, and a3_dyn follows the offset on the same slips; {remedy_offset}"
+            flags["friction.sigma1"] = (f"{why}; sigma1 trades against a3_dyn and the offset on the same slips, so "
+                                        f"it may be biased beyond its interval; {remedy_offset}")
+        return flags
     static, dynamic = intervals.get("friction.a3"), intervals.get("friction.a3_dyn")
     if static is None or not all(map(math.isfinite, static)):
         return {}
@@ -604,8 +623,7 @@ def asymmetry_flags(intervals: Mapping[str, tuple[float, float]], *, offset_iden
         why = (f"the static stage's a3 interval [{static[0]:.3g}, {static[1]:.3g}] V reaches 0 and the rigid stage "
                f"could not identify a constant offset: steady runs at +-v determine only offset - a3/2, so a constant "
                f"load may have pushed a3 onto 0")
-        offset_remedy = ("a rigid run in both directions and a run slower than the asymmetry ramp vb (or a hold with "
-                         "the loop open) would separate the offset from a3")
+        offset_remedy = remedy_offset
         flags = {"friction.a3": f"{why}; {offset_remedy}"}
         if dynamic is not None:
             flags["friction.a3_dyn"] = f"{why}, and a3_dyn follows it on the same slips; {offset_remedy}"
@@ -637,6 +655,12 @@ def _offset_identified(campaign: Campaign, point: "FitResult") -> bool:
     return bool(outcome.result.diagnostics.get("offset_identifiable", False))
 
 
+def _apparent_offset(point: "FitResult") -> float:
+    """The offset (V) the static stage took out of the map (`identify.static.apparent_offset`), else 0."""
+    outcome = point.stages.get("static")
+    return 0.0 if outcome is None or outcome.result is None else float(outcome.result.apparent_offset_V)
+
+
 def compute_intervals(campaign: Campaign, point: "FitResult", settings: IntervalSettings, *,
                       progress: Progress | None = None) -> IntervalsResult:
     """The ``intervals`` block of a fit (``settings.method``), its replicates and diagnostics.
@@ -652,7 +676,9 @@ def compute_intervals(campaign: Campaign, point: "FitResult", settings: Interval
     stage_values = {k: v for k, v in _stage_intervals(point).items() if k in points}
     specs = {p.qualified: p for p in PARAMETERS}
     if settings.method == "none":
-        return IntervalsResult(_block(stage_values, None), None, {"method": "none"},
+        flags = asymmetry_flags(stage_values, offset_identified=_offset_identified(campaign, point),
+                                apparent_offset_V=_apparent_offset(point))
+        return IntervalsResult(_block(stage_values, None), None, {"method": "none"}, flags,
                                seconds=time.perf_counter() - started)
 
     def delta_values() -> dict[str, tuple[float, float]]:
@@ -667,7 +693,8 @@ def compute_intervals(campaign: Campaign, point: "FitResult", settings: Interval
     if settings.method == "delta":
         values = {**delta_values(), **stage_values}
         text = "normal (point ± 1.96 standard deviations) where the stages give no interval of their own"
-        flags = asymmetry_flags(values, offset_identified=_offset_identified(campaign, point))
+        flags = asymmetry_flags(values, offset_identified=_offset_identified(campaign, point),
+                                apparent_offset_V=_apparent_offset(point))
         return IntervalsResult(_block(values, text), None, diagnostics, flags,
                                seconds=time.perf_counter() - started)
 
@@ -684,7 +711,8 @@ def compute_intervals(campaign: Campaign, point: "FitResult", settings: Interval
         values = {**delta_values(), **stage_values}
         diagnostics.update(fallback=why)
         text = f"normal (point ± 1.96 standard deviations); the bootstrap did not run: {why}"
-        flags = asymmetry_flags(values, offset_identified=_offset_identified(campaign, point))
+        flags = asymmetry_flags(values, offset_identified=_offset_identified(campaign, point),
+                                apparent_offset_V=_apparent_offset(point))
         return IntervalsResult(_block(values, text), boot, diagnostics, flags,
                                seconds=time.perf_counter() - started)
 
@@ -721,6 +749,7 @@ def compute_intervals(campaign: Campaign, point: "FitResult", settings: Interval
                        failed={str(k): v for k, v in boot.failed.items()}, stages=list(boot.stages),
                        noise=boot.noise.to_dict(), bootstrapped=booted)
     flags = bootstrap_flags(campaign, point, {k: values[k] for k in booted}, boot.replicates)
-    asymmetry = asymmetry_flags(values, offset_identified=_offset_identified(campaign, point))
+    asymmetry = asymmetry_flags(values, offset_identified=_offset_identified(campaign, point),
+                                apparent_offset_V=_apparent_offset(point))
     flags.update({k: v for k, v in asymmetry.items() if k not in flags})
     return IntervalsResult(_block(values, text), boot, diagnostics, flags, seconds=time.perf_counter() - started)

@@ -257,9 +257,11 @@ def identify(campaign: Campaign, config: FitConfig = FitConfig(), *,
     if params.motor is not None and static_settings.offset_V == 0.0:
         # the rigid stage's constant disturbance is not friction: keep it out of the map
         static_settings = replace(static_settings, offset_V=params.motor.offset)
+    direction = unidentified_offset_direction(outcomes.get("rigid"), known)
     run_stage("static", "" if static_runs else "the campaign has no 'static' runs",
               lambda: fit_static(static_runs, ripple=params.ripple, settings=static_settings,
-                                 rng=rngs["static"], known=known, **_progress_kw(progress, "static")))
+                                 rng=rngs["static"], known=known, offset_direction=direction,
+                                 **_progress_kw(progress, "static")))
 
     # every dynamic and presliding run, fitted jointly; the held parameters' errors go into its intervals
     dynamic_runs = campaign.runs_of("dynamic") + campaign.runs_of("presliding")
@@ -331,6 +333,18 @@ def known_parameters(campaign: Campaign, config: FitConfig) -> KnownParameters:
     known = base.merged(config.known)
     check_supported(known)
     return known
+
+
+def unidentified_offset_direction(rigid: StageOutcome | None, known: KnownParameters) -> int:
+    """The direction (+1, -1) every rigid run moved in when the rigid stage fixed the offset to 0
+    (its f_c absorbing it, model.md eq. 22); 0 when the offset is known: identified, fixed or
+    given a prior by the user, or the rigid stage did not run (no motor to put it on)."""
+    if rigid is None or rigid.result is None or "offset" in known.fixed or "offset" in known.priors:
+        return 0
+    diagnostics = rigid.result.diagnostics
+    if diagnostics["offset_identifiable"]:
+        return 0
+    return 1 if diagnostics["n_samples_positive_v"] > diagnostics["n_samples_negative_v"] else -1
 
 
 def _dynamic_start(start: Params | None) -> dict[str, float] | None:

@@ -26,6 +26,26 @@ Search box, derived from the map (F_max = max |F_i|, v_min / v_max = min / max |
     a2 in [0, 2 F_max / v_max]  a2 v_max <= F_max, with a factor 2 of margin
     a3 in [0, F_max]            a3 = |F(v<0)| - g - a2 |v| <= F_max
 
+The offset the rigid stage could not see
+-----------------------------------------
+When every rigid run moves one way, the rigid stage cannot tell a constant offset from f_c: it
+fixes the offset to 0 and f_c absorbs it (model.md, eq. 22). The map then sees
+
+    u(+v) = g(v) + a2 v + offset,      -u(-v) = g(v) + a2 |v| + a3 - offset      (|v| >= vb)
+
+so steady runs determine a0 + offset and a3 - 2 offset, not the two apart. A load larger than
+a3/2 makes the negative side lighter than the positive one, which a3 >= 0 cannot express: the
+fit puts a3 on its bound 0 and splits the difference in a0, 2 (offset - a3/2) wrong in each
+direction (on the acceptance axis with a 0.01 V load, 2.6 fit points lost by the closed-loop
+tracking replay). So when the pipeline says the offset was not identified
+(``fit_static(offset_direction=...)``) and a3 ends on 0, the map is refitted with a3 free of
+its sign (`apparent_offset`); if that a3' is negative, the smallest offset that explains the
+map, -a3'/2, is taken out of the map points (a3 = 0, a0 = a0' + a3'/2) and put on the motor,
+f_c given back what it absorbed (`StaticResult.apply`). Its standard deviation, and a0's, come
+from the free fit's covariance; a3 has none, and the interval step flags the offset, a3, a3_dyn
+and sigma1 (`bootstrap.asymmetry_flags`): the true offset may be larger, with a3 = 2 (offset -
+the apparent one). On a map that shows no offset (a3' >= 0) nothing changes.
+
 Static map forms and the information criterion (model.md "Static map forms")
 ----------------------------------------------------------------------------
 ``[static] map`` chooses the form of F_ss (`model.friction`, general form per direction d):
@@ -65,7 +85,7 @@ from __future__ import annotations
 
 import itertools
 import math
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, fields, replace
 from typing import TYPE_CHECKING, Any, Callable, Mapping, Sequence
 
 import numpy as np
@@ -170,11 +190,17 @@ class StaticResult(StageResult):
     more points than parameters). friction: the static part of the LuGre set (sigma0,
     sigma1, a3_dyn left to the dynamic stage; vb the chosen ramp width). map_points: the
     map, one `StaticPoint` per usable run. pso: the swarm's own result (before the polish).
+    apparent_offset_V: the offset (V) the map showed where the rigid stage could not identify
+    one (module docstring, "The offset the rigid stage could not see"), taken out of the map
+    points and put on the motor by `apply`; 0 when none. offset_direction: the rigid runs'
+    direction (+1, -1) that f_c absorbed it in, 0 when none.
     """
 
     friction: FrictionParams
     map_points: tuple[StaticPoint, ...]
     pso: _pso.PSOResult
+    apparent_offset_V: float = 0.0
+    offset_direction: int = 0
 
     @property
     def x(self) -> np.ndarray:
@@ -191,8 +217,16 @@ class StaticResult(StageResult):
         return self.friction.steady_state(v_mm_s)
 
     def apply(self, params: Params) -> Params:
-        """``params`` with the static friction (any dynamic parameters dropped)."""
-        return params.with_(friction=self.friction)
+        """``params`` with the static friction (any dynamic parameters dropped), and the apparent
+        offset (module docstring, "The offset the rigid stage could not see") on the motor: its
+        offset raised by ``apparent_offset_V`` and its f_c, which absorbed it, lowered by it in
+        the rigid runs' direction (f_c reported = f_c + offset sign(v))."""
+        out = params.with_(friction=self.friction)
+        if self.apparent_offset_V != 0.0 and params.motor is not None:
+            motor = params.motor
+            out = out.with_(motor=replace(motor, offset=motor.offset + self.apparent_offset_V,
+                                          f_c=motor.f_c - self.offset_direction * self.apparent_offset_V))
+        return out
 
 
 # --- the model, vectorised over a swarm -------------------------------------------------------
@@ -619,13 +653,86 @@ def _fit_form(form: str, speed: np.ndarray, friction: np.ndarray, settings: Stat
                    polish_info=polish_info, polish_ok=polish_ok, polish_nfev=polish_nfev)
 
 
+@dataclass(frozen=True)
+class ApparentOffset:
+    """The offset the map shows when the rigid stage could not (module docstring).
+
+    offset_V: the smallest constant offset that explains the map with a3 >= 0 (V, > 0).
+    theta: the map's free parameters with a3 = 0 and a0 lowered by it (the fit vector).
+    uncertainty: standard deviations of the free parameters and of ``offset`` (V) from the
+    unconstrained fit's covariance, a3's None (the map determines only offset - a3/2).
+    apparent_a3_V: the unconstrained map's a3 (a3 - 2 offset, V, < 0). rss_V2: its residual
+    sum of squares; rss_clipped_V2: the a3 >= 0 fit's.
+    """
+
+    offset_V: float
+    theta: np.ndarray
+    uncertainty: Mapping[str, float | None]
+    apparent_a3_V: float
+    rss_V2: float
+    rss_clipped_V2: float
+
+
+def apparent_offset(fit: FormFit, lo: np.ndarray, hi: np.ndarray) -> ApparentOffset | None:
+    """Refit model.md's map with a3 free of its sign, when a3 sits on its bound 0 (module docstring).
+
+    ``fit``: the chosen "model" form; lo, hi its bounds over ``fit.free``. Returns None when
+    a0 or a3 is not free (fixed or given a prior), a3 is inside its box, or the map's best a3
+    is not negative. Otherwise a3' < 0 is what the steady runs say of offset - a3/2 with the
+    offset taken as 0: u(+v) = g + offset and -u(-v) = g + a3 - offset. The smallest offset
+    with a3 >= 0 is then -a3'/2, with a0 = a0' + a3'/2.
+    """
+    free = fit.free
+    priors = {name for name, _, _ in getattr(fit.objective, "priors", ())}
+    if fit.form != "model" or "a3" not in free or "a0" not in free or {"a0", "a3"} & priors:
+        return None
+    i3, i0 = free.index("a3"), free.index("a0")
+    span = max(hi[i3] - lo[i3], 1e-300)
+    if not np.isclose(fit.theta[i3], lo[i3], rtol=0, atol=1e-9 * span) or lo[i3] != 0.0:
+        return None
+    lo_free = lo.copy()
+    lo_free[i3] = -hi[i3]
+    objective = fit.objective
+    ls = least_squares(objective.residuals, fit.theta, jac=objective.jacobian, bounds=(lo_free, hi),
+                       method="trf", x_scale="jac", xtol=1e-12, ftol=1e-12, gtol=1e-12)
+    theta = np.clip(ls.x, lo_free, hi)
+    n = fit.n_points
+    rss = float(np.sum(np.asarray(objective.residuals(theta))[:n] ** 2))
+    if not theta[i3] < 0.0 or not rss < fit.rss_V2:
+        return None
+    offset = -0.5 * float(theta[i3])
+    shifted = theta.copy()
+    shifted[i0] -= offset
+    shifted[i3] = 0.0
+    if shifted[i0] < 0.0:
+        return None  # more offset than Coulomb friction: not this explanation
+    jac = np.asarray(objective.jacobian(theta))
+    p = jac.shape[1]
+    uncertainty: dict[str, float | None] = {name: None for name in free}
+    uncertainty["offset"] = None
+    if n > p:
+        cov = rss / (n - p) * np.linalg.pinv(jac.T @ jac)
+        # a0 = a0' + a3'/2, offset = -a3'/2: first-order propagation
+        transform = np.eye(p)
+        transform[i0, i3] = 0.5
+        transform[i3] = 0.0
+        transform[i3, i3] = -0.5
+        moved = transform @ cov @ transform.T
+        sd = np.sqrt(np.clip(np.diag(moved), 0.0, None))
+        uncertainty = {name: float(sd[k]) for k, name in enumerate(free)}
+        uncertainty["offset"] = uncertainty.pop("a3")
+        uncertainty["a3"] = None
+    return ApparentOffset(offset_V=offset, theta=shifted, uncertainty=uncertainty, apparent_a3_V=float(theta[i3]),
+                          rss_V2=rss, rss_clipped_V2=float(fit.rss_V2))
+
+
 # --- the stage --------------------------------------------------------------------------------
 
 def fit_static(runs: Sequence[Run], *, ripple: RippleParams | None = None,
                settings: StaticSettings = StaticSettings(),
                rng: np.random.Generator | int,
                progress: Callable[[int, int], Any] | None = None,
-               known: KnownParameters = NO_KNOWN) -> StaticResult:
+               known: KnownParameters = NO_KNOWN, offset_direction: int = 0) -> StaticResult:
     """Fit the static map F_ss (eq. 37; ``settings.map``'s form) to the map of the ``static`` runs (eq. 32).
 
     Parameters
@@ -644,6 +751,11 @@ def fit_static(runs: Sequence[Run], *, ripple: RippleParams | None = None,
         Optional ``progress(iterations_done, max_iter)`` after each swarm iteration (a progress bar).
     known
         Fixed parameters and priors (`identify.known`); the static map's names are used.
+    offset_direction
+        +1 or -1 when the rigid stage could not identify the offset (every rigid run moved in
+        that direction, so the offset was fixed to 0 and its f_c absorbed it); 0 when the
+        offset is known. Nonzero lets the map show the offset (module docstring, "The offset
+        the rigid stage could not see"; `StaticResult.apparent_offset_V`).
 
     Raises
     ------
@@ -656,6 +768,8 @@ def fit_static(runs: Sequence[Run], *, ripple: RippleParams | None = None,
         raise StageError(f"settings must be a StaticSettings, got {type(settings).__name__}")
     if not isinstance(known, KnownParameters):
         raise StageError(f"known must be a KnownParameters, got {type(known).__name__}")
+    if offset_direction not in (-1, 0, 1):
+        raise StageError(f"static stage: offset_direction must be -1, 0 or 1, got {offset_direction!r}")
     try:
         generator, _ = _pso.as_generator(rng)
     except ValueError as exc:
@@ -697,12 +811,24 @@ def fit_static(runs: Sequence[Run], *, ripple: RippleParams | None = None,
     lo = np.array([b[0] for b in bounds])
     hi = np.array([b[1] for b in bounds])
 
+    apparent = apparent_offset(fit, lo, hi) if offset_direction else None
+    if apparent is not None:
+        # the offset is not friction: out of the map points, as the rigid stage's would be
+        friction = friction - apparent.offset_V
+        points = [replace(p, friction_V=p.friction_V - apparent.offset_V) for p in points]
+        objective = replace(objective, friction_V=friction)
+        theta = apparent.theta
+        values = dict(fit.values)
+        values.update({name: float(theta[k]) for k, name in enumerate(free)})
+        fit = replace(fit, values=values, theta=theta)
     residuals = np.asarray(objective.residuals(theta))[:len(points)]
     cost = float(np.sum(residuals ** 2))
     jac = objective.jacobian(theta)
     # with a prior, the data's residual variance is the one of the fit without it (the prior's scale)
     scale = getattr(objective, "prior_scale", 0.0) if getattr(objective, "priors", ()) else 0.0
     uncertainty = _uncertainty(jac, cost, len(points), free, s2=scale ** 2 if scale > 0 else None)
+    if apparent is not None:
+        uncertainty = {name: apparent.uncertainty[name] for name in free}
     at_bound = [name for name, value, a, b in zip(free, theta, lo, hi)
                 if np.isclose(value, a, rtol=0, atol=1e-9 * max(b - a, 1e-300))
                 or np.isclose(value, b, rtol=0, atol=1e-9 * max(b - a, 1e-300))]
@@ -750,6 +876,15 @@ def fit_static(runs: Sequence[Run], *, ripple: RippleParams | None = None,
         **fit.polish_info,
         "ripple_compensated": ripple is not None,
         "offset_V": float(settings.offset_V),
+        "apparent_offset": None if apparent is None else {
+            "offset_V": apparent.offset_V, "offset_std_V": apparent.uncertainty["offset"],
+            "apparent_a3_V": apparent.apparent_a3_V, "rss_V2": apparent.rss_V2,
+            "rss_a3_nonnegative_V2": apparent.rss_clipped_V2, "rigid_direction": int(offset_direction),
+            "note": (f"the map's negative direction has {-apparent.apparent_a3_V:.3g} V less friction than its "
+                     f"positive one, which a3 >= 0 cannot express: the rigid stage could not identify the "
+                     f"offset, so the smallest offset that explains it, {apparent.offset_V:.3g} V, is taken out "
+                     f"of the map (a3 = 0) and put on the motor (f_c adjusted); only offset - a3/2 is "
+                     f"determined by steady runs")},
         "vb_mm_s": float(settings.vb_mm_s),
         "map": [p.to_dict() for p in points],
         "skipped_runs": skipped,
@@ -784,13 +919,18 @@ def fit_static(runs: Sequence[Run], *, ripple: RippleParams | None = None,
     message += f"; residual RMS {diagnostics['residual_rms_V']:.3g} V over {len(points)} map points"
     if "static_map" in diagnostics:
         message += f"; map {chosen} ({diagnostics['static_map']['reason']})"
+    if apparent is not None:
+        message += (f"; apparent offset {apparent.offset_V:.3g} V (the rigid stage could not identify it; "
+                    f"a3 would be {apparent.apparent_a3_V:.3g} V)")
     intervals = {n: (float(v), float(v)) for n, v in fit.fixed.items()}
     nfev = sum(int(f.swarm.nfev) + f.polish_nfev for f in fits.values())
     nit = sum(int(f.swarm.nit) for f in fits.values())
     return StaticResult(stage="static", success=success, message=message, nit=nit,
                         nfev=nfev, params=values, uncertainty=uncertainty, intervals=intervals,
                         diagnostics=diagnostics, artifacts=artifacts, optimiser=swarm_optimiser(swarm),
-                        friction=friction_params, map_points=tuple(points), pso=swarm)
+                        friction=friction_params, map_points=tuple(points), pso=swarm,
+                        apparent_offset_V=0.0 if apparent is None else apparent.offset_V,
+                        offset_direction=int(offset_direction) if apparent is not None else 0)
 
 
 def _choice_reason(settings: StaticSettings, fits: Mapping[str, FormFit], ranked: Sequence[str], chosen: str) -> str:
