@@ -643,16 +643,14 @@ def asymmetry_flags(intervals: Mapping[str, tuple[float, float]], *, offset_iden
 
 def _offset_identified(campaign: Campaign, point: "FitResult") -> bool:
     """Whether the constant offset is known: fixed or given a prior (identify/known.py), or identified by
-    the rigid stage (False when that stage did not run)."""
-    from .pipeline import known_parameters
+    the rigid stage (`pipeline.unidentified_offset_direction`, the static stage's rule too)."""
+    from .pipeline import known_parameters, unidentified_offset_direction
 
     known = known_parameters(campaign, point.config)
-    if "offset" in known.fixed or "offset" in known.priors:
-        return True
     outcome = point.stages.get("rigid")
     if outcome is None or outcome.result is None:
-        return False
-    return bool(outcome.result.diagnostics.get("offset_identifiable", False))
+        return "offset" in known.fixed or "offset" in known.priors
+    return unidentified_offset_direction(outcome, known) == 0
 
 
 def _apparent_offset(point: "FitResult") -> float:

@@ -823,12 +823,13 @@ def fit_static(runs: Sequence[Run], *, ripple: RippleParams | None = None,
         fit = replace(fit, values=values, theta=theta)
     residuals = np.asarray(objective.residuals(theta))[:len(points)]
     cost = float(np.sum(residuals ** 2))
-    jac = objective.jacobian(theta)
-    # with a prior, the data's residual variance is the one of the fit without it (the prior's scale)
-    scale = getattr(objective, "prior_scale", 0.0) if getattr(objective, "priors", ()) else 0.0
-    uncertainty = _uncertainty(jac, cost, len(points), free, s2=scale ** 2 if scale > 0 else None)
-    if apparent is not None:
+    if apparent is not None:  # from the free fit's covariance: a3 has none (only offset - a3/2 is determined)
         uncertainty = {name: apparent.uncertainty[name] for name in free}
+    else:
+        jac = objective.jacobian(theta)
+        # with a prior, the data's residual variance is the one of the fit without it (the prior's scale)
+        scale = getattr(objective, "prior_scale", 0.0) if getattr(objective, "priors", ()) else 0.0
+        uncertainty = _uncertainty(jac, cost, len(points), free, s2=scale ** 2 if scale > 0 else None)
     at_bound = [name for name, value, a, b in zip(free, theta, lo, hi)
                 if np.isclose(value, a, rtol=0, atol=1e-9 * max(b - a, 1e-300))
                 or np.isclose(value, b, rtol=0, atol=1e-9 * max(b - a, 1e-300))]
