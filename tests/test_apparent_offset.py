@@ -52,6 +52,8 @@ def test_the_smallest_offset_is_taken_out_of_the_map(shifted):
     assert info["apparent_a3_V"] == pytest.approx(fr.a3 - 2 * OFFSET_V, abs=6e-4)
     assert 0 < info["offset_std_V"] < 3e-4
     assert shifted.uncertainty["a3"] is None  # only offset - a3/2 is determined
+    # the stage states the motor parameter it determined, by its qualified name (names.stage_key)
+    assert shifted.uncertainty["motor.offset"] == info["offset_std_V"]
     assert "apparent offset" in shifted.message
 
 
@@ -124,6 +126,16 @@ def test_a_loaded_twin_axis_fits_and_replays_as_its_truth(tmp_path):
     assert fit.params.friction.a3 == 0.0
     assert {"motor.offset", "friction.a3", "friction.sigma1"} <= set(fit.intervals.poorly_determined)
     assert any(w.subject == "motor.offset" and w.cls == "poorly_determined" for w in fit.warnings)
+    # the offset's standard deviation reaches params.json, and a delta interval is made from it
+    from mill_ident.identify.bootstrap import IntervalSettings, compute_intervals
+    from mill_ident.schema.fit import FitDocument
+
+    offset_std = fit.stages["static"].result.uncertainty["motor.offset"]
+    assert 0 < offset_std < 1e-3
+    assert FitDocument.from_result(fit).uncertainty["motor"]["offset"] == offset_std
+    low, high = compute_intervals(campaign, fit, IntervalSettings(method="delta")).block["motor"]["offset"]
+    assert (low + high) / 2 == pytest.approx(fit.params.motor.offset) and high - low == pytest.approx(
+        2 * 1.959964 * offset_std, rel=1e-5)
 
     def tracking(params) -> float:
         return next(r.fit_percent for r in validate_campaign(campaign, params).runs if r.kind == "tracking")

@@ -1,6 +1,6 @@
 """The interval step (identify/bootstrap.py, identify/intervals.py): parametric bootstrap of the campaign.
 
-The expensive part, a 6-replicate bootstrap of the shipped campaign's fit, is made once per
+The expensive part, a 20-replicate bootstrap (the default) of the shipped campaign's fit, is made once per
 module (`shipped`); every other test reuses it or runs single replicates.
 """
 
@@ -23,14 +23,14 @@ from mill_ident.schema import names
 from mill_ident.schema.fit import FitDocument
 from mill_ident.twin import TwinConfig
 
-REPLICATES = 6
+REPLICATES = 20
 #: The parameters issue 10 holds to the coverage target.
 TARGETS = (("motor", "K"), ("friction", "a0"), ("friction", "a1"), ("friction", "sigma0"), ("friction", "sigma1"))
 
 
 @pytest.fixture(scope="module")
 def shipped(default_fit):
-    """The shipped campaign's fit with a 6-replicate bootstrap on 2 worker threads."""
+    """The shipped campaign's fit with the default 20-replicate bootstrap on 2 worker threads."""
     settings = IntervalSettings(replicates=REPLICATES, workers=2)
     return default_fit, compute_intervals(default_fit.campaign, default_fit.result, settings)
 
@@ -92,7 +92,8 @@ def test_the_intervals_table_is_read_and_recorded_in_the_settings():
     assert (config.intervals.method, config.intervals.replicates, config.intervals.workers) == ("bootstrap", 40, 1)
     assert config.intervals.ripple is True
     assert config.to_dict()["intervals"] == {"method": "bootstrap", "replicates": 40, "workers": 1, "ripple": True,
-                                             "warm_start": False, "fixed_noise": True, "noise_band_hz": 20.0}
+                                             "warm_start": False, "fixed_noise": True, "noise_band_hz": 20.0,
+                                             "noise_spectrum": "shaped"}
 
 
 def test_no_intervals_on_the_command_line_turns_the_step_off_and_intervals_back_on():

@@ -148,7 +148,7 @@ def test_the_rotary_bootstrap_runs_and_covers_the_coulomb_levels(rotary_bootstra
         assert high - low < 0.02 * getattr(truth, name)  # an interval, not the whole line
     # the interval step's description names the campaign's units (its noise level), not model.md's V
     method = params["intervals"]["method"]
-    assert re.search(r"white process noise of [\d.e-]+ N·m per sample", method), method
+    assert re.search(r"process noise of [\d.e-]+ N·m per sample", method), method
     assert not re.search(r"(?<![A-Za-z])V(?![A-Za-z])", method), method
 
 

@@ -11,6 +11,7 @@ import hashlib
 import re
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from mill_ident.campaign import load_campaign
@@ -80,26 +81,34 @@ PUBLISHED_STD = {"K": 369.58 * 0.1085 / 95.1089, "c_v": 0.0057895 * 1.1460 / 203
                  "f_c": 0.58018 * 0.1012 / 20.3935, "offset": 0.090035 * 0.0444 / 3.1648}
 
 
+#: Newey-West (HAC, Bartlett lag 50) standard deviations of the IDIM-IV estimate on this record, which
+#: allow for the residual's correlation (lag-1 autocorrelation 0.69): experiments/emps_intervals.py.
+NEWEY_WEST_STD = {"K": 0.94, "c_v": 1.6e-4, "f_c": 0.012, "offset": 0.0054}
+
+
 def test_emps_intervals_against_the_published_estimates(emps_campaign):
     """The bootstrap's 0.95 intervals on real data, checked against the benchmark's own estimates.
 
     The published numbers are another estimator's (IDIM-LS) on the same record, so they are not
-    a truth; what must hold is that the two agree within their combined uncertainty. Measured:
-    the intervals contain the published K, c_v and f_c; the offset's, [-0.0958, -0.0905] V,
-    misses the published -0.0900 V by 0.0004 V: the estimates differ by 1.1 combined sd.
+    a truth, and their standard deviations assume a white residual. This record's residual is
+    mostly below 1 Hz (model error), and the replicates carry its spectrum (noise_shape): their
+    spread matches the Newey-West standard deviations, which allow for the correlation, and every
+    interval holds the published value. Measured (experiments/README.md, EMPS): offset
+    [-0.1058, -0.0854] V against the published -0.0900 V; a white disturbance gave
+    [-0.0958, -0.0905] V, which missed it.
     """
     from mill_ident.identify.bootstrap import IntervalSettings
     from mill_ident.identify.pipeline import FitConfig, identify
 
     fit = identify(emps_campaign, FitConfig(seed=0, intervals=IntervalSettings(replicates=20)))
+    noise = fit.intervals.bootstrap.noise
+    gains = np.asarray(noise.band_gains)
+    assert gains[0] > 3.0 and gains[-3:-1].max() < 0.7  # the white model is rejected by the data
     motor = fit.params.motor
-    fitted = {"K": motor.K, "c_v": motor.c_v, "f_c": motor.f_c, "offset": motor.offset}
-    inside = {}
     for name, ref in PUBLISHED.items():
         low, high = fit.intervals.block["motor"][name]
-        half_width_sd = (high - low) / (2 * 1.96)
-        combined = (half_width_sd ** 2 + PUBLISHED_STD[name] ** 2) ** 0.5
-        assert abs(fitted[name] - ref) < 2.0 * combined, (name, fitted[name], ref, combined)
-        assert 0.2 < half_width_sd / PUBLISHED_STD[name] < 5.0, (name, half_width_sd, PUBLISHED_STD[name])
-        inside[name] = low <= ref <= high
-    assert inside == {"K": True, "c_v": True, "f_c": True, "offset": False}, inside
+        assert low <= ref <= high, (name, low, high, ref)
+        assert low <= getattr(motor, name) <= high
+        spread = float(np.std(fit.intervals.bootstrap.replicates[f"motor.{name}"], ddof=1))
+        assert 0.5 < spread / NEWEY_WEST_STD[name] < 2.0, (name, spread)
+        assert (high - low) / (2 * 1.96) > PUBLISHED_STD[name]  # never narrower than the white-residual sd

@@ -13,16 +13,26 @@ come for free when the whole campaign is made again and the stages re-run on it:
    noise-free replay, both through the encoder and DAC) has the logged residual's variance
    in that band, solved by three fixed-point steps q <- q sqrt(var_logged / var_sim(q)).
    The campaign's level is the median over those runs (each run's is in the diagnostics).
+   **Spectrum** (``noise_spectrum = "shaped"``, the default): a real rig's residual is not
+   white. On EMPS most of it lies below 1 Hz, where a white d of the matched level has a
+   sixteenth of its power (and ten times its power above 50 Hz); the replicates then scatter
+   c_v, f_c and the offset by a quarter to a third of what the residual's correlation allows
+   (the Newey-West standard deviations, experiments/README.md "EMPS"). So each run's d is
+   given octave-band gains (`noise_shape`) by `_SHAPE_ITERATIONS` fixed-point steps that
+   match the simulated residual's power to the logged one's in every band where the loop
+   passes d to u (`run_noise_gains`); the campaign's gains are the median per band, and its
+   level the median of the runs' shaped levels. On the twin (white d) the gains come out 1
+   within 2 %.
    Runs with large nonlinear responses (stick-slip, pre-sliding) are not used: one noise
    draw moves a slip by whole samples there, so their residual variance says little.
 2. **Replicates.** Replicate i re-simulates every run the re-fitted stages use as it was
    done (`mill_ident.model.replay.simulate_run`: its logged reference and controller in
    closed loop, its logged command in open loop, the campaign's encoder and the DAC) at the
    identified parameters (`run_params`: the static stage's a3 for the runs that stage and
-   the rigid one read, the dynamic stage's a3_dyn for its own), with fresh white noise at
-   that level (and a ripple jog's constant load, estimated as the replay's mean command
-   residual), and re-runs the stages rigid, static and dynamic on it through `identify`,
-   with the point fit's settings and its own seed (`replicate_config`). The dynamic stage
+   the rigid one read, the dynamic stage's a3_dyn for its own), with fresh noise of that
+   level and spectrum (`NoiseLevel.sample`; and a ripple jog's constant load, estimated as
+   the replay's mean command residual), and re-runs the stages rigid, static and dynamic on
+   it through `identify`, with the point fit's settings and its own seed (`replicate_config`). The dynamic stage
    runs as in the point fit, swarm included (its optimiser scatter is part of the point
    estimate's error, so the replicates must carry it too), with two savings: the process
    noise of its ensembles is fixed at the point fit's estimate, and its own covariance,
@@ -66,6 +76,7 @@ from ..model.params import Params
 from ..model.registry import PARAMETERS, ParameterSpec
 from ..model.simulate import LoopSettings
 from ..schema import names
+from . import noise_shape
 from ._settings import check_bool, check_choice, check_float, check_int
 from .intervals import bootstrap_interval, normal_interval
 from .result import STAGE_NAMES
@@ -75,6 +86,8 @@ if TYPE_CHECKING:
 
 #: What `IntervalSettings.method` may be.
 INTERVAL_METHODS = ("bootstrap", "delta", "none")
+#: What `IntervalSettings.noise_spectrum` may be.
+NOISE_SPECTRA = ("shaped", "white")
 #: Fewest replicates a bootstrap accepts (and fewest that must succeed for its intervals).
 MIN_REPLICATES = 5
 #: Probability of every interval (campaign-format.md).
@@ -91,6 +104,7 @@ _NOT_FITTED = tuple(p for p in PARAMETERS if p.stage == "chosen")
 #: Share of a run left out at its start (the jog's ramp) when estimating the noise level.
 _SKIP_FRACTION = 0.1
 _NOISE_ITERATIONS = 3
+_SHAPE_ITERATIONS = 4
 
 #: progress(done, total) as replicates finish.
 Progress = Callable[[int, int], None]
@@ -117,7 +131,10 @@ class IntervalSettings:
         fit's estimate (`replicate_config`); false lets every replicate estimate it as the point
         fit did (the exact point procedure: about twice the cost, sigma intervals up to 20 %
         narrower, a3_dyn's a third as wide).
-    noise_band_hz: Hz, the band below which the noise level is measured (module docstring).
+    noise_band_hz: Hz, the band below which the white noise level is first measured (module
+        docstring).
+    noise_spectrum: "shaped" (default: the replicates' disturbance has the logged residual's
+        octave-band spectrum, `noise_shape`) or "white" (the white level alone, as the twin's).
     """
 
     method: str = "bootstrap"
@@ -127,6 +144,7 @@ class IntervalSettings:
     warm_start: bool = False
     fixed_noise: bool = True
     noise_band_hz: float = 20.0
+    noise_spectrum: str = "shaped"
 
     def __post_init__(self) -> None:
         owner = type(self).__name__
@@ -138,27 +156,46 @@ class IntervalSettings:
         check_bool(owner, "warm_start", self.warm_start)
         check_bool(owner, "fixed_noise", self.fixed_noise)
         check_float(owner, "noise_band_hz", self.noise_band_hz, minimum=0.0, strict_minimum=True)
+        check_choice(owner, "noise_spectrum", self.noise_spectrum, NOISE_SPECTRA)
 
 
 @dataclass(frozen=True)
 class NoiseLevel:
     """The process disturbance a replicate carries.
 
-    noise_std_V: V per sample, white (eq. 14 d), for every re-simulated run.
+    noise_std_V: V per sample (eq. 14 d), the standard deviation of the disturbance of every
+        re-simulated run.
     per_run: file -> the level estimated on that run alone (the runs it was estimated on).
     loads_V: file -> a constant load (V) of a ripple jog, added to its noise.
     source: one line: which runs, how.
+    band_edges_hz, band_gains: the disturbance's spectral shape (`noise_shape`: octave bands,
+        Hz, and one amplitude gain per band); empty: white.
+    white_std_V: the white level the shape was fitted from (the level of a white disturbance;
+        None when white).
     """
 
     noise_std_V: float
     per_run: Mapping[str, float]
     loads_V: Mapping[str, float]
     source: str
+    band_edges_hz: tuple[float, ...] = ()
+    band_gains: tuple[float, ...] = ()
+    white_std_V: float | None = None
+
+    def sample(self, xi: np.ndarray, sample_time_s: float) -> np.ndarray:
+        """The disturbance (V, one per sample) made from standard normal ``xi``: shaped, at ``noise_std_V``."""
+        if not self.band_gains:
+            return self.noise_std_V * np.asarray(xi, dtype=float)
+        edges = np.asarray(self.band_edges_hz)
+        gains, _ = noise_shape.normalise(edges, np.asarray(self.band_gains), sample_time_s, len(xi))
+        return self.noise_std_V * noise_shape.shape_noise(xi, sample_time_s, edges, gains)
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready."""
         return {"noise_std_V": self.noise_std_V, "per_run": dict(self.per_run), "loads_V": dict(self.loads_V),
-                "source": self.source}
+                "source": self.source, "spectrum": "shaped" if self.band_gains else "white",
+                "band_edges_hz": list(self.band_edges_hz), "band_gains": list(self.band_gains),
+                "white_std_V": self.white_std_V}
 
 
 @dataclass(frozen=True, eq=False)
@@ -294,11 +331,57 @@ def run_noise_level(run: Run, params: Params, *, rig: LoopSettings, band_hz: flo
     return float(q), load
 
 
+def run_noise_gains(run: Run, params: Params, *, rig: LoopSettings, edges_hz: np.ndarray, level_V: float,
+                    load_V: float, xi: np.ndarray) -> tuple[np.ndarray, float]:
+    """(band gains, level V per sample) of one closed-loop run's shaped disturbance (module docstring,
+    step 1): the gains (`noise_shape`) normalised on this run, NaN for a band above its Nyquist
+    frequency, and the level that goes with them.
+
+    level_V: the run's white level (`run_noise_level`), the starting point; load_V its constant
+    load. Each of `_SHAPE_ITERATIONS` steps simulates the run with the shaped disturbance and
+    multiplies every band's gain by the root of the logged over the simulated residual power
+    in the band (a step's factor kept within 1/10 .. 10), where the loop passes d to the command
+    (`noise_shape.MIN_COHERENCE`); the other bands take their nearest such band's gain.
+    """
+    T = run.sample_time
+    base = replay.simulate_run(run, params, rig=rig, process_noise_V=np.full(run.n_samples, load_V))
+    skip = int(_SKIP_FRACTION * run.n_samples)
+    logged = noise_shape.band_powers((np.asarray(run.u, dtype=float) - base.u)[skip:], T, edges_hz)
+    gains = np.ones(len(edges_hz) - 1)
+    seen = np.fft.rfftfreq(run.n_samples - skip, T)
+    present = np.array([np.any((seen >= lo) & (seen < hi)) for lo, hi in zip(edges_hz[:-1], edges_hz[1:])])
+    present[-1] |= np.any(seen >= edges_hz[-2])
+    passed = present
+    for _ in range(_SHAPE_ITERATIONS):
+        d = level_V * noise_shape.shape_noise(xi, T, edges_hz, gains)
+        sim = replay.simulate_run(run, params, rig=rig, process_noise_V=d + load_V)
+        residual = (sim.u - base.u)[skip:]
+        simulated = noise_shape.band_powers(residual, T, edges_hz)
+        coherence = noise_shape.band_coherence(d[skip:], residual, T, edges_hz)
+        passed = present & (np.nan_to_num(coherence) >= noise_shape.MIN_COHERENCE)
+        usable = passed & (simulated > 0) & (logged > 0)
+        gains[usable] *= np.sqrt(np.clip(logged[usable] / simulated[usable], 0.01, 100.0))
+    gains = noise_shape.fill_from_neighbours(gains, passed)
+    gains, rms = noise_shape.normalise(edges_hz, gains, T, run.n_samples)
+    return np.where(present, gains, np.nan), level_V * rms
+
+
+def campaign_edges(runs: list[Run]) -> np.ndarray:
+    """The octave bands of a campaign's noise shape: from the shortest sample time's Nyquist
+    frequency down to the coarsest Welch resolution among ``runs`` (`noise_shape.octave_edges`)."""
+    skip = [int(_SKIP_FRACTION * r.n_samples) for r in runs]
+    return noise_shape.octave_edges(0.5 / min(r.sample_time for r in runs),
+                                    max(noise_shape.bin_width_hz(r.sample_time, r.n_samples - k)
+                                        for r, k in zip(runs, skip)))
+
+
 def estimate_noise_level(campaign: Campaign, params: Params, *, rig: LoopSettings, band_hz: float = 20.0,
-                         seed: int = 0) -> NoiseLevel:
+                         seed: int = 0, spectrum: str = "shaped") -> NoiseLevel:
     """The process-noise level of a campaign at the identified ``params`` (module docstring, step 1).
 
     Uses the closed-loop ``static`` and ``ripple`` runs; without any, every closed-loop run.
+    spectrum: "shaped" also fits the disturbance's band gains on each run (`run_noise_gains`)
+    and takes their median per band; "white" stops at the white level.
     Raises StageError when the campaign has no closed-loop run to measure it on.
     """
     closed = [(j, r) for j, r in enumerate(campaign.runs) if replay.is_closed_loop(r)]
@@ -309,11 +392,12 @@ def estimate_noise_level(campaign: Campaign, params: Params, *, rig: LoopSetting
                          "the campaign has none")
     per_run: dict[str, float] = {}
     loads: dict[str, float] = {}
+    draws: dict[str, np.ndarray] = {}
     for j, run in used:
         xi = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(REPLICATE_STREAM + 1, j))) \
             .standard_normal(run.n_samples)
         q, load = run_noise_level(run, run_params(params, run.kind), rig=rig, band_hz=band_hz, xi=xi)
-        per_run[run.file] = q
+        per_run[run.file], draws[run.file] = q, xi
         if run.load is not None:
             loads[run.file] = load
     # ripple jogs not measured (never: they are steady) keep no load
@@ -321,7 +405,22 @@ def estimate_noise_level(campaign: Campaign, params: Params, *, rig: LoopSetting
     kinds = sorted({r.kind for _, r in used})
     source = (f"median over {len(used)} closed-loop {'/'.join(kinds)} run(s) of the white disturbance whose "
               f"simulated command residual below {band_hz:g} Hz matches the logged one")
-    return NoiseLevel(noise_std_V=level, per_run=per_run, loads_V=loads, source=source)
+    if spectrum == "white":
+        return NoiseLevel(noise_std_V=level, per_run=per_run, loads_V=loads, source=source)
+    runs = [r for _, r in used]
+    edges = campaign_edges(runs)
+    fitted = [run_noise_gains(run, run_params(params, run.kind), rig=rig, edges_hz=edges, level_V=per_run[run.file],
+                              load_V=loads.get(run.file, 0.0), xi=draws[run.file]) for run in runs]
+    table = np.array([gains for gains, _ in fitted])
+    shaped = {run.file: q for run, (_, q) in zip(runs, fitted)}
+    gains = np.array([np.nanmedian(col) if np.any(np.isfinite(col)) else 1.0 for col in table.T])
+    reference = min(runs, key=lambda r: r.sample_time)
+    gains, _ = noise_shape.normalise(edges, gains, reference.sample_time, reference.n_samples)
+    source += (f"; shaped: the median over those runs of the gains in {len(gains)} octave bands (0-{edges[1]:.3g} "
+               f"Hz up to {edges[-1]:.3g} Hz) whose simulated residual has the logged one's spectrum")
+    return NoiseLevel(noise_std_V=float(np.median(list(shaped.values()))), per_run=shaped, loads_V=loads,
+                      source=source, band_edges_hz=tuple(float(e) for e in edges),
+                      band_gains=tuple(float(g) for g in gains), white_std_V=level)
 
 
 # --- one replicate ----------------------------------------------------------------------------
@@ -341,7 +440,8 @@ def replicate_campaign(campaign: Campaign, params: Params, noise: NoiseLevel, *,
             runs.append(run)
             continue
         rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(REPLICATE_STREAM, index, 0, j)))
-        noise_V = noise.noise_std_V * rng.standard_normal(run.n_samples) + noise.loads_V.get(run.file, 0.0)
+        noise_V = noise.sample(rng.standard_normal(run.n_samples), run.sample_time) \
+            + noise.loads_V.get(run.file, 0.0)
         sim = replay.simulate_run(run, run_params(params, run.kind), rig=rig, process_noise_V=noise_V)
         if sim.mode == replay.MODE_CLOSED_LOOP:
             u, x = sim.u, sim.x
@@ -417,7 +517,7 @@ def plan_bootstrap(campaign: Campaign, point: "FitResult", settings: IntervalSet
     """Estimate the noise level and fix what the replicates re-run (module docstring, steps 1-2)."""
     rig = campaign_rig(campaign)
     noise = estimate_noise_level(campaign, point.params, rig=rig, band_hz=settings.noise_band_hz,
-                                 seed=point.config.seed)
+                                 seed=point.config.seed, spectrum=settings.noise_spectrum)
     ran = [name for name in STAGE_NAMES if point.stages[name].status == "ok"]
     refit = tuple(n for n in ran if n != "ripple" or settings.ripple)
     return BootstrapPlan(campaign=campaign, point=point, noise=noise, rig=rig, stages=refit,
@@ -513,19 +613,17 @@ def _point_values(params: Params) -> dict[str, float]:
 def _stage_intervals(point: "FitResult") -> dict[str, tuple[float, float]]:
     out = {}
     for name, result in point.results().items():
-        section = names.STAGE_SECTION[name]
         for key, (low, high) in result.intervals.items():
-            out[f"{section}.{key}"] = (float(low), float(high))
+            out[".".join(names.stage_key(name, key))] = (float(low), float(high))
     return out
 
 
 def _stds(point: "FitResult") -> dict[str, float]:
     out = {}
     for name, result in point.results().items():
-        section = names.STAGE_SECTION[name]
         for key, value in result.uncertainty.items():
             if isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value):
-                out[f"{section}.{key}"] = float(value)
+                out[".".join(names.stage_key(name, key))] = float(value)
     return out
 
 
@@ -732,8 +830,11 @@ def compute_intervals(campaign: Campaign, point: "FitResult", settings: Interval
         booted.append(key)
         if method == "normal":
             unpivoted.append(key)
+    shape = (f"process noise of {boot.noise.noise_std_V:.3g} V per sample shaped to the logged command "
+             f"residual's spectrum ({len(boot.noise.band_gains)} octave bands)" if boot.noise.band_gains
+             else f"white process noise of {boot.noise.noise_std_V:.3g} V per sample")
     text = (f"parametric bootstrap, {boot.n_used} replicates: the campaign re-simulated at the identified "
-            f"parameters with white process noise of {boot.noise.noise_std_V:.3g} V per sample, stages "
+            f"parameters with {shape}, stages "
             f"{', '.join(boot.stages)} re-run; basic interval with Student-t widths")
     if unpivoted:
         text += f" ({', '.join(unpivoted)}, which the simulation does not read: about the estimate)"

@@ -42,6 +42,7 @@ import numpy as np
 from ..campaign.model import Campaign
 from ..errors import MillIdentError
 from ..model.params import Params
+from ..schema import names
 from ..units import DEFAULT_UNITS, CampaignUnits
 from ._settings import InvalidSetting
 from .bootstrap import IntervalSettings, IntervalsResult, compute_intervals
@@ -273,9 +274,9 @@ def identify(campaign: Campaign, config: FitConfig = FitConfig(), *,
         why = "needs the static friction map, but the static stage did not run"
     else:
         why = ""
-    held_std = {f"{section}.{name}": std for stage, section in (("rigid", "motor"), ("static", "friction"))
+    held_std = {".".join(names.stage_key(stage, key)): std for stage in ("rigid", "static")
                 if outcomes.get(stage) is not None and outcomes[stage].result is not None
-                for name, std in outcomes[stage].result.uncertainty.items()}
+                for key, std in outcomes[stage].result.uncertainty.items()}
     # fixed sigma0, sigma1, a3_dyn: held in their search boxes, then written exactly (identify/known.py)
     run_stage("dynamic", why, lambda: mark_fixed(fit_dynamic(dynamic_runs, params,
                                                              settings=hold_in_boxes(config.dynamic, known),

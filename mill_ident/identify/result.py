@@ -31,7 +31,9 @@ class StageResult:
     nfev: objective (or residual) evaluations.
     params: plain parameter name -> value (ripple: {"period": P, "harmonics": [{order, a,
         b, phase}, ...]}), in the units of the registry.
-    uncertainty: standard deviations, same keys (None where not determined).
+    uncertainty: standard deviations, same keys (None where not determined); a key
+        "section.name" states a parameter of another section (`schema.names.stage_key`: the
+        static stage's "motor.offset" when it found an apparent offset).
     intervals: 0.95 intervals (low, high), same keys; may be empty.
     poorly_determined: plain parameter name -> one sentence: why the campaign does not
         determine it, and which run would pin it (campaign-format.md); empty when none.

@@ -840,6 +840,8 @@ def fit_static(runs: Sequence[Run], *, ripple: RippleParams | None = None,
         uncertainty[name] = 0.0
     if "a3" not in uncertainty:
         uncertainty["a3"] = 0.0
+    if apparent is not None:  # a motor parameter this stage determines (names.stage_key)
+        uncertainty["motor.offset"] = apparent.uncertainty["offset"]
 
     warnings = []
     for p in points:

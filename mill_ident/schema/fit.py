@@ -293,11 +293,13 @@ class FitDocument:
                                        result.units.label(str(stage.message)), int(stage.nit), int(stage.nfev))
             section = names.STAGE_SECTION[name]
             for key, value in _jsonable(stage.uncertainty).items():
-                _spec_of(section, key, f"stage {name} uncertainty")
-                uncertainty.setdefault(section, {})[key] = value
+                where, plain = names.stage_key(name, key)
+                _spec_of(where, plain, f"stage {name} uncertainty")
+                uncertainty.setdefault(where, {})[plain] = value
             for key, (low, high) in stage.intervals.items():
-                _spec_of(section, key, f"stage {name} intervals")
-                intervals.setdefault(section, {})[key] = [float(low), float(high)]
+                where, plain = names.stage_key(name, key)
+                _spec_of(where, plain, f"stage {name} intervals")
+                intervals.setdefault(where, {})[plain] = [float(low), float(high)]
             if stage.intervals:
                 method = stage.diagnostics.get("intervals_method")
                 if isinstance(method, str) and method not in methods:

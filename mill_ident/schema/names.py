@@ -40,6 +40,17 @@ STAGES = ("ripple", "rigid", "static", "dynamic")
 #: The params.json section each stage fills.
 STAGE_SECTION = {"ripple": "ripple", "rigid": "motor", "static": "friction", "dynamic": "friction"}
 
+
+def stage_key(stage: str, key: str) -> tuple[str, str]:
+    """(section, name) of a key of a stage result's ``uncertainty`` or ``intervals``: a plain name
+    is of the stage's section (`STAGE_SECTION`); "section.name" states a parameter of another
+    section (the static stage's "motor.offset", identify/static.py)."""
+    if "." in key:
+        section, name = key.split(".", 1)
+        return section, name
+    return STAGE_SECTION[stage], key
+
+
 # --- fit.h5: 2.3 force ripple (identify/ripple) ---------------------------------------
 RIPPLE_RUN_X = "ripple/{index}/x_mm"  # equal-distance grid of the steady window
 RIPPLE_RUN_U = "ripple/{index}/u_V"  # control resampled on that grid
