@@ -116,7 +116,7 @@ def test_a_white_disturbance_is_found_white_and_at_its_level(static_runs):
     assert found.noise_std_V == pytest.approx(0.002, rel=0.05)
     assert found.white_std_V == pytest.approx(0.002, rel=0.05)
     assert np.asarray(found.band_gains) == pytest.approx(1.0, abs=0.15)
-    assert found.to_dict()["spectrum"] == "shaped" and "octave-band gains" in found.source
+    assert found.to_dict()["spectrum"] == "shaped" and "octave bands" in found.source
 
 
 def test_a_low_frequency_disturbance_is_found_with_its_shape(static_runs):
