@@ -105,22 +105,55 @@ def test_the_offset_and_the_asymmetry_are_flagged():
     assert asymmetry_flags({}, offset_identified=False, apparent_offset_V=0.0) == {}
 
 
-def test_a_loaded_twin_axis_fits_and_replays_as_its_truth(tmp_path):
+@pytest.fixture(scope="module")
+def loaded_twin(tmp_path_factory):
+    """A small twin campaign of the thesis truth with a 0.01 V load its one-way rigid run cannot see."""
+    from mill_ident.campaign import load_campaign
+    from mill_ident.twin import make_campaign, preset
+
+    truth, cfg = preset("thesis-x")
+    truth = truth.with_(motor=dataclasses.replace(truth.motor, offset=OFFSET_V))
+    short = {k: v for k, v in SMALL_TWIN.items() if k != "static_speeds"}  # the whole map: a0, a1, v0 well set
+    folder = make_campaign(truth, tmp_path_factory.mktemp("loaded") / "loaded", seed=2,
+                           config=dataclasses.replace(cfg, **short))
+    return load_campaign(folder), truth
+
+
+def _tracking(campaign, params) -> float:
+    from mill_ident.validate import validate_campaign
+
+    return next(r.fit_percent for r in validate_campaign(campaign, params).runs if r.kind == "tracking")
+
+
+def test_a_known_offset_is_used_and_nothing_is_left_to_flag(loaded_twin):
+    """The same axis with the offset given ([fixed] offset = 0.01): the rigid stage takes it out of f_c,
+    the static stage needs no apparent offset, and the dynamic stage finds sigma1. Measured: sigma1
+    +0.4 % and the tracking replay +0.00 fit points from the truth's (with the apparent offset
+    instead: +10.6 % and -0.23)."""
+    import tomllib
+
+    from mill_ident.identify.pipeline import FitConfig, identify
+
+    campaign, truth = loaded_twin
+    config = FitConfig.from_mapping(tomllib.loads('[intervals]\nmethod = "none"\n[fixed]\noffset = 0.01\n'))
+    fit = identify(campaign, config)
+    assert fit.params.motor.offset == OFFSET_V
+    assert fit.params.motor.f_c == pytest.approx(truth.motor.f_c, abs=0.003)
+    assert fit.stages["static"].result.diagnostics["apparent_offset"] is None
+    assert "motor.offset" not in fit.intervals.poorly_determined
+    assert fit.params.friction.sigma1 == pytest.approx(truth.friction.sigma1, rel=0.03)
+    assert abs(_tracking(campaign, fit.params) - _tracking(campaign, truth)) < 0.2
+
+
+def test_a_loaded_twin_axis_fits_and_replays_as_its_truth(loaded_twin):
     """The pipeline end to end on a small twin campaign with a 0.01 V load its rigid run cannot see:
     the offset reaches the motor, is flagged, and the closed-loop tracking replay comes within 1
     fit point of the truth's (measured: 0.23 below; without the shift 3.4 below)."""
     import tomllib
 
-    from mill_ident.campaign import load_campaign
     from mill_ident.identify.pipeline import FitConfig, identify
-    from mill_ident.twin import make_campaign, preset
-    from mill_ident.validate import validate_campaign
 
-    truth, cfg = preset("thesis-x")
-    truth = truth.with_(motor=dataclasses.replace(truth.motor, offset=OFFSET_V))
-    short = {k: v for k, v in SMALL_TWIN.items() if k != "static_speeds"}  # the whole map: a0, a1, v0 well set
-    folder = make_campaign(truth, tmp_path / "loaded", seed=2, config=dataclasses.replace(cfg, **short))
-    campaign = load_campaign(folder)
+    campaign, truth = loaded_twin
     fit = identify(campaign, FitConfig.from_mapping(tomllib.loads('[intervals]\nmethod = "none"\n')))
     assert fit.params.motor.offset == pytest.approx(SMALLEST_OFFSET_V, abs=1e-3)
     assert fit.params.friction.a3 == 0.0
@@ -137,7 +170,4 @@ def test_a_loaded_twin_axis_fits_and_replays_as_its_truth(tmp_path):
     assert (low + high) / 2 == pytest.approx(fit.params.motor.offset) and high - low == pytest.approx(
         2 * 1.959964 * offset_std, rel=1e-5)
 
-    def tracking(params) -> float:
-        return next(r.fit_percent for r in validate_campaign(campaign, params).runs if r.kind == "tracking")
-
-    assert abs(tracking(fit.params) - tracking(truth)) < 1.0
+    assert abs(_tracking(campaign, fit.params) - _tracking(campaign, truth)) < 1.0

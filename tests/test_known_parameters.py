@@ -170,6 +170,39 @@ def test_rigid_prior_on_K(rigid_run):
     assert offset_fixed.params["offset"] == 0.0 and offset_fixed.uncertainty["offset"] == 0.0
 
 
+@pytest.fixture(scope="module")
+def one_way_run():
+    """A rigid run that only moves forwards (u > f_c + offset throughout), offset 0.02 V, f_c 0.16 V."""
+    truth = Params(motor=MotorParams(K=342.24, c_v=0.005, f_c=0.16, offset=0.02),
+                   friction=FrictionParams(0.16, 0.0, 2.0, 0.005, 0.0, sigma0=120.0, sigma1=0.6))
+    n = 3000
+    t = np.arange(n) * 1e-3
+    u_open = 0.45 + 0.25 * np.sin(2 * np.pi * 1.0 * t) + 0.1 * np.sin(2 * np.pi * 3.1 * t)
+    res = simulate_closed_loop(truth, sample_time=1e-3, reference=np.zeros(n), u_open=u_open,
+                               settings=LoopSettings(encoder_resolution=2e-5),
+                               disturbance=0.003 * np.random.default_rng(5).standard_normal(n))
+    return [Run(file="one_way.csv", kind="rigid", t=t, u=res.u, x=res.x_meas)]
+
+
+def test_a_known_offset_splits_f_c_on_one_direction_runs(one_way_run):
+    """One direction gives f_c + offset*sign(v) only: a known offset is taken out of it, never dropped."""
+    free = fit_rigid(one_way_run, settings=RigidSettings(estimator="ls"))
+    assert free.diagnostics["offset_identifiable"] is False and free.params["offset"] == 0.0
+    assert free.params["f_c"] == pytest.approx(0.18, abs=0.01)  # f_c + offset
+    held = fit_rigid(one_way_run, settings=RigidSettings(estimator="ls"), known=KnownParameters({"offset": 0.02}, {}))
+    assert held.params["offset"] == 0.02 and held.params["f_c"] == pytest.approx(free.params["f_c"] - 0.02)
+    assert held.uncertainty["offset"] == 0.0 and held.intervals["offset"] == (0.02, 0.02)
+    assert held.params["K"] == free.params["K"]  # the data's fit is unchanged, only split
+    known = held.diagnostics["known"]
+    assert known["fixed"] == {"offset": 0.02} and known["ignored"] == []
+    assert "known offset 0.02 V (fixed) is taken out of f_c" in held.diagnostics["offset_note"]
+    prior = fit_rigid(one_way_run, settings=RigidSettings(estimator="ls"),
+                      known=KnownParameters({}, {"offset": Prior(0.02, 0.004)}))
+    assert prior.params["offset"] == 0.02 and prior.uncertainty["offset"] == 0.004
+    # f_c carries the prior's error too
+    assert prior.uncertainty["f_c"] == pytest.approx(math.hypot(free.uncertainty["f_c"], 0.004))
+
+
 def test_no_known_is_the_plain_fit(runs, free_fit):
     again = fit_static(runs, rng=0, known=NO_KNOWN)
     assert again.params == free_fit.params

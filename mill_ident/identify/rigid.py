@@ -70,7 +70,7 @@ columns sign(v) and 1 coincide): then offset is fixed to 0, f_c absorbs it
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any, Sequence
 
 import numpy as np
@@ -513,6 +513,26 @@ def fit_rigid(runs: Sequence[Run], *, ripple: RippleParams | None = None,
     motor = _theta_to_motor(theta)
     if not motor.K > 0:
         raise StageError(f"rigid-body stage: identified K = {motor.K:.4g} <= 0 mm/(s^2 V)")
+    # one direction: the data give f_c + offset*sign(v) only, so a known offset splits it exactly
+    known_offset = _known_offset(known) if not with_offset and min(n_pos, n_neg) < \
+        settings.min_samples_per_direction else None
+    if known_offset is not None:
+        sign_v = -1.0 if n_neg > n_pos else 1.0
+        offset_value, offset_std, how = known_offset
+        motor = replace(motor, offset=offset_value, f_c=motor.f_c - sign_v * offset_value)
+        applied = (f"runs move in one direction only ({n_pos} samples at v > 0, {n_neg} at v < 0): f_c and "
+                   f"offset are collinear; the known offset {offset_value:.4g} V ({how}) is taken out of f_c "
+                   f"(f_c = the data's f_c + offset*sign(v), less offset*sign(v); v {direction})")
+        messages = [applied if m.startswith("runs move in one direction only") else m for m in messages]
+        known_info = {**known_info, how: {**known_info.get(how, {}), "offset": (
+            offset_value if how == "fixed" else known.priors["offset"].to_dict())},
+            "ignored": [n for n in known_info.get("ignored", []) if n != "offset"],
+            "offset_applied": "one-direction runs: taken out of f_c"}
+        if how == "fixed":
+            fixed_names = fixed_names + ("offset",)
+    elif not with_offset and known is not None and ("offset" in known.fixed or "offset" in known.priors):
+        notes.append("the known offset is not applied: the rigid runs move both ways but f_c and offset are "
+                     "too collinear to separate, so the offset is held at 0 and f_c absorbs it")
     if cond > settings.warn_condition_number:
         notes.append(f"weak excitation: condition number {cond:.3g} > {settings.warn_condition_number:g}; "
                      "c_v and f_c are sensitive to model error (use runs over a wider speed range)")
@@ -525,6 +545,9 @@ def fit_rigid(runs: Sequence[Run], *, ripple: RippleParams | None = None,
     names = ["K", "c_v", "f_c", "offset"][: theta.size]
     std = np.sqrt(np.maximum(np.diag(cov_motor), 0.0))
     uncertainty = {n: float(s) for n, s in zip(names, std)}
+    if known_offset is not None:  # f_c = (f_c + offset sign v) - offset sign v: both errors
+        uncertainty["offset"] = known_offset[1]
+        uncertainty["f_c"] = float(math.hypot(uncertainty["f_c"], known_offset[1]))
     uncertainty.update({n: 0.0 for n in fixed_names if n in uncertainty})
     values = _motor_dict(motor)
     for name in names:
@@ -604,6 +627,18 @@ def fit_rigid(runs: Sequence[Run], *, ripple: RippleParams | None = None,
                        motor=motor, condition_number=cond, relative_error_percent=rel_err)
 
 
+def _known_offset(known: Any) -> tuple[float, float, str] | None:
+    """(value V, standard deviation V, "fixed" | "priors") of a known offset, or None."""
+    if known is None:
+        return None
+    if "offset" in known.fixed:
+        return float(known.fixed["offset"]), 0.0, "fixed"
+    if "offset" in known.priors:
+        prior = known.priors["offset"]
+        return float(prior.mean), float(prior.std), "priors"
+    return None
+
+
 #: The motor parameters in theta order (theta = K * [1, c_v, f_c, offset]).
 _THETA_MOTOR_NAMES = ("K", "c_v", "f_c", "offset")
 
@@ -618,8 +653,8 @@ def _constrained(phi: np.ndarray, y: np.ndarray, z: np.ndarray, theta_hat: np.nd
     weighted by s/(std K_hat) (linearised at the unconstrained K_hat); s^2 is the residual
     variance of the unconstrained fit. Instruments z (z = phi for least squares) enter as
     two-stage least squares, P_z phi and P_z y, which for as many instruments as parameters
-    is the IV estimate itself. A fixed offset on a one-direction campaign is ignored (offset
-    is not in the regression then).
+    is the IV estimate itself. The offset is not in the regression of a one-direction
+    campaign: `fit_rigid` applies a known one to f_c afterwards.
     """
     p = phi.shape[1]
     names = _THETA_MOTOR_NAMES[:p]
