@@ -139,3 +139,22 @@ def test_a_low_frequency_disturbance_is_found_with_its_shape(static_runs):
     assert found.noise_std_V == pytest.approx(0.002, rel=0.2)
     # a white disturbance matched below 20 Hz only would put 4x too much power above 50 Hz
     assert white.noise_std_V > 2 * found.noise_std_V * expected[-1]
+
+
+def test_runs_too_short_for_a_spectrum_keep_the_white_level(static_runs):
+    """A campaign whose closed-loop runs are all shorter than a spectrum needs gets the white level,
+    and says so; one short run among long ones is left out of the shape only."""
+    campaign, params, rig = static_runs
+    n = noise_shape.MIN_SAMPLES  # after the 10 % start left out, fewer than MIN_SAMPLES remain
+
+    def cut(run):
+        return dataclasses.replace(run, t=run.t[:n], u=run.u[:n], x=run.x[:n], r=run.r[:n])
+
+    short = dataclasses.replace(campaign, runs=tuple(cut(r) for r in campaign.runs))
+    found = estimate_noise_level(short, params, rig=rig)
+    assert found.band_gains == () and "no run is long enough" in found.source
+    assert found.noise_std_V > 0
+    mixed = dataclasses.replace(campaign, runs=(cut(campaign.runs[0]),) + campaign.runs[1:])
+    found = estimate_noise_level(mixed, params, rig=rig)
+    assert len(found.band_gains) > 0 and "median over 3 of those runs" in found.source
+    assert set(found.per_run) == {r.file for r in campaign.runs}

@@ -405,9 +405,12 @@ def estimate_noise_level(campaign: Campaign, params: Params, *, rig: LoopSetting
     kinds = sorted({r.kind for _, r in used})
     source = (f"median over {len(used)} closed-loop {'/'.join(kinds)} run(s) of the white disturbance whose "
               f"simulated command residual below {band_hz:g} Hz matches the logged one")
-    if spectrum == "white":
+    runs = [r for _, r in used if r.n_samples - int(_SKIP_FRACTION * r.n_samples) >= noise_shape.MIN_SAMPLES]
+    if spectrum == "white" or not runs:
+        if spectrum != "white":
+            source += (f"; white: no run is long enough for its spectrum ({noise_shape.MIN_SAMPLES} samples "
+                       "after the start left out)")
         return NoiseLevel(noise_std_V=level, per_run=per_run, loads_V=loads, source=source)
-    runs = [r for _, r in used]
     edges = campaign_edges(runs)
     fitted = [run_noise_gains(run, run_params(params, run.kind), rig=rig, edges_hz=edges, level_V=per_run[run.file],
                               load_V=loads.get(run.file, 0.0), xi=draws[run.file]) for run in runs]
@@ -416,9 +419,12 @@ def estimate_noise_level(campaign: Campaign, params: Params, *, rig: LoopSetting
     gains = np.array([np.nanmedian(col) if np.any(np.isfinite(col)) else 1.0 for col in table.T])
     reference = min(runs, key=lambda r: r.sample_time)
     gains, _ = noise_shape.normalise(edges, gains, reference.sample_time, reference.n_samples)
-    source += (f"; shaped: the median over those runs of the gains in {len(gains)} octave bands (0-{edges[1]:.3g} "
-               f"Hz up to {edges[-1]:.3g} Hz) whose simulated residual has the logged one's spectrum")
-    return NoiseLevel(noise_std_V=float(np.median(list(shaped.values()))), per_run=shaped, loads_V=loads,
+    source += (f"; shaped: the median over {len(runs)} of those runs of the gains in {len(gains)} octave bands "
+               f"(0-{edges[1]:.3g} Hz up to {edges[-1]:.3g} Hz) whose simulated residual has the logged one's "
+               "spectrum")
+    # the level of the shape is the shaped runs'; a run too short for a spectrum shows its white level
+    return NoiseLevel(noise_std_V=float(np.median(list(shaped.values()))), per_run={**per_run, **shaped},
+                      loads_V=loads,
                       source=source, band_edges_hz=tuple(float(e) for e in edges),
                       band_gains=tuple(float(g) for g in gains), white_std_V=level)
 

@@ -39,14 +39,16 @@ from scipy import signal
 MIN_BINS = 4
 #: Fewest samples per Welch segment.
 MIN_SEGMENT = 64
+#: Fewest samples of a residual with a spectrum (`welch_segment`: two segments).
+MIN_SAMPLES = 2 * MIN_SEGMENT
 #: Squared coherence of d and the command residual below which a band's gain is not fitted.
 MIN_COHERENCE = 0.5
 
 
 def welch_segment(n_samples: int) -> int:
     """Samples per Welch segment of an n-sample residual: the largest power of 2 <= n/4 (>= `MIN_SEGMENT`)."""
-    if n_samples < 2 * MIN_SEGMENT:
-        raise ValueError(f"a noise spectrum needs at least {2 * MIN_SEGMENT} samples, got {n_samples}")
+    if n_samples < MIN_SAMPLES:
+        raise ValueError(f"a noise spectrum needs at least {MIN_SAMPLES} samples, got {n_samples}")
     return max(MIN_SEGMENT, 2 ** int(math.floor(math.log2(n_samples / 4))))
 
 
