@@ -424,8 +424,7 @@ def estimate_noise_level(campaign: Campaign, params: Params, *, rig: LoopSetting
                "spectrum")
     # the level of the shape is the shaped runs'; a run too short for a spectrum shows its white level
     return NoiseLevel(noise_std_V=float(np.median(list(shaped.values()))), per_run={**per_run, **shaped},
-                      loads_V=loads,
-                      source=source, band_edges_hz=tuple(float(e) for e in edges),
+                      loads_V=loads, source=source, band_edges_hz=tuple(float(e) for e in edges),
                       band_gains=tuple(float(g) for g in gains), white_std_V=level)
 
 

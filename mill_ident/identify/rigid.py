@@ -522,7 +522,7 @@ def fit_rigid(runs: Sequence[Run], *, ripple: RippleParams | None = None,
         motor = replace(motor, offset=offset_value, f_c=motor.f_c - sign_v * offset_value)
         applied = (f"runs move in one direction only ({n_pos} samples at v > 0, {n_neg} at v < 0): f_c and "
                    f"offset are collinear; the known offset {offset_value:.4g} V ({how}) is taken out of f_c "
-                   f"(f_c = the data's f_c + offset*sign(v), less offset*sign(v); v {direction})")
+                   f"(f_c = the data's f_c - offset*sign(v), v {direction})")
         messages = [applied if m.startswith("runs move in one direction only") else m for m in messages]
         known_info = {**known_info, how: {**known_info.get(how, {}), "offset": (
             offset_value if how == "fixed" else known.priors["offset"].to_dict())},
