@@ -80,6 +80,7 @@ def test_too_few_replicates_or_an_unknown_method_is_refused():
     ({"warm_start": 1}, "fit.toml: [intervals] warm_start must be of type bool, got 1"),
     ({"replicate": 20}, "fit.toml: [intervals] unknown setting 'replicate'"),
     ({"noise_band_hz": -1.0}, "fit.toml: [intervals] noise_band_hz must be > 0, got -1.0"),
+    ({"noise_spectrum": "pink"}, "fit.toml: [intervals] noise_spectrum must be one of 'shaped', 'white', got 'pink'"),
 ])
 def test_a_bad_intervals_table_is_an_error_naming_the_file_and_key(table, message):
     with pytest.raises(MillIdentError) as info:
