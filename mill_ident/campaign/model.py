@@ -106,6 +106,11 @@ class Run:
         return float(np.median(np.diff(self.t)))
 
     @property
+    def drive_limit(self) -> float:
+        """The drive's limit, canonical u unit: ``u_limit``, else units.U_SATURATION_V (10 V)."""
+        return U_SATURATION_V if self.u_limit is None else float(self.u_limit)
+
+    @property
     def duration(self) -> float:
         """s."""
         return float(self.t[-1] - self.t[0])
@@ -147,9 +152,9 @@ class Campaign:
 
     def limit_of(self, run: Run) -> float:
         """The drive limit of ``run`` (canonical u unit): its own, the campaign's, else 10 V."""
-        if run.u_limit is not None:
-            return run.u_limit
-        return self.u_limit if self.u_limit is not None else U_SATURATION_V
+        if run.u_limit is None and self.u_limit is not None:  # a run not made by the loader
+            return self.u_limit
+        return run.drive_limit
 
     def runs_of(self, kind: str) -> tuple[Run, ...]:
         """The runs of one kind (``"ripple"``, ``"rigid"``, ...), in file order."""

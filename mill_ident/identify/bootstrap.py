@@ -297,8 +297,9 @@ def simulated_parameters(params: Params) -> frozenset[str]:
 
 
 def run_noise_level(run: Run, params: Params, *, rig: LoopSettings, band_hz: float,
-                    xi: np.ndarray) -> tuple[float, float]:
-    """(noise level V per sample, constant load V) of one closed-loop run (module docstring, step 1).
+                    xi: np.ndarray) -> tuple[float, float, np.ndarray]:
+    """(noise level V per sample, constant load V, the noise-free replay's command V) of one
+    closed-loop run (module docstring, step 1).
 
     params: the plant to replay (`run_params` of the run's kind). xi: standard normal numbers,
     one per sample (common to the fixed-point steps). The load is estimated for a run whose
@@ -319,7 +320,7 @@ def run_noise_level(run: Run, params: Params, *, rig: LoopSettings, band_hz: flo
 
     logged = band_variance(np.asarray(run.u, dtype=float))
     if not logged > 0:
-        return 0.0, load
+        return 0.0, load, base.u
     # first guess: the loop cancels d in the band, so the residual is d low-passed
     q = math.sqrt(logged * 0.5 / (base.sample_time * band_hz))
     for _ in range(_NOISE_ITERATIONS):
@@ -328,25 +329,25 @@ def run_noise_level(run: Run, params: Params, *, rig: LoopSettings, band_hz: flo
         if not simulated > 0:
             break
         q *= math.sqrt(logged / simulated)
-    return float(q), load
+    return float(q), load, base.u
 
 
 def run_noise_gains(run: Run, params: Params, *, rig: LoopSettings, edges_hz: np.ndarray, level_V: float,
-                    load_V: float, xi: np.ndarray) -> tuple[np.ndarray, float]:
+                    load_V: float, base_u: np.ndarray, xi: np.ndarray) -> tuple[np.ndarray, float]:
     """(band gains, level V per sample) of one closed-loop run's shaped disturbance (module docstring,
     step 1): the gains (`noise_shape`) normalised on this run, NaN for a band above its Nyquist
     frequency, and the level that goes with them.
 
     level_V: the run's white level (`run_noise_level`), the starting point; load_V its constant
-    load. Each of `_SHAPE_ITERATIONS` steps simulates the run with the shaped disturbance and
+    load; base_u the noise-free replay's command (V, `run_noise_level`'s). Each of
+    `_SHAPE_ITERATIONS` steps simulates the run with the shaped disturbance and
     multiplies every band's gain by the root of the logged over the simulated residual power
     in the band (a step's factor kept within 1/10 .. 10), where the loop passes d to the command
     (`noise_shape.MIN_COHERENCE`); the other bands take their nearest such band's gain.
     """
     T = run.sample_time
-    base = replay.simulate_run(run, params, rig=rig, process_noise_V=np.full(run.n_samples, load_V))
     skip = int(_SKIP_FRACTION * run.n_samples)
-    logged = noise_shape.band_powers((np.asarray(run.u, dtype=float) - base.u)[skip:], T, edges_hz)
+    logged = noise_shape.band_powers((np.asarray(run.u, dtype=float) - base_u)[skip:], T, edges_hz)
     gains = np.ones(len(edges_hz) - 1)
     seen = np.fft.rfftfreq(run.n_samples - skip, T)
     present = np.array([np.any((seen >= lo) & (seen < hi)) for lo, hi in zip(edges_hz[:-1], edges_hz[1:])])
@@ -355,7 +356,7 @@ def run_noise_gains(run: Run, params: Params, *, rig: LoopSettings, edges_hz: np
     for _ in range(_SHAPE_ITERATIONS):
         d = level_V * noise_shape.shape_noise(xi, T, edges_hz, gains)
         sim = replay.simulate_run(run, params, rig=rig, process_noise_V=d + load_V)
-        residual = (sim.u - base.u)[skip:]
+        residual = (sim.u - base_u)[skip:]
         simulated = noise_shape.band_powers(residual, T, edges_hz)
         coherence = noise_shape.band_coherence(d[skip:], residual, T, edges_hz)
         passed = present & (np.nan_to_num(coherence) >= noise_shape.MIN_COHERENCE)
@@ -393,11 +394,12 @@ def estimate_noise_level(campaign: Campaign, params: Params, *, rig: LoopSetting
     per_run: dict[str, float] = {}
     loads: dict[str, float] = {}
     draws: dict[str, np.ndarray] = {}
+    bases: dict[str, np.ndarray] = {}
     for j, run in used:
         xi = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(REPLICATE_STREAM + 1, j))) \
             .standard_normal(run.n_samples)
-        q, load = run_noise_level(run, run_params(params, run.kind), rig=rig, band_hz=band_hz, xi=xi)
-        per_run[run.file], draws[run.file] = q, xi
+        q, load, base_u = run_noise_level(run, run_params(params, run.kind), rig=rig, band_hz=band_hz, xi=xi)
+        per_run[run.file], draws[run.file], bases[run.file] = q, xi, base_u
         if run.load is not None:
             loads[run.file] = load
     # ripple jogs not measured (never: they are steady) keep no load
@@ -413,7 +415,8 @@ def estimate_noise_level(campaign: Campaign, params: Params, *, rig: LoopSetting
         return NoiseLevel(noise_std_V=level, per_run=per_run, loads_V=loads, source=source)
     edges = campaign_edges(runs)
     fitted = [run_noise_gains(run, run_params(params, run.kind), rig=rig, edges_hz=edges, level_V=per_run[run.file],
-                              load_V=loads.get(run.file, 0.0), xi=draws[run.file]) for run in runs]
+                              load_V=loads.get(run.file, 0.0), base_u=bases[run.file], xi=draws[run.file])
+              for run in runs]
     table = np.array([gains for gains, _ in fitted])
     shaped = {run.file: q for run, (_, q) in zip(runs, fitted)}
     gains = np.array([np.nanmedian(col) if np.any(np.isfinite(col)) else 1.0 for col in table.T])

@@ -390,12 +390,7 @@ def dynamic_cost(run: Run, base: Params, settings: DynamicSettings = DynamicSett
         v0 = float(np.polyfit(np.arange(k) * dt, x[:k], 1)[0])
     return DynamicObjective(u=u, x_measured=x, sample_time=float(dt), substeps=int(settings.substeps),
                             plant=_base_plant(base), x0=float(x[0]), v0=v0, parameters=tuple(parameters),
-                            file=run.file, u_saturation=_u_limit(run))
-
-
-def _u_limit(run: Run) -> float:
-    """The drive limit of ``run``, V: its ``u_limit`` (the run's, else the campaign's), else 10 V."""
-    return U_SATURATION_V if run.u_limit is None else float(run.u_limit)
+                            file=run.file, u_saturation=run.drive_limit)
 
 
 def _correlation_time(residual: np.ndarray) -> float:
@@ -606,7 +601,7 @@ def _presliding_objective(run: Run, plant: PlantArrays, parameters: tuple[str, .
     basis = burst_basis(bursts, r.size, T)
     ctrl = run.controller
     rig = LoopSettings(encoder_resolution=float(encoder_resolution), dac_bits=int(settings.dac_bits),
-                       substeps=int(settings.substeps), u_saturation=_u_limit(run))
+                       substeps=int(settings.substeps), u_saturation=run.drive_limit)
     return PreslidingObjective(
         file=run.file, plant=plant, parameters=tuple(parameters), sample_time_s=T, reference_mm=r,
         controller_type=ctrl.type, gains={"kp": float(ctrl.kp), "ki": float(ctrl.ki), "kd": float(ctrl.kd),

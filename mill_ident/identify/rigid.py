@@ -70,7 +70,7 @@ columns sign(v) and 1 coincide): then offset is fixed to 0, f_c absorbs it
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from typing import Any, Sequence
 
 import numpy as np
@@ -517,9 +517,9 @@ def fit_rigid(runs: Sequence[Run], *, ripple: RippleParams | None = None,
     known_offset = _known_offset(known) if not with_offset and min(n_pos, n_neg) < \
         settings.min_samples_per_direction else None
     if known_offset is not None:
-        sign_v = -1.0 if n_neg > n_pos else 1.0
+        sign_v = -1 if n_neg > n_pos else 1
         offset_value, offset_std, how = known_offset
-        motor = replace(motor, offset=offset_value, f_c=motor.f_c - sign_v * offset_value)
+        motor = motor.with_offset_moved(offset_value, sign_v)
         applied = (f"runs move in one direction only ({n_pos} samples at v > 0, {n_neg} at v < 0): f_c and "
                    f"offset are collinear; the known offset {offset_value:.4g} V ({how}) is taken out of f_c "
                    f"(f_c = the data's f_c - offset*sign(v), v {direction})")

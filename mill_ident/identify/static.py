@@ -223,9 +223,7 @@ class StaticResult(StageResult):
         the rigid runs' direction (f_c reported = f_c + offset sign(v))."""
         out = params.with_(friction=self.friction)
         if self.apparent_offset_V != 0.0 and params.motor is not None:
-            motor = params.motor
-            out = out.with_(motor=replace(motor, offset=motor.offset + self.apparent_offset_V,
-                                          f_c=motor.f_c - self.offset_direction * self.apparent_offset_V))
+            out = out.with_(motor=params.motor.with_offset_moved(self.apparent_offset_V, self.offset_direction))
         return out
 
 
@@ -825,6 +823,7 @@ def fit_static(runs: Sequence[Run], *, ripple: RippleParams | None = None,
     cost = float(np.sum(residuals ** 2))
     if apparent is not None:  # from the free fit's covariance: a3 has none (only offset - a3/2 is determined)
         uncertainty = {name: apparent.uncertainty[name] for name in free}
+        uncertainty["motor.offset"] = apparent.uncertainty["offset"]  # a motor parameter (names.stage_key)
     else:
         jac = objective.jacobian(theta)
         # with a prior, the data's residual variance is the one of the fit without it (the prior's scale)
@@ -840,8 +839,6 @@ def fit_static(runs: Sequence[Run], *, ripple: RippleParams | None = None,
         uncertainty[name] = 0.0
     if "a3" not in uncertainty:
         uncertainty["a3"] = 0.0
-    if apparent is not None:  # a motor parameter this stage determines (names.stage_key)
-        uncertainty["motor.offset"] = apparent.uncertainty["offset"]
 
     warnings = []
     for p in points:

@@ -10,14 +10,12 @@ parts (`_encoder`, `_feedback`, `_drive_command`) are inline helpers that
 from __future__ import annotations
 
 import math
-from pathlib import Path
 
 from ._jit import JIT, JIT_INLINE, drop_stale_cache, njit
 from ._plant_kernels import _prepare, _sample, _saturate
 
 # helpers of these files are inlined here: numba's cache must follow them (`_jit.drop_stale_cache`)
-_INLINED = tuple(Path(__file__).with_name(name) for name in ("_plant_kernels.py", "_jit.py"))
-drop_stale_cache(__file__, _INLINED)
+drop_stale_cache(__file__, ("_plant_kernels.py", "_jit.py"))
 
 
 @njit(**JIT_INLINE)

@@ -17,7 +17,6 @@ quantisation). Jacobians by forward differences of the state map (steps ``_EPS``
 from __future__ import annotations
 
 import math
-from pathlib import Path
 
 import numpy as np
 
@@ -25,8 +24,7 @@ from ._jit import JIT, JIT_INLINE, drop_stale_cache, njit
 from ._plant_kernels import _prepare, _ripple_affine, _saturate, _substep
 
 # helpers of these files are inlined here: numba's cache must follow them (`_jit.drop_stale_cache`)
-_INLINED = tuple(Path(__file__).with_name(name) for name in ("_plant_kernels.py", "_jit.py"))
-drop_stale_cache(__file__, _INLINED)
+drop_stale_cache(__file__, ("_plant_kernels.py", "_jit.py"))
 
 #: Forward-difference steps of the Jacobian: x mm, v mm/s, z mm, and d (or b) V.
 EPS_X_MM, EPS_V_MM_S, EPS_Z_MM, EPS_D_V = 1e-7, 1e-5, 1e-8, 1e-5

@@ -18,7 +18,6 @@ not depend on its neighbours, so results do not depend on the blocking or the th
 from __future__ import annotations
 
 import math
-from pathlib import Path
 
 import numpy as np
 from numba import prange
@@ -28,8 +27,7 @@ from ._jit import JIT_PARALLEL, drop_stale_cache, njit
 from ._plant_kernels import I_OFFSET, I_P, N_CONSTANTS, _constants, _ripple_affine, _substep
 
 # helpers of these files are inlined here: numba's cache must follow them (`_jit.drop_stale_cache`)
-_INLINED = tuple(Path(__file__).with_name(name) for name in ("_plant_kernels.py", "_closed_loop_kernels.py", "_jit.py"))
-drop_stale_cache(__file__, _INLINED)
+drop_stale_cache(__file__, ("_plant_kernels.py", "_closed_loop_kernels.py", "_jit.py"))
 
 #: Pairs integrated side by side in one block (2 and 4 gave the same speed, 1 is 1.4x slower).
 LANES = 2

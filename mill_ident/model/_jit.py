@@ -24,16 +24,17 @@ njit = numba.njit
 
 
 def drop_stale_cache(module_file: str | Path, inlined: tuple[str | Path, ...]) -> None:
-    """Delete the numba cache of ``module_file`` when a file it inlines (``inlined``) has changed.
+    """Delete the numba cache of ``module_file`` when a file it inlines (``inlined``: paths, or
+    names of files beside ``module_file``) has changed.
 
     The stamp ``__pycache__/<stem>.deps`` beside the cache holds the sha256 of the ``inlined``
     files' bytes; a mismatch deletes ``<stem>.*.nbi``/``.nbc``, and numba recompiles at first
     call. An unwritable cache folder (an installed package) is left alone.
     """
+    module = Path(module_file)
     digest = hashlib.sha256()
     for file in inlined:
-        digest.update(Path(file).read_bytes())
-    module = Path(module_file)
+        digest.update((module.parent / file).read_bytes())  # an absolute path stays itself
     cache = module.parent / "__pycache__"
     stamp = cache / f"{module.stem}.deps"
     try:

@@ -6,16 +6,13 @@ The scheme and the plant layout are in `_plant_kernels`; `simulate.simulate_open
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 
 from ._jit import JIT, drop_stale_cache, njit
 from ._plant_kernels import _prepare, _sample, _saturate
 
 # helpers of these files are inlined here: numba's cache must follow them (`_jit.drop_stale_cache`)
-_INLINED = tuple(Path(__file__).with_name(name) for name in ("_plant_kernels.py", "_jit.py"))
-drop_stale_cache(__file__, _INLINED)
+drop_stale_cache(__file__, ("_plant_kernels.py", "_jit.py"))
 
 #: Position beyond which a free run counts as diverged (mm): its cost is +inf.
 DIVERGED_MM = 1e9

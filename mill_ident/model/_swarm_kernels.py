@@ -14,7 +14,6 @@ layout.
 from __future__ import annotations
 
 import math
-from pathlib import Path
 
 import numpy as np
 from numba import prange
@@ -24,8 +23,7 @@ from ._plant_kernels import (I_A0, I_A1, I_A2, I_A3, I_DELTA, I_K, I_OFFSET, I_P
                              I_VB, _negative_direction, _saturate)
 
 # helpers of these files are inlined here: numba's cache must follow them (`_jit.drop_stale_cache`)
-_INLINED = tuple(Path(__file__).with_name(name) for name in ("_plant_kernels.py", "_jit.py"))
-drop_stale_cache(__file__, _INLINED)
+drop_stale_cache(__file__, ("_plant_kernels.py", "_jit.py"))
 
 _LN2_INV = 1.0 / math.log(2.0)
 _LN2_HI = 6.93147180369123816490e-01  # ln 2 split so that k * _LN2_HI is exact for k < 2^20

@@ -75,6 +75,12 @@ class MotorParams:
     f_c: float
     offset: float = 0.0
 
+    def with_offset_moved(self, offset_V: float, direction: int) -> "MotorParams":
+        """This motor with ``offset_V`` (V) moved out of f_c into the offset, for rigid runs that all
+        moved in ``direction`` (+1, -1): their data give only f_c + offset sign(v) (model.md eq. 22),
+        so the offset rises by ``offset_V`` and f_c falls by ``direction * offset_V``."""
+        return replace(self, offset=self.offset + offset_V, f_c=self.f_c - direction * offset_V)
+
 
 @dataclass(frozen=True)
 class FrictionParams:

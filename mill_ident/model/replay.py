@@ -37,11 +37,11 @@
   linearly interpolated; all are exact at the logged instants. The compensation switch and
   the process noise are held over the k periods that follow their sample. Holding keeps the
   noise's physical level: d is a force (V) applied over time, white at std q per logged
-  sample of T s, i.e. the density q² T the noise level of the bootstrap assumes (its first guess q = sqrt(var / (2 T band))); the same value over
-  the k periods gives each logged sample the same impulse K d T, so ``process_noise_V``
-  stays "V per logged sample" whatever the loop's period. Without ``period_s`` (or with
-  period_s = T) the loop runs at T, as before. Open-loop runs are unaffected: their logged
-  u is all that is known of the command.
+  sample of T s, i.e. the density q² T the noise level of the bootstrap assumes (its first
+  guess q = sqrt(var / (2 T band))); the same value over the k periods gives each logged
+  sample the same impulse K d T, so ``process_noise_V`` stays "V per logged sample" whatever
+  the loop's period. Without ``period_s`` (or with period_s = T) the loop runs at T, as
+  before. Open-loop runs are unaffected: their logged u is all that is known of the command.
 - **Noise** (for re-simulating a run as it was done, e.g. a bootstrap replicate): none unless
   given. ``process_noise_V`` is the disturbance d of eq. 14 per sample (open and closed loop);
   ``measurement_noise_mm`` is added to the true position before the encoder (closed loop: inside

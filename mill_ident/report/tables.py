@@ -8,7 +8,7 @@ and arranges them. Parameter names, units, meanings and equations come from the 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any, Mapping
 
 from ..schema import names
@@ -369,7 +369,5 @@ def excluded_runs_note(data: ReportData, table: Table) -> Table:
     Information, not warnings (issue 14). Unchanged when every run was used."""
     if not data.fit.excluded:
         return table
-    from dataclasses import replace
-
     text = "; ".join(f"not used: {file} — {why}" for file, why in data.fit.excluded)
     return replace(table, note=f"{table.note} {text}".strip())

@@ -22,7 +22,7 @@ from ..schema import names
 from ..model.replay import (MODE_CLOSED_LOOP, MODE_OPEN_LOOP, REST_VELOCITY, SAMPLE_TIME_TOLERANCE,  # noqa: F401
                             initial_velocity, is_closed_loop, simulate_run, uniform_sample_time)
 from ..model.simulate import LoopSettings
-from ..units import RUN_KINDS, SUBSTEPS_DEFAULT, U_SATURATION_V
+from ..units import RUN_KINDS, SUBSTEPS_DEFAULT
 from .metrics import FitMetrics, compare, finite_or_none
 from .oscillation import ENVELOPE_CYCLES, HYSTERESIS_FRACTION, StepMetrics, analyse_step
 from .tracking import SETTLE_S, TrackingMetrics, analyse_tracking
@@ -60,9 +60,8 @@ def replay_run(run: Run, params: Params, *, encoder_resolution: float = 0.0, dac
     ``u_replayed`` is that effective command, like the run's ``u``. Raises StageError
     when the run or the parameters cannot be replayed.
     """
-    limit = U_SATURATION_V if run.u_limit is None else float(run.u_limit)  # V (issue 14)
-    rig = LoopSettings(encoder_resolution=encoder_resolution, dac_bits=dac_bits, u_saturation=limit,
-                       substeps=substeps)
+    # simulate_run saturates the drive at the run's u_limit, else the rig's 10 V (issue 14)
+    rig = LoopSettings(encoder_resolution=encoder_resolution, dac_bits=dac_bits, substeps=substeps)
     sim = simulate_run(run, params, rig=rig)
     return Replay(t=run.t, x_measured=run.x, x_replayed=sim.x, u_measured=run.u, u_replayed=sim.u, r=run.r,
                   u_comp_replayed=sim.u_comp, u_comp_measured=run.u_comp, mode=sim.mode,
