@@ -52,7 +52,8 @@ def ablation(X, Y, workers: int) -> list[dict]:
 
     from mill_ident.contour.dsmcc import DSMCCSettings
     from mill_ident.contour.simulate import ContourSettings
-    from mill_ident.contour.suite import CaseSpec, run_cases
+    from mill_ident.contour.cases import CaseSpec
+    from mill_ident.contour.suite import run_cases
 
     variants = [
         ("PID (reference)", "pid", DSMCCSettings()),
@@ -82,7 +83,10 @@ def main() -> None:
     args = parser.parse_args()
 
     from mill_ident.contour import axes
-    from mill_ident.contour.suite import format_table, run_cases, suite_checks, suite_specs
+    from mill_ident.contour.cases import suite_specs
+    from mill_ident.contour.checks import suite_checks
+    from mill_ident.contour.suite import run_cases
+    from mill_ident.contour.tables import format_table
 
     load_start = os.getloadavg()
     out: dict = {"load_average_start": load_start, "workers": args.workers}

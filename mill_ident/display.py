@@ -32,8 +32,3 @@ def shorten(text: str, limit: int = TITLE_CHARS) -> str:
 def display_name(text: str, limit: int = TITLE_CHARS) -> str:
     """A name as titles show it: shortened to ``limit`` characters, bidi controls neutralised."""
     return neutralise_bidi(shorten(str(text), limit))
-
-
-def has_bidi(text: str) -> bool:
-    """True when ``text`` holds a bidi control character."""
-    return any(c in text for c in BIDI_CONTROLS)

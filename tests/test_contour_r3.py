@@ -3,24 +3,30 @@
 from __future__ import annotations
 
 import json
+import re
 
 import numpy as np
 import pytest
+from click.testing import CliRunner
 
+from mill_ident.cli import main
 from mill_ident.contour import frames as fr
 from mill_ident.contour import r3
 from mill_ident.contour import r3_control as rc
+from mill_ident.contour import r3_outputs
 from mill_ident.contour import r3_simulate as rs
-from mill_ident.contour import r3_suite
+from mill_ident.contour.checks import r3_checks
 from mill_ident.contour.feed import sample_reference
 from mill_ident.contour.path import quintic_path
+from mill_ident.contour.r3_cases import R3CaseSpec, r3_specs
+from mill_ident.contour.r3_runs import run_r3_cases
 from mill_ident.errors import ContourError
 from mill_ident.schema.contour import read_contour, read_contour_signals
 
 
 @pytest.fixture(scope="module")
 def suite_results():
-    return r3_suite.run_r3_cases(r3_suite.r3_specs(), seed=0, workers=2)
+    return run_r3_cases(r3_specs(), seed=0, workers=2)
 
 
 def _by(results, frame, controller, estimate):
@@ -139,7 +145,7 @@ def test_full_controller_cuts_the_max_contour_error_threefold(suite_results):
     assert plain.metrics.max_um / full.metrics.max_um >= 3.0
     assert full.metrics.max_um < 1.0  # ch. 4.6.3: below 1 um
     assert 0.5 < plain.metrics.max_um < 5.0
-    checks = r3_suite.r3_checks(suite_results)
+    checks = r3_checks(suite_results)
     assert len(checks) == 4 and all(c.passed for c in checks)
 
 
@@ -164,15 +170,15 @@ def test_bad_simulation_inputs():
     with pytest.raises(ContourError, match="k_pn"):
         rc.TaskFrameGains(k_pn=-1.0)
     with pytest.raises(ContourError, match="unknown frame"):
-        r3_suite.run_r3_cases([r3_suite.R3CaseSpec("frenet", "task-frame", "linear")])
+        run_r3_cases([R3CaseSpec("frenet", "task-frame", "linear")])
 
 
 def test_outputs_round_trip(suite_results, tmp_path):
     results = [r for r in suite_results if r.spec.estimate == "linear" and r.spec.controller == "task-frame"]
     axes = dict(zip(rs.AXES_R3, (("twin", p) for p in rs.twin_axes_r3())))
-    doc = r3_suite.r3_document(results, axes=axes, rig=rs.R3Rig(), gains=rc.TaskFrameGains(), ismc=rc.ISMCGains(),
+    doc = r3_outputs.r3_document(results, axes=axes, rig=rs.R3Rig(), gains=rc.TaskFrameGains(), ismc=rc.ISMCGains(),
                                seed=0, input_hashes={}, runtime={"wall_time_s": 1.0, "workers": 1})
-    r3_suite.write_r3_outputs(tmp_path, results, doc, figures=False)
+    r3_outputs.write_r3_outputs(tmp_path, results, doc, figures=False)
     back = read_contour(tmp_path)
     assert [c.frame for c in back.cases] == ["trihedron", "optimized"]
     tri = back.cases[0]
@@ -189,10 +195,10 @@ def test_outputs_round_trip(suite_results, tmp_path):
 
 
 def test_same_seed_same_run():
-    spec = r3_suite.r3_specs()[:1]
-    a = r3_suite.run_r3_cases(spec, seed=3, workers=1)[0]
-    b = r3_suite.run_r3_cases(spec, seed=3, workers=1)[0]
-    c = r3_suite.run_r3_cases(spec, seed=4, workers=1)[0]
+    spec = r3_specs()[:1]
+    a = run_r3_cases(spec, seed=3, workers=1)[0]
+    b = run_r3_cases(spec, seed=3, workers=1)[0]
+    c = run_r3_cases(spec, seed=4, workers=1)[0]
     assert np.array_equal(a.run.x_mm, b.run.x_mm)
     assert not np.array_equal(a.run.x_mm, c.run.x_mm)
 
@@ -205,12 +211,11 @@ def test_cli_r3_bad_knots_nothing_written(tmp_path, rows, match):
     knots = tmp_path / "knots.csv"
     knots.write_text(rows)
     out = tmp_path / "out"
-    with pytest.raises(ContourError, match=match):
-        r3_suite.cli_r3(out, path=str(knots))
-    assert not out.exists()
-    with pytest.raises(ContourError, match="--x: .*not found"):
-        r3_suite.cli_r3(out, x_file=tmp_path / "missing.json")
-    assert not out.exists()
+    for args, message in ((["--path", str(knots)], match), (["--x", str(tmp_path / "missing.json")], "--x: .*not found")):
+        result = CliRunner().invoke(main, ["contour", "--suite", "r3", *args, "--out", str(out)])
+        assert result.exit_code == 2, result.output
+        assert re.search(message, result.stderr), result.stderr
+        assert not out.exists()
 
 
 def test_cli_suite_r3(tmp_path):

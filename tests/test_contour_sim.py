@@ -13,7 +13,9 @@ from mill_ident.contour.dsmcc import DSMCCSettings, iqsm_eigenvalues, tangent_an
 from mill_ident.contour.metrics import contour_metrics, exact_contour_error_mm
 from mill_ident.contour.pid import DISSERTATION_PID, pid_poles
 from mill_ident.contour.simulate import ContourSettings, RigSettings, simulate_contour
-from mill_ident.contour.suite import CaseSpec, run_cases, suite_checks, suite_specs
+from mill_ident.contour.cases import CaseSpec, suite_specs
+from mill_ident.contour.checks import suite_checks
+from mill_ident.contour.suite import run_cases
 from mill_ident.errors import ContourError
 from mill_ident.model.params import MotorParams, Params
 

@@ -151,16 +151,17 @@ def test_each_run_draws_from_its_own_stream():
     assert two["ripple_load0.h5"]["x"][0] != two["ripple_load1.h5"]["x"][0]
 
 
-def test_stream_assignment_keeps_the_single_runs_children():
-    """Rig compensator, rigid, dynamic, step, tracking: children 0, 3-6 of SeedSequence(seed), as before
-    runs had a stream each; presliding the eighth child; families one grandchild per run."""
-    children = np.random.SeedSequence(9).spawn(8)
-    assert sorted(STREAMS.values()) == list(range(8))
-    for name, k in (("rig_compensator", 0), ("rigid", 3), ("dynamic", 4), ("step", 5), ("tracking", 6),
-                    ("presliding", 7)):
-        assert STREAMS[name] == k
-        assert run_stream(9, name).random() == np.random.default_rng(children[k]).random()
-    assert run_stream(9, "static", 2).random() == np.random.default_rng(children[2].spawn(3)[2]).random()
+def test_every_run_draws_grandchild_k_i_of_the_seed():
+    """Experiment k in campaign order (rig compensator 0, ripple 1, rigid 2, static 3, dynamic 4,
+    presliding 5, step 6, tracking 7), run i of it: grandchild (k, i) of SeedSequence(seed)."""
+    def grandchild(k, i):  # spawn() counts the children it gave: a fresh SeedSequence each time
+        return np.random.default_rng(np.random.SeedSequence(9).spawn(8)[k].spawn(i + 1)[i])
+
+    order = ("rig_compensator", "ripple", "rigid", "static", "dynamic", "presliding", "step", "tracking")
+    assert STREAMS == {name: k for k, name in enumerate(order)}
+    for name, k in STREAMS.items():
+        assert run_stream(9, name).random() == grandchild(k, 0).random()
+    assert run_stream(9, "static", 2).random() == grandchild(3, 2).random()
     draws = {run_stream(9, name, i).random() for name in ("ripple", "static") for i in range(3)}
     assert len(draws) == 6
 

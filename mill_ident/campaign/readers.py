@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import csv
 import math
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Mapping
 
@@ -26,30 +25,15 @@ import numpy as np
 from ..errors import CampaignError, MillIdentError
 from ..limits import MAX_HDF5_CHUNKS, ResourceLimitError, check_declared_bytes
 from ..units import RUN_FILE_FORMATS
-from .checks import RowLabel, fail, sample_label
+from .checks import fail, sample_label
+from .raw_table import RawTable
+from .text_signals import read_text_table
 
 HDF5_SIGNATURE = b"\x89HDF\r\n\x1a\n"
 #: MATLAB v7.3 files are HDF5 behind a 512-byte user block holding the MAT header.
 MAT73_USERBLOCK = 512
 #: Largest integer a float64 holds exactly; integer columns beyond it are refused.
 FLOAT64_EXACT_INT = 2 ** 53
-
-
-@dataclass
-class RawTable:
-    """Columns read from one run file, before scaling and checks."""
-
-    format: str
-    columns: dict[str, np.ndarray]  # name in the file -> float64 1-D (only the requested ones found)
-    found: tuple[str, ...]  # every column name the file offers
-    row_label: RowLabel = sample_label
-    row_number: Callable[[int], int] = lambda i: i + 1
-    #: Why the value at (sample index, name in file) is not finite, in words.
-    explain_nonfinite: Callable[[int, str], str] | None = None
-    time: np.ndarray | None = None  # time the file's own metadata gives (TDMS waveform), s
-    time_source: str | None = None
-    missing_hint: str = ""  # appended to a "missing column" error
-    notes: list[str] = field(default_factory=list)  # soft problems found while reading
 
 
 def _nonnumeric(file: str, display: str, detail: str) -> CampaignError:
@@ -520,7 +504,5 @@ def read_table(path: Path, *, file: str, wanted: Mapping[str, str], group: str |
     if fmt != "CSV" and path.stat().st_size == 0:
         raise fail(f"empty file: cannot read as {fmt}", file=file)
     if fmt == "text":  # whitespace-separated text (campaign/text_signals.py)
-        from .text_signals import read_text_table
-
         return read_text_table(path, file, wanted, group)
     return READERS[fmt](path, file, wanted, group)

@@ -27,7 +27,7 @@ from typing import Mapping
 import numpy as np
 
 from .checks import fail
-from .readers import RawTable
+from .raw_table import RawTable
 
 _NUMBER = re.compile(r"^[+-]?(\d+\.?\d*|\.\d+)([eE][+-]?\d+)?$|^[+-]?(nan|inf)$", re.IGNORECASE)
 

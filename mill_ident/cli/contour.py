@@ -52,19 +52,21 @@ def command(x_file, y_file, path_name, feed_mm_s, controllers, case_names, compe
     """Simulate X-Y contouring on the identified model under PID and DSMCC (dissertation ch. 3)."""
     from ..atomic import sha256_file
     from ..contour import axes as _axes
+    from ..contour.cases import SUITES, CaseSpec, suite_specs
+    from ..contour.checks import suite_checks
     from ..contour.outputs import contour_document, write_outputs
-    from ..contour.simulate import CASES, CONTROLLERS, ContourSettings
-    from ..contour.suite import SUITES, CaseSpec, format_table, run_cases, suite_checks, suite_specs
+    from ..contour.pool import default_workers
     from ..contour.shapes import BUILTIN_PATHS
+    from ..contour.simulate import CASES, CONTROLLERS, ContourSettings
+    from ..contour.suite import run_cases
+    from ..contour.tables import format_table
 
     start = time.perf_counter()
     if jobs is not None and jobs < 1:
         raise ContourError(f"--jobs must be >= 1, got {jobs}")
     if suite_name == "r3":  # dissertation ch. 4 (issue 13): X-Y-Z on the 3-D dog-bone or an x,y,z knot file
-        from ..contour.r3_suite import cli_r3
-
-        cli_r3(out_dir, x_file=x_file, y_file=y_file, path=path_name, feed_mm_s=feed_mm_s, seed=seed, workers=jobs,
-               figures=figures)
+        _run_r3(out_dir, x_file=x_file, y_file=y_file, path=path_name, feed_mm_s=feed_mm_s, seed=seed, workers=jobs,
+                figures=figures)
         return
     if suite_name is not None:
         if suite_name not in SUITES:
@@ -96,7 +98,7 @@ def command(x_file, y_file, path_name, feed_mm_s, controllers, case_names, compe
     settings = ContourSettings(compensation=compensation)
     results = run_cases(specs, axes["X"][1], axes["Y"][1], settings=settings, seed=seed, workers=jobs)
     elapsed = time.perf_counter() - start
-    workers = jobs or min(len(specs), _cpus())
+    workers = jobs or default_workers(len(specs))
     document = contour_document(results, axes=axes, settings=settings, seed=seed, suite=suite_name,
                                 input_hashes=hashes, runtime={"wall_time_s": round(elapsed, 3), "workers": workers})
     write_outputs(out_dir, results, document, figures=figures)
@@ -104,14 +106,61 @@ def command(x_file, y_file, path_name, feed_mm_s, controllers, case_names, compe
     checks = suite_checks(results)
     if checks:
         click.echo("")
-        for c in checks:
-            click.echo(f"[{'ok' if c.passed else 'MISS'}] {c.name}: {c.text}")
+        _echo_checks(checks)
     if any(r.run.saturated_samples for r in results):
         click.echo("warning: some runs saturated the drive (see the 'sat' column)", err=True)
     click.echo(f"\nwrote {out_dir} ({len(results)} runs, {time.perf_counter() - start:.1f} s)")
 
 
-def _cpus() -> int:
-    from ..contour.suite import _cpus as cpus
 
-    return cpus()
+def _echo_checks(checks) -> None:
+    """One line per measured target (`contour.checks.Check`): ``[ok]`` or ``[MISS]``, name, text."""
+    for c in checks:
+        click.echo(f"[{'ok' if c.passed else 'MISS'}] {c.name}: {c.text}")
+
+
+def _r3_axes(x_file, y_file, hashes: dict[str, str]) -> dict:
+    """"X"/"Y"/"Z" -> (source, Params): --x/--y params.json (hashed into ``hashes``) or the twins; Z the twin."""
+    from ..atomic import sha256_file
+    from ..contour import axes as _axes
+    from ..contour.r3_simulate import twin_axes_r3
+
+    x_twin, y_twin, z_twin = twin_axes_r3()
+    axes = {}
+    for axis, file, twin in (("X", x_file, x_twin), ("Y", y_file, y_twin)):
+        if file is None:
+            axes[axis] = ("twin", twin)
+        else:
+            if not Path(file).is_file():
+                raise ContourError(f"--{axis.lower()}: {file}: file not found")
+            axes[axis] = (Path(file).name, _axes.load_axis(file, axis))
+            hashes[f"{axis.lower()}:{Path(file).name}"] = sha256_file(file)
+    axes["Z"] = ("twin", z_twin)
+    return axes
+
+
+def _run_r3(out_dir: Path, *, x_file, y_file, path: str | None, feed_mm_s: float | None, seed: int,
+            workers: int | None, figures: bool) -> None:
+    """``--suite r3``: the suite on the twins (or --x/--y params.json for X and Y; Z is the preset),
+    printed as a table with issue 13's checks. ``path``: a CSV of x,y,z knots, or anything else for
+    the built-in ``dogbone3d`` (--path defaults to a planar path). ``feed_mm_s`` None: 20 mm/s
+    (ch. 4.6.1). Everything is checked before anything is written."""
+    from ..atomic import sha256_file
+    from ..contour.r3 import FEED_R3_MM_S, path_3d
+    from ..contour.r3_suite import run_r3_suite
+
+    name = path if (path is not None and str(path).lower().endswith(".csv")) else "dogbone3d"
+    hashes: dict[str, str] = {}
+    if name != "dogbone3d":
+        if not Path(name).is_file():
+            raise ContourError(f"{name}: knot file not found")
+        path_3d(name)  # the knots are checked before any simulation
+        hashes[f"path:{Path(name).name}"] = sha256_file(name)
+    axes = _r3_axes(x_file, y_file, hashes)
+    feed = FEED_R3_MM_S if feed_mm_s is None else float(feed_mm_s)
+    result = run_r3_suite(out_dir, seed=seed, workers=workers, figures=figures, path=name, feed_mm_s=feed, axes=axes,
+                          input_hashes=hashes)
+    click.echo(result.table)
+    click.echo("")
+    _echo_checks(result.checks)
+    click.echo(f"\nwrote {out_dir} ({len(result.results)} runs, {result.wall_time_s:.1f} s)")

@@ -14,14 +14,22 @@ Every module of the package, one line each:
 * `simulate` -- two-axis contouring run on the full model of each axis under PID or DSMCC (3.4).
 * `_contour_sim_kernels` -- private numba loop of `simulate` (eq. 43-83 on the plant of `model.blocks`).
 * `_contour_blocks` -- private blocks of both contour kernels: the plant step and the numba cache stamp.
-* `suite` -- many cases on a thread pool and the dissertation suite (Tables 5-6, figures 38-40).
+* `cases` -- a planar run's name and checks; the dissertation suite's runs (Tables 5-6, figures 38-40).
+* `pool` -- the CPUs available, the thread pool over runs, a group's noise stream.
+* `suite` -- simulating many planar cases on a thread pool, each with its exact contour error.
+* `checks` -- the targets of both suites, measured (issues 12 and 13).
+* `tables` -- both suites' runs as plain-text tables beside the dissertation's numbers.
 * `figures` -- figures like 32-40, pure functions of arrays.
 * `outputs` -- contour.json, contour.h5 and the figures of a run (schema ``mill-ident/contour/1``).
 * `r3` -- contours in R^3 (ch. 4): the 3-D dog-bone, x,y,z paths, the estimates (eq. 103, |PQ| of ch. 4.3).
 * `frames` -- moving frames in R^3: the trihedron (eq. 86) and the optimised frame (eq. 97-101).
 * `r3_control` -- R^3 controllers (ch. 4.4-4.5): task-frame state feedback and its ISMC inner loop.
 * `r3_simulate` -- three-axis contouring on the full model (ch. 4), with its numba loop and the Z axis preset.
-* `r3_suite` -- the R^3 suite (ch. 4.6, figures 45-51): frames x controllers x estimates, its checks and files.
+* `r3_cases` -- the R^3 suite's runs (ch. 4.6): frames x controllers x estimates.
+* `r3_runs` -- simulating R^3 cases on a thread pool, each with its exact 3-D contour error.
+* `r3_figures` -- figures like 45-51, pure functions of arrays.
+* `r3_outputs` -- contour.json, contour.h5 and the figure files of R^3 runs.
+* `r3_suite` -- the R^3 suite end to end: run, check, write.
 
 docs/contour.md describes them with the equation numbers.
 """

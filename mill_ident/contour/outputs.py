@@ -94,7 +94,7 @@ def write_run_outputs(out_dir: str | Path, results: list, document: ContourDocum
                       signals: Callable[[object], Mapping[str, np.ndarray]]) -> dict[str, Path]:
     """``figures(results, out)`` (when given), then contour.h5 (``signals(result)`` under each
     ``result.spec.id``), then contour.json into ``out_dir``; the files' paths by name.
-    The writer of both suites (`write_outputs`, `r3_suite.write_r3_outputs`)."""
+    The writer of both suites (`write_outputs`, `r3_outputs.write_r3_outputs`)."""
     out = Path(out_dir)
     paths: dict[str, Path] = {}
     if figures is not None:

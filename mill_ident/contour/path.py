@@ -166,11 +166,6 @@ class QuinticPath:
         return self.knots_mm
 
     @property
-    def chord_lengths(self) -> np.ndarray:
-        """Alias of `chord_mm` (mm)."""
-        return self.chord_mm
-
-    @property
     def n_axes(self) -> int:
         """Number of axes d (2 or 3)."""
         return self.knots_mm.shape[1]

@@ -50,11 +50,10 @@ from .simulate import process_noise_V, reference_arrays, stacked_plants
 
 #: Axes of every (n, 3) signal.
 AXES_R3 = ("X", "Y", "Z")
-#: Z axis (ch. 2.1 and the module docstring): drive gain A/V, encoder mm, K mm/(s^2 V), moving mass kg.
+#: Z axis (ch. 2.1 and the module docstring): drive gain A/V, encoder mm, K mm/(s^2 V).
 Z_DRIVE_GAIN_A_V = 1.0
 Z_ENCODER_RESOLUTION_MM = 9e-5
 Z_K_MM_S2_V = 500.0
-Z_MASS_KG = 31.3
 #: The thesis-x axis's drive gain, A/V (ch. 3.4: 1.05 A through 0.35 A/V).
 XY_DRIVE_GAIN_A_V = 0.35
 #: The control period of the R^3 loops, s.

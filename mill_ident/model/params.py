@@ -122,12 +122,6 @@ class FrictionParams:
         """True for model.md's map (no per-direction terms, delta = 2)."""
         return _friction.is_model_map(**self.general)
 
-    def negative_direction(self) -> tuple[float, float, float, float]:
-        """(a0, a1, v0, a2) of the negative direction, V, V, mm/s, V s/mm (a3 not included)."""
-        pick = lambda own, pos: pos if own is None else own  # noqa: E731
-        return (pick(self.a0_neg, self.a0), pick(self.a1_neg, self.a1), pick(self.v0_neg, self.v0),
-                pick(self.a2_neg, self.a2))
-
     @property
     def has_dynamic(self) -> bool:
         return self.sigma0 is not None and self.sigma1 is not None

@@ -80,8 +80,6 @@ REST_VELOCITY = VB_DEFAULT_MM_S
 
 MODE_CLOSED_LOOP = "closed_loop"
 MODE_OPEN_LOOP = "open_loop"
-#: Where a closed-loop simulation's feedforward comes from.
-COMPENSATION_SOURCES = ("logged", "model", "none")
 
 #: The rig of a replay: ideal (no DAC steps) unless the caller says otherwise.
 IDEAL_RIG = LoopSettings(encoder_resolution=0.0, dac_bits=0)

@@ -368,8 +368,3 @@ def simulate_closed_loop(params: Params | PlantArrays, *, sample_time: float, re
                  float(settings.encoder_resolution), signal("measurement_noise", measurement_noise),
                  float(settings.dac_lsb), float(settings.u_saturation), signal("disturbance", disturbance), *outs)
     return ClosedLoopResult(*outs)
-
-
-def kern_codes() -> tuple[str, ...]:
-    """The controller types the closed-loop kernel runs (campaign-format.md ``controller.type``)."""
-    return tuple(CONTROLLER_CODES)

@@ -73,11 +73,6 @@ class _Pages:
         self.y_pt -= line.space_before + max(line.size * 1.35, LINE_PT)
         self.pages[-1].append((self.y_pt, line))
 
-    def new_page(self) -> None:
-        if self.pages[-1]:
-            self.pages.append([])
-            self.y_pt = self.top_pt
-
 
 def _chars_per_line(size_pt: float = BODY_PT) -> int:
     return int((PAGE_IN[0] - 2 * MARGIN_IN) * 72 / (size_pt * MONO_ADVANCE))

@@ -1,4 +1,4 @@
-"""HDF5 artifact files (fit.h5, validate.h5): writing datasets by path, reading them on demand.
+"""HDF5 artifact files (fit.h5, validate.h5): made in memory, writing datasets by path, reading them on demand.
 
 A reader's every failure is a `StageError` naming the file, and the dataset where there is
 one: a missing file, a file that is not HDF5, a wrong schema id, a missing dataset.
@@ -6,6 +6,7 @@ one: a missing file, a file that is not HDF5, a wrong schema id, a missing datas
 
 from __future__ import annotations
 
+import io
 from pathlib import Path
 from typing import Any, Mapping
 
@@ -13,6 +14,27 @@ import h5py
 import numpy as np
 
 from ..errors import StageError
+
+
+#: Longest text stored as an HDF5 attribute (an attribute must fit the 64 KiB object header);
+#: a longer campaign name is cut there, the whole name stays in params.json.
+MAX_ATTRIBUTE_CHARS = 4096
+
+
+def attribute_text(text: str) -> str:
+    """``text`` cut to `MAX_ATTRIBUTE_CHARS` characters for an HDF5 attribute (unchanged when shorter)."""
+    return text if len(text) <= MAX_ATTRIBUTE_CHARS else text[:MAX_ATTRIBUTE_CHARS - 1] + "\u2026"
+
+
+def hdf5_bytes(fill: Any) -> bytes:
+    """The bytes of an HDF5 file made in memory by ``fill(buffer)`` (a `io.BytesIO` h5py opens).
+
+    HDF5 is written to memory, and the bytes reach the disk through plain Python I/O, so that
+    a full disk is one clean OSError rather than a cascade of HDF5 errors in native code.
+    """
+    buffer = io.BytesIO()
+    fill(buffer)
+    return buffer.getvalue()
 
 
 def write_datasets(path: Path, datasets: Mapping[str, np.ndarray], *, schema: str, campaign: str) -> None:

@@ -48,7 +48,7 @@ from ..model.params import Params
 from ..model.registry import HARMONIC_FIELDS, PARAMETERS, ParameterSpec, parameters_of
 from . import names
 from .checks import Checker, read_result_json
-from .artifacts import ArtifactFile, check_schema, read_all, write_datasets
+from .artifacts import ArtifactFile, attribute_text, check_schema, hdf5_bytes, read_all, write_datasets
 
 if TYPE_CHECKING:
     from ..identify.pipeline import FitResult
@@ -422,29 +422,6 @@ def write_fit(result: "FitResult | FitDocument", out_dir: str | Path, *,
         for stale in stale_after_fit(out, hashlib.sha256(text.encode("utf-8")).hexdigest()):
             txn.remove(stale)
     return {"params": json_path, "artifacts": h5_path}
-
-
-#: Longest text stored as an HDF5 attribute (an attribute must fit the 64 KiB object header);
-#: a longer campaign name is cut there, the whole name stays in params.json.
-MAX_ATTRIBUTE_CHARS = 4096
-
-
-def attribute_text(text: str) -> str:
-    """``text`` cut to `MAX_ATTRIBUTE_CHARS` characters for an HDF5 attribute (unchanged when shorter)."""
-    return text if len(text) <= MAX_ATTRIBUTE_CHARS else text[:MAX_ATTRIBUTE_CHARS - 1] + "\u2026"
-
-
-def hdf5_bytes(fill: Any) -> bytes:
-    """The bytes of an HDF5 file made in memory by ``fill(buffer)`` (a `io.BytesIO` h5py opens).
-
-    HDF5 is written to memory, and the bytes reach the disk through plain Python I/O, so that
-    a full disk is one clean OSError rather than a cascade of HDF5 errors in native code.
-    """
-    import io
-
-    buffer = io.BytesIO()
-    fill(buffer)
-    return buffer.getvalue()
 
 
 def stale_after_fit(out_dir: str | Path, params_sha256: str) -> list[Path]:

@@ -33,7 +33,7 @@ from ..atomic import ResultTransaction, json_text
 from ..errors import StageError
 from . import names
 from .checks import Checker, read_json
-from .artifacts import ArtifactFile, check_schema
+from .artifacts import ArtifactFile, attribute_text, check_schema, hdf5_bytes
 
 if TYPE_CHECKING:
     from ..validate.replay import ValidationResult
@@ -198,8 +198,6 @@ def write_validation(result: "ValidationResult", out_dir: str | Path) -> dict[st
     ``params_sha256``); report and batch compare it with the folder's params.json.
     A write that fails is an `OutputError` naming the file.
     """
-    from .fit import attribute_text, hdf5_bytes
-
     document = validation_document(result)
     out = Path(out_dir)
     json_path, h5_path = out / names.VALIDATE_FILE, out / names.VALIDATE_ARTIFACTS_FILE

@@ -2,13 +2,13 @@
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass
-from importlib import resources
+from pathlib import Path
 
 from ..errors import MillIdentError
 from ..model.params import Params
 from ..units import DAC_BITS, SUBSTEPS_DEFAULT
+from .linear import make_linear_campaign
 
 
 @dataclass(frozen=True)
@@ -84,20 +84,6 @@ class TwinConfig:
             if fmt not in (".csv", ".h5"):
                 raise MillIdentError(f"run format must be .csv or .h5, got {fmt!r}")
 
-
-PRESETS = ("thesis-x", "rotary")
-
-
-def preset(name: str):
-    """The truth and rig settings of a named preset: 'thesis-x' (the dissertation's X axis,
-    model.md; a `TwinConfig`) or 'rotary' (a direct-drive joint in deg and N m with gravity and
-    rising low-speed friction, 15 ms text logs; a `twin.rotary.RotaryConfig`)."""
-    if name not in PRESETS:
-        raise MillIdentError(f"unknown preset {name!r}; expected one of {', '.join(PRESETS)}")
-    if name == "rotary":
-        from .rotary import ROTARY_TRUTH, RotaryConfig
-
-        return ROTARY_TRUTH, RotaryConfig()
-    text = resources.files("mill_ident.twin").joinpath("presets", f"{name}.json").read_text(encoding="utf-8")
-    truth = Params.from_dict(json.loads(text), source=f"preset {name}")
-    return truth, TwinConfig(name=name)
+    def make_campaign(self, truth: Params, out_dir: str | Path, *, seed: int = 0) -> Path:
+        """Write this rig's campaign of ``truth`` to ``out_dir`` (`linear.make_linear_campaign`)."""
+        return make_linear_campaign(truth, out_dir, config=self, seed=seed)

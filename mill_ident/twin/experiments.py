@@ -7,12 +7,15 @@ columns (t s, u V, x mm, r mm, u_comp V) for `mill_ident.campaign.write_campaign
 from __future__ import annotations
 
 import math
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from ..model.params import MotorParams, Params
-from .config import TwinConfig
 from .rig import pid_gains, run_loop
+
+if TYPE_CHECKING:
+    from .config import TwinConfig
 
 Columns = dict[str, np.ndarray]
 

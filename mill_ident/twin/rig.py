@@ -3,12 +3,15 @@
 from __future__ import annotations
 
 from dataclasses import replace
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from ..model.params import FrictionParams, Harmonic, MotorParams, Params, RippleParams
 from ..model.simulate import ClosedLoopResult, LoopSettings, simulate_closed_loop
-from .config import TwinConfig
+
+if TYPE_CHECKING:
+    from .config import TwinConfig
 
 
 def perturbed_compensator(truth: Params, relative_error: float, rng: np.random.Generator) -> Params:

@@ -31,23 +31,26 @@ Runs (``kind``):
   ``rigid_frequency`` Hz): K, viscous and Coulomb of the rigid-body model. Logged with its
   reference (signal ``r``).
 
-`make_rotary_campaign` writes the folder and the truth beside it (``<out>.truth.json``).
+`make_rotary_campaign` (or `RotaryConfig.make_campaign`) writes the folder and the truth beside it
+(``<out>.truth.json``).
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, replace
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from ..atomic import write_json_atomic, write_text_atomic
+from ..atomic import write_text_atomic
+from ..campaign.writer import dumps_toml
 from ..errors import MillIdentError
 from ..model.params import FrictionParams, MotorParams, Params
 from ..model.simulate import LoopSettings, simulate_closed_loop
 from ..units import SUBSTEPS_DEFAULT
 from .rig import pid_gains
+from .truth_file import config_dict, write_truth
 
 #: The fit config the rotary campaign is meant for (TOML text): the IC picks the static map, and
 #: the rigid stage takes the logged u as sampled, not held (module docstring).
@@ -98,6 +101,10 @@ class RotaryConfig:
     def decimation(self) -> int:
         """Control periods per logged sample."""
         return int(round(self.log_period / self.sample_time))
+
+    def make_campaign(self, truth: Params, out_dir: str | Path, *, seed: int = 0) -> Path:
+        """Write this rig's campaign of ``truth`` to ``out_dir`` (`make_rotary_campaign`)."""
+        return make_rotary_campaign(truth, out_dir, seed=seed, config=self)
 
 
 #: The rotary preset's truth: J = 0.05 kg m^2 -> K = 180/pi / 0.05 = 1145.9 deg/(s^2 N m); friction
@@ -197,9 +204,6 @@ def rotary_manifest(cfg: RotaryConfig, entries: list[dict], seed: int) -> dict:
 def make_rotary_campaign(truth: Params, out_dir: str | Path, *, seed: int = 0,
                          config: RotaryConfig | None = None) -> Path:
     """Write the rotary campaign (campaign.toml + two text files per run) and its truth beside it."""
-    from ..campaign.writer import dumps_toml
-    from . import truth_path
-
     cfg = config or RotaryConfig()
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -217,9 +221,5 @@ def make_rotary_campaign(truth: Params, out_dir: str | Path, *, seed: int = 0,
             files[name] = file
         entries.append({**entry, "signals": files})
     write_text_atomic(out / "campaign.toml", dumps_toml(rotary_manifest(cfg, entries, seed)))
-    truth_doc = replace(truth, campaign=cfg.name).to_dict()
-    truth_doc["twin"] = {"seed": seed, "config": {k: (list(v) if isinstance(v, tuple) else v)
-                                                  for k, v in asdict(cfg).items()},
-                         "units": {"x": "deg", "u": "N m"}}
-    write_json_atomic(truth_path(out), truth_doc)
+    write_truth(out, truth, cfg.name, {"seed": seed, "config": config_dict(cfg), "units": {"x": "deg", "u": "N m"}})
     return out

@@ -19,8 +19,7 @@ from ..campaign.model import Campaign, Run
 from ..errors import StageError
 from ..model.params import Params
 from ..schema import names
-from ..model.replay import (MODE_CLOSED_LOOP, MODE_OPEN_LOOP, REST_VELOCITY, SAMPLE_TIME_TOLERANCE,  # noqa: F401
-                            initial_velocity, is_closed_loop, simulate_run, uniform_sample_time)
+from ..model.replay import MODE_CLOSED_LOOP, is_closed_loop, simulate_run
 from ..model.simulate import LoopSettings
 from ..units import RUN_KINDS, SUBSTEPS_DEFAULT
 from .metrics import FitMetrics, compare, finite_or_none
