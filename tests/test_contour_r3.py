@@ -211,7 +211,8 @@ def test_cli_r3_bad_knots_nothing_written(tmp_path, rows, match):
     knots = tmp_path / "knots.csv"
     knots.write_text(rows)
     out = tmp_path / "out"
-    for args, message in ((["--path", str(knots)], match), (["--x", str(tmp_path / "missing.json")], "--x: .*not found")):
+    missing = str(tmp_path / "missing.json")
+    for args, message in ((["--path", str(knots)], match), (["--x", missing], "--x: .*not found")):
         result = CliRunner().invoke(main, ["contour", "--suite", "r3", *args, "--out", str(out)])
         assert result.exit_code == 2, result.output
         assert re.search(message, result.stderr), result.stderr

@@ -13,6 +13,7 @@ from pathlib import Path
 from typing import Callable, Mapping
 
 import numpy as np
+from matplotlib.figure import Figure
 
 from .. import __version__
 from ..atomic import atomic_path
@@ -57,6 +58,13 @@ def contour_document(results: list[CaseResult], *, axes: Mapping[str, tuple[str,
                     "seed": int(seed), "suite": suite, "runtime": dict(runtime)})
 
 
+def save_png(fig: Figure, target: Path) -> Path:
+    """Write ``fig`` to ``target`` as a 110 dpi PNG, atomically (`mill_ident.atomic`); ``target``."""
+    with atomic_path(target) as tmp:
+        fig.savefig(tmp, format="png", dpi=110)
+    return target
+
+
 def groups(results: list[CaseResult]) -> "OrderedDict[str, list[CaseResult]]":
     """Runs that share path, feed and case (one figure set each), in run order."""
     out: OrderedDict[str, list[CaseResult]] = OrderedDict()
@@ -74,11 +82,7 @@ def write_figures(results: list[CaseResult], out_dir: Path) -> list[Path]:
         first = members[0]
         title = f"{first.spec.path_name}, {first.feed_mm_s:.2f} mm/s, {first.spec.case}"
         for kind, (draw, _) in FIGURES.items():
-            fig = draw(runs, title=title)
-            target = folder / f"{group}-{kind}.png"
-            with atomic_path(target) as tmp:
-                fig.savefig(tmp, format="png", dpi=110)
-            written.append(target)
+            written.append(save_png(draw(runs, title=title), folder / f"{group}-{kind}.png"))
     return written
 
 

@@ -12,26 +12,18 @@ from pathlib import Path
 from typing import Mapping
 
 import numpy as np
-from matplotlib.figure import Figure
 
 from .. import __version__
-from ..atomic import atomic_path
 from ..model.params import Params
 from ..schema import names
 from ..schema.contour import ContourCaseRecord, ContourDocument
 from .frames import KAPPA_MIN_1_MM
-from .outputs import write_run_outputs
+from .outputs import save_png, write_run_outputs
 from .r3_cases import SUITE_R3
 from .r3_control import ISMCGains, TaskFrameGains
 from .r3_figures import plot_contour_error_r3, plot_control_r3, plot_frame_cost, plot_reference_axes, plot_theta
 from .r3_runs import R3CaseResult
 from .r3_simulate import AXES_R3, R3Rig
-
-
-def _save(fig: Figure, target: Path) -> Path:
-    with atomic_path(target) as tmp:
-        fig.savefig(tmp, format="png", dpi=110)
-    return target
 
 
 def write_r3_figures(results: list[R3CaseResult], out_dir: str | Path) -> list[Path]:
@@ -44,29 +36,28 @@ def write_r3_figures(results: list[R3CaseResult], out_dir: str | Path) -> list[P
     for group, members in groups.items():
         first = members[0]
         t = first.reference.t_s
-        written.append(_save(plot_reference_axes(t, first.reference.position_mm, title=f"{group}: reference per axis "
-                                                 "(fig. 45)"), folder / f"r3-{group}-reference.png"))
+        fig = plot_reference_axes(t, first.reference.position_mm, title=f"{group}: reference per axis (fig. 45)")
+        written.append(save_png(fig, folder / f"r3-{group}-reference.png"))
         frames = {m.spec.frame: m.frames for m in members}
         if "optimized" in frames:
-            written.append(_save(plot_theta(t, frames["optimized"].theta_rad, title=f"{group}: theta_k (fig. 46)"),
-                                 folder / f"r3-{group}-theta.png"))
-        written.append(_save(plot_frame_cost(t, {k: f.cost for k, f in frames.items()},
-                                             title=f"{group}: frame cost, eq. 96 (fig. 47)"),
-                             folder / f"r3-{group}-frame-cost.png"))
+            theta = plot_theta(t, frames["optimized"].theta_rad, title=f"{group}: theta_k (fig. 46)")
+            written.append(save_png(theta, folder / f"r3-{group}-theta.png"))
+        cost = plot_frame_cost(t, {k: f.cost for k, f in frames.items()}, title=f"{group}: frame cost, eq. 96 (fig. 47)")
+        written.append(save_png(cost, folder / f"r3-{group}-frame-cost.png"))
         for m in members:
             if m.spec.controller == "task-frame" and m.spec.estimate == "linear":
                 fig = plot_control_r3(t, m.run.u_V, m.run.saturated, u_saturation_V=10.0,
                                       title=f"{m.spec.frame} frame, task-frame, linear: control "
                                             f"({m.run.saturated_samples} saturated samples; figs. 48-49)")
-                written.append(_save(fig, folder / f"r3-{group}-{m.spec.frame}-control.png"))
+                written.append(save_png(fig, folder / f"r3-{group}-{m.spec.frame}-control.png"))
         pick = {f"{m.spec.frame}, {m.spec.controller}, {m.spec.estimate}": (t, m.contour_error_mm * 1e3)
                 for m in members if m.spec.estimate == "linear" and m.spec.controller == "task-frame"}
-        written.append(_save(plot_contour_error_r3(pick, title=f"{group}: trihedron vs optimized (fig. 50)"),
-                             folder / f"r3-{group}-frames-error.png"))
+        fig = plot_contour_error_r3(pick, title=f"{group}: trihedron vs optimized (fig. 50)")
+        written.append(save_png(fig, folder / f"r3-{group}-frames-error.png"))
         pick = {f"{m.spec.frame}, {m.spec.controller}, {m.spec.estimate}": (t, m.contour_error_mm * 1e3)
                 for m in members if m.spec.frame == "optimized"}
-        written.append(_save(plot_contour_error_r3(pick, title=f"{group}: optimized frame, full controller (fig. 51)"),
-                             folder / f"r3-{group}-full-error.png"))
+        fig = plot_contour_error_r3(pick, title=f"{group}: optimized frame, full controller (fig. 51)")
+        written.append(save_png(fig, folder / f"r3-{group}-full-error.png"))
     return written
 
 
