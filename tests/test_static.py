@@ -11,8 +11,10 @@ from mill_ident.errors import StageError
 from mill_ident.identify._steady import (SteadySettings, find_steady_window, fit_speed, mean_over_periods,
                                          whole_period_slice)
 from mill_ident.identify.pso import PSOResult, SwarmSettings
-from mill_ident.identify.static import (StaticObjective, StaticResult, StaticSettings, fit_static,
-                                        search_bounds, steady_state_friction, steady_state_jacobian)
+from mill_ident.identify.static import (PARAM_NAMES, MapObjective, StaticResult, fit_static, search_bounds,
+                                        steady_state_friction, steady_state_jacobian)
+from mill_ident.identify.static_settings import StaticSettings
+from mill_ident.units import VB_DEFAULT_MM_S
 from mill_ident.model.params import FrictionParams, Harmonic, MotorParams, Params, RippleParams
 from mill_ident.model.simulate import LoopSettings, simulate_closed_loop
 
@@ -91,14 +93,50 @@ def test_jacobian_matches_finite_differences():
         np.testing.assert_allclose(jac[:, j], fd, rtol=1e-6, atol=1e-9)
 
 
+def _model_objective(**kw) -> MapObjective:
+    """g_static of model.md's map on three points, every parameter free."""
+    return MapObjective("model", np.array([-2.0, 1.0, 3.0]), np.array([-0.3, 0.3, 0.2]), VB_DEFAULT_MM_S,
+                        PARAM_NAMES, {}, **kw)
+
+
 def test_objective_is_vectorised_and_picklable():
     import pickle
-    obj = StaticObjective(np.array([-2.0, 1.0, 3.0]), np.array([-0.3, 0.3, 0.2]))
+    obj = _model_objective(analytic_jacobian=True)
     rows = np.array([[0.16, 0.19, 2.0, 0.005, 0.0066], [0.2, 0.0, 1.0, 0.0, 0.0]])
     batch = obj(rows)
     assert batch.shape == (2,)
     assert obj(rows[1]) == pytest.approx(batch[1], rel=1e-15)
     assert pickle.loads(pickle.dumps(obj))(rows)[0] == pytest.approx(batch[0], rel=1e-15)
+    # the cost is the sum of squares of F_ss(v_i) - F_i (eq. 32)
+    expected = np.sum((steady_state_friction(rows[0], obj.speed_mm_s) - obj.friction_V) ** 2)
+    assert batch[0] == expected
+
+
+def test_the_analytic_jacobian_is_the_central_differences_one():
+    theta = np.array([0.16, 0.19, 2.0, 0.005, 0.0066])
+    analytic = _model_objective(analytic_jacobian=True).jacobian(theta)
+    np.testing.assert_array_equal(analytic, steady_state_jacobian(theta, np.array([-2.0, 1.0, 3.0])))
+    np.testing.assert_allclose(analytic, _model_objective().jacobian(theta), rtol=1e-6, atol=1e-9)
+
+
+def test_the_analytic_jacobian_is_refused_where_it_does_not_apply():
+    with pytest.raises(StageError, match=r"MapObjective: analytic_jacobian needs the 'model' map with every "
+                                         r"parameter of .* free and no prior, got form 'generalized'"):
+        MapObjective("generalized", np.ones(3), np.ones(3), VB_DEFAULT_MM_S, PARAM_NAMES + ("delta",), {},
+                     analytic_jacobian=True)
+    with pytest.raises(StageError, match=r"free \('a0', 'a1', 'v0', 'a2'\)"):
+        MapObjective("model", np.ones(3), np.ones(3), VB_DEFAULT_MM_S, PARAM_NAMES[:4], {"a3": 0.0},
+                     analytic_jacobian=True)
+
+
+def test_data_residuals_leave_the_prior_rows_out():
+    theta = np.array([0.16, 0.19, 2.0, 0.005, 0.0066])
+    with_prior = _model_objective(priors=(("v0", 1.0, 0.5),), prior_scale=0.01)
+    full = with_prior.residuals(theta)
+    assert full.shape == (4,) and full[3] == pytest.approx(0.01 * (2.0 - 1.0) / 0.5, rel=1e-15)
+    np.testing.assert_array_equal(with_prior.data_residuals(theta), full[:3])
+    np.testing.assert_array_equal(with_prior.data_residuals(theta),
+                                  steady_state_friction(theta, with_prior.speed_mm_s) - with_prior.friction_V)
 
 
 def test_search_bounds_contain_the_truths_and_keep_v0_positive():

@@ -70,8 +70,8 @@ columns sign(v) and 1 coincide): then offset is fixed to 0, f_c absorbs it
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
-from typing import Any, Sequence
+from dataclasses import dataclass, field
+from typing import Any, Mapping, Sequence
 
 import numpy as np
 
@@ -81,11 +81,11 @@ from ..model.params import MotorParams, Params, RippleParams
 from ..schema import names
 from ..model.replay import IDEAL_RIG, simulate_run
 from . import _filters as flt
-from ._settings import CheckedSettings, setting
+from ._settings import check_type
+from .known import KnownParameters
 from .result import StageResult
+from .rigid_settings import RigidSettings
 
-_ESTIMATORS = ("ls", "iv")
-_SIGN_REGRESSORS = ("filtered", "decimated")
 _CLOSED_LOOP_TYPES = ("p", "pi", "pd", "pid", "pv")
 _THETA_NAMES = ("K", "K*c_v", "K*f_c", "K*offset")
 
@@ -95,59 +95,6 @@ EIV_NOTE = (
     "acceleration, is the dependent variable; every column is decimated with the same zero-phase "
     "anti-alias filter, which keeps the equation exact and removes the sample-to-sample correlated "
     "filtered noise; samples below the speed threshold, where sign(v) is ill-defined, are dropped.")
-
-
-@dataclass(frozen=True)
-class RigidSettings(CheckedSettings):
-    """Numerical settings of the rigid-body stage (defaults: the EMPS benchmark's recipe).
-
-    cutoff_hz: Butterworth cut-off, Hz, capped at ``max_cutoff_fraction_of_nyquist`` of Nyquist.
-    filter_order: Butterworth order (applied forward and backward: zero phase).
-    decimated_rate_hz: data rate after decimation, Hz; the factor follows each run's sample
-        time (10 at 1 kHz, 20 at 2 kHz, 5 at 500 Hz).
-    edge_time_s: s cut at both ends of every run after decimation (filter start-up); 0.5 s is
-        the benchmark's 50 samples at 100 Hz.
-    min_speed_fraction: samples with |v| below this fraction of the run's peak |v| are dropped.
-    min_speed_mm_s: absolute floor of that threshold, mm/s.
-    low_speed_guard_s: also drop samples within this time, s, of a full-rate sample below the
-        threshold: the anti-alias filter spreads the non-Coulomb friction of a reversal
-        (Stribeck, pre-sliding) over its neighbours. 0 by default, as in the EMPS recipe.
-    min_peak_speed_mm_s: a run whose peak |v| stays below this, mm/s, has too little motion.
-    sign_regressor: ``"filtered"`` (sign(v) at the full rate, then decimated like every column)
-        or ``"decimated"`` (sign of the decimated velocity).
-    zoh_alignment: centre the held command on the sample instants, (u[k-1] + u[k]) / 2. False:
-        u is taken as sampled (a fast loop logged slowly), and u', v and sign(v) pass through
-        `triangle_average`, the smoothing the double-difference acceleration applies to x''.
-    estimator: ``"ls"`` (IDIM-LS) or ``"iv"`` (IDIM-IV refinement, see the module docstring).
-    iv_max_iterations, iv_tolerance: IV stops when the relative change of theta is below it.
-    min_samples_per_direction: decimated samples needed in each direction for the offset to
-        be identified apart from f_c.
-    max_condition_number: limit on the condition number of the column-normalised regressor
-        (rank deficiency: the stage refuses); above ``warn_condition_number`` it warns.
-    warn_relative_std: warn when a parameter's standard deviation exceeds this fraction of it.
-    min_samples: fewest decimated samples the regression accepts.
-    """
-
-    cutoff_hz: float = setting(100.0, "float", minimum=0.0, strict_minimum=True)
-    filter_order: int = setting(4, "int", minimum=1)
-    max_cutoff_fraction_of_nyquist: float = setting(0.4, "float", minimum=0.0, maximum=1.0, strict_minimum=True,
-                                                    strict_maximum=True)
-    decimated_rate_hz: float = setting(100.0, "float", minimum=0.0, strict_minimum=True)
-    edge_time_s: float = setting(0.5, "float", minimum=0.0)
-    min_speed_fraction: float = setting(0.01, "float", minimum=0.0, maximum=1.0, strict_maximum=True)
-    min_speed_mm_s: float = setting(0.0, "float", minimum=0.0)
-    min_peak_speed_mm_s: float = setting(1.0, "float", minimum=0.0)
-    low_speed_guard_s: float = setting(0.0, "float", minimum=0.0)
-    sign_regressor: str = setting("filtered", "choice", choices=_SIGN_REGRESSORS)
-    zoh_alignment: bool = setting(True, "bool")
-    estimator: str = setting("iv", "choice", choices=_ESTIMATORS)
-    iv_max_iterations: int = setting(20, "int", minimum=1)
-    iv_tolerance: float = setting(1e-7, "float", minimum=0.0, strict_minimum=True)
-    min_samples_per_direction: int = setting(20, "int", minimum=1)
-    max_condition_number: float = setting(1e4, "float", minimum=0.0, strict_minimum=True)
-    warn_condition_number: float = setting(100.0, "float", minimum=0.0, strict_minimum=True)
-    warn_relative_std: float = setting(0.05, "float", minimum=0.0, strict_minimum=True)
-    min_samples: int = setting(20, "int", minimum=1)
 
 
 @dataclass(frozen=True, eq=False, kw_only=True)
@@ -163,15 +110,42 @@ class RigidResult(StageResult):
     nit: IDIM-IV iterations (0 with ``estimator="ls"``); nfev: regressions solved (1 + nit).
     success: False when IDIM-IV was asked for and did not converge (or failed and the LS
         estimate is returned); ``message`` says which.
+    offset_identifiable: the offset was estimated apart from f_c (both directions sampled, not
+        too collinear); False: it is fixed to 0 and f_c absorbs it (f_c + offset sign(v)).
+    n_samples_positive_v, n_samples_negative_v: decimated samples in the regression with v > 0
+        and with v < 0 (counts).
+    estimator: the estimator whose estimate is returned, "ls" or "iv"; "ls" with
+        ``settings.estimator == "iv"`` when IDIM-IV failed (``messages`` says why).
+    settings: the `RigidSettings` the stage ran with.
+    messages: how the offset and the estimator were handled, one sentence each.
+    notes: the stage's warnings (skipped runs, weak excitation, poorly determined parameters),
+        one sentence each.
+    runs_used: the file of every rigid run in the regression, in campaign order.
     """
 
     motor: MotorParams
     condition_number: float
     relative_error_percent: float
+    offset_identifiable: bool
+    n_samples_positive_v: int
+    n_samples_negative_v: int
+    estimator: str
+    settings: RigidSettings
+    messages: tuple[str, ...]
+    notes: tuple[str, ...]
+    runs_used: tuple[str, ...]
 
     def apply(self, params: Params) -> Params:
         """``params`` with this motor."""
         return params.with_(motor=self.motor)
+
+    def unidentified_offset_direction(self, known: KnownParameters) -> int:
+        """The direction (+1, -1) every rigid run moved in when this stage fixed the offset to 0
+        (its f_c absorbing it, model.md eq. 22); 0 when the offset is known: identified here, or
+        fixed or given a prior in ``known``. The direction is the one with more samples."""
+        if "offset" in known.fixed or "offset" in known.priors or self.offset_identifiable:
+            return 0
+        return 1 if self.n_samples_positive_v > self.n_samples_negative_v else -1
 
 
 @dataclass
@@ -442,16 +416,99 @@ def fit_rigid(runs: Sequence[Run], *, ripple: RippleParams | None = None,
     Raises `StageError` when there is no rigid run, too little motion, or the regression is
     rank-deficient beyond the offset/Coulomb collinearity handled in the diagnostics.
     """
-    if not isinstance(settings, RigidSettings):
-        raise StageError(f"settings must be a RigidSettings, got {type(settings).__name__}")
+    check_type("fit_rigid", "settings", settings, RigidSettings)
     if ripple is not None and not isinstance(ripple, RippleParams):
         raise StageError(f"ripple must be a RippleParams or None, got {type(ripple).__name__}")
+    reg = _regression(_prepared_runs(runs, ripple, settings), settings)
+    est = _estimate(reg, ripple, settings)
+    _apply_known(reg, est, known, ripple, settings)
+    _quality_notes(reg, est.motor, settings)
+    uncertainty, values = _motor_uncertainty(reg, est, settings)
+    fit = _fit_quality(reg, est)
+    diagnostics = _diagnostics(reg, est, fit, uncertainty, ripple, settings)
+    artifacts, figure = _figure(reg.preps, reg.phi, est.theta, est.motor, ripple)
+    diagnostics["figure"] = figure
+    # IDIM-IV asked for but not converged (or failed: LS returned instead) is not a success
+    iterations = int(est.iv_info.get("iterations", 0))
+    success = settings.estimator == "ls" or bool(est.iv_info.get("converged", False))
+    message = (f"IDIM-{est.estimator.upper()} on {reg.y.size} samples of {len(reg.preps)} run(s): relative error "
+               f"{fit.relative_error_percent:.3g} % of the acceleration")
+    if settings.estimator == "iv" and not success:
+        message += f"; IDIM-IV: {est.iv_info.get('message', 'not converged')}"
+    return RigidResult(stage="rigid", success=success, message=message, nit=iterations, nfev=1 + iterations,
+                       params=values, uncertainty=uncertainty, diagnostics=diagnostics, artifacts=artifacts,
+                       intervals={n: (values[n], values[n]) for n in est.fixed_names if n in values},
+                       motor=est.motor, condition_number=reg.condition_number,
+                       relative_error_percent=fit.relative_error_percent, offset_identifiable=reg.with_offset,
+                       n_samples_positive_v=reg.n_positive_v, n_samples_negative_v=reg.n_negative_v,
+                       estimator=est.estimator, settings=settings, messages=tuple(reg.messages),
+                       notes=tuple(reg.notes), runs_used=tuple(p.run.file for p in reg.preps))
+
+
+@dataclass
+class _Regression:
+    """The regression of `fit_rigid` (eq. 22 as IDIM-LS), shared by its steps.
+
+    preps: the usable runs, prepared. notes: warnings of the stage (``diagnostics["warnings"]``);
+    messages: how the offset and the estimator were handled (``diagnostics["messages"]``); both
+    filled step by step. n_positive_v, n_negative_v: decimated samples used at v > 0 and v < 0.
+    with_offset: the offset column is in the regression (identifiable apart from f_c).
+    phi: regressors [u' V, -v mm/s, -sign(v), (-1)] by row; y: filtered acceleration, mm/s^2.
+    condition_number: of the column-normalised phi (unit-free).
+    """
+
+    preps: list[_Prepared]
+    notes: list[str]
+    messages: list[str] = field(default_factory=list)
+    n_positive_v: int = 0
+    n_negative_v: int = 0
+    with_offset: bool = False
+    phi: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
+    y: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    condition_number: float = math.nan
+
+
+@dataclass
+class _Estimate:
+    """theta = [K, K c_v, K f_c(, K offset)] and how it was found, step by step.
+
+    theta, cov: the estimate and its covariance (mm/s^2 units of eq. 22's rows). estimator:
+    "ls" or "iv", the one whose estimate is returned. motor_ls: the LS estimate as motor
+    parameters. iv_info: the IDIM-IV iterations (``diagnostics["iv"]``). known_info: the known
+    parameters applied (``diagnostics["known"]``); fixed_names: the motor parameters held.
+    known_offset: (value V, std V, "fixed" | "priors") of a known offset taken out of f_c on
+    one-direction runs, else None. motor: the final motor parameters.
+    """
+
+    theta: np.ndarray
+    cov: np.ndarray
+    estimator: str
+    motor_ls: MotorParams
+    iv_info: dict[str, Any]
+    known_info: dict[str, Any] = field(default_factory=dict)
+    fixed_names: tuple[str, ...] = ()
+    known_offset: tuple[float, float, str] | None = None
+    motor: MotorParams | None = None
+
+
+@dataclass(frozen=True)
+class _FitQuality:
+    """Residuals of the final regression: RMS mm/s^2, relative errors in % (acceleration side and,
+    the EMPS benchmark's figure of merit, force side u'), and one JSON-ready entry per run."""
+
+    residual: np.ndarray
+    relative_error_percent: float
+    relative_error_force_percent: float
+    runs: list[dict[str, Any]]
+
+
+def _prepared_runs(runs: Sequence[Run], ripple: RippleParams | None, settings: RigidSettings) -> _Regression:
+    """The ``rigid`` runs prepared (`_prepare`), the skipped ones noted; StageError when none is
+    usable or they leave fewer than ``settings.min_samples`` decimated samples."""
     rigid_runs = [r for r in runs if r.kind == "rigid"]
     if not rigid_runs:
         raise StageError("the rigid-body stage needs at least one run of kind 'rigid'; the campaign has none")
-
     notes: list[str] = []
-    messages: list[str] = []
     preps = [p for p in (_prepare(r, ripple, settings, notes) for r in rigid_runs) if p is not None]
     if not preps:
         raise StageError("rigid-body stage: no usable rigid run: " + "; ".join(notes))
@@ -459,25 +516,30 @@ def fit_rigid(runs: Sequence[Run], *, ripple: RippleParams | None = None,
     if n_total < settings.min_samples:
         raise StageError(f"rigid-body stage: too little motion: {n_total} decimated samples above the speed "
                          f"threshold, at least {settings.min_samples} needed")
+    return _Regression(preps, notes)
 
-    v_all = np.concatenate([p.cols.v for p in preps])
+
+def _regression(reg: _Regression, settings: RigidSettings) -> _Regression:
+    """The design of eq. 22: the offset column only when both directions are sampled and it is not
+    too collinear with sign(v); StageError when the regression is rank-deficient otherwise."""
+    v_all = np.concatenate([p.cols.v for p in reg.preps])
     n_pos, n_neg = int(np.sum(v_all > 0)), int(np.sum(v_all < 0))
     with_offset = min(n_pos, n_neg) >= settings.min_samples_per_direction
     direction = "negative" if n_neg > n_pos else "positive"
     if not with_offset:
-        messages.append(
+        reg.messages.append(
             f"runs move in one direction only ({n_pos} samples at v > 0, {n_neg} at v < 0; "
             f"{settings.min_samples_per_direction} needed in each): f_c and offset are collinear, so offset is "
             f"fixed to 0 and f_c absorbs it (f_c reported = f_c + offset*sign(v), v {direction})")
-    phi, y = _design([p.cols for p in preps], with_offset)
+    phi, y = _design([p.cols for p in reg.preps], with_offset)
     cond = _scaled_condition(phi)
     if with_offset and cond > settings.max_condition_number:
-        phi3, _ = _design([p.cols for p in preps], False)
+        phi3, _ = _design([p.cols for p in reg.preps], False)
         cond3 = _scaled_condition(phi3)
         if cond3 <= settings.max_condition_number:
-            messages.append(f"f_c and offset are nearly collinear (condition number {cond:.3g} > "
-                            f"{settings.max_condition_number:g} with the offset, {cond3:.3g} without): offset "
-                            "fixed to 0 and absorbed in f_c")
+            reg.messages.append(f"f_c and offset are nearly collinear (condition number {cond:.3g} > "
+                                f"{settings.max_condition_number:g} with the offset, {cond3:.3g} without): offset "
+                                "fixed to 0 and absorbed in f_c")
             with_offset, phi, cond = False, phi3, cond3
     col_norms = np.linalg.norm(phi, axis=0)
     rank = int(np.linalg.matrix_rank(phi / col_norms)) if np.all(col_norms > 0) else 0
@@ -486,84 +548,122 @@ def fit_rigid(runs: Sequence[Run], *, ripple: RippleParams | None = None,
             f"rigid-body regression is rank-deficient (rank {rank} of {phi.shape[1]}, condition number "
             f"{cond:.3g} > {settings.max_condition_number:g}): the rigid runs do not excite u, v and sign(v) "
             "independently (constant speed or constant command?); use a run with a varying command")
+    reg.n_positive_v, reg.n_negative_v, reg.with_offset = n_pos, n_neg, with_offset
+    reg.phi, reg.y, reg.condition_number = phi, y, cond
+    return reg
 
-    theta_ls, cov_ls = _ls(phi, y)
+
+def _estimate(reg: _Regression, ripple: RippleParams | None, settings: RigidSettings) -> _Estimate:
+    """IDIM-LS, then (``estimator="iv"``) IDIM-IV from it; LS kept, and said, when IV fails."""
+    theta_ls, cov_ls = _ls(reg.phi, reg.y)
     if not theta_ls[0] > 0:
         raise StageError(f"rigid-body regression gives K = {theta_ls[0]:.4g} <= 0 mm/(s^2 V): the data do not "
                          "follow dv/dt = K (u - friction); check the sign of u against x")
-    motor_ls = _theta_to_motor(theta_ls)
-    theta, cov, estimator_used = theta_ls, cov_ls, "ls"
-    iv_info: dict[str, Any] = {}
+    est = _Estimate(theta_ls, cov_ls, "ls", _theta_to_motor(theta_ls), {})
     if settings.estimator == "iv":
-        theta_iv, cov_iv, iv_info = _refine_iv(preps, phi, y, theta_ls, with_offset, ripple, settings)
+        theta_iv, cov_iv, est.iv_info = _refine_iv(reg.preps, reg.phi, reg.y, theta_ls, reg.with_offset, ripple,
+                                                   settings)
         if theta_iv is not None:
-            theta, cov, estimator_used = theta_iv, cov_iv, "iv"
+            est.theta, est.cov, est.estimator = theta_iv, cov_iv, "iv"
         else:
-            messages.append("IDIM-IV failed (" + iv_info.get("message", "") + "); the LS estimate is returned")
+            reg.messages.append("IDIM-IV failed (" + est.iv_info.get("message", "") + "); the LS estimate is returned")
+    return est
 
-    known_info: dict[str, Any] = {}
-    fixed_names: tuple[str, ...] = ()
+
+def _apply_known(reg: _Regression, est: _Estimate, known: Any, ripple: RippleParams | None,
+                 settings: RigidSettings) -> None:
+    """Known motor parameters on the final regression (`_constrained`), then ``est.motor``; on
+    one-direction runs a known offset is taken out of f_c (`_split_known_offset`)."""
     if known is not None and not known.for_names(_THETA_MOTOR_NAMES).empty:
-        z = phi
-        if estimator_used == "iv":
-            inst = _instruments(preps, _theta_to_motor(theta), ripple, settings)
-            z = _design(inst, with_offset)[0] if inst is not None else phi
-        theta, cov, known_info = _constrained(phi, y, z, theta, known, with_offset)
-        fixed_names = tuple(known_info["fixed"])
-    motor = _theta_to_motor(theta)
-    if not motor.K > 0:
-        raise StageError(f"rigid-body stage: identified K = {motor.K:.4g} <= 0 mm/(s^2 V)")
+        z = reg.phi
+        if est.estimator == "iv":
+            inst = _instruments(reg.preps, _theta_to_motor(est.theta), ripple, settings)
+            z = _design(inst, reg.with_offset)[0] if inst is not None else reg.phi
+        est.theta, est.cov, est.known_info = _constrained(reg.phi, reg.y, z, est.theta, known, reg.with_offset)
+        est.fixed_names = tuple(est.known_info["fixed"])
+    est.motor = _theta_to_motor(est.theta)
+    if not est.motor.K > 0:
+        raise StageError(f"rigid-body stage: identified K = {est.motor.K:.4g} <= 0 mm/(s^2 V)")
     # one direction: the data give f_c + offset*sign(v) only, so a known offset splits it exactly
-    known_offset = _known_offset(known) if not with_offset and min(n_pos, n_neg) < \
-        settings.min_samples_per_direction else None
-    if known_offset is not None:
-        sign_v = -1 if n_neg > n_pos else 1
-        offset_value, offset_std, how = known_offset
-        motor = motor.with_offset_moved(offset_value, sign_v)
-        applied = (f"runs move in one direction only ({n_pos} samples at v > 0, {n_neg} at v < 0): f_c and "
-                   f"offset are collinear; the known offset {offset_value:.4g} V ({how}) is taken out of f_c "
-                   f"(f_c = the data's f_c - offset*sign(v), v {direction})")
-        messages = [applied if m.startswith("runs move in one direction only") else m for m in messages]
-        known_info = {**known_info, how: {**known_info.get(how, {}), "offset": (
-            offset_value if how == "fixed" else known.priors["offset"].to_dict())},
-            "ignored": [n for n in known_info.get("ignored", []) if n != "offset"],
-            "offset_applied": "one-direction runs: taken out of f_c"}
-        if how == "fixed":
-            fixed_names = fixed_names + ("offset",)
-    elif not with_offset and known is not None and ("offset" in known.fixed or "offset" in known.priors):
-        notes.append("the known offset is not applied: the rigid runs move both ways but f_c and offset are "
-                     "too collinear to separate, so the offset is held at 0 and f_c absorbs it")
-    if cond > settings.warn_condition_number:
-        notes.append(f"weak excitation: condition number {cond:.3g} > {settings.warn_condition_number:g}; "
-                     "c_v and f_c are sensitive to model error (use runs over a wider speed range)")
-    if motor.c_v < 0:
-        notes.append(f"identified c_v = {motor.c_v:.4g} V s/mm < 0: viscous friction poorly excited")
-    if motor.f_c < 0:
-        notes.append(f"identified f_c = {motor.f_c:.4g} V < 0: Coulomb friction poorly excited")
+    one_direction = min(reg.n_positive_v, reg.n_negative_v) < settings.min_samples_per_direction
+    est.known_offset = _known_offset(known) if not reg.with_offset and one_direction else None
+    if est.known_offset is not None:
+        _split_known_offset(reg, est, known)
+    elif not reg.with_offset and known is not None and ("offset" in known.fixed or "offset" in known.priors):
+        reg.notes.append("the known offset is not applied: the rigid runs move both ways but f_c and offset are "
+                         "too collinear to separate, so the offset is held at 0 and f_c absorbs it")
 
-    cov_motor = _motor_covariance(theta, cov)
-    names = ["K", "c_v", "f_c", "offset"][: theta.size]
+
+def _split_known_offset(reg: _Regression, est: _Estimate, known: Any) -> None:
+    """One-direction runs: the known offset (V) taken out of f_c (f_c = the data's f_c - offset sign(v)),
+    the one-direction message reworded and the known parameters' record updated."""
+    n_pos, n_neg = reg.n_positive_v, reg.n_negative_v
+    direction = "negative" if n_neg > n_pos else "positive"
+    sign_v = -1 if n_neg > n_pos else 1
+    offset_value, offset_std, how = est.known_offset
+    est.motor = est.motor.with_offset_moved(offset_value, sign_v)
+    applied = (f"runs move in one direction only ({n_pos} samples at v > 0, {n_neg} at v < 0): f_c and "
+               f"offset are collinear; the known offset {offset_value:.4g} V ({how}) is taken out of f_c "
+               f"(f_c = the data's f_c - offset*sign(v), v {direction})")
+    reg.messages[:] = [applied if m.startswith("runs move in one direction only") else m for m in reg.messages]
+    known_info = est.known_info
+    est.known_info = {**known_info, how: {**known_info.get(how, {}), "offset": (
+        offset_value if how == "fixed" else known.priors["offset"].to_dict())},
+        "ignored": [n for n in known_info.get("ignored", []) if n != "offset"],
+        "offset_applied": "one-direction runs: taken out of f_c"}
+    if how == "fixed":
+        est.fixed_names = est.fixed_names + ("offset",)
+
+
+def _quality_notes(reg: _Regression, motor: MotorParams, settings: RigidSettings) -> None:
+    """Warnings on weak excitation (condition number) and on a negative c_v or f_c."""
+    cond = reg.condition_number
+    if cond > settings.warn_condition_number:
+        reg.notes.append(f"weak excitation: condition number {cond:.3g} > {settings.warn_condition_number:g}; "
+                         "c_v and f_c are sensitive to model error (use runs over a wider speed range)")
+    if motor.c_v < 0:
+        reg.notes.append(f"identified c_v = {motor.c_v:.4g} V s/mm < 0: viscous friction poorly excited")
+    if motor.f_c < 0:
+        reg.notes.append(f"identified f_c = {motor.f_c:.4g} V < 0: Coulomb friction poorly excited")
+
+
+def _motor_uncertainty(reg: _Regression, est: _Estimate,
+                       settings: RigidSettings) -> tuple[dict[str, float], dict[str, float]]:
+    """(standard deviations, values) of K mm/(s^2 V), c_v V s/mm, f_c V, offset V; a poorly
+    determined parameter (std above ``warn_relative_std`` of its value) is noted."""
+    cov_motor = _motor_covariance(est.theta, est.cov)
+    motor_names = _estimated_names(est.theta)
     std = np.sqrt(np.maximum(np.diag(cov_motor), 0.0))
-    uncertainty = {n: float(s) for n, s in zip(names, std)}
-    if known_offset is not None:  # f_c = (f_c + offset sign v) - offset sign v: both errors
-        uncertainty["offset"] = known_offset[1]
-        uncertainty["f_c"] = float(math.hypot(uncertainty["f_c"], known_offset[1]))
-    uncertainty.update({n: 0.0 for n in fixed_names if n in uncertainty})
-    values = _motor_dict(motor)
-    for name in names:
+    uncertainty = {n: float(s) for n, s in zip(motor_names, std)}
+    if est.known_offset is not None:  # f_c = (f_c + offset sign v) - offset sign v: both errors
+        uncertainty["offset"] = est.known_offset[1]
+        uncertainty["f_c"] = float(math.hypot(uncertainty["f_c"], est.known_offset[1]))
+    uncertainty.update({n: 0.0 for n in est.fixed_names if n in uncertainty})
+    values = _motor_dict(est.motor)
+    for name in motor_names:
         if values[name] != 0 and uncertainty[name] > settings.warn_relative_std * abs(values[name]):
-            notes.append(f"{name} is poorly determined: standard deviation {uncertainty[name]:.3g} is "
-                         f"{100 * uncertainty[name] / abs(values[name]):.3g} % of its value")
-    resid = y - phi @ theta
+            reg.notes.append(f"{name} is poorly determined: standard deviation {uncertainty[name]:.3g} is "
+                             f"{100 * uncertainty[name] / abs(values[name]):.3g} % of its value")
+    return uncertainty, values
+
+
+def _estimated_names(theta: np.ndarray) -> list[str]:
+    """The motor parameters the regression estimated: K, c_v, f_c (and offset when in theta)."""
+    return ["K", "c_v", "f_c", "offset"][: theta.size]
+
+
+def _fit_quality(reg: _Regression, est: _Estimate) -> _FitQuality:
+    """Residuals of the final regression, overall and per run."""
+    phi, y = reg.phi, reg.y
+    resid = y - phi @ est.theta
     rel_err = float(100.0 * np.linalg.norm(resid) / np.linalg.norm(y))
     # The EMPS benchmark's figure of merit: the model error on the force (here: u') side.
     u_col = phi[:, 0]
-    u_pred = u_col - resid / motor.K
+    u_pred = u_col - resid / est.motor.K
     rel_err_force = float(100.0 * np.linalg.norm(u_col - u_pred) / np.linalg.norm(u_col))
-
     per_run = []
     start = 0
-    for p in preps:
+    for p in reg.preps:
         n = p.cols.a.size
         r = resid[start:start + n]
         per_run.append({
@@ -575,56 +675,49 @@ def fit_rigid(runs: Sequence[Run], *, ripple: RippleParams | None = None,
             "relative_error_percent": float(100.0 * np.linalg.norm(r) / np.linalg.norm(y[start:start + n])),
         })
         start += n
+    return _FitQuality(resid, rel_err, rel_err_force, per_run)
 
-    sample_times = sorted({round(p.sample_time_s, 12) for p in preps})
+
+def _diagnostics(reg: _Regression, est: _Estimate, fit: _FitQuality, uncertainty: Mapping[str, float],
+                 ripple: RippleParams | None, settings: RigidSettings) -> dict[str, Any]:
+    """The JSON-ready diagnostics of the stage (params.json), the figure's block aside."""
+    theta, motor, values = est.theta, est.motor, _motor_dict(est.motor)
+    sample_times = sorted({round(p.sample_time_s, 12) for p in reg.preps})
     diagnostics: dict[str, Any] = {
-        "estimator": estimator_used,
+        "estimator": est.estimator,
         "regression": "a = K*u' - K*c_v*v - K*f_c*sign(v) - K*offset (y: filtered acceleration, mm/s^2; "
                       "u' = u - f_r(x, u) when a ripple model is given)",
-        "errors_in_variables": EIV_NOTE + (" IDIM-IV: instruments from the simulated model." if estimator_used == "iv"
-                                           else ""),
-        "offset_identifiable": bool(with_offset),
+        "errors_in_variables": EIV_NOTE + (" IDIM-IV: instruments from the simulated model."
+                                           if est.estimator == "iv" else ""),
+        "offset_identifiable": bool(reg.with_offset),
         "ripple_compensated": ripple is not None and bool(ripple.harmonics),
         "sign_regressor": settings.sign_regressor,
-        "messages": messages,
-        "warnings": notes,
+        "messages": reg.messages,
+        "warnings": reg.notes,
         "theta_names": list(_THETA_NAMES[: theta.size]),
         "theta": [float(v) for v in theta],
-        "condition_number": cond,
-        "condition_number_raw": float(np.linalg.cond(phi)),
-        "relative_error_percent": rel_err,
-        "relative_error_force_percent": rel_err_force,
-        "residual_rms_mm_s2": float(np.sqrt(np.mean(resid ** 2))),
-        "n_samples_used": int(y.size),
-        "n_samples_positive_v": n_pos,
-        "n_samples_negative_v": n_neg,
+        "condition_number": reg.condition_number,
+        "condition_number_raw": float(np.linalg.cond(reg.phi)),
+        "relative_error_percent": fit.relative_error_percent,
+        "relative_error_force_percent": fit.relative_error_force_percent,
+        "residual_rms_mm_s2": float(np.sqrt(np.mean(fit.residual ** 2))),
+        "n_samples_used": int(reg.y.size),
+        "n_samples_positive_v": reg.n_positive_v,
+        "n_samples_negative_v": reg.n_negative_v,
         "uncertainty_relative_percent": {n: float(100.0 * uncertainty[n] / abs(values[n])) if values[n] != 0
-                                         else None for n in names},
-        "runs": per_run,
+                                         else None for n in _estimated_names(theta)},
+        "runs": fit.runs,
         "discrete_time": [discrete_time_form(motor, T) for T in sample_times],
-        "ls": _motor_dict(motor_ls),
+        "ls": _motor_dict(est.motor_ls),
         "settings": {k: getattr(settings, k) for k in settings.__dataclass_fields__},
     }
-    if iv_info:
-        diagnostics["iv"] = iv_info
-    if known_info:
-        diagnostics["known"] = known_info
-    if not with_offset:
-        diagnostics["offset_note"] = messages[0] if messages else "offset fixed to 0"
-
-    artifacts, figure = _figure(preps, phi, theta, motor, ripple)
-    diagnostics["figure"] = figure
-    # IDIM-IV asked for but not converged (or failed: LS returned instead) is not a success
-    iterations = int(iv_info.get("iterations", 0))
-    success = settings.estimator == "ls" or bool(iv_info.get("converged", False))
-    message = (f"IDIM-{estimator_used.upper()} on {y.size} samples of {len(preps)} run(s): relative error "
-               f"{rel_err:.3g} % of the acceleration")
-    if settings.estimator == "iv" and not success:
-        message += f"; IDIM-IV: {iv_info.get('message', 'not converged')}"
-    return RigidResult(stage="rigid", success=success, message=message, nit=iterations, nfev=1 + iterations,
-                       params=values, uncertainty=uncertainty, diagnostics=diagnostics, artifacts=artifacts,
-                       intervals={n: (values[n], values[n]) for n in fixed_names if n in values},
-                       motor=motor, condition_number=cond, relative_error_percent=rel_err)
+    if est.iv_info:
+        diagnostics["iv"] = est.iv_info
+    if est.known_info:
+        diagnostics["known"] = est.known_info
+    if not reg.with_offset:
+        diagnostics["offset_note"] = reg.messages[0] if reg.messages else "offset fixed to 0"
+    return diagnostics
 
 
 def _known_offset(known: Any) -> tuple[float, float, str] | None:

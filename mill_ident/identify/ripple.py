@@ -40,7 +40,7 @@ Sign convention of model.md: every harmonic reported with b_n >= 0, q_n in [0, 2
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from typing import Any, Mapping, Sequence
 
 import numpy as np
@@ -50,63 +50,12 @@ from ..errors import StageError
 from ..model.params import Params, RippleParams
 from ..schema import names
 from . import _spectrum as spec
-from ._settings import CheckedSettings, InvalidSetting, setting
-from ._steady import SteadySettings
+from ._settings import check_type
 from .result import StageResult
 from .ripple_grid import Jog, hold_positions, prepare_jog, whole_period_mean
 from .ripple_lsq import RippleModels, final_harmonics, fit_models, own_fit, signed_amplitudes
+from .ripple_settings import RippleSettings
 from .ripple_spectrum import SpectralSearch, spectral_search
-
-
-@dataclass(frozen=True)
-class RippleSettings(CheckedSettings):
-    """Numerical choices of the ripple stage (units in the names).
-
-    max_order: highest harmonic order considered (orders 1..max_order).
-    resample_step_mm: bin width of the equal-distance resampling; well below the shortest
-        period of interest (P / max_order).
-    steady: how the steady-speed window of a jog is found; ``skip_s`` always skipped.
-    min_periods: a steady window must cover at least this many fundamental periods.
-    period_range_mm: optional (min, max) prior on the fundamental period P, e.g. from the
-        motor's pole pitch. Without it the fundamental is the largest common spacing of the
-        peaks, so a ripple with only even orders is reported at P/2.
-    peak_ratio: a spectral peak is significant above this multiple of the median amplitude
-        within ``noise_band_bins`` resolution bins (1/L) around it ...
-    min_amplitude_V: ... and above this absolute floor (about one 16-bit DAC step over ±10 V).
-    significance_sigma: final-fit amplitude, in standard deviations, for an order to be kept.
-    zero_padding: FFT length as a multiple of the longest resampled window.
-    max_frequency_per_mm: highest spatial frequency searched for peaks.
-    min_control_spread_V: below this spread of the runs' nominal controls (or with one
-        run) the amplitude slopes a_n are fixed at 0.
-    max_raw_points: decimation limit of the raw time series kept for the figures.
-    max_nfev: residual evaluations allowed to each nonlinear least-squares fit; None: scipy's
-        default (100 x the number of parameters). A fit that stops on it has not converged,
-        and the result says so (``success`` False).
-    """
-
-    max_order: int = setting(12, "int", minimum=1, maximum=200)
-    # below 10 nm a bin holds no encoder count (issue 15: 1e-9 mm asked for 891 GiB)
-    resample_step_mm: float = setting(0.02, "float", minimum=1e-5)
-    steady: SteadySettings = setting(SteadySettings(skip_s=1.0), "type", kind=SteadySettings)
-    min_periods: float = setting(3.0, "float", minimum=0.0, strict_minimum=True)
-    period_range_mm: tuple[float, float] | None = setting(None, "interval", optional=True, minimum=0.0,
-                                                          strict_minimum=True)
-    peak_ratio: float = setting(6.0, "float", minimum=0.0, strict_minimum=True)
-    noise_band_bins: float = setting(25.0, "float", minimum=0.0, strict_minimum=True)  # > MAIN_LOBE_BINS + 2 too
-    min_amplitude_V: float = setting(3e-4, "float", minimum=0.0)
-    significance_sigma: float = setting(4.0, "float", minimum=0.0, strict_minimum=True)
-    zero_padding: int = setting(8, "int", minimum=1, maximum=64)
-    max_frequency_per_mm: float = setting(5.0, "float", minimum=0.0, strict_minimum=True)
-    min_control_spread_V: float = setting(0.05, "float", minimum=0.0)
-    max_raw_points: int = setting(5000, "int", minimum=10)
-
-    max_nfev: int | None = setting(None, "int", optional=True, minimum=1)
-
-    def __post_init__(self) -> None:
-        super().__post_init__()
-        if self.noise_band_bins <= spec.MAIN_LOBE_BINS + 2:
-            raise InvalidSetting(type(self).__name__, "noise_band_bins", f"must exceed {spec.MAIN_LOBE_BINS + 2}, "
-                                                                         f"got {self.noise_band_bins!r}")
 
 
 @dataclass(frozen=True)
@@ -155,11 +104,13 @@ class RippleResult(StageResult):
     success: False when a least-squares fit stopped on its evaluation budget
     (``settings.max_nfev``) or the covariance is not finite; ``message`` says which.
     nit: nonlinear least-squares fits run; nfev: their residual evaluations.
+    runs_used: the label of every jog fitted (``Run.label``, else its file), Table 1's order.
     """
 
     ripple: RippleParams
     orders: tuple[int, ...]
     table: tuple[RippleRunRow, ...]
+    runs_used: tuple[str, ...]
 
     def apply(self, params: Params) -> Params:
         """``params`` with this ripple model."""
@@ -206,8 +157,7 @@ def fit_ripple(runs: Sequence[Run], *, settings: RippleSettings = RippleSettings
     found. A model whose least-squares fits did not converge is returned with ``success``
     False and the reason in ``message``.
     """
-    if not isinstance(settings, RippleSettings):
-        raise StageError(f"settings must be a RippleSettings, got {type(settings).__name__}")
+    check_type("fit_ripple", "settings", settings, RippleSettings)
     ripple_runs = [r for r in runs if r.kind == "ripple"]
     if not ripple_runs:
         raise StageError("ripple stage: the campaign has no 'ripple' runs (constant-speed jogs)")
@@ -215,6 +165,24 @@ def fit_ripple(runs: Sequence[Run], *, settings: RippleSettings = RippleSettings
     search = spectral_search(jogs, settings)
     models = fit_models(jogs, search, settings)
     return _result(jogs, search, models, settings)
+
+
+@dataclass
+class _RunTables:
+    """Step 6 over every jog: Table 1, the residuals and the per-run artifacts (filled run by run).
+
+    amplitude_V, amplitude_std_V: (runs, orders) signed amplitudes against the shared phases
+    (Fig. 17) and their standard deviations. residual_rms_V, resampled_residual_rms_V: by
+    run label, V. windows: by run label, the steady window and the periods it covers.
+    """
+
+    amplitude_V: np.ndarray
+    amplitude_std_V: np.ndarray
+    rows: list[RippleRunRow] = field(default_factory=list)
+    residual_rms_V: dict[str, float] = field(default_factory=dict)
+    resampled_residual_rms_V: dict[str, float] = field(default_factory=dict)
+    windows: dict[str, dict[str, Any]] = field(default_factory=dict)
+    artifacts: dict[str, np.ndarray] = field(default_factory=dict)
 
 
 def _result(jogs: Sequence[Jog], search: SpectralSearch, models: RippleModels,
@@ -225,83 +193,102 @@ def _result(jogs: Sequence[Jog], search: SpectralSearch, models: RippleModels,
     params = RippleParams(period=final.period, harmonics=tuple(harmonics))
     freq = search.frequency
     shown = freq <= min(freq[-1], (settings.max_order + 2) / params.period)
-    rows, artifacts = [], {}
-    amplitude = np.zeros((len(jogs), len(orders)))
-    amplitude_std = np.zeros_like(amplitude)
-    residual_rms, resampled_rms, windows = {}, {}, {}
+    tables = _RunTables(np.zeros((len(jogs), len(orders))), np.zeros((len(jogs), len(orders))))
     for j in jogs:
-        j.nominal_V, n_periods = whole_period_mean(j, params.period)
-        own_period, own_amp, own_phase = own_fit(j, orders, params.period)
-        amplitude[j.index], amplitude_std[j.index], _, _ = signed_amplitudes(j, params)
-        offset, slope = final.offset[j.index], final.slope[j.index]
-        x_raw = hold_positions(np.asarray(j.run.x, dtype=float), j.window.start, j.window.stop)
-        u_raw = np.asarray(j.run.u, dtype=float)[j.window.start:j.window.stop]
-        raw_model = offset + slope * (x_raw - j.x_mid) + params.force(x_raw, u_raw)
-        grid_trend, grid_ripple = offset + slope * (j.x - j.x_mid), params.force(j.x, j.u)
-        grid_model = grid_trend + grid_ripple
-        residual_rms[j.label] = float(np.sqrt(np.mean((u_raw - raw_model) ** 2)))
-        resampled_rms[j.label] = float(np.sqrt(np.mean((j.u - grid_model)[j.count > 0] ** 2)))
-        windows[j.label] = {**j.window.to_dict(), "length_mm": j.length_mm,
-                            "periods_covered": j.length_mm / params.period,
-                            "whole_periods_averaged": n_periods}
-        rows.append(RippleRunRow(
-            label=j.label, load=j.run.load, nominal_control_V=float(j.nominal_V), period_mm=own_period,
-            amplitude_V=own_amp, phase_rad=own_phase,
-            signed_amplitude_V={int(n): float(v) for n, v in zip(orders, amplitude[j.index])},
-            signed_amplitude_std_V={int(n): float(v) for n, v in zip(orders, amplitude_std[j.index])},
-            residual_rms_V=residual_rms[j.label], speed_mm_s=float(j.window.speed_mm_s),
-            window_s=(float(j.window.t_start_s), float(j.window.t_stop_s)),
-            periods_covered=float(j.length_mm / params.period)))
-        stride = max(1, int(math.ceil(j.run.t.size / settings.max_raw_points)))
-        artifacts.update({names.ripple_run(name, j.index): value for name, value in (
-            (names.RIPPLE_RUN_X, j.x.copy()),
-            (names.RIPPLE_RUN_U, j.u.copy()),
-            (names.RIPPLE_RUN_MODEL, grid_model),
-            (names.RIPPLE_RUN_RIPPLE_MEASURED, j.u - grid_trend),
-            (names.RIPPLE_RUN_RIPPLE_MODEL, grid_ripple),
-            (names.RIPPLE_RUN_T, np.asarray(j.run.t, dtype=float)[::stride].copy()),
-            (names.RIPPLE_RUN_U_RAW, np.asarray(j.run.u, dtype=float)[::stride].copy()),
-            (names.RIPPLE_RUN_SPECTRUM_FREQUENCY, freq[shown].copy()),
-            (names.RIPPLE_RUN_SPECTRUM_AMPLITUDE, search.spectra[j.index][shown].copy()),
-        )})
-    nominal = np.array([j.nominal_V for j in jogs])
-    artifacts[names.RIPPLE_NOMINAL_U] = nominal
-    artifacts[names.RIPPLE_AMPLITUDE] = amplitude
-    artifacts[names.RIPPLE_AMPLITUDE_STD] = amplitude_std
-    artifacts[names.RIPPLE_ORDERS] = np.array(orders, dtype=float)
-    # Fig. 17's lines g_n(u) = a_n u + b_n (eq. 17), over the nominal controls and zero
-    curve_u = np.linspace(min(0.0, float(nominal.min())), max(0.0, float(nominal.max())), 50)
-    by_order = {h.order: h for h in params.harmonics}
-    artifacts[names.RIPPLE_AMPLITUDE_CURVE_U] = curve_u
-    artifacts[names.RIPPLE_AMPLITUDE_CURVE] = np.column_stack(
-        [by_order[int(n)].a * curve_u + by_order[int(n)].b for n in orders])
-
+        _report_run(j, search, models, params, shown, settings, tables)
+    artifacts = tables.artifacts
+    artifacts.update(_amplitude_artifacts(jogs, params, orders, tables))
     diagnostics = _diagnostics(jogs, search, models, settings)
     diagnostics.update({
         "period_mm": float(params.period),
-        "residual_rms_V": residual_rms,
-        "resampled_residual_rms_V": resampled_rms,
-        "windows": windows,
-        "runs": [row.to_dict() for row in rows],
+        "residual_rms_V": tables.residual_rms_V,
+        "resampled_residual_rms_V": tables.resampled_residual_rms_V,
+        "windows": tables.windows,
+        "runs": [row.to_dict() for row in tables.rows],
     })
     diagnostics["uncertainty_method"] = ("standard deviations from the Jacobian of the final weighted "
                                          "least-squares fit, scaled by the residual variance and a lag-1 "
                                          "autocorrelation factor")
     uncertainty = {"period": float(math.sqrt(max(final.cov[0, 0], 0.0))), "harmonics": harmonic_std}
-    problems = list(models.not_converged)
-    if not np.all(np.isfinite(final.cov)):
-        problems.append("the covariance of the final fit is not finite")
-    message = (f"period {params.period:.5g} mm, orders {list(orders)}, residual RMS at most "
-               f"{max(residual_rms.values()):.3g} V")
-    if problems:
-        message = "not converged: " + "; ".join(problems) + f" ({message})"
+    problems, message = _outcome(models, params, tables.residual_rms_V)
     values = {"period": float(params.period),
               "harmonics": [{"order": int(h.order), "a": float(h.a), "b": float(h.b), "phase": float(h.phase)}
                             for h in params.harmonics]}
     return RippleResult(stage="ripple", success=not problems, message=message, nit=int(models.n_fits),
                         nfev=int(models.nfev), params=values, uncertainty=uncertainty, diagnostics=diagnostics,
                         artifacts=artifacts, ripple=params, orders=tuple(int(n) for n in orders),
-                        table=tuple(rows))
+                        table=tuple(tables.rows), runs_used=tuple(j.label for j in jogs))
+
+
+def _report_run(j: Jog, search: SpectralSearch, models: RippleModels, params: RippleParams, shown: np.ndarray,
+                settings: RippleSettings, tables: _RunTables) -> None:
+    """One jog's row of Table 1, its residual RMS (raw and resampled, V) and its artifacts, into ``tables``.
+
+    Sets the jog's nominal control (eq. 17's u_nominal, the mean over whole periods of the final P).
+    """
+    final, orders = models.final, models.orders
+    j.nominal_V, n_periods = whole_period_mean(j, params.period)
+    own_period, own_amp, own_phase = own_fit(j, orders, params.period)
+    tables.amplitude_V[j.index], tables.amplitude_std_V[j.index], _, _ = signed_amplitudes(j, params)
+    offset, slope = final.offset[j.index], final.slope[j.index]
+    x_raw = hold_positions(np.asarray(j.run.x, dtype=float), j.window.start, j.window.stop)
+    u_raw = np.asarray(j.run.u, dtype=float)[j.window.start:j.window.stop]
+    raw_model = offset + slope * (x_raw - j.x_mid) + params.force(x_raw, u_raw)
+    grid_trend, grid_ripple = offset + slope * (j.x - j.x_mid), params.force(j.x, j.u)
+    grid_model = grid_trend + grid_ripple
+    tables.residual_rms_V[j.label] = float(np.sqrt(np.mean((u_raw - raw_model) ** 2)))
+    tables.resampled_residual_rms_V[j.label] = float(np.sqrt(np.mean((j.u - grid_model)[j.count > 0] ** 2)))
+    tables.windows[j.label] = {**j.window.to_dict(), "length_mm": j.length_mm,
+                               "periods_covered": j.length_mm / params.period,
+                               "whole_periods_averaged": n_periods}
+    tables.rows.append(RippleRunRow(
+        label=j.label, load=j.run.load, nominal_control_V=float(j.nominal_V), period_mm=own_period,
+        amplitude_V=own_amp, phase_rad=own_phase,
+        signed_amplitude_V={int(n): float(v) for n, v in zip(orders, tables.amplitude_V[j.index])},
+        signed_amplitude_std_V={int(n): float(v) for n, v in zip(orders, tables.amplitude_std_V[j.index])},
+        residual_rms_V=tables.residual_rms_V[j.label], speed_mm_s=float(j.window.speed_mm_s),
+        window_s=(float(j.window.t_start_s), float(j.window.t_stop_s)),
+        periods_covered=float(j.length_mm / params.period)))
+    stride = max(1, int(math.ceil(j.run.t.size / settings.max_raw_points)))
+    tables.artifacts.update({names.ripple_run(name, j.index): value for name, value in (
+        (names.RIPPLE_RUN_X, j.x.copy()),
+        (names.RIPPLE_RUN_U, j.u.copy()),
+        (names.RIPPLE_RUN_MODEL, grid_model),
+        (names.RIPPLE_RUN_RIPPLE_MEASURED, j.u - grid_trend),
+        (names.RIPPLE_RUN_RIPPLE_MODEL, grid_ripple),
+        (names.RIPPLE_RUN_T, np.asarray(j.run.t, dtype=float)[::stride].copy()),
+        (names.RIPPLE_RUN_U_RAW, np.asarray(j.run.u, dtype=float)[::stride].copy()),
+        (names.RIPPLE_RUN_SPECTRUM_FREQUENCY, search.frequency[shown].copy()),
+        (names.RIPPLE_RUN_SPECTRUM_AMPLITUDE, search.spectra[j.index][shown].copy()),
+    )})
+
+
+def _amplitude_artifacts(jogs: Sequence[Jog], params: RippleParams, orders: Sequence[int],
+                         tables: _RunTables) -> dict[str, np.ndarray]:
+    """Fig. 17's arrays: the runs' nominal controls (V), signed amplitudes (V) and the lines
+    g_n(u) = a_n u + b_n (eq. 17) over the nominal controls and zero."""
+    nominal = np.array([j.nominal_V for j in jogs])
+    out = {names.RIPPLE_NOMINAL_U: nominal, names.RIPPLE_AMPLITUDE: tables.amplitude_V,
+           names.RIPPLE_AMPLITUDE_STD: tables.amplitude_std_V,
+           names.RIPPLE_ORDERS: np.array(orders, dtype=float)}
+    curve_u = np.linspace(min(0.0, float(nominal.min())), max(0.0, float(nominal.max())), 50)
+    by_order = {h.order: h for h in params.harmonics}
+    out[names.RIPPLE_AMPLITUDE_CURVE_U] = curve_u
+    out[names.RIPPLE_AMPLITUDE_CURVE] = np.column_stack(
+        [by_order[int(n)].a * curve_u + by_order[int(n)].b for n in orders])
+    return out
+
+
+def _outcome(models: RippleModels, params: RippleParams, residual_rms_V: Mapping[str, float]) -> tuple[list[str], str]:
+    """(what kept the fit from converging, one line each; the result's message)."""
+    problems = list(models.not_converged)
+    if not np.all(np.isfinite(models.final.cov)):
+        problems.append("the covariance of the final fit is not finite")
+    message = (f"period {params.period:.5g} mm, orders {list(models.orders)}, residual RMS at most "
+               f"{max(residual_rms_V.values()):.3g} V")
+    if problems:
+        message = "not converged: " + "; ".join(problems) + f" ({message})"
+    return problems, message
 
 
 def _diagnostics(jogs: Sequence[Jog], search: SpectralSearch, models: RippleModels, settings: RippleSettings) -> dict:

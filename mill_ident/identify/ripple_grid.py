@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -18,9 +17,7 @@ from ..campaign.model import Run
 from ..errors import StageError
 from ..limits import MAX_GRID_POINTS, check_count
 from ._steady import SteadyWindow, find_steady_window
-
-if TYPE_CHECKING:
-    from .ripple import RippleSettings
+from .ripple_settings import RippleSettings
 
 
 @dataclass

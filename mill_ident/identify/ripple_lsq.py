@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Sequence
+from typing import Sequence
 
 import numpy as np
 from scipy.optimize import least_squares, minimize_scalar
@@ -26,10 +26,8 @@ from scipy.optimize import least_squares, minimize_scalar
 from ..errors import StageError
 from ..model.params import Harmonic, RippleParams
 from .ripple_grid import Jog, whole_period_mean
+from .ripple_settings import RippleSettings
 from .ripple_spectrum import SpectralSearch
-
-if TYPE_CHECKING:
-    from .ripple import RippleSettings
 
 TWO_PI = 2.0 * math.pi
 

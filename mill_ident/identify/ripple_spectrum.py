@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Sequence
+from typing import Sequence
 
 import numpy as np
 
@@ -20,9 +20,7 @@ from ..errors import StageError
 from ..limits import MAX_FFT_POINTS, check_count
 from . import _spectrum as spec
 from .ripple_grid import Jog
-
-if TYPE_CHECKING:
-    from .ripple import RippleSettings
+from .ripple_settings import RippleSettings
 
 
 @dataclass

@@ -97,64 +97,25 @@ from ..model.params import FrictionParams, Params, RippleParams
 from ..schema import names
 from ..units import VB_DEFAULT_MM_S
 from . import pso as _pso
-from ._settings import CheckedSettings, setting
-from ._steady import SteadySettings, SteadyWindow, find_steady_window, mean_over_periods
+from ._settings import check_type
+from ._steady import SteadyWindow, find_steady_window, mean_over_periods
 from .known import NO_KNOWN, KnownParameters
-from .pso import SwarmSettings
 from .result import StageResult, swarm_optimiser
+from .static_settings import MAP_FORMS, StaticSettings
 
 if TYPE_CHECKING:
     from ..campaign.model import Run
 
 #: Parameter order of the fit vector of model.md's map (the "model" form).
 PARAM_NAMES = ("a0", "a1", "v0", "a2", "a3")
-#: The static map forms (module docstring), and what ``[static] map`` may say.
-MAP_FORMS = ("model", "asymmetric", "generalized")
-MAP_CHOICES = MAP_FORMS + ("auto",)
 #: The fitted parameters of each form, in fit-vector order (registry names).
 FORM_PARAMETERS = {
     "model": PARAM_NAMES,
     "asymmetric": ("a0", "a1", "v0", "a2", "a0_neg", "a1_neg", "v0_neg", "a2_neg"),
     "generalized": ("a0", "a1", "v0", "a2", "a3", "delta"),
 }
-#: Information criteria ``[static] criterion`` may name (module docstring).
-CRITERIA = ("bic", "aic")
 #: Smallest breakaway level g_d(0) = a0_d + a1_d of the richer forms, as a fraction of F_max.
 MIN_BREAKAWAY_FRACTION = 0.01
-
-
-@dataclass(frozen=True)
-class StaticSettings(CheckedSettings):
-    """Settings of the static stage.
-
-    steady: how the steady window of each run is found (`SteadySettings`).
-    swarm: the particle swarm (`SwarmSettings`, eq. 34-36; 20 particles and 200 iterations
-        in the dissertation).
-    polish: refine the swarm's optimum with bounded least squares (trust-region reflective).
-    period_mm: spatial period over which to average when no ripple model is given (mm);
-        with a ripple model its period is used.
-    offset_V: constant disturbance (V, rigid stage) subtracted from every map point.
-    vb_mm_s: width of the asymmetry ramp s(v), mm/s (chosen, not fitted).
-    min_runs: fewest usable static runs (with both signs of speed) the fit accepts.
-    curve_points: points of the fitted curve in the artifacts.
-    map: form of the static map, one of `MAP_CHOICES` ("model": model.md's, the default;
-        "auto": the information criterion picks among `MAP_FORMS`).
-    criterion: "bic" (default) or "aic": the information criterion of ``map = "auto"``.
-    criterion_margin: the simplest form whose score is within this of the lowest is chosen
-        (2: "positive evidence" on Kass and Raftery's scale is needed for more terms).
-    """
-
-    steady: SteadySettings = setting(SteadySettings(), "type", kind=SteadySettings)
-    swarm: SwarmSettings = setting(SwarmSettings(), "type", kind=SwarmSettings)
-    polish: bool = setting(True, "bool")
-    period_mm: float | None = setting(None, "float", optional=True, minimum=0.0, strict_minimum=True)
-    offset_V: float = setting(0.0, "float")
-    vb_mm_s: float = setting(VB_DEFAULT_MM_S, "float", minimum=0.0, strict_minimum=True)
-    min_runs: int = setting(4, "int", minimum=2)
-    curve_points: int = setting(401, "int", minimum=2)
-    map: str = setting("model", "choice", choices=MAP_CHOICES)
-    criterion: str = setting("bic", "choice", choices=CRITERIA)
-    criterion_margin: float = setting(2.0, "float", minimum=0.0)
 
 
 @dataclass(frozen=True)
@@ -194,11 +155,24 @@ class StaticResult(StageResult):
     one (module docstring, "The offset the rigid stage could not see"), taken out of the map
     points and put on the motor by `apply`; 0 when none. offset_direction: the rigid runs'
     direction (+1, -1) that f_c absorbed it in, 0 when none.
+    map_selection: the map form identified and why (`MapSelection`; ``diagnostics["static_map"]``
+    when another form than model.md's was asked for or found).
+    bounds: the search box (low, high) of every free parameter, registry units (a0 V, v0
+    mm/s, a2 V s/mm, ...). at_bounds: the free parameters that ended on an edge of it.
+    skipped_runs: the static runs left out of the map, each with its reason (`SkippedRun`).
+    notes: the stage's warnings (speed off its command, breakaway level <= 0), one sentence each.
+    runs_used: the file of every run in the map, in map order.
     """
 
     friction: FrictionParams
     map_points: tuple[StaticPoint, ...]
     pso: _pso.PSOResult
+    map_selection: MapSelection
+    bounds: Mapping[str, tuple[float, float]]
+    at_bounds: tuple[str, ...]
+    skipped_runs: tuple[SkippedRun, ...]
+    notes: tuple[str, ...]
+    runs_used: tuple[str, ...]
     apparent_offset_V: float = 0.0
     offset_direction: int = 0
 
@@ -210,7 +184,7 @@ class StaticResult(StageResult):
     @property
     def map_form(self) -> str:
         """The static map form identified (`MAP_FORMS`)."""
-        return str(self.diagnostics.get("static_map", {}).get("form", "model"))
+        return self.map_selection.form
 
     def steady_state(self, v_mm_s: np.ndarray) -> np.ndarray:
         """F_ss(v), V (eq. 37 for |v| >= vb)."""
@@ -252,34 +226,6 @@ def steady_state_jacobian(theta: np.ndarray, v_mm_s: np.ndarray, vb_mm_s: float 
     e = np.exp(-(v / v0) ** 2)
     return np.column_stack([sg, sg * e, sg * a1 * e * 2.0 * v ** 2 / v0 ** 3, v,
                             -np.clip(-v / vb_mm_s, 0.0, 1.0)])
-
-
-@dataclass(frozen=True, eq=False)
-class StaticObjective:
-    """g_static (V^2) of eq. 32 for a swarm: positions (m, 5) -> sum of squared residuals (m,).
-
-    A plain picklable object (module-level class over arrays), so it can also be handed to
-    process pools (``differential_evolution(workers=...)``) and to other optimisers.
-    """
-
-    speed_mm_s: np.ndarray
-    friction_V: np.ndarray
-    vb_mm_s: float = VB_DEFAULT_MM_S
-
-    def __call__(self, positions: np.ndarray) -> np.ndarray:
-        pos = np.asarray(positions, dtype=float)
-        one = pos.ndim == 1
-        model = steady_state_friction(np.atleast_2d(pos), self.speed_mm_s, self.vb_mm_s)
-        cost = np.sum((model - self.friction_V[None, :]) ** 2, axis=1)
-        return cost[0] if one else cost
-
-    def residuals(self, theta: np.ndarray) -> np.ndarray:
-        """F_ss(v_i) - F_i, V."""
-        return steady_state_friction(theta, self.speed_mm_s, self.vb_mm_s) - self.friction_V
-
-    def jacobian(self, theta: np.ndarray) -> np.ndarray:
-        """d(residuals)/d(a0, a1, v0, a2, a3) at ``theta``: (n_points, 5)."""
-        return steady_state_jacobian(theta, self.speed_mm_s, self.vb_mm_s)
 
 
 def search_bounds(speed_mm_s: np.ndarray, friction_V: np.ndarray) -> list[tuple[float, float]]:
@@ -474,7 +420,13 @@ class MapObjective:
     positions (m, k) over the ``free`` parameters -> cost (m,). The residual vector is the
     map residuals F_ss(v_i) - F_i (V), then the richer forms' breakaway penalty
     (``penalty_weight`` times how far g_d(0) falls below `MIN_BREAKAWAY_FRACTION` F_max), then
-    one row ``prior_scale (value - mean) / std`` per prior. Picklable, like `StaticObjective`.
+    one row ``prior_scale (value - mean) / std`` per prior. A plain picklable object (module-level
+    class over arrays), so it can also be handed to process pools (``differential_evolution(
+    workers=...)``) and to other optimisers.
+
+    analytic_jacobian: the closed-form dF_ss/d(a0, a1, v0, a2, a3) (`steady_state_jacobian`)
+    instead of central differences; model.md's map only, every parameter free and no prior.
+    The stage's swarm-fitted model.md map uses it.
     """
 
     form: str
@@ -486,6 +438,12 @@ class MapObjective:
     priors: tuple[tuple[str, float, float], ...] = ()  # (name, mean, std)
     prior_scale: float = 0.0  # V: the residual standard deviation s
     penalty_weight: float = 1e3
+    analytic_jacobian: bool = False
+
+    def __post_init__(self) -> None:
+        if self.analytic_jacobian and (self.form != "model" or tuple(self.free) != PARAM_NAMES or self.priors):
+            raise StageError(f"MapObjective: analytic_jacobian needs the 'model' map with every parameter of "
+                             f"{PARAM_NAMES} free and no prior, got form {self.form!r}, free {tuple(self.free)}")
 
     def _named(self, pos: np.ndarray) -> dict[str, Any]:
         cols = {name: pos[:, i:i + 1] for i, name in enumerate(self.free)}
@@ -523,7 +481,10 @@ class MapObjective:
         return self.residuals(theta)[:self.speed_mm_s.size]
 
     def jacobian(self, theta: np.ndarray) -> np.ndarray:
-        """d(residuals)/d(free parameters) by central differences, (n_residuals, k)."""
+        """d(residuals)/d(free parameters), (n_residuals, k): closed form with ``analytic_jacobian``,
+        else by central differences."""
+        if self.analytic_jacobian:
+            return steady_state_jacobian(theta, self.speed_mm_s, self.vb_mm_s)
         th = np.asarray(theta, dtype=float)
         k = th.size
         step = 1e-6 * np.maximum(np.abs(th), 1e-3)
@@ -552,8 +513,8 @@ class FormFit:
     bic: float
     theta: np.ndarray
     bounds: tuple[tuple[float, float], ...]
-    objective: Any
-    swarm: Any
+    objective: MapObjective
+    swarm: _pso.PSOResult
     polish_info: Mapping[str, Any]
     polish_ok: bool
     polish_nfev: int
@@ -596,13 +557,10 @@ def _fit_form(form: str, speed: np.ndarray, friction: np.ndarray, settings: Stat
     free = tuple(n for n in names_ if n not in fixed)
     box = form_bounds(form, speed, friction)
     projected = form != "model" or settings.map == "auto"
-    if form == "model" and not fixed and not priors and not projected:
-        # model.md's map as it always was: the analytic Jacobian, the same operations
-        objective: Any = StaticObjective(speed, friction, settings.vb_mm_s)
-        bounds = search_bounds(speed, friction)
-    else:
-        objective = MapObjective(form, speed, friction, float(settings.vb_mm_s), free, fixed)
-        bounds = [box[n] for n in free]
+    # model.md's map fitted by the swarm with every parameter free: the closed-form Jacobian
+    analytic = form == "model" and not fixed and not priors and not projected
+    objective = MapObjective(form, speed, friction, float(settings.vb_mm_s), free, fixed, analytic_jacobian=analytic)
+    bounds = [box[n] for n in free]
     if not free:
         raise StageError(f"static stage: every parameter of the {form!r} map is fixed "
                          f"({', '.join(sorted(fixed))}); nothing to fit")
@@ -632,7 +590,7 @@ def _fit_form(form: str, speed: np.ndarray, friction: np.ndarray, settings: Stat
     n = speed.size
     if priors:
         # the MAP polish: the prior's rows weighted by the residual scale of the data-only fit
-        rss0 = float(np.sum(np.asarray(objective.residuals(theta))[:n] ** 2))
+        rss0 = float(np.sum(objective.data_residuals(theta) ** 2))
         scale = math.sqrt(rss0 / (n - len(free))) if n > len(free) else math.sqrt(rss0 / n)
         scale = max(scale, 1e-9 * float(np.max(np.abs(friction))))
         objective = MapObjective(form, speed, friction, float(settings.vb_mm_s), free, fixed,
@@ -643,7 +601,7 @@ def _fit_form(form: str, speed: np.ndarray, friction: np.ndarray, settings: Stat
         theta = np.clip(ls.x, lo, hi)
         polish_info.update({"prior_scale_V": scale, "prior_polish_message": str(ls.message)})
         polish_nfev += int(ls.nfev)
-    rss = float(np.sum(np.asarray(objective.residuals(theta))[:n] ** 2))
+    rss = float(np.sum(objective.data_residuals(theta) ** 2))
     aic, aicc, bic = information_criteria(rss, n, len(free), float(np.max(np.abs(friction))))
     values = {name: (fixed[name] if name in fixed else float(theta[free.index(name)])) for name in names_}
     return FormFit(form=form, values=values, free=free, fixed=fixed, rss_V2=rss, n_points=n, aic=aic,
@@ -681,7 +639,7 @@ def apparent_offset(fit: FormFit, lo: np.ndarray, hi: np.ndarray) -> ApparentOff
     with a3 >= 0 is then -a3'/2, with a0 = a0' + a3'/2.
     """
     free = fit.free
-    priors = {name for name, _, _ in getattr(fit.objective, "priors", ())}
+    priors = {name for name, _, _ in fit.objective.priors}
     if fit.form != "model" or "a3" not in free or "a0" not in free or {"a0", "a3"} & priors:
         return None
     i3, i0 = free.index("a3"), free.index("a0")
@@ -695,7 +653,7 @@ def apparent_offset(fit: FormFit, lo: np.ndarray, hi: np.ndarray) -> ApparentOff
                        method="trf", x_scale="jac", xtol=1e-12, ftol=1e-12, gtol=1e-12)
     theta = np.clip(ls.x, lo_free, hi)
     n = fit.n_points
-    rss = float(np.sum(np.asarray(objective.residuals(theta))[:n] ** 2))
+    rss = float(np.sum(objective.data_residuals(theta) ** 2))
     if not theta[i3] < 0.0 or not rss < fit.rss_V2:
         return None
     offset = -0.5 * float(theta[i3])
@@ -762,163 +720,43 @@ def fit_static(runs: Sequence[Run], *, ripple: RippleParams | None = None,
         Runs whose steady window cannot be found are skipped and listed in
         ``diagnostics["skipped_runs"]`` with the reason; the error message names them too.
     """
-    if not isinstance(settings, StaticSettings):
-        raise StageError(f"settings must be a StaticSettings, got {type(settings).__name__}")
-    if not isinstance(known, KnownParameters):
-        raise StageError(f"known must be a KnownParameters, got {type(known).__name__}")
-    if offset_direction not in (-1, 0, 1):
-        raise StageError(f"static stage: offset_direction must be -1, 0 or 1, got {offset_direction!r}")
-    try:
-        generator, _ = _pso.as_generator(rng)
-    except ValueError as exc:
-        raise StageError(f"static stage: {exc}") from None
-    static_runs = [r for r in runs if r.kind == "static"]
-    points: list[StaticPoint] = []
-    skipped: list[dict[str, str]] = []
-    for run in static_runs:
-        try:
-            points.append(map_point(run, ripple=ripple, settings=settings))
-        except StageError as exc:
-            skipped.append({"file": run.file, "reason": str(exc)})
-    n_pos = sum(p.speed_mm_s > 0 for p in points)
-    n_neg = sum(p.speed_mm_s < 0 for p in points)
-    if len(points) < settings.min_runs or n_pos == 0 or n_neg == 0:
-        detail = f"; skipped: {'; '.join(s['reason'] for s in skipped)}" if skipped else ""
-        raise StageError(f"static stage needs at least {settings.min_runs} usable 'static' runs with "
-                         f"both positive and negative speeds; got {len(points)} ({n_pos} positive, "
-                         f"{n_neg} negative) of {len(static_runs)} static runs{detail}")
-
-    speed = np.array([p.speed_mm_s for p in points])
-    friction = np.array([p.friction_V for p in points])
+    generator = _checked_generator(settings, known, offset_direction, rng)
+    static_map = _static_map(runs, ripple, settings)
+    speed = np.array([p.speed_mm_s for p in static_map.points])
+    friction = np.array([p.friction_V for p in static_map.points])
     forms = MAP_FORMS if settings.map == "auto" else (settings.map,)
     static_known = known.for_names(set().union(*(FORM_PARAMETERS[f] for f in forms)))
-
-    fits: dict[str, FormFit] = {}
-    for i, form in enumerate(forms):
-        def report(state: _pso.SwarmState, _offset: int = i * settings.swarm.max_iter) -> None:
-            if progress is not None:
-                progress(_offset + state.iteration, len(forms) * settings.swarm.max_iter)
-        fits[form] = _fit_form(form, speed, friction, settings, generator, static_known, report)
-    best = min(fits[f].score(settings.criterion) for f in forms)
-    # the simplest form within ``criterion_margin`` of the best score: a richer form must earn its terms
-    close = [f for f in forms if fits[f].score(settings.criterion) <= best + settings.criterion_margin]
-    chosen = min(close, key=lambda f: (fits[f].k, fits[f].score(settings.criterion), MAP_FORMS.index(f)))
-    fit = fits[chosen]
-    swarm, theta, bounds, objective = fit.swarm, fit.theta, fit.bounds, fit.objective
-    free = fit.free
-    lo = np.array([b[0] for b in bounds])
-    hi = np.array([b[1] for b in bounds])
-
-    apparent = apparent_offset(fit, lo, hi) if offset_direction else None
-    if apparent is not None:
-        # the offset is not friction: out of the map points, as the rigid stage's would be
-        friction = friction - apparent.offset_V
-        points = [replace(p, friction_V=p.friction_V - apparent.offset_V) for p in points]
-        objective = replace(objective, friction_V=friction)
-        theta = apparent.theta
-        values = dict(fit.values)
-        values.update({name: float(theta[k]) for k, name in enumerate(free)})
-        fit = replace(fit, values=values, theta=theta)
-    residuals = np.asarray(objective.residuals(theta))[:len(points)]
+    fits = _fit_forms(forms, speed, friction, settings, generator, static_known, progress)
+    selection = _map_selection(fits, forms, settings, len(static_map.points))
+    chosen = selection.form
+    sel = _chosen_fit(fits[chosen], static_map.points, friction, offset_direction)
+    residuals = sel.objective.data_residuals(sel.theta)
     cost = float(np.sum(residuals ** 2))
-    if apparent is not None:  # from the free fit's covariance: a3 has none (only offset - a3/2 is determined)
-        uncertainty = {name: apparent.uncertainty[name] for name in free}
-        uncertainty["motor.offset"] = apparent.uncertainty["offset"]  # a motor parameter (names.stage_key)
-    else:
-        jac = objective.jacobian(theta)
-        # with a prior, the data's residual variance is the one of the fit without it (the prior's scale)
-        scale = getattr(objective, "prior_scale", 0.0) if getattr(objective, "priors", ()) else 0.0
-        uncertainty = _uncertainty(jac, cost, len(points), free, s2=scale ** 2 if scale > 0 else None)
-    at_bound = [name for name, value, a, b in zip(free, theta, lo, hi)
-                if np.isclose(value, a, rtol=0, atol=1e-9 * max(b - a, 1e-300))
-                or np.isclose(value, b, rtol=0, atol=1e-9 * max(b - a, 1e-300))]
-    values = {n: float(fit.values[n]) for n in FORM_PARAMETERS[chosen]}
+    uncertainty = _chosen_uncertainty(sel, cost)
+    values = {n: float(sel.fit.values[n]) for n in FORM_PARAMETERS[chosen]}
     if "a3" not in values:
         values["a3"] = 0.0  # not part of the form: the negative direction has its own terms
-    for name in fit.fixed:
+    for name in sel.fit.fixed:
         uncertainty[name] = 0.0
     if "a3" not in uncertainty:
         uncertainty["a3"] = 0.0
-
-    warnings = []
-    for p in points:
-        c = p.commanded_speed_mm_s
-        if c is not None and abs(p.speed_mm_s - c) > 0.1 * abs(c):
-            warnings.append(f"{p.file}: measured speed {p.speed_mm_s:.4g} mm/s differs from the "
-                            f"commanded {c:.4g} mm/s by more than 10%")
+    notes = _map_notes(sel.points, values, chosen)
     friction_params = FrictionParams(
         a0=values["a0"], a1=values["a1"], v0=values["v0"], a2=values["a2"], a3=values["a3"],
         vb=float(settings.vb_mm_s), **{n: values[n] for n in _friction.GENERAL_NAMES if n in values})
-    g0 = [values["a0"] + values["a1"]] + ([values["a0_neg"] + values["a1_neg"]] if chosen == "asymmetric" else [])
-    if min(g0) <= 0:
-        warnings.append(f"the {chosen} map's breakaway level a0 + a1 is {min(g0):.3g} <= 0 in one direction")
-
-    v_max = float(np.max(np.abs(speed)))
-    curve_v = np.linspace(-1.05 * v_max, 1.05 * v_max, settings.curve_points)
-    curve_f = friction_params.steady_state(curve_v)
-    order = np.argsort(speed)
-
-    diagnostics = {
-        "residual_rms_V": float(math.sqrt(cost / len(points))),
-        "residual_max_V": float(np.max(np.abs(residuals))),
-        "cost_V2": cost,
-        "n_points": len(points),
-        "n_positive": int(n_pos),
-        "n_negative": int(n_neg),
-        "n_static_runs": len(static_runs),
-        "bounds": {n: [float(a), float(b)] for n, (a, b) in zip(free, bounds)},
-        "at_bounds": at_bound,
-        "pso_fun_V2": float(swarm.fun),
-        "pso_x": {n: float(v) for n, v in zip(free, swarm.x)},
-        "pso_nit": int(swarm.nit),
-        "pso_nfev": int(swarm.nfev),
-        "pso_message": swarm.message,
-        **fit.polish_info,
-        "ripple_compensated": ripple is not None,
-        "offset_V": float(settings.offset_V),
-        "apparent_offset": None if apparent is None else {
-            "offset_V": apparent.offset_V, "offset_std_V": apparent.uncertainty["offset"],
-            "apparent_a3_V": apparent.apparent_a3_V, "rss_V2": apparent.rss_V2,
-            "rss_a3_nonnegative_V2": apparent.rss_clipped_V2, "rigid_direction": int(offset_direction),
-            "note": (f"the map's negative direction has {-apparent.apparent_a3_V:.3g} V less friction than its "
-                     f"positive one, which a3 >= 0 cannot express: the rigid stage could not identify the "
-                     f"offset, so the smallest offset that explains it, {apparent.offset_V:.3g} V, is taken out "
-                     f"of the map (a3 = 0) and put on the motor (f_c adjusted); only offset - a3/2 is "
-                     f"determined by steady runs")},
-        "vb_mm_s": float(settings.vb_mm_s),
-        "map": [p.to_dict() for p in points],
-        "skipped_runs": skipped,
-        "warnings": warnings,
-    }
-    if settings.map != "model" or chosen != "model":
-        ranked = sorted(forms, key=lambda f: fits[f].score(settings.criterion))
-        diagnostics["static_map"] = {
-            "form": chosen, "choice": settings.map, "criterion": settings.criterion,
-            "n_points": len(points),
-            "scores": {f: fits[f].scores() for f in forms},
-            "criterion_margin": float(settings.criterion_margin),
-            "reason": _choice_reason(settings, fits, ranked, chosen),
-        }
-    if not static_known.empty:
-        diagnostics["known"] = {"fixed": {n: float(v) for n, v in fit.fixed.items()},
-                                "priors": {n: p.to_dict() for n, p in static_known.priors.items()
-                                           if n in FORM_PARAMETERS[chosen]},
-                                "source": static_known.source}
-    artifacts = {
-        names.STATIC_SPEED: speed[order],
-        names.STATIC_FRICTION: friction[order],
-        names.STATIC_RESIDUAL: residuals[order],
-        names.STATIC_CURVE_SPEED: curve_v,
-        names.STATIC_CURVE_FRICTION: curve_f,
-        names.STATIC_PSO_HISTORY: swarm.history.copy(),
-    }
+    bounds = {n: (float(a), float(b)) for n, (a, b) in zip(sel.fit.free, sel.fit.bounds)}
+    at_bounds = _at_bounds(sel)
+    diagnostics = _diagnostics(static_map, sel, selection, settings, residuals, cost, bounds, at_bounds, notes,
+                               ripple, static_known, offset_direction)
+    artifacts = _artifacts(speed, sel.friction_V, residuals, friction_params, sel.fit.swarm, settings)
+    swarm, fit, apparent = sel.fit.swarm, sel.fit, sel.apparent
     success = bool(swarm.success and fit.polish_ok)
     message = f"swarm: {swarm.message}"
     if settings.polish:
         message += f"; polish: {fit.polish_info['polish_message'].rstrip('.')}"
-    message += f"; residual RMS {diagnostics['residual_rms_V']:.3g} V over {len(points)} map points"
+    message += f"; residual RMS {diagnostics['residual_rms_V']:.3g} V over {len(sel.points)} map points"
     if "static_map" in diagnostics:
-        message += f"; map {chosen} ({diagnostics['static_map']['reason']})"
+        message += f"; map {chosen} ({selection.reason})"
     if apparent is not None:
         message += (f"; apparent offset {apparent.offset_V:.3g} V (the rigid stage could not identify it; "
                     f"a3 would be {apparent.apparent_a3_V:.3g} V)")
@@ -928,9 +766,270 @@ def fit_static(runs: Sequence[Run], *, ripple: RippleParams | None = None,
     return StaticResult(stage="static", success=success, message=message, nit=nit,
                         nfev=nfev, params=values, uncertainty=uncertainty, intervals=intervals,
                         diagnostics=diagnostics, artifacts=artifacts, optimiser=swarm_optimiser(swarm),
-                        friction=friction_params, map_points=tuple(points), pso=swarm,
+                        friction=friction_params, map_points=tuple(sel.points), pso=swarm,
                         apparent_offset_V=0.0 if apparent is None else apparent.offset_V,
-                        offset_direction=int(offset_direction) if apparent is not None else 0)
+                        offset_direction=int(offset_direction) if apparent is not None else 0,
+                        map_selection=selection, bounds=bounds, at_bounds=tuple(at_bounds),
+                        skipped_runs=static_map.skipped, notes=tuple(notes),
+                        runs_used=tuple(p.file for p in sel.points))
+
+
+def _checked_generator(settings: StaticSettings, known: KnownParameters, offset_direction: int,
+                       rng: np.random.Generator | int) -> np.random.Generator:
+    """The arguments of `fit_static` checked (StageError naming the bad one); the swarm's generator."""
+    check_type("fit_static", "settings", settings, StaticSettings)
+    if not isinstance(known, KnownParameters):
+        raise StageError(f"known must be a KnownParameters, got {type(known).__name__}")
+    if offset_direction not in (-1, 0, 1):
+        raise StageError(f"static stage: offset_direction must be -1, 0 or 1, got {offset_direction!r}")
+    try:
+        generator, _ = _pso.as_generator(rng)
+    except ValueError as exc:
+        raise StageError(f"static stage: {exc}") from None
+    return generator
+
+
+@dataclass(frozen=True)
+class SkippedRun:
+    """A static run left out of the map: its file and why (the steady window's StageError)."""
+
+    file: str
+    reason: str
+
+    def to_dict(self) -> dict[str, str]:
+        """JSON-ready: {"file", "reason"}."""
+        return {"file": self.file, "reason": self.reason}
+
+
+@dataclass(frozen=True)
+class _StaticMap:
+    """The map points of the usable static runs, the skipped runs, and the counts (speeds > 0, < 0, runs)."""
+
+    points: list[StaticPoint]
+    skipped: tuple[SkippedRun, ...]
+    n_positive: int
+    n_negative: int
+    n_static_runs: int
+
+
+def _static_map(runs: Sequence[Run], ripple: RippleParams | None, settings: StaticSettings) -> _StaticMap:
+    """One map point per usable ``static`` run (eq. 32); StageError when fewer than
+    ``settings.min_runs`` are usable or one sign of speed is missing (naming the skipped runs)."""
+    static_runs = [r for r in runs if r.kind == "static"]
+    points: list[StaticPoint] = []
+    skipped: list[SkippedRun] = []
+    for run in static_runs:
+        try:
+            points.append(map_point(run, ripple=ripple, settings=settings))
+        except StageError as exc:
+            skipped.append(SkippedRun(run.file, str(exc)))
+    n_pos = sum(p.speed_mm_s > 0 for p in points)
+    n_neg = sum(p.speed_mm_s < 0 for p in points)
+    if len(points) < settings.min_runs or n_pos == 0 or n_neg == 0:
+        detail = f"; skipped: {'; '.join(s.reason for s in skipped)}" if skipped else ""
+        raise StageError(f"static stage needs at least {settings.min_runs} usable 'static' runs with "
+                         f"both positive and negative speeds; got {len(points)} ({n_pos} positive, "
+                         f"{n_neg} negative) of {len(static_runs)} static runs{detail}")
+    return _StaticMap(points, tuple(skipped), int(n_pos), int(n_neg), len(static_runs))
+
+
+def _fit_forms(forms: Sequence[str], speed: np.ndarray, friction: np.ndarray, settings: StaticSettings,
+               generator: np.random.Generator, known: KnownParameters,
+               progress: Callable[[int, int], Any] | None) -> dict[str, FormFit]:
+    """Every form of ``forms`` fitted to the map (`_fit_form`), in order, from one generator;
+    ``progress`` counts the swarm iterations of all of them."""
+    fits: dict[str, FormFit] = {}
+    for i, form in enumerate(forms):
+        def report(state: _pso.SwarmState, _offset: int = i * settings.swarm.max_iter) -> None:
+            if progress is not None:
+                progress(_offset + state.iteration, len(forms) * settings.swarm.max_iter)
+        fits[form] = _fit_form(form, speed, friction, settings, generator, known, report)
+    return fits
+
+
+@dataclass(frozen=True)
+class MapSelection:
+    """Which static map form was identified and why (module docstring, "Static map forms").
+
+    form: the form identified (`MAP_FORMS`). choice: what ``[static] map`` asked for
+    (`MAP_CHOICES`). criterion: "bic" or "aic". n_points: the map points scored. scores: by
+    form fitted, its k (free parameters), rss_V2 (V^2) and aic, aicc, bic (unit-free).
+    criterion_margin: unit-free (criterion points). reason: one line on the choice.
+    """
+
+    form: str
+    choice: str
+    criterion: str
+    n_points: int
+    scores: Mapping[str, Mapping[str, Any]]
+    criterion_margin: float
+    reason: str
+
+    @property
+    def reported(self) -> bool:
+        """The diagnostics carry it (``static_map``): a form was asked for or found other than model.md's."""
+        return self.choice != "model" or self.form != "model"
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready: ``diagnostics["static_map"]``."""
+        return {"form": self.form, "choice": self.choice, "criterion": self.criterion, "n_points": self.n_points,
+                "scores": dict(self.scores), "criterion_margin": self.criterion_margin, "reason": self.reason}
+
+
+def _map_selection(fits: Mapping[str, FormFit], forms: Sequence[str], settings: StaticSettings,
+                   n_points: int) -> MapSelection:
+    """The simplest form within ``settings.criterion_margin`` of the best score: a richer form must
+    earn its terms (module docstring)."""
+    best = min(fits[f].score(settings.criterion) for f in forms)
+    close = [f for f in forms if fits[f].score(settings.criterion) <= best + settings.criterion_margin]
+    chosen = min(close, key=lambda f: (fits[f].k, fits[f].score(settings.criterion), MAP_FORMS.index(f)))
+    ranked = sorted(forms, key=lambda f: fits[f].score(settings.criterion))
+    return MapSelection(form=chosen, choice=settings.map, criterion=settings.criterion, n_points=n_points,
+                        scores={f: fits[f].scores() for f in forms},
+                        criterion_margin=float(settings.criterion_margin),
+                        reason=_choice_reason(settings, fits, ranked, chosen))
+
+
+@dataclass(frozen=True)
+class _ChosenFit:
+    """The chosen form's fit with the apparent offset (if any) taken out of the map.
+
+    fit: the `FormFit` (its values and theta shifted). points, friction_V (V): the map. objective:
+    the map's objective over them. theta: the fit vector. apparent: the `ApparentOffset`, or None.
+    """
+
+    fit: FormFit
+    points: list[StaticPoint]
+    friction_V: np.ndarray
+    objective: MapObjective
+    theta: np.ndarray
+    apparent: ApparentOffset | None
+
+
+def _chosen_fit(fit: FormFit, points: list[StaticPoint], friction: np.ndarray, offset_direction: int) -> _ChosenFit:
+    """``fit`` as is, or (``offset_direction`` nonzero and the map shows one) with the apparent offset
+    taken out of the map points, as the rigid stage's would be (module docstring)."""
+    lo = np.array([b[0] for b in fit.bounds])
+    hi = np.array([b[1] for b in fit.bounds])
+    apparent = apparent_offset(fit, lo, hi) if offset_direction else None
+    if apparent is None:
+        return _ChosenFit(fit, points, friction, fit.objective, fit.theta, None)
+    # the offset is not friction: out of the map points, as the rigid stage's would be
+    friction = friction - apparent.offset_V
+    points = [replace(p, friction_V=p.friction_V - apparent.offset_V) for p in points]
+    objective = replace(fit.objective, friction_V=friction)
+    theta = apparent.theta
+    values = dict(fit.values)
+    values.update({name: float(theta[k]) for k, name in enumerate(fit.free)})
+    return _ChosenFit(replace(fit, values=values, theta=theta), points, friction, objective, theta, apparent)
+
+
+def _chosen_uncertainty(sel: _ChosenFit, cost: float) -> dict[str, float | None]:
+    """Standard deviations of the free parameters (registry units): from the free fit's covariance
+    with an apparent offset (a3 has none: only offset - a3/2 is determined), else `_uncertainty`."""
+    free = sel.fit.free
+    if sel.apparent is not None:
+        uncertainty = {name: sel.apparent.uncertainty[name] for name in free}
+        uncertainty["motor.offset"] = sel.apparent.uncertainty["offset"]  # a motor parameter (names.stage_key)
+        return uncertainty
+    objective = sel.objective
+    jac = objective.jacobian(sel.theta)
+    # with a prior, the data's residual variance is the one of the fit without it (the prior's scale)
+    scale = objective.prior_scale if objective.priors else 0.0
+    return _uncertainty(jac, cost, len(sel.points), free, s2=scale ** 2 if scale > 0 else None)
+
+
+def _at_bounds(sel: _ChosenFit) -> list[str]:
+    """The free parameters on an edge of their search box (within 1e-9 of its width)."""
+    lo = np.array([b[0] for b in sel.fit.bounds])
+    hi = np.array([b[1] for b in sel.fit.bounds])
+    return [name for name, value, a, b in zip(sel.fit.free, sel.theta, lo, hi)
+            if np.isclose(value, a, rtol=0, atol=1e-9 * max(b - a, 1e-300))
+            or np.isclose(value, b, rtol=0, atol=1e-9 * max(b - a, 1e-300))]
+
+
+def _map_notes(points: Sequence[StaticPoint], values: Mapping[str, float], form: str) -> list[str]:
+    """Warnings on the map: a run's measured speed 10 % off its command; a breakaway level <= 0."""
+    notes = []
+    for p in points:
+        c = p.commanded_speed_mm_s
+        if c is not None and abs(p.speed_mm_s - c) > 0.1 * abs(c):
+            notes.append(f"{p.file}: measured speed {p.speed_mm_s:.4g} mm/s differs from the "
+                         f"commanded {c:.4g} mm/s by more than 10%")
+    g0 = [values["a0"] + values["a1"]] + ([values["a0_neg"] + values["a1_neg"]] if form == "asymmetric" else [])
+    if min(g0) <= 0:
+        notes.append(f"the {form} map's breakaway level a0 + a1 is {min(g0):.3g} <= 0 in one direction")
+    return notes
+
+
+def _diagnostics(static_map: _StaticMap, sel: _ChosenFit, selection: MapSelection, settings: StaticSettings,
+                 residuals: np.ndarray, cost: float, bounds: Mapping[str, tuple[float, float]],
+                 at_bounds: Sequence[str], notes: Sequence[str], ripple: RippleParams | None,
+                 static_known: KnownParameters, offset_direction: int) -> dict[str, Any]:
+    """The JSON-ready diagnostics of the stage (params.json)."""
+    swarm, fit, apparent, points = sel.fit.swarm, sel.fit, sel.apparent, sel.points
+    diagnostics = {
+        "residual_rms_V": float(math.sqrt(cost / len(points))),
+        "residual_max_V": float(np.max(np.abs(residuals))),
+        "cost_V2": cost,
+        "n_points": len(points),
+        "n_positive": static_map.n_positive,
+        "n_negative": static_map.n_negative,
+        "n_static_runs": static_map.n_static_runs,
+        "bounds": {n: [a, b] for n, (a, b) in bounds.items()},
+        "at_bounds": list(at_bounds),
+        "pso_fun_V2": float(swarm.fun),
+        "pso_x": {n: float(v) for n, v in zip(fit.free, swarm.x)},
+        "pso_nit": int(swarm.nit),
+        "pso_nfev": int(swarm.nfev),
+        "pso_message": swarm.message,
+        **fit.polish_info,
+        "ripple_compensated": ripple is not None,
+        "offset_V": float(settings.offset_V),
+        "apparent_offset": None if apparent is None else _apparent_offset_dict(apparent, offset_direction),
+        "vb_mm_s": float(settings.vb_mm_s),
+        "map": [p.to_dict() for p in points],
+        "skipped_runs": [s.to_dict() for s in static_map.skipped],
+        "warnings": list(notes),
+    }
+    if selection.reported:
+        diagnostics["static_map"] = selection.to_dict()
+    if not static_known.empty:
+        diagnostics["known"] = {"fixed": {n: float(v) for n, v in fit.fixed.items()},
+                                "priors": {n: p.to_dict() for n, p in static_known.priors.items()
+                                           if n in FORM_PARAMETERS[selection.form]},
+                                "source": static_known.source}
+    return diagnostics
+
+
+def _apparent_offset_dict(apparent: ApparentOffset, offset_direction: int) -> dict[str, Any]:
+    """``diagnostics["apparent_offset"]``: the offset taken out of the map (V) and why."""
+    return {
+        "offset_V": apparent.offset_V, "offset_std_V": apparent.uncertainty["offset"],
+        "apparent_a3_V": apparent.apparent_a3_V, "rss_V2": apparent.rss_V2,
+        "rss_a3_nonnegative_V2": apparent.rss_clipped_V2, "rigid_direction": int(offset_direction),
+        "note": (f"the map's negative direction has {-apparent.apparent_a3_V:.3g} V less friction than its "
+                 f"positive one, which a3 >= 0 cannot express: the rigid stage could not identify the "
+                 f"offset, so the smallest offset that explains it, {apparent.offset_V:.3g} V, is taken out "
+                 f"of the map (a3 = 0) and put on the motor (f_c adjusted); only offset - a3/2 is "
+                 f"determined by steady runs")}
+
+
+def _artifacts(speed: np.ndarray, friction: np.ndarray, residuals: np.ndarray, friction_params: FrictionParams,
+               swarm: _pso.PSOResult, settings: StaticSettings) -> dict[str, np.ndarray]:
+    """fit.h5's static arrays: the map by speed (mm/s, V, V), the fitted curve and the swarm's history (V^2)."""
+    v_max = float(np.max(np.abs(speed)))
+    curve_v = np.linspace(-1.05 * v_max, 1.05 * v_max, settings.curve_points)
+    curve_f = friction_params.steady_state(curve_v)
+    order = np.argsort(speed)
+    return {
+        names.STATIC_SPEED: speed[order],
+        names.STATIC_FRICTION: friction[order],
+        names.STATIC_RESIDUAL: residuals[order],
+        names.STATIC_CURVE_SPEED: curve_v,
+        names.STATIC_CURVE_FRICTION: curve_f,
+        names.STATIC_PSO_HISTORY: swarm.history.copy(),
+    }
 
 
 def _choice_reason(settings: StaticSettings, fits: Mapping[str, FormFit], ranked: Sequence[str], chosen: str) -> str:
