@@ -32,7 +32,6 @@ plant, so that problem has its own, smaller budget.
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import multiprocessing
 import sys
@@ -46,7 +45,8 @@ import numpy as np
 from scipy.optimize import differential_evolution, minimize
 
 from mill_ident.identify.pso import minimize_pso
-from mill_ident.identify.static import StaticObjective, StaticSettings, map_point, search_bounds
+from mill_ident.identify.static import PARAM_NAMES, MapObjective, map_point, search_bounds
+from mill_ident.identify.static_settings import StaticSettings
 
 SUCCESS_FRACTION = 0.01  # within 1% of the best cost found by any method
 
@@ -121,8 +121,10 @@ def static_problem() -> Problem:
     points = [map_point(r, ripple=ripple, settings=settings) for r in runs if r.kind == "static"]
     speed = np.array([p.speed_mm_s for p in points])
     friction = np.array([p.friction_V for p in points])
-    return Problem("static", StaticObjective(speed, friction), search_bounds(speed, friction), "V^2",
-                   f"{source}: {len(points)} map points", ("a0", "a1", "v0", "a2", "a3"))
+    objective = MapObjective("model", speed, friction, float(settings.vb_mm_s), PARAM_NAMES, {},
+                             analytic_jacobian=True)  # the static stage's own, as its swarm sees it
+    return Problem("static", objective, search_bounds(speed, friction), "V^2",
+                   f"{source}: {len(points)} map points", PARAM_NAMES)
 
 
 class RowObjective:

@@ -18,7 +18,9 @@ from mill_ident.campaign.model import ControllerSpec, Run
 from mill_ident.errors import StageError
 from mill_ident.identify._filters import (decimate_zero_phase, decimation_factor, effective_cutoff_hz,
                                           lowpass_zero_phase)
-from mill_ident.identify.rigid import RigidSettings, discrete_time_form, fit_rigid, zoh_centred
+from mill_ident.identify.known import NO_KNOWN, KnownParameters, Prior
+from mill_ident.identify.rigid import discrete_time_form, fit_rigid, zoh_centred
+from mill_ident.identify.rigid_settings import RigidSettings
 from mill_ident.model.params import FrictionParams, Harmonic, MotorParams, Params, RippleParams
 from mill_ident.model.simulate import LoopSettings, simulate_closed_loop, simulate_open_loop
 
@@ -169,6 +171,39 @@ def test_two_directions_identify_offset():
     assert rel(res.motor.offset, 0.05 - fr.a3 / 2) < 0.02
     assert rel(res.motor.K, truth.motor.K) < 0.005
     assert set(res.uncertainty) == {"K", "c_v", "f_c", "offset"}
+
+
+def test_typed_fields_answer_what_the_pipeline_asks():
+    """RigidResult's fields are the diagnostics' numbers; unidentified_offset_direction is +1/-1 only
+    for a one-direction campaign whose offset the user did not give."""
+    truth = thesis_truth()
+    neg, _ = open_loop_run(truth, direction=-1.0, file="neg.csv")
+    pos, _ = open_loop_run(truth, direction=+1.0, x0=-150.0, file="pos.csv")
+    settings = RigidSettings(estimator="ls")
+    one_way = fit_rigid([neg], ripple=truth.ripple, settings=settings)
+    both = fit_rigid([neg, pos], ripple=truth.ripple, settings=settings)
+    d = one_way.diagnostics
+    assert (one_way.offset_identifiable, both.offset_identifiable) == (False, True)
+    assert (one_way.n_samples_positive_v, one_way.n_samples_negative_v) == (0, d["n_samples_used"]) == (
+        d["n_samples_positive_v"], d["n_samples_negative_v"])
+    assert both.n_samples_positive_v == both.diagnostics["n_samples_positive_v"] > 0
+    assert one_way.estimator == d["estimator"] == "ls" and one_way.settings is settings
+    assert one_way.messages == tuple(d["messages"]) and one_way.messages[0].startswith("runs move in one direction")
+    assert one_way.notes == tuple(d["warnings"])
+    assert (one_way.runs_used, both.runs_used) == (("neg.csv",), ("neg.csv", "pos.csv"))
+    assert one_way.unidentified_offset_direction(NO_KNOWN) == -1
+    assert one_way.unidentified_offset_direction(KnownParameters({"K": 342.0}, {})) == -1
+    assert one_way.unidentified_offset_direction(KnownParameters({"offset": 0.0}, {})) == 0
+    assert one_way.unidentified_offset_direction(KnownParameters({}, {"offset": Prior(0.0, 0.01)})) == 0
+    assert both.unidentified_offset_direction(NO_KNOWN) == 0
+    forwards = fit_rigid([pos], ripple=truth.ripple, settings=settings)
+    assert forwards.unidentified_offset_direction(NO_KNOWN) == 1
+    # the same answer as the pipeline's reading of the diagnostics, which it replaces
+    from mill_ident.identify.pipeline import StageOutcome, unidentified_offset_direction
+    for result in (one_way, both, forwards):
+        for known in (NO_KNOWN, KnownParameters({"offset": 0.0}, {})):
+            assert result.unidentified_offset_direction(known) == unidentified_offset_direction(
+                StageOutcome("rigid", "ok", result=result), known)
 
 
 # --- closed loop, back and forth (EMPS-like) ------------------------------------------------

@@ -17,7 +17,8 @@ import pytest
 from mill_ident.campaign.model import ControllerSpec, Run
 from mill_ident.errors import StageError
 from mill_ident.identify import _spectrum as spec
-from mill_ident.identify.ripple import RippleSettings, fit_ripple, ripple_function_error
+from mill_ident.identify.ripple import fit_ripple, ripple_function_error
+from mill_ident.identify.ripple_settings import RippleSettings
 from mill_ident.model.params import FrictionParams, Harmonic, MotorParams, Params, RippleParams
 from mill_ident.model.simulate import LoopSettings, simulate_closed_loop
 
@@ -138,6 +139,9 @@ def test_result_shape_and_apply(thesis):
     assert set(res.uncertainty) == {"period", "harmonics"}
     applied = res.apply(Params(campaign="c", motor=MotorParams(K=K, c_v=0.005, f_c=0.17)))
     assert applied.ripple is res.ripple and applied.motor.K == K and applied.campaign == "c"
+    # the jogs fitted, by label, in Table 1's order (what the warnings compare with the runs given)
+    assert res.runs_used == ("load +0.00 V", "load +0.50 V", "load +1.00 V", "load +1.50 V")
+    assert res.runs_used == tuple(row.label for row in res.table) == tuple(r["label"] for r in res.diagnostics["runs"])
 
 
 def test_unconverged_least_squares_is_not_a_success(thesis):

@@ -343,8 +343,29 @@ def test_unusable_run_is_skipped_and_reported(thesis_runs):
     assert res.diagnostics["n_points"] == 6
     assert res.diagnostics["skipped_runs"][0]["file"] == "stuck.csv"
     assert "does not move" in res.diagnostics["skipped_runs"][0]["reason"]
+    assert [s.to_dict() for s in res.skipped_runs] == res.diagnostics["skipped_runs"]
+    assert res.runs_used == tuple(r.file for r in thesis_runs[:6])
     with pytest.raises(StageError, match="skipped: .*does not move"):
         fit_static(list(thesis_runs[:3]) + [still], ripple=RIPPLE, rng=0)
+
+
+def test_typed_fields_are_the_diagnostics_numbers(thesis_fit, thesis_runs):
+    d = thesis_fit.diagnostics
+    assert thesis_fit.bounds == {n: tuple(box) for n, box in d["bounds"].items()}
+    assert list(thesis_fit.bounds) == ["a0", "a1", "v0", "a2", "a3"]
+    assert thesis_fit.bounds == dict(zip(("a0", "a1", "v0", "a2", "a3"), map(tuple, search_bounds(
+        np.array([p.speed_mm_s for p in thesis_fit.map_points]),
+        np.array([p.friction_V for p in thesis_fit.map_points])))))
+    assert thesis_fit.at_bounds == tuple(d["at_bounds"]) and thesis_fit.notes == tuple(d["warnings"]) == ()
+    assert thesis_fit.skipped_runs == () and thesis_fit.runs_used == tuple(r.file for r in thesis_runs)
+    # model.md's map by default: the choice is on the result, and (as before) not in the diagnostics
+    selection = thesis_fit.map_selection
+    assert (selection.form, selection.choice, selection.criterion) == ("model", "model", "bic")
+    assert selection.reason == "user choice [static] map = 'model'" and not selection.reported
+    assert "static_map" not in d and thesis_fit.map_form == "model"
+    auto = fit_static(thesis_runs, ripple=RIPPLE, rng=0, settings=StaticSettings(map="auto"))
+    assert auto.map_selection.reported and auto.map_selection.to_dict() == auto.diagnostics["static_map"]
+    assert auto.map_form == auto.diagnostics["static_map"]["form"]
 
 
 def test_commanded_speed_mismatch_is_warned(thesis_runs):

@@ -16,8 +16,8 @@ import pytest
 
 from mill_ident.errors import StageError
 from mill_ident.identify._settings import InvalidSetting
-from mill_ident.identify.static import (MAP_FORMS, StaticSettings, fit_static, form_friction,
-                                        information_criteria)
+from mill_ident.identify.static import fit_static, form_friction, information_criteria
+from mill_ident.identify.static_settings import MAP_FORMS, StaticSettings
 from mill_ident.campaign.model import Run
 from mill_ident.model import friction as fr
 from mill_ident.model.params import FrictionParams, MotorParams, Params
