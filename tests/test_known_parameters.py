@@ -17,7 +17,6 @@ from mill_ident.identify.pipeline import FitConfig, known_parameters
 from mill_ident.identify.rigid import fit_rigid
 from mill_ident.identify.rigid_settings import RigidSettings
 from mill_ident.identify.static import fit_static
-from mill_ident.identify.static_settings import StaticSettings
 from mill_ident.model.params import FrictionParams, MotorParams, Params
 from mill_ident.model.simulate import LoopSettings, simulate_closed_loop
 from mill_ident.twin.rotary import RotaryConfig, rotary_runs

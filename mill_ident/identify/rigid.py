@@ -503,8 +503,8 @@ class _FitQuality:
 
 
 def _prepared_runs(runs: Sequence[Run], ripple: RippleParams | None, settings: RigidSettings) -> _Regression:
-    """The ``rigid`` runs prepared (`_prepare`), the skipped ones noted; StageError when none is
-    usable or they leave fewer than ``settings.min_samples`` decimated samples."""
+    """The start of the regression: the ``rigid`` runs prepared (`_prepare`), the skipped ones noted;
+    StageError when none is usable or they leave fewer than ``settings.min_samples`` decimated samples."""
     rigid_runs = [r for r in runs if r.kind == "rigid"]
     if not rigid_runs:
         raise StageError("the rigid-body stage needs at least one run of kind 'rigid'; the campaign has none")

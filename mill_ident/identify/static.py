@@ -852,7 +852,7 @@ class MapSelection:
     """Which static map form was identified and why (module docstring, "Static map forms").
 
     form: the form identified (`MAP_FORMS`). choice: what ``[static] map`` asked for
-    (`MAP_CHOICES`). criterion: "bic" or "aic". n_points: the map points scored. scores: by
+    (`static_settings.MAP_CHOICES`). criterion: "bic" or "aic". n_points: the map points scored. scores: by
     form fitted, its k (free parameters), rss_V2 (V^2) and aic, aicc, bic (unit-free).
     criterion_margin: unit-free (criterion points). reason: one line on the choice.
     """
