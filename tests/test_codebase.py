@@ -331,7 +331,7 @@ def test_the_import_scan_resolves_every_form_of_import():
 
 #: Built from pieces so that this file does not match itself.
 OUTSIDE = ("../" + "shared", "shared" + "/spec", "shared" + "/data", "/work/" + "shared")
-SKIP_DIRS = {".git", "__pycache__", ".pytest_cache", ".hypothesis", ".benchmarks", "out", "build"}
+SKIP_DIRS = {".git", "__pycache__", ".pytest_cache", ".hypothesis", ".benchmarks", "out", "build", ".venv"}
 BINARY = {".h5", ".hdf5", ".mat", ".pdf", ".png", ".jpg", ".nbi", ".nbc", ".pyc", ".parquet", ".tdms", ".gz"}
 
 

@@ -13,7 +13,9 @@ params.json holds, in this order::
                         success, message, nit, nfev}
     provenance          tool, tool_version, input_hashes {file: sha256}, seed, settings,
                         optimiser {<stage>: ...}, runtime (what depends on the machine:
-                        stage_seconds {<stage>: s}, the stages' wall times and threads, versions)
+                        stage_seconds {<stage>: s}, the stages' wall times and threads, and
+                        machine: python, numpy, scipy, numba versions, the BLAS libraries and
+                        their kernels, the CPU's SIMD level; see `MachineProvenance`)
     campaign_summary    one `InspectRow` per run
     units               optional: the campaign's units, when not the default linear mm and V
     warnings            optional: [{class, stage, run, subject, message}], when there is any
@@ -75,6 +77,8 @@ EXCLUDED_KEYS = ("file", "reason")
 _MODEL_SECTIONS = ("motor", "ripple", "friction")
 _REQUIRED_KEYS = tuple(k for k in DOCUMENT_KEYS if k not in _MODEL_SECTIONS)
 _PROVENANCE_KEYS = ("tool", "tool_version", "input_hashes", "seed", "settings", "optimiser", "runtime")
+_MACHINE_KEYS = ("python", "numpy", "scipy", "numba", "blas", "simd_level", "simd_features")
+_BLAS_KEYS = ("internal_api", "version", "architecture", "num_threads")
 _HARMONIC_KEYS = tuple(f.name for f in HARMONIC_FIELDS)
 _SUMMARY_KEYS = tuple(InspectRow.__dataclass_fields__)
 
@@ -143,8 +147,77 @@ class ParameterValue:
 
 
 @dataclass(frozen=True)
+class BlasLibrary:
+    """One BLAS library loaded in the fitting process, as threadpoolctl's ``threadpool_info()`` reports it.
+
+    ``internal_api``: "openblas", "mkl", "blis", ...; ``version``: the library's (None when it
+    does not say); ``architecture``: the kernel it chose for this CPU (OpenBLAS' core name,
+    e.g. "Haswell", "SkylakeX"; None when the library does not say); ``num_threads``: its
+    thread pool's size. Two machines whose BLAS kernels differ can round a product differently
+    in the last bit (experiments/README.md, "BLAS kernels").
+    """
+
+    internal_api: str
+    version: str | None
+    architecture: str | None
+    num_threads: int
+
+    def to_dict(self) -> dict[str, Any]:
+        """One entry of ``provenance.runtime.machine.blas``."""
+        return {"internal_api": self.internal_api, "version": self.version, "architecture": self.architecture,
+                "num_threads": self.num_threads}
+
+
+@dataclass(frozen=True)
+class MachineProvenance:
+    """Where a fit was computed: the numerical libraries' versions, the BLAS kernels, the CPU's SIMD level.
+
+    ``simd_level`` is the highest of numpy's baseline and dispatched CPU feature groups this CPU
+    has (numpy 2: "X86_V2", "X86_V3" for AVX2 + FMA, "X86_V4" for AVX-512; numpy 1.26: e.g.
+    "AVX2", "AVX512_SKX"); ``simd_features`` all of them, lowest first. ``provenance.runtime.machine``
+    of params.json; like the rest of ``runtime`` it describes the run, not the result.
+    """
+
+    python: str
+    numpy: str
+    scipy: str
+    numba: str
+    blas: tuple[BlasLibrary, ...]
+    simd_level: str
+    simd_features: tuple[str, ...]
+
+    @classmethod
+    def current(cls) -> "MachineProvenance":
+        """The machine and libraries of this process (the BLAS libraries numpy and scipy.linalg load)."""
+        import numba
+        import scipy.linalg  # scipy's own BLAS is loaded with scipy.linalg: threadpoolctl sees it then
+        from threadpoolctl import threadpool_info
+
+        blas = tuple(BlasLibrary(internal_api=str(info.get("internal_api")), version=_text_or_none(info.get("version")),
+                                 architecture=_text_or_none(info.get("architecture")),
+                                 num_threads=int(info.get("num_threads", 0)))
+                     for info in threadpool_info() if info.get("user_api") == "blas")
+        simd = np.__config__.CONFIG["SIMD Extensions"]
+        features = tuple(str(f) for f in [*simd["baseline"], *simd["found"]])
+        return cls(python=platform.python_version(), numpy=np.__version__, scipy=scipy.__version__,
+                   numba=numba.__version__, blas=blas, simd_level=features[-1] if features else "none",
+                   simd_features=features)
+
+    def to_dict(self) -> dict[str, Any]:
+        """``provenance.runtime.machine`` of params.json."""
+        return {"python": self.python, "numpy": self.numpy, "scipy": self.scipy, "numba": self.numba,
+                "blas": [b.to_dict() for b in self.blas], "simd_level": self.simd_level,
+                "simd_features": list(self.simd_features)}
+
+
+@dataclass(frozen=True)
 class FitProvenance:
-    """Where a fit came from: tool and version, input files' sha256, seed, settings, optimisers, runtime."""
+    """Where a fit came from: tool and version, input files' sha256, seed, settings, optimisers, runtime.
+
+    ``runtime`` is what depends on the machine (times, threads); ``machine`` the machine itself,
+    written inside ``runtime`` (``provenance.runtime.machine``); None for a params.json written
+    before it was recorded.
+    """
 
     tool: str
     tool_version: str
@@ -153,12 +226,16 @@ class FitProvenance:
     settings: Mapping[str, Any]
     optimiser: Mapping[str, Any]
     runtime: Mapping[str, Any]
+    machine: MachineProvenance | None = None
 
     def to_dict(self) -> dict[str, Any]:
         """The ``provenance`` block of params.json."""
+        runtime = dict(self.runtime)
+        if self.machine is not None:
+            runtime["machine"] = self.machine.to_dict()
         return {"tool": self.tool, "tool_version": self.tool_version, "input_hashes": dict(self.input_hashes),
                 "seed": self.seed, "settings": dict(self.settings), "optimiser": dict(self.optimiser),
-                "runtime": dict(self.runtime)}
+                "runtime": runtime}
 
 
 @dataclass(frozen=True, eq=False)
@@ -327,9 +404,8 @@ class FitDocument:
             tool="mill-ident", tool_version=__version__, input_hashes=dict(result.input_hashes),
             seed=int(result.config.seed), settings=result.config.to_dict(), optimiser=optimiser,
             runtime={"stage_seconds": {n: round(o.seconds, 3) for n, o in result.stages.items()},
-                     "stages": {n: v for n, v in runtime_of.items() if v},
-                     "python": platform.python_version(), "numpy": np.__version__, "numba": _numba_version(),
-                     **runtime_extra})
+                     "stages": {n: v for n, v in runtime_of.items() if v}, **runtime_extra},
+            machine=MachineProvenance.current())
         return cls(params=result.params, uncertainty=uncertainty,
                    intervals=({"level": INTERVAL_LEVEL, **({"method": ", ".join(methods)} if methods else {}),
                                **intervals} if intervals else {}),
@@ -610,7 +686,8 @@ def _read_diagnostics(c: Checker, data: Mapping[str, Any]) -> dict[str, Mapping[
 def _read_provenance(c: Checker, data: Mapping[str, Any]) -> FitProvenance:
     block = c.mapping(data, "provenance")
     c.keys(block, _PROVENANCE_KEYS, "provenance")
-    seconds = c.mapping(c.mapping(block, "runtime", "provenance"), "stage_seconds", "provenance.runtime")
+    runtime = c.mapping(block, "runtime", "provenance")
+    seconds = c.mapping(runtime, "stage_seconds", "provenance.runtime")
     for name in names.STAGES:
         c.number_or_null(c.required(seconds, name, "provenance.runtime.stage_seconds"),
                          f"provenance.runtime.stage_seconds.{name}")
@@ -620,7 +697,45 @@ def _read_provenance(c: Checker, data: Mapping[str, Any]) -> FitProvenance:
                          seed=c.integer(block, "seed", "provenance", minimum=0),
                          settings=c.mapping(block, "settings", "provenance"),
                          optimiser=c.mapping(block, "optimiser", "provenance"),
-                         runtime=c.mapping(block, "runtime", "provenance"))
+                         runtime={k: v for k, v in runtime.items() if k != "machine"},
+                         machine=_read_machine(c, runtime) if "machine" in runtime else None)
+
+
+def _read_machine(c: Checker, runtime: Mapping[str, Any]) -> MachineProvenance:
+    """``provenance.runtime.machine``: every key of `MachineProvenance`, typed."""
+    where = "provenance.runtime.machine"
+    block = c.mapping(runtime, "machine", "provenance.runtime")
+    c.keys(block, _MACHINE_KEYS, where)
+    blas = []
+    for i, entry in enumerate(c.sequence(block, "blas", where)):
+        at = f"{where}.blas[{i}]"
+        if not isinstance(entry, Mapping):
+            raise c.fail(at, f"must be an object {{{', '.join(_BLAS_KEYS)}}}, got {type(entry).__name__}")
+        c.keys(entry, _BLAS_KEYS, at)
+        blas.append(BlasLibrary(internal_api=c.text(entry, "internal_api", at),
+                                version=_text_or_null(c, entry, "version", at),
+                                architecture=_text_or_null(c, entry, "architecture", at),
+                                num_threads=c.integer(entry, "num_threads", at, minimum=0)))
+    features = c.sequence(block, "simd_features", where)
+    if not all(isinstance(f, str) for f in features):
+        raise c.fail(f"{where}.simd_features", "must be a list of strings")
+    return MachineProvenance(python=c.text(block, "python", where), numpy=c.text(block, "numpy", where),
+                             scipy=c.text(block, "scipy", where), numba=c.text(block, "numba", where),
+                             blas=tuple(blas), simd_level=c.text(block, "simd_level", where),
+                             simd_features=tuple(features))
+
+
+def _text_or_null(c: Checker, data: Mapping[str, Any], key: str, where: str) -> str | None:
+    """``data[key]`` (required): a string or null."""
+    value = c.required(data, key, where)
+    if value is not None and not isinstance(value, str):
+        raise c.fail(f"{where}.{key}", f"must be a string or null, got {value!r}")
+    return value
+
+
+def _text_or_none(value: Any) -> str | None:
+    """A library's self-description as text, None when it gives none."""
+    return None if value is None else str(value)
 
 
 def _read_summary(c: Checker, data: Mapping[str, Any]) -> tuple[InspectRow, ...]:
@@ -680,9 +795,3 @@ def _read_excluded(c: Checker, data: Mapping[str, Any]) -> tuple[tuple[str, str]
         c.keys(entry, EXCLUDED_KEYS, where)
         out.append((c.text(entry, "file", where), c.text(entry, "reason", where)))
     return tuple(out)
-
-
-def _numba_version() -> str:
-    import numba
-
-    return numba.__version__
