@@ -109,13 +109,30 @@ def _made_with(static_runs, noise):
     return replicate_campaign(campaign, params, noise, rig=rig, kinds=("static",), seed=3, index=0)
 
 
+#: The estimator's sampling distribution for a white disturbance of 0.002 V on these four runs,
+#: measured over the replicate's seeds 0-49 (issue 28; the loop of the test below over ``seed``):
+#: noise_std_V mean 0.001974 V, standard deviation 7.0e-5 V (3.5 %); white_std_V mean 0.001968 V,
+#: sd 5.6e-5 V; band gains, lowest band first, mean 1.070, 0.991, 1.000, 0.999 (then the same),
+#: sd 0.069, 0.046, 0.014, 0.0017 (the lowest bands hold the fewest spectral bins). Seed 3 gives
+#: 0.002098 V here (1.8 sd above the mean). Each tolerance is the measured bias from the truth plus
+#: 4 sd, so that any seed, and any machine's last bits, pass with a chance of failing near 1e-4.
+WHITE_LEVEL_TOLERANCE_V = 0.000026 + 4 * 0.000070
+WHITE_PART_TOLERANCE_V = 0.000032 + 4 * 0.000056
+#: per band, lowest first; every band above the third: 0.0012 + 4 * 0.0017
+WHITE_GAIN_TOLERANCES = (0.070 + 4 * 0.069, 0.009 + 4 * 0.046, 0.0001 + 4 * 0.014)
+WHITE_GAIN_TOLERANCE_HIGH_BANDS = 0.0012 + 4 * 0.0017
+
+
 def test_a_white_disturbance_is_found_white_and_at_its_level(static_runs):
     campaign, params, rig = static_runs
     made = _made_with(static_runs, NoiseLevel(0.002, {}, {}, "test"))
     found = estimate_noise_level(made, params, rig=rig)
-    assert found.noise_std_V == pytest.approx(0.002, rel=0.05)
-    assert found.white_std_V == pytest.approx(0.002, rel=0.05)
-    assert np.asarray(found.band_gains) == pytest.approx(1.0, abs=0.15)
+    assert found.noise_std_V == pytest.approx(0.002, abs=WHITE_LEVEL_TOLERANCE_V)
+    assert found.white_std_V == pytest.approx(0.002, abs=WHITE_PART_TOLERANCE_V)
+    gains = np.asarray(found.band_gains)
+    assert gains.size == 7
+    tolerances = np.r_[WHITE_GAIN_TOLERANCES, [WHITE_GAIN_TOLERANCE_HIGH_BANDS] * (gains.size - 3)]
+    assert np.all(np.abs(gains - 1.0) <= tolerances), (gains, tolerances)
     assert found.to_dict()["spectrum"] == "shaped" and "octave bands" in found.source
 
 

@@ -169,9 +169,17 @@ def test_a_negative_coulomb_fit_is_flagged_in_params_json_and_refused_by_strict(
     assert [w["subject"] for w in sanity] == ["motor.f_c"]
 
 
-def test_u_all_zeros_on_the_rigid_run_is_flagged_twice():
+def test_u_all_zeros_on_the_rigid_run_is_flagged_and_so_is_a_negative_f_c():
     """Issue 15: u all zeros on the rigid run while the axis moves gave a negative f_c, unflagged.
-    Now the run (u constant while x moves) and the result (f_c < 0) are both sanity warnings."""
+    Now the run (u constant while x moves) is a sanity warning, and so is the result whenever the
+    nonsense it is forced into is unphysical (f_c < 0).
+
+    The value of f_c is not what is tested: with u zero, what the regression sees of the command is
+    the ripple compensation alone, and f_c comes out as noise around 0: -0.251 V +- 0.180 V, here and
+    on another machine (issue 28; the earlier threshold, f_c < -1 V, was "about -5 V" of an earlier
+    rigid stage). Its sign is not something the data determine, so the test asks for the rule: the
+    f_c warning exactly when f_c < 0.
+    """
     from mill_ident.identify.bootstrap import IntervalSettings
     from mill_ident.identify.pipeline import FitConfig, identify
 
@@ -179,6 +187,7 @@ def test_u_all_zeros_on_the_rigid_run_is_flagged_twice():
     runs = tuple(replace(r, u=np.zeros_like(r.u)) if r.kind == "rigid" else r
                  for r in shipped.runs if r.kind in ("ripple", "rigid"))
     result = identify(replace(shipped, runs=runs), FitConfig(intervals=IntervalSettings(method="none")))
-    assert result.params.motor.f_c < -1.0  # the nonsense the data force (about -5 V)
+    f_c, f_c_std = result.params.motor.f_c, result.stages["rigid"].result.uncertainty["f_c"]
+    assert abs(f_c) < 3 * f_c_std  # noise: the data do not say f_c, nor its sign
     sanity = [(w.run, w.subject) for w in result.warnings if w.cls == "sanity"]
-    assert sanity == [("rigid.csv", ""), ("", "motor.f_c")]
+    assert sanity == [("rigid.csv", "")] + ([("", "motor.f_c")] if f_c < 0 else [])
