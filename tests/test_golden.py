@@ -34,7 +34,7 @@ DOCUMENTS = ("params.json", "validate.json")
 #: Key paths (dotted, list items by index, fnmatch patterns) left out of the comparison: what
 #: changes from run to run or machine to machine, not results.
 EXCLUDED = (
-    "provenance.runtime", "provenance.runtime.*",          # wall times, python/numpy/numba versions
+    "provenance.runtime", "provenance.runtime.*",          # wall times, threads, the machine (versions, BLAS, SIMD)
     "*wall_time*", "*stage_seconds*", "*elapsed*",
     "provenance.tool_version", "provenance.version",        # the tool's version (checked apart for reports/)
     "provenance.campaign_root", "*path", "*_dir", "*folder",  # where the files were

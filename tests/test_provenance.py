@@ -93,7 +93,7 @@ def test_the_fit_records_its_machine_and_the_golden_comparison_leaves_it_out(shi
 
     raw = json.loads((shipped_outputs / "params.json").read_text(encoding="utf-8"))
     machine = raw["provenance"]["runtime"]["machine"]
-    assert machine == MachineProvenance.current().to_dict()
+    assert machine == MachineProvenance.current().to_dict()  # sorted: the same whatever loaded first
     assert all(isinstance(b["architecture"], str) and b["num_threads"] >= 1 for b in machine["blas"])
     other = json.loads(json.dumps(raw))
     other["provenance"]["runtime"]["machine"] = dataclasses.replace(

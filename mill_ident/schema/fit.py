@@ -172,6 +172,7 @@ class BlasLibrary:
 class MachineProvenance:
     """Where a fit was computed: the numerical libraries' versions, the BLAS kernels, the CPU's SIMD level.
 
+    ``blas`` is sorted by library and version (not by the order the process loaded them in).
     ``simd_level`` is the highest of numpy's baseline and dispatched CPU feature groups this CPU
     has (numpy 2: "X86_V2", "X86_V3" for AVX2 + FMA, "X86_V4" for AVX-512; numpy 1.26: e.g.
     "AVX2", "AVX512_SKX"); ``simd_features`` all of them, lowest first. ``provenance.runtime.machine``
@@ -193,14 +194,16 @@ class MachineProvenance:
         import scipy.linalg  # scipy's own BLAS is loaded with scipy.linalg: threadpoolctl sees it then
         from threadpoolctl import threadpool_info
 
-        blas = tuple(BlasLibrary(internal_api=str(info.get("internal_api")), version=_text_or_none(info.get("version")),
-                                 architecture=_text_or_none(info.get("architecture")),
-                                 num_threads=int(info.get("num_threads", 0)))
-                     for info in threadpool_info() if info.get("user_api") == "blas")
+        blas = sorted((BlasLibrary(internal_api=str(info.get("internal_api")),
+                                   version=_text_or_none(info.get("version")),
+                                   architecture=_text_or_none(info.get("architecture")),
+                                   num_threads=int(info.get("num_threads", 0)))
+                       for info in threadpool_info() if info.get("user_api") == "blas"),
+                      key=lambda b: (b.internal_api, b.version or "", b.architecture or ""))  # not load order
         simd = np.__config__.CONFIG["SIMD Extensions"]
         features = tuple(str(f) for f in [*simd["baseline"], *simd["found"]])
         return cls(python=platform.python_version(), numpy=np.__version__, scipy=scipy.__version__,
-                   numba=numba.__version__, blas=blas, simd_level=features[-1] if features else "none",
+                   numba=numba.__version__, blas=tuple(blas), simd_level=features[-1] if features else "none",
                    simd_features=features)
 
     def to_dict(self) -> dict[str, Any]:
