@@ -40,10 +40,10 @@ import numpy as np
 from mill_ident.campaign.model import Run
 from mill_ident.identify.dynamic import (
     PLANT_PARAMETERS,
-    DynamicSettings,
     dynamic_cost,
     fit_dynamic,
 )
+from mill_ident.identify.dynamic_settings import DynamicSettings
 from mill_ident.identify.pso import SwarmSettings
 from mill_ident.model._open_loop_kernels import _open_loop_sse
 from mill_ident.model._plant_kernels import slot_index

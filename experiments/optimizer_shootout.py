@@ -143,7 +143,8 @@ def dynamic_problem() -> tuple[Problem | None, str]:
     dynamic run, with K, ripple and the static friction taken from the truth (so only the
     optimiser differs); (None, why) when the stage or the twin is not available."""
     try:
-        from mill_ident.identify.dynamic import DynamicSettings, dynamic_cost
+        from mill_ident.identify.dynamic import dynamic_cost
+        from mill_ident.identify.dynamic_settings import DynamicSettings
         from mill_ident.identify.dynamic import search_bounds as dynamic_bounds
     except ImportError as exc:
         return None, f"mill_ident.identify.dynamic is not available ({exc})"

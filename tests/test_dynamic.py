@@ -5,6 +5,8 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import subprocess
+import sys
 
 import numba
 import numpy as np
@@ -14,13 +16,15 @@ from mill_ident.campaign.model import Run
 from mill_ident.errors import StageError
 from mill_ident.identify.dynamic import (
     PARAM_NAMES,
-    DynamicSettings,
     dynamic_cost,
     fit_dynamic,
     search_bounds,
 )
+from mill_ident.identify._settings import InvalidSetting
+from mill_ident.identify.dynamic_settings import DynamicSettings
 from mill_ident.identify.pso import SwarmSettings
 from mill_ident.model.simulate import LoopSettings, simulate_closed_loop
+from mill_ident.model.threads import thread_limit
 from truths import TRUTH_THESIS
 
 T = 1e-3
@@ -176,7 +180,7 @@ def test_bounds_default_to_the_static_breakaway():
 
 
 @pytest.mark.parametrize("change, message", [
-    ({"sigma0_bounds": (0.0, 100.0)}, "must stay > 0"),
+    ({"sigma0_bounds": (0.0, 100.0)}, r"DynamicSettings: sigma0_bounds must have low > 0, got \(0.0, 100.0\)"),
     ({"sigma1_bounds": (1.0, 1.0)}, "low < high"),
     ({"a3_dyn_bounds": (-1.0, 0.5)}, ">= 0"),
     ({"substeps": 0}, "substeps"),
@@ -195,6 +199,27 @@ def test_bounds_default_to_the_static_breakaway():
 def test_bad_settings_are_refused(run, change, message):
     with pytest.raises(StageError, match=message):
         fit_dynamic(run, BASE, settings=DynamicSettings(**change), rng=0)
+
+
+def test_settings_problems_raise_invalid_setting_naming_the_class_and_the_field(run):
+    with pytest.raises(InvalidSetting, match="^fit_dynamic: settings must be a DynamicSettings, got dict$"):
+        fit_dynamic(run, BASE, settings={"members": 4}, rng=0)
+    limit = thread_limit()
+    with pytest.raises(InvalidSetting, match=rf"^DynamicSettings: threads must be <= {limit} \(numba's thread pool, "
+                                             rf"NUMBA_NUM_THREADS\), got {limit + 1}$") as caught:
+        DynamicSettings(threads=limit + 1)
+    assert (caught.value.owner, caught.value.setting) == ("DynamicSettings", "threads")
+    with pytest.raises(InvalidSetting, match="^DynamicSettings: threads must be an integer, got 1.5$"):
+        DynamicSettings(threads=1.5)
+    assert DynamicSettings(threads=limit).threads == limit
+
+
+def test_the_settings_module_does_not_load_numba():
+    """Building the dynamic settings (a FitConfig, a config file's [dynamic] table) needs no numba."""
+    code = ("import sys; from mill_ident.identify.dynamic_settings import DynamicSettings; "
+            "s = DynamicSettings(members=3); print('numba' in sys.modules, s.members)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.split() == ["False", "3"]
 
 
 def test_missing_earlier_stages_are_refused(run):
@@ -275,6 +300,17 @@ def test_every_run_is_fitted_jointly():
     out = fit_dynamic(runs, BASE, settings=DynamicSettings(swarm=SwarmSettings(max_iter=30)), rng=5)
     d = out.diagnostics
     assert d["runs_used"] == ["dynamic.csv", "dynamic_2.csv"]
+    # the typed fields other modules read say what the diagnostics say
+    assert out.runs_used == ("dynamic.csv", "dynamic_2.csv") == tuple(r.file for r in out.runs)
+    assert out.joint_cost == d["joint_cost"] == pytest.approx(sum(r.cost for r in out.runs))
+    assert [r.cost for r in out.runs] == [r["cost"] for r in d["runs"]]
+    assert [r.sse_mm2 for r in out.runs] == [r["sse_mm2"] for r in d["runs"]]
+    assert out.rms_position_error_mm == d["rms_position_error_mm"] == math.sqrt(d["runs"][0]["sse_mm2"] / 4000)
+    assert out.runs[1].rms_position_error_mm == math.sqrt(d["runs"][1]["sse_mm2"] / 4000)
+    assert {r.kind for r in out.runs} == {"dynamic"} and all(r.chi2 is None for r in out.runs)
+    assert out.bounds == {name: tuple(box) for name, box in d["bounds"].items()}
+    assert out.bounds["sigma0"] == (1.0, 2000.0) and out.at_bounds == tuple(d["at_bounds"])
+    assert out.noise_std_V == {} == d["noise_std_V"]
     assert [r["file"] for r in d["runs"]] == d["runs_used"]
     assert d["joint_cost"] == pytest.approx(sum(r["cost"] for r in d["runs"]))
     assert [c["file"] for c in d["consistency"]] == d["runs_used"]

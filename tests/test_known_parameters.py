@@ -212,7 +212,8 @@ def test_no_known_is_the_plain_fit(runs, free_fit):
 # --- the dynamic stage ------------------------------------------------------------------------
 
 def test_dynamic_fixed_parameter_is_held_exactly():
-    from mill_ident.identify.dynamic import DynamicSettings, fit_dynamic
+    from mill_ident.identify.dynamic import fit_dynamic
+    from mill_ident.identify.dynamic_settings import DynamicSettings
     from mill_ident.identify.known import hold_in_boxes, mark_fixed
     from mill_ident.identify.pso import SwarmSettings
 

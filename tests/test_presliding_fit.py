@@ -10,7 +10,8 @@ import pytest
 
 from mill_ident.campaign import load_campaign
 from mill_ident.errors import StageError
-from mill_ident.identify.dynamic import DynamicSettings, fit_dynamic
+from mill_ident.identify.dynamic import fit_dynamic
+from mill_ident.identify.dynamic_settings import DynamicSettings
 from mill_ident.identify.presliding import (STATS_PER_BURST, PreslidingObjective, burst_basis, burst_statistics,
                                             find_bursts, hold_point)
 from mill_ident.model.params import Params, load_params

@@ -233,7 +233,8 @@ def test_swarm_kernel_matches_the_open_loop_cost_on_the_general_map():
 
 def test_the_dynamic_stage_simulates_the_identified_map():
     """sigma0, sigma1 of a stick-slip run on the general map, the map held as identified."""
-    from mill_ident.identify.dynamic import DynamicSettings, fit_dynamic
+    from mill_ident.identify.dynamic import fit_dynamic
+    from mill_ident.identify.dynamic_settings import DynamicSettings
     from mill_ident.identify.pso import SwarmSettings
     from mill_ident.model.simulate import LoopSettings, simulate_closed_loop
 

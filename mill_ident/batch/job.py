@@ -103,22 +103,32 @@ def available_cores() -> int:
         return max(1, os.cpu_count() or 1)
 
 
-def set_threads(threads: int) -> int:
-    """Limit numba's parallel kernels in this thread to ``threads`` (capped at numba's pool size)."""
-    # Never via NUMBA_NUM_THREADS in os.environ: numba re-reads it when it compiles, and a
-    # process whose thread pool is already running then refuses every later change.
-    import numba
+def thread_share(threads: int) -> int:
+    """``threads`` capped at numba's pool size, at least 1: the numba threads of one job."""
+    from ..model.threads import thread_limit
 
-    used = max(1, min(int(threads), int(numba.config.NUMBA_NUM_THREADS)))
-    numba.set_num_threads(used)
-    return used
+    return max(1, min(int(threads), thread_limit()))
 
 
 def run_job(job: CampaignJob) -> JobOutcome:
     """Load, fit, validate and report one campaign into ``job.work_dir``; never raises for the
-    campaign's own errors (a `JobOutcome` with status "failed" instead)."""
+    campaign's own errors (a `JobOutcome` with status "failed" instead).
+
+    numba's parallel kernels run on ``job.numba_threads`` (None: `threads_for_worker`) threads
+    of this thread while the job runs (`model.threads.numba_threads`); the count is restored after.
+    """
+    # Never via NUMBA_NUM_THREADS in os.environ: numba re-reads it when it compiles, and a
+    # process whose thread pool is already running then refuses every later change.
+    from ..model.threads import numba_threads
+
+    with numba_threads(thread_share(job.numba_threads if job.numba_threads is not None
+                                    else threads_for_worker())) as threads:
+        return _run_job(job, threads)
+
+
+def _run_job(job: CampaignJob, threads: int) -> JobOutcome:
+    """`run_job` on ``threads`` numba threads (already set)."""
     started, started_utc = time.perf_counter(), utc_now()
-    threads = set_threads(job.numba_threads if job.numba_threads is not None else threads_for_worker())
     work = Path(job.work_dir)
     seconds: dict[str, float] = {}
     info: dict[str, Any] = {}

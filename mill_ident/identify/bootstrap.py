@@ -75,6 +75,7 @@ from ..model import replay
 from ..model.params import Params
 from ..model.registry import PARAMETERS, ParameterSpec
 from ..model.simulate import LoopSettings
+from ..model.threads import numba_threads
 from ..schema import names
 from . import noise_shape
 from ._settings import check_bool, check_choice, check_float, check_int
@@ -551,16 +552,12 @@ def bootstrap(campaign: Campaign, point: "FitResult", settings: IntervalSettings
     results: list[dict[str, float] | str] = [""] * n
     done = 0
     if workers == 1:
-        threads_before = numba.get_num_threads()
-        try:
-            _single_thread()
+        with numba_threads(1):
             for i in range(n):
                 results[i] = plan.replicate(i)
                 done += 1
                 if progress is not None:
                     progress(done, n)
-        finally:
-            numba.set_num_threads(threads_before)
     else:
         with ThreadPoolExecutor(max_workers=workers, initializer=_single_thread) as pool:
             futures = {pool.submit(plan.replicate, i): i for i in range(n)}
@@ -594,9 +591,7 @@ def replicate_config(point: "FitResult", *, fixed_noise: bool = True) -> "FitCon
     outcome = point.stages.get("dynamic")
     if not fixed_noise or outcome is None or outcome.result is None or config.dynamic.noise_std_V is not None:
         return config
-    levels = outcome.result.diagnostics.get("noise_std_V")
-    values = [float(v) for v in (levels.values() if isinstance(levels, Mapping) else ())
-              if isinstance(v, (int, float)) and math.isfinite(v) and v > 0]
+    values = [v for v in outcome.result.noise_std_V.values() if math.isfinite(v) and v > 0]
     if not values:
         return config
     return replace(config, dynamic=replace(config.dynamic, noise_std_V=float(np.median(values))))
@@ -662,7 +657,7 @@ def bootstrap_flags(campaign: Campaign, point: "FitResult", intervals: Mapping[s
     """
     if campaign.runs_of("presliding") or point.stages["dynamic"].status != "ok":
         return {}
-    bounds = point.stages["dynamic"].result.diagnostics.get("bounds", {})
+    bounds = point.stages["dynamic"].result.bounds
     flags = {}
     for name in ("sigma0", "sigma1"):
         key = f"friction.{name}"

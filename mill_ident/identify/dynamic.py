@@ -68,7 +68,6 @@ from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, replace
 from typing import Any
 
-import numba
 import numpy as np
 from scipy import stats as _stats
 from scipy.optimize import least_squares
@@ -81,11 +80,13 @@ from ..model.replay import control_substeps
 from ..model.simulate import (DEFAULT_PRESLIDING_MM, LoopSettings, PlantArrays, plant_arrays, simulate_closed_loop,
                               simulate_open_loop)
 from ..model.swarm import open_loop_costs
+from ..model.threads import numba_threads
 from ..schema import names
-from ..units import DAC_BITS, SUBSTEPS_DEFAULT, U_SATURATION_V
+from ..units import U_SATURATION_V
 from . import pso as _pso
 from ._filters import filtered_derivatives, lowpass_zero_phase
-from ._settings import CheckedSettings, InvalidSetting, check_int, setting
+from ._settings import check_type
+from .dynamic_settings import DynamicSettings
 from .presliding import (QUICK_DRIFT_STD_V, PreslidingObjective, burst_basis, burst_statistics, estimate_noise, find_bursts,
                          hold_point, statistic_spread)
 from .pso import SwarmSettings
@@ -118,6 +119,9 @@ NOISE_LEVEL_RELATIVE_STD = 0.25
 STEP_IN_SD = 3.0
 STEP_RELATIVE_MIN = (1e-3, 3e-3, 3e-3)
 STEP_RELATIVE_MAX = 0.2
+#: The presliding runs' central-difference half-steps before `_adapted_steps`, relative to
+#: (sigma0, sigma1, a3_dyn).
+PRESLIDING_RELATIVE_STEPS = (0.02, 0.05, 0.05)
 #: Evaluation budget of the polish in a round on a quick (provisional) noise level.
 INTERIM_POLISH_NFEV = 8
 #: Relative change of the quick noise level that calls for another round on it (before the full one).
@@ -136,93 +140,30 @@ POLISH_COST_TOLERANCE = 0.5
 
 
 @dataclass(frozen=True)
-class DynamicSettings(CheckedSettings):
-    """Settings of the dynamic stage.
+class DynamicRunFit:
+    """One run's outcome in the dynamic stage, at the estimate (`DynamicResult.runs`).
 
-    sigma0_bounds: search range of the bristle stiffness, V/mm. The default [1, 2000] spans
-        pre-sliding displacements (a0+a1)/sigma0 from ~0.2 µm to ~0.4 mm.
-    sigma1_bounds: search range of the bristle damping, V s/mm.
-    a3_dyn_bounds: search range of the negative-direction excess a3', V; None: [0, a0 + a1]
-        of the static stage (at most doubling the breakaway force in the negative direction).
-    swarm: the particle swarm (`SwarmSettings`, eq. 34-36; 20 particles and 200 iterations in
-        the dissertation).
-    presliding_particles, presliding_iterations: with a presliding run the swarm only screens
-        (each particle a closed-loop replay; the polish finishes): at most this many particles
-        and iterations of ``swarm``, without its stall stop.
-    members: M, closed-loop replays per candidate of a presliding run (common random numbers).
-    final_members: M of the last round (more members smooth the cost the polish ends on: the
-        fit's scatter over common-random-number draws halves from 4 to 8).
-    weight_members: independent replays that give the weights and the score covariance.
-    noise_std_V: process-noise level of the presliding replays, V per sample; None: estimated
-        per run (EKF maximum likelihood, `model.ensemble.estimate_process_noise`).
-    release_static: refine a0 and a1 with the static stage's result as a Gaussian prior (its
-        estimate and standard deviation) inside a band; None: only with a presliding run. Off
-        by default: on the twins it moved them away from the truth as often as towards it and
-        did not improve sigma0, sigma1 (experiments/README.md, "Dynamic stage recovery").
-    release_band_se: half-width of that band, in the static stage's standard deviations.
-    dac_bits: the rig's DAC word length in the presliding replays (0: none).
-    swarm_search: run the swarm (unless `fit_dynamic` gets a ``start``); False starts the polish
-        from the seed particle.
-    polish: least-squares polish after the swarm. polish_max_nfev: its evaluation budget.
-    rounds: with a presliding run, at most this many rounds of (noise level, weights and
-        open-loop normalisations at the current estimate; polish from it). The EKF's level
-        depends on the estimate it is taken at, so interim rounds on the quick level (drift
-        held at `presliding.QUICK_DRIFT_STD_V`; M members, forward differences, a short
-        budget) follow while it moves by more than `QUICK_ROUND_TOLERANCE`; the last round
-        runs on the full level with ``final_members`` and central differences.
-    estimate_drift: the full level estimates the EKF's drift jointly with the white level (about
-        ten times the filter passes; the quick level is 20-50 % low on the study's twins);
-        False keeps the quick one.
-    substeps: integrator sub-steps per sample (the same scheme as the twin and validation).
-    log_sigma0: let the swarm search log10(sigma0) instead of sigma0 (the position responds to
-        1/sigma0, so a log axis spreads the particles evenly over pre-sliding displacements).
-    seed_particle: start one particle at a physical guess (sigma0 = (a0+a1)/1 µm, critically
-        damped bristles, a3' = the static a3), clipped into the box.
-    initial_velocity: "zero" (the run starts at rest, as the dynamic experiment does) or
-        "encoder" (slope of a line through the first ``initial_velocity_samples`` positions).
-    initial_velocity_samples: samples used by "encoder".
-    stuck_speed_mm_s: |v| below which a simulated sample counts as stuck (diagnostics).
-    sensitivity_step: relative parameter change of the sensitivity report and of the open-loop
-        runs' Jacobian (0.1 = +-10 %).
-    threads: numba threads for the swarm (None: numba's current setting); restored afterwards.
+    file: the run's file; kind: "dynamic" (open loop, eq. 33) or "presliding" (closed loop);
+    n_samples: its samples. cost: its term of the joint cost J (normalised: a chi-square, 1).
+    An open-loop run's sse_mm2 (g_j = sum_k (x_k - x'_k)^2 of eq. 33, mm^2) and
+    rms_position_error_mm (sqrt(g_j / n_samples), mm); a presliding run's chi2 (sum_i w_i
+    (s_d,i - s̄_i)^2 over its burst statistics, 1), n_statistics (6 per burst), burst_chi2
+    (each burst's share of chi2, 1), hold_point_mm (the held position x0, mm) and noise_std_V
+    (the process-noise level its replays ran with, V per sample). None (or empty) where a field
+    does not apply to the run's kind.
     """
 
-    sigma0_bounds: tuple[float, float] = setting((1.0, 2000.0), "interval")  # low > 0 too
-    sigma1_bounds: tuple[float, float] = setting((0.0, 5.0), "interval", minimum=0.0)
-    a3_dyn_bounds: tuple[float, float] | None = setting(None, "interval", optional=True, minimum=0.0)
-    swarm: SwarmSettings = setting(SwarmSettings(), "type", kind=SwarmSettings)
-    presliding_particles: int = setting(12, "int", minimum=2)
-    presliding_iterations: int = setting(20, "int", minimum=1)
-    members: int = setting(4, "int", minimum=1)
-    final_members: int = setting(8, "int", minimum=1)
-    weight_members: int = setting(48, "int", minimum=8)
-    noise_std_V: float | None = setting(None, "float", optional=True, minimum=0.0)
-    release_static: bool | None = setting(False, "bool", optional=True)
-    release_band_se: float = setting(5.0, "float", minimum=0.0, strict_minimum=True)
-    dac_bits: int = setting(DAC_BITS, "int", minimum=0)
-    swarm_search: bool = setting(True, "bool")
-    polish: bool = setting(True, "bool")
-    polish_max_nfev: int = setting(25, "int", minimum=1)
-    rounds: int = setting(5, "int", minimum=1)
-    estimate_drift: bool = setting(True, "bool")
-    substeps: int = setting(SUBSTEPS_DEFAULT, "int", minimum=1)
-    log_sigma0: bool = setting(True, "bool")
-    seed_particle: bool = setting(True, "bool")
-    initial_velocity: str = setting("zero", "choice", choices=("zero", "encoder"))
-    initial_velocity_samples: int = setting(20, "int", minimum=2)
-    stuck_speed_mm_s: float = setting(0.1, "float", minimum=0.0)
-    sensitivity_step: float = setting(0.1, "float", minimum=0.0, maximum=1.0, strict_minimum=True,
-                                      strict_maximum=True)
-    threads: int | None = None  # checked in __post_init__: its maximum is numba's thread count when built
-
-    def __post_init__(self) -> None:
-        super().__post_init__()
-        owner = type(self).__name__
-        if not self.sigma0_bounds[0] > 0:
-            raise InvalidSetting(owner, "sigma0_bounds", f"must have low > 0 (the bristle stiffness must stay > 0), "
-                                                         f"got {self.sigma0_bounds!r}")
-        if self.threads is not None:
-            check_int(owner, "threads", self.threads, minimum=1, maximum=numba.config.NUMBA_NUM_THREADS)
+    file: str
+    kind: str
+    n_samples: int
+    cost: float
+    sse_mm2: float | None = None
+    rms_position_error_mm: float | None = None
+    chi2: float | None = None
+    n_statistics: int | None = None
+    burst_chi2: tuple[float, ...] = ()
+    hold_point_mm: float | None = None
+    noise_std_V: float | None = None
 
 
 @dataclass(frozen=True, eq=False, kw_only=True)
@@ -235,11 +176,31 @@ class DynamicResult(StageResult):
     set, the static part from the base it was fitted on (a0, a1 as released, if they were).
     pso: the swarm's own result, its ``x`` in the physical units above. released: the static
     parameters (a0, a1) the stage refined, their values in ``friction`` (diagnostics "released").
+
+    The fields other modules read (the diagnostics dict says the same for people):
+    runs: each fitted run's outcome (`DynamicRunFit`), open-loop runs first, then presliding.
+    runs_used: the files of the runs fitted, in the order the stage was given them.
+    bounds: the search box per fitted parameter (plain name -> (low, high): sigma0 V/mm, sigma1
+    V s/mm, a3_dyn V, a released a0, a1 V). at_bounds: the parameters of sigma0, sigma1,
+    a3_dyn that ended on an edge of it. noise_std_V: each presliding run's process-noise level
+    (file -> V per sample; empty without a presliding run). joint_cost: J at the estimate
+    (a chi-square, 1; the swarm's eq. 33 in mm^2 is ``pso.fun``).
     """
 
     friction: FrictionParams
     pso: _pso.PSOResult
     released: tuple[str, ...] = ()
+    runs: tuple[DynamicRunFit, ...]
+    runs_used: tuple[str, ...]
+    bounds: Mapping[str, tuple[float, float]]
+    at_bounds: tuple[str, ...]
+    noise_std_V: Mapping[str, float]
+    joint_cost: float
+
+    @property
+    def rms_position_error_mm(self) -> float | None:
+        """The first open-loop run's RMS position error (mm; its stick-slip figure), None without one."""
+        return next((r.rms_position_error_mm for r in self.runs if r.kind == "dynamic"), None)
 
     @property
     def sigma0(self) -> float:
@@ -322,8 +283,7 @@ def _check_common(base: Params, settings: DynamicSettings) -> None:
         raise StageError("dynamic stage needs the motor constant K (rigid stage) in 'base'")
     if base.friction is None:
         raise StageError("dynamic stage needs the static friction a0, a1, v0, a2, a3 (static stage) in 'base'")
-    if not isinstance(settings, DynamicSettings):
-        raise StageError(f"settings must be a DynamicSettings, got {type(settings).__name__}")
+    check_type("fit_dynamic", "settings", settings, DynamicSettings)
 
 
 def _check_run(run: Run, *, closed_loop: bool) -> None:
@@ -829,6 +789,854 @@ def _friction_proxy(u: np.ndarray, x: np.ndarray, sample_time: float, K: float, 
     return u_f - a / K - offset
 
 
+# --- fit_dynamic in steps: setup -> screen -> rounds -> consistency -> sensitivity, covariance ---
+# --- -> outputs -> result; each step a function of the problem and the steps before it ----------
+
+class _Clock:
+    """The stage's wall times (diagnostics "seconds": s per step, "wall_time_s": s in all)."""
+
+    def __init__(self) -> None:
+        self.started = self.last = time.perf_counter()
+        self.seconds: dict[str, float] = {}
+
+    def tick(self, label: str) -> None:
+        """Record the seconds since the previous tick under ``label``."""
+        now = time.perf_counter()
+        self.seconds[label] = round(now - self.last, 3)
+        self.last = now
+
+    def elapsed(self) -> float:
+        """Seconds since the stage started."""
+        return time.perf_counter() - self.started
+
+
+@dataclass(frozen=True, eq=False)
+class DynamicProblem:
+    """What every step of `fit_dynamic` works on, fixed once by `_setup`.
+
+    runs: the runs fitted, in the order given; open_runs the ``dynamic`` (open-loop) ones,
+    presliding_runs the ``presliding`` ones. base: what the stage holds (K, offset, ripple,
+    static friction). settings: `DynamicSettings`. upstream: the finite positive standard
+    deviations of what it holds, by qualified name ("motor.K", "friction.a0", ...; each in its
+    parameter's unit). released: the static parameters it refines (a0, a1; V). bounds: the
+    box of theta = (sigma0 V/mm, sigma1 V s/mm, a3_dyn V, released ... V), (low, high) per
+    parameter; lo, hi: the same as arrays. prior: the released parameters' Gaussian prior
+    (`JointObjective` fields prior_index, prior_centre V, prior_std V). open_loop: each
+    open-loop run's eq. 33 (`DynamicObjective`); presliding: each presliding run's ensemble
+    cost (`PreslidingObjective`: its M common-random-number members drawn, weights 1).
+    notes: what the setup has to say (a parameter it could not release). rng: the generator
+    every draw of the stage comes from. start: the warm start (plain names -> values) or None.
+    intervals: compute the covariance, intervals and flags. progress: the swarm's callback.
+    """
+
+    runs: tuple[Run, ...]
+    open_runs: tuple[Run, ...]
+    presliding_runs: tuple[Run, ...]
+    base: Params
+    settings: DynamicSettings
+    upstream: Mapping[str, float]
+    released: tuple[str, ...]
+    bounds: tuple[tuple[float, float], ...]
+    lo: np.ndarray
+    hi: np.ndarray
+    prior: Mapping[str, tuple[float, ...]]
+    open_loop: tuple[DynamicObjective, ...]
+    presliding: tuple[PreslidingObjective, ...]
+    notes: tuple[str, ...]
+    rng: np.random.Generator
+    start: Mapping[str, float] | None
+    intervals: bool
+    progress: Callable[[int, int], Any] | None
+
+    @property
+    def parameters(self) -> tuple[str, ...]:
+        """The plant slots theta sets: PLANT_PARAMETERS, then the released parameters."""
+        return PLANT_PARAMETERS + self.released
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        """Theta's plain parameter names: PARAM_NAMES, then the released parameters."""
+        return PARAM_NAMES + self.released
+
+    @property
+    def have_presliding(self) -> bool:
+        """The campaign has a presliding run."""
+        return bool(self.presliding_runs)
+
+    def static_values(self) -> list[float]:
+        """The released parameters' values from the static stage (V)."""
+        return [float(getattr(self.base.friction, name)) for name in self.released]
+
+
+def _checked_runs(runs: Run | Sequence[Run], base: Params, settings: DynamicSettings) -> tuple[Run, ...]:
+    """The runs as a tuple, after checking them, ``base`` and ``settings`` (StageError naming what is wrong)."""
+    run_list = [runs] if isinstance(runs, Run) else list(runs)
+    _check_common(base, settings)
+    if not run_list:
+        raise StageError("dynamic stage: no dynamic or presliding run to fit")
+    for run in run_list:
+        if run.kind not in ("dynamic", "presliding"):
+            raise StageError(f"{run.file}: the dynamic stage fits 'dynamic' and 'presliding' runs, not {run.kind!r}")
+        _check_run(run, closed_loop=run.kind == "presliding")
+    return tuple(run_list)
+
+
+def _release(base: Params, settings: DynamicSettings, upstream: Mapping[str, float], have_presliding: bool):
+    """(theta's box, the static parameters released, a note per one that could not be).
+
+    The box is `search_bounds` and, per released a0, a1 (`DynamicSettings.release_static`),
+    +- ``release_band_se`` static standard deviations about the static value (V, above 1e-9).
+    """
+    release = settings.release_static if settings.release_static is not None else have_presliding
+    bounds = search_bounds(base, settings)
+    released: list[str] = []
+    notes: list[str] = []
+    if release:
+        for name in RELEASABLE:
+            sd = upstream.get(f"friction.{name}")
+            if sd is None:
+                notes.append(f"{name} not released: the static stage gave no standard deviation")
+                continue
+            value = float(getattr(base.friction, name))
+            half = settings.release_band_se * sd
+            bounds.append((max(value - half, 1e-9), value + half))
+            released.append(name)
+    return tuple(bounds), tuple(released), tuple(notes)
+
+
+def _setup(runs: Run | Sequence[Run], base: Params, settings: DynamicSettings, rng: np.random.Generator | int,
+           upstream_std: Mapping[str, float | None] | None, encoder_resolution: float | None, intervals: bool,
+           start: Mapping[str, float] | None, progress: Callable[[int, int], Any] | None) -> DynamicProblem:
+    """Check the inputs and fix the `DynamicProblem` (`fit_dynamic`'s arguments, same meaning).
+
+    Draws each presliding run's M = ``settings.members`` common-random-number members
+    (standard normal, one row per member) from ``rng``, in the runs' order: the stage's first draws.
+    """
+    run_list = _checked_runs(runs, base, settings)
+    open_runs = tuple(r for r in run_list if r.kind == "dynamic")
+    pres_runs = tuple(r for r in run_list if r.kind == "presliding")
+    upstream = {k: float(v) for k, v in (upstream_std or {}).items() if v is not None and math.isfinite(v) and v > 0}
+    bounds, released, notes = _release(base, settings, upstream, bool(pres_runs))
+    parameters = PLANT_PARAMETERS + released
+    fr = base.friction
+    prior = {"prior_index": tuple(range(len(PLANT_PARAMETERS), len(parameters))),
+             "prior_centre": tuple(float(getattr(fr, name)) for name in released),
+             "prior_std": tuple(upstream[f"friction.{name}"] for name in released)}
+    plant = _base_plant(base)
+    resolution = _encoder_resolution(pres_runs, encoder_resolution) if pres_runs else 0.0
+    open_objs = tuple(dynamic_cost(r, base, settings, parameters=parameters) for r in open_runs)
+    generator = rng if isinstance(rng, np.random.Generator) else np.random.default_rng(rng)
+    members = int(settings.members)
+    pres_objs = tuple(_presliding_objective(r, plant, parameters, settings, resolution,
+                                            generator.standard_normal((members, r.n_samples))) for r in pres_runs)
+    return DynamicProblem(runs=run_list, open_runs=open_runs, presliding_runs=pres_runs, base=base, settings=settings,
+                          upstream=upstream, released=released, bounds=bounds, lo=np.array([b[0] for b in bounds]),
+                          hi=np.array([b[1] for b in bounds]), prior=prior, open_loop=open_objs,
+                          presliding=pres_objs, notes=notes, rng=generator, start=start, intervals=bool(intervals),
+                          progress=progress)
+
+
+# --- step 1: the screening swarm ------------------------------------------------------------------
+
+@dataclass(frozen=True, eq=False)
+class _Screened:
+    """The swarm's outcome (`_screen`).
+
+    theta: its estimate (sigma0 V/mm, sigma1 V s/mm, a3_dyn V; the released parameters at their
+    static values). swarm: its `PSOResult`, ``x`` in those units. seed_noise_std_V: each
+    presliding run's quick noise level at the seed (V per sample) its weights used; empty when
+    the swarm did not run.
+    """
+
+    theta: np.ndarray
+    swarm: _pso.PSOResult
+    seed_noise_std_V: tuple[float, ...] = ()
+
+
+def _seed_points(problem: DynamicProblem) -> tuple[np.ndarray, np.ndarray]:
+    """(the swarm's seed particles (1, 3), with the warm start clipped into the box as a second
+    row; theta0: the last of them with the released parameters at their static values)."""
+    seed = _seed(problem.base, problem.bounds[:3], ())
+    if problem.start is not None:
+        extra = np.array([[float(problem.start.get(name, seed[0, k])) for k, name in enumerate(PARAM_NAMES)]])
+        seed = np.vstack([seed, np.clip(extra, problem.lo[:3], problem.hi[:3])])
+    theta0 = np.concatenate([seed[-1], problem.static_values()])
+    return seed, theta0
+
+
+def _swarm_settings(settings: DynamicSettings, have_presliding: bool) -> SwarmSettings:
+    """``settings.swarm``; with a presliding run at most ``presliding_particles`` particles and
+    ``presliding_iterations`` iterations, without the stall stop (the swarm only screens)."""
+    swarm_settings = settings.swarm
+    if have_presliding:
+        swarm_settings = replace(swarm_settings,
+                                 n_particles=min(swarm_settings.n_particles, settings.presliding_particles),
+                                 max_iter=min(swarm_settings.max_iter, settings.presliding_iterations),
+                                 stall_iterations=max(swarm_settings.stall_iterations,
+                                                      settings.presliding_iterations))
+    return swarm_settings
+
+
+def _screening_cost(problem: DynamicProblem, theta0: np.ndarray) -> tuple[JointObjective, tuple[float, ...]]:
+    """The swarm's cost over (sigma0, sigma1, a3_dyn) with a0, a1 at the static result, and each
+    presliding run's quick noise level at theta0 (V per sample).
+
+    Each presliding run is matched by ONE noise-free replay without quantiser or DAC (a quarter
+    of the ensemble's cost, smooth; biased by a few percent in sigma1, which the polish on the
+    ensemble removes), weighted by an ensemble at theta0 (``weight_members`` records drawn from
+    the rng per run); the open-loop runs' eq. 33 is normalised by c_j at theta0 with a
+    presliding run, by 1 without (the dissertation's eq. 33).
+    """
+    settings = problem.settings
+    screens, levels = [], []
+    for obj, r in zip(problem.presliding, problem.presliding_runs):
+        ideal = LoopSettings(encoder_resolution=0.0, dac_bits=0, substeps=int(settings.substeps),
+                             u_saturation=obj.rig.u_saturation)  # the run's drive limit
+        q, _, _ = _noise_level(obj, r, theta0, settings, quick=True)
+        w, _ = _weights(obj.with_(noise_std_V=q), theta0, problem.rng, settings.weight_members)
+        screens.append(obj.with_(parameters=PLANT_PARAMETERS, weights=w, noise_std_V=0.0, rig=ideal,
+                                 noise=np.zeros((1, r.n_samples))))
+        levels.append(q)
+    scales0 = ([c for c, _, _ in _open_loop_scales(problem.open_loop, theta0)] if problem.have_presliding
+               else [1.0] * len(problem.open_loop))
+    scales0 = [c if math.isfinite(c) else 1.0 for c in scales0]
+    screen = JointObjective(PLANT_PARAMETERS, tuple(replace(o, parameters=PLANT_PARAMETERS) for o in problem.open_loop),
+                            tuple(scales0), tuple(screens))
+    return screen, tuple(levels)
+
+
+def _swarm(problem: DynamicProblem, seed: np.ndarray, theta0: np.ndarray, clock: _Clock) -> _Screened:
+    """The particle swarm (eq. 34-36) on `_screening_cost`, over log10(sigma0) when
+    ``settings.log_sigma0``; StageError when no particle got a finite cost."""
+    settings, lo, hi = problem.settings, problem.lo, problem.hi
+    swarm_settings = _swarm_settings(settings, problem.have_presliding)
+    log = settings.log_sigma0
+    screen, levels = _screening_cost(problem, theta0)
+
+    def report(state: _pso.SwarmState) -> None:
+        if problem.progress is not None:
+            problem.progress(state.iteration, swarm_settings.max_iter)
+
+    box = [tuple(b) for b in problem.bounds[:3]]
+    if log:
+        box[0] = (math.log10(problem.bounds[0][0]), math.log10(problem.bounds[0][1]))
+    init = _to_search(seed, log) if settings.seed_particle else None
+    clock.tick("screen_setup")
+    swarm = _pso.minimize_pso(lambda p: screen(_to_physical(p, log)), box, **swarm_settings.kwargs(),
+                              rng=problem.rng, init=init, callback=report)
+    if not math.isfinite(swarm.fun):
+        raise StageError(f"dynamic stage: the swarm found no finite cost ({swarm.message}); every "
+                         f"simulation diverged — check K, the static friction and the bounds")
+    theta = np.concatenate([np.clip(_to_physical(swarm.x, log), lo[:3], hi[:3]), problem.static_values()])
+    swarm = replace(swarm, x=theta[:3].copy(),
+                    settings={**swarm.settings, "search_space": ("log10(sigma0)" if log else "sigma0")
+                              + ", sigma1, a3_dyn",
+                              "cost": ("presliding runs against one noise-free replay each, open-loop "
+                                       "runs eq. 33 normalised at the seed" if problem.have_presliding
+                                       else "eq. 33")})
+    return _Screened(theta=theta, swarm=swarm, seed_noise_std_V=levels)
+
+
+def _screen(problem: DynamicProblem, clock: _Clock) -> _Screened:
+    """The swarm (`DynamicSettings.swarm_search`, no warm start), or the seed / warm start as it is."""
+    seed, theta0 = _seed_points(problem)
+    if problem.settings.swarm_search and problem.start is None:
+        return _swarm(problem, seed, theta0, clock)
+    swarm = _pso.PSOResult(x=theta0[:3].copy(), fun=math.nan, success=True,
+                           message="no swarm: the polish started from the warm start or the seed",
+                           nfev=0, nit=0, history=np.zeros(0), settings={"search": "warm start"})
+    return _Screened(theta=theta0.copy(), swarm=swarm)
+
+
+# --- step 2: the rounds (noise level, weights, normalisations; polish) -----------------------------
+
+@dataclass(frozen=True, eq=False)
+class _Refined:
+    """After the rounds (`_rounds`).
+
+    theta: the estimate. joint: the last round's `JointObjective` (its presliding
+    runs at the last noise level, weights and members). spreads: each presliding run's
+    independent records (weight_members, 6 B) at its last weights. open_stats: each open-loop
+    run's (c_j mm^2, s_j^2 mm^2, tau_j samples) at the last round's start. rounds: the rounds'
+    records (diagnostics "rounds"). levels: each presliding run's last (noise V, drift V or None,
+    nll or None); level: their kind ("quick", "full", "given"). steps_open, steps_presliding:
+    the finite-difference half-steps at theta (physical units; the presliding ones adapted).
+    """
+
+    theta: np.ndarray
+    joint: JointObjective
+    spreads: tuple[np.ndarray, ...]
+    open_stats: tuple[tuple[float, float, float], ...]
+    rounds: tuple[dict[str, Any], ...]
+    levels: tuple[tuple[float, float | None, float | None], ...]
+    level: str
+    steps_open: np.ndarray
+    steps_presliding: np.ndarray
+
+
+def _difference_steps(problem: DynamicProblem, theta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(open-loop, presliding) central-difference half-steps at theta, before adaptation (`_steps`):
+    ``sensitivity_step`` and `PRESLIDING_RELATIVE_STEPS` of the values."""
+    relative_open = [problem.settings.sensitivity_step] * 3
+    steps_open = _steps(theta, problem.parameters, problem.lo, problem.hi, relative_open, problem.upstream)
+    steps_pres = _steps(theta, problem.parameters, problem.lo, problem.hi, PRESLIDING_RELATIVE_STEPS,
+                        problem.upstream)
+    return steps_open, steps_pres
+
+
+def _final_round(problem: DynamicProblem, presliding: list[PreslidingObjective], levels: list[tuple], level: str,
+                 theta: np.ndarray) -> tuple[list[PreslidingObjective], list[tuple], str]:
+    """The last round's (presliding runs, levels, level kind): the full noise level at theta when
+    ``estimate_drift`` (in place of a quick one), and ``final_members - members`` more members
+    per run drawn from the rng (a smoother cost)."""
+    settings = problem.settings
+    if settings.estimate_drift and level == "quick":
+        levels = [_noise_level(obj, r, theta, settings) for obj, r in zip(presliding, problem.presliding_runs)]
+        level = "full"
+    extra = settings.final_members - settings.members
+    if extra > 0:
+        presliding = [obj.with_(noise=np.vstack([obj.noise, problem.rng.standard_normal((extra, r.n_samples))]))
+                      for obj, r in zip(presliding, problem.presliding_runs)]
+    return presliding, levels, level
+
+
+def _reweighted(problem: DynamicProblem, presliding: list[PreslidingObjective], levels: Sequence[tuple],
+                theta: np.ndarray) -> tuple[list[PreslidingObjective], list[np.ndarray]]:
+    """Each presliding run at its level ``levels[i][0]`` (V) with its weights 1/var at theta
+    (``weight_members`` independent records from the rng), and those records' statistics."""
+    out, spreads = [], []
+    for obj, (q, _, _) in zip(presliding, levels):
+        obj = obj.with_(noise_std_V=q)
+        w, spread = _weights(obj, theta, problem.rng, problem.settings.weight_members)
+        out.append(obj.with_(weights=w))
+        spreads.append(spread)
+    return out, spreads
+
+
+def _round_objective(problem: DynamicProblem, presliding: Sequence[PreslidingObjective],
+                     theta: np.ndarray) -> tuple[JointObjective, list[tuple[float, float, float]]]:
+    """J of a round: the open-loop runs normalised by c_j = s_j^2 tau_j at theta (1 where the run
+    diverged there), and each open-loop run's (c_j, s_j^2, tau_j)."""
+    open_stats = _open_loop_scales(problem.open_loop, theta)
+    scales = [c if math.isfinite(c) else 1.0 for c, _, _ in open_stats]
+    joint = JointObjective(problem.parameters, problem.open_loop, tuple(scales), tuple(presliding), **problem.prior)
+    return joint, open_stats
+
+
+def _rounds(problem: DynamicProblem, screened: _Screened, clock: _Clock) -> _Refined:
+    """The rounds of `DynamicSettings.rounds`: the noise level, the weights and the open-loop
+    normalisations at the current estimate, then the polish from it; quick levels while they
+    move by more than `QUICK_ROUND_TOLERANCE`, then a last round on the full one."""
+    settings = problem.settings
+    theta = screened.theta.copy()
+    presliding = list(problem.presliding)
+    levels = [_noise_level(obj, r, theta, settings, quick=True) for obj, r in zip(presliding, problem.presliding_runs)]
+    level = "quick" if settings.noise_std_V is None else "given"
+    final = not presliding or settings.noise_std_V is not None
+    adapted = None
+    records: list[dict[str, Any]] = []
+    for round_index in range(settings.rounds):
+        final = final or round_index == settings.rounds - 1
+        if final and presliding:
+            presliding, levels, level = _final_round(problem, presliding, levels, level, theta)
+        presliding, spreads = _reweighted(problem, presliding, levels, theta)
+        joint, open_stats = _round_objective(problem, presliding, theta)
+        cost = float(joint(theta[None, :])[0])
+        steps_open, steps_pres = _difference_steps(problem, theta)
+        if presliding:
+            adapted = (_adapted_steps(joint, theta, steps_open, steps_pres, problem.lo, problem.hi)
+                       if adapted is None or final else adapted)
+            steps_pres = adapted
+        record: dict[str, Any] = {"start": {n: float(v) for n, v in zip(problem.names, theta)},
+                                  "noise_std_V": [o.noise_std_V for o in presliding], "level": level,
+                                  "members": [o.members for o in presliding], "cost": cost}
+        if settings.polish:
+            # a round on a provisional (quick) level only needs to bring the estimate near
+            budget = settings.polish_max_nfev if final else min(INTERIM_POLISH_NFEV, settings.polish_max_nfev)
+            theta, _, polish_info = _polish(joint, theta, problem.lo, problem.hi, steps_open, steps_pres, budget,
+                                            central=final)
+            record["polish"] = {**polish_info, "ran": True}
+        records.append(record)
+        clock.tick(f"round{round_index}")
+        if final:
+            break
+        new = [_noise_level(obj, r, theta, settings, quick=True) for obj, r in zip(presliding, problem.presliding_runs)]
+        record["noise_std_V_after"] = [lv[0] for lv in new]
+        final = _moved(new, presliding) <= QUICK_ROUND_TOLERANCE
+        levels = new
+    steps_open, steps_pres = _difference_steps(problem, theta)
+    if presliding:
+        steps_pres = _adapted_steps(joint, theta, steps_open, steps_pres, problem.lo, problem.hi)
+    return _Refined(theta=theta, joint=joint, spreads=tuple(spreads), open_stats=tuple(open_stats),
+                    rounds=tuple(records), levels=tuple(levels), level=level, steps_open=steps_open,
+                    steps_presliding=steps_pres)
+
+
+# --- step 3: the consistency test of the open-loop runs --------------------------------------------
+
+@dataclass(frozen=True, eq=False)
+class _Consistent:
+    """After the consistency test (`_consistency`).
+
+    theta: the estimate; cost: J there; run_costs: each run's term of J (`JointObjective.costs`
+    order). joint: J with the inconsistent runs' c_j scaled. jac, res: the runs' weighted
+    Jacobians and residuals at theta (`_jacobians`; None when neither the test nor the
+    intervals need them). tests: per open-loop run (file, score T_j, threshold, scale_factor).
+    after_consistency: the polish after the rescaling (`_polish`'s info), or None.
+    """
+
+    theta: np.ndarray
+    cost: float
+    run_costs: np.ndarray
+    joint: JointObjective
+    jac: list[np.ndarray] | None
+    res: list[np.ndarray] | None
+    tests: tuple[dict[str, Any], ...]
+    after_consistency: dict[str, Any] | None
+
+
+def _consistency_tests(problem: DynamicProblem, jac: Sequence[np.ndarray], res: Sequence[np.ndarray]):
+    """Per open-loop run: its score statistic T_j = g'_j H_j^-1 g'_j (Gauss-Newton) against the
+    chi-square quantile `CONSISTENCY_QUANTILE` of p degrees of freedom, and the Birge ratio T_j / p
+    its c_j is scaled by where T_j exceeds it (1 elsewhere)."""
+    p = len(problem.parameters)
+    threshold = float(_stats.chi2.ppf(CONSISTENCY_QUANTILE, p))
+    out = []
+    for j, obj in enumerate(problem.open_loop):
+        g = jac[j].T @ res[j]
+        h = jac[j].T @ jac[j]
+        score = float(g @ np.linalg.pinv(h) @ g) if np.all(np.isfinite(h)) else math.nan
+        factor = score / p if math.isfinite(score) and score > threshold else 1.0
+        out.append({"file": obj.file, "score": score, "threshold": threshold, "scale_factor": factor})
+    return tuple(out)
+
+
+def _consistency(problem: DynamicProblem, refined: _Refined) -> _Consistent:
+    """The consistency test (module docstring) when there are open-loop runs and another run:
+    an inconsistent run's c_j is scaled by its Birge ratio and the polish repeated."""
+    theta, joint, lo, hi = refined.theta, refined.joint, problem.lo, problem.hi
+    steps = (refined.steps_open, refined.steps_presliding)
+    tested = bool(problem.open_loop) and joint.n_runs > 1
+    jac = res = None
+    if problem.intervals or tested:
+        jac, res = _jacobians(joint, theta, *steps, lo, hi)
+    tests: tuple[dict[str, Any], ...] = ()
+    again = None
+    if tested:
+        tests = _consistency_tests(problem, jac, res)
+        if any(t["scale_factor"] > 1.0 for t in tests):
+            joint = joint.with_scales([c * t["scale_factor"] if t["scale_factor"] > 1.0 else c
+                                       for c, t in zip(joint.open_loop_scale, tests)])
+            if problem.settings.polish:
+                theta, _, again = _polish(joint, theta, lo, hi, *steps, problem.settings.polish_max_nfev)
+            jac, res = _jacobians(joint, theta, *steps, lo, hi)
+    return _Consistent(theta=theta, cost=float(joint(theta[None, :])[0]), run_costs=joint.costs(theta[None, :])[0],
+                       joint=joint, jac=jac, res=res, tests=tests, after_consistency=again)
+
+
+# --- step 4: sensitivity and covariance ------------------------------------------------------------
+
+def _sensitivity_step(value: float, low: float, high: float, step: float) -> float:
+    """The sensitivity report's change of one parameter: ``step`` of its value, of its box at ~0."""
+    return step * abs(value) if abs(value) > 1e-6 * (high - low) else step * (high - low)
+
+
+def _sensitivity(problem: DynamicProblem, fit: _Consistent) -> tuple[dict[str, Any], list[str]]:
+    """J at +-``sensitivity_step`` about the estimate (diagnostics "sensitivity", relative to J;
+    None where the step leaves the box), and the parameters whose smallest such rise is below
+    `WEAK_SENSITIVITY` ("insensitive")."""
+    theta, cost, lo, hi = fit.theta, fit.cost, problem.lo, problem.hi
+    step = problem.settings.sensitivity_step
+    trials, inside = [], []
+    for k in range(3):
+        for sign in (-1.0, 1.0):
+            trial = theta.copy()
+            trial[k] = theta[k] + sign * _sensitivity_step(theta[k], lo[k], hi[k], step)
+            inside.append(bool(lo[k] <= trial[k] <= hi[k]))
+            trials.append(trial if inside[-1] else theta.copy())
+    trial_costs = fit.joint(np.array(trials))
+    sensitivity: dict[str, Any] = {}
+    insensitive = []
+    floor = max(cost, 1e-300)
+    for k, name in enumerate(PARAM_NAMES):
+        sides = [(float(trial_costs[2 * k + s]) - cost) / floor if inside[2 * k + s] else None for s in (0, 1)]
+        sensitivity[name] = {"step": float(_sensitivity_step(theta[k], lo[k], hi[k], step)),
+                             "relative_cost_increase_minus": sides[0], "relative_cost_increase_plus": sides[1]}
+        taken = [v for v in sides if v is not None]
+        if not taken or min(taken) < WEAK_SENSITIVITY:
+            insensitive.append(name)
+    return sensitivity, insensitive
+
+
+@dataclass(frozen=True)
+class _Covariance:
+    """The delta method's outcome (`_covariance`): standard deviations (plain name -> value in
+    its unit, None where not determined), 0.95 intervals, poorly_determined, and diagnostics
+    "covariance" (empty without intervals)."""
+
+    uncertainty: dict[str, float | None]
+    intervals: dict[str, tuple[float, float]]
+    flags: dict[str, str]
+    info: dict[str, Any]
+
+
+def _meat(problem: DynamicProblem, fit: _Consistent, spreads: Sequence[np.ndarray]):
+    """The sandwich's B (module docstring: open-loop J'J, the prior's J'J, and each presliding
+    run's score covariance times (1 + c/M) and its chi-square factor), and those factors per run."""
+    p = len(problem.parameters)
+    n_open = len(problem.open_loop)
+    jac, res = fit.jac, fit.res
+    meat = np.zeros((p, p))
+    for j in range(n_open):
+        meat += jac[j].T @ jac[j]
+    if fit.joint.prior_index:  # the static stage's errors of the released parameters
+        meat += jac[-1].T @ jac[-1]
+    scale_factors = {}
+    for i, obj in enumerate(fit.joint.presliding):
+        jp = jac[n_open + i]
+        scores = (spreads[i] - spreads[i].mean(axis=0)) * np.sqrt(obj.weights)
+        g = scores @ jp  # (members, p)
+        # the data vary more than the replays when the noise level or the model is off:
+        # scale by the run's reduced chi-square where it exceeds its expectation (never below 1)
+        expected = (obj.basis.n_stats - p) * (1.0 + 1.0 / obj.members)
+        factor = max(1.0, float(np.sum(res[n_open + i] ** 2)) / expected) if expected > 0 else 1.0
+        scale_factors[obj.file] = factor
+        meat += factor * (1.0 + SIMULATION_VARIANCE_FACTOR / obj.members) * (g.T @ g) / max(g.shape[0] - 1, 1)
+    return meat, scale_factors
+
+
+def _covariance(problem: DynamicProblem, fit: _Consistent, spreads: Sequence[np.ndarray]) -> _Covariance:
+    """Covariance (the sandwich H^-1 B H^-1 plus the held parameters' propagated errors),
+    standard deviations, 0.95 intervals and flags (module docstring); none without intervals."""
+    uncertainty: dict[str, float | None] = {name: None for name in PARAM_NAMES}
+    if not problem.intervals:
+        return _Covariance(uncertainty, {}, {}, {})
+    theta, joint, jac, lo, hi = fit.theta, fit.joint, fit.jac, problem.lo, problem.hi
+    p = len(problem.parameters)
+    h = sum(j.T @ j for j in jac)
+    h_inv, determined = _safe_inverse(h)
+    meat, scale_factors = _meat(problem, fit, spreads)
+    cov = h_inv @ meat @ h_inv if determined.all() else _masked_sandwich(h_inv, meat, determined)
+    propagated, cov = _propagate(joint, theta, jac, h_inv, determined, cov, problem.upstream, problem.released, lo, hi)
+    sd = [math.sqrt(cov[k, k]) if determined[k] and math.isfinite(cov[k, k]) and cov[k, k] >= 0 else None
+          for k in range(p)]
+    dsd = np.array([s if s else np.nan for s in sd])
+    correlation = cov / np.outer(dsd, dsd)
+    correlation[~np.isfinite(correlation)] = 0.0
+    interval_map: dict[str, tuple[float, float]] = {}
+    for k, name in enumerate(PARAM_NAMES):
+        uncertainty[name] = sd[k]
+        iv = _interval(name, float(theta[k]), sd[k], lo[k], hi[k])
+        if iv is not None:
+            interval_map[name] = iv
+    flags = _flags(problem.parameters, theta, sd, {n: interval_map.get(n) for n in PARAM_NAMES}, correlation,
+                   lo, hi, problem.have_presliding, ", ".join(r.file for r in problem.runs))
+    info = {"parameters": list(PARAM_NAMES[:3]) + list(problem.released),
+            "matrix": [[float(v) if math.isfinite(v) else None for v in row] for row in cov],
+            "correlation": correlation.tolist(), "propagated": propagated,
+            "sandwich_members_factor": {o.file: 1.0 + SIMULATION_VARIANCE_FACTOR / o.members
+                                        for o in joint.presliding},
+            "chi2_scale_factor": scale_factors}
+    return _Covariance(uncertainty, interval_map, flags, info)
+
+
+# --- step 5: replays at the estimate: per-run outcomes and artifacts -------------------------------
+
+@dataclass(frozen=True, eq=False)
+class _Outputs:
+    """The replays at the estimate (`_outputs`): fit.h5's artifacts, each run's typed outcome and
+    its diagnostics entry (diagnostics "runs"), and the first open-loop run's legacy block."""
+
+    artifacts: dict[str, np.ndarray]
+    runs: tuple[DynamicRunFit, ...]
+    entries: tuple[dict[str, Any], ...]
+    legacy: dict[str, Any]
+
+
+def _open_loop_legacy(obj: DynamicObjective, x_sim: np.ndarray, v_sim: np.ndarray, sse: float, tau: float,
+                      stuck_speed_mm_s: float) -> dict[str, Any]:
+    """The first open-loop run's numbers at the top of diagnostics (the dissertation's single run)."""
+    n = obj.x_measured.size
+    return {"cost_mm2": sse, "rms_position_error_mm": float(math.sqrt(sse / n)),
+            "max_position_error_mm": float(np.max(np.abs(x_sim - obj.x_measured))),
+            "travel_mm": float(np.ptp(obj.x_measured)),
+            "fraction_stuck": float(np.mean(np.abs(v_sim) < stuck_speed_mm_s)),
+            "stuck_speed_mm_s": float(stuck_speed_mm_s), "n_samples": int(n),
+            "sample_time_s": float(obj.sample_time), "initial_velocity_mm_s": float(obj.v0),
+            "residual_correlation_samples": float(tau)}
+
+
+def _open_loop_artifacts(index: int, obj: DynamicObjective, run: Run, x_sim: np.ndarray,
+                         v_sim: np.ndarray) -> dict[str, np.ndarray]:
+    """fit.h5's series of the ``index``-th open-loop run (the first one's also v_sim)."""
+    if index == 0:
+        return {names.DYNAMIC_T: np.asarray(run.t, dtype=float).copy(), names.DYNAMIC_U: obj.u.copy(),
+                names.DYNAMIC_X_MEASURED: obj.x_measured.copy(), names.DYNAMIC_X_SIMULATED: x_sim,
+                names.DYNAMIC_V_SIMULATED: v_sim}
+    return {names.dynamic_run(names.DYNAMIC_RUN_T, index): np.asarray(run.t, dtype=float).copy(),
+            names.dynamic_run(names.DYNAMIC_RUN_U, index): obj.u.copy(),
+            names.dynamic_run(names.DYNAMIC_RUN_X_MEASURED, index): obj.x_measured.copy(),
+            names.dynamic_run(names.DYNAMIC_RUN_X_SIMULATED, index): x_sim}
+
+
+def _open_loop_outputs(problem: DynamicProblem, refined: _Refined, fit: _Consistent):
+    """(typed outcomes, diagnostics entries, legacy block, artifacts) of the open-loop runs,
+    each re-simulated at the estimate."""
+    runs, entries, legacy, artifacts = [], [], {}, {}
+    for j, (obj, r) in enumerate(zip(problem.open_loop, problem.open_runs)):
+        x_sim, v_sim = obj.simulate(fit.theta)
+        sse = float(np.sum((x_sim - obj.x_measured) ** 2))
+        _, s2, tau = refined.open_stats[j]
+        entries.append({"file": r.file, "kind": "dynamic", "n_samples": int(obj.x_measured.size),
+                        "cost": float(fit.run_costs[j]), "sse_mm2": sse, "scale_mm2": float(fit.joint.open_loop_scale[j]),
+                        "residual_std_mm": float(math.sqrt(s2)) if math.isfinite(s2) else None,
+                        "residual_correlation_samples": float(tau),
+                        "travel_mm": float(np.ptp(obj.x_measured))})
+        runs.append(DynamicRunFit(file=r.file, kind="dynamic", n_samples=int(obj.x_measured.size),
+                                  cost=float(fit.run_costs[j]), sse_mm2=sse,
+                                  rms_position_error_mm=float(math.sqrt(sse / obj.x_measured.size))))
+        if j == 0:
+            legacy = _open_loop_legacy(obj, x_sim, v_sim, sse, tau, problem.settings.stuck_speed_mm_s)
+        artifacts.update(_open_loop_artifacts(j, obj, r, x_sim, v_sim))
+    return runs, entries, legacy, artifacts
+
+
+def _burst_entries(obj: PreslidingObjective, model_stats: np.ndarray, weighted: np.ndarray) -> list[dict[str, Any]]:
+    """Per burst of a presliding run: its geometry, chi-square share and amplitudes [data, model]."""
+    out = []
+    for b_index, b in enumerate(obj.basis.bursts):
+        s = slice(6 * b_index, 6 * b_index + 6)
+        d, m = obj.data_stats[s], model_stats[s]
+        out.append({**b.to_dict(), "chi2": float(np.sum(weighted[s])),
+                    "u1_amplitude_V": [float(math.hypot(d[0], d[1])), float(math.hypot(m[0], m[1]))],
+                    "u3_amplitude_V": [float(math.hypot(d[2], d[3])), float(math.hypot(m[2], m[3]))],
+                    "e1_amplitude_mm": [float(math.hypot(d[4], d[5])), float(math.hypot(m[4], m[5]))]})
+    return out
+
+
+def _presliding_artifacts(problem: DynamicProblem, obj: PreslidingObjective, run: Run, theta: np.ndarray,
+                          ensemble: Any, x_hold: float) -> dict[str, np.ndarray]:
+    """fit.h5's series of a presliding run: the data, the replays' mean, the bursts, and the
+    measured and noise-free model hysteresis (friction V against deflection mm)."""
+    K, offset = float(problem.base.motor.K), float(problem.base.motor.offset)
+    u_mean, x_mean = ensemble.u_V[0].mean(axis=0), ensemble.x_measured_mm[0].mean(axis=0)
+    plant_hat = obj.plant.with_values(dict(zip(problem.parameters, theta)))
+    clean = simulate_closed_loop(plant_hat, sample_time=obj.sample_time_s, reference=obj.reference_mm,
+                                 controller_type=obj.controller_type, **obj.gains,
+                                 settings=LoopSettings(encoder_resolution=0.0, dac_bits=0, substeps=obj.rig.substeps,
+                                                       u_saturation=obj.rig.u_saturation), x0=obj.x0_mm)
+    # the mean acceleration over each held sample (ZOH): the sample's mean friction, no kink spikes
+    a_model = np.append(np.diff(clean.v), 0.0) / obj.sample_time_s
+    a_model[-1] = a_model[-2] if a_model.size > 1 else 0.0
+    u, x = np.asarray(run.u, dtype=float), np.asarray(run.x, dtype=float)
+    return {names.PRESLIDING_T: np.asarray(run.t, dtype=float).copy(), names.PRESLIDING_R: obj.reference_mm.copy(),
+            names.PRESLIDING_X_MEASURED: x.copy(), names.PRESLIDING_X_SIMULATED: x_mean,
+            names.PRESLIDING_U_MEASURED: u.copy(), names.PRESLIDING_U_SIMULATED: u_mean,
+            names.PRESLIDING_BURST_START: np.array([b.start for b in obj.basis.bursts], dtype=np.int64),
+            names.PRESLIDING_BURST_LENGTH: np.array([b.length for b in obj.basis.bursts], dtype=np.int64),
+            names.PRESLIDING_BURST_AMPLITUDE: np.array([b.amplitude_mm for b in obj.basis.bursts]),
+            names.PRESLIDING_FRICTION_MEASURED: _friction_proxy(u, x, obj.sample_time_s, K, offset),
+            names.PRESLIDING_FRICTION_MODEL: clean.u - a_model / K - offset,
+            names.PRESLIDING_DEFLECTION_MODEL: clean.x - x_hold}
+
+
+def _presliding_outputs(problem: DynamicProblem, fit: _Consistent, noise_info: Sequence[Mapping[str, Any]]):
+    """(typed outcomes, diagnostics entries, artifacts) of the presliding runs, each replayed at
+    the estimate by its ensemble."""
+    runs, entries, artifacts = [], [], {}
+    n_open = len(problem.open_loop)
+    for i, (obj, r) in enumerate(zip(fit.joint.presliding, problem.presliding_runs)):
+        ensemble = obj.replay(fit.theta[None, :])
+        model_stats = burst_statistics(ensemble.u_V[0], ensemble.x_measured_mm[0], obj.reference_mm,
+                                       obj.basis).mean(axis=0)
+        weighted = obj.weights * (obj.data_stats - model_stats) ** 2
+        x_hold = hold_point(obj.reference_mm)
+        bursts = _burst_entries(obj, model_stats, weighted)
+        cost = float(fit.run_costs[n_open + i])
+        entries.append({"file": r.file, "kind": "presliding", "n_samples": int(r.n_samples), "cost": cost,
+                        "chi2": float(np.sum(weighted)), "n_statistics": int(obj.basis.n_stats),
+                        "members": obj.members, "weight_members": int(problem.settings.weight_members),
+                        "hold_point_mm": x_hold, "encoder_resolution_mm": float(obj.rig.encoder_resolution),
+                        "dac_bits": int(obj.rig.dac_bits), **noise_info[i], "bursts": bursts,
+                        "burst_statistics": "per burst u1c, u1s, u3c, u3s (V), e1c, e1s (mm) over whole "
+                                            "cycles; amplitudes [data, model]"})
+        runs.append(DynamicRunFit(file=r.file, kind="presliding", n_samples=int(r.n_samples), cost=cost,
+                                  chi2=float(np.sum(weighted)), n_statistics=int(obj.basis.n_stats),
+                                  hold_point_mm=x_hold, noise_std_V=noise_info[i]["noise_std_V"],
+                                  burst_chi2=tuple(b["chi2"] for b in bursts)))
+        group = _presliding_artifacts(problem, obj, r, fit.theta, ensemble, x_hold)
+        artifacts.update({names.presliding_run(k, i): v for k, v in group.items()})
+    return runs, entries, artifacts
+
+
+def _noise_info(screened: _Screened, refined: _Refined) -> list[dict[str, Any]]:
+    """Per presliding run: the quick level at the seed the swarm's weights used (when it ran),
+    and the last round's level (V per sample), drift (V), the EKF's nll and the level's kind."""
+    out = []
+    for i, (q, drift, nll) in enumerate(refined.levels):
+        seed = {"seed_noise_std_V": screened.seed_noise_std_V[i]} if screened.seed_noise_std_V else {}
+        out.append({**seed, "noise_std_V": q, "drift_std_V": drift, "nll": nll, "level": refined.level})
+    return out
+
+
+def _outputs(problem: DynamicProblem, screened: _Screened, refined: _Refined, fit: _Consistent) -> _Outputs:
+    """Every run replayed at the estimate: the swarm's history, then the open-loop runs', then
+    the presliding runs' series and outcomes."""
+    open_runs, open_entries, legacy, open_artifacts = _open_loop_outputs(problem, refined, fit)
+    pres_runs, pres_entries, pres_artifacts = _presliding_outputs(problem, fit, _noise_info(screened, refined))
+    artifacts = {names.DYNAMIC_PSO_HISTORY: np.asarray(screened.swarm.history, dtype=float).copy(),
+                 **open_artifacts, **pres_artifacts}
+    return _Outputs(artifacts=artifacts, runs=tuple(open_runs + pres_runs), entries=tuple(open_entries + pres_entries),
+                    legacy=legacy)
+
+
+# --- step 6: the result ----------------------------------------------------------------------------
+
+@dataclass(frozen=True, eq=False)
+class _Steps:
+    """The outcomes of `fit_dynamic`'s steps, in their order."""
+
+    screened: _Screened
+    refined: _Refined
+    fit: _Consistent
+    sensitivity: dict[str, Any]
+    insensitive: list[str]
+    covariance: _Covariance
+    outputs: _Outputs
+
+
+def _released_entries(problem: DynamicProblem, theta: np.ndarray) -> dict[str, dict[str, Any]]:
+    """diagnostics "released": per released parameter its static and fitted value (V), the
+    change in V and in static standard deviations, and its band."""
+    out = {}
+    for k, name in enumerate(problem.released):
+        value = float(theta[3 + k])
+        static = float(getattr(problem.base.friction, name))
+        sd = problem.upstream[f"friction.{name}"]
+        out[name] = {"static": static, "fitted": value, "change": value - static,
+                     "change_in_static_sd": (value - static) / sd, "band": list(problem.bounds[3 + k])}
+    return out
+
+
+def _notes(problem: DynamicProblem, released: Mapping[str, Mapping[str, Any]]) -> list[str]:
+    """diagnostics "notes": the setup's, and what the release did."""
+    notes = list(problem.notes)
+    if released:
+        notes.append(f"released {', '.join(problem.released)} (the static result as a Gaussian prior, within "
+                     f"±{problem.settings.release_band_se:g} of its standard deviations): "
+                     + "; ".join(f"{n} {d['static']:.6g} -> {d['fitted']:.6g} V ({d['change_in_static_sd']:+.2f} sd)"
+                                 for n, d in released.items()))
+    return notes
+
+
+def _at_bounds(theta: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> list[str]:
+    """The dynamic parameters (sigma0, sigma1, a3_dyn) on an edge of the box (within 1e-9 of its width)."""
+    return [name for k, name in enumerate(PARAM_NAMES)
+            if math.isclose(theta[k], lo[k], abs_tol=1e-9 * (hi[k] - lo[k]))
+            or math.isclose(theta[k], hi[k], abs_tol=1e-9 * (hi[k] - lo[k]))]
+
+
+def _identifiability(problem: DynamicProblem, presliding_um: float, insensitive: Sequence[str],
+                     at_bounds: Sequence[str]) -> str:
+    """diagnostics "identifiability": what determines sigma0, sigma1 and a3_dyn on these runs."""
+    settings = problem.settings
+    note = (f"sigma0 acts through the pre-sliding displacement (a0+a1)/sigma0 = {presliding_um:.3g} µm, sigma1 "
+            f"through the damping of the bristle deflection, a3_dyn through sliding in the negative direction. ")
+    if problem.have_presliding:
+        note += (f"{len(problem.presliding_runs)} presliding run(s) determine them through the per-burst harmonics "
+                 f"of u and r - x against {settings.members} closed-loop replays. ")
+    else:
+        note += ("Without a presliding run only the stick-slip run constrains them, whose noise-free replay the "
+                 "process noise biases: " + ADVICE_PRESLIDING + ". ")
+    note += (f"Changing {', '.join(insensitive)} by ±{100 * settings.sensitivity_step:g}% raises the cost by less "
+             f"than {100 * WEAK_SENSITIVITY:g}%: the runs do not determine it." if insensitive else
+             f"Every parameter changes the cost by at least {100 * WEAK_SENSITIVITY:g}% when moved by "
+             f"±{100 * settings.sensitivity_step:g}%.")
+    if at_bounds:
+        note += (f" {', '.join(at_bounds)} ended on the edge of the search box: the optimum may lie beyond it "
+                 f"(or, at 0, the runs show no effect of it).")
+    return note
+
+
+def _round_records(refined: _Refined, after_consistency: Mapping[str, Any] | None) -> list[dict[str, Any]]:
+    """diagnostics "rounds": the last round's polish also holds the polish after the consistency test."""
+    rounds = list(refined.rounds)
+    if after_consistency is not None:
+        last = rounds[-1]
+        rounds[-1] = {**last, "polish": {**last["polish"], "after_consistency": after_consistency}}
+    return rounds
+
+
+def _diagnostics(problem: DynamicProblem, steps: _Steps, released: dict[str, Any], at_bounds: list[str],
+                 threads: int, clock: _Clock) -> dict[str, Any]:
+    """The stage's diagnostics (params.json ``diagnostics.dynamic``), the legacy block first."""
+    settings, fit, swarm = problem.settings, steps.fit, steps.screened.swarm
+    entries = list(steps.outputs.entries)
+    presliding_um = (problem.base.friction.a0 + problem.base.friction.a1) / fit.theta[0] * 1e3
+    return {
+        **steps.outputs.legacy,
+        "presliding_displacement_um": float(presliding_um),
+        "runs_used": [r.file for r in problem.runs],
+        "runs": entries,
+        "joint_cost": fit.cost,
+        "prior_cost": float(np.sum(fit.joint.prior_residuals(fit.theta[None, :]) ** 2)),
+        "members": int(settings.members) if problem.have_presliding else 0,
+        "final_members": int(max(settings.final_members, settings.members)) if problem.have_presliding else 0,
+        "noise_std_V": {d["file"]: d.get("noise_std_V") for d in entries if d["kind"] == "presliding"},
+        "released": released,
+        "substeps": int(settings.substeps),
+        "evaluations": int(swarm.nfev),
+        "pso_nit": int(swarm.nit),
+        "pso_message": swarm.message,
+        "swarm_estimate": {name: float(v) for name, v in zip(problem.names, steps.screened.theta)},
+        "rounds": _round_records(steps.refined, fit.after_consistency),
+        "consistency": list(fit.tests),
+        "wall_time_s": float(clock.elapsed()),
+        "seconds": clock.seconds,
+        "threads": int(threads),
+        "bounds": {name: [float(b[0]), float(b[1])] for name, b in zip(problem.names, problem.bounds)},
+        "at_bounds": at_bounds,
+        "sensitivity": steps.sensitivity,
+        "insensitive": steps.insensitive,
+        "intervals_method": "delta" if problem.intervals else "none",
+        "covariance": steps.covariance.info,
+        "notes": _notes(problem, released),
+        "identifiability": _identifiability(problem, presliding_um, steps.insensitive, at_bounds),
+    }
+
+
+def _message(swarm: _pso.PSOResult, runs: Sequence[DynamicRunFit], legacy: Mapping[str, Any]) -> str:
+    """The result's one line: the swarm's outcome, each presliding run's chi-square, the position error."""
+    rms_text = (f"position RMS error {1e3 * legacy['rms_position_error_mm']:.3g} µm over "
+                f"{legacy['travel_mm']:.3g} mm of travel" if legacy else "")
+    pres_text = "; ".join(f"{r.file}: chi2 {r.chi2:.4g} over {r.n_statistics} burst statistics"
+                          for r in runs if r.kind == "presliding")
+    return f"swarm: {swarm.message}; " + "; ".join(t for t in (pres_text, rms_text) if t)
+
+
+def _result(problem: DynamicProblem, steps: _Steps, threads: int, clock: _Clock) -> DynamicResult:
+    """The `DynamicResult` of the steps' outcomes."""
+    theta, swarm = steps.fit.theta, steps.screened.swarm
+    values = {name: float(v) for name, v in zip(PARAM_NAMES, theta)}
+    released = _released_entries(problem, theta)
+    friction = replace(problem.base.friction, **values,
+                       **{name: float(theta[3 + k]) for k, name in enumerate(problem.released)})
+    at_bounds = _at_bounds(theta, problem.lo, problem.hi)
+    diagnostics = _diagnostics(problem, steps, released, at_bounds, threads, clock)
+    runs = steps.outputs.runs
+    return DynamicResult(stage="dynamic", success=bool(swarm.success),
+                         message=_message(swarm, runs, steps.outputs.legacy), nit=int(swarm.nit),
+                         nfev=int(swarm.nfev), params=values, uncertainty=steps.covariance.uncertainty,
+                         intervals=steps.covariance.intervals, poorly_determined=steps.covariance.flags,
+                         diagnostics=diagnostics, artifacts=steps.outputs.artifacts, optimiser=swarm_optimiser(swarm),
+                         friction=friction, pso=swarm, released=problem.released, runs=runs,
+                         runs_used=tuple(r.file for r in problem.runs),
+                         bounds={name: (float(b[0]), float(b[1])) for name, b in zip(problem.names, problem.bounds)},
+                         at_bounds=tuple(at_bounds), noise_std_V={r.file: r.noise_std_V for r in runs
+                                                                  if r.kind == "presliding"},
+                         joint_cost=steps.fit.cost)
+
+
 def fit_dynamic(runs: Run | Sequence[Run], base: Params, *, settings: DynamicSettings = DynamicSettings(),
                 rng: np.random.Generator | int, progress: Callable[[int, int], Any] | None = None,
                 upstream_std: Mapping[str, float | None] | None = None,
@@ -876,452 +1684,23 @@ def fit_dynamic(runs: Run | Sequence[Run], base: Params, *, settings: DynamicSet
         ``base`` lacks the rigid or static results, a run or the settings are unusable, or no
         particle produced a finite cost.
     """
-    started = time.perf_counter()
-    timings: dict[str, float] = {}
-    last = [started]
-
-    def _tick(label: str) -> None:
-        now = time.perf_counter()
-        timings[label] = round(now - last[0], 3)
-        last[0] = now
-
-    run_list = [runs] if isinstance(runs, Run) else list(runs)
-    _check_common(base, settings)
-    if not run_list:
-        raise StageError("dynamic stage: no dynamic or presliding run to fit")
-    for run in run_list:
-        if run.kind not in ("dynamic", "presliding"):
-            raise StageError(f"{run.file}: the dynamic stage fits 'dynamic' and 'presliding' runs, not {run.kind!r}")
-        _check_run(run, closed_loop=run.kind == "presliding")
-    open_runs = [r for r in run_list if r.kind == "dynamic"]
-    pres_runs = [r for r in run_list if r.kind == "presliding"]
-    have_presliding = bool(pres_runs)
-    upstream = {k: float(v) for k, v in (upstream_std or {}).items() if v is not None and math.isfinite(v) and v > 0}
-    fr = base.friction
-    notes: list[str] = []
-
-    # what is fitted, and the box
-    release = settings.release_static if settings.release_static is not None else have_presliding
-    released: list[str] = []
-    bounds = search_bounds(base, settings)
-    if release:
-        for name in RELEASABLE:
-            sd = upstream.get(f"friction.{name}")
-            if sd is None:
-                notes.append(f"{name} not released: the static stage gave no standard deviation")
-                continue
-            value = float(getattr(fr, name))
-            half = settings.release_band_se * sd
-            bounds.append((max(value - half, 1e-9), value + half))
-            released.append(name)
-    parameters = PLANT_PARAMETERS + tuple(released)
-    prior = {"prior_index": tuple(range(len(PLANT_PARAMETERS), len(parameters))),
-             "prior_centre": tuple(float(getattr(fr, name)) for name in released),
-             "prior_std": tuple(upstream[f"friction.{name}"] for name in released)}
-    lo = np.array([b[0] for b in bounds])
-    hi = np.array([b[1] for b in bounds])
-    plant = _base_plant(base)
-    resolution = _encoder_resolution(pres_runs, encoder_resolution) if pres_runs else 0.0
-
-    threads_before = numba.get_num_threads()
-    if settings.threads is not None:
-        numba.set_num_threads(int(settings.threads))
-    try:
-        threads = numba.get_num_threads()
-        open_objs = tuple(dynamic_cost(r, base, settings, parameters=parameters) for r in open_runs)
-        members = int(settings.members)
-        generator = rng if isinstance(rng, np.random.Generator) else np.random.default_rng(rng)
-        pres_list = []
-        for r in pres_runs:
-            pres_list.append(_presliding_objective(r, plant, parameters, settings, resolution,
-                                                   generator.standard_normal((members, r.n_samples))))
-        _tick('prep')
-        # The swarm searches (sigma0, sigma1, a3_dyn) with a0, a1 at the static result, on a
-        # screening cost: each presliding run against ONE noise-free replay without quantiser or
-        # DAC (a quarter of the ensemble's cost, smooth; biased by a few percent in sigma1, which
-        # the polish on the ensemble removes), weighted by an ensemble at the seed.
-        swarm_bounds = bounds[:3]
-        seed = _seed(base, swarm_bounds, ())
-        if start is not None:
-            extra = np.array([[float(start.get(name, seed[0, k])) for k, name in enumerate(PARAM_NAMES)]])
-            seed = np.vstack([seed, np.clip(extra, lo[:3], hi[:3])])
-        theta0 = np.concatenate([seed[-1], [float(getattr(fr, name)) for name in released]])
-        noise_info: list[dict[str, Any]] = [{} for _ in pres_list]
-        swarm_settings = settings.swarm
-        if have_presliding:
-            swarm_settings = replace(swarm_settings,
-                                     n_particles=min(swarm_settings.n_particles, settings.presliding_particles),
-                                     max_iter=min(swarm_settings.max_iter, settings.presliding_iterations),
-                                     stall_iterations=max(swarm_settings.stall_iterations,
-                                                          settings.presliding_iterations))
-        log = settings.log_sigma0
-        if settings.swarm_search and start is None:
-            screens = []
-            for i, (obj, r) in enumerate(zip(pres_list, pres_runs)):
-                ideal = LoopSettings(encoder_resolution=0.0, dac_bits=0, substeps=int(settings.substeps),
-                                     u_saturation=obj.rig.u_saturation)  # the run's drive limit
-                q, _, _ = _noise_level(obj, r, theta0, settings, quick=True)
-                w, _ = _weights(obj.with_(noise_std_V=q), theta0, generator, settings.weight_members)
-                screens.append(obj.with_(parameters=PLANT_PARAMETERS, weights=w, noise_std_V=0.0, rig=ideal,
-                                         noise=np.zeros((1, r.n_samples))))
-                noise_info[i]["seed_noise_std_V"] = q
-            scales0 = ([c for c, _, _ in _open_loop_scales(open_objs, theta0)] if have_presliding
-                       else [1.0] * len(open_objs))
-            scales0 = [c if math.isfinite(c) else 1.0 for c in scales0]
-            screen = JointObjective(PLANT_PARAMETERS,
-                                    tuple(replace(o, parameters=PLANT_PARAMETERS) for o in open_objs),
-                                    tuple(scales0), tuple(screens))
-
-            def report(state: _pso.SwarmState) -> None:
-                if progress is not None:
-                    progress(state.iteration, swarm_settings.max_iter)
-
-            box = [tuple(b) for b in swarm_bounds]
-            if log:
-                box[0] = (math.log10(bounds[0][0]), math.log10(bounds[0][1]))
-            init = _to_search(seed, log) if settings.seed_particle else None
-            _tick('screen_setup')
-            swarm = _pso.minimize_pso(lambda p: screen(_to_physical(p, log)), box, **swarm_settings.kwargs(),
-                                      rng=generator, init=init, callback=report)
-            if not math.isfinite(swarm.fun):
-                raise StageError(f"dynamic stage: the swarm found no finite cost ({swarm.message}); every "
-                                 f"simulation diverged — check K, the static friction and the bounds")
-            theta = np.concatenate([np.clip(_to_physical(swarm.x, log), lo[:3], hi[:3]),
-                                    [float(getattr(fr, name)) for name in released]])
-            swarm = replace(swarm, x=theta[:3].copy(),
-                            settings={**swarm.settings, "search_space": ("log10(sigma0)" if log else "sigma0")
-                                      + ", sigma1, a3_dyn",
-                                      "cost": ("presliding runs against one noise-free replay each, open-loop "
-                                               "runs eq. 33 normalised at the seed" if have_presliding
-                                               else "eq. 33")})
-        else:
-            theta = theta0.copy()
-            swarm = _pso.PSOResult(x=theta[:3].copy(), fun=math.nan, success=True,
-                                   message="no swarm: the polish started from the warm start or the seed",
-                                   nfev=0, nit=0, history=np.zeros(0), settings={"search": "warm start"})
-        swarm_theta = theta.copy()
-
-        _tick('swarm')
-        # Rounds: the noise level, the weights and the open-loop normalisations at the current
-        # estimate, then the polish from it (`DynamicSettings.rounds`).
-        relative_pres = [0.02, 0.05, 0.05]
-        relative_open = [settings.sensitivity_step] * 3
-        rounds: list[dict[str, Any]] = []
-        polish_info: dict[str, Any] = {"ran": False}
-        spreads: list[np.ndarray] = []
-        levels = [_noise_level(obj, r, theta, settings, quick=True) for obj, r in zip(pres_list, pres_runs)]
-        phase = "quick" if settings.noise_std_V is None else "given"
-        final = not pres_list or settings.noise_std_V is not None
-        adapted = None
-        for round_index in range(settings.rounds):
-            final = final or round_index == settings.rounds - 1
-            if final and pres_list:
-                if settings.estimate_drift and phase == "quick":
-                    levels = [_noise_level(obj, r, theta, settings) for obj, r in zip(pres_list, pres_runs)]
-                    phase = "full"
-                extra = settings.final_members - settings.members
-                if extra > 0:  # more common random numbers for the last round: a smoother cost
-                    pres_list = [obj.with_(noise=np.vstack([obj.noise, generator.standard_normal((extra, r.n_samples))]))
-                                 for obj, r in zip(pres_list, pres_runs)]
-            spreads = []
-            for i, obj in enumerate(pres_list):
-                q, drift, nll = levels[i]
-                obj = obj.with_(noise_std_V=q)
-                w, spread = _weights(obj, theta, generator, settings.weight_members)
-                pres_list[i] = obj.with_(weights=w)
-                spreads.append(spread)
-                noise_info[i].update(noise_std_V=q, drift_std_V=drift, nll=nll, level=phase)
-            open_stats = _open_loop_scales(open_objs, theta)
-            scales = [c if math.isfinite(c) else 1.0 for c, _, _ in open_stats]
-            joint = JointObjective(parameters, open_objs, tuple(scales), tuple(pres_list), **prior)
-            cost = float(joint(theta[None, :])[0])
-            steps_open = _steps(theta, parameters, lo, hi, relative_open, upstream)
-            steps_pres = _steps(theta, parameters, lo, hi, relative_pres, upstream)
-            if pres_list:
-                adapted = (_adapted_steps(joint, theta, steps_open, steps_pres, lo, hi) if adapted is None or final
-                           else adapted)
-                steps_pres = adapted
-            record: dict[str, Any] = {"start": {n: float(v) for n, v in zip(PARAM_NAMES + tuple(released), theta)},
-                                      "noise_std_V": [o.noise_std_V for o in pres_list], "level": phase,
-                                      "members": [o.members for o in pres_list], "cost": cost}
-            if settings.polish:
-                # a round on a provisional (quick) level only needs to bring the estimate near
-                budget = settings.polish_max_nfev if final else min(INTERIM_POLISH_NFEV, settings.polish_max_nfev)
-                theta, cost, polish_info = _polish(joint, theta, lo, hi, steps_open, steps_pres, budget,
-                                                   central=final)
-                polish_info["ran"] = True
-                record["polish"] = polish_info
-            rounds.append(record)
-            _tick(f"round{round_index}")
-            if final:
-                break
-            # quick levels (drift held) while they move; then the last round on the full one
-            new = [_noise_level(obj, r, theta, settings, quick=True) for obj, r in zip(pres_list, pres_runs)]
-            record["noise_std_V_after"] = [lv[0] for lv in new]
-            final = _moved(new, pres_list) <= QUICK_ROUND_TOLERANCE
-            levels = new
-        steps_pres = _steps(theta, parameters, lo, hi, relative_pres, upstream)
-        steps_open = _steps(theta, parameters, lo, hi, relative_open, upstream)
-        if pres_list:
-            steps_pres = _adapted_steps(joint, theta, steps_open, steps_pres, lo, hi)
-
-        # consistency of the open-loop runs with the rest
-        consistency: list[dict[str, Any]] = []
-        jac = res = None
-        if intervals or (open_objs and joint.n_runs > 1):
-            jac, res = _jacobians(joint, theta, steps_open, steps_pres, lo, hi)
-        if open_objs and joint.n_runs > 1:
-            threshold = float(_stats.chi2.ppf(CONSISTENCY_QUANTILE, len(parameters)))
-            inflated = False
-            for j in range(len(open_objs)):
-                g = jac[j].T @ res[j]
-                h = jac[j].T @ jac[j]
-                score = float(g @ np.linalg.pinv(h) @ g) if np.all(np.isfinite(h)) else math.nan
-                factor = score / len(parameters) if math.isfinite(score) and score > threshold else 1.0
-                consistency.append({"file": open_objs[j].file, "score": score, "threshold": threshold,
-                                    "scale_factor": factor})
-                if factor > 1.0:
-                    scales[j] *= factor
-                    inflated = True
-            if inflated:
-                joint = joint.with_scales(scales)
-                if settings.polish:
-                    theta, cost, again = _polish(joint, theta, lo, hi, steps_open, steps_pres,
-                                                 settings.polish_max_nfev)
-                    polish_info["after_consistency"] = again
-                else:
-                    cost = float(joint(theta[None, :])[0])
-                jac, res = _jacobians(joint, theta, steps_open, steps_pres, lo, hi)
-        cost = float(joint(theta[None, :])[0])
-        run_costs = joint.costs(theta[None, :])[0]
-
-        _tick('consistency')
-        # sensitivity report: the joint cost at +-step about the estimate
-        step = settings.sensitivity_step
-        trials, inside = [], []
-        for k in range(3):
-            for sign in (-1.0, 1.0):
-                d = step * abs(theta[k]) if abs(theta[k]) > 1e-6 * (hi[k] - lo[k]) else step * (hi[k] - lo[k])
-                trial = theta.copy()
-                trial[k] = theta[k] + sign * d
-                inside.append(bool(lo[k] <= trial[k] <= hi[k]))
-                trials.append(trial if inside[-1] else theta.copy())
-        trial_costs = joint(np.array(trials))
-        sensitivity: dict[str, Any] = {}
-        insensitive = []
-        floor = max(cost, 1e-300)
-        for k, name in enumerate(PARAM_NAMES):
-            sides = [(float(trial_costs[2 * k + s]) - cost) / floor if inside[2 * k + s] else None for s in (0, 1)]
-            sensitivity[name] = {"step": float(step * abs(theta[k]) if abs(theta[k]) > 1e-6 * (hi[k] - lo[k])
-                                               else step * (hi[k] - lo[k])),
-                                 "relative_cost_increase_minus": sides[0], "relative_cost_increase_plus": sides[1]}
-            taken = [v for v in sides if v is not None]
-            if not taken or min(taken) < WEAK_SENSITIVITY:
-                insensitive.append(name)
-
-        _tick('sensitivity')
-        # covariance (delta method), intervals, flags
-        uncertainty: dict[str, float | None] = {name: None for name in PARAM_NAMES}
-        interval_map: dict[str, tuple[float, float]] = {}
-        flags: dict[str, str] = {}
-        covariance_info: dict[str, Any] = {}
-        used = ", ".join(r.file for r in run_list)
-        if intervals:
-            p = len(parameters)
-            h = sum(j.T @ j for j in jac)
-            h_inv, determined = _safe_inverse(h)
-            meat = np.zeros((p, p))
-            for j in range(len(open_objs)):
-                meat += jac[j].T @ jac[j]
-            if joint.prior_index:  # the static stage's errors of the released parameters
-                meat += jac[-1].T @ jac[-1]
-            scale_factors = {}
-            for i, obj in enumerate(pres_list):
-                jp = jac[len(open_objs) + i]
-                scores = (spreads[i] - spreads[i].mean(axis=0)) * np.sqrt(obj.weights)
-                g = scores @ jp  # (members, p)
-                # the data vary more than the replays when the noise level or the model is off:
-                # scale by the run's reduced chi-square where it exceeds its expectation (never below 1)
-                expected = (obj.basis.n_stats - p) * (1.0 + 1.0 / obj.members)
-                factor = max(1.0, float(np.sum(res[len(open_objs) + i] ** 2)) / expected) if expected > 0 else 1.0
-                scale_factors[obj.file] = factor
-                meat += factor * (1.0 + SIMULATION_VARIANCE_FACTOR / obj.members) * (g.T @ g) / max(g.shape[0] - 1, 1)
-            cov = h_inv @ meat @ h_inv if determined.all() else _masked_sandwich(h_inv, meat, determined)
-            propagated, cov = _propagate(joint, theta, jac, h_inv, determined, cov, upstream, released, lo, hi)
-            sd = [math.sqrt(cov[k, k]) if determined[k] and math.isfinite(cov[k, k]) and cov[k, k] >= 0 else None
-                  for k in range(p)]
-            dsd = np.array([s if s else np.nan for s in sd])
-            correlation = cov / np.outer(dsd, dsd)
-            correlation[~np.isfinite(correlation)] = 0.0
-            for k, name in enumerate(PARAM_NAMES):
-                uncertainty[name] = sd[k]
-                iv = _interval(name, float(theta[k]), sd[k], lo[k], hi[k])
-                if iv is not None:
-                    interval_map[name] = iv
-            flags = _flags(parameters, theta, sd, {n: interval_map.get(n) for n in PARAM_NAMES}, correlation,
-                           lo, hi, have_presliding, used)
-            covariance_info = {"parameters": list(PARAM_NAMES[:3]) + released,
-                               "matrix": [[float(v) if math.isfinite(v) else None for v in row] for row in cov],
-                               "correlation": correlation.tolist(), "propagated": propagated,
-                               "sandwich_members_factor": {o.file: 1.0 + SIMULATION_VARIANCE_FACTOR / o.members
-                                                           for o in pres_list},
-                               "chi2_scale_factor": scale_factors}
-
-        _tick('covariance')
-        # replays at the estimate for the artifacts and per-burst diagnostics
-        artifacts: dict[str, np.ndarray] = {names.DYNAMIC_PSO_HISTORY: np.asarray(swarm.history, dtype=float).copy()}
-        runs_diag: list[dict[str, Any]] = []
-        legacy: dict[str, Any] = {}
-        for j, (obj, r) in enumerate(zip(open_objs, open_runs)):
-            x_sim, v_sim = obj.simulate(theta)
-            sse = float(np.sum((x_sim - obj.x_measured) ** 2))
-            c, s2, tau = open_stats[j]
-            runs_diag.append({"file": r.file, "kind": "dynamic", "n_samples": int(obj.x_measured.size),
-                              "cost": float(run_costs[j]), "sse_mm2": sse, "scale_mm2": float(scales[j]),
-                              "residual_std_mm": float(math.sqrt(s2)) if math.isfinite(s2) else None,
-                              "residual_correlation_samples": float(tau),
-                              "travel_mm": float(np.ptp(obj.x_measured))})
-            if j == 0:
-                n = obj.x_measured.size
-                legacy = {"cost_mm2": sse, "rms_position_error_mm": float(math.sqrt(sse / n)),
-                          "max_position_error_mm": float(np.max(np.abs(x_sim - obj.x_measured))),
-                          "travel_mm": float(np.ptp(obj.x_measured)),
-                          "fraction_stuck": float(np.mean(np.abs(v_sim) < settings.stuck_speed_mm_s)),
-                          "stuck_speed_mm_s": float(settings.stuck_speed_mm_s), "n_samples": int(n),
-                          "sample_time_s": float(obj.sample_time), "initial_velocity_mm_s": float(obj.v0),
-                          "residual_correlation_samples": float(tau)}
-                artifacts.update({names.DYNAMIC_T: np.asarray(r.t, dtype=float).copy(), names.DYNAMIC_U: obj.u.copy(),
-                                  names.DYNAMIC_X_MEASURED: obj.x_measured.copy(), names.DYNAMIC_X_SIMULATED: x_sim,
-                                  names.DYNAMIC_V_SIMULATED: v_sim})
-            else:
-                artifacts.update({names.dynamic_run(names.DYNAMIC_RUN_T, j): np.asarray(r.t, dtype=float).copy(),
-                                  names.dynamic_run(names.DYNAMIC_RUN_U, j): obj.u.copy(),
-                                  names.dynamic_run(names.DYNAMIC_RUN_X_MEASURED, j): obj.x_measured.copy(),
-                                  names.dynamic_run(names.DYNAMIC_RUN_X_SIMULATED, j): x_sim})
-        K, offset = float(base.motor.K), float(base.motor.offset)
-        for i, (obj, r) in enumerate(zip(pres_list, pres_runs)):
-            ens = obj.replay(theta[None, :])
-            u_mean, x_mean = ens.u_V[0].mean(axis=0), ens.x_measured_mm[0].mean(axis=0)
-            model_stats = burst_statistics(ens.u_V[0], ens.x_measured_mm[0], obj.reference_mm, obj.basis).mean(axis=0)
-            weighted = obj.weights * (obj.data_stats - model_stats) ** 2
-            plant_hat = obj.plant.with_values(dict(zip(parameters, theta)))
-            clean = simulate_closed_loop(plant_hat, sample_time=obj.sample_time_s, reference=obj.reference_mm,
-                                         controller_type=obj.controller_type, **obj.gains,
-                                         settings=LoopSettings(encoder_resolution=0.0, dac_bits=0,
-                                                               substeps=obj.rig.substeps,
-                                                               u_saturation=obj.rig.u_saturation), x0=obj.x0_mm)
-            x_hold = hold_point(obj.reference_mm)
-            # the mean acceleration over each held sample (ZOH): the sample's mean friction, no kink spikes
-            a_model = np.append(np.diff(clean.v), 0.0) / obj.sample_time_s
-            a_model[-1] = a_model[-2] if a_model.size > 1 else 0.0
-            bursts_diag = []
-            for b_index, b in enumerate(obj.basis.bursts):
-                s = slice(6 * b_index, 6 * b_index + 6)
-                d, m = obj.data_stats[s], model_stats[s]
-                bursts_diag.append({**b.to_dict(), "chi2": float(np.sum(weighted[s])),
-                                    "u1_amplitude_V": [float(math.hypot(d[0], d[1])), float(math.hypot(m[0], m[1]))],
-                                    "u3_amplitude_V": [float(math.hypot(d[2], d[3])), float(math.hypot(m[2], m[3]))],
-                                    "e1_amplitude_mm": [float(math.hypot(d[4], d[5])), float(math.hypot(m[4], m[5]))]})
-            runs_diag.append({"file": r.file, "kind": "presliding", "n_samples": int(r.n_samples),
-                              "cost": float(run_costs[len(open_objs) + i]), "chi2": float(np.sum(weighted)),
-                              "n_statistics": int(obj.basis.n_stats), "members": obj.members,
-                              "weight_members": int(settings.weight_members), "hold_point_mm": x_hold,
-                              "encoder_resolution_mm": float(obj.rig.encoder_resolution),
-                              "dac_bits": int(obj.rig.dac_bits), **noise_info[i],
-                              "bursts": bursts_diag,
-                              "burst_statistics": "per burst u1c, u1s, u3c, u3s (V), e1c, e1s (mm) over whole "
-                                                  "cycles; amplitudes [data, model]"})
-            group = {names.PRESLIDING_T: np.asarray(r.t, dtype=float).copy(), names.PRESLIDING_R: obj.reference_mm.copy(),
-                     names.PRESLIDING_X_MEASURED: np.asarray(r.x, dtype=float).copy(),
-                     names.PRESLIDING_X_SIMULATED: x_mean, names.PRESLIDING_U_MEASURED: np.asarray(r.u, dtype=float).copy(),
-                     names.PRESLIDING_U_SIMULATED: u_mean,
-                     names.PRESLIDING_BURST_START: np.array([b.start for b in obj.basis.bursts], dtype=np.int64),
-                     names.PRESLIDING_BURST_LENGTH: np.array([b.length for b in obj.basis.bursts], dtype=np.int64),
-                     names.PRESLIDING_BURST_AMPLITUDE: np.array([b.amplitude_mm for b in obj.basis.bursts]),
-                     names.PRESLIDING_FRICTION_MEASURED: _friction_proxy(np.asarray(r.u, dtype=float),
-                                                                         np.asarray(r.x, dtype=float),
-                                                                         obj.sample_time_s, K, offset),
-                     names.PRESLIDING_FRICTION_MODEL: clean.u - a_model / K - offset,
-                     names.PRESLIDING_DEFLECTION_MODEL: clean.x - x_hold}
-            artifacts.update({names.presliding_run(k, i): v for k, v in group.items()})
-        _tick('artifacts')
-    finally:
-        if settings.threads is not None:
-            numba.set_num_threads(threads_before)
-
-    values = {name: float(v) for name, v in zip(PARAM_NAMES, theta)}
-    released_diag = {}
-    for k, name in enumerate(released):
-        value = float(theta[3 + k])
-        static = float(getattr(fr, name))
-        sd = upstream[f"friction.{name}"]
-        released_diag[name] = {"static": static, "fitted": value, "change": value - static,
-                               "change_in_static_sd": (value - static) / sd, "band": list(bounds[3 + k])}
-    friction = replace(fr, **values, **{name: float(theta[3 + k]) for k, name in enumerate(released)})
-    if released:
-        notes.append(f"released {', '.join(released)} (the static result as a Gaussian prior, within "
-                     f"±{settings.release_band_se:g} of its standard deviations): "
-                     + "; ".join(f"{n} {d['static']:.6g} -> {d['fitted']:.6g} V ({d['change_in_static_sd']:+.2f} sd)"
-                                 for n, d in released_diag.items()))
-    at_bounds = [name for k, name in enumerate(PARAM_NAMES)
-                 if math.isclose(theta[k], lo[k], abs_tol=1e-9 * (hi[k] - lo[k]))
-                 or math.isclose(theta[k], hi[k], abs_tol=1e-9 * (hi[k] - lo[k]))]
-    presliding_um = (fr.a0 + fr.a1) / theta[0] * 1e3
-    note = (f"sigma0 acts through the pre-sliding displacement (a0+a1)/sigma0 = {presliding_um:.3g} µm, sigma1 "
-            f"through the damping of the bristle deflection, a3_dyn through sliding in the negative direction. ")
-    if have_presliding:
-        note += (f"{len(pres_runs)} presliding run(s) determine them through the per-burst harmonics of u and r - x "
-                 f"against {settings.members} closed-loop replays. ")
-    else:
-        note += ("Without a presliding run only the stick-slip run constrains them, whose noise-free replay the "
-                 "process noise biases: " + ADVICE_PRESLIDING + ". ")
-    note += (f"Changing {', '.join(insensitive)} by ±{100 * settings.sensitivity_step:g}% raises the cost by less "
-             f"than {100 * WEAK_SENSITIVITY:g}%: the runs do not determine it." if insensitive else
-             f"Every parameter changes the cost by at least {100 * WEAK_SENSITIVITY:g}% when moved by "
-             f"±{100 * settings.sensitivity_step:g}%.")
-    if at_bounds:
-        note += (f" {', '.join(at_bounds)} ended on the edge of the search box: the optimum may lie beyond it "
-                 f"(or, at 0, the runs show no effect of it).")
-    diagnostics: dict[str, Any] = {
-        **legacy,
-        "presliding_displacement_um": float(presliding_um),
-        "runs_used": [r.file for r in run_list],
-        "runs": runs_diag,
-        "joint_cost": cost,
-        "prior_cost": float(np.sum(joint.prior_residuals(theta[None, :]) ** 2)),
-        "members": int(settings.members) if have_presliding else 0,
-        "final_members": int(max(settings.final_members, settings.members)) if have_presliding else 0,
-        "noise_std_V": {d["file"]: d.get("noise_std_V") for d in runs_diag if d["kind"] == "presliding"},
-        "released": released_diag,
-        "substeps": int(settings.substeps),
-        "evaluations": int(swarm.nfev),
-        "pso_nit": int(swarm.nit),
-        "pso_message": swarm.message,
-        "swarm_estimate": {name: float(v) for name, v in zip(PARAM_NAMES + tuple(released), swarm_theta)},
-        "rounds": rounds,
-        "consistency": consistency,
-        "wall_time_s": float(time.perf_counter() - started),
-        "seconds": timings,
-        "threads": int(threads),
-        "bounds": {name: [float(b[0]), float(b[1])] for name, b in zip(PARAM_NAMES + tuple(released), bounds)},
-        "at_bounds": at_bounds,
-        "sensitivity": sensitivity,
-        "insensitive": insensitive,
-        "intervals_method": "delta" if intervals else "none",
-        "covariance": covariance_info,
-        "notes": notes,
-        "identifiability": note,
-    }
-    rms_text = (f"position RMS error {1e3 * legacy['rms_position_error_mm']:.3g} µm over "
-                f"{legacy['travel_mm']:.3g} mm of travel" if legacy else "")
-    pres_text = "; ".join(f"{d['file']}: chi2 {d['chi2']:.4g} over {d['n_statistics']} burst statistics"
-                          for d in runs_diag if d["kind"] == "presliding")
-    message = f"swarm: {swarm.message}; " + "; ".join(t for t in (pres_text, rms_text) if t)
-    return DynamicResult(stage="dynamic", success=bool(swarm.success), message=message, nit=int(swarm.nit),
-                         nfev=int(swarm.nfev), params=values, uncertainty=uncertainty, intervals=interval_map,
-                         poorly_determined=flags, diagnostics=diagnostics, artifacts=artifacts,
-                         optimiser=swarm_optimiser(swarm), friction=friction, pso=swarm,
-                         released=tuple(released))
+    clock = _Clock()
+    problem = _setup(runs, base, settings, rng, upstream_std, encoder_resolution, intervals, start, progress)
+    clock.tick("prep")
+    with numba_threads(settings.threads) as threads:
+        screened = _screen(problem, clock)
+        clock.tick("swarm")
+        refined = _rounds(problem, screened, clock)
+        fit = _consistency(problem, refined)
+        clock.tick("consistency")
+        sensitivity, insensitive = _sensitivity(problem, fit)
+        clock.tick("sensitivity")
+        covariance = _covariance(problem, fit, refined.spreads)
+        clock.tick("covariance")
+        outputs = _outputs(problem, screened, refined, fit)
+        clock.tick("artifacts")
+    steps = _Steps(screened, refined, fit, sensitivity, insensitive, covariance, outputs)
+    return _result(problem, steps, threads, clock)
 
 
 def _masked_sandwich(h_inv: np.ndarray, meat: np.ndarray, determined: np.ndarray) -> np.ndarray:
