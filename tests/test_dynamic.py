@@ -326,3 +326,21 @@ def test_a_run_of_another_kind_is_refused(run):
     presliding = dataclasses.replace(run, kind="presliding", file="p.h5")
     with pytest.raises(StageError, match="p.h5: a presliding run needs its reference r"):
         fit_dynamic(presliding, BASE, rng=0)
+
+
+def test_the_bootstrap_reads_the_stage_from_its_typed_fields(fitted):
+    """replicate_config fixes the noise level at the median of `DynamicResult.noise_std_V`, and
+    bootstrap_flags reads the box from `DynamicResult.bounds`: the diagnostics dict is not read."""
+    from types import SimpleNamespace
+
+    from mill_ident.identify.bootstrap import bootstrap_flags, replicate_config
+    from mill_ident.identify.pipeline import FitConfig
+
+    result = dataclasses.replace(fitted, diagnostics={}, noise_std_V={"a.h5": 0.003, "b.h5": 0.001, "c.h5": 0.002})
+    point = SimpleNamespace(config=FitConfig(), stages={"dynamic": SimpleNamespace(status="ok", result=result)})
+    config = replicate_config(point)
+    assert config.dynamic.noise_std_V == 0.002 and config.intervals.method == "none"
+    campaign = SimpleNamespace(runs_of=lambda kind: [])
+    flags = bootstrap_flags(campaign, point, {"friction.sigma0": (1.0, 1.5)}, {})
+    assert flags == {"friction.sigma0": "its 95 % bootstrap interval [1, 1.5] reaches the search bound [1, 2000]: "
+                                        "the stick-slip run does not determine it; a presliding run would pin it"}

@@ -144,6 +144,23 @@ def test_shipped_diagnostics_say_what_was_fitted_on_what(default_fit):
     assert {"motor.K", "friction.v0", "friction.a2", "noise_std_V[presliding.h5]"} <= set(d["covariance"]["propagated"])
 
 
+def test_shipped_typed_fields_say_what_the_diagnostics_say(default_fit):
+    dynamic = default_fit.result.stages["dynamic"].result
+    d = dynamic.diagnostics
+    open_loop, presliding = dynamic.runs
+    assert dynamic.runs_used == ("dynamic.csv", "presliding.h5") and dynamic.joint_cost == d["joint_cost"]
+    assert (open_loop.kind, open_loop.file, presliding.kind, presliding.file) == ("dynamic", "dynamic.csv",
+                                                                                  "presliding", "presliding.h5")
+    assert open_loop.sse_mm2 == d["runs"][0]["sse_mm2"] and open_loop.chi2 is None and presliding.sse_mm2 is None
+    assert dynamic.rms_position_error_mm == open_loop.rms_position_error_mm == d["rms_position_error_mm"]
+    assert (presliding.chi2, presliding.n_statistics, presliding.hold_point_mm) == (
+        d["runs"][1]["chi2"], 42, d["runs"][1]["hold_point_mm"])
+    assert presliding.burst_chi2 == tuple(b["chi2"] for b in d["runs"][1]["bursts"]) and len(presliding.burst_chi2) == 7
+    assert dynamic.noise_std_V == d["noise_std_V"] == {"presliding.h5": presliding.noise_std_V}
+    assert dynamic.bounds == {name: tuple(box) for name, box in d["bounds"].items()}
+    assert set(dynamic.bounds) == {"sigma0", "sigma1", "a3_dyn"} and dynamic.at_bounds == tuple(d["at_bounds"])
+
+
 def test_shipped_artifacts_are_declared_and_complete(default_fit):
     dynamic = default_fit.result.stages["dynamic"].result
     arts = dynamic.artifacts
@@ -193,6 +210,7 @@ def test_released_static_parameters_stay_near_their_prior(default_fit):
                       encoder_resolution=2e-5)
     d = out.diagnostics
     assert out.released == ("a0", "a1") and set(d["released"]) == {"a0", "a1"}
+    assert out.bounds["a0"] == tuple(d["released"]["a0"]["band"]) and set(out.bounds) == set(d["bounds"])
     assert d["joint_cost"] == pytest.approx(d["runs"][0]["cost"] + d["prior_cost"])
     expected = sum(e["change_in_static_sd"] ** 2 for e in d["released"].values())
     assert d["prior_cost"] == pytest.approx(expected)

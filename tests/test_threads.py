@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numba
 import pytest
 
@@ -49,3 +51,16 @@ def test_a_count_beyond_the_pool_is_refused_before_the_block(two_counts):
         with numba_threads(thread_limit() + 1):
             ran.append(True)
     assert ran == [] and numba.get_num_threads() == before
+
+
+def test_a_batch_job_runs_on_its_share_and_gives_the_count_back(two_counts, tmp_path):
+    from mill_ident.batch.job import CampaignJob, run_job
+
+    before, other = two_counts
+    job = CampaignJob(name="gone", source=str(tmp_path / "nowhere"), work_dir=str(tmp_path / "work"), config=None,
+                      validate_settings=None, numba_threads=other)
+    outcome = run_job(job)  # fails at once, in "load"
+    assert (outcome.status, outcome.stage, outcome.numba_threads) == ("failed", "load", other)
+    assert numba.get_num_threads() == before
+    capped = run_job(dataclasses.replace(job, numba_threads=thread_limit() + 5))
+    assert capped.numba_threads == thread_limit() and numba.get_num_threads() == before

@@ -542,7 +542,7 @@ def _to_physical(positions: np.ndarray, log_sigma0: bool) -> np.ndarray:
     return out
 
 
-def _seed(base: Params, bounds: list[tuple[float, float]], released: Sequence[str]) -> np.ndarray:
+def _seed(base: Params, bounds: Sequence[tuple[float, float]], released: Sequence[str]) -> np.ndarray:
     fr = base.friction
     sigma0 = (fr.a0 + fr.a1) / DEFAULT_PRESLIDING_MM
     sigma0 = min(max(sigma0, bounds[0][0]), bounds[0][1])
@@ -1340,6 +1340,70 @@ def _covariance(problem: DynamicProblem, fit: _Consistent, spreads: Sequence[np.
     return _Covariance(uncertainty, interval_map, flags, info)
 
 
+def _masked_sandwich(h_inv: np.ndarray, meat: np.ndarray, determined: np.ndarray) -> np.ndarray:
+    """H^-1 B H^-1 over the determined parameters, NaN elsewhere."""
+    p = h_inv.shape[0]
+    out = np.full((p, p), np.nan)
+    idx = np.flatnonzero(determined)
+    if idx.size:
+        sub = h_inv[np.ix_(idx, idx)]
+        out[np.ix_(idx, idx)] = sub @ meat[np.ix_(idx, idx)] @ sub
+    return out
+
+
+def _propagate(joint: JointObjective, theta: np.ndarray, jac: list[np.ndarray], h_inv: np.ndarray,
+               determined: np.ndarray, cov: np.ndarray, upstream: Mapping[str, float], released: Sequence[str],
+               lo: np.ndarray, hi: np.ndarray) -> tuple[dict[str, Any], np.ndarray]:
+    """Add the held parameters' errors (K, a0, a1, v0, a2; each presliding run's noise level):
+    G diag(sd^2) G' with G = -H^-1 J' dr/dphi by central differences. Returns (sd contributions
+    per source and parameter, the covariance)."""
+    out: dict[str, Any] = {}
+    idx = np.flatnonzero(determined)
+    if not idx.size:
+        return out, cov
+    j_all = np.vstack(jac)
+    total = cov.copy()
+    sub = h_inv[np.ix_(idx, idx)]
+
+    def add(label: str, dr: np.ndarray, sd: float) -> None:
+        if not np.all(np.isfinite(dr)):
+            out[label] = None
+            return
+        g = np.zeros(theta.size)
+        g[idx] = -sub @ (j_all[:, idx].T @ dr)
+        total[np.ix_(idx, idx)] += np.outer(g[idx], g[idx]) * sd * sd
+        out[label] = {PARAM_NAMES[k] if k < len(PARAM_NAMES) else released[k - len(PARAM_NAMES)]: float(abs(g[k]) * sd)
+                      for k in idx}
+
+    held = [(plant_name, qualified) for plant_name, qualified in UPSTREAM
+            if plant_name not in released and qualified in upstream]
+    for plant_name, qualified in held:
+        sd = upstream[qualified]
+        value = joint.presliding[0].plant.value(plant_name) if joint.presliding else joint.open_loop[0].plant.value(plant_name)
+        h = max(sd, 2e-3 * abs(value))
+        extended = replace(joint, parameters=joint.parameters + (plant_name,),
+                           open_loop=tuple(replace(o, parameters=o.parameters + (plant_name,)) for o in joint.open_loop),
+                           presliding=tuple(o.with_(parameters=o.parameters + (plant_name,)) for o in joint.presliding))
+        pts = np.array([np.append(theta, value + h), np.append(theta, value - h)])
+        per_run = extended.run_residuals(pts)
+        dr = np.concatenate([(r[0] - r[1]) / (2 * h) for r in per_run] + [np.zeros(len(joint.prior_index))])
+        add(qualified, dr, sd)
+    n_open = len(joint.open_loop)
+    sizes = [j.shape[0] for j in jac]
+    offsets = np.concatenate(([0], np.cumsum(sizes)))
+    for i, obj in enumerate(joint.presliding):
+        q = obj.noise_std_V
+        if not q > 0:
+            continue
+        up = obj.with_(noise_std_V=q * (1 + NOISE_LEVEL_RELATIVE_STD)).residuals(theta[None, :])[0]
+        down = obj.with_(noise_std_V=q * (1 - NOISE_LEVEL_RELATIVE_STD)).residuals(theta[None, :])[0]
+        dr = np.zeros(offsets[-1])
+        k = n_open + i
+        dr[offsets[k]:offsets[k + 1]] = (up - down) / (2 * NOISE_LEVEL_RELATIVE_STD * q)
+        add(f"noise_std_V[{obj.file}]", dr, NOISE_LEVEL_RELATIVE_STD * q)
+    return out, total
+
+
 # --- step 5: replays at the estimate: per-run outcomes and artifacts -------------------------------
 
 @dataclass(frozen=True, eq=False)
@@ -1388,7 +1452,8 @@ def _open_loop_outputs(problem: DynamicProblem, refined: _Refined, fit: _Consist
         sse = float(np.sum((x_sim - obj.x_measured) ** 2))
         _, s2, tau = refined.open_stats[j]
         entries.append({"file": r.file, "kind": "dynamic", "n_samples": int(obj.x_measured.size),
-                        "cost": float(fit.run_costs[j]), "sse_mm2": sse, "scale_mm2": float(fit.joint.open_loop_scale[j]),
+                        "cost": float(fit.run_costs[j]), "sse_mm2": sse,
+                        "scale_mm2": float(fit.joint.open_loop_scale[j]),
                         "residual_std_mm": float(math.sqrt(s2)) if math.isfinite(s2) else None,
                         "residual_correlation_samples": float(tau),
                         "travel_mm": float(np.ptp(obj.x_measured))})
@@ -1676,13 +1741,16 @@ def fit_dynamic(runs: Run | Sequence[Run], base: Params, *, settings: DynamicSet
     -------
     DynamicResult
         With ``intervals`` (0.95, delta method), ``uncertainty`` (their standard deviations)
-        and ``poorly_determined`` (module docstring).
+        and ``poorly_determined`` (module docstring); each run's outcome, the box and J in
+        its typed fields (``runs``, ``bounds``, ``joint_cost``, ...).
 
     Raises
     ------
+    InvalidSetting
+        ``settings`` is not a `DynamicSettings` (a StageError naming ``fit_dynamic`` and the argument).
     StageError
-        ``base`` lacks the rigid or static results, a run or the settings are unusable, or no
-        particle produced a finite cost.
+        ``base`` lacks the rigid or static results, a run is unusable, the a3_dyn range is
+        empty, or no particle produced a finite cost.
     """
     clock = _Clock()
     problem = _setup(runs, base, settings, rng, upstream_std, encoder_resolution, intervals, start, progress)
@@ -1701,67 +1769,3 @@ def fit_dynamic(runs: Run | Sequence[Run], base: Params, *, settings: DynamicSet
         clock.tick("artifacts")
     steps = _Steps(screened, refined, fit, sensitivity, insensitive, covariance, outputs)
     return _result(problem, steps, threads, clock)
-
-
-def _masked_sandwich(h_inv: np.ndarray, meat: np.ndarray, determined: np.ndarray) -> np.ndarray:
-    """H^-1 B H^-1 over the determined parameters, NaN elsewhere."""
-    p = h_inv.shape[0]
-    out = np.full((p, p), np.nan)
-    idx = np.flatnonzero(determined)
-    if idx.size:
-        sub = h_inv[np.ix_(idx, idx)]
-        out[np.ix_(idx, idx)] = sub @ meat[np.ix_(idx, idx)] @ sub
-    return out
-
-
-def _propagate(joint: JointObjective, theta: np.ndarray, jac: list[np.ndarray], h_inv: np.ndarray,
-               determined: np.ndarray, cov: np.ndarray, upstream: Mapping[str, float], released: Sequence[str],
-               lo: np.ndarray, hi: np.ndarray) -> tuple[dict[str, Any], np.ndarray]:
-    """Add the held parameters' errors (K, a0, a1, v0, a2; each presliding run's noise level):
-    G diag(sd^2) G' with G = -H^-1 J' dr/dphi by central differences. Returns (sd contributions
-    per source and parameter, the covariance)."""
-    out: dict[str, Any] = {}
-    idx = np.flatnonzero(determined)
-    if not idx.size:
-        return out, cov
-    j_all = np.vstack(jac)
-    total = cov.copy()
-    sub = h_inv[np.ix_(idx, idx)]
-
-    def add(label: str, dr: np.ndarray, sd: float) -> None:
-        if not np.all(np.isfinite(dr)):
-            out[label] = None
-            return
-        g = np.zeros(theta.size)
-        g[idx] = -sub @ (j_all[:, idx].T @ dr)
-        total[np.ix_(idx, idx)] += np.outer(g[idx], g[idx]) * sd * sd
-        out[label] = {PARAM_NAMES[k] if k < len(PARAM_NAMES) else released[k - len(PARAM_NAMES)]: float(abs(g[k]) * sd)
-                      for k in idx}
-
-    held = [(plant_name, qualified) for plant_name, qualified in UPSTREAM
-            if plant_name not in released and qualified in upstream]
-    for plant_name, qualified in held:
-        sd = upstream[qualified]
-        value = joint.presliding[0].plant.value(plant_name) if joint.presliding else joint.open_loop[0].plant.value(plant_name)
-        h = max(sd, 2e-3 * abs(value))
-        extended = replace(joint, parameters=joint.parameters + (plant_name,),
-                           open_loop=tuple(replace(o, parameters=o.parameters + (plant_name,)) for o in joint.open_loop),
-                           presliding=tuple(o.with_(parameters=o.parameters + (plant_name,)) for o in joint.presliding))
-        pts = np.array([np.append(theta, value + h), np.append(theta, value - h)])
-        per_run = extended.run_residuals(pts)
-        dr = np.concatenate([(r[0] - r[1]) / (2 * h) for r in per_run] + [np.zeros(len(joint.prior_index))])
-        add(qualified, dr, sd)
-    n_open = len(joint.open_loop)
-    sizes = [j.shape[0] for j in jac]
-    offsets = np.concatenate(([0], np.cumsum(sizes)))
-    for i, obj in enumerate(joint.presliding):
-        q = obj.noise_std_V
-        if not q > 0:
-            continue
-        up = obj.with_(noise_std_V=q * (1 + NOISE_LEVEL_RELATIVE_STD)).residuals(theta[None, :])[0]
-        down = obj.with_(noise_std_V=q * (1 - NOISE_LEVEL_RELATIVE_STD)).residuals(theta[None, :])[0]
-        dr = np.zeros(offsets[-1])
-        k = n_open + i
-        dr[offsets[k]:offsets[k + 1]] = (up - down) / (2 * NOISE_LEVEL_RELATIVE_STD * q)
-        add(f"noise_std_V[{obj.file}]", dr, NOISE_LEVEL_RELATIVE_STD * q)
-    return out, total
