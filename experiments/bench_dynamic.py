@@ -8,7 +8,7 @@ process:
    default accuracy, alone and inside a 20-particle swarm;
 2. swarm throughput on 1 and 2 threads (numba.set_num_threads) and the speed-up;
 3. wall time of the whole dynamic stage at 20 particles x 200 iterations, of the whole fit
-   (`mill_ident.identify.pipeline.identify`), and the compile time of the kernels;
+   (`mill_ident.fit`), and the compile time of the kernels;
 4. baselines on the same model: scipy's solve_ivp (LSODA) and the plain-Python loop of the
    same integrator (both on a slice, scaled to the run), and a straightforward numba kernel
    (one sample at a time, ripple and both exponentials every sub-step, first-order
@@ -281,9 +281,9 @@ def main(argv=None) -> int:
     fit_info: dict[str, object]
     try:
         from mill_ident.campaign import load_campaign
-        from mill_ident.identify.pipeline import identify
+        import mill_ident
     except ImportError as exc:
-        fit_info = {"available": False, "reason": f"mill_ident.identify.pipeline.identify is not importable: {exc}"}
+        fit_info = {"available": False, "reason": f"mill_ident.fit is not importable: {exc}"}
         print(f"   whole fit: not measured ({fit_info['reason']})")
     else:
         if args.simulated or not (DATASET / "campaign.toml").exists():
@@ -295,12 +295,12 @@ def main(argv=None) -> int:
         else:
             campaign = load_campaign(DATASET)
             started = time.perf_counter()
-            fit = identify(campaign)
+            fit = mill_ident.fit(campaign)
             fit_s = time.perf_counter() - started
             fit_info = {"available": True, "wall_s": fit_s,
                         "stages_s": {k: o.seconds for k, o in fit.stages.items()},
                         "stages_status": {k: o.status for k, o in fit.stages.items()}}
-            print(f"   whole fit (pipeline.identify on {DATASET.name}): {fit_s:.2f} s wall; stages "
+            print(f"   whole fit (mill_ident.fit on {DATASET.name}): {fit_s:.2f} s wall; stages "
                   + ", ".join(f"{k} {o.seconds:.2f} s ({o.status})" for k, o in fit.stages.items()))
     out["whole_fit"] = fit_info
 

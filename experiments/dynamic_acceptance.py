@@ -22,8 +22,9 @@ import time
 from dataclasses import replace
 from pathlib import Path
 
+import mill_ident
 from mill_ident.campaign import load_campaign
-from mill_ident.identify.pipeline import FitConfig, identify
+from mill_ident.identify.pipeline import FitConfig
 from mill_ident.model.params import Params, load_params
 from mill_ident.twin import TwinConfig, make_campaign
 from mill_ident.validate import validate_campaign
@@ -76,7 +77,7 @@ def main(argv: list[str] | None = None) -> int:
             if args.no_intervals and hasattr(config, "intervals"):
                 config = replace(config, intervals=replace(config.intervals, method="none"))
             started = time.perf_counter()
-            fit = identify(campaign, config)
+            fit = mill_ident.fit(campaign, config)
             seconds = time.perf_counter() - started
             doc_intervals, flags = {}, {}
             outcome = fit.stages["dynamic"]

@@ -1,7 +1,7 @@
 """Dynamic stage recovery (issue 10): sigma0, sigma1, a3_dyn on twin campaigns, with and without a presliding run.
 
 For each twin axis (a truth and a `TwinConfig`), log a campaign with the digital twin (seed 11;
-the shipped campaign as it is), run the point fit (`identify`, interval step "none": the stages'
+the shipped campaign as it is), run the point fit (`mill_ident.fit`, interval step "none": the stages'
 own 0.95 intervals, the dynamic stage's by the delta method), and report per parameter the
 relative error, whether the truth lies inside the stated interval, and the flags of
 ``poorly_determined``; the process-noise level the stage estimated against the twin's; the
@@ -26,7 +26,7 @@ from pathlib import Path
 
 from mill_ident.campaign import load_campaign
 from mill_ident.identify.bootstrap import IntervalSettings
-from mill_ident.identify.pipeline import FitConfig, identify
+from mill_ident.identify.pipeline import FitConfig, fit
 from mill_ident.model.params import Params, load_params
 from mill_ident.twin import TwinConfig, make_campaign
 
@@ -54,7 +54,7 @@ def axes() -> dict[str, tuple[Params, TwinConfig, float]]:
 
 def fit(campaign) -> tuple[object, float]:
     started = time.perf_counter()
-    result = identify(campaign, FitConfig(seed=0, intervals=IntervalSettings(method="none")))
+    result = fit(campaign, FitConfig(seed=0, intervals=IntervalSettings(method="none")))
     return result, time.perf_counter() - started
 
 

@@ -27,7 +27,7 @@ import numpy as np
 from mill_ident.campaign import load_campaign
 from mill_ident.identify import noise_shape, rigid
 from mill_ident.identify.bootstrap import IntervalSettings, campaign_rig, compute_intervals, estimate_noise_level
-from mill_ident.identify.pipeline import FitConfig, identify
+from mill_ident.identify.pipeline import FitConfig, fit
 from mill_ident.model import replay
 
 EMPS = Path(__file__).resolve().parents[1] / "datasets" / "EMPS"
@@ -73,7 +73,7 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--replicates", type=int, default=20)
     args = parser.parse_args(argv)
     campaign = load_campaign(EMPS)
-    point = identify(campaign, FitConfig(seed=0, intervals=IntervalSettings(method="none")))
+    point = fit(campaign, FitConfig(seed=0, intervals=IntervalSettings(method="none")))
     rig, run = campaign_rig(campaign), campaign.runs_of("rigid")[0]
     base = replay.simulate_run(run, point.params, rig=rig)
     T = base.sample_time

@@ -1,7 +1,7 @@
 """Interval coverage (issue 10, item 3): how often the 0.95 bootstrap interval holds the truth.
 
 For each noise seed s of ``--seeds`` (default 0..19), the twin (preset thesis-x, or a lighter
-campaign of the same run kinds with ``--light``) logs a campaign with seed s; ``identify``
+campaign of the same run kinds with ``--light``) logs a campaign with seed s; ``mill_ident.fit``
 fits it with the default settings and a ``--replicates``-replicate bootstrap
 (`mill_ident.identify.bootstrap`), and the script records for K, a0, a1, sigma0, sigma1 (and
 every other bootstrapped parameter) whether the truth lies inside the interval and the
@@ -30,10 +30,11 @@ from pathlib import Path
 
 import numpy as np
 
+import mill_ident
 from mill_ident.campaign import load_campaign
 from mill_ident.identify.bootstrap import IntervalSettings, simulated_parameters
 from mill_ident.identify.intervals import BOOTSTRAP_INTERVALS, bootstrap_interval
-from mill_ident.identify.pipeline import FitConfig, identify
+from mill_ident.identify.pipeline import FitConfig
 from mill_ident.twin import TwinConfig, make_campaign, preset
 
 #: The parameters issue 10 holds to >= 85 % coverage.
@@ -76,7 +77,7 @@ def fit_seed(seed: int, *, replicates: int, light: bool, workers: int | None,
         campaign = load_campaign(folder)
         started = time.perf_counter()
         base = settings or IntervalSettings()
-        fit = identify(campaign, FitConfig(intervals=replace(base, replicates=replicates, workers=workers)))
+        fit = mill_ident.fit(campaign, FitConfig(intervals=replace(base, replicates=replicates, workers=workers)))
         seconds = time.perf_counter() - started
     boot = fit.intervals.bootstrap
     block = fit.intervals.block

@@ -3,7 +3,7 @@
 The names a notebook needs, from campaign to report (docs/api.md has a worked example)::
 
     campaign = load_campaign("datasets/thesis-x")
-    fit = identify(campaign, FitConfig(seed=0))
+    fit = mill_ident.fit(campaign, FitConfig(seed=0))
     write_fit(fit, "out/thesis-x")                  # params.json, fit.h5
     validation = validate_campaign(campaign, fit.params)
     write_validation(validation, "out/thesis-x")    # validate.json, validate.h5
@@ -13,10 +13,8 @@ Each name is imported on first use, so ``import mill_ident`` (and the ``mill-ide
 does not pay for numba, matplotlib or h5py until they are needed.
 """
 
-import sys
 from importlib import import_module
 from importlib.metadata import PackageNotFoundError, version as _version
-from types import ModuleType
 
 try:
     __version__ = _version("mill-ident")
@@ -36,7 +34,7 @@ _SOURCES = {
     "RippleParams": "mill_ident.model.params", "Harmonic": "mill_ident.model.params",
     "FrictionParams": "mill_ident.model.params", "load_params": "mill_ident.model.params",
     # identification
-    "identify": "mill_ident.identify.pipeline", "FitConfig": "mill_ident.identify.pipeline",
+    "fit": "mill_ident.identify.pipeline", "FitConfig": "mill_ident.identify.pipeline",
     "FitResult": "mill_ident.identify.pipeline", "IntervalSettings": "mill_ident.identify.bootstrap",
     "write_fit": "mill_ident.schema",
     "read_fit": "mill_ident.schema",
@@ -69,17 +67,3 @@ def __dir__() -> list[str]:
     """The public names, for tab completion."""
     return sorted(__all__)
 
-
-class _Package(ModuleType):
-    """This package's module type: importing the subpackage ``mill_ident.identify`` must not
-    replace the function ``mill_ident.identify`` (the import system sets a loaded subpackage as
-    an attribute of its parent). The subpackage stays importable by its dotted name
-    (``from mill_ident.identify.rigid import fit_rigid``), not as an attribute of this one."""
-
-    def __setattr__(self, name: str, value) -> None:
-        if name in _SOURCES and isinstance(value, ModuleType) and value.__name__ == f"{__name__}.{name}":
-            return
-        super().__setattr__(name, value)
-
-
-sys.modules[__name__].__class__ = _Package

@@ -156,7 +156,7 @@ def small_validated_result(base: Path, *, seed: int = 1) -> SmallResult:
 
     from mill_ident.campaign import load_campaign
     from mill_ident.cli import main
-    from mill_ident.identify.pipeline import FitConfig, identify
+    from mill_ident.identify.pipeline import FitConfig, fit
     from mill_ident.schema import write_fit
     from mill_ident.twin import make_campaign, preset
 
@@ -164,7 +164,7 @@ def small_validated_result(base: Path, *, seed: int = 1) -> SmallResult:
     campaign = make_campaign(truth, base / "campaign", seed=seed, config=dataclasses.replace(cfg, **SMALL_TWIN))
     config = base / "cheap.toml"
     config.write_text(CHEAP_FIT_TOML, encoding="utf-8")
-    result = identify(load_campaign(campaign),
+    result = fit(load_campaign(campaign),
                       FitConfig.from_mapping(tomllib.loads(CHEAP_FIT_TOML), source=str(config)))
     out = base / "result"
     write_fit(result, out)

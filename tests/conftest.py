@@ -39,11 +39,11 @@ class Fitted:
 def _fit(folder, truth):
     from mill_ident.campaign import load_campaign
     from mill_ident.identify.bootstrap import IntervalSettings
-    from mill_ident.identify.pipeline import FitConfig, identify
+    from mill_ident.identify.pipeline import FitConfig, fit
 
     campaign = load_campaign(folder)
     # the point fit and the stages' own intervals: tests/test_bootstrap.py bootstraps default_fit itself
-    return Fitted(folder, truth, campaign, identify(campaign, FitConfig(intervals=IntervalSettings(method="none"))))
+    return Fitted(folder, truth, campaign, fit(campaign, FitConfig(intervals=IntervalSettings(method="none"))))
 
 
 @pytest.fixture(scope="session")

@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 
 from campaign_factory import SMALL_TWIN
+import mill_ident
 from mill_ident.errors import StageError
 from mill_ident.identify.bootstrap import asymmetry_flags
 from mill_ident.identify.static import fit_static
@@ -132,11 +133,11 @@ def test_a_known_offset_is_used_and_nothing_is_left_to_flag(loaded_twin):
     instead: +10.6 % and -0.23)."""
     import tomllib
 
-    from mill_ident.identify.pipeline import FitConfig, identify
+    from mill_ident.identify.pipeline import FitConfig
 
     campaign, truth = loaded_twin
     config = FitConfig.from_mapping(tomllib.loads('[intervals]\nmethod = "none"\n[fixed]\noffset = 0.01\n'))
-    fit = identify(campaign, config)
+    fit = mill_ident.fit(campaign, config)
     assert fit.params.motor.offset == OFFSET_V
     assert fit.params.motor.f_c == pytest.approx(truth.motor.f_c, abs=0.003)
     assert fit.stages["static"].result.diagnostics["apparent_offset"] is None
@@ -151,10 +152,10 @@ def test_a_loaded_twin_axis_fits_and_replays_as_its_truth(loaded_twin):
     fit point of the truth's (measured: 0.23 below; without the shift 3.4 below)."""
     import tomllib
 
-    from mill_ident.identify.pipeline import FitConfig, identify
+    from mill_ident.identify.pipeline import FitConfig
 
     campaign, truth = loaded_twin
-    fit = identify(campaign, FitConfig.from_mapping(tomllib.loads('[intervals]\nmethod = "none"\n')))
+    fit = mill_ident.fit(campaign, FitConfig.from_mapping(tomllib.loads('[intervals]\nmethod = "none"\n')))
     assert fit.params.motor.offset == pytest.approx(SMALLEST_OFFSET_V, abs=1e-3)
     assert fit.params.friction.a3 == 0.0
     assert {"motor.offset", "friction.a3", "friction.sigma1"} <= set(fit.intervals.poorly_determined)

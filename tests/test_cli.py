@@ -177,7 +177,7 @@ def test_fit_command_prints_the_flags_and_its_json_holds_them(default_fit, tmp_p
                                 poorly_determined={q.split(".")[1]: why for q, why in FLAGGED_REASONS.items()})
     flagged = dataclasses.replace(default_fit.result, stages={**default_fit.result.stages,
                                                               "dynamic": dataclasses.replace(outcome, result=stage)})
-    monkeypatch.setattr(fit_command, "identify", lambda campaign, config, progress=None: flagged)
+    monkeypatch.setattr(fit_command, "fit", lambda campaign, config, progress=None: flagged)
     out = tmp_path / "fit"
     result = CliRunner().invoke(main, ["fit", str(DATASET), "--out", str(out), "--quiet"])
     assert result.exit_code == 0, result.output

@@ -18,6 +18,7 @@ import pkgutil
 import re
 import textwrap
 import tomllib
+import types
 from pathlib import Path
 
 import click
@@ -99,7 +100,7 @@ def _dataclass_doc(cls) -> str | None:
 
 def test_the_package_exports_what_a_notebook_needs():
     exported = set(mill_ident.__all__)
-    needed = {"__version__", "load_campaign", "identify", "FitConfig", "write_fit", "validate_campaign",
+    needed = {"__version__", "load_campaign", "fit", "FitConfig", "write_fit", "validate_campaign",
               "write_validation", "simulate_open_loop", "simulate_closed_loop", "make_campaign", "preset",
               "write_report", "Params", "MotorParams", "RippleParams", "FrictionParams", "load_params",
               "MillIdentError"}
@@ -112,14 +113,15 @@ def test_the_package_exports_what_a_notebook_needs():
         getattr(mill_ident, "no_such_name")
 
 
-def test_the_function_identify_is_not_hidden_by_the_subpackage_identify():
-    import mill_ident.identify.pipeline  # noqa: F401 - loads the subpackage of the same name
-    from mill_ident.identify.pipeline import identify as pipeline_identify
+def test_the_function_fit_and_the_subpackage_identify_keep_their_names():
+    """``mill_ident.fit`` is the pipeline's function and ``mill_ident.identify`` the subpackage,
+    whichever is loaded first (no module-class trick: the names differ)."""
+    import mill_ident.identify.pipeline as pipeline
 
-    assert mill_ident.identify is pipeline_identify
-    from mill_ident import identify
-
-    assert identify is pipeline_identify
+    assert mill_ident.fit is pipeline.fit
+    assert mill_ident.identify is importlib.import_module("mill_ident.identify")
+    assert "identify" not in mill_ident.__all__
+    assert type(mill_ident) is types.ModuleType
 
 
 def test_init_holds_only_the_public_names_and_the_version():
@@ -132,7 +134,7 @@ def test_init_holds_only_the_public_names_and_the_version():
         elif isinstance(node, (ast.Assign, ast.AnnAssign)):
             targets = node.targets if isinstance(node, ast.Assign) else [node.target]
             defined |= {t.id for t in targets if isinstance(t, ast.Name)}
-    assert defined <= {"__version__", "__all__", "_SOURCES", "__getattr__", "__dir__", "_Package"}, defined
+    assert defined <= {"__version__", "__all__", "_SOURCES", "__getattr__", "__dir__"}, defined
 
 
 # --- unknown keywords and keys raise ------------------------------------------------------
@@ -146,7 +148,7 @@ def _call_with_bogus_keyword(func):
     return func(*positional, **keywords, bogus_keyword=1)
 
 
-KEYWORD_SAMPLE = ("load_campaign", "identify", "write_fit", "validate_campaign", "write_validation",
+KEYWORD_SAMPLE = ("load_campaign", "fit", "write_fit", "validate_campaign", "write_validation",
                   "simulate_open_loop", "simulate_closed_loop", "make_campaign", "preset", "write_report",
                   "load_params", "run_batch", "FitConfig", "ValidateSettings", "LoopSettings", "TwinConfig",
                   "MotorParams", "FrictionParams", "Params")

@@ -23,7 +23,7 @@ from mill_ident.campaign import ControllerSpec, dumps_toml, load_campaign, write
 from mill_ident.campaign.model import Run
 from mill_ident.cli import main
 from mill_ident.errors import CampaignError
-from mill_ident.identify.pipeline import FitConfig, identify
+from mill_ident.identify.pipeline import FitConfig, fit
 from mill_ident.model.replay import control_substeps, simulate_run
 from mill_ident.model.simulate import LoopSettings, simulate_closed_loop
 from mill_ident.schema import names, write_fit
@@ -124,7 +124,7 @@ def rotary_bootstrap(tmp_path_factory):
     root = tmp_path_factory.mktemp("rotary-period")
     campaign = make_rotary_campaign(ROTARY_TRUTH, root / "joint", seed=0, config=SMALL_ROTARY)
     text = ROTARY_FIT_CONFIG + "[intervals]\nreplicates = 5\n"
-    result = identify(load_campaign(campaign), FitConfig.from_mapping(tomllib.loads(text), source="fit.toml"))
+    result = fit(load_campaign(campaign), FitConfig.from_mapping(tomllib.loads(text), source="fit.toml"))
     write_fit(result, root / "fit")
     manifest = tomllib.loads((campaign / "campaign.toml").read_text())
     return manifest, json.loads((root / "fit" / names.PARAMS_FILE).read_text())

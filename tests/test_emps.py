@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+import mill_ident
 from mill_ident.campaign import load_campaign
 from mill_ident.identify.rigid import fit_rigid
 
@@ -98,9 +99,9 @@ def test_emps_intervals_against_the_published_estimates(emps_campaign):
     [-0.0958, -0.0905] V, which missed it.
     """
     from mill_ident.identify.bootstrap import IntervalSettings
-    from mill_ident.identify.pipeline import FitConfig, identify
+    from mill_ident.identify.pipeline import FitConfig
 
-    fit = identify(emps_campaign, FitConfig(seed=0, intervals=IntervalSettings(replicates=20)))
+    fit = mill_ident.fit(emps_campaign, FitConfig(seed=0, intervals=IntervalSettings(replicates=20)))
     noise = fit.intervals.bootstrap.noise
     gains = np.asarray(noise.band_gains)
     assert gains[0] > 3.0 and gains[-3:-1].max() < 0.7  # the white model is rejected by the data

@@ -62,7 +62,7 @@ def cached_fit(fitted, monkeypatch):
     import mill_ident.cli.fit as fit_cli
 
     renamed = dataclasses.replace(fitted.fit_result, params=fitted.fit_result.params.with_(campaign="refit"))
-    monkeypatch.setattr(fit_cli, "identify", lambda *args, **kwargs: renamed)
+    monkeypatch.setattr(fit_cli, "fit", lambda *args, **kwargs: renamed)
     return renamed
 
 
@@ -174,7 +174,7 @@ def test_read_only_out_is_refused_before_the_work(fitted, read_only, monkeypatch
     def never(*args, **kwargs):
         raise AssertionError("the fit ran although --out cannot be written")
 
-    monkeypatch.setattr(fit_cli, "identify", never)
+    monkeypatch.setattr(fit_cli, "fit", never)
     before = tree_hash(read_only)
     line = one_error(CliRunner().invoke(main, fit_args(fitted, read_only)), read_only)
     assert ".tmp" not in line and "cannot write" in line

@@ -236,12 +236,12 @@ def other_axis(tmp_path_factory):
     from truths import CONFIG_HEAVY, TRUTH_HEAVY
 
     from mill_ident.identify.bootstrap import IntervalSettings
-    from mill_ident.identify.pipeline import FitConfig, identify
+    from mill_ident.identify.pipeline import FitConfig, fit
     from mill_ident.twin import make_campaign
 
     config = dataclasses.replace(CONFIG_HEAVY, measurement_noise=0.0, encoder_resolution=2e-5)
     folder = make_campaign(TRUTH_HEAVY, tmp_path_factory.mktemp("axis") / "axis", seed=12, config=config)
-    result = identify(load_campaign(folder), FitConfig(intervals=IntervalSettings(method="none")))
+    result = fit(load_campaign(folder), FitConfig(intervals=IntervalSettings(method="none")))
     return result, TRUTH_HEAVY
 
 

@@ -27,7 +27,7 @@ from matplotlib.text import Text
 
 from campaign_factory import small_validated_result
 from mill_ident.campaign import load_campaign
-from mill_ident.identify.pipeline import FitConfig, identify
+from mill_ident.identify.pipeline import FitConfig, fit
 from mill_ident.report import build_figures, load_report_data, render_html, write_report
 from mill_ident.report.pdf import text_pages
 from mill_ident.schema import names, write_fit
@@ -77,7 +77,7 @@ def rotary_folder(tmp_path_factory) -> Path:
     root = tmp_path_factory.mktemp("rotary-report")
     campaign = make_rotary_campaign(ROTARY_TRUTH, root / "joint", seed=0, config=SMALL_ROTARY)
     text = ROTARY_FIT_CONFIG + '[intervals]\nmethod = "none"\n'
-    result = identify(load_campaign(campaign), FitConfig.from_mapping(tomllib.loads(text), source="fit.toml"))
+    result = fit(load_campaign(campaign), FitConfig.from_mapping(tomllib.loads(text), source="fit.toml"))
     out = root / "fit"
     write_fit(result, out)
     return out

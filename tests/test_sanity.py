@@ -173,12 +173,12 @@ def test_u_all_zeros_on_the_rigid_run_is_flagged_twice():
     """Issue 15: u all zeros on the rigid run while the axis moves gave a negative f_c, unflagged.
     Now the run (u constant while x moves) and the result (f_c < 0) are both sanity warnings."""
     from mill_ident.identify.bootstrap import IntervalSettings
-    from mill_ident.identify.pipeline import FitConfig, identify
+    from mill_ident.identify.pipeline import FitConfig, fit
 
     shipped = load_campaign(REPO / "datasets" / "thesis-x")
     runs = tuple(replace(r, u=np.zeros_like(r.u)) if r.kind == "rigid" else r
                  for r in shipped.runs if r.kind in ("ripple", "rigid"))
-    result = identify(replace(shipped, runs=runs), FitConfig(intervals=IntervalSettings(method="none")))
+    result = fit(replace(shipped, runs=runs), FitConfig(intervals=IntervalSettings(method="none")))
     assert result.params.motor.f_c < -1.0  # the nonsense the data force (about -5 V)
     sanity = [(w.run, w.subject) for w in result.warnings if w.cls == "sanity"]
     assert sanity == [("rigid.csv", ""), ("", "motor.f_c")]

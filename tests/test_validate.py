@@ -20,7 +20,7 @@ from mill_ident.campaign.model import Campaign, ControllerSpec, Run
 from mill_ident.cli import main
 from mill_ident.errors import StageError
 from mill_ident.identify.bootstrap import IntervalSettings
-from mill_ident.identify.pipeline import FitConfig, identify
+from mill_ident.identify.pipeline import FitConfig, fit
 from mill_ident.model.params import MotorParams, Params
 from mill_ident.model.simulate import LoopSettings, simulate_closed_loop
 from mill_ident.schema import read_validation
@@ -238,7 +238,7 @@ def twin(twin_thesis):
     wrong_k = truth.with_(motor=dataclasses.replace(truth.motor, K=truth.motor.K * 0.8))
     wrong_a0 = truth.with_(friction=dataclasses.replace(truth.friction, a0=truth.friction.a0 * 2))
     # every stage: ripple, rigid, static, dynamic; the point fit (validation replays parameters, not intervals)
-    identified = identify(campaign, FitConfig(seed=0, intervals=IntervalSettings(method="none"))).params
+    identified = fit(campaign, FitConfig(seed=0, intervals=IntervalSettings(method="none"))).params
     results = {name: validate_campaign(campaign, p) for name, p in
                (("truth", truth), ("identified", identified), ("K-20%", wrong_k), ("a0x2", wrong_a0))}
     return folder, campaign, truth, results

@@ -187,11 +187,11 @@ def test_strict_exits_1_on_each_class_alone(cls, clean, monkeypatch, tmp_path):
     """The fit of `clean` with exactly one warning of ``cls``: printed, written, and exit 1 under --strict
     (0 without it)."""
     cli_fit = importlib.import_module("mill_ident.cli.fit")
-    from mill_ident.identify.pipeline import identify as real_identify
+    from mill_ident.identify.pipeline import fit as real_fit
 
     folder, _, _ = clean
     warning = FitWarning(cls, f"a {cls} warning", stage="rigid")
-    monkeypatch.setattr(cli_fit, "identify", lambda *a, **k: dataclasses.replace(real_identify(*a, **k),
+    monkeypatch.setattr(cli_fit, "fit", lambda *a, **k: dataclasses.replace(real_fit(*a, **k),
                                                                                  warnings=(warning,)))
     strict = _fit(folder, tmp_path / "a", "--strict")
     assert strict.exit_code == 1 and f"- [{cls}] rigid: a {cls} warning" in strict.output

@@ -127,7 +127,7 @@ def run_job(job: CampaignJob) -> JobOutcome:
     try:
         from ..atomic import sha256_file
         from ..campaign import load_campaign
-        from ..identify.pipeline import identify
+        from ..identify.pipeline import fit
         from ..report import write_report
         from ..schema.fit import read_fit, write_fit
         from ..schema.validation import write_validation
@@ -142,7 +142,7 @@ def run_job(job: CampaignJob) -> JobOutcome:
         seconds["load"] = time.perf_counter() - mark
 
         stage, mark = "fit", time.perf_counter()
-        paths = write_fit(identify(campaign, job.config), work)
+        paths = write_fit(fit(campaign, job.config), work)
         seconds["fit"] = time.perf_counter() - mark
 
         stage, mark = "validate", time.perf_counter()

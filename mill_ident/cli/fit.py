@@ -9,7 +9,7 @@ from pathlib import Path
 import click
 
 from ..campaign import load_campaign
-from ..identify.pipeline import FitConfig, identify
+from ..identify.pipeline import FitConfig, fit
 from ..schema.fit import FitDocument, fit_artifacts, write_fit
 from ._common import SEED, check_outputs, check_run_files, handle_errors, neutral
 
@@ -186,7 +186,7 @@ def command(campaign: Path, out_dir: Path, seed: int | None, config_file: Path |
     check_run_files(out_dir, loaded)
     bars = _Bars(enabled=not quiet)
     try:
-        result = identify(loaded, config, progress=bars)
+        result = fit(loaded, config, progress=bars)
     finally:
         bars.close()
     document = FitDocument.from_result(result)

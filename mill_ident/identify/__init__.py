@@ -4,7 +4,7 @@
 - `rigid`: motor constant K, viscous and Coulomb friction, offset, eq. 21-28;
 - `static`: the static friction map, eq. 32, 37; `dynamic`: sigma0, sigma1, a3_dyn, eq. 33, 38;
 - `pso`: the particle swarm of eq. 34-36; `result`: the one result shape of every stage;
-- `pipeline`: `identify` and `FitConfig`, ripple -> rigid -> static -> dynamic.
+- `pipeline`: `fit` (``mill_ident.fit``) and `FitConfig`, ripple -> rigid -> static -> dynamic.
 
 docs/stages.md maps each stage to its equations and tests.
 """

@@ -32,7 +32,7 @@ come for free when the whole campaign is made again and the stages re-run on it:
    the rigid one read, the dynamic stage's a3_dyn for its own), with fresh noise of that
    level and spectrum (`NoiseLevel.sample`; and a ripple jog's constant load, estimated as
    the replay's mean command residual), and re-runs the stages rigid, static and dynamic on
-   it through `identify`, with the point fit's settings and its own seed (`replicate_config`). The dynamic stage
+   it through `pipeline.fit`, with the point fit's settings and its own seed (`replicate_config`). The dynamic stage
    runs as in the point fit, swarm included (its optimiser scatter is part of the point
    estimate's error, so the replicates must carry it too), with two savings: the process
    noise of its ensembles is fixed at the point fit's estimate, and its own covariance,
@@ -505,7 +505,7 @@ class BootstrapPlan:
 
         Depends only on the point fit's seed and ``index`` (module docstring).
         """
-        from .pipeline import identify
+        from . import pipeline
 
         seed = self.point.config.seed
         try:
@@ -513,8 +513,8 @@ class BootstrapPlan:
                                       seed=seed, index=index)
             config = replace(replicate_config(self.point, fixed_noise=self.fixed_noise),
                              seed=replicate_seed(seed, index))
-            fit = identify(data, config, reuse=self.reuse, start=self.point.params if self.warm_start else None,
-                           replicate=True)
+            fit = pipeline.fit(data, config, reuse=self.reuse, start=self.point.params if self.warm_start else None,
+                               replicate=True)
         except MillIdentError as exc:
             return str(exc)
         return _estimates(fit.params, self.specs)
@@ -539,7 +539,7 @@ def bootstrap(campaign: Campaign, point: "FitResult", settings: IntervalSettings
               progress: Progress | None = None) -> BootstrapResult:
     """Re-simulate ``campaign`` ``settings.replicates`` times at ``point.params`` and re-run the stages.
 
-    point: the fit of ``campaign`` (`identify`, any interval method). Returns the replicates
+    point: the fit of ``campaign`` (`pipeline.fit`, any interval method). Returns the replicates
     of every parameter the re-run stages estimate (module docstring), run on
     ``settings.workers`` threads. A replicate whose stages refuse their data is counted in
     ``failed`` (NaN in the table). Raises StageError when the noise level cannot be measured.

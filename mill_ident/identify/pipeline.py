@@ -209,7 +209,7 @@ class FitResult:
         return out
 
 
-def identify(campaign: Campaign, config: FitConfig = FitConfig(), *,
+def fit(campaign: Campaign, config: FitConfig = FitConfig(), *,
              progress: Progress | None = None, reuse: Mapping[str, StageResult] | None = None,
              start: Params | None = None, replicate: bool = False) -> FitResult:
     """Run every stage the campaign has runs for, in order, each on what the earlier found, then the intervals.
