@@ -80,7 +80,7 @@ def test_config_tables_and_merging_with_the_manifest():
     manifest = KnownParameters({"K": 561.7, "a0": 1.0}, {}, "campaign.toml")
 
     class _Campaign:
-        fixed = manifest
+        known = manifest
 
     merged = known_parameters(_Campaign(), config)
     assert merged.fixed == {"a0": 1.0, "a2": 0.004}  # the config's prior on K replaces the manifest's value

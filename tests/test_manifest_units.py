@@ -179,8 +179,17 @@ def test_fixed_and_priors_are_parsed_by_the_known_parameters_reader(tmp_path):
 
     folder = _rigid(tmp_path, {"fixed": {"K": 342.0}})
     manifest = read_manifest(folder)
-    assert isinstance(manifest.fixed, KnownParameters) and dict(manifest.fixed.fixed) == {"K": 342.0}
-    assert dict(load_campaign(folder).fixed.fixed) == {"K": 342.0}
+    assert isinstance(manifest.known, KnownParameters) and dict(manifest.known.fixed) == {"K": 342.0}
+    assert manifest.known.source == "campaign.toml"
+    assert dict(load_campaign(folder).known.fixed) == {"K": 342.0}
+
+
+def test_a_campaign_without_fixed_or_priors_knows_nothing(tmp_path):
+    from mill_ident.identify.known import NO_KNOWN
+
+    folder = _rigid(tmp_path, {})
+    assert read_manifest(folder).known is NO_KNOWN
+    assert load_campaign(folder).known is NO_KNOWN
 
 
 def test_a_fixed_parameter_that_does_not_exist_is_exit_2_and_nothing_written(tmp_path):

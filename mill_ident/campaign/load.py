@@ -285,5 +285,5 @@ def load_campaign(path: str | Path, *, select: str | Sequence[str] | None = None
     return Campaign(root=manifest.root, name=manifest.name, axis=manifest.axis,
                     encoder_resolution=resolution, runs=runs,
                     manifest=dict(manifest.document), manifest_sha256=manifest.sha256, warnings=tuple(warnings),
-                    units=units, u_limit=u_limit, known_load=manifest.known_load, fixed=manifest.fixed,
-                    priors=manifest.priors, excluded=tuple(excluded))
+                    units=units, u_limit=u_limit, known_load=manifest.known_load, known=manifest.known,
+                    excluded=tuple(excluded))

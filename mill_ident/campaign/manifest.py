@@ -12,6 +12,7 @@ from pathlib import Path, PurePosixPath, PureWindowsPath
 from typing import Any, Mapping
 
 from ..errors import CampaignError
+from ..identify.known import KNOWN_KEYS, NO_KNOWN, KnownParameters, parse_known_parameters
 from ..units import (CLOSED_LOOP_KINDS, CONTROLLER_GAINS, KNOWN_LOAD_TYPES, NATIVE_COLUMNS, RUN_FILE_FORMATS,
                      RUN_KINDS, CampaignUnits, control_periods_per_sample)
 from .checks import controller_gain_problem, scale_problem
@@ -81,10 +82,8 @@ class Manifest:
     units: CampaignUnits = field(default_factory=CampaignUnits)
     u_limit: float | None = None  # in the declared u unit; None: units.U_SATURATION_V (10 V)
     known_load: KnownLoad | None = None  # amplitude/value in the declared u unit, phase in the declared x unit
-    #: ``fixed`` and ``priors`` as identify/known.py's `KnownParameters` (one object holding both
-    #: tables, in both fields); None when the manifest has neither
-    fixed: Any = None
-    priors: Any = None
+    #: ``fixed`` and ``priors`` (identify/known.py); none known when the manifest has neither
+    known: KnownParameters = NO_KNOWN
 
 
 def _error(message: str) -> CampaignError:
@@ -334,18 +333,6 @@ def _parse_known_load(document: Mapping[str, Any], units: CampaignUnits) -> Know
     return KnownLoad("column")
 
 
-def _parse_known_parameters(document: Mapping[str, Any]) -> tuple[Any, Any]:
-    """``fixed`` and ``priors`` through identify/known.py when it is there, else the raw tables."""
-    if document.get("fixed") is None and document.get("priors") is None:
-        return None, None
-    try:
-        from ..identify.known import parse_known_parameters
-    except ImportError:
-        return document.get("fixed"), document.get("priors")
-    parsed = parse_known_parameters(document, MANIFEST_NAME)
-    return parsed, parsed
-
-
 def _parse_entry(root: Path, entry: Any, index: int) -> RunEntry:
     if not isinstance(entry, dict):
         raise _error(f"[[runs]] entry {index} must be a table")
@@ -459,7 +446,7 @@ def read_manifest(folder: str | Path) -> Manifest:
     units = _parse_units(document)
     known_load = _parse_known_load(document, units)
     u_limit = _number(document, "u_limit", "", positive=True)
-    fixed, priors = _parse_known_parameters(document)
+    known = parse_known_parameters(document, MANIFEST_NAME) if any(k in document for k in KNOWN_KEYS) else NO_KNOWN
     entries = document.get("runs")
     if entries is None:
         raise _error("no [[runs]] entries: a campaign needs at least one run")
@@ -477,4 +464,4 @@ def read_manifest(folder: str | Path) -> Manifest:
         warnings.append(f"label '{label}' is used by {labels.count(label)} runs")
     return Manifest(root=root, name=name, axis=axis, encoder_resolution=resolution, runs=runs,
                     document=document, sha256=hashlib.sha256(raw).hexdigest(), warnings=tuple(warnings),
-                    units=units, u_limit=u_limit, known_load=known_load, fixed=fixed, priors=priors)
+                    units=units, u_limit=u_limit, known_load=known_load, known=known)

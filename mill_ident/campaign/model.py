@@ -8,6 +8,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
+from ..identify.known import NO_KNOWN, KnownParameters
 from ..units import DEFAULT_UNITS, U_SATURATION_V, CampaignUnits
 
 
@@ -138,10 +139,8 @@ class Campaign:
     units: CampaignUnits = field(default_factory=CampaignUnits)
     u_limit: float | None = None  # canonical u unit; None: units.U_SATURATION_V (10 V)
     known_load: KnownLoad | None = None
-    #: the manifest's ``fixed`` and ``priors`` as identify/known.py's `KnownParameters` (both fields
-    #: hold the same object, which carries both tables), None when the manifest has neither
-    fixed: Any = None
-    priors: Any = None
+    #: the manifest's ``fixed`` and ``priors`` tables (identify/known.py); none known by default
+    known: KnownParameters = NO_KNOWN
     #: runs left out by the user, (file, reason): ``enabled = false`` or not selected by ``--runs``
     excluded: tuple[tuple[str, str], ...] = ()
 
@@ -167,3 +166,33 @@ class Campaign:
             out[r.file] = r.sha256
             out.update(r.signal_files)
         return out
+
+    def run_counts(self) -> dict[str, int]:
+        """Number of runs by kind, kinds in order of their first run."""
+        counts: dict[str, int] = {}
+        for run in self.runs:
+            counts[run.kind] = counts.get(run.kind, 0) + 1
+        return counts
+
+    def __repr__(self) -> str:
+        """One line: name, runs by kind, canonical units (the arrays stay out of it)."""
+        kinds = ", ".join(f"{n} {kind}" for kind, n in self.run_counts().items())
+        return f"<Campaign {self.name!r}: {len(self.runs)} runs ({kinds}); x {self.units.x}, u {self.units.u}>"
+
+    def summary(self) -> str:
+        """A few lines for a person: name and folder, axis and units, runs by kind with their
+        samples and duration (s), known parameters, runs left out, warnings."""
+        lines = [f"campaign {self.name!r} ({self.root})",
+                 f"  {self.axis_type} axis{f' {self.axis!r}' if self.axis else ''}; x {self.units.x}, u {self.units.u}"
+                 + (f" (declared {self.units.declared_x}, {self.units.declared_u})"
+                    if (self.units.declared_x, self.units.declared_u) != (self.units.x, self.units.u) else "")]
+        for kind, count in self.run_counts().items():
+            runs = self.runs_of(kind)
+            lines.append(f"  {kind:10s} {count:3d} run{'s' if count != 1 else ' '}, {sum(r.n_samples for r in runs):8d} samples, "
+                         f"{sum(r.duration for r in runs):8.1f} s")
+        if not self.known.empty:
+            lines.append(f"  known: fixed {', '.join(self.known.fixed) or '-'}; priors {', '.join(self.known.priors) or '-'}")
+        if self.excluded:
+            lines.append(f"  left out: {', '.join(file for file, _ in self.excluded)}")
+        lines.append(f"  {len(self.warnings)} warning{'s' if len(self.warnings) != 1 else ''}")
+        return "\n".join(lines)

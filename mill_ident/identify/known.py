@@ -75,10 +75,6 @@ class KnownParameters:
         """True when nothing is fixed and there is no prior."""
         return not self.fixed and not self.priors
 
-    def is_fixed(self, name: str) -> bool:
-        """True when ``name`` (plain registry name) is held at a value."""
-        return name in self.fixed
-
     def for_names(self, names) -> "KnownParameters":
         """The entries among ``names`` only (e.g. one stage's parameters)."""
         wanted = set(names)

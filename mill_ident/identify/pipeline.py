@@ -330,8 +330,7 @@ def _sanity_warnings(campaign: Campaign, fit: FitResult) -> tuple[FitWarning, ..
 
 def known_parameters(campaign: Campaign, config: FitConfig) -> KnownParameters:
     """The campaign manifest's ``fixed``/``priors`` merged with the config's (the config wins per name)."""
-    base = campaign.fixed if isinstance(campaign.fixed, KnownParameters) else NO_KNOWN
-    known = base.merged(config.known)
+    known = campaign.known.merged(config.known)
     check_supported(known)
     return known
 
