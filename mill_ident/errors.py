@@ -42,6 +42,47 @@ class StageError(MillIdentError):
     """An identification, validation or report stage cannot run on the data it was given."""
 
 
+class UnknownName(MillIdentError, KeyError):
+    """A name looked up in a table of a result that does not hold it (``fit.interval("friction.sigma")``);
+    the message names the closest known name. A `KeyError` as well, so mappings behave as usual."""
+
+    def __str__(self) -> str:  # KeyError would quote the message
+        return str(self.args[0]) if self.args else ""
+
+
+class InvalidSetting(StageError):
+    """A setting of a settings dataclass that is wrong: ``owner`` (the dataclass), ``setting``
+    (the field) and ``reason``; the message is ``Owner: setting reason``, or ``where setting
+    reason`` when ``where`` says where it was read (``fit.toml: [dynamic.swarm]``).
+
+    Raised as one of its two kinds: `SettingTypeError` or `SettingValueError`.
+    """
+
+    def __init__(self, owner: str, setting: str, reason: str, where: str = "") -> None:
+        super().__init__(f"{where} {setting} {reason}" if where else f"{owner}: {setting} {reason}")
+        self.owner = owner
+        self.setting = setting
+        self.reason = reason
+        self.where = where
+
+    def __reduce__(self):  # picklable across process pools (batch)
+        return (type(self), (self.owner, self.setting, self.reason, self.where))
+
+    def located(self, where: str) -> "InvalidSetting":
+        """The same error (same class) worded with where it was read, e.g. ``fit.toml: [rigid]``."""
+        return type(self)(self.owner, self.setting, self.reason, where)
+
+
+class SettingTypeError(InvalidSetting, TypeError):
+    """A setting of the wrong type (``SwarmSettings: n_particles must be an integer, got 'a'``):
+    a `TypeError` and a `MillIdentError` alike (as scikit-learn's ``InvalidParameterError``)."""
+
+
+class SettingValueError(InvalidSetting):
+    """A setting of the right type and a wrong value: out of range, not finite, not one of the
+    choices (``SwarmSettings: n_particles must be >= 2, got 0``)."""
+
+
 class ContourError(MillIdentError):
     """A contour path, knot file, feed or contour case is not usable (fewer than 4 knots,
     repeated knots, non-finite values, feed <= 0, unknown built-in path, ...).

@@ -165,7 +165,7 @@ def test_cli_json_and_config(tmp_path, default_fit):
     ("[dynamic]\nsigma1_bounds = [1.0, 0.5]\n",
      "fit.toml: [dynamic] sigma1_bounds must be two finite numbers low < high, got (1.0, 0.5)"),
     ("[dynamik]\n", "unknown key 'dynamik'"),
-    ("seed = -1\n", "'seed' must be a non-negative integer"),
+    ("seed = -1\n", "fit.toml: seed must be >= 0, got -1"),
     ("[static\n", "not valid TOML"),
 ])
 def test_bad_config_is_a_clear_error_and_writes_nothing(tmp_path, text, message):
@@ -192,7 +192,7 @@ def test_config_tables_nest_and_keep_the_defaults():
                                     "stall_iterations": 50, "tol": 1e-10}
     assert d["dynamic"]["sigma0_bounds"] == [2, 500.0] and d["seed"] == 3
     json.dumps(d)
-    with pytest.raises(MillIdentError, match="FitConfig: 'seed' must be a non-negative integer"):
+    with pytest.raises(MillIdentError, match="FitConfig: seed must be >= 0, got -2"):
         FitConfig(seed=-2)
 
 

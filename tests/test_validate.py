@@ -383,3 +383,21 @@ def test_cli_exit_codes_files_and_json(twin, tmp_path):
     broken.write_text("{not json")
     res = runner.invoke(main, ["validate", str(folder), "--params", str(broken), "--out", str(tmp_path / "b")])
     assert res.exit_code == 2 and "error:" in res.stderr
+
+
+def test_validation_repr_is_one_line_and_summary_reads_per_run():
+    """The shipped campaign's step and rigid runs on the golden parameters (issue 27's notebook pass)."""
+    from mill_ident.model.params import load_params
+
+    repo = Path(__file__).resolve().parents[1]
+    params = load_params(repo / "tests" / "golden" / "thesis-x" / "params.json")
+    result = validate_campaign(load_campaign(repo / "datasets" / "thesis-x"), params,
+                               settings=ValidateSettings(kinds=("step", "rigid")))
+    text = repr(result)
+    assert text.startswith("<ValidationResult 'thesis-x': 2 runs (1 rigid, 1 step); min fit ")
+    assert text.endswith(" %; 28 skipped>") and len(text) < 200
+    lines = result.summary().splitlines()
+    assert lines[0] == "validation of 'thesis-x': 2 runs"
+    assert lines[2].startswith("  step.csv") and lines[2].endswith("on x; envelope ok, frequency ok")
+    assert lines[3].startswith("  skipped 5 runs (kind 'ripple' is not validated): ripple_load0.h5, ")
+    assert result.summary_record()["n_runs"] == 2

@@ -77,7 +77,7 @@ from ..model.registry import PARAMETERS, ParameterSpec
 from ..model.simulate import LoopSettings
 from ..schema import names
 from . import noise_shape
-from ._settings import check_bool, check_choice, check_float, check_int
+from ._settings import CheckedSettings, setting
 from .intervals import bootstrap_interval, normal_interval
 from .result import STAGE_NAMES
 
@@ -111,7 +111,7 @@ Progress = Callable[[int, int], None]
 
 
 @dataclass(frozen=True)
-class IntervalSettings:
+class IntervalSettings(CheckedSettings):
     """The ``[intervals]`` table of a fit config.
 
     method: "bootstrap" (default: `bootstrap`, then `intervals.bootstrap_interval`), "delta"
@@ -137,26 +137,14 @@ class IntervalSettings:
         octave-band spectrum, `noise_shape`) or "white" (the white level alone, as the twin's).
     """
 
-    method: str = "bootstrap"
-    replicates: int = 20
-    workers: int | None = None
-    ripple: bool = False
-    warm_start: bool = False
-    fixed_noise: bool = True
-    noise_band_hz: float = 20.0
-    noise_spectrum: str = "shaped"
-
-    def __post_init__(self) -> None:
-        owner = type(self).__name__
-        check_choice(owner, "method", self.method, INTERVAL_METHODS)
-        check_int(owner, "replicates", self.replicates, minimum=MIN_REPLICATES)
-        if self.workers is not None:
-            check_int(owner, "workers", self.workers, minimum=1)
-        check_bool(owner, "ripple", self.ripple)
-        check_bool(owner, "warm_start", self.warm_start)
-        check_bool(owner, "fixed_noise", self.fixed_noise)
-        check_float(owner, "noise_band_hz", self.noise_band_hz, minimum=0.0, strict_minimum=True)
-        check_choice(owner, "noise_spectrum", self.noise_spectrum, NOISE_SPECTRA)
+    method: str = setting("bootstrap", "choice", choices=INTERVAL_METHODS)
+    replicates: int = setting(20, "int", minimum=MIN_REPLICATES)
+    workers: int | None = setting(None, "int", optional=True, minimum=1)
+    ripple: bool = setting(False, "bool")
+    warm_start: bool = setting(False, "bool")
+    fixed_noise: bool = setting(True, "bool")
+    noise_band_hz: float = setting(20.0, "float", minimum=0.0, strict_minimum=True)
+    noise_spectrum: str = setting("shaped", "choice", choices=NOISE_SPECTRA)
 
 
 @dataclass(frozen=True)

@@ -44,12 +44,12 @@ from ..errors import MillIdentError
 from ..model.params import Params
 from ..schema import names
 from ..units import DEFAULT_UNITS, CampaignUnits
-from ._settings import InvalidSetting
+from ._settings import CheckedSettings, InvalidSetting, SettingTypeError, setting
 from .bootstrap import IntervalSettings, IntervalsResult, compute_intervals
 from .dynamic import DynamicSettings, fit_dynamic
 from .known import (KNOWN_KEYS, NO_KNOWN, KnownParameters, check_supported, hold_in_boxes, mark_fixed,
                     parse_known_parameters)
-from .result import STAGE_NAMES, StageResult, jsonable
+from .result import STAGE_NAMES, NamedValues, StageResult, jsonable
 from .rigid import RigidSettings, fit_rigid
 from .ripple import RippleSettings, fit_ripple
 from .sanity import sanity_warnings
@@ -57,33 +57,23 @@ from .static import StaticSettings, fit_static
 from .warnings import FitWarning, campaign_warnings, collect_stage_warnings, merge
 
 STAGES = STAGE_NAMES
-_SETTINGS_TYPES = {"ripple": RippleSettings, "rigid": RigidSettings, "static": StaticSettings,
-                   "dynamic": DynamicSettings}
 
 #: progress(stage, done, total): called as a stage advances (PSO iterations), for a progress bar.
 Progress = Callable[[str, int, int], None]
 
 
 @dataclass(frozen=True)
-class FitConfig:
-    """Everything that decides a fit besides the data: the seed and each stage's settings."""
+class FitConfig(CheckedSettings):
+    """Everything that decides a fit besides the data: the seed (>= 0) and each stage's settings."""
 
-    seed: int = 0
-    ripple: RippleSettings = field(default_factory=RippleSettings)
-    rigid: RigidSettings = field(default_factory=RigidSettings)
-    static: StaticSettings = field(default_factory=StaticSettings)
-    dynamic: DynamicSettings = field(default_factory=DynamicSettings)
-    intervals: IntervalSettings = field(default_factory=IntervalSettings)
+    seed: int = setting(0, "int", minimum=0)
+    ripple: RippleSettings = setting(RippleSettings, "type", factory=True, kind=RippleSettings)
+    rigid: RigidSettings = setting(RigidSettings, "type", factory=True, kind=RigidSettings)
+    static: StaticSettings = setting(StaticSettings, "type", factory=True, kind=StaticSettings)
+    dynamic: DynamicSettings = setting(DynamicSettings, "type", factory=True, kind=DynamicSettings)
+    intervals: IntervalSettings = setting(IntervalSettings, "type", factory=True, kind=IntervalSettings)
     #: fixed parameters and priors of the config's ``[fixed]`` and ``[priors]`` tables (identify/known.py)
-    known: KnownParameters = NO_KNOWN
-
-    def __post_init__(self) -> None:
-        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
-            raise MillIdentError(f"FitConfig: 'seed' must be a non-negative integer, got {self.seed!r}")
-        for name, kind in {**_SETTINGS_TYPES, "intervals": IntervalSettings}.items():
-            if not isinstance(getattr(self, name), kind):
-                raise MillIdentError(f"FitConfig: '{name}' must be a {kind.__name__}, "
-                                     f"got {type(getattr(self, name)).__name__}")
+    known: KnownParameters = setting(NO_KNOWN, "type", kind=KnownParameters)
 
     @classmethod
     def from_mapping(cls, data: Mapping[str, Any], *, source: str = "config") -> "FitConfig":
@@ -97,21 +87,22 @@ class FitConfig:
         changes: dict[str, Any] = {}
         for key, value in data.items():
             if key == "seed":
-                if isinstance(value, bool) or not isinstance(value, int) or value < 0:
-                    raise MillIdentError(f"{source}: 'seed' must be a non-negative integer, got {value!r}")
-                changes["seed"] = value
+                changes["seed"] = value  # checked by FitConfig below
             elif key in KNOWN_KEYS:
                 continue  # read below, both tables together (identify/known.py)
             elif key in STAGES or key == "intervals":
                 if not isinstance(value, Mapping):
-                    raise MillIdentError(f"{source}: [{key}] must be a table")
+                    raise SettingTypeError(cls.__name__, f"[{key}]", "must be a table", f"{source}:")
                 changes[key] = _replace_checked(getattr(config, key), value, source, (key,))
             else:
                 raise MillIdentError(f"{source}: unknown key {key!r}; expected 'seed' or a table of "
                                      f"{', '.join(STAGES)}, intervals, fixed, priors")
         if any(key in data for key in KNOWN_KEYS):
             changes["known"] = parse_known_parameters(data, source)
-        return replace(config, **changes)
+        try:
+            return replace(config, **changes)
+        except InvalidSetting as exc:
+            raise exc.located(f"{source}:") from None
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready: ``seed`` and each stage's settings (nested blocks as objects); the known
@@ -126,6 +117,7 @@ class FitConfig:
 def _replace_checked(settings: Any, values: Mapping[str, Any], source: str, table: tuple[str, ...]) -> Any:
     """``settings`` with ``values`` (one TOML table) applied, nested tables recursively."""
     where = f"{source}: [{'.'.join(table)}]"
+    owner = type(settings).__name__
     names = {f.name for f in fields(settings)}
     changes = {}
     for key, value in values.items():
@@ -134,19 +126,19 @@ def _replace_checked(settings: Any, values: Mapping[str, Any], source: str, tabl
         current = getattr(settings, key)
         if is_dataclass(current):
             if not isinstance(value, Mapping):
-                raise MillIdentError(f"{where} {key} must be a table [{'.'.join(table + (key,))}], got {value!r}")
+                raise SettingTypeError(owner, key, f"must be a table [{'.'.join(table + (key,))}], got {value!r}", where)
             value = _replace_checked(current, value, source, table + (key,))
         elif isinstance(value, list):
             value = tuple(tuple(v) if isinstance(v, list) else v for v in value)
         elif isinstance(current, float) and isinstance(value, int) and not isinstance(value, bool):
             value = float(value)
         elif current is not None and not isinstance(current, tuple) and not isinstance(value, type(current)):
-            raise MillIdentError(f"{where} {key} must be of type {type(current).__name__}, got {value!r}")
+            raise SettingTypeError(owner, key, f"must be of type {type(current).__name__}, got {value!r}", where)
         changes[key] = value
     try:
         return replace(settings, **changes)
     except InvalidSetting as exc:
-        raise MillIdentError(f"{where} {exc.setting} {exc.reason}") from None
+        raise exc.located(where) from None
     except (TypeError, ValueError) as exc:
         raise MillIdentError(f"{where} {exc}") from None
 
@@ -207,6 +199,74 @@ class FitResult:
         if self.intervals is not None:
             out.update(self.intervals.artifacts())
         return out
+
+    @property
+    def uncertainty(self) -> NamedValues:
+        """One standard deviation per parameter, "section.name" -> value in the registry's unit
+        (``fit.uncertainty["friction.sigma0"]``): the stages' own (`StageResult.uncertainty`);
+        where a stage states none, the bootstrap replicates' sample standard deviation (ddof 1,
+        over the finite replicates) when the interval step ran one. Parameters without either
+        (the ripple harmonics, a stage that did not run) are absent."""
+        out: dict[str, float] = {}
+        for stage, result in self.results().items():
+            for key, std in result.uncertainty.items():
+                if isinstance(std, (int, float, np.floating)) and not isinstance(std, bool):
+                    out[".".join(names.stage_key(stage, key))] = float(std)
+        bootstrap = self.intervals.bootstrap if self.intervals is not None else None
+        for key, values in (bootstrap.replicates.items() if bootstrap is not None else ()):
+            finite = np.asarray(values, dtype=float)
+            finite = finite[np.isfinite(finite)]
+            if key not in out and finite.size >= 2:
+                out[key] = float(np.std(finite, ddof=1))
+        return NamedValues(out, "standard deviation")
+
+    def interval(self, name: str) -> tuple[float, float]:
+        """The 0.95 interval (low, high) of parameter ``name`` ("section.name", e.g.
+        "friction.sigma0"), registry units: the interval step's when it ran (params.json
+        ``intervals``), else the stages' own. `UnknownName` (a KeyError) naming the closest
+        parameter that has one."""
+        return self.intervals_by_name()[name]
+
+    def intervals_by_name(self) -> NamedValues:
+        """Every 0.95 interval of the fit, "section.name" -> (low, high); see `interval`."""
+        out: dict[str, tuple[float, float]] = {}
+        if self.intervals is not None:
+            for section, block in self.intervals.block.items():
+                if isinstance(block, Mapping):
+                    out.update({f"{section}.{n}": (float(lo), float(hi)) for n, (lo, hi) in block.items()})
+        else:
+            for stage, result in self.results().items():
+                out.update({".".join(names.stage_key(stage, key)): (float(lo), float(hi))
+                            for key, (lo, hi) in result.intervals.items()})
+        return NamedValues(out, "0.95 interval")
+
+    def __repr__(self) -> str:
+        """One line: campaign, each stage's status, number of warnings."""
+        stages = ", ".join(f"{n} {o.status if o.result is None or o.result.success else 'failed'}"
+                           for n, o in self.stages.items())
+        return f"<FitResult {self.campaign_name!r}: {stages}; {len(self.warnings)} warnings>"
+
+    def summary(self) -> str:
+        """A few lines for a person: each stage's outcome, every scalar parameter with its
+        standard deviation and 0.95 interval (registry units), the number of warnings."""
+        lines = [f"fit of {self.campaign_name!r} (seed {self.config.seed})"]
+        for name, outcome in self.stages.items():
+            result = outcome.result
+            state = outcome.reason if result is None else (result.message or "ok")
+            lines.append(f"  {name:8s} {outcome.status:8s} {outcome.seconds:6.2f} s  {state}")
+        std, intervals = self.uncertainty, self.intervals_by_name()
+        for section in ("motor", "friction"):
+            values = getattr(self.params, section)
+            for field_ in fields(values) if values is not None else ():
+                value = getattr(values, field_.name)
+                if not isinstance(value, float):
+                    continue
+                key = f"{section}.{field_.name}"
+                spread = f" ± {std[key]:.4g}" if key in std else ""
+                low_high = f"  [{intervals[key][0]:.4g}, {intervals[key][1]:.4g}]" if key in intervals else ""
+                lines.append(f"  {key:24s} {value:12.6g}{spread}{low_high}")
+        lines.append(f"  {len(self.warnings)} warning{'s' if len(self.warnings) != 1 else ''}")
+        return "\n".join(lines)
 
 
 def fit(campaign: Campaign, config: FitConfig = FitConfig(), *,

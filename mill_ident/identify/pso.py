@@ -30,7 +30,7 @@ from typing import Any, Callable, Sequence
 
 import numpy as np
 
-from ._settings import check_float, check_int
+from ._settings import CheckedSettings, setting
 
 Objective = Callable[[np.ndarray], np.ndarray]
 
@@ -46,7 +46,7 @@ DEFAULT_TOL = 1e-10
 
 
 @dataclass(frozen=True)
-class SwarmSettings:
+class SwarmSettings(CheckedSettings):
     """The swarm constants a stage passes to `minimize_pso` (eq. 34-36), checked when built.
 
     n_particles: swarm size M, >= 2 (20 in the dissertation).
@@ -59,21 +59,13 @@ class SwarmSettings:
     ``[dynamic.swarm]``).
     """
 
-    n_particles: int = DEFAULT_N_PARTICLES
-    max_iter: int = DEFAULT_MAX_ITER
-    w: float = DEFAULT_W
-    c1: float = DEFAULT_C1
-    c2: float = DEFAULT_C2
-    stall_iterations: int = DEFAULT_STALL_ITERATIONS
-    tol: float = DEFAULT_TOL
-
-    def __post_init__(self) -> None:
-        owner = type(self).__name__
-        check_int(owner, "n_particles", self.n_particles, minimum=2)
-        check_int(owner, "max_iter", self.max_iter, minimum=1)
-        check_int(owner, "stall_iterations", self.stall_iterations, minimum=1)
-        for name in ("w", "c1", "c2", "tol"):
-            check_float(owner, name, getattr(self, name), minimum=0.0)
+    n_particles: int = setting(DEFAULT_N_PARTICLES, "int", minimum=2)
+    max_iter: int = setting(DEFAULT_MAX_ITER, "int", minimum=1)
+    w: float = setting(DEFAULT_W, "float", minimum=0.0)
+    c1: float = setting(DEFAULT_C1, "float", minimum=0.0)
+    c2: float = setting(DEFAULT_C2, "float", minimum=0.0)
+    stall_iterations: int = setting(DEFAULT_STALL_ITERATIONS, "int", minimum=1)
+    tol: float = setting(DEFAULT_TOL, "float", minimum=0.0)
 
     def kwargs(self) -> dict[str, Any]:
         """The keyword arguments of `minimize_pso` these settings fix."""

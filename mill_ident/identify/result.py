@@ -8,12 +8,14 @@ puts the stage's parameters into a `Params`.
 
 from __future__ import annotations
 
+import difflib
 import math
 from dataclasses import asdict, dataclass, field, is_dataclass
-from typing import Any, Mapping
+from typing import Any, Iterator, Mapping
 
 import numpy as np
 
+from ..errors import UnknownName
 from ..model.params import Params
 
 #: Stage names in pipeline order.
@@ -62,6 +64,37 @@ class StageResult:
     def apply(self, params: Params) -> Params:
         """``params`` with this stage's section set (each subclass knows its section)."""
         raise NotImplementedError(f"{type(self).__name__}.apply")
+
+
+class NamedValues(Mapping):
+    """A read-only mapping "section.name" (`schema.names.stage_key`, e.g. "friction.sigma0") ->
+    value, whose unknown name raises `UnknownName` naming the closest known one."""
+
+    def __init__(self, values: Mapping[str, Any], what: str) -> None:
+        self._values = dict(values)
+        self._what = what
+
+    def __getitem__(self, name: str) -> Any:
+        if name not in self._values:
+            raise UnknownName(unknown_name_message(name, self._values, self._what))
+        return self._values[name]
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self._values)
+
+    def __len__(self) -> int:
+        return len(self._values)
+
+    def __repr__(self) -> str:
+        return f"{type(self).__name__}({self._values!r})"
+
+
+def unknown_name_message(name: Any, known: Mapping[str, Any] | list[str], what: str) -> str:
+    """``no <what> for 'name'; did you mean 'closest'? (known: ...)``."""
+    names = list(known)
+    close = difflib.get_close_matches(str(name), names, n=1, cutoff=0.5)
+    hint = f"; did you mean {close[0]!r}?" if close else ""
+    return f"no {what} for {name!r}{hint} (known: {', '.join(names) or 'none'})"
 
 
 def jsonable(obj: Any) -> Any:

@@ -183,7 +183,7 @@ def validation_document(result: "ValidationResult") -> ValidationDocument:
                                  row={k: row[k] for k in RUN_KEYS}))
     return ValidationDocument(
         campaign=result.campaign, fit_definition=FIT_DEFINITION, runs=tuple(runs),
-        skipped=tuple(SkippedRun(f, k, why) for f, k, why in result.skipped), summary=result.summary(),
+        skipped=tuple(SkippedRun(f, k, why) for f, k, why in result.skipped), summary=result.summary_record(),
         settings=result.settings.to_dict(),
         provenance={k: result.provenance[k] for k in PROVENANCE_KEYS})
 

@@ -16,6 +16,7 @@ import numpy as np
 
 from .. import __version__
 from ..campaign.model import Campaign, Run
+from ..identify._settings import CheckedSettings, SettingTypeError, SettingValueError, setting
 from ..errors import StageError
 from ..model.params import Params
 from ..schema import names
@@ -75,7 +76,7 @@ DEFAULT_KINDS = ("step", "tracking", "rigid", "dynamic")
 
 
 @dataclass(frozen=True)
-class ValidateSettings:
+class ValidateSettings(CheckedSettings):
     """How `validate_campaign` replays and judges runs.
 
     ``encoder_resolution`` (mm): None takes the campaign's (none when it gives none); the
@@ -87,35 +88,29 @@ class ValidateSettings:
     measured envelope departs from the ideal by up to 0.04 per cycle, while K -20 % or
     a0 x 2 make the replay depart by 0.07-0.28 per cycle.
     ``frequency_tolerance_percent`` likewise for the oscillation frequency (K -20 %: +11 %).
-    ``tracking_settle_s``: loop transient left out after the start and after the switch.
+    ``tracking_settle_s``: s, loop transient left out after the start and after the switch.
+    ``kinds``: the run kinds replayed, a non-empty tuple of campaign run kinds.
     """
 
     kinds: tuple[str, ...] = DEFAULT_KINDS
-    encoder_resolution: float | None = None
-    dac_bits: int = 0
-    substeps: int = SUBSTEPS_DEFAULT
-    envelope_tolerance_per_cycle: float = 0.05
-    envelope_cycles: float = ENVELOPE_CYCLES
-    frequency_tolerance_percent: float = 2.0
-    hysteresis_fraction: float = HYSTERESIS_FRACTION
-    tracking_settle_s: float = SETTLE_S
+    encoder_resolution: float | None = setting(None, "float", optional=True, minimum=0.0)  # mm
+    dac_bits: int = setting(0, "int", minimum=0)
+    substeps: int = setting(SUBSTEPS_DEFAULT, "int", minimum=1)
+    envelope_tolerance_per_cycle: float = setting(0.05, "float", minimum=0.0, strict_minimum=True)
+    envelope_cycles: float = setting(ENVELOPE_CYCLES, "float", minimum=1.0)
+    frequency_tolerance_percent: float = setting(2.0, "float", minimum=0.0, strict_minimum=True)
+    hysteresis_fraction: float = setting(HYSTERESIS_FRACTION, "float", minimum=0.0, strict_minimum=True,
+                                         maximum=1.0, strict_maximum=True)
+    tracking_settle_s: float = setting(SETTLE_S, "float", minimum=0.0)  # s
 
     def __post_init__(self) -> None:
-        unknown = [k for k in self.kinds if k not in RUN_KINDS]
-        if unknown or not self.kinds:
-            raise StageError(f"kinds must be a non-empty subset of {', '.join(RUN_KINDS)}, got {self.kinds}")
-        if self.encoder_resolution is not None and self.encoder_resolution < 0:
-            raise StageError(f"encoder_resolution must be >= 0 mm, got {self.encoder_resolution}")
-        if self.dac_bits < 0 or self.substeps < 1:
-            raise StageError(f"dac_bits must be >= 0 and substeps >= 1, got {self.dac_bits}, {self.substeps}")
-        if not self.envelope_tolerance_per_cycle > 0 or not self.frequency_tolerance_percent > 0:
-            raise StageError("envelope_tolerance_per_cycle and frequency_tolerance_percent must be > 0")
-        if not self.envelope_cycles >= 1:
-            raise StageError(f"envelope_cycles must be >= 1, got {self.envelope_cycles}")
-        if not 0 < self.hysteresis_fraction < 1:
-            raise StageError(f"hysteresis_fraction must be in (0, 1), got {self.hysteresis_fraction}")
-        if self.tracking_settle_s < 0:
-            raise StageError(f"tracking_settle_s must be >= 0 s, got {self.tracking_settle_s}")
+        super().__post_init__()
+        owner = type(self).__name__
+        if not isinstance(self.kinds, (tuple, list)) or not all(isinstance(k, str) for k in self.kinds):
+            raise SettingTypeError(owner, "kinds", f"must be a tuple of run kinds, got {self.kinds!r}")
+        if not self.kinds or any(k not in RUN_KINDS for k in self.kinds):
+            raise SettingValueError(owner, "kinds", f"must be a non-empty subset of {', '.join(RUN_KINDS)}, "
+                                                    f"got {tuple(self.kinds)!r}")
 
     def to_dict(self) -> dict[str, Any]:
         """validate.json's ``settings``."""
@@ -217,7 +212,34 @@ class ValidationResult:
         return tuple(r for r in self.runs
                      if not (math.isfinite(r.fit_percent) and r.fit_percent >= fail_under_percent))
 
-    def summary(self) -> dict[str, Any]:
+    def __repr__(self) -> str:
+        """One line: campaign, runs validated by kind, the smallest fit %, runs skipped."""
+        kinds: dict[str, int] = {}
+        for run in self.runs:
+            kinds[run.kind] = kinds.get(run.kind, 0) + 1
+        fits = [r.fit_percent for r in self.runs if math.isfinite(r.fit_percent)]
+        worst = f"min fit {min(fits):.2f} %" if fits else "no fit %"
+        return (f"<ValidationResult {self.campaign!r}: {len(self.runs)} runs "
+                f"({', '.join(f'{n} {k}' for k, n in kinds.items())}); {worst}; {len(self.skipped)} skipped>")
+
+    def summary(self) -> str:
+        """A few lines for a person: each run's fit % (and on what signal), the oscillation test's
+        verdicts, the runs skipped by reason."""
+        lines = [f"validation of {self.campaign!r}: {len(self.runs)} runs"]
+        for run in self.runs:
+            line = f"  {run.file:24s} {run.kind:10s} fit {run.fit_percent:7.2f} % on {run.fit_signal}"
+            if run.step is not None and run.step.envelope_ok is not None:
+                line += (f"; envelope {'ok' if run.step.envelope_ok else 'FAILED'}, "
+                         f"frequency {'ok' if run.step.frequency_ok else 'FAILED'}")
+            lines.append(line)
+        by_reason: dict[str, list[str]] = {}
+        for file, _, why in self.skipped:
+            by_reason.setdefault(why, []).append(file)
+        lines += [f"  skipped {len(files)} run{'s' if len(files) != 1 else ''} ({why}): {', '.join(files[:3])}"
+                  + (", ..." if len(files) > 3 else "") for why, files in by_reason.items()]
+        return "\n".join(lines)
+
+    def summary_record(self) -> dict[str, Any]:
         """validate.json's ``summary``: the smallest fit % and its run, the oscillation verdicts,
         the tracking error reductions (measured and replayed)."""
         fits = [r.fit_percent for r in self.runs if math.isfinite(r.fit_percent)]
