@@ -32,7 +32,7 @@ SETTINGS_CASES = [
     (FitConfig, {"seed": "a"}, "FitConfig: seed must be an integer, got 'a'",
      {"seed": -1}, "FitConfig: seed must be >= 0, got -1"),
     (FitConfig, {"rigid": 3}, "FitConfig: rigid must be a RigidSettings, got int",
-     {"seed": 2 ** 62}, "FitConfig: seed must be <= "),
+     {"seed": 2 ** 63}, f"FitConfig: seed must be <= {2 ** 63 - 1}, got {2 ** 63}"),
     (SwarmSettings, {"n_particles": "a"}, "SwarmSettings: n_particles must be an integer, got 'a'",
      {"n_particles": 0}, "SwarmSettings: n_particles must be >= 2, got 0"),
     (SwarmSettings, {"w": "fast"}, "SwarmSettings: w must be a finite number, got 'fast'",

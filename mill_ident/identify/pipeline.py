@@ -57,6 +57,8 @@ from .static import StaticSettings, fit_static
 from .warnings import FitWarning, campaign_warnings, collect_stage_warnings, merge
 
 STAGES = STAGE_NAMES
+#: Largest seed (numpy's generators and the numba kernels take 64-bit seeds; the CLI's MAX_SEED).
+MAX_SEED = 2 ** 63 - 1
 
 #: progress(stage, done, total): called as a stage advances (PSO iterations), for a progress bar.
 Progress = Callable[[str, int, int], None]
@@ -66,7 +68,7 @@ Progress = Callable[[str, int, int], None]
 class FitConfig(CheckedSettings):
     """Everything that decides a fit besides the data: the seed (>= 0) and each stage's settings."""
 
-    seed: int = setting(0, "int", minimum=0)
+    seed: int = setting(0, "int", minimum=0, maximum=MAX_SEED)
     ripple: RippleSettings = setting(RippleSettings, "type", factory=True, kind=RippleSettings)
     rigid: RigidSettings = setting(RigidSettings, "type", factory=True, kind=RigidSettings)
     static: StaticSettings = setting(StaticSettings, "type", factory=True, kind=StaticSettings)
