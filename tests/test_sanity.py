@@ -181,12 +181,12 @@ def test_u_all_zeros_on_the_rigid_run_is_flagged_and_so_is_a_negative_f_c():
     f_c warning exactly when f_c < 0.
     """
     from mill_ident.identify.bootstrap import IntervalSettings
-    from mill_ident.identify.pipeline import FitConfig, identify
+    from mill_ident.identify.pipeline import FitConfig, fit
 
     shipped = load_campaign(REPO / "datasets" / "thesis-x")
     runs = tuple(replace(r, u=np.zeros_like(r.u)) if r.kind == "rigid" else r
                  for r in shipped.runs if r.kind in ("ripple", "rigid"))
-    result = identify(replace(shipped, runs=runs), FitConfig(intervals=IntervalSettings(method="none")))
+    result = fit(replace(shipped, runs=runs), FitConfig(intervals=IntervalSettings(method="none")))
     f_c, f_c_std = result.params.motor.f_c, result.stages["rigid"].result.uncertainty["f_c"]
     assert abs(f_c) < 3 * f_c_std  # noise: the data do not say f_c, nor its sign
     sanity = [(w.run, w.subject) for w in result.warnings if w.cls == "sanity"]

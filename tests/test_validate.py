@@ -20,7 +20,7 @@ from mill_ident.campaign.model import Campaign, ControllerSpec, Run
 from mill_ident.cli import main
 from mill_ident.errors import StageError
 from mill_ident.identify.bootstrap import IntervalSettings
-from mill_ident.identify.pipeline import FitConfig, identify
+from mill_ident.identify.pipeline import FitConfig, fit
 from mill_ident.model.params import MotorParams, Params
 from mill_ident.model.simulate import LoopSettings, simulate_closed_loop
 from mill_ident.schema import read_validation
@@ -238,7 +238,7 @@ def twin(twin_thesis):
     wrong_k = truth.with_(motor=dataclasses.replace(truth.motor, K=truth.motor.K * 0.8))
     wrong_a0 = truth.with_(friction=dataclasses.replace(truth.friction, a0=truth.friction.a0 * 2))
     # every stage: ripple, rigid, static, dynamic; the point fit (validation replays parameters, not intervals)
-    identified = identify(campaign, FitConfig(seed=0, intervals=IntervalSettings(method="none"))).params
+    identified = fit(campaign, FitConfig(seed=0, intervals=IntervalSettings(method="none"))).params
     results = {name: validate_campaign(campaign, p) for name, p in
                (("truth", truth), ("identified", identified), ("K-20%", wrong_k), ("a0x2", wrong_a0))}
     return folder, campaign, truth, results
@@ -383,3 +383,21 @@ def test_cli_exit_codes_files_and_json(twin, tmp_path):
     broken.write_text("{not json")
     res = runner.invoke(main, ["validate", str(folder), "--params", str(broken), "--out", str(tmp_path / "b")])
     assert res.exit_code == 2 and "error:" in res.stderr
+
+
+def test_validation_repr_is_one_line_and_summary_reads_per_run():
+    """The shipped campaign's step and rigid runs on the golden parameters (issue 27's notebook pass)."""
+    from mill_ident.model.params import load_params
+
+    repo = Path(__file__).resolve().parents[1]
+    params = load_params(repo / "tests" / "golden" / "thesis-x" / "params.json")
+    result = validate_campaign(load_campaign(repo / "datasets" / "thesis-x"), params,
+                               settings=ValidateSettings(kinds=("step", "rigid")))
+    text = repr(result)
+    assert text.startswith("<ValidationResult 'thesis-x': 2 runs (1 rigid, 1 step); min fit ")
+    assert text.endswith(" %; 28 skipped>") and len(text) < 200
+    lines = result.summary().splitlines()
+    assert lines[0] == "validation of 'thesis-x': 2 runs"
+    assert lines[2].startswith("  step.csv") and lines[2].endswith("on x; envelope ok, frequency ok")
+    assert lines[3].startswith("  skipped 5 runs (kind 'ripple' is not validated): ripple_load0.h5, ")
+    assert result.summary_record()["n_runs"] == 2

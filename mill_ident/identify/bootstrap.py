@@ -32,7 +32,7 @@ come for free when the whole campaign is made again and the stages re-run on it:
    the rigid one read, the dynamic stage's a3_dyn for its own), with fresh noise of that
    level and spectrum (`NoiseLevel.sample`; and a ripple jog's constant load, estimated as
    the replay's mean command residual), and re-runs the stages rigid, static and dynamic on
-   it through `identify`, with the point fit's settings and its own seed (`replicate_config`). The dynamic stage
+   it through `pipeline.fit`, with the point fit's settings and its own seed (`replicate_config`). The dynamic stage
    runs as in the point fit, swarm included (its optimiser scatter is part of the point
    estimate's error, so the replicates must carry it too), with two savings: the process
    noise of its ensembles is fixed at the point fit's estimate, and its own covariance,
@@ -78,7 +78,7 @@ from ..model.simulate import LoopSettings
 from ..model.threads import numba_threads
 from ..schema import names
 from . import noise_shape
-from ._settings import check_bool, check_choice, check_float, check_int
+from ._settings import CheckedSettings, setting
 from .intervals import bootstrap_interval, normal_interval
 from .result import STAGE_NAMES
 
@@ -112,7 +112,7 @@ Progress = Callable[[int, int], None]
 
 
 @dataclass(frozen=True)
-class IntervalSettings:
+class IntervalSettings(CheckedSettings):
     """The ``[intervals]`` table of a fit config.
 
     method: "bootstrap" (default: `bootstrap`, then `intervals.bootstrap_interval`), "delta"
@@ -138,26 +138,14 @@ class IntervalSettings:
         octave-band spectrum, `noise_shape`) or "white" (the white level alone, as the twin's).
     """
 
-    method: str = "bootstrap"
-    replicates: int = 20
-    workers: int | None = None
-    ripple: bool = False
-    warm_start: bool = False
-    fixed_noise: bool = True
-    noise_band_hz: float = 20.0
-    noise_spectrum: str = "shaped"
-
-    def __post_init__(self) -> None:
-        owner = type(self).__name__
-        check_choice(owner, "method", self.method, INTERVAL_METHODS)
-        check_int(owner, "replicates", self.replicates, minimum=MIN_REPLICATES)
-        if self.workers is not None:
-            check_int(owner, "workers", self.workers, minimum=1)
-        check_bool(owner, "ripple", self.ripple)
-        check_bool(owner, "warm_start", self.warm_start)
-        check_bool(owner, "fixed_noise", self.fixed_noise)
-        check_float(owner, "noise_band_hz", self.noise_band_hz, minimum=0.0, strict_minimum=True)
-        check_choice(owner, "noise_spectrum", self.noise_spectrum, NOISE_SPECTRA)
+    method: str = setting("bootstrap", "choice", choices=INTERVAL_METHODS)
+    replicates: int = setting(20, "int", minimum=MIN_REPLICATES)
+    workers: int | None = setting(None, "int", optional=True, minimum=1)
+    ripple: bool = setting(False, "bool")
+    warm_start: bool = setting(False, "bool")
+    fixed_noise: bool = setting(True, "bool")
+    noise_band_hz: float = setting(20.0, "float", minimum=0.0, strict_minimum=True)
+    noise_spectrum: str = setting("shaped", "choice", choices=NOISE_SPECTRA)
 
 
 @dataclass(frozen=True)
@@ -506,7 +494,7 @@ class BootstrapPlan:
 
         Depends only on the point fit's seed and ``index`` (module docstring).
         """
-        from .pipeline import identify
+        from . import pipeline
 
         seed = self.point.config.seed
         try:
@@ -514,8 +502,8 @@ class BootstrapPlan:
                                       seed=seed, index=index)
             config = replace(replicate_config(self.point, fixed_noise=self.fixed_noise),
                              seed=replicate_seed(seed, index))
-            fit = identify(data, config, reuse=self.reuse, start=self.point.params if self.warm_start else None,
-                           replicate=True)
+            fit = pipeline.fit(data, config, reuse=self.reuse, start=self.point.params if self.warm_start else None,
+                               replicate=True)
         except MillIdentError as exc:
             return str(exc)
         return _estimates(fit.params, self.specs)
@@ -540,7 +528,7 @@ def bootstrap(campaign: Campaign, point: "FitResult", settings: IntervalSettings
               progress: Progress | None = None) -> BootstrapResult:
     """Re-simulate ``campaign`` ``settings.replicates`` times at ``point.params`` and re-run the stages.
 
-    point: the fit of ``campaign`` (`identify`, any interval method). Returns the replicates
+    point: the fit of ``campaign`` (`pipeline.fit`, any interval method). Returns the replicates
     of every parameter the re-run stages estimate (module docstring), run on
     ``settings.workers`` threads. A replicate whose stages refuse their data is counted in
     ``failed`` (NaN in the table). Raises StageError when the noise level cannot be measured.
