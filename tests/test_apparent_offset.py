@@ -17,8 +17,9 @@ from campaign_factory import SMALL_TWIN
 import mill_ident
 from mill_ident.errors import StageError
 from mill_ident.identify.bootstrap import asymmetry_flags
+from mill_ident.identify.result import StageBase
 from mill_ident.identify.static import fit_static
-from mill_ident.model.params import MotorParams
+from mill_ident.model.params import MotorParams, Params
 from test_static import RIPPLE, THESIS, static_runs
 
 OFFSET_V = 0.01
@@ -34,12 +35,12 @@ def loaded_runs():
 
 @pytest.fixture(scope="module")
 def shifted(loaded_runs):
-    return fit_static(loaded_runs, ripple=RIPPLE, rng=0, offset_direction=-1)
+    return fit_static(loaded_runs, StageBase(Params(ripple=RIPPLE), offset_direction=-1), rng=0)
 
 
 @pytest.fixture(scope="module")
 def clipped(loaded_runs):
-    return fit_static(loaded_runs, ripple=RIPPLE, rng=0)
+    return fit_static(loaded_runs, Params(ripple=RIPPLE), rng=0)
 
 
 def test_the_smallest_offset_is_taken_out_of_the_map(shifted):
@@ -87,15 +88,15 @@ def test_apply_puts_the_offset_on_the_motor_and_takes_it_from_f_c(shifted):
 
 def test_no_shift_where_the_map_shows_no_offset():
     runs = static_runs(THESIS, seed=4)
-    free = fit_static(runs, ripple=RIPPLE, rng=0, offset_direction=-1)
-    plain = fit_static(runs, ripple=RIPPLE, rng=0)
+    free = fit_static(runs, StageBase(Params(ripple=RIPPLE), offset_direction=-1), rng=0)
+    plain = fit_static(runs, Params(ripple=RIPPLE), rng=0)
     assert free.apparent_offset_V == 0.0
     assert free.params == plain.params and free.friction.a3 > 0
 
 
 def test_bad_direction_is_refused(loaded_runs):
     with pytest.raises(StageError, match="offset_direction must be -1, 0 or 1"):
-        fit_static(loaded_runs, ripple=RIPPLE, rng=0, offset_direction=2)
+        fit_static(loaded_runs, StageBase(Params(ripple=RIPPLE), offset_direction=2), rng=0)
 
 
 def test_the_offset_and_the_asymmetry_are_flagged():

@@ -215,7 +215,8 @@ def test_no_known_is_the_plain_fit(runs, free_fit):
 def test_dynamic_fixed_parameter_is_held_exactly():
     from mill_ident.identify.dynamic import fit_dynamic
     from mill_ident.identify.dynamic_settings import DynamicSettings
-    from mill_ident.identify.known import hold_in_boxes, mark_fixed
+    from mill_ident.identify.known import hold_in_boxes
+    from mill_ident.identify.result import StageBase
     from mill_ident.identify.pso import SwarmSettings
 
     truth = Params(motor=MotorParams(K=342.24, c_v=0.005, f_c=0.16),
@@ -230,9 +231,10 @@ def test_dynamic_fixed_parameter_is_held_exactly():
     run = Run(file="dynamic.csv", kind="dynamic", t=t, u=res.u, x=res.x_meas)
     base = truth.with_(friction=replace(truth.friction, sigma0=None, sigma1=None))
     known = KnownParameters({"sigma1": 0.6}, {}, "fit.toml")
-    settings = hold_in_boxes(DynamicSettings(swarm=SwarmSettings(n_particles=12, max_iter=40)), known)
-    assert settings.sigma1_bounds[0] == 0.6 and settings.sigma1_bounds[1] - 0.6 < 1e-8
-    result = mark_fixed(fit_dynamic([run], base, settings=settings, rng=0, intervals=False), known)
+    settings = DynamicSettings(swarm=SwarmSettings(n_particles=12, max_iter=40))
+    held = hold_in_boxes(settings, known)
+    assert held.sigma1_bounds[0] == 0.6 and held.sigma1_bounds[1] - 0.6 < 1e-8
+    result = fit_dynamic([run], StageBase(base, replicate=True), settings=settings, known=known, rng=0)
     assert result.params["sigma1"] == 0.6 and result.friction.sigma1 == 0.6
     assert result.uncertainty["sigma1"] == 0.0 and result.intervals["sigma1"] == (0.6, 0.6)
     assert result.params["sigma0"] == pytest.approx(120.0, rel=0.1)  # still fitted (free: 121.3)

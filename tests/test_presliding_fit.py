@@ -14,6 +14,7 @@ from mill_ident.identify.dynamic import fit_dynamic
 from mill_ident.identify.dynamic_settings import DynamicSettings
 from mill_ident.identify.presliding import (STATS_PER_BURST, PreslidingObjective, burst_basis, burst_statistics,
                                             find_bursts, hold_point)
+from mill_ident.identify.result import StageBase
 from mill_ident.model.params import Params, load_params
 from mill_ident.model.simulate import LoopSettings, plant_arrays
 from mill_ident.schema import names
@@ -206,8 +207,8 @@ def test_released_static_parameters_stay_near_their_prior(default_fit):
     static = default_fit.result.stages["static"].result
     held = {f"friction.{name}": std for name, std in static.uncertainty.items()}
     settings = DynamicSettings(release_static=True, noise_std_V=0.002, rounds=1, presliding_iterations=10)
-    out = fit_dynamic(default_fit.campaign.runs_of("presliding"), base, settings=settings, rng=3, upstream_std=held,
-                      encoder_resolution=2e-5)
+    out = fit_dynamic(default_fit.campaign.runs_of("presliding"), StageBase(base, std=held, encoder_resolution_mm=2e-5),
+                      settings=settings, rng=3)
     d = out.diagnostics
     assert out.released == ("a0", "a1") and set(d["released"]) == {"a0", "a1"}
     assert out.bounds["a0"] == tuple(d["released"]["a0"]["band"]) and set(out.bounds) == set(d["bounds"])
@@ -235,8 +236,8 @@ def test_without_presliding_the_old_path_and_honest_flags(default_fit):
     base = _static_base(default_fit)
     held = {f"{section}.{name}": std for stage, section in (("rigid", "motor"), ("static", "friction"))
             for name, std in default_fit.result.stages[stage].result.uncertainty.items()}
-    out = fit_dynamic(default_fit.campaign.runs_of("dynamic"), base, rng=np.random.default_rng(
-        np.random.SeedSequence(0).spawn(4)[3]), upstream_std=held)
+    out = fit_dynamic(default_fit.campaign.runs_of("dynamic"), StageBase(base, std=held), rng=np.random.default_rng(
+        np.random.SeedSequence(0).spawn(4)[3]))
     # the stick-slip run alone: the swarm of eq. 33 as before (sigma0 117.41, sigma1 0.5562 before the polish)
     assert out.params["sigma0"] == pytest.approx(117.41, rel=5e-3)
     assert out.params["sigma1"] == pytest.approx(0.5562, rel=2e-2)

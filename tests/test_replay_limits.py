@@ -23,6 +23,7 @@ import pytest
 from mill_ident.campaign import load_campaign, write_campaign
 from mill_ident.campaign.model import ControllerSpec, Run
 from mill_ident.identify.dynamic import PLANT_PARAMETERS, dynamic_cost, fit_dynamic
+from mill_ident.identify.result import StageBase
 from mill_ident.model.replay import MODE_CLOSED_LOOP, simulate_run
 from mill_ident.model.simulate import LoopSettings, plant_arrays, simulate_closed_loop, simulate_open_loop
 from mill_ident.model.swarm import open_loop_costs
@@ -81,10 +82,10 @@ def test_dynamic_polish_fits_the_limited_run_at_its_limit():
     at 10 V (the run's u_limit dropped) sigma0 1640 V/mm and a 4.75 mm RMS error."""
     base = TRUTH_THESIS.with_(friction=dataclasses.replace(TRUTH_THESIS.friction, sigma0=None, sigma1=None,
                                                            a3_dyn=None))
-    start = {"sigma0": 100.0, "sigma1": 0.5, "a3_dyn": 0.005}
+    start = base.with_(friction=dataclasses.replace(base.friction, sigma0=100.0, sigma1=0.5, a3_dyn=0.005))
     limited = _dynamic_run(LIMIT_V)
-    fits = {lim: fit_dynamic(dataclasses.replace(limited, u_limit=lim), base, rng=np.random.default_rng(0),
-                             intervals=False, start=start) for lim in (LIMIT_V, None)}
+    fits = {lim: fit_dynamic(dataclasses.replace(limited, u_limit=lim), StageBase(base, warm_start=start, replicate=True),
+                             rng=np.random.default_rng(0)) for lim in (LIMIT_V, None)}
     fit = fits[LIMIT_V]
     np.testing.assert_allclose([fit.sigma0, fit.sigma1, fit.a3_dyn], THETA_TRUE, rtol=0.02)
     assert abs(fits[None].sigma0 / THETA_TRUE[0] - 1) > 0.5

@@ -21,6 +21,7 @@ from mill_ident.identify._filters import (decimate_zero_phase, decimation_factor
 from mill_ident.identify.known import NO_KNOWN, KnownParameters, Prior
 from mill_ident.identify.rigid import discrete_time_form, fit_rigid, zoh_centred
 from mill_ident.identify.rigid_settings import RigidSettings
+from mill_ident.identify.warnings import FitWarning
 from mill_ident.model.params import FrictionParams, Harmonic, MotorParams, Params, RippleParams
 from mill_ident.model.simulate import LoopSettings, simulate_closed_loop, simulate_open_loop
 
@@ -111,7 +112,7 @@ def test_open_loop_thesis_truth(sample_time):
     fr = truth.friction
     run, v_true = open_loop_run(truth, sample_time=sample_time)
     assert np.all(v_true[1:] < 0), "the excitation must keep the axis in one direction"
-    res = fit_rigid([run], ripple=truth.ripple)
+    res = fit_rigid([run], Params(ripple=truth.ripple))
     p = res.motor
     assert rel(p.K, 342.24) < 0.005
     assert rel(p.c_v, fr.a2) < 0.01
@@ -134,7 +135,7 @@ def test_open_loop_other_truth(sample_time):
     fr = truth.friction
     run, v_true = open_loop_run(truth, sample_time=sample_time, x0=10.0)
     assert np.all(v_true[1:] < 0)
-    res = fit_rigid([run], ripple=truth.ripple)
+    res = fit_rigid([run], Params(ripple=truth.ripple))
     assert rel(res.motor.K, 500.0) < 0.005
     assert rel(res.motor.c_v, fr.a2) < 0.01
     assert rel(res.motor.f_c, fr.a0 + fr.a3) < 0.01
@@ -147,7 +148,7 @@ def test_ripple_compensation_does_not_hurt_K(make_truth):
     errors_with, errors_without = [], []
     for x0 in (0.0, 6.0, 12.0, 18.0):  # different ripple phases along the run
         run, _ = open_loop_run(truth, x0=x0)
-        with_ripple = fit_rigid([run], ripple=truth.ripple)
+        with_ripple = fit_rigid([run], Params(ripple=truth.ripple))
         without = fit_rigid([run])
         errors_with.append(rel(with_ripple.motor.K, truth.motor.K))
         errors_without.append(rel(without.motor.K, truth.motor.K))
@@ -164,7 +165,7 @@ def test_two_directions_identify_offset():
     fr = truth.friction
     neg, _ = open_loop_run(truth, direction=-1.0, file="neg.csv")
     pos, _ = open_loop_run(truth, direction=+1.0, x0=-150.0, file="pos.csv")
-    res = fit_rigid([neg, pos], ripple=truth.ripple)
+    res = fit_rigid([neg, pos], Params(ripple=truth.ripple))
     assert res.diagnostics["offset_identifiable"] is True
     # Asymmetric friction: +a0 for v > 0, -(a0 + a3) for v < 0 = (a0 + a3/2) sign(v) - a3/2.
     assert rel(res.motor.f_c, fr.a0 + fr.a3 / 2) < 0.01
@@ -180,8 +181,8 @@ def test_typed_fields_answer_what_the_pipeline_asks():
     neg, _ = open_loop_run(truth, direction=-1.0, file="neg.csv")
     pos, _ = open_loop_run(truth, direction=+1.0, x0=-150.0, file="pos.csv")
     settings = RigidSettings(estimator="ls")
-    one_way = fit_rigid([neg], ripple=truth.ripple, settings=settings)
-    both = fit_rigid([neg, pos], ripple=truth.ripple, settings=settings)
+    one_way = fit_rigid([neg], Params(ripple=truth.ripple), settings=settings)
+    both = fit_rigid([neg, pos], Params(ripple=truth.ripple), settings=settings)
     d = one_way.diagnostics
     assert (one_way.offset_identifiable, both.offset_identifiable) == (False, True)
     assert (one_way.n_samples_positive_v, one_way.n_samples_negative_v) == (0, d["n_samples_used"]) == (
@@ -196,14 +197,8 @@ def test_typed_fields_answer_what_the_pipeline_asks():
     assert one_way.unidentified_offset_direction(KnownParameters({"offset": 0.0}, {})) == 0
     assert one_way.unidentified_offset_direction(KnownParameters({}, {"offset": Prior(0.0, 0.01)})) == 0
     assert both.unidentified_offset_direction(NO_KNOWN) == 0
-    forwards = fit_rigid([pos], ripple=truth.ripple, settings=settings)
+    forwards = fit_rigid([pos], Params(ripple=truth.ripple), settings=settings)
     assert forwards.unidentified_offset_direction(NO_KNOWN) == 1
-    # the same answer as the pipeline's reading of the diagnostics, which it replaces
-    from mill_ident.identify.pipeline import StageOutcome, unidentified_offset_direction
-    for result in (one_way, both, forwards):
-        for known in (NO_KNOWN, KnownParameters({"offset": 0.0}, {})):
-            assert result.unidentified_offset_direction(known) == unidentified_offset_direction(
-                StageOutcome("rigid", "ok", result=result), known)
 
 
 # --- closed loop, back and forth (EMPS-like) ------------------------------------------------
@@ -213,14 +208,14 @@ def test_closed_loop_back_and_forth_identifies_offset():
     fr = truth.friction
     run = closed_loop_run(truth)
     f_c_truth, offset_truth = fr.a0 + fr.a3 / 2, 0.05 - fr.a3 / 2
-    res = fit_rigid([run], ripple=truth.ripple)
+    res = fit_rigid([run], Params(ripple=truth.ripple))
     assert res.diagnostics["offset_identifiable"] is True
     assert rel(res.motor.K, truth.motor.K) < 0.005
     # Defaults keep samples next to the reversals, where the Stribeck hump (a1 = 0.19 V at
     # v0 = 2 mm/s) is smeared by the anti-alias filter: f_c and offset a few % off.
     assert rel(res.motor.f_c, f_c_truth) < 0.05
     assert rel(res.motor.offset, offset_truth) < 0.06
-    guarded = fit_rigid([run], ripple=truth.ripple, settings=RigidSettings(low_speed_guard_s=0.02))
+    guarded = fit_rigid([run], Params(ripple=truth.ripple), settings=RigidSettings(low_speed_guard_s=0.02))
     assert rel(guarded.motor.K, truth.motor.K) < 0.005
     assert rel(guarded.motor.c_v, fr.a2) < 0.01
     assert rel(guarded.motor.f_c, f_c_truth) < 0.01
@@ -233,8 +228,8 @@ def test_iv_and_ls_on_closed_loop_with_process_noise():
     truth = thesis_truth(offset=0.05)
     run = closed_loop_run(truth, noise_v=0.05, seed=3)
     settings = RigidSettings(low_speed_guard_s=0.02)
-    iv = fit_rigid([run], ripple=truth.ripple, settings=settings)
-    ls = fit_rigid([run], ripple=truth.ripple, settings=RigidSettings(low_speed_guard_s=0.02, estimator="ls"))
+    iv = fit_rigid([run], Params(ripple=truth.ripple), settings=settings)
+    ls = fit_rigid([run], Params(ripple=truth.ripple), settings=RigidSettings(low_speed_guard_s=0.02, estimator="ls"))
     assert iv.diagnostics["estimator"] == "iv" and ls.diagnostics["estimator"] == "ls"
     assert iv.diagnostics["iv"]["converged"] is True
     assert iv.diagnostics["ls"]["K"] == pytest.approx(ls.motor.K, rel=1e-12)
@@ -279,7 +274,7 @@ def test_discrete_time_form_of_the_fit_predicts_the_true_velocity():
 def test_artifacts_open_loop_velocity_simulation():
     truth = thesis_truth()
     run, _ = open_loop_run(truth)
-    res = fit_rigid([run], ripple=truth.ripple)
+    res = fit_rigid([run], Params(ripple=truth.ripple))
     art = res.artifacts
     n = run.t.size
     for key in ("rigid/t_s", "rigid/v_measured_mm_s", "rigid/v_simulated_mm_s", "rigid/v_error_mm_s"):
@@ -298,7 +293,7 @@ def test_artifacts_open_loop_velocity_simulation():
 def test_artifacts_closed_loop_acceleration_and_loop_simulation():
     truth = thesis_truth(offset=0.05)
     run = closed_loop_run(truth)
-    res = fit_rigid([run], ripple=truth.ripple, settings=RigidSettings(estimator="ls"))
+    res = fit_rigid([run], Params(ripple=truth.ripple), settings=RigidSettings(estimator="ls"))
     art = res.artifacts
     a_meas, a_pred = art["rigid/a_measured_mm_s2"], art["rigid/a_predicted_mm_s2"]
     assert np.linalg.norm(a_meas - a_pred) / np.linalg.norm(a_meas) * 100 == pytest.approx(
@@ -312,7 +307,7 @@ def test_artifacts_closed_loop_acceleration_and_loop_simulation():
 
 def test_diagnostics_are_json_and_uncertainty_is_sane():
     truth = thesis_truth(offset=0.05)
-    res = fit_rigid([closed_loop_run(truth)], ripple=truth.ripple)
+    res = fit_rigid([closed_loop_run(truth)], Params(ripple=truth.ripple))
     json.dumps(res.diagnostics)
     assert set(res.uncertainty) == {"K", "c_v", "f_c", "offset"}
     assert all(0 < s and math.isfinite(s) for s in res.uncertainty.values())
@@ -340,8 +335,8 @@ def test_other_kinds_are_ignored():
     truth = thesis_truth()
     run, _ = open_loop_run(truth)
     static = Run(file="static.csv", kind="static", t=run.t, u=np.zeros_like(run.u), x=np.zeros_like(run.x))
-    a = fit_rigid([run], ripple=truth.ripple)
-    b = fit_rigid([static, run], ripple=truth.ripple)
+    a = fit_rigid([run], Params(ripple=truth.ripple))
+    b = fit_rigid([static, run], Params(ripple=truth.ripple))
     assert a.motor == b.motor
 
 
@@ -368,7 +363,7 @@ def test_constant_command_is_rank_deficient():
 def test_weak_excitation_warns():
     """With a ripple model the ripple alone excites u' and v: K survives, c_v and f_c are flagged."""
     truth = thesis_truth()
-    res = fit_rigid([_constant_command_run(truth)], ripple=truth.ripple)
+    res = fit_rigid([_constant_command_run(truth)], Params(ripple=truth.ripple))
     assert rel(res.motor.K, truth.motor.K) < 0.005
     assert res.condition_number > 100
     assert any("weak excitation" in w for w in res.diagnostics["warnings"])
@@ -388,11 +383,26 @@ def test_unconverged_iv_is_not_a_success():
     """IDIM-IV cut off after one iteration returns its estimate but says it did not converge."""
     truth = thesis_truth()
     run, _ = open_loop_run(truth)
-    res = fit_rigid([run], ripple=truth.ripple, settings=RigidSettings(iv_max_iterations=1, iv_tolerance=1e-15))
+    res = fit_rigid([run], Params(ripple=truth.ripple), settings=RigidSettings(iv_max_iterations=1, iv_tolerance=1e-15))
     assert not res.success and res.nit == 1
     assert "IDIM-IV: not converged after 1 iterations" in res.message
     assert res.diagnostics["iv"]["converged"] is False
-    assert fit_rigid([run], ripple=truth.ripple).success
+    assert res.warnings[0] == FitWarning("stage_failed", f"the result is not usable: {res.message}", "rigid")
+    assert fit_rigid([run], Params(ripple=truth.ripple)).success
+
+
+def test_a_failed_iv_is_the_stage_s_own_fallback_warning(monkeypatch):
+    """IDIM-IV failing: the LS estimate, and the stage says so in its warnings (class fallback)."""
+    import mill_ident.identify.rigid as rigid
+
+    truth = thesis_truth()
+    run, _ = open_loop_run(truth)
+    monkeypatch.setattr(rigid, "_refine_iv", lambda *a, **k: (None, None, {"message": "instruments diverged"}))
+    res = fit_rigid([run], Params(ripple=truth.ripple))
+    fallbacks = [w for w in res.warnings if w.cls == "fallback"]
+    assert res.estimator == "ls" and [w.message for w in fallbacks] == [
+        "IV was asked for, LS was used: " + "; ".join(res.messages)]
+    assert "IDIM-IV failed (instruments diverged); the LS estimate is returned" in res.messages
 
 
 def test_non_finite_data_raise():
@@ -447,7 +457,7 @@ def test_twin_campaign_rigid_run(twin_thesis):
     folder, truth = twin_thesis
     campaign = load_campaign(folder)
     fr = truth.friction
-    res = fit_rigid(campaign.runs, ripple=truth.ripple)
+    res = fit_rigid(campaign.runs, Params(ripple=truth.ripple))
     assert len(res.diagnostics["runs"]) == len(campaign.runs_of("rigid")) >= 1
     assert rel(res.motor.K, truth.motor.K) < 0.005
     assert rel(res.motor.c_v, fr.a2) < 0.02

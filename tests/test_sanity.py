@@ -45,7 +45,9 @@ def test_the_golden_fit_raises_no_sanity_warning():
     doc = json.loads(GOLDEN.read_text(encoding="utf-8"))
     section = {"rigid": "motor", "static": "friction", "dynamic": "friction", "ripple": "ripple"}
     for stage, diag in doc["diagnostics"].items():
-        assert bound_warnings(stage, SimpleNamespace(diagnostics=diag, params=doc[section[stage]])) == []
+        bounds = {name: tuple(box) for name, box in diag.get("bounds", {}).items()}
+        result = SimpleNamespace(bounds=bounds, at_bounds=tuple(diag.get("at_bounds", ())), params=doc[section[stage]])
+        assert bound_warnings(stage, result) == []
 
 
 @pytest.mark.parametrize("section, name, value", [("motor", "f_c", -2.97), ("motor", "c_v", -1e-3),
@@ -70,8 +72,8 @@ def test_zero_friction_is_not_flagged():
 
 def _dynamic(sigma0, at_bounds=()):
     return SimpleNamespace(params={"sigma0": sigma0, "sigma1": 0.6, "a3_dyn": 0.1},
-                           diagnostics={"bounds": {"sigma0": [1.0, 2000.0], "sigma1": [0.0, 5.0],
-                                                   "a3_dyn": [0.0, 0.35]}, "at_bounds": list(at_bounds)})
+                           bounds={"sigma0": (1.0, 2000.0), "sigma1": (0.0, 5.0), "a3_dyn": (0.0, 0.35)},
+                           at_bounds=tuple(at_bounds))
 
 
 def test_sigma0_on_its_lower_bound_is_flagged():

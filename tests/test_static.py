@@ -8,9 +8,12 @@ import pytest
 
 from mill_ident.campaign.model import ControllerSpec, Run
 from mill_ident.errors import StageError
+from mill_ident.identify._settings import InvalidSetting
 from mill_ident.identify._steady import (SteadySettings, find_steady_window, fit_speed, mean_over_periods,
                                          whole_period_slice)
+from mill_ident.identify.known import KnownParameters
 from mill_ident.identify.pso import PSOResult, SwarmSettings
+from mill_ident.identify.result import StageBase
 from mill_ident.identify.static import (PARAM_NAMES, MapObjective, StaticResult, fit_static, search_bounds,
                                         steady_state_friction, steady_state_jacobian)
 from mill_ident.identify.static_settings import StaticSettings
@@ -67,7 +70,7 @@ def other_runs():
 
 @pytest.fixture(scope="module")
 def thesis_fit(thesis_runs):
-    return fit_static(thesis_runs, ripple=RIPPLE, rng=0)
+    return fit_static(thesis_runs, Params(ripple=RIPPLE), rng=0)
 
 
 # --- the model --------------------------------------------------------------------------------
@@ -211,7 +214,7 @@ def test_thesis_truth_recovered_within_2_percent(thesis_fit):
 
 
 def test_other_truth_recovered_within_2_percent(other_runs):
-    res = fit_static(other_runs, ripple=RIPPLE, rng=3)
+    res = fit_static(other_runs, Params(ripple=RIPPLE), rng=3)
     assert map_error(res, OTHER.friction) < 0.02
     np.testing.assert_allclose(res.x, [0.3, 0.1, 5.0, 0.01, 0.02], rtol=0.02)
 
@@ -237,8 +240,8 @@ def test_uncertainty_is_consistent_with_the_error(thesis_fit):
 
 
 def test_without_ripple_model_low_speeds_are_biased_and_periods_help(thesis_runs):
-    raw = fit_static(thesis_runs, ripple=None, rng=0)
-    by_period = fit_static(thesis_runs, ripple=None, settings=StaticSettings(period_mm=RIPPLE.period), rng=0)
+    raw = fit_static(thesis_runs, rng=0)
+    by_period = fit_static(thesis_runs, settings=StaticSettings(period_mm=RIPPLE.period), rng=0)
 
     def worst(res, fast):
         return max(abs(p.friction_V - float(THESIS.friction.steady_state(p.speed_mm_s)))
@@ -251,7 +254,7 @@ def test_without_ripple_model_low_speeds_are_biased_and_periods_help(thesis_runs
 
 
 def test_skip_zero_still_excludes_start_transient(thesis_runs):
-    res = fit_static(thesis_runs, ripple=RIPPLE, settings=StaticSettings(steady=SteadySettings(skip_s=0.0)),
+    res = fit_static(thesis_runs, Params(ripple=RIPPLE), settings=StaticSettings(steady=SteadySettings(skip_s=0.0)),
                      rng=0)
     assert map_error(res, THESIS.friction) < 1e-3
     assert all(p.window.t_start_s > 0.05 for p in res.map_points)
@@ -261,7 +264,7 @@ def test_pso_result_kept_and_polish_never_worse(thesis_fit, thesis_runs):
     res = thesis_fit
     assert isinstance(res.pso, PSOResult) and res.pso.nit == 200 and res.pso.nfev == 4000
     assert res.diagnostics["cost_V2"] <= res.pso.fun
-    unpolished = fit_static(thesis_runs, ripple=RIPPLE, settings=StaticSettings(polish=False), rng=0)
+    unpolished = fit_static(thesis_runs, Params(ripple=RIPPLE), settings=StaticSettings(polish=False), rng=0)
     np.testing.assert_array_equal(unpolished.x, unpolished.pso.x)
     np.testing.assert_array_equal(unpolished.pso.x, res.pso.x)  # same seed, same swarm
     assert map_error(unpolished, THESIS.friction) < 0.02
@@ -269,7 +272,7 @@ def test_pso_result_kept_and_polish_never_worse(thesis_fit, thesis_runs):
 
 def test_same_seed_same_result_and_progress(thesis_runs, thesis_fit):
     calls = []
-    again = fit_static(thesis_runs, ripple=RIPPLE, rng=0, progress=lambda done, total: calls.append((done, total)))
+    again = fit_static(thesis_runs, Params(ripple=RIPPLE), rng=0, progress=lambda done, total: calls.append((done, total)))
     np.testing.assert_array_equal(again.x, thesis_fit.x)
     assert calls == [(i, 200) for i in range(1, 201)]
 
@@ -306,15 +309,15 @@ def test_result_shape_optimiser_and_apply(thesis_fit):
 
 
 def test_swarm_settings_reach_the_swarm(thesis_runs):
-    res = fit_static(thesis_runs, ripple=RIPPLE, settings=StaticSettings(swarm=SwarmSettings(n_particles=7,
+    res = fit_static(thesis_runs, Params(ripple=RIPPLE), settings=StaticSettings(swarm=SwarmSettings(n_particles=7,
                                                                                             max_iter=9)), rng=0)
     assert (res.pso.nit, res.pso.nfev) == (9, 63)
     assert res.optimiser["n_particles"] == 7 and res.optimiser["max_iter"] == 9
 
 
 def test_offset_is_subtracted(thesis_runs):
-    res = fit_static(thesis_runs[:8], ripple=RIPPLE, settings=StaticSettings(offset_V=0.01), rng=0)
-    base = fit_static(thesis_runs[:8], ripple=RIPPLE, rng=0)
+    res = fit_static(thesis_runs[:8], Params(ripple=RIPPLE), settings=StaticSettings(offset_V=0.01), rng=0)
+    base = fit_static(thesis_runs[:8], Params(ripple=RIPPLE), rng=0)
     for p, q in zip(res.map_points, base.map_points):
         assert p.friction_V == pytest.approx(q.friction_V - 0.01, abs=1e-12)
 
@@ -324,12 +327,12 @@ def test_offset_is_subtracted(thesis_runs):
 def test_needs_four_runs_with_both_signs(thesis_runs):
     positive = [r for r in thesis_runs if r.speed > 0]
     with pytest.raises(StageError, match=r"both positive and negative speeds; got 10 \(10 positive, 0 negative\)"):
-        fit_static(positive, ripple=RIPPLE, rng=0)
+        fit_static(positive, Params(ripple=RIPPLE), rng=0)
     with pytest.raises(StageError, match=r"at least 4 usable 'static' runs.*got 3"):
-        fit_static(thesis_runs[:3], ripple=RIPPLE, rng=0)
+        fit_static(thesis_runs[:3], Params(ripple=RIPPLE), rng=0)
     other_kind = [replace_kind(r, "ripple") for r in thesis_runs]
     with pytest.raises(StageError, match="got 0 .* of 0 static runs"):
-        fit_static(other_kind, ripple=RIPPLE, rng=0)
+        fit_static(other_kind, Params(ripple=RIPPLE), rng=0)
 
 
 def replace_kind(run: Run, kind: str) -> Run:
@@ -339,14 +342,18 @@ def replace_kind(run: Run, kind: str) -> Run:
 def test_unusable_run_is_skipped_and_reported(thesis_runs):
     t = thesis_runs[0].t
     still = Run(file="stuck.csv", kind="static", t=t, u=np.zeros_like(t), x=np.zeros_like(t), speed=1.0)
-    res = fit_static(list(thesis_runs[:6]) + [still], ripple=RIPPLE, rng=0)
+    res = fit_static(list(thesis_runs[:6]) + [still], Params(ripple=RIPPLE), rng=0)
     assert res.diagnostics["n_points"] == 6
     assert res.diagnostics["skipped_runs"][0]["file"] == "stuck.csv"
     assert "does not move" in res.diagnostics["skipped_runs"][0]["reason"]
     assert [s.to_dict() for s in res.skipped_runs] == res.diagnostics["skipped_runs"]
     assert res.runs_used == tuple(r.file for r in thesis_runs[:6])
+    # the stage's own warning says it, with the steady window's reason
+    (dropped,) = [w for w in res.warnings if w.cls == "dropped_run"]
+    assert (dropped.stage, dropped.run) == ("static", "stuck.csv")
+    assert dropped.message == f"not used: {res.skipped_runs[0].reason}"
     with pytest.raises(StageError, match="skipped: .*does not move"):
-        fit_static(list(thesis_runs[:3]) + [still], ripple=RIPPLE, rng=0)
+        fit_static(list(thesis_runs[:3]) + [still], Params(ripple=RIPPLE), rng=0)
 
 
 def test_typed_fields_are_the_diagnostics_numbers(thesis_fit, thesis_runs):
@@ -363,7 +370,7 @@ def test_typed_fields_are_the_diagnostics_numbers(thesis_fit, thesis_runs):
     assert (selection.form, selection.choice, selection.criterion) == ("model", "model", "bic")
     assert selection.reason == "user choice [static] map = 'model'" and not selection.reported
     assert "static_map" not in d and thesis_fit.map_form == "model"
-    auto = fit_static(thesis_runs, ripple=RIPPLE, rng=0, settings=StaticSettings(map="auto"))
+    auto = fit_static(thesis_runs, Params(ripple=RIPPLE), rng=0, settings=StaticSettings(map="auto"))
     assert auto.map_selection.reported and auto.map_selection.to_dict() == auto.diagnostics["static_map"]
     assert auto.map_form == auto.diagnostics["static_map"]["form"]
 
@@ -371,7 +378,7 @@ def test_typed_fields_are_the_diagnostics_numbers(thesis_fit, thesis_runs):
 def test_commanded_speed_mismatch_is_warned(thesis_runs):
     r = thesis_runs[4]
     wrong = Run(file=r.file, kind="static", t=r.t, u=r.u, x=r.x, speed=2 * r.speed)
-    res = fit_static([wrong] + list(thesis_runs[5:9]), ripple=RIPPLE, rng=0)
+    res = fit_static([wrong] + list(thesis_runs[5:9]), Params(ripple=RIPPLE), rng=0)
     assert len(res.diagnostics["warnings"]) == 1 and "differs from the commanded" in res.diagnostics["warnings"][0]
 
 
@@ -399,12 +406,28 @@ def test_bad_steady_and_swarm_settings_raise_when_built():
         SwarmSettings(max_iter=2.5)
 
 
+def test_the_base_a_params_or_a_stage_base_and_rng_none_is_seed_0(thesis_runs):
+    """A `Params` is read as StageBase(params=...); rng None is default_rng(0); the motor's offset
+    and a fixed vb set the settings' offset_V and vb_mm_s as the pipeline did."""
+    plain = fit_static(thesis_runs[:8], Params(ripple=RIPPLE), rng=None)
+    based = fit_static(thesis_runs[:8], StageBase(Params(ripple=RIPPLE)), rng=0)
+    assert plain.params == based.params and plain.pso.fun == based.pso.fun
+    motor = MotorParams(K=342.0, c_v=0.005, f_c=0.16, offset=0.01)
+    by_motor = fit_static(thesis_runs[:8], Params(ripple=RIPPLE, motor=motor), rng=0)
+    by_settings = fit_static(thesis_runs[:8], Params(ripple=RIPPLE), settings=StaticSettings(offset_V=0.01), rng=0)
+    assert by_motor.params == by_settings.params and by_motor.diagnostics["offset_V"] == 0.01
+    held = fit_static(thesis_runs[:8], Params(ripple=RIPPLE), known=KnownParameters({"vb": 0.08}, {}), rng=0)
+    assert held.friction.vb == 0.08 and held.diagnostics["vb_mm_s"] == 0.08
+    with pytest.raises(InvalidSetting, match="^fit_static: base must be a StageBase or a Params, got RippleParams$"):
+        fit_static(thesis_runs[:8], RIPPLE, rng=0)
+
+
 def test_bad_arguments_raise_before_any_work():
     # no runs at all: the arguments are refused first
     with pytest.raises(StageError, match="rng"):
-        fit_static([], ripple=RIPPLE, rng=None)
+        fit_static([], Params(Params(ripple=RIPPLE)), rng=-1)
     with pytest.raises(StageError, match="settings must be a StaticSettings"):
-        fit_static([], ripple=RIPPLE, settings=SwarmSettings(), rng=0)
+        fit_static([], Params(ripple=RIPPLE), settings=SwarmSettings(), rng=0)
 
 
 def test_the_steady_window_of_any_short_coarse_run_is_found_or_refused_by_name():

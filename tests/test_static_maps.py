@@ -16,6 +16,7 @@ import pytest
 
 from mill_ident.errors import StageError
 from mill_ident.identify._settings import InvalidSetting
+from mill_ident.identify.result import StageBase
 from mill_ident.identify.static import fit_static, form_friction, information_criteria
 from mill_ident.identify.static_settings import MAP_FORMS, StaticSettings
 from mill_ident.campaign.model import Run
@@ -246,8 +247,8 @@ def test_the_dynamic_stage_simulates_the_identified_map():
                                disturbance=0.002 * np.random.default_rng(0).standard_normal(n))
     run = Run(file="dynamic.csv", kind="dynamic", t=t, u=res.u, x=res.x_meas)
     base = GENERAL.with_(friction=replace(GENERAL.friction, sigma0=None, sigma1=None))
-    result = fit_dynamic([run], base, settings=DynamicSettings(swarm=SwarmSettings(n_particles=12, max_iter=40)),
-                         rng=0, intervals=False)
+    result = fit_dynamic([run], StageBase(base, replicate=True),
+                         settings=DynamicSettings(swarm=SwarmSettings(n_particles=12, max_iter=40)), rng=0)
     assert result.params["sigma0"] == pytest.approx(120.0, rel=0.03)
     assert result.params["sigma1"] == pytest.approx(0.6, rel=0.05)
     applied = result.apply(base).friction

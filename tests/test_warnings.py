@@ -23,8 +23,9 @@ from click.testing import CliRunner
 
 from campaign_factory import csv_lines, run_columns
 from mill_ident.cli import main
+from mill_ident.identify.result import SkippedRun, StageResult
 from mill_ident.identify.warnings import (WARNING_CLASSES, FitWarning, collect_stage_warnings, merge,
-                                          read_warnings)
+                                          read_warnings, stage_warnings)
 
 REPO = Path(__file__).resolve().parents[1]
 EMPS = REPO / "datasets" / "EMPS"
@@ -44,16 +45,10 @@ def _fit(folder: Path, out: Path, *args: str):
     return CliRunner().invoke(main, ["fit", str(folder), "--out", str(out), "--no-intervals", "--quiet", *args])
 
 
-class _Stage:
-    """A minimal StageResult-like object for `collect_stage_warnings`."""
-
-    def __init__(self, **kw):
-        self.success = kw.pop("success", True)
-        self.message = kw.pop("message", "")
-        self.params = kw.pop("params", {})
-        self.poorly_determined = kw.pop("poorly_determined", {})
-        self.diagnostics = kw.pop("diagnostics", {})
-        self.warnings = kw.pop("warnings", ())
+def _stage(stage: str, **fields) -> StageResult:
+    """A `StageResult` of ``stage`` with the typed fields ``fields`` (success True by default)."""
+    return StageResult(stage=stage, success=fields.pop("success", True), message=fields.pop("message", ""), nit=0,
+                       nfev=0, params=fields.pop("params", {}), uncertainty={}, **fields)
 
 
 class _RunStub:
@@ -61,35 +56,56 @@ class _RunStub:
         self.file, self.kind, self.label = file, kind, label or Path(file).stem
 
 
-# --- the collector, class by class ----------------------------------------------------------------
+# --- the builder and the collector, class by class ------------------------------------------------
 def test_each_stage_report_becomes_its_warning_class():
-    stage = _Stage(success=False, message="no convergence", params={"a1": 0.0, "v0": 2.0},
-                   poorly_determined={"v0": "the runs never go below 5 mm/s"},
-                   diagnostics={"skipped_runs": [{"file": "s1.csv", "reason": "no steady window of 0.5 s"}],
-                                "at_bounds": ["a1"], "bounds": {"a1": [0.0, 1.0]}, "warnings": ["speed off by 12 %"],
-                                "estimator": "ls", "settings": {"estimator": "iv"}, "messages": ["IDIM-IV failed (x)"]})
-    got = collect_stage_warnings("static", stage, [_RunStub("s1.csv"), _RunStub("s2.csv"), _RunStub("s3.csv")])
-    assert [w.cls for w in got] == ["stage_failed", "dropped_run", "fallback", "on_bound", "poorly_determined",
+    own = stage_warnings("static", success=False, message="no convergence", params={"a1": 0.0, "v0": 2.0},
+                         skipped_runs=(SkippedRun("s1.csv", "no steady window of 0.5 s"),),
+                         fallbacks=("IV was asked for, LS was used: IDIM-IV failed (x)",),
+                         bounds={"a1": (0.0, 1.0)}, at_bounds=("a1",),
+                         poorly_determined={"v0": "the runs never go below 5 mm/s"}, notes=("speed off by 12 %",))
+    assert [w.cls for w in own] == ["stage_failed", "dropped_run", "fallback", "on_bound", "poorly_determined",
                                     "stage_note"]
-    by_cls = {w.cls: w for w in got}
+    by_cls = {w.cls: w for w in own}
+    assert by_cls["stage_failed"] == FitWarning("stage_failed", "the result is not usable: no convergence", "static")
     assert by_cls["dropped_run"] == FitWarning("dropped_run", "not used: no steady window of 0.5 s", "static", "s1.csv")
-    assert by_cls["on_bound"].subject == "friction.a1"
-    assert "0 on the edge of its search box [0, 1]" in by_cls["on_bound"].message
+    assert by_cls["on_bound"] == FitWarning("on_bound", "ended at 0 on the edge of its search box [0, 1]: the optimum "
+                                                        "may lie beyond it, or the runs show no effect of it",
+                                            "static", subject="friction.a1")
     assert by_cls["fallback"].message == "IV was asked for, LS was used: IDIM-IV failed (x)"
     assert by_cls["poorly_determined"].subject == "friction.v0"
+    assert by_cls["stage_note"] == FitWarning("stage_note", "speed off by 12 %", "static")
+    # gathered: the stage's own, nothing added when every run given was used or named
+    stage = _stage("static", warnings=own, runs_used=("s2.csv", "s3.csv"),
+                   skipped_runs=(SkippedRun("s1.csv", "no steady window of 0.5 s"),))
+    assert collect_stage_warnings("static", stage, [_RunStub("s1.csv"), _RunStub("s2.csv"), _RunStub("s3.csv")]) == own
+
+
+def test_the_rigid_fallback_sentence_names_both_estimators_and_why():
+    from mill_ident.identify.rigid import _fallbacks
+    from mill_ident.identify.rigid_settings import RigidSettings
+
+    iv = RigidSettings(estimator="iv")
+    assert _fallbacks(iv, "ls", ["IDIM-IV failed (x)"]) == ("IV was asked for, LS was used: IDIM-IV failed (x)",)
+    assert _fallbacks(iv, "ls", []) == ("IV was asked for, LS was used: iv failed",)
+    assert _fallbacks(iv, "iv", ["anything"]) == ()
 
 
 def test_a_run_the_stage_neither_used_nor_named_is_a_dropped_run():
-    """The dynamic stage lists the runs it used; one of three dynamic runs missing there is said."""
-    stage = _Stage(diagnostics={"runs_used": ["d1.csv", "d3.csv"]})
+    """The dynamic stage lists the runs it used; one of three dynamic runs missing there is said,
+    after the stage's own failure and dropped runs and before its other warnings."""
     runs = [_RunStub("d1.csv", "dynamic"), _RunStub("d2.csv", "dynamic"), _RunStub("d3.csv", "dynamic")]
-    (w,) = collect_stage_warnings("dynamic", stage, runs)
-    assert (w.cls, w.run, w.stage) == ("dropped_run", "d2.csv", "dynamic")
-    assert collect_stage_warnings("dynamic", _Stage(diagnostics={"runs_used": ["d1.csv", "d2.csv", "d3.csv"]}),
-                                  runs) == ()
+    (w,) = collect_stage_warnings("dynamic", _stage("dynamic", runs_used=("d1.csv", "d3.csv")), runs)
+    assert w == FitWarning("dropped_run", "a 'dynamic' run the stage did not use (it does not say why)", "dynamic",
+                           "d2.csv")
+    assert collect_stage_warnings("dynamic", _stage("dynamic", runs_used=("d1.csv", "d2.csv", "d3.csv")), runs) == ()
     # a stage that names its runs by label (the ripple stage) counts them as used
-    assert collect_stage_warnings("ripple", _Stage(diagnostics={"runs": [{"label": "d1"}, {"label": "d2"},
-                                                                         {"label": "d3"}]}), runs) == ()
+    assert collect_stage_warnings("ripple", _stage("ripple", runs_used=("d1", "d2", "d3")), runs) == ()
+    own = stage_warnings("dynamic", success=False, message="x", skipped_runs=(SkippedRun("d3.csv", "too short"),),
+                         notes=("a note",))
+    got = collect_stage_warnings("dynamic", _stage("dynamic", warnings=own, runs_used=("d1.csv",),
+                                                   skipped_runs=(SkippedRun("d3.csv", "too short"),)), runs)
+    assert [(w.cls, w.run) for w in got] == [("stage_failed", ""), ("dropped_run", "d3.csv"), ("dropped_run", "d2.csv"),
+                                             ("stage_note", "")]
 
 
 def test_warning_round_trip_and_bad_entries():
@@ -136,12 +152,15 @@ def _cause_everything(monkeypatch, tmp_path: Path) -> Path:
     real = pipeline.fit_rigid
 
     def fit_rigid(*args, **kwargs):
-        result = real(*args, **kwargs)
-        diag = {**result.diagnostics, "at_bounds": ["offset"], "bounds": {"offset": [0.0, 1.0]}}
-        return dataclasses.replace(result, success=False, message="forced: not usable", diagnostics=diag,
-                                   poorly_determined={"f_c": "one direction only"},
-                                   warnings=(FitWarning("sanity", "K implies a moving mass of -1 kg",
-                                                        stage="sanity", subject="motor.K"),))
+        result = dataclasses.replace(real(*args, **kwargs), success=False, message="forced: not usable",
+                                     at_bounds=("offset",), bounds={"offset": (0.0, 1.0)},
+                                     poorly_determined={"f_c": "one direction only"})
+        own = stage_warnings("rigid", success=result.success, message=result.message, params=result.params,
+                             fallbacks=[w.message for w in result.warnings if w.cls == "fallback"],
+                             bounds=result.bounds, at_bounds=result.at_bounds,
+                             poorly_determined=result.poorly_determined, notes=result.notes)
+        return dataclasses.replace(result, warnings=own + (FitWarning("sanity", "K implies a moving mass of -1 kg",
+                                                                      stage="sanity", subject="motor.K"),))
 
     monkeypatch.setattr(pipeline, "fit_rigid", fit_rigid)
     return folder

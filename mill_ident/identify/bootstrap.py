@@ -732,14 +732,14 @@ def asymmetry_flags(intervals: Mapping[str, tuple[float, float]], *, offset_iden
 
 def _offset_identified(campaign: Campaign, point: "FitResult") -> bool:
     """Whether the constant offset is known: fixed or given a prior (identify/known.py), or identified by
-    the rigid stage (`pipeline.unidentified_offset_direction`, the static stage's rule too)."""
-    from .pipeline import known_parameters, unidentified_offset_direction
+    the rigid stage (`RigidResult.unidentified_offset_direction`, the static stage's rule too)."""
+    from .pipeline import known_parameters
 
     known = known_parameters(campaign, point.config)
     outcome = point.stages.get("rigid")
     if outcome is None or outcome.result is None:
         return "offset" in known.fixed or "offset" in known.priors
-    return unidentified_offset_direction(outcome, known) == 0
+    return outcome.result.unidentified_offset_direction(known) == 0
 
 
 def _apparent_offset(point: "FitResult") -> float:

@@ -87,10 +87,12 @@ from . import pso as _pso
 from ._filters import filtered_derivatives, lowpass_zero_phase
 from ._settings import check_type
 from .dynamic_settings import DynamicSettings
+from .known import NO_KNOWN, KnownParameters, hold_in_boxes, mark_fixed
 from .presliding import (QUICK_DRIFT_STD_V, PreslidingObjective, burst_basis, burst_statistics, estimate_noise, find_bursts,
                          hold_point, statistic_spread)
 from .pso import SwarmSettings
-from .result import StageResult, swarm_optimiser
+from .result import StageBase, StageResult, stage_base, stage_generator, swarm_optimiser
+from .warnings import stage_warnings
 
 #: The dynamic stage's parameters of the registry, in the order of the swarm's positions.
 PARAM_NAMES = tuple(p.name for p in parameters_of("dynamic"))
@@ -184,16 +186,14 @@ class DynamicResult(StageResult):
     V s/mm, a3_dyn V, a released a0, a1 V). at_bounds: the parameters of sigma0, sigma1,
     a3_dyn that ended on an edge of it. noise_std_V: each presliding run's process-noise level
     (file -> V per sample; empty without a presliding run). joint_cost: J at the estimate
-    (a chi-square, 1; the swarm's eq. 33 in mm^2 is ``pso.fun``).
+    (a chi-square, 1; the swarm's eq. 33 in mm^2 is ``pso.fun``). warnings: the stage's own
+    (`warnings.stage_warnings`), after the known parameters are written (`known.mark_fixed`).
     """
 
     friction: FrictionParams
     pso: _pso.PSOResult
     released: tuple[str, ...] = ()
     runs: tuple[DynamicRunFit, ...]
-    runs_used: tuple[str, ...]
-    bounds: Mapping[str, tuple[float, float]]
-    at_bounds: tuple[str, ...]
     noise_std_V: Mapping[str, float]
     joint_cost: float
 
@@ -904,18 +904,21 @@ def _release(base: Params, settings: DynamicSettings, upstream: Mapping[str, flo
     return tuple(bounds), tuple(released), tuple(notes)
 
 
-def _setup(runs: Run | Sequence[Run], base: Params, settings: DynamicSettings, rng: np.random.Generator | int,
-           upstream_std: Mapping[str, float | None] | None, encoder_resolution: float | None, intervals: bool,
-           start: Mapping[str, float] | None, progress: Callable[[int, int], Any] | None) -> DynamicProblem:
+def _setup(runs: Run | Sequence[Run], stage: StageBase, settings: DynamicSettings, known: KnownParameters,
+           rng: np.random.Generator | int | None, progress: Callable[[int, int], Any] | None) -> DynamicProblem:
     """Check the inputs and fix the `DynamicProblem` (`fit_dynamic`'s arguments, same meaning).
 
+    A fixed sigma0, sigma1 or a3_dyn of ``known`` is held in its search box (`known.hold_in_boxes`).
     Draws each presliding run's M = ``settings.members`` common-random-number members
     (standard normal, one row per member) from ``rng``, in the runs' order: the stage's first draws.
     """
+    check_type("fit_dynamic", "settings", settings, DynamicSettings)
+    check_type("fit_dynamic", "known", known, KnownParameters)
+    base, settings = stage.params, hold_in_boxes(settings, known)
     run_list = _checked_runs(runs, base, settings)
     open_runs = tuple(r for r in run_list if r.kind == "dynamic")
     pres_runs = tuple(r for r in run_list if r.kind == "presliding")
-    upstream = {k: float(v) for k, v in (upstream_std or {}).items() if v is not None and math.isfinite(v) and v > 0}
+    upstream = {k: float(v) for k, v in stage.std.items() if v is not None and math.isfinite(v) and v > 0}
     bounds, released, notes = _release(base, settings, upstream, bool(pres_runs))
     parameters = PLANT_PARAMETERS + released
     fr = base.friction
@@ -923,8 +926,9 @@ def _setup(runs: Run | Sequence[Run], base: Params, settings: DynamicSettings, r
              "prior_centre": tuple(float(getattr(fr, name)) for name in released),
              "prior_std": tuple(upstream[f"friction.{name}"] for name in released)}
     plant = _base_plant(base)
-    resolution = _encoder_resolution(pres_runs, encoder_resolution) if pres_runs else 0.0
+    resolution = _encoder_resolution(pres_runs, stage.encoder_resolution_mm) if pres_runs else 0.0
     open_objs = tuple(dynamic_cost(r, base, settings, parameters=parameters) for r in open_runs)
+    rng = stage_generator(rng)
     generator = rng if isinstance(rng, np.random.Generator) else np.random.default_rng(rng)
     members = int(settings.members)
     pres_objs = tuple(_presliding_objective(r, plant, parameters, settings, resolution,
@@ -932,8 +936,18 @@ def _setup(runs: Run | Sequence[Run], base: Params, settings: DynamicSettings, r
     return DynamicProblem(runs=run_list, open_runs=open_runs, presliding_runs=pres_runs, base=base, settings=settings,
                           upstream=upstream, released=released, bounds=bounds, lo=np.array([b[0] for b in bounds]),
                           hi=np.array([b[1] for b in bounds]), prior=prior, open_loop=open_objs,
-                          presliding=pres_objs, notes=notes, rng=generator, start=start, intervals=bool(intervals),
-                          progress=progress)
+                          presliding=pres_objs, notes=notes, rng=generator, start=_warm_start(stage.warm_start),
+                          intervals=not stage.replicate, progress=progress)
+
+
+def _warm_start(start: Params | None) -> dict[str, float] | None:
+    """The warm start (plain names -> values: sigma0 V/mm, sigma1 V s/mm, a3_dyn V) of a bootstrap
+    replicate's point-fit parameters ``start``; None without them (or without a fitted sigma0)."""
+    fr = start.friction if start is not None else None
+    if fr is None or fr.sigma0 is None:
+        return None
+    values = {"sigma0": fr.sigma0, "sigma1": fr.sigma1, "a3_dyn": fr.a3_dyn}
+    return {k: float(v) for k, v in values.items() if v is not None}
 
 
 # --- step 1: the screening swarm ------------------------------------------------------------------
@@ -1702,11 +1716,10 @@ def _result(problem: DynamicProblem, steps: _Steps, threads: int, clock: _Clock)
                          joint_cost=steps.fit.cost)
 
 
-def fit_dynamic(runs: Run | Sequence[Run], base: Params, *, settings: DynamicSettings = DynamicSettings(),
-                rng: np.random.Generator | int, progress: Callable[[int, int], Any] | None = None,
-                upstream_std: Mapping[str, float | None] | None = None,
-                encoder_resolution: float | None = None, intervals: bool = True,
-                start: Mapping[str, float] | None = None) -> DynamicResult:
+def fit_dynamic(runs: Run | Sequence[Run], base: StageBase | Params = StageBase(), *,
+                settings: DynamicSettings = DynamicSettings(), known: KnownParameters = NO_KNOWN,
+                rng: np.random.Generator | int | None = None,
+                progress: Callable[[int, int], None] | None = None) -> DynamicResult:
     """Fit sigma0, sigma1 and a3_dyn (eq. 38) jointly on every dynamic and presliding run.
 
     Parameters
@@ -1715,45 +1728,49 @@ def fit_dynamic(runs: Run | Sequence[Run], base: Params, *, settings: DynamicSet
         The campaign's ``dynamic`` (open loop: t s, u V, x mm) and ``presliding`` runs
         (closed loop: also r mm and the controller), or one run.
     base
-        Everything identified before: ``motor`` (K, offset), ``ripple``, ``friction``
-        (a0, a1, v0, a2, a3, vb; sigma0/sigma1/a3_dyn, if present, are ignored).
+        `StageBase` (a `Params` is read as ``StageBase(params=base)``). ``params``: everything
+        identified before: ``motor`` (K, offset), ``ripple``, ``friction`` (a0, a1, v0, a2, a3,
+        vb; sigma0/sigma1/a3_dyn, if present, are ignored). ``std``: standard deviations of what
+        the stage holds, by qualified name ("motor.K", "friction.a0", ...): propagated into the
+        intervals, and the release band of a0, a1. ``encoder_resolution_mm``: mm per count of
+        the campaign (the presliding replays' quantiser and the EKF); None: the smallest step of
+        the presliding runs' x. ``replicate``: skip the covariance, intervals and flags (a
+        bootstrap replicate does not need them). ``warm_start``: a bootstrap replicate's point
+        estimate (`Params`): the swarm is skipped and the polish starts at its sigma0, sigma1,
+        a3_dyn. A replicate is cheapest with the point fit's noise level fixed
+        (``settings.noise_std_V``): one round, no EKF.
     settings
         `DynamicSettings` (bounds, swarms, ensemble, release, sub-steps, threads).
+    known
+        Fixed parameters (`identify.known`): a fixed sigma0, sigma1 or a3_dyn is held in a
+        search box of relative width 1e-9 at its value (`known.hold_in_boxes`), then written
+        exactly with standard deviation 0 and a zero-width interval (`known.mark_fixed`).
     rng
-        Generator or int seed: the swarm, the ensembles' common random numbers and the
-        weights' independent records all draw from it.
+        Generator or int seed (None: ``default_rng(0)``): the swarm, the ensembles' common
+        random numbers and the weights' independent records all draw from it.
     progress
         Optional ``progress(iterations_done, max_iter)`` after each swarm iteration.
-    upstream_std
-        Standard deviations of what the stage holds, by qualified name ("motor.K",
-        "friction.a0", ...): propagated into the intervals, and the release band of a0, a1.
-    encoder_resolution
-        mm per count of the campaign (the presliding replays' quantiser and the EKF); None: the
-        smallest step of the presliding runs' x.
-    intervals
-        False skips the covariance, intervals and flags (a bootstrap replicate does not need them).
-    start
-        Optional warm start (plain names -> values; a bootstrap replicate's point estimate):
-        the swarm is skipped and the polish starts there. A replicate is cheapest with the
-        point fit's noise level fixed (``settings.noise_std_V``): one round, no EKF.
 
     Returns
     -------
     DynamicResult
         With ``intervals`` (0.95, delta method), ``uncertainty`` (their standard deviations)
         and ``poorly_determined`` (module docstring); each run's outcome, the box and J in
-        its typed fields (``runs``, ``bounds``, ``joint_cost``, ...).
+        its typed fields (``runs``, ``bounds``, ``joint_cost``, ...); ``warnings`` the stage's
+        own (`warnings.stage_warnings`: stage_failed, on_bound, poorly_determined).
 
     Raises
     ------
     InvalidSetting
         ``settings`` is not a `DynamicSettings` (a StageError naming ``fit_dynamic`` and the argument).
+    KnownParameterError
+        A fixed sigma0, sigma1 or a3_dyn outside the parameter's range.
     StageError
         ``base`` lacks the rigid or static results, a run is unusable, the a3_dyn range is
         empty, or no particle produced a finite cost.
     """
     clock = _Clock()
-    problem = _setup(runs, base, settings, rng, upstream_std, encoder_resolution, intervals, start, progress)
+    problem = _setup(runs, stage_base(base, "dynamic"), settings, known, rng, progress)
     clock.tick("prep")
     with numba_threads(settings.threads) as threads:
         screened = _screen(problem, clock)
@@ -1768,4 +1785,8 @@ def fit_dynamic(runs: Run | Sequence[Run], base: Params, *, settings: DynamicSet
         outputs = _outputs(problem, screened, refined, fit)
         clock.tick("artifacts")
     steps = _Steps(screened, refined, fit, sensitivity, insensitive, covariance, outputs)
-    return _result(problem, steps, threads, clock)
+    result = mark_fixed(_result(problem, steps, threads, clock), known)
+    return replace(result, warnings=stage_warnings("dynamic", success=result.success, message=result.message,
+                                                   params=result.params, bounds=result.bounds,
+                                                   at_bounds=result.at_bounds,
+                                                   poorly_determined=result.poorly_determined))

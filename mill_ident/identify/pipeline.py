@@ -47,9 +47,8 @@ from ..units import DEFAULT_UNITS, CampaignUnits
 from ._settings import CheckedSettings, InvalidSetting, SettingTypeError, setting
 from .bootstrap import IntervalSettings, IntervalsResult, compute_intervals
 from .dynamic import DynamicSettings, fit_dynamic
-from .known import (KNOWN_KEYS, NO_KNOWN, KnownParameters, check_supported, hold_in_boxes, mark_fixed,
-                    parse_known_parameters)
-from .result import STAGE_NAMES, NamedValues, StageResult, jsonable
+from .known import KNOWN_KEYS, NO_KNOWN, KnownParameters, check_supported, parse_known_parameters
+from .result import STAGE_NAMES, NamedValues, StageBase, StageResult, jsonable
 from .rigid import RigidSettings, fit_rigid
 from .ripple import RippleSettings, fit_ripple
 from .sanity import sanity_warnings
@@ -306,24 +305,20 @@ def fit(campaign: Campaign, config: FitConfig = FitConfig(), *,
 
     ripple_runs = campaign.runs_of("ripple")
     run_stage("ripple", "" if ripple_runs else "the campaign has no 'ripple' runs",
-              lambda: fit_ripple(ripple_runs, settings=config.ripple))
+              lambda: fit_ripple(ripple_runs, StageBase(params=params), settings=config.ripple, known=known,
+                                 rng=rngs["ripple"]))
 
     rigid_runs = campaign.runs_of("rigid")
     run_stage("rigid", "" if rigid_runs else "the campaign has no 'rigid' runs",
-              lambda: fit_rigid(rigid_runs, ripple=params.ripple, settings=config.rigid,
-                                **({"known": known} if not known.empty else {})))
+              lambda: fit_rigid(rigid_runs, StageBase(params=params), settings=config.rigid, known=known,
+                                rng=rngs["rigid"]))
 
     static_runs = campaign.runs_of("static")
-    static_settings = config.static
-    if "vb" in known.fixed:  # the asymmetry ramp's width is chosen, not fitted: a fixed value sets it
-        static_settings = replace(static_settings, vb_mm_s=known.fixed["vb"])
-    if params.motor is not None and static_settings.offset_V == 0.0:
-        # the rigid stage's constant disturbance is not friction: keep it out of the map
-        static_settings = replace(static_settings, offset_V=params.motor.offset)
-    direction = unidentified_offset_direction(outcomes.get("rigid"), known)
+    rigid = outcomes.get("rigid")
+    direction = rigid.result.unidentified_offset_direction(known) if rigid and rigid.result else 0
     run_stage("static", "" if static_runs else "the campaign has no 'static' runs",
-              lambda: fit_static(static_runs, ripple=params.ripple, settings=static_settings,
-                                 rng=rngs["static"], known=known, offset_direction=direction,
+              lambda: fit_static(static_runs, StageBase(params=params, offset_direction=direction),
+                                 settings=config.static, known=known, rng=rngs["static"],
                                  **_progress_kw(progress, "static")))
 
     # every dynamic and presliding run, fitted jointly; the held parameters' errors go into its intervals
@@ -339,13 +334,10 @@ def fit(campaign: Campaign, config: FitConfig = FitConfig(), *,
     held_std = {".".join(names.stage_key(stage, key)): std for stage in ("rigid", "static")
                 if outcomes.get(stage) is not None and outcomes[stage].result is not None
                 for key, std in outcomes[stage].result.uncertainty.items()}
-    # fixed sigma0, sigma1, a3_dyn: held in their search boxes, then written exactly (identify/known.py)
-    run_stage("dynamic", why, lambda: mark_fixed(fit_dynamic(dynamic_runs, params,
-                                                             settings=hold_in_boxes(config.dynamic, known),
-                                                             rng=rngs["dynamic"], upstream_std=held_std,
-                                                             encoder_resolution=campaign.encoder_resolution,
-                                                             start=_dynamic_start(start), intervals=not replicate,
-                                                             **_progress_kw(progress, "dynamic")), known))
+    dynamic_base = StageBase(params=params, std=held_std, encoder_resolution_mm=campaign.encoder_resolution,
+                             warm_start=start, replicate=replicate)
+    run_stage("dynamic", why, lambda: fit_dynamic(dynamic_runs, dynamic_base, settings=config.dynamic, known=known,
+                                                  rng=rngs["dynamic"], **_progress_kw(progress, "dynamic")))
 
     point = FitResult(params=params, stages=outcomes, config=config, campaign_name=campaign.name,
                       input_hashes=campaign.input_hashes(),
@@ -395,27 +387,6 @@ def known_parameters(campaign: Campaign, config: FitConfig) -> KnownParameters:
     known = campaign.known.merged(config.known)
     check_supported(known)
     return known
-
-
-def unidentified_offset_direction(rigid: StageOutcome | None, known: KnownParameters) -> int:
-    """The direction (+1, -1) every rigid run moved in when the rigid stage fixed the offset to 0
-    (its f_c absorbing it, model.md eq. 22); 0 when the offset is known: identified, fixed or
-    given a prior by the user, or the rigid stage did not run (no motor to put it on)."""
-    if rigid is None or rigid.result is None or "offset" in known.fixed or "offset" in known.priors:
-        return 0
-    diagnostics = rigid.result.diagnostics
-    if diagnostics["offset_identifiable"]:
-        return 0
-    return 1 if diagnostics["n_samples_positive_v"] > diagnostics["n_samples_negative_v"] else -1
-
-
-def _dynamic_start(start: Params | None) -> dict[str, float] | None:
-    """The dynamic stage's warm start (plain names -> values) from a replicate's ``start``."""
-    fr = start.friction if start is not None else None
-    if fr is None or fr.sigma0 is None:
-        return None
-    values = {"sigma0": fr.sigma0, "sigma1": fr.sigma1, "a3_dyn": fr.a3_dyn}
-    return {k: float(v) for k, v in values.items() if v is not None}
 
 
 def _progress_kw(progress: Progress | None, stage: str) -> dict[str, Any]:

@@ -4,6 +4,17 @@ Each stage (ripple, rigid, static, dynamic) returns a subclass of `StageResult`:
 fields, keyed by the plain parameter names of the registry (`mill_ident.model.registry`),
 plus typed views (``.ripple``, ``.motor``, ``.friction``) and `StageResult.apply`, which
 puts the stage's parameters into a `Params`.
+
+Every stage function has the one signature
+
+    fit_<stage>(runs, base, *, settings, known, rng, progress) -> <Stage>Result
+
+runs: the campaign's runs (`Run`; each stage picks its kinds). base: what the earlier stages
+found and what the pipeline knows about the fit (`StageBase`; a plain `Params` is read as
+``StageBase(params=base)``). settings: the stage's settings class (default its defaults).
+known: the fixed parameters and priors (`identify.known.KnownParameters`, default NO_KNOWN).
+rng: a numpy Generator, an int seed, or None meaning ``default_rng(0)`` (stages without
+randomness ignore it). progress: ``progress(done, total)`` as the stage's swarm iterates, or None.
 """
 
 from __future__ import annotations
@@ -15,11 +26,64 @@ from typing import Any, Iterator, Mapping
 
 import numpy as np
 
-from ..errors import UnknownName
+from ..errors import SettingTypeError, UnknownName
 from ..model.params import Params
 
 #: Stage names in pipeline order.
 STAGE_NAMES = ("ripple", "rigid", "static", "dynamic")
+
+
+@dataclass(frozen=True)
+class StageBase:
+    """What a stage starts from: the earlier stages' results and what the pipeline knows of the fit.
+
+    params: what the earlier stages found (the ripple compensates the later stages' data; the
+        dynamic stage holds K, offset and the static map). std: "section.name" -> standard
+        deviation of an earlier stage's parameter, in its registry unit (None: not determined);
+        the dynamic stage propagates them into its intervals and the release band of a0, a1.
+    encoder_resolution_mm: mm per encoder count of the campaign, or None (the dynamic stage
+        then takes the smallest step of the presliding runs' x).
+    offset_direction: the rigid stage's unidentified offset direction (+1, -1; 0 when the
+        offset is known; `RigidResult.unidentified_offset_direction`), for the static stage.
+    warm_start: a bootstrap replicate's start, the point fit's parameters: the dynamic stage
+        polishes from their sigma0, sigma1, a3_dyn instead of running its swarm; None: no warm start.
+    replicate: a bootstrap replicate: the dynamic stage skips its own covariance and intervals.
+    """
+
+    params: Params = field(default_factory=Params)
+    std: Mapping[str, float | None] = field(default_factory=dict)
+    encoder_resolution_mm: float | None = None
+    offset_direction: int = 0
+    warm_start: Params | None = None
+    replicate: bool = False
+
+
+def stage_base(base: "StageBase | Params", stage: str) -> StageBase:
+    """``base`` as a `StageBase` (a plain `Params` is ``StageBase(params=base)``); a
+    `SettingTypeError` naming ``fit_<stage>`` and ``base`` for anything else."""
+    if isinstance(base, StageBase):
+        return base
+    if isinstance(base, Params):
+        return StageBase(params=base)
+    raise SettingTypeError(f"fit_{stage}", "base", f"must be a StageBase or a Params, got {type(base).__name__}")
+
+
+def stage_generator(rng: np.random.Generator | int | None) -> np.random.Generator | int:
+    """A stage's ``rng`` argument with None read as the seed 0 (``default_rng(0)``); a Generator or
+    an int is returned as is, for the stage to check and wrap."""
+    return 0 if rng is None else rng
+
+
+@dataclass(frozen=True)
+class SkippedRun:
+    """A run a stage was given and left out, with its reason (e.g. the static stage's steady window)."""
+
+    file: str
+    reason: str
+
+    def to_dict(self) -> dict[str, str]:
+        """JSON-ready: {"file", "reason"}."""
+        return {"file": self.file, "reason": self.reason}
 
 
 @dataclass(frozen=True, eq=False, kw_only=True)
@@ -43,8 +107,13 @@ class StageResult:
     artifacts: fit.h5 dataset path ("ripple/0/x_mm") -> array, for the figures.
     optimiser: settings and counts of the optimiser that ran (PSO: method, n_particles,
         ..., seed information), or empty.
-    warnings: `mill_ident.identify.warnings.FitWarning` objects the stage raises itself
-        (beyond what `collect_stage_warnings` reads from its diagnostics); empty when none.
+    warnings: the stage's `mill_ident.identify.warnings.FitWarning` objects (`stage_warnings`:
+        stage_failed, its skipped runs, fallbacks, on_bound, poorly_determined, its notes).
+    bounds: the search box (low, high) of every parameter the stage searched, plain name ->
+        registry units; empty for a stage without one (ripple, rigid).
+    at_bounds: the parameters that ended on an edge of that box.
+    runs_used: the runs the stage fitted (their file; the ripple stage: their label).
+    skipped_runs: the runs the stage was given and left out, each with its reason (`SkippedRun`).
     """
 
     stage: str
@@ -60,6 +129,10 @@ class StageResult:
     artifacts: Mapping[str, np.ndarray] = field(default_factory=dict, repr=False)
     optimiser: Mapping[str, Any] = field(default_factory=dict)
     warnings: tuple[Any, ...] = ()
+    bounds: Mapping[str, tuple[float, float]] = field(default_factory=dict)
+    at_bounds: tuple[str, ...] = ()
+    runs_used: tuple[str, ...] = ()
+    skipped_runs: tuple[SkippedRun, ...] = ()
 
     def apply(self, params: Params) -> Params:
         """``params`` with this stage's section set (each subclass knows its section)."""

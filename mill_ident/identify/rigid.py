@@ -71,7 +71,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Any, Mapping, Sequence
+from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 
@@ -82,9 +82,10 @@ from ..schema import names
 from ..model.replay import IDEAL_RIG, simulate_run
 from . import _filters as flt
 from ._settings import check_type
-from .known import KnownParameters
-from .result import StageResult
+from .known import NO_KNOWN, KnownParameters
+from .result import StageBase, StageResult, stage_base
 from .rigid_settings import RigidSettings
+from .warnings import stage_warnings
 
 _CLOSED_LOOP_TYPES = ("p", "pi", "pd", "pid", "pv")
 _THETA_NAMES = ("K", "K*c_v", "K*f_c", "K*offset")
@@ -121,6 +122,8 @@ class RigidResult(StageResult):
     notes: the stage's warnings (skipped runs, weak excitation, poorly determined parameters),
         one sentence each.
     runs_used: the file of every rigid run in the regression, in campaign order.
+    warnings: the stage's own (`warnings.stage_warnings`): stage_failed, the LS fallback when
+        IDIM-IV was asked for and failed, poorly determined parameters, its notes.
     """
 
     motor: MotorParams
@@ -133,7 +136,6 @@ class RigidResult(StageResult):
     settings: RigidSettings
     messages: tuple[str, ...]
     notes: tuple[str, ...]
-    runs_used: tuple[str, ...]
 
     def apply(self, params: Params) -> Params:
         """``params`` with this motor."""
@@ -403,22 +405,27 @@ def discrete_time_form(motor: MotorParams, sample_time_s: float) -> dict[str, fl
             "theta2_positive_v_mm_s": -theta3 * (motor.f_c + motor.offset)}
 
 
-def fit_rigid(runs: Sequence[Run], *, ripple: RippleParams | None = None,
-              settings: RigidSettings = RigidSettings(), known: Any = None) -> RigidResult:
+def fit_rigid(runs: Sequence[Run], base: StageBase | Params = StageBase(), *,
+              settings: RigidSettings = RigidSettings(), known: KnownParameters = NO_KNOWN,
+              rng: np.random.Generator | int | None = None,
+              progress: Callable[[int, int], None] | None = None) -> RigidResult:
     """Fit K, c_v, f_c and offset on every ``rigid`` run (section 2.4, eq. 21-28; model.md).
 
     runs: campaign runs; those of kind ``rigid`` are used, all in one regression.
-    ripple: an identified ripple model subtracted from u (eq. 18), or None to leave the ripple in.
+    base: `StageBase` (or a `Params`): its ``params.ripple``, an identified ripple model, is
+        subtracted from u (eq. 18); None leaves the ripple in.
     settings: `RigidSettings`.
     known: fixed parameters and priors (`identify.known.KnownParameters`) of K, c_v, f_c,
-        offset, or None; applied by `_constrained` on the final regression.
+        offset; applied by `_constrained` on the final regression.
+    rng, progress: accepted for the one stage signature (`result`) and unused: the regression
+        draws nothing and has no iterations to report.
 
     Raises `StageError` when there is no rigid run, too little motion, or the regression is
     rank-deficient beyond the offset/Coulomb collinearity handled in the diagnostics.
     """
     check_type("fit_rigid", "settings", settings, RigidSettings)
-    if ripple is not None and not isinstance(ripple, RippleParams):
-        raise StageError(f"ripple must be a RippleParams or None, got {type(ripple).__name__}")
+    check_type("fit_rigid", "known", known, KnownParameters)
+    ripple = stage_base(base, "rigid").params.ripple
     reg = _regression(_prepared_runs(runs, ripple, settings), settings)
     est = _estimate(reg, ripple, settings)
     _apply_known(reg, est, known, ripple, settings)
@@ -435,6 +442,8 @@ def fit_rigid(runs: Sequence[Run], *, ripple: RippleParams | None = None,
                f"{fit.relative_error_percent:.3g} % of the acceleration")
     if settings.estimator == "iv" and not success:
         message += f"; IDIM-IV: {est.iv_info.get('message', 'not converged')}"
+    warnings = stage_warnings("rigid", success=success, message=message,
+                              fallbacks=_fallbacks(settings, est.estimator, reg.messages), notes=reg.notes)
     return RigidResult(stage="rigid", success=success, message=message, nit=iterations, nfev=1 + iterations,
                        params=values, uncertainty=uncertainty, diagnostics=diagnostics, artifacts=artifacts,
                        intervals={n: (values[n], values[n]) for n in est.fixed_names if n in values},
@@ -442,7 +451,16 @@ def fit_rigid(runs: Sequence[Run], *, ripple: RippleParams | None = None,
                        relative_error_percent=fit.relative_error_percent, offset_identifiable=reg.with_offset,
                        n_samples_positive_v=reg.n_positive_v, n_samples_negative_v=reg.n_negative_v,
                        estimator=est.estimator, settings=settings, messages=tuple(reg.messages),
-                       notes=tuple(reg.notes), runs_used=tuple(p.run.file for p in reg.preps))
+                       notes=tuple(reg.notes), runs_used=tuple(p.run.file for p in reg.preps), warnings=warnings)
+
+
+def _fallbacks(settings: RigidSettings, estimator: str, messages: Sequence[str]) -> tuple[str, ...]:
+    """The ``fallback`` warning's sentence when the estimate returned is not the one asked for
+    (LS when IDIM-IV failed), with the stage's messages as the reason; empty otherwise."""
+    if estimator == settings.estimator:
+        return ()
+    why = "; ".join(str(m) for m in messages) or f"{settings.estimator} failed"
+    return (f"{settings.estimator.upper()} was asked for, {estimator.upper()} was used: {why}",)
 
 
 @dataclass
@@ -570,11 +588,11 @@ def _estimate(reg: _Regression, ripple: RippleParams | None, settings: RigidSett
     return est
 
 
-def _apply_known(reg: _Regression, est: _Estimate, known: Any, ripple: RippleParams | None,
+def _apply_known(reg: _Regression, est: _Estimate, known: KnownParameters, ripple: RippleParams | None,
                  settings: RigidSettings) -> None:
     """Known motor parameters on the final regression (`_constrained`), then ``est.motor``; on
     one-direction runs a known offset is taken out of f_c (`_split_known_offset`)."""
-    if known is not None and not known.for_names(_THETA_MOTOR_NAMES).empty:
+    if not known.for_names(_THETA_MOTOR_NAMES).empty:
         z = reg.phi
         if est.estimator == "iv":
             inst = _instruments(reg.preps, _theta_to_motor(est.theta), ripple, settings)
@@ -589,12 +607,12 @@ def _apply_known(reg: _Regression, est: _Estimate, known: Any, ripple: RipplePar
     est.known_offset = _known_offset(known) if not reg.with_offset and one_direction else None
     if est.known_offset is not None:
         _split_known_offset(reg, est, known)
-    elif not reg.with_offset and known is not None and ("offset" in known.fixed or "offset" in known.priors):
+    elif not reg.with_offset and ("offset" in known.fixed or "offset" in known.priors):
         reg.notes.append("the known offset is not applied: the rigid runs move both ways but f_c and offset are "
                          "too collinear to separate, so the offset is held at 0 and f_c absorbs it")
 
 
-def _split_known_offset(reg: _Regression, est: _Estimate, known: Any) -> None:
+def _split_known_offset(reg: _Regression, est: _Estimate, known: KnownParameters) -> None:
     """One-direction runs: the known offset (V) taken out of f_c (f_c = the data's f_c - offset sign(v)),
     the one-direction message reworded and the known parameters' record updated."""
     n_pos, n_neg = reg.n_positive_v, reg.n_negative_v
@@ -720,10 +738,8 @@ def _diagnostics(reg: _Regression, est: _Estimate, fit: _FitQuality, uncertainty
     return diagnostics
 
 
-def _known_offset(known: Any) -> tuple[float, float, str] | None:
+def _known_offset(known: KnownParameters) -> tuple[float, float, str] | None:
     """(value V, standard deviation V, "fixed" | "priors") of a known offset, or None."""
-    if known is None:
-        return None
     if "offset" in known.fixed:
         return float(known.fixed["offset"]), 0.0, "fixed"
     if "offset" in known.priors:

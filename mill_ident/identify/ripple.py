@@ -41,7 +41,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import asdict, dataclass, field
-from typing import Any, Mapping, Sequence
+from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 
@@ -51,11 +51,13 @@ from ..model.params import Params, RippleParams
 from ..schema import names
 from . import _spectrum as spec
 from ._settings import check_type
-from .result import StageResult
+from .known import NO_KNOWN, KnownParameters
+from .result import StageBase, StageResult, stage_base
 from .ripple_grid import Jog, hold_positions, prepare_jog, whole_period_mean
 from .ripple_lsq import RippleModels, final_harmonics, fit_models, own_fit, signed_amplitudes
 from .ripple_settings import RippleSettings
 from .ripple_spectrum import SpectralSearch, spectral_search
+from .warnings import stage_warnings
 
 
 @dataclass(frozen=True)
@@ -105,12 +107,12 @@ class RippleResult(StageResult):
     (``settings.max_nfev``) or the covariance is not finite; ``message`` says which.
     nit: nonlinear least-squares fits run; nfev: their residual evaluations.
     runs_used: the label of every jog fitted (``Run.label``, else its file), Table 1's order.
+    warnings: the stage's own (`warnings.stage_warnings`): stage_failed when not a success.
     """
 
     ripple: RippleParams
     orders: tuple[int, ...]
     table: tuple[RippleRunRow, ...]
-    runs_used: tuple[str, ...]
 
     def apply(self, params: Params) -> Params:
         """``params`` with this ripple model."""
@@ -148,9 +150,15 @@ def ripple_function_error(fitted: RippleParams | Params | None, truth: RipplePar
 # the stage
 
 
-def fit_ripple(runs: Sequence[Run], *, settings: RippleSettings = RippleSettings()) -> RippleResult:
+def fit_ripple(runs: Sequence[Run], base: StageBase | Params = StageBase(), *,
+               settings: RippleSettings = RippleSettings(), known: KnownParameters = NO_KNOWN,
+               rng: np.random.Generator | int | None = None,
+               progress: Callable[[int, int], None] | None = None) -> RippleResult:
     """Identify the force ripple (eq. 16-17) from the ``ripple`` runs among ``runs``.
 
+    The one stage signature (`result`): ``base`` (`StageBase` or `Params`), ``known``, ``rng``
+    and ``progress`` are accepted and unused: the ripple is the first stage, no ripple parameter
+    can be fixed or given a prior (`known.check_supported`), and its fits are deterministic.
     See the module docstring for the steps. Raises StageError when there are no ripple
     runs, when a run's steady window covers fewer than ``settings.min_periods`` periods
     (or shows significant content at a longer period), or when nothing significant is
@@ -158,6 +166,7 @@ def fit_ripple(runs: Sequence[Run], *, settings: RippleSettings = RippleSettings
     False and the reason in ``message``.
     """
     check_type("fit_ripple", "settings", settings, RippleSettings)
+    stage_base(base, "ripple")
     ripple_runs = [r for r in runs if r.kind == "ripple"]
     if not ripple_runs:
         raise StageError("ripple stage: the campaign has no 'ripple' runs (constant-speed jogs)")
@@ -217,7 +226,8 @@ def _result(jogs: Sequence[Jog], search: SpectralSearch, models: RippleModels,
     return RippleResult(stage="ripple", success=not problems, message=message, nit=int(models.n_fits),
                         nfev=int(models.nfev), params=values, uncertainty=uncertainty, diagnostics=diagnostics,
                         artifacts=artifacts, ripple=params, orders=tuple(int(n) for n in orders),
-                        table=tuple(tables.rows), runs_used=tuple(j.label for j in jogs))
+                        table=tuple(tables.rows), runs_used=tuple(j.label for j in jogs),
+                        warnings=stage_warnings("ripple", success=not problems, message=message))
 
 
 def _report_run(j: Jog, search: SpectralSearch, models: RippleModels, params: RippleParams, shown: np.ndarray,

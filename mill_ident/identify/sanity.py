@@ -12,8 +12,8 @@ What is flagged:
   ``c_v``, friction ``a2``): friction that pushes the axis along (model.md: a0, a2, c_v,
   f_c >= 0; eq. 29, 37 and section 2.4), e.g. u all zeros on a rigid run (K = 389 with
   f_c = -2.97 V);
-* a parameter within `BOUND_TOLERANCE` of the width of its search box of an edge the stage
-  did not itself report (``diagnostics["at_bounds"]``): the optimum may lie beyond (e.g.
+* a parameter within `BOUND_TOLERANCE` of the width of its search box (``StageResult.bounds``)
+  of an edge the stage did not itself report (``StageResult.at_bounds``): the optimum may lie beyond (e.g.
   u all zeros on the dynamic run: sigma0 = 1.000, the lower bound);
 * a run whose u is constant (peak-to-peak below one DAC step, `dac_step_V`) while x moves
   by more than `MOVING_COUNTS` encoder counts: u is not the command that moved the axis;
@@ -69,15 +69,12 @@ def sign_warnings(params: Any) -> list[FitWarning]:
 def bound_warnings(stage: str, result: Any) -> list[FitWarning]:
     """Parameters of one stage's `StageResult` on an edge of its search box that the stage did not report.
 
-    Needs ``diagnostics["bounds"]`` ({name: [low, high]}); ``diagnostics["at_bounds"]`` lists
-    those the stage reported itself (they are the ``on_bound`` warnings already).
+    Reads ``result.bounds`` ({name: (low, high)}, empty for a stage without a box) and
+    ``result.at_bounds``, those the stage reported itself (they are the ``on_bound`` warnings already).
     """
-    diag: Mapping[str, Any] = getattr(result, "diagnostics", None) or {}
-    bounds = diag.get("bounds")
-    if not isinstance(bounds, Mapping):
-        return []
-    reported = set(diag.get("at_bounds") or ())
-    values = getattr(result, "params", None) or {}
+    bounds: Mapping[str, Any] = result.bounds
+    reported = set(result.at_bounds)
+    values = result.params
     out = []
     for name, box in bounds.items():
         value = values.get(name)

@@ -100,8 +100,9 @@ from . import pso as _pso
 from ._settings import check_type
 from ._steady import SteadyWindow, find_steady_window, mean_over_periods
 from .known import NO_KNOWN, KnownParameters
-from .result import StageResult, swarm_optimiser
+from .result import SkippedRun, StageBase, StageResult, stage_base, stage_generator, swarm_optimiser
 from .static_settings import MAP_FORMS, StaticSettings
+from .warnings import stage_warnings
 
 if TYPE_CHECKING:
     from ..campaign.model import Run
@@ -160,19 +161,17 @@ class StaticResult(StageResult):
     bounds: the search box (low, high) of every free parameter, registry units (a0 V, v0
     mm/s, a2 V s/mm, ...). at_bounds: the free parameters that ended on an edge of it.
     skipped_runs: the static runs left out of the map, each with its reason (`SkippedRun`).
-    notes: the stage's warnings (speed off its command, breakaway level <= 0), one sentence each.
+    notes: the stage's notes (speed off its command, breakaway level <= 0), one sentence each.
     runs_used: the file of every run in the map, in map order.
+    warnings: the stage's own (`warnings.stage_warnings`): stage_failed, the skipped runs,
+        parameters on a bound, its notes.
     """
 
     friction: FrictionParams
     map_points: tuple[StaticPoint, ...]
     pso: _pso.PSOResult
     map_selection: MapSelection
-    bounds: Mapping[str, tuple[float, float]]
-    at_bounds: tuple[str, ...]
-    skipped_runs: tuple[SkippedRun, ...]
     notes: tuple[str, ...]
-    runs_used: tuple[str, ...]
     apparent_offset_V: float = 0.0
     offset_direction: int = 0
 
@@ -684,11 +683,10 @@ def apparent_offset(fit: FormFit, lo: np.ndarray, hi: np.ndarray) -> ApparentOff
 
 # --- the stage --------------------------------------------------------------------------------
 
-def fit_static(runs: Sequence[Run], *, ripple: RippleParams | None = None,
-               settings: StaticSettings = StaticSettings(),
-               rng: np.random.Generator | int,
-               progress: Callable[[int, int], Any] | None = None,
-               known: KnownParameters = NO_KNOWN, offset_direction: int = 0) -> StaticResult:
+def fit_static(runs: Sequence[Run], base: StageBase | Params = StageBase(), *,
+               settings: StaticSettings = StaticSettings(), known: KnownParameters = NO_KNOWN,
+               rng: np.random.Generator | int | None = None,
+               progress: Callable[[int, int], None] | None = None) -> StaticResult:
     """Fit the static map F_ss (eq. 37; ``settings.map``'s form) to the map of the ``static`` runs (eq. 32).
 
     Parameters
@@ -696,22 +694,25 @@ def fit_static(runs: Sequence[Run], *, ripple: RippleParams | None = None,
     runs
         Campaign runs; those of kind ``static`` are used (others ignored). Each is a constant
         commanded speed under closed loop (``Run.speed`` mm/s, optional).
-    ripple
-        Identified force ripple (eq. 16-17) taken out of the control before averaging; None
+    base
+        `StageBase` (or a `Params`, read as ``StageBase(params=base)``). ``params.ripple``: the
+        identified force ripple (eq. 16-17) taken out of the control before averaging; None
         averages the raw control (over whole periods of ``settings.period_mm`` if set).
+        ``params.motor``: its offset (V) is ``settings.offset_V`` when that is 0 (the rigid
+        stage's constant disturbance is not friction). ``offset_direction``: +1 or -1 when the
+        rigid stage could not identify the offset (every rigid run moved in that direction, so
+        the offset was fixed to 0 and its f_c absorbed it); 0 when the offset is known.
+        Nonzero lets the map show the offset (module docstring, "The offset the rigid stage
+        could not see"; `StaticResult.apparent_offset_V`).
     settings
         `StaticSettings` (``map``: the form or "auto"; ``criterion`` for "auto").
+    known
+        Fixed parameters and priors (`identify.known`); the static map's names are used, and a
+        fixed ``vb`` (mm/s) is ``settings.vb_mm_s`` (the ramp's width is chosen, not fitted).
     rng
-        Generator or int seed for the swarm.
+        Generator or int seed for the swarm; None: ``default_rng(0)``.
     progress
         Optional ``progress(iterations_done, max_iter)`` after each swarm iteration (a progress bar).
-    known
-        Fixed parameters and priors (`identify.known`); the static map's names are used.
-    offset_direction
-        +1 or -1 when the rigid stage could not identify the offset (every rigid run moved in
-        that direction, so the offset was fixed to 0 and its f_c absorbed it); 0 when the
-        offset is known. Nonzero lets the map show the offset (module docstring, "The offset
-        the rigid stage could not see"; `StaticResult.apparent_offset_V`).
 
     Raises
     ------
@@ -720,7 +721,10 @@ def fit_static(runs: Sequence[Run], *, ripple: RippleParams | None = None,
         Runs whose steady window cannot be found are skipped and listed in
         ``diagnostics["skipped_runs"]`` with the reason; the error message names them too.
     """
+    base = stage_base(base, "static")
+    ripple, offset_direction = base.params.ripple, base.offset_direction
     generator = _checked_generator(settings, known, offset_direction, rng)
+    settings = _stage_settings(settings, base.params, known)
     static_map = _static_map(runs, ripple, settings)
     speed = np.array([p.speed_mm_s for p in static_map.points])
     friction = np.array([p.friction_V for p in static_map.points])
@@ -761,6 +765,8 @@ def fit_static(runs: Sequence[Run], *, ripple: RippleParams | None = None,
         message += (f"; apparent offset {apparent.offset_V:.3g} V (the rigid stage could not identify it; "
                     f"a3 would be {apparent.apparent_a3_V:.3g} V)")
     intervals = {n: (float(v), float(v)) for n, v in fit.fixed.items()}
+    warnings = stage_warnings("static", success=success, message=message, skipped_runs=static_map.skipped,
+                              params=values, bounds=bounds, at_bounds=at_bounds, notes=notes)
     nfev = sum(int(f.swarm.nfev) + f.polish_nfev for f in fits.values())
     nit = sum(int(f.swarm.nit) for f in fits.values())
     return StaticResult(stage="static", success=success, message=message, nit=nit,
@@ -771,7 +777,19 @@ def fit_static(runs: Sequence[Run], *, ripple: RippleParams | None = None,
                         offset_direction=int(offset_direction) if apparent is not None else 0,
                         map_selection=selection, bounds=bounds, at_bounds=tuple(at_bounds),
                         skipped_runs=static_map.skipped, notes=tuple(notes),
-                        runs_used=tuple(p.file for p in sel.points))
+                        runs_used=tuple(p.file for p in sel.points), warnings=warnings)
+
+
+def _stage_settings(settings: StaticSettings, base: Params, known: KnownParameters) -> StaticSettings:
+    """``settings`` with what the earlier stages and ``known`` decide: a fixed ``vb`` (mm/s) as
+    ``vb_mm_s`` (the asymmetry ramp's width is chosen, not fitted), and the motor's offset (V)
+    as ``offset_V`` when that is 0 (the rigid stage's constant disturbance is not friction:
+    kept out of the map)."""
+    if "vb" in known.fixed:
+        settings = replace(settings, vb_mm_s=known.fixed["vb"])
+    if base.motor is not None and settings.offset_V == 0.0:
+        settings = replace(settings, offset_V=base.motor.offset)
+    return settings
 
 
 def _checked_generator(settings: StaticSettings, known: KnownParameters, offset_direction: int,
@@ -783,22 +801,10 @@ def _checked_generator(settings: StaticSettings, known: KnownParameters, offset_
     if offset_direction not in (-1, 0, 1):
         raise StageError(f"static stage: offset_direction must be -1, 0 or 1, got {offset_direction!r}")
     try:
-        generator, _ = _pso.as_generator(rng)
+        generator, _ = _pso.as_generator(stage_generator(rng))
     except ValueError as exc:
         raise StageError(f"static stage: {exc}") from None
     return generator
-
-
-@dataclass(frozen=True)
-class SkippedRun:
-    """A static run left out of the map: its file and why (the steady window's StageError)."""
-
-    file: str
-    reason: str
-
-    def to_dict(self) -> dict[str, str]:
-        """JSON-ready: {"file", "reason"}."""
-        return {"file": self.file, "reason": self.reason}
 
 
 @dataclass(frozen=True)

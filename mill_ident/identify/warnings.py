@@ -11,13 +11,14 @@ the CLI summary, the report's warnings box and the batch summary show them, and
 
 Producing warnings
 ------------------
-* A stage puts them in ``StageResult.warnings`` (a tuple of `FitWarning`) or, as before, in
-  its diagnostics; `collect_stage_warnings` turns what the stages already report
-  (``at_bounds``, ``skipped_runs``, ``runs_used``, the rigid stage's LS fallback,
-  ``poorly_determined``, ``diagnostics["warnings"]``) into `FitWarning` objects.
+* A stage puts its own in ``StageResult.warnings`` (a tuple of `FitWarning`), built by
+  `stage_warnings` from its typed fields (failure, skipped runs, fallbacks such as the rigid
+  stage's LS for IV, ``at_bounds``, ``poorly_determined``, its notes);
+  `collect_stage_warnings` only gathers them, with the runs the pipeline gave the stage that it
+  neither used (``runs_used``) nor named (``skipped_runs``).
 * Other checks (e.g. physics sanity, identify/sanity.py) build ``FitWarning(cls, message,
   stage=..., run=..., subject=...)`` with one of `WARNING_CLASSES` and hand them to
-  `mill_ident.identify.pipeline.identify` through its result (``FitResult.warnings``);
+  `mill_ident.identify.pipeline.fit` through its result (``FitResult.warnings``);
   `merge` keeps the order and drops exact duplicates.
 """
 
@@ -97,66 +98,70 @@ def merge(*groups: Iterable[FitWarning]) -> tuple[FitWarning, ...]:
     return tuple(out)
 
 
-def _as_list(value: Any) -> list:
-    return list(value) if isinstance(value, (list, tuple)) else []
+#: The registry section of each stage's plain parameter names (a warning's subject "section.name").
+STAGE_SECTIONS: Mapping[str, str] = {"ripple": "ripple", "rigid": "motor", "static": "friction",
+                                     "dynamic": "friction"}
+#: The classes a stage's own warnings start with, in this order (`stage_warnings`): the runs it
+#: was given but did not use follow them (`collect_stage_warnings`).
+_RUN_CLASSES = ("stage_failed", "dropped_run")
+
+
+def stage_warnings(stage: str, *, success: bool, message: str, skipped_runs: Sequence[Any] = (),
+                   fallbacks: Sequence[str] = (), params: Mapping[str, Any] | None = None,
+                   bounds: Mapping[str, Sequence[float]] | None = None, at_bounds: Sequence[str] = (),
+                   poorly_determined: Mapping[str, str] | None = None,
+                   notes: Sequence[str] = ()) -> tuple[FitWarning, ...]:
+    """A stage's own warnings (``StageResult.warnings``), from its typed fields, in this order.
+
+    stage: its name. success, message: `StageResult.success` and ``message`` (``stage_failed``
+    when not a success). skipped_runs: the runs it left out (`result.SkippedRun`: file, reason;
+    ``dropped_run``). fallbacks: one sentence per simpler method it fell back to (``fallback``).
+    params, bounds, at_bounds: its values (plain name -> registry units), its search box (name ->
+    (low, high)) and the names that ended on an edge of it (``on_bound``). poorly_determined:
+    name -> why (``poorly_determined``). notes: its own warnings on its data or fit (``stage_note``).
+    Exact duplicates are dropped (`merge`).
+    """
+    out: list[FitWarning] = []
+    if not success:
+        out.append(FitWarning("stage_failed", f"the result is not usable: {message}", stage=stage))
+    out += [FitWarning("dropped_run", f"not used: {s.reason}", stage=stage, run=str(s.file)) for s in skipped_runs]
+    out += [FitWarning("fallback", str(m), stage=stage) for m in fallbacks]
+    section = STAGE_SECTIONS.get(stage, "")
+    out += [_on_bound(stage, section, name, (params or {}).get(name), (bounds or {}).get(name))
+            for name in at_bounds]
+    out += [FitWarning("poorly_determined", str(why), stage=stage, subject=f"{section}.{name}")
+            for name, why in (poorly_determined or {}).items()]
+    out += [FitWarning("stage_note", str(m), stage=stage) for m in notes]
+    return merge(out)
+
+
+def _on_bound(stage: str, section: str, name: str, value: Any, box: Sequence[float] | None) -> FitWarning:
+    """``on_bound``: parameter ``name`` (value in registry units) on an edge of its box (low, high)."""
+    detail = (f"{value:.6g} on the edge of its search box [{box[0]:.6g}, {box[1]:.6g}]"
+              if isinstance(value, (int, float)) and isinstance(box, (list, tuple)) and len(box) == 2
+              else "on the edge of its search box")
+    return FitWarning("on_bound", f"ended at {detail}: the optimum may lie beyond it, or the runs show "
+                                  f"no effect of it", stage=stage, subject=f"{section}.{name}")
 
 
 def collect_stage_warnings(stage: str, result: Any, given_runs: Sequence[Any] = ()) -> tuple[FitWarning, ...]:
-    """The warnings of one stage's `StageResult`, from what the stage already reports.
+    """The warnings of one stage's `StageResult`: its own (``result.warnings``, `stage_warnings`),
+    with each run the pipeline gave it that it neither used (``result.runs_used``, a file or a
+    label) nor named as skipped (``result.skipped_runs``) a ``dropped_run`` after the stage's own
+    failure and dropped runs.
 
-    stage: its name. result: the `StageResult`. given_runs: the `Run` objects the pipeline
-    handed to the stage; one the stage neither used nor named as skipped is a ``dropped_run``
-    with "not used by the stage" (only when the stage says which runs it used:
-    ``diagnostics["runs_used"]`` or ``diagnostics["runs"][i]["file"]``).
+    stage: its name. given_runs: the `Run` objects the pipeline handed to the stage.
     """
-    out: list[FitWarning] = list(getattr(result, "warnings", ()) or ())
-    diag: Mapping[str, Any] = getattr(result, "diagnostics", {}) or {}
-    if not result.success:
-        out.append(FitWarning("stage_failed", f"the result is not usable: {result.message}", stage=stage))
-    # runs the stage dropped, with the stage's reason
-    named: set[str] = set()
-    for entry in _as_list(diag.get("skipped_runs")):
-        if isinstance(entry, Mapping):
-            file = str(entry.get("file", ""))
-            named.add(file)
-            out.append(FitWarning("dropped_run", f"not used: {entry.get('reason', 'no reason given')}",
-                                  stage=stage, run=file))
-    used = diag.get("runs_used")
-    entries = diag.get("runs")
-    if used is None and isinstance(entries, (list, tuple)) and entries and all(
-            isinstance(r, Mapping) and ("file" in r or "label" in r) for r in entries):
-        used = [r.get("file", r.get("label")) for r in entries]
-    if used is not None and given_runs:
-        used_set = {str(f) for f in used}
-        for run in given_runs:
-            if run.file not in used_set and (run.label or "") not in used_set and run.file not in named:
-                out.append(FitWarning("dropped_run", f"a '{run.kind}' run the stage did not use (it does not say "
-                                                     f"why)", stage=stage, run=run.file))
-    # fallbacks: the rigid stage returns LS when IDIM-IV was asked for and failed
-    settings = diag.get("settings") if isinstance(diag.get("settings"), Mapping) else {}
-    estimator = diag.get("estimator")
-    if estimator is not None and settings.get("estimator") not in (None, estimator):
-        why = "; ".join(str(m) for m in _as_list(diag.get("messages"))) or f"{settings.get('estimator')} failed"
-        out.append(FitWarning("fallback", f"{str(settings.get('estimator')).upper()} was asked for, "
-                                          f"{str(estimator).upper()} was used: {why}", stage=stage))
-    for message in _as_list(diag.get("fallbacks")):
-        out.append(FitWarning("fallback", str(message), stage=stage))
-    section = {"ripple": "ripple", "rigid": "motor", "static": "friction", "dynamic": "friction"}.get(stage, "")
-    bounds = diag.get("bounds") if isinstance(diag.get("bounds"), Mapping) else {}
-    values = getattr(result, "params", {}) or {}
-    for name in _as_list(diag.get("at_bounds")):
-        box = bounds.get(name)
-        value = values.get(name)
-        detail = (f"{value:.6g} on the edge of its search box [{box[0]:.6g}, {box[1]:.6g}]"
-                  if isinstance(value, (int, float)) and isinstance(box, (list, tuple)) and len(box) == 2
-                  else "on the edge of its search box")
-        out.append(FitWarning("on_bound", f"ended at {detail}: the optimum may lie beyond it, or the runs show "
-                                          f"no effect of it", stage=stage, subject=f"{section}.{name}"))
-    for name, why in (getattr(result, "poorly_determined", {}) or {}).items():
-        out.append(FitWarning("poorly_determined", str(why), stage=stage, subject=f"{section}.{name}"))
-    for message in _as_list(diag.get("warnings")):
-        out.append(FitWarning("stage_note", str(message), stage=stage))
-    return merge(out)
+    own = tuple(result.warnings)
+    used = {str(f) for f in result.runs_used}
+    named = {s.file for s in result.skipped_runs}
+    unused = [FitWarning("dropped_run", f"a '{run.kind}' run the stage did not use (it does not say why)",
+                         stage=stage, run=run.file)
+              for run in given_runs if run.file not in used and (run.label or "") not in used and run.file not in named]
+    head = 0
+    while head < len(own) and own[head].cls in _RUN_CLASSES:
+        head += 1
+    return merge(own[:head], unused, own[head:])
 
 
 def campaign_warnings(campaign: Any) -> tuple[FitWarning, ...]:
