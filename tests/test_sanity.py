@@ -166,7 +166,13 @@ def test_a_negative_coulomb_fit_is_flagged_in_params_json_and_refused_by_strict(
     assert "motor.f_c" in strict.output
     # the result is written all the same, the warning in it
     document = json.loads((tmp_path / "a" / "params.json").read_text(encoding="utf-8"))
-    assert document["motor"]["f_c"] == pytest.approx(-0.2046, abs=2e-3)
+    # u - 0.4 sign(v) moves the Coulomb level by -0.4 V (eq. 22): exactly for least squares; IDIM-IV,
+    # whose instruments are simulated at the estimate, moves it by -0.393 V on the shipped run
+    from mill_ident.identify.rigid import fit_rigid
+
+    unmodified = fit_rigid(load_campaign(REPO / "datasets" / "thesis-x").runs_of("rigid")).params["f_c"]
+    assert document["motor"]["f_c"] == pytest.approx(unmodified - 0.4, abs=0.015)
+    assert document["motor"]["f_c"] < 0
     sanity = [w for w in document["warnings"] if w["class"] == "sanity"]
     assert [w["subject"] for w in sanity] == ["motor.f_c"]
 
