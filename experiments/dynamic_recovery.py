@@ -25,7 +25,7 @@ from dataclasses import replace
 from pathlib import Path
 
 from mill_ident.campaign import load_campaign
-from mill_ident.identify.bootstrap import IntervalSettings
+from mill_ident.identify.interval_settings import IntervalSettings
 from mill_ident.identify.pipeline import FitConfig, fit
 from mill_ident.model.params import Params, load_params
 from mill_ident.twin import TwinConfig, make_campaign

@@ -26,8 +26,9 @@ import numpy as np
 
 from mill_ident.campaign import load_campaign
 from mill_ident.identify import noise_shape, rigid
-from mill_ident.identify.bootstrap import IntervalSettings, campaign_rig, compute_intervals, estimate_noise_level
-from mill_ident.identify.pipeline import FitConfig, fit
+from mill_ident.identify.bootstrap import campaign_rig, compute_intervals, estimate_noise_level
+from mill_ident.identify.interval_settings import IntervalSettings
+from mill_ident.identify.pipeline import FitConfig, fit, point_fit
 from mill_ident.model import replay
 
 EMPS = Path(__file__).resolve().parents[1] / "datasets" / "EMPS"
@@ -85,7 +86,7 @@ def main(argv: list[str] | None = None) -> None:
         xi = np.random.default_rng(1).standard_normal(run.n_samples)
         residuals[spectrum] = replay.simulate_run(run, point.params, rig=rig,
                                                   process_noise_V=noise.sample(xi, T)).u - base.u
-        results[spectrum] = (noise, compute_intervals(campaign, point, settings))
+        results[spectrum] = (noise, compute_intervals(campaign, point, settings, refit=point_fit))
     edges = np.asarray(results["shaped"][0].band_edges_hz)
     print("command residual power per band, V^2 (logged; one replicate of each model):")
     powers = {k: noise_shape.band_powers(v, T, edges) for k, v in residuals.items()}

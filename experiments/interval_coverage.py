@@ -32,7 +32,8 @@ import numpy as np
 
 import mill_ident
 from mill_ident.campaign import load_campaign
-from mill_ident.identify.bootstrap import IntervalSettings, simulated_parameters
+from mill_ident.identify.bootstrap import simulated_parameters
+from mill_ident.identify.interval_settings import IntervalSettings
 from mill_ident.identify.intervals import BOOTSTRAP_INTERVALS, bootstrap_interval
 from mill_ident.identify.pipeline import FitConfig
 from mill_ident.twin import TwinConfig, make_campaign, preset

@@ -35,7 +35,7 @@ _SOURCES = {
     "FrictionParams": "mill_ident.model.params", "load_params": "mill_ident.model.params",
     # identification
     "fit": "mill_ident.identify.pipeline", "FitConfig": "mill_ident.identify.pipeline",
-    "FitResult": "mill_ident.identify.pipeline", "IntervalSettings": "mill_ident.identify.bootstrap",
+    "FitResult": "mill_ident.identify.pipeline", "IntervalSettings": "mill_ident.identify.interval_settings",
     "write_fit": "mill_ident.schema",
     "read_fit": "mill_ident.schema",
     # validation

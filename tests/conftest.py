@@ -38,7 +38,7 @@ class Fitted:
 
 def _fit(folder, truth):
     from mill_ident.campaign import load_campaign
-    from mill_ident.identify.bootstrap import IntervalSettings
+    from mill_ident.identify.interval_settings import IntervalSettings
     from mill_ident.identify.pipeline import FitConfig, fit
 
     campaign = load_campaign(folder)

@@ -161,7 +161,8 @@ def test_a_loaded_twin_axis_fits_and_replays_as_its_truth(loaded_twin):
     assert {"motor.offset", "friction.a3", "friction.sigma1"} <= set(fit.intervals.poorly_determined)
     assert any(w.subject == "motor.offset" and w.cls == "poorly_determined" for w in fit.warnings)
     # the offset's standard deviation reaches params.json, and a delta interval is made from it
-    from mill_ident.identify.bootstrap import IntervalSettings, compute_intervals
+    from mill_ident.identify.bootstrap import compute_intervals
+    from mill_ident.identify.interval_settings import IntervalSettings
     from mill_ident.schema.fit import FitDocument
 
     offset_std = fit.stages["static"].result.uncertainty["motor.offset"]

@@ -15,10 +15,14 @@ import pytest
 
 from conftest import DATASET
 from mill_ident.errors import MillIdentError, StageError
-from mill_ident.identify.bootstrap import (IntervalSettings, compute_intervals, estimate_noise_level,
-                                           plan_bootstrap, replicate_campaign, run_params)
+from mill_ident.identify.bootstrap import (BootstrapPlan, NoiseLevel, campaign_rig, compute_intervals,
+                                           estimate_noise_level, plan_bootstrap, replicate_campaign, replicate_seed,
+                                           run_params)
+from mill_ident.identify.interval_settings import IntervalSettings
 from mill_ident.identify.intervals import bootstrap_interval, normal_interval
-from mill_ident.identify.pipeline import FitConfig
+from mill_ident.identify.known import KnownParameters
+from mill_ident.identify.pipeline import FitConfig, point_fit
+from mill_ident.model.registry import PARAMETERS
 from mill_ident.schema import names
 from mill_ident.schema.fit import FitDocument
 from mill_ident.twin import TwinConfig
@@ -32,7 +36,7 @@ TARGETS = (("motor", "K"), ("friction", "a0"), ("friction", "a1"), ("friction", 
 def shipped(default_fit):
     """The shipped campaign's fit with the default 20-replicate bootstrap on 2 worker threads."""
     settings = IntervalSettings(replicates=REPLICATES, workers=2)
-    return default_fit, compute_intervals(default_fit.campaign, default_fit.result, settings)
+    return default_fit, compute_intervals(default_fit.campaign, default_fit.result, settings, refit=point_fit)
 
 
 # --- the interval arithmetic ------------------------------------------------------------------
@@ -124,16 +128,65 @@ def test_without_a_closed_loop_run_the_noise_level_is_refused_and_the_intervals_
     open_loop = dataclasses.replace(default_fit.campaign, runs=default_fit.campaign.runs_of("rigid"))
     with pytest.raises(StageError, match="the campaign has none"):
         estimate_noise_level(open_loop, default_fit.params, rig=plan_rig(default_fit.campaign))
-    result = compute_intervals(open_loop, default_fit.result, IntervalSettings(replicates=5))
+    result = compute_intervals(open_loop, default_fit.result, IntervalSettings(replicates=5), refit=point_fit)
     assert result.bootstrap is None
     assert "the bootstrap did not run" in result.block["method"]
+    assert result.fallback == result.diagnostics["fallback"] == (
+        "the bootstrap needs the process-noise level, measured on a closed-loop run; the campaign has none")
     assert result.block["motor"]["K"][0] < default_fit.params.motor.K < result.block["motor"]["K"][1]
 
 
 def plan_rig(campaign):
-    from mill_ident.identify.bootstrap import campaign_rig
-
     return campaign_rig(campaign)
+
+
+def test_a_bootstrap_without_the_stage_runner_is_refused_before_any_work(default_fit):
+    with pytest.raises(TypeError, match=r"^compute_intervals: the 'bootstrap' method needs refit, the stage "
+                                        r"runner \(identify.pipeline.point_fit\)$"):
+        compute_intervals(default_fit.campaign, default_fit.result, IntervalSettings(replicates=5))
+
+
+def test_a_replicate_calls_the_stage_runner_it_is_given(default_fit):
+    """The replicate hands its campaign, its config (seeded, no interval step) and the plan's reuse and
+    warm start to ``refit`` and reads the parameters of what it returns."""
+    point, calls = default_fit.result, []
+    K = next(p for p in PARAMETERS if p.qualified == "motor.K")
+
+    def refit(campaign, config, *, reuse, start, replicate):
+        calls.append((campaign, config, reuse, start, replicate))
+        if config.seed == replicate_seed(point.config.seed, 2):
+            raise StageError("the replicate's rigid runs do not move")
+        return dataclasses.replace(point, params=point.params.with_(motor=dataclasses.replace(
+            point.params.motor, K=100.0 + len(calls))))
+
+    reuse = {"ripple": point.stages["ripple"].result}
+    plan = BootstrapPlan(campaign=default_fit.campaign, point=point, refit=refit,
+                         noise=NoiseLevel(noise_std_V=0.0, per_run={}, loads_V={}, source="none"),
+                         rig=campaign_rig(default_fit.campaign), stages=("rigid",), reuse=reuse, kinds=(),
+                         specs=(K,), warm_start=True)
+    assert plan.replicate(1) == {"motor.K": 101.0}
+    assert plan.replicate(2) == "the replicate's rigid runs do not move"
+    (campaign, config, got_reuse, start, replicate), _ = calls
+    assert campaign.runs == default_fit.campaign.runs  # kinds=(): no run re-simulated
+    assert config.seed == replicate_seed(point.config.seed, 1) and config.intervals.method == "none"
+    assert got_reuse is reuse and start is point.params and replicate is True
+
+
+def test_the_offset_rule_reads_the_fits_known_parameters(default_fit):
+    """An a3 interval on 0 with an offset the rigid stage could not identify is flagged, unless the
+    fit's ``known`` (not the campaign's, which has none) holds the offset."""
+    point = default_fit.result
+    rigid, static = point.stages["rigid"], point.stages["static"]
+    assert default_fit.campaign.known.empty and static.result.apparent_offset_V == 0.0
+    stages = {**point.stages,
+              "rigid": dataclasses.replace(rigid, result=dataclasses.replace(rigid.result, offset_identifiable=False)),
+              "static": dataclasses.replace(static, result=dataclasses.replace(
+                  static.result, intervals={**static.result.intervals, "a3": (0.0, 0.007)}))}
+    unknown = dataclasses.replace(point, stages=stages)
+    flags = compute_intervals(default_fit.campaign, unknown, IntervalSettings(method="none")).poorly_determined
+    assert sorted(flags) == ["friction.a3", "friction.a3_dyn", "friction.sigma1"]
+    held = dataclasses.replace(unknown, known=KnownParameters({"offset": 0.0}, {}))
+    assert compute_intervals(default_fit.campaign, held, IntervalSettings(method="none")).poorly_determined == {}
 
 
 def test_a_replicate_campaign_keeps_the_manifest_and_remakes_only_the_fitted_runs(default_fit):
@@ -167,7 +220,8 @@ def test_the_static_runs_of_a_replicate_carry_the_static_asymmetry(default_fit):
 
 def test_the_replicates_do_not_depend_on_worker_or_thread_count(shipped):
     fitted, intervals = shipped
-    plan = plan_bootstrap(fitted.campaign, fitted.result, IntervalSettings(replicates=REPLICATES, workers=1))
+    plan = plan_bootstrap(fitted.campaign, fitted.result, IntervalSettings(replicates=REPLICATES, workers=1),
+                          refit=point_fit)
     before = numba.get_num_threads()
     try:
         numba.set_num_threads(min(2, numba.config.NUMBA_NUM_THREADS))

@@ -98,7 +98,7 @@ def test_emps_intervals_against_the_published_estimates(emps_campaign):
     [-0.1058, -0.0854] V against the published -0.0900 V; a white disturbance gave
     [-0.0958, -0.0905] V, which missed it.
     """
-    from mill_ident.identify.bootstrap import IntervalSettings
+    from mill_ident.identify.interval_settings import IntervalSettings
     from mill_ident.identify.pipeline import FitConfig
 
     fit = mill_ident.fit(emps_campaign, FitConfig(seed=0, intervals=IntervalSettings(replicates=20)))

@@ -8,6 +8,8 @@ of its travel.
 
 from __future__ import annotations
 
+import dataclasses
+import inspect
 import json
 
 import h5py
@@ -20,8 +22,8 @@ from mill_ident.cli import main
 from mill_ident.errors import MillIdentError
 from mill_ident.identify.accuracy import (dynamic_resimulation_error, relative_error, ripple_function_error,
                                           static_map_error)
-from mill_ident.identify.bootstrap import IntervalSettings
-from mill_ident.identify.pipeline import FitConfig
+from mill_ident.identify.interval_settings import IntervalSettings
+from mill_ident.identify.pipeline import FitConfig, fit, point_fit
 from mill_ident.model.params import Params
 from mill_ident.schema.fit import read_fit_artifacts, write_fit
 
@@ -58,6 +60,21 @@ def test_fit_result_carries_plain_parameters_and_provenance(default_fit):
         getattr(result.params.friction, n) for n in ("a0", "a1", "v0", "a2", "a3"))
     for outcome in stages.values():  # plain parameter names everywhere: no unit suffixes
         assert all("_V" not in key and "_mm" not in key for key in outcome.result.uncertainty), outcome.name
+
+
+def test_fit_takes_what_a_user_passes_and_the_stages_run_in_point_fit(default_fit):
+    """`fit(campaign, config, *, progress)`; `point_fit` runs the stages (the bootstrap's replicates
+    call it too) and keeps the known parameters the stages held, without intervals or warnings."""
+    assert list(inspect.signature(fit).parameters) == ["campaign", "config", "progress"]
+    rigid_only = dataclasses.replace(default_fit.campaign, runs=default_fit.campaign.runs_of("rigid"))
+    config = FitConfig.from_mapping({"fixed": {"offset": 0.0}, "intervals": {"method": "none"}}, source="fit.toml")
+    point = point_fit(rigid_only, config)
+    assert point.known.fixed == {"offset": 0.0} and point.known.source == "fit.toml"
+    assert point.intervals is None and point.warnings == ()
+    assert [o.status for o in point.stages.values()] == ["skipped", "ok", "skipped", "skipped"]
+    full = fit(rigid_only, config)
+    assert full.params == point.params and full.known == point.known
+    assert dict(full.intervals.diagnostics) == {"method": "none"} and full.intervals.fallback == ""
 
 
 def test_motor_constant_within_half_a_percent(fitted):

@@ -11,9 +11,9 @@ from click.testing import CliRunner
 
 from mill_ident.campaign.model import Run
 from mill_ident.cli import main
-from mill_ident.identify.known import (NO_KNOWN, KnownParameterError, KnownParameters, Prior,
+from mill_ident.identify.known import (NO_KNOWN, KnownParameterError, KnownParameters, Prior, known_parameters,
                                        parse_known_parameters)
-from mill_ident.identify.pipeline import FitConfig, known_parameters
+from mill_ident.identify.pipeline import FitConfig
 from mill_ident.identify.rigid import fit_rigid
 from mill_ident.identify.rigid_settings import RigidSettings
 from mill_ident.identify.static import fit_static

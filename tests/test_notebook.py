@@ -15,7 +15,8 @@ import pytest
 
 import mill_ident as mi
 from mill_ident.errors import InvalidSetting, MillIdentError, SettingTypeError, SettingValueError, UnknownName
-from mill_ident.identify.bootstrap import BootstrapResult, IntervalSettings, IntervalsResult
+from mill_ident.identify.bootstrap import BootstrapResult, IntervalsResult
+from mill_ident.identify.interval_settings import IntervalSettings
 from mill_ident.identify.pipeline import FitConfig, FitResult, StageOutcome
 from mill_ident.identify.pso import SwarmSettings
 from mill_ident.identify.result import StageResult
@@ -103,6 +104,19 @@ def test_campaign_known_parameters_need_no_numba():
     out = subprocess.run([sys.executable, "-c", code, str(REPO / "datasets" / "thesis-x")], capture_output=True,
                          text=True, check=True, cwd=REPO, env={"PYTHONPATH": str(REPO), "PATH": ""})
     assert out.stdout.split() == ["KnownParameters", "True", "False"]
+
+
+def test_building_a_fit_config_needs_no_numba():
+    """`FitConfig` imports only the numba-free settings modules; the stages and the bootstrap are
+    imported where they run."""
+    code = ("import sys; import mill_ident as mi; mi.FitConfig(); "
+            "c = mi.FitConfig.from_mapping({'seed': 3, 'dynamic': {'swarm': {'n_particles': 8}}, "
+            "'intervals': {'method': 'delta'}, 'fixed': {'K': 340.0}}); "
+            "print(c.seed, c.dynamic.swarm.n_particles, c.intervals.method, c.known.fixed['K'], "
+            "'numba' in sys.modules, mi.IntervalSettings.__module__)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=REPO,
+                         env={"PYTHONPATH": str(REPO), "PATH": ""})
+    assert out.stdout.split() == ["3", "8", "delta", "340.0", "False", "mill_ident.identify.interval_settings"]
 
 
 # --- reprs and summaries ---------------------------------------------------------------------------

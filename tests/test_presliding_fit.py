@@ -254,7 +254,7 @@ def other_axis(tmp_path_factory):
     """K 250, sigma0 300, sigma1 1.0, T 2 ms, 3x the noise (tests/truths.py TRUTH_HEAVY, fine encoder)."""
     from truths import CONFIG_HEAVY, TRUTH_HEAVY
 
-    from mill_ident.identify.bootstrap import IntervalSettings
+    from mill_ident.identify.interval_settings import IntervalSettings
     from mill_ident.identify.pipeline import FitConfig, fit
     from mill_ident.twin import make_campaign
 

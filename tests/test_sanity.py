@@ -180,7 +180,7 @@ def test_u_all_zeros_on_the_rigid_run_is_flagged_and_so_is_a_negative_f_c():
     rigid stage). Its sign is not something the data determine, so the test asks for the rule: the
     f_c warning exactly when f_c < 0.
     """
-    from mill_ident.identify.bootstrap import IntervalSettings
+    from mill_ident.identify.interval_settings import IntervalSettings
     from mill_ident.identify.pipeline import FitConfig, fit
 
     shipped = load_campaign(REPO / "datasets" / "thesis-x")

@@ -19,7 +19,7 @@ from mill_ident.campaign import load_campaign
 from mill_ident.campaign.model import Campaign, ControllerSpec, Run
 from mill_ident.cli import main
 from mill_ident.errors import StageError
-from mill_ident.identify.bootstrap import IntervalSettings
+from mill_ident.identify.interval_settings import IntervalSettings
 from mill_ident.identify.pipeline import FitConfig, fit
 from mill_ident.model.params import MotorParams, Params
 from mill_ident.model.simulate import LoopSettings, simulate_closed_loop

@@ -32,9 +32,10 @@ come for free when the whole campaign is made again and the stages re-run on it:
    the rigid one read, the dynamic stage's a3_dyn for its own), with fresh noise of that
    level and spectrum (`NoiseLevel.sample`; and a ripple jog's constant load, estimated as
    the replay's mean command residual), and re-runs the stages rigid, static and dynamic on
-   it through `pipeline.fit`, with the point fit's settings and its own seed (`replicate_config`). The dynamic stage
-   runs as in the point fit, swarm included (its optimiser scatter is part of the point
-   estimate's error, so the replicates must carry it too), with two savings: the process
+   it through the stage runner `pipeline.fit` hands in (`StageRunner`: the pipeline's
+   `point_fit`), with the point fit's settings and its own seed (`replicate_config`). The
+   dynamic stage runs as in the point fit, swarm included (its optimiser scatter is part of
+   the point estimate's error, so the replicates must carry it too), with two savings: the process
    noise of its ensembles is fixed at the point fit's estimate, and its own covariance,
    which the replicates replace, is skipped. The ripple stage is re-run only with
    ``ripple = true``; otherwise its point result is reused (its estimation error moves K,
@@ -63,7 +64,7 @@ import os
 import time
 from concurrent.futures import ThreadPoolExecutor, as_completed
 from dataclasses import dataclass, field, replace
-from typing import TYPE_CHECKING, Any, Callable, Mapping
+from typing import TYPE_CHECKING, Any, Callable, Mapping, Protocol
 
 import numba
 import numpy as np
@@ -78,19 +79,13 @@ from ..model.simulate import LoopSettings
 from ..model.threads import numba_threads
 from ..schema import names
 from . import noise_shape
-from ._settings import CheckedSettings, setting
+from .interval_settings import MIN_REPLICATES, IntervalSettings
 from .intervals import bootstrap_interval, normal_interval
-from .result import STAGE_NAMES
+from .result import STAGE_NAMES, StageResult
 
 if TYPE_CHECKING:
     from .pipeline import FitConfig, FitResult
 
-#: What `IntervalSettings.method` may be.
-INTERVAL_METHODS = ("bootstrap", "delta", "none")
-#: What `IntervalSettings.noise_spectrum` may be.
-NOISE_SPECTRA = ("shaped", "white")
-#: Fewest replicates a bootstrap accepts (and fewest that must succeed for its intervals).
-MIN_REPLICATES = 5
 #: Probability of every interval (campaign-format.md).
 LEVEL = 0.95
 #: spawn_key prefix of the replicates' streams: the point fit's stages use 0..3.
@@ -111,41 +106,24 @@ _SHAPE_ITERATIONS = 4
 Progress = Callable[[int, int], None]
 
 
-@dataclass(frozen=True)
-class IntervalSettings(CheckedSettings):
-    """The ``[intervals]`` table of a fit config.
+class StageRunner(Protocol):
+    """What re-runs the stages on a replicate's campaign: the pipeline's `point_fit`, handed in by
+    `pipeline.fit` (so this module never imports the pipeline).
 
-    method: "bootstrap" (default: `bootstrap`, then `intervals.bootstrap_interval`), "delta"
-        (no bootstrap: the stages' own intervals, and point ± 1.96 sd for every other
-        parameter with a standard deviation) or "none" (no interval step: only what the
-        stages state themselves). See `compute_intervals`.
-    replicates: bootstrap replicates, >= 5 (experiments/README.md, "Interval coverage", has
-        the cost and the coverage of the default 20).
-    workers: threads running replicates side by side, >= 1; None: every core. The result
-        does not depend on it.
-    ripple: re-fit the ripple stage in every replicate too (else its point result is reused).
-    warm_start: start each replicate's dynamic stage at the point estimate instead of
-        running its swarm: 40 % cheaper, but the replicates then stay near the point and
-        understate the spread of sigma0, sigma1 and a3_dyn by 25-40 % (experiments/README.md,
-        "Interval coverage"), so it is off by default.
-    fixed_noise: fix the process-noise level of each replicate's dynamic stage at the point
-        fit's estimate (`replicate_config`); false lets every replicate estimate it as the point
-        fit did (the exact point procedure: about twice the cost, sigma intervals up to 20 %
-        narrower, a3_dyn's a third as wide).
-    noise_band_hz: Hz, the band below which the white noise level is first measured (module
-        docstring).
-    noise_spectrum: "shaped" (default: the replicates' disturbance has the logged residual's
-        octave-band spectrum, `noise_shape`) or "white" (the white level alone, as the twin's).
+    Called as ``refit(campaign, config, reuse=..., start=..., replicate=True)`` with
+    campaign: the replicate's campaign (`replicate_campaign`); config: its settings
+    (`replicate_config` with the replicate's seed, `replicate_seed`); reuse: stage name -> the
+    point fit's result to take instead of re-running that stage; start: the point fit's
+    parameters, whose sigma0, sigma1 and a3_dyn warm-start the dynamic stage's polish instead
+    of its swarm (``IntervalSettings.warm_start``), else None; replicate: True, the dynamic
+    stage skips its own covariance and intervals. Returns the replicate's `FitResult` without
+    an interval step (its ``params`` are read); raises a `MillIdentError` when a stage refuses
+    the replicate's data.
     """
 
-    method: str = setting("bootstrap", "choice", choices=INTERVAL_METHODS)
-    replicates: int = setting(20, "int", minimum=MIN_REPLICATES)
-    workers: int | None = setting(None, "int", optional=True, minimum=1)
-    ripple: bool = setting(False, "bool")
-    warm_start: bool = setting(False, "bool")
-    fixed_noise: bool = setting(True, "bool")
-    noise_band_hz: float = setting(20.0, "float", minimum=0.0, strict_minimum=True)
-    noise_spectrum: str = setting("shaped", "choice", choices=NOISE_SPECTRA)
+    def __call__(self, campaign: Campaign, config: "FitConfig", *, reuse: Mapping[str, StageResult] | None,
+                 start: Params | None, replicate: bool) -> "FitResult":
+        ...
 
 
 @dataclass(frozen=True)
@@ -221,6 +199,8 @@ class IntervalsResult:
     poorly_determined: "<section>.<name>" -> why, for the parameters the intervals show the
         campaign does not determine (`bootstrap_flags`), beside those the stages flag.
     seconds: wall time of the interval step.
+    fallback: why a bootstrap that was asked for did not run (the intervals are then the
+        "delta" ones); "" when it ran or was not asked for. Also ``diagnostics["fallback"]``.
     """
 
     block: Mapping[str, Any]
@@ -228,6 +208,7 @@ class IntervalsResult:
     diagnostics: Mapping[str, Any] = field(default_factory=dict)
     poorly_determined: Mapping[str, str] = field(default_factory=dict)
     seconds: float = 0.0
+    fallback: str = ""
 
     def artifacts(self) -> dict[str, np.ndarray]:
         """fit.h5 datasets: ``intervals/replicates/<section>.<name>`` per re-estimated parameter."""
@@ -472,17 +453,19 @@ def _single_thread() -> None:
 class BootstrapPlan:
     """Everything a replicate needs, fixed before the first one runs (`plan_bootstrap`).
 
-    point: the fit being bootstrapped. noise: the level the replicates carry. rig: the
-    simulated rig. stages: the stages re-run (pipeline order); reuse: the point results of
-    the others that ran. kinds: the run kinds re-simulated. specs: the parameters recorded.
+    point: the fit being bootstrapped. refit: what re-runs the stages (`StageRunner`). noise:
+    the level the replicates carry. rig: the simulated rig. stages: the stages re-run
+    (pipeline order); reuse: the point results of the others that ran. kinds: the run kinds
+    re-simulated. specs: the parameters recorded.
     """
 
     campaign: Campaign
     point: "FitResult"
+    refit: StageRunner
     noise: NoiseLevel
     rig: LoopSettings
     stages: tuple[str, ...]
-    reuse: Mapping[str, Any]
+    reuse: Mapping[str, StageResult]
     kinds: tuple[str, ...]
     specs: tuple[ParameterSpec, ...]
     warm_start: bool = False
@@ -494,47 +477,47 @@ class BootstrapPlan:
 
         Depends only on the point fit's seed and ``index`` (module docstring).
         """
-        from . import pipeline
-
         seed = self.point.config.seed
         try:
             data = replicate_campaign(self.campaign, self.point.params, self.noise, rig=self.rig, kinds=self.kinds,
                                       seed=seed, index=index)
             config = replace(replicate_config(self.point, fixed_noise=self.fixed_noise),
                              seed=replicate_seed(seed, index))
-            fit = pipeline.fit(data, config, reuse=self.reuse, start=self.point.params if self.warm_start else None,
-                               replicate=True)
+            fit = self.refit(data, config, reuse=self.reuse, start=self.point.params if self.warm_start else None,
+                             replicate=True)
         except MillIdentError as exc:
             return str(exc)
         return _estimates(fit.params, self.specs)
 
 
-def plan_bootstrap(campaign: Campaign, point: "FitResult", settings: IntervalSettings = IntervalSettings()) \
-        -> BootstrapPlan:
-    """Estimate the noise level and fix what the replicates re-run (module docstring, steps 1-2)."""
+def plan_bootstrap(campaign: Campaign, point: "FitResult", settings: IntervalSettings = IntervalSettings(), *,
+                   refit: StageRunner) -> BootstrapPlan:
+    """Estimate the noise level and fix what the replicates re-run (module docstring, steps 1-2);
+    ``refit`` re-runs the stages of each replicate (`StageRunner`)."""
     rig = campaign_rig(campaign)
     noise = estimate_noise_level(campaign, point.params, rig=rig, band_hz=settings.noise_band_hz,
                                  seed=point.config.seed, spectrum=settings.noise_spectrum)
     ran = [name for name in STAGE_NAMES if point.stages[name].status == "ok"]
-    refit = tuple(n for n in ran if n != "ripple" or settings.ripple)
-    return BootstrapPlan(campaign=campaign, point=point, noise=noise, rig=rig, stages=refit,
-                         reuse={n: point.stages[n].result for n in ran if n not in refit},
-                         kinds=tuple(k for n in refit for k in STAGE_RUN_KINDS[n]),
-                         specs=tuple(p for p in PARAMETERS if p.stage in refit and p not in _NOT_FITTED),
+    rerun = tuple(n for n in ran if n != "ripple" or settings.ripple)
+    return BootstrapPlan(campaign=campaign, point=point, refit=refit, noise=noise, rig=rig, stages=rerun,
+                         reuse={n: point.stages[n].result for n in ran if n not in rerun},
+                         kinds=tuple(k for n in rerun for k in STAGE_RUN_KINDS[n]),
+                         specs=tuple(p for p in PARAMETERS if p.stage in rerun and p not in _NOT_FITTED),
                          warm_start=settings.warm_start, fixed_noise=settings.fixed_noise)
 
 
 def bootstrap(campaign: Campaign, point: "FitResult", settings: IntervalSettings = IntervalSettings(), *,
-              progress: Progress | None = None) -> BootstrapResult:
+              refit: StageRunner, progress: Progress | None = None) -> BootstrapResult:
     """Re-simulate ``campaign`` ``settings.replicates`` times at ``point.params`` and re-run the stages.
 
-    point: the fit of ``campaign`` (`pipeline.fit`, any interval method). Returns the replicates
+    point: the fit of ``campaign`` (`pipeline.fit`, any interval method). refit: what re-runs
+    the stages on a replicate (`StageRunner`: the pipeline's `point_fit`). Returns the replicates
     of every parameter the re-run stages estimate (module docstring), run on
     ``settings.workers`` threads. A replicate whose stages refuse their data is counted in
     ``failed`` (NaN in the table). Raises StageError when the noise level cannot be measured.
     """
     started = time.perf_counter()
-    plan = plan_bootstrap(campaign, point, settings)
+    plan = plan_bootstrap(campaign, point, settings, refit=refit)
     n = settings.replicates
     workers = min(settings.workers or os.cpu_count() or 1, n)
     results: list[dict[str, float] | str] = [""] * n
@@ -730,16 +713,15 @@ def asymmetry_flags(intervals: Mapping[str, tuple[float, float]], *, offset_iden
                                f"beyond its interval; {remedy}"}
 
 
-def _offset_identified(campaign: Campaign, point: "FitResult") -> bool:
-    """Whether the constant offset is known: fixed or given a prior (identify/known.py), or identified by
-    the rigid stage (`pipeline.unidentified_offset_direction`, the static stage's rule too)."""
-    from .pipeline import known_parameters, unidentified_offset_direction
-
-    known = known_parameters(campaign, point.config)
+def _offset_identified(point: "FitResult") -> bool:
+    """Whether the constant offset is known: fixed or given a prior (``point.known``,
+    identify/known.py), or identified by the rigid stage (`RigidResult.unidentified_offset_direction`,
+    the static stage's rule too)."""
+    known = point.known
     outcome = point.stages.get("rigid")
     if outcome is None or outcome.result is None:
         return "offset" in known.fixed or "offset" in known.priors
-    return unidentified_offset_direction(outcome, known) == 0
+    return outcome.result.unidentified_offset_direction(known) == 0
 
 
 def _apparent_offset(point: "FitResult") -> float:
@@ -749,62 +731,89 @@ def _apparent_offset(point: "FitResult") -> float:
 
 
 def compute_intervals(campaign: Campaign, point: "FitResult", settings: IntervalSettings, *,
-                      progress: Progress | None = None) -> IntervalsResult:
+                      refit: StageRunner | None = None, progress: Progress | None = None) -> IntervalsResult:
     """The ``intervals`` block of a fit (``settings.method``), its replicates and diagnostics.
 
     "none": the stages' own intervals. "delta": those, and point ± 1.96 sd for every other
     parameter with a standard deviation. "bootstrap": the bootstrap's intervals for every
     parameter a re-run stage estimates; the stages' own for the others, else the delta one. A
     bootstrap that cannot run (no closed-loop run for the noise level) or with fewer than
-    `MIN_REPLICATES` successful replicates falls back to "delta" and says why.
+    `MIN_REPLICATES` successful replicates falls back to "delta" and says why (``fallback``).
+    refit: what re-runs the stages of a replicate (`StageRunner`: the pipeline's `point_fit`);
+    needed by "bootstrap" only.
     """
     started = time.perf_counter()
     points = _point_values(point.params)
     stage_values = {k: v for k, v in _stage_intervals(point).items() if k in points}
-    specs = {p.qualified: p for p in PARAMETERS}
     if settings.method == "none":
-        flags = asymmetry_flags(stage_values, offset_identified=_offset_identified(campaign, point),
-                                apparent_offset_V=_apparent_offset(point))
-        return IntervalsResult(_block(stage_values, None), None, {"method": "none"}, flags,
+        return IntervalsResult(_block(stage_values, None), None, {"method": "none"}, _asymmetry(point, stage_values),
                                seconds=time.perf_counter() - started)
-
-    def delta_values() -> dict[str, tuple[float, float]]:
-        out = {}
-        for key, std in _stds(point).items():
-            if key in points and specs[key] not in _NOT_FITTED:
-                out[key] = normal_interval(points[key], std, level=LEVEL,
-                                           lower_limit=_lower_limit(specs[key], points[key]))
-        return out
-
     diagnostics: dict[str, Any] = {"method": settings.method}
     if settings.method == "delta":
-        values = {**delta_values(), **stage_values}
+        values = {**_delta_values(point, points), **stage_values}
         text = "normal (point ± 1.96 standard deviations) where the stages give no interval of their own"
-        flags = asymmetry_flags(values, offset_identified=_offset_identified(campaign, point),
-                                apparent_offset_V=_apparent_offset(point))
-        return IntervalsResult(_block(values, text), None, diagnostics, flags,
+        return IntervalsResult(_block(values, text), None, diagnostics, _asymmetry(point, values),
                                seconds=time.perf_counter() - started)
-
-    boot: BootstrapResult | None = None
-    why = ""
-    try:
-        boot = bootstrap(campaign, point, settings, progress=progress)
-    except StageError as exc:
-        why = str(exc)
-    if boot is not None and boot.n_used < MIN_REPLICATES:
-        why = (f"only {boot.n_used} of {boot.requested} replicates succeeded (at least {MIN_REPLICATES} needed): "
-               f"{'; '.join(sorted(set(boot.failed.values())))[:400]}")
+    if refit is None:
+        raise TypeError("compute_intervals: the 'bootstrap' method needs refit, the stage runner "
+                        "(identify.pipeline.point_fit)")
+    boot, why = _bootstrap_or_why(campaign, point, settings, refit=refit, progress=progress)
     if why:
-        values = {**delta_values(), **stage_values}
+        values = {**_delta_values(point, points), **stage_values}
         diagnostics.update(fallback=why)
         text = f"normal (point ± 1.96 standard deviations); the bootstrap did not run: {why}"
-        flags = asymmetry_flags(values, offset_identified=_offset_identified(campaign, point),
-                                apparent_offset_V=_apparent_offset(point))
-        return IntervalsResult(_block(values, text), boot, diagnostics, flags,
-                               seconds=time.perf_counter() - started)
+        return IntervalsResult(_block(values, text), boot, diagnostics, _asymmetry(point, values),
+                               seconds=time.perf_counter() - started, fallback=why)
 
     assert boot is not None
-    delta, simulated = delta_values(), simulated_parameters(point.params)
+    values, booted, text = _bootstrap_values(point, boot, points, stage_values)
+    diagnostics.update(replicates_requested=boot.requested, replicates_used=boot.n_used,
+                       failed={str(k): v for k, v in boot.failed.items()}, stages=list(boot.stages),
+                       noise=boot.noise.to_dict(), bootstrapped=booted)
+    flags = bootstrap_flags(campaign, point, {k: values[k] for k in booted}, boot.replicates)
+    asymmetry = _asymmetry(point, values)
+    flags.update({k: v for k, v in asymmetry.items() if k not in flags})
+    return IntervalsResult(_block(values, text), boot, diagnostics, flags, seconds=time.perf_counter() - started)
+
+
+def _asymmetry(point: "FitResult", values: Mapping[str, tuple[float, float]]) -> dict[str, str]:
+    """`asymmetry_flags` of the intervals ``values`` with what ``point`` knows of the offset."""
+    return asymmetry_flags(values, offset_identified=_offset_identified(point),
+                           apparent_offset_V=_apparent_offset(point))
+
+
+def _delta_values(point: "FitResult", points: Mapping[str, float]) -> dict[str, tuple[float, float]]:
+    """point ± 1.96 sd (`intervals.normal_interval`) of every fitted parameter with a standard deviation."""
+    specs = {p.qualified: p for p in PARAMETERS}
+    out = {}
+    for key, std in _stds(point).items():
+        if key in points and specs[key] not in _NOT_FITTED:
+            out[key] = normal_interval(points[key], std, level=LEVEL,
+                                       lower_limit=_lower_limit(specs[key], points[key]))
+    return out
+
+
+def _bootstrap_or_why(campaign: Campaign, point: "FitResult", settings: IntervalSettings, *,
+                      refit: StageRunner, progress: Progress | None) -> tuple[BootstrapResult | None, str]:
+    """(the bootstrap, "") when enough replicates succeeded; else (it or None, why it is not used)."""
+    try:
+        boot = bootstrap(campaign, point, settings, refit=refit, progress=progress)
+    except StageError as exc:
+        return None, str(exc)
+    if boot.n_used < MIN_REPLICATES:
+        return boot, (f"only {boot.n_used} of {boot.requested} replicates succeeded (at least {MIN_REPLICATES} "
+                      f"needed): {'; '.join(sorted(set(boot.failed.values())))[:400]}")
+    return boot, ""
+
+
+def _bootstrap_values(point: "FitResult", boot: BootstrapResult, points: Mapping[str, float],
+                      stage_values: Mapping[str, tuple[float, float]]) \
+        -> tuple[dict[str, tuple[float, float]], list[str], str]:
+    """(every interval, the bootstrapped names, the method string) of a bootstrap that ran: its
+    interval (`intervals.bootstrap_interval`) for each parameter it re-estimated, else the stage's
+    own, else the delta one."""
+    specs = {p.qualified: p for p in PARAMETERS}
+    delta, simulated = _delta_values(point, points), simulated_parameters(point.params)
     values = {**delta, **stage_values}
     booted, unpivoted = [], []
     for key, reps in boot.replicates.items():
@@ -821,6 +830,12 @@ def compute_intervals(campaign: Campaign, point: "FitResult", settings: Interval
         booted.append(key)
         if method == "normal":
             unpivoted.append(key)
+    return values, booted, _bootstrap_method(boot, values, booted, unpivoted, stage_values)
+
+
+def _bootstrap_method(boot: BootstrapResult, values: Mapping[str, Any], booted: list[str], unpivoted: list[str],
+                      stage_values: Mapping[str, Any]) -> str:
+    """params.json ``intervals.method`` of a bootstrap that ran: how, and which parameters got which interval."""
     shape = (f"process noise of {boot.noise.noise_std_V:.3g} V per sample shaped to the logged command "
              f"residual's spectrum ({len(boot.noise.band_gains)} octave bands)" if boot.noise.band_gains
              else f"white process noise of {boot.noise.noise_std_V:.3g} V per sample")
@@ -835,11 +850,4 @@ def compute_intervals(campaign: Campaign, point: "FitResult", settings: Interval
         text += f"; {', '.join(stated)}: the stage's own interval"
     if normal:
         text += f"; {', '.join(normal)}: normal from the standard deviation"
-    diagnostics.update(replicates_requested=boot.requested, replicates_used=boot.n_used,
-                       failed={str(k): v for k, v in boot.failed.items()}, stages=list(boot.stages),
-                       noise=boot.noise.to_dict(), bootstrapped=booted)
-    flags = bootstrap_flags(campaign, point, {k: values[k] for k in booted}, boot.replicates)
-    asymmetry = asymmetry_flags(values, offset_identified=_offset_identified(campaign, point),
-                                apparent_offset_V=_apparent_offset(point))
-    flags.update({k: v for k, v in asymmetry.items() if k not in flags})
-    return IntervalsResult(_block(values, text), boot, diagnostics, flags, seconds=time.perf_counter() - started)
+    return text

@@ -26,7 +26,7 @@ that stage's settings; nested blocks are sub-tables::
     K = 561.7
     [priors]                # Gaussian priors: a penalty (value - mean) / std in the stage's fit
     a0 = { mean = 0.16, std = 0.01 }
-    [intervals]             # IntervalSettings: the 0.95 intervals (identify/bootstrap.py)
+    [intervals]             # IntervalSettings: the 0.95 intervals (identify/interval_settings.py)
     method = "bootstrap"    # or "delta", "none"
     replicates = 20
 """
@@ -35,7 +35,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import asdict, dataclass, field, fields, is_dataclass, replace
-from typing import Any, Callable, Mapping
+from typing import TYPE_CHECKING, Any, Callable, Mapping
 
 import numpy as np
 
@@ -45,16 +45,19 @@ from ..model.params import Params
 from ..schema import names
 from ..units import DEFAULT_UNITS, CampaignUnits
 from ._settings import CheckedSettings, InvalidSetting, SettingTypeError, setting
-from .bootstrap import IntervalSettings, IntervalsResult, compute_intervals
-from .dynamic import DynamicSettings, fit_dynamic
-from .known import (KNOWN_KEYS, NO_KNOWN, KnownParameters, check_supported, hold_in_boxes, mark_fixed,
+from .dynamic_settings import DynamicSettings
+from .interval_settings import IntervalSettings
+from .known import (KNOWN_KEYS, NO_KNOWN, KnownParameters, hold_in_boxes, known_parameters, mark_fixed,
                     parse_known_parameters)
 from .result import STAGE_NAMES, NamedValues, StageResult, jsonable
-from .rigid import RigidSettings, fit_rigid
-from .ripple import RippleSettings, fit_ripple
+from .rigid_settings import RigidSettings
+from .ripple_settings import RippleSettings
 from .sanity import sanity_warnings
-from .static import StaticSettings, fit_static
+from .static_settings import StaticSettings
 from .warnings import FitWarning, campaign_warnings, collect_stage_warnings, merge
+
+if TYPE_CHECKING:  # the stages and the bootstrap (numba) are imported where they run
+    from .bootstrap import IntervalsResult
 
 STAGES = STAGE_NAMES
 #: Largest seed (numpy's generators and the numba kernels take 64-bit seeds; the CLI's MAX_SEED).
@@ -174,7 +177,8 @@ class FitResult:
     campaign checks, physics sanity), in that order; params.json ``warnings``. units: the
     campaign's units (params.json ``units`` when not the default mm and V). excluded: runs the
     user left out, (file, reason): ``enabled = false`` or ``--runs`` (params.json ``excluded``);
-    deliberate, so information and not warnings.
+    deliberate, so information and not warnings. known: the fixed parameters and priors the
+    stages held (`known.known_parameters`: the manifest's merged with the config's).
     """
 
     params: Params
@@ -187,6 +191,7 @@ class FitResult:
     warnings: tuple[FitWarning, ...] = ()
     units: CampaignUnits = DEFAULT_UNITS
     excluded: tuple[tuple[str, str], ...] = ()
+    known: KnownParameters = NO_KNOWN
 
     def results(self) -> dict[str, StageResult]:
         """The results of the stages that ran, by stage name."""
@@ -271,21 +276,44 @@ class FitResult:
         return "\n".join(lines)
 
 
-def fit(campaign: Campaign, config: FitConfig = FitConfig(), *,
-             progress: Progress | None = None, reuse: Mapping[str, StageResult] | None = None,
-             start: Params | None = None, replicate: bool = False) -> FitResult:
+def fit(campaign: Campaign, config: FitConfig = FitConfig(), *, progress: Progress | None = None) -> FitResult:
     """Run every stage the campaign has runs for, in order, each on what the earlier found, then the intervals.
 
     campaign: a loaded `Campaign`. config: seed, stage and interval settings (`FitConfig`).
     progress: optional ``progress(stage, done, total)`` as the swarms iterate (stage
-    "intervals" for the bootstrap's replicates). reuse: stage name -> a result to take as
-    that stage's instead of running it (the bootstrap's replicates reuse the point ripple).
-    start: a bootstrap replicate's warm start, the point fit's parameters: the dynamic stage
-    starts its polish at their sigma0, sigma1, a3_dyn instead of running its swarm.
-    replicate: a bootstrap replicate: the dynamic stage skips its own covariance and intervals
-    (the replicates replace them). Returns a `FitResult`; a stage's `StageError` (unusable data) propagates.
+    "intervals" for the bootstrap's replicates). Returns a `FitResult` with its interval step
+    (`bootstrap.compute_intervals`, whose replicates re-run the stages through `point_fit`) and
+    its warnings; a stage's `StageError` (unusable data) propagates.
+    """
+    from .bootstrap import compute_intervals
+
+    point = point_fit(campaign, config, progress=progress)
+    intervals = compute_intervals(campaign, point, config.intervals, refit=point_fit,
+                                  **_progress_kw(progress, "intervals"))
+    point = replace(point, intervals=intervals)
+    return replace(point, warnings=fit_warnings(campaign, point, stage_runs(campaign)))
+
+
+def point_fit(campaign: Campaign, config: FitConfig, *, progress: Progress | None = None,
+              reuse: Mapping[str, StageResult] | None = None, start: Params | None = None,
+              replicate: bool = False) -> FitResult:
+    """The stages of `fit` without its interval step and warnings: ripple, rigid, static,
+    dynamic, each run when the campaign has its runs, on what the earlier ones found.
+
+    `fit` calls it for the point estimate, and the bootstrap's replicates through the
+    `bootstrap.StageRunner` `fit` hands it (``refit``). campaign, config, progress: as `fit`'s.
+    reuse: stage name -> a result to take as that stage's instead of running it (the
+    replicates reuse the point ripple). start: a replicate's warm start, the point fit's
+    parameters: the dynamic stage starts its polish at their sigma0, sigma1, a3_dyn instead of
+    running its swarm. replicate: a bootstrap replicate: the dynamic stage skips its own
+    covariance and intervals (the replicates replace them). Returns a `FitResult` without
+    ``intervals`` and ``warnings``; a stage's `StageError` (unusable data) propagates.
     """
     from ..campaign.inspect import inspect_campaign
+    from .dynamic import fit_dynamic
+    from .rigid import fit_rigid
+    from .ripple import fit_ripple
+    from .static import fit_static
 
     seeds = np.random.SeedSequence(config.seed).spawn(len(STAGES))
     rngs = {name: np.random.default_rng(s) for name, s in zip(STAGES, seeds)}
@@ -347,15 +375,20 @@ def fit(campaign: Campaign, config: FitConfig = FitConfig(), *,
                                                              start=_dynamic_start(start), intervals=not replicate,
                                                              **_progress_kw(progress, "dynamic")), known))
 
-    point = FitResult(params=params, stages=outcomes, config=config, campaign_name=campaign.name,
-                      input_hashes=campaign.input_hashes(),
-                      campaign_summary=inspect_campaign(campaign).to_dict()["runs"],
-                      units=campaign.units,
-                      excluded=tuple(campaign.excluded))  # information, not warnings
-    intervals = compute_intervals(campaign, point, config.intervals, **_progress_kw(progress, "intervals"))
-    given = {"ripple": ripple_runs, "rigid": rigid_runs, "static": static_runs, "dynamic": dynamic_runs}
-    point = replace(point, intervals=intervals)
-    return replace(point, warnings=fit_warnings(campaign, point, given))
+    return FitResult(params=params, stages=outcomes, config=config, campaign_name=campaign.name,
+                     input_hashes=campaign.input_hashes(),
+                     campaign_summary=inspect_campaign(campaign).to_dict()["runs"],
+                     units=campaign.units,
+                     excluded=tuple(campaign.excluded),  # information, not warnings
+                     known=known)
+
+
+def stage_runs(campaign: Campaign) -> dict[str, tuple]:
+    """Stage name -> the campaign's runs `point_fit` gives that stage (the dynamic stage's: every
+    dynamic and presliding run), what `fit_warnings` checks each stage's use of."""
+    return {"ripple": campaign.runs_of("ripple"), "rigid": campaign.runs_of("rigid"),
+            "static": campaign.runs_of("static"),
+            "dynamic": campaign.runs_of("dynamic") + campaign.runs_of("presliding")}
 
 
 def fit_warnings(campaign: Campaign, fit: FitResult, given: Mapping[str, tuple]) -> tuple[FitWarning, ...]:
@@ -372,10 +405,9 @@ def fit_warnings(campaign: Campaign, fit: FitResult, given: Mapping[str, tuple])
             out += [FitWarning("dropped_run", f"not used: the {name} stage did not run ({outcome.reason})",
                                stage=name, run=run.file) for run in given[name]]
     if fit.intervals is not None:
-        fallback = fit.intervals.diagnostics.get("fallback")
-        if fallback:  # asked for the bootstrap, got the stages' normal intervals
+        if fit.intervals.fallback:  # asked for the bootstrap, got the stages' normal intervals
             out.append(FitWarning("fallback", f"the bootstrap did not run, the intervals are the stages' normal "
-                                              f"ones: {fallback}", stage="intervals"))
+                                              f"ones: {fit.intervals.fallback}", stage="intervals"))
         flagged = {w.subject for w in out if w.cls == "poorly_determined"}
         out += [FitWarning("poorly_determined", str(why), stage="intervals", subject=key)
                 for key, why in fit.intervals.poorly_determined.items() if key not in flagged]
@@ -388,13 +420,6 @@ def fit_warnings(campaign: Campaign, fit: FitResult, given: Mapping[str, tuple])
 def _sanity_warnings(campaign: Campaign, fit: FitResult) -> tuple[FitWarning, ...]:
     """Physics-sanity warnings: identify/sanity.py's ``sanity_warnings(campaign, fit)`` (class "sanity")."""
     return tuple(sanity_warnings(campaign, fit))
-
-
-def known_parameters(campaign: Campaign, config: FitConfig) -> KnownParameters:
-    """The campaign manifest's ``fixed``/``priors`` merged with the config's (the config wins per name)."""
-    known = campaign.known.merged(config.known)
-    check_supported(known)
-    return known
 
 
 def unidentified_offset_direction(rigid: StageOutcome | None, known: KnownParameters) -> int:
