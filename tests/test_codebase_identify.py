@@ -56,9 +56,6 @@ DIAGNOSTICS_DUMP = "schema/"
 
 #: Reads being removed by the other engineers of phase 2 (empty it after merging): file -> count.
 DIAGNOSTICS_READS_BEING_REMOVED = {
-    # the interval step's fallback, read by fit_warnings: the pipeline/bootstrap engineer
-    # (identify/pipeline.py's structure, identify/bootstrap.py) makes it a typed field
-    "identify/pipeline.py": 1,
     # the params.json document's diagnostics read back for the static map and the dynamic runs:
     # the schema/report/CLI engineer reads them through schema/fit.py's typed accessors
     "report/tables.py": 1,
@@ -112,9 +109,8 @@ def test_no_module_outside_a_stage_reads_a_stage_diagnostics():
 # --- no function in identify/ longer than 80 lines of code ----------------------------------------------
 
 MAX_LINES = 80
-#: Functions over MAX_LINES being split (empty it after merging): bootstrap.compute_intervals (81 lines),
-#: split by the pipeline/bootstrap engineer of phase 2.
-LONG_BEING_SPLIT = {("identify/bootstrap.py", "compute_intervals")}
+#: Functions over MAX_LINES allowed to stay so: none.
+LONG_BEING_SPLIT: set[tuple[str, str]] = set()
 
 
 def lines_of_code(node: ast.FunctionDef | ast.AsyncFunctionDef, source_lines: list[str]) -> int:
