@@ -66,7 +66,7 @@ import math
 import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, replace
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 from scipy import stats as _stats
@@ -91,7 +91,8 @@ from .known import NO_KNOWN, KnownParameters, hold_in_boxes, mark_fixed
 from .presliding import (QUICK_DRIFT_STD_V, PreslidingObjective, burst_basis, burst_statistics, estimate_noise, find_bursts,
                          hold_point, statistic_spread)
 from .pso import SwarmSettings
-from .result import StageBase, StageResult, stage_base, stage_generator, swarm_optimiser
+from .result import (StageBase, StageProgress, StageRng, StageResult, stage_base, stage_generator,
+                     swarm_optimiser)
 from .warnings import stage_warnings
 
 #: The dynamic stage's parameters of the registry, in the order of the swarm's positions.
@@ -156,14 +157,16 @@ class DynamicRunFit:
     """
 
     file: str
-    kind: str
+    kind: Literal["dynamic", "presliding"]
     n_samples: int
     cost: float
+    # an open-loop dynamic run's
     sse_mm2: float | None = None
     rms_position_error_mm: float | None = None
+    # a presliding run's
+    burst_chi2: tuple[float, ...] = ()
     chi2: float | None = None
     n_statistics: int | None = None
-    burst_chi2: tuple[float, ...] = ()
     hold_point_mm: float | None = None
     noise_std_V: float | None = None
 
@@ -1718,8 +1721,7 @@ def _result(problem: DynamicProblem, steps: _Steps, threads: int, clock: _Clock)
 
 def fit_dynamic(runs: Run | Sequence[Run], base: StageBase | Params = StageBase(), *,
                 settings: DynamicSettings = DynamicSettings(), known: KnownParameters = NO_KNOWN,
-                rng: np.random.Generator | int | None = None,
-                progress: Callable[[int, int], None] | None = None) -> DynamicResult:
+                rng: StageRng = None, progress: StageProgress = None) -> DynamicResult:
     """Fit sigma0, sigma1 and a3_dyn (eq. 38) jointly on every dynamic and presliding run.
 
     Parameters

@@ -22,6 +22,7 @@ from __future__ import annotations
 import difflib
 import math
 from dataclasses import asdict, dataclass, field, is_dataclass
+from collections.abc import Callable
 from typing import Any, Iterator, Mapping
 
 import numpy as np
@@ -32,6 +33,11 @@ from ..model.params import Params
 #: Stage names in pipeline order.
 STAGE_NAMES = ("ripple", "rigid", "static", "dynamic")
 
+
+#: A stage's ``rng``: a generator, a seed, or None for ``default_rng(0)`` (`stage_generator`).
+StageRng = np.random.Generator | int | None
+#: A stage's ``progress``: called as ``progress(done, total)`` while its optimiser iterates, or None.
+StageProgress = Callable[[int, int], None] | None
 
 @dataclass(frozen=True)
 class StageBase:

@@ -71,7 +71,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Any, Callable, Mapping, Sequence
+from typing import Any, Mapping, Sequence
 
 import numpy as np
 
@@ -83,7 +83,7 @@ from ..model.replay import IDEAL_RIG, simulate_run
 from . import _filters as flt
 from ._settings import check_type
 from .known import NO_KNOWN, KnownParameters
-from .result import StageBase, StageResult, stage_base
+from .result import StageBase, StageProgress, StageRng, StageResult, stage_base
 from .rigid_settings import RigidSettings
 from .warnings import stage_warnings
 
@@ -407,8 +407,7 @@ def discrete_time_form(motor: MotorParams, sample_time_s: float) -> dict[str, fl
 
 def fit_rigid(runs: Sequence[Run], base: StageBase | Params = StageBase(), *,
               settings: RigidSettings = RigidSettings(), known: KnownParameters = NO_KNOWN,
-              rng: np.random.Generator | int | None = None,
-              progress: Callable[[int, int], None] | None = None) -> RigidResult:
+              rng: StageRng = None, progress: StageProgress = None) -> RigidResult:
     """Fit K, c_v, f_c and offset on every ``rigid`` run (section 2.4, eq. 21-28; model.md).
 
     runs: campaign runs; those of kind ``rigid`` are used, all in one regression.

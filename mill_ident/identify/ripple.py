@@ -41,7 +41,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import asdict, dataclass, field
-from typing import Any, Callable, Mapping, Sequence
+from typing import Any, Mapping, Sequence
 
 import numpy as np
 
@@ -52,7 +52,7 @@ from ..schema import names
 from . import _spectrum as spec
 from ._settings import check_type
 from .known import NO_KNOWN, KnownParameters
-from .result import StageBase, StageResult, stage_base
+from .result import StageBase, StageProgress, StageRng, StageResult, stage_base
 from .ripple_grid import Jog, hold_positions, prepare_jog, whole_period_mean
 from .ripple_lsq import RippleModels, final_harmonics, fit_models, own_fit, signed_amplitudes
 from .ripple_settings import RippleSettings
@@ -152,8 +152,7 @@ def ripple_function_error(fitted: RippleParams | Params | None, truth: RipplePar
 
 def fit_ripple(runs: Sequence[Run], base: StageBase | Params = StageBase(), *,
                settings: RippleSettings = RippleSettings(), known: KnownParameters = NO_KNOWN,
-               rng: np.random.Generator | int | None = None,
-               progress: Callable[[int, int], None] | None = None) -> RippleResult:
+               rng: StageRng = None, progress: StageProgress = None) -> RippleResult:
     """Identify the force ripple (eq. 16-17) from the ``ripple`` runs among ``runs``.
 
     The one stage signature (`result`): ``base`` (`StageBase` or `Params`), ``known``, ``rng``

@@ -100,7 +100,8 @@ from . import pso as _pso
 from ._settings import check_type
 from ._steady import SteadyWindow, find_steady_window, mean_over_periods
 from .known import NO_KNOWN, KnownParameters
-from .result import SkippedRun, StageBase, StageResult, stage_base, stage_generator, swarm_optimiser
+from .result import (SkippedRun, StageBase, StageProgress, StageRng, StageResult, stage_base, stage_generator,
+                     swarm_optimiser)
 from .static_settings import MAP_FORMS, StaticSettings
 from .warnings import stage_warnings
 
@@ -685,8 +686,7 @@ def apparent_offset(fit: FormFit, lo: np.ndarray, hi: np.ndarray) -> ApparentOff
 
 def fit_static(runs: Sequence[Run], base: StageBase | Params = StageBase(), *,
                settings: StaticSettings = StaticSettings(), known: KnownParameters = NO_KNOWN,
-               rng: np.random.Generator | int | None = None,
-               progress: Callable[[int, int], None] | None = None) -> StaticResult:
+               rng: StageRng = None, progress: StageProgress = None) -> StaticResult:
     """Fit the static map F_ss (eq. 37; ``settings.map``'s form) to the map of the ``static`` runs (eq. 32).
 
     Parameters
