@@ -71,7 +71,7 @@ def test_fit_recovers_the_truths_response(run, fitted):
           f"{travel:.2f} mm travel")
     assert travel > 1.0 and 0.15 < np.mean(np.abs(v_true) < 0.1) < 0.6  # real stick-slip
     assert deviation <= 0.05 * travel
-    assert fitted.diagnostics["cost_mm2"] <= float(objective(THETA_TRUE[None, :])[0]) * 1.01
+    assert fitted.runs[0].sse_mm2 <= float(objective(THETA_TRUE[None, :])[0]) * 1.01
     # on this informative run the parameters themselves come back too
     assert abs(errors[0]) < 0.05 and abs(errors[1]) < 0.2
 
@@ -81,9 +81,14 @@ def test_result_reports_diagnostics_sensitivity_and_artifacts(run, fitted):
     json.dumps(d)  # JSON-ready
     n = run.n_samples
     assert d["evaluations"] == fitted.pso.nfev == 20 * fitted.pso.nit
-    assert d["rms_position_error_mm"] == pytest.approx(math.sqrt(d["cost_mm2"] / n))
-    assert d["travel_mm"] == pytest.approx(float(np.ptp(run.x)))
-    assert 0.15 < d["fraction_stuck"] < 0.6
+    # the open-loop run's numbers are in its entry of diagnostics "runs" (no block at the top)
+    assert not {"rms_position_error_mm", "cost_mm2", "travel_mm", "fraction_stuck"} & set(d)
+    (entry,) = d["runs"]
+    assert fitted.rms_position_error_mm == math.sqrt(entry["sse_mm2"] / n)
+    assert entry["travel_mm"] == pytest.approx(float(np.ptp(run.x)))
+    assert 0.15 < entry["fraction_stuck"] < 0.6
+    x_sim = fitted.artifacts["dynamic/x_simulated_mm"]
+    assert entry["max_position_error_mm"] == float(np.max(np.abs(x_sim - fitted.artifacts["dynamic/x_measured_mm"])))
     assert d["threads"] >= 1 and d["wall_time_s"] > 0
     assert d["presliding_displacement_um"] == pytest.approx(0.35 / fitted.sigma0 * 1e3)
     for name in PARAM_NAMES:
@@ -105,8 +110,7 @@ def test_result_reports_diagnostics_sensitivity_and_artifacts(run, fitted):
             assert high - value == pytest.approx(1.959964 * std, rel=1e-6)
     # one open-loop run, no presliding run: nothing released, no ensemble, every run listed with its cost
     assert d["runs_used"] == ["dynamic.csv"] and d["released"] == {} and d["members"] == 0
-    (entry,) = d["runs"]
-    assert entry["sse_mm2"] == pytest.approx(d["cost_mm2"])
+    assert entry["sse_mm2"] == fitted.runs[0].sse_mm2
     assert entry["cost"] == pytest.approx(entry["sse_mm2"] / entry["scale_mm2"])
     assert entry["scale_mm2"] == pytest.approx(entry["residual_std_mm"] ** 2 * entry["residual_correlation_samples"])
     arts = fitted.artifacts
@@ -305,7 +309,7 @@ def test_every_run_is_fitted_jointly():
     assert out.joint_cost == d["joint_cost"] == pytest.approx(sum(r.cost for r in out.runs))
     assert [r.cost for r in out.runs] == [r["cost"] for r in d["runs"]]
     assert [r.sse_mm2 for r in out.runs] == [r["sse_mm2"] for r in d["runs"]]
-    assert out.rms_position_error_mm == d["rms_position_error_mm"] == math.sqrt(d["runs"][0]["sse_mm2"] / 4000)
+    assert out.rms_position_error_mm == math.sqrt(d["runs"][0]["sse_mm2"] / 4000)
     assert out.runs[1].rms_position_error_mm == math.sqrt(d["runs"][1]["sse_mm2"] / 4000)
     assert {r.kind for r in out.runs} == {"dynamic"} and all(r.chi2 is None for r in out.runs)
     assert out.bounds == {name: tuple(box) for name, box in d["bounds"].items()}

@@ -152,7 +152,8 @@ def test_shipped_typed_fields_say_what_the_diagnostics_say(default_fit):
     assert (open_loop.kind, open_loop.file, presliding.kind, presliding.file) == ("dynamic", "dynamic.csv",
                                                                                   "presliding", "presliding.h5")
     assert open_loop.sse_mm2 == d["runs"][0]["sse_mm2"] and open_loop.chi2 is None and presliding.sse_mm2 is None
-    assert dynamic.rms_position_error_mm == open_loop.rms_position_error_mm == d["rms_position_error_mm"]
+    assert dynamic.rms_position_error_mm == open_loop.rms_position_error_mm == math.sqrt(
+        d["runs"][0]["sse_mm2"] / d["runs"][0]["n_samples"])
     assert (presliding.chi2, presliding.n_statistics, presliding.hold_point_mm) == (
         d["runs"][1]["chi2"], 42, d["runs"][1]["hold_point_mm"])
     assert presliding.burst_chi2 == tuple(b["chi2"] for b in d["runs"][1]["bursts"]) and len(presliding.burst_chi2) == 7

@@ -3,8 +3,10 @@ of a document is an error naming the file and the key, never a guess."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import shutil
+from types import SimpleNamespace
 
 import h5py
 import numpy as np
@@ -13,7 +15,10 @@ import pytest
 from mill_ident.errors import MillIdentError, ParamsError, StageError
 from mill_ident.model.registry import PARAMETERS
 from mill_ident.schema import names, read_fit, read_fit_artifacts, read_validation, write_fit
+from mill_ident.schema.checks import Checker
 from mill_ident.schema.fit import DOCUMENT_KEYS, FitDocument
+from mill_ident.schema.results import (FitResults, MapFormScore, MapSelectionShown, RigidShown, StaticShown,
+                                       read_results)
 
 
 @pytest.fixture()
@@ -75,6 +80,17 @@ def test_write_fit_refuses_an_undeclared_artifact(default_result_folder, tmp_pat
     (lambda d: d["campaign_summary"][0].pop("kind"), "'campaign_summary[0].kind' is missing"),
     (lambda d: d["provenance"]["input_hashes"].update({"campaign.toml": "abc"}),
      "'provenance.input_hashes.campaign.toml' must be a hex sha256"),
+    (lambda d: d.pop("results"), "'results' is missing"),
+    (lambda d: d["results"].pop("dynamic"), "'results.dynamic' is missing, but stage 'dynamic' ran"),
+    (lambda d: d["results"]["rigid"].update(velocity_relative_error_percent="1.2"),
+     "'results.rigid.velocity_relative_error_percent' must be a finite number or null, got '1.2'"),
+    (lambda d: d["results"]["ripple"]["runs"][0].update(rms_V=0.01), "'results.ripple.runs[0].rms_V' is not a known key"),
+    (lambda d: d["results"]["dynamic"]["runs"][1].update(kind="closed"),
+     "'results.dynamic.runs[1].kind' must be one of dynamic, presliding, got 'closed'"),
+    (lambda d: d["results"]["dynamic"]["runs"][1].pop("hold_point_mm"),
+     "'results.dynamic.runs[1].hold_point_mm' is missing"),
+    (lambda d: d["results"]["static"].update(map_selection={"form": "model"}),
+     "'results.static.map_selection.criterion' is missing"),
 ])
 def test_a_defective_params_json_is_an_error_naming_file_and_key(folder, change, message):
     _edit(folder / names.PARAMS_FILE, change)
@@ -122,7 +138,6 @@ def test_from_dict_round_trip_is_exact(default_result_folder):
 def test_stage_messages_and_reasons_are_written_in_the_campaigns_units(default_fit):
     """The stages word their messages and reasons in model.md's units; params.json says them in the
     campaign's (a rotary axis: µm -> mdeg, V -> N·m), values untouched."""
-    import dataclasses
 
     from mill_ident.units import CampaignUnits
 
@@ -138,3 +153,65 @@ def test_stage_messages_and_reasons_are_written_in_the_campaigns_units(default_f
     assert doc.params.motor == result.params.motor
     linear = FitDocument.from_result(dataclasses.replace(result, stages=rotary.stages))
     assert linear.stages["rigid"].message == "residual 3 µm over 12 mm at 0.2 V"
+
+
+def test_results_are_the_stages_typed_fields(default_result_folder, default_fit):
+    """params.json ``results``: the numbers the report and the CLI show, from the stages' typed
+    fields, read back into the schema's dataclasses."""
+    doc, stages = read_fit(default_result_folder), default_fit.result.stages
+    ripple, rigid = stages["ripple"].result, stages["rigid"].result
+    static, dynamic = stages["static"].result, stages["dynamic"].result
+    assert [r.label for r in doc.results.ripple.runs] == [row.label for row in ripple.table] == list(ripple.runs_used)
+    assert [r.resampled_residual_rms_V for r in doc.results.ripple.runs] == [
+        ripple.diagnostics["resampled_residual_rms_V"][row.label] for row in ripple.table]
+    assert doc.results.rigid == RigidShown(rigid.diagnostics["figure"]["velocity"],
+                                           rigid.diagnostics["figure"]["velocity_relative_error_percent"])
+    assert 0 < doc.results.rigid.velocity_relative_error_percent < 5
+    assert not static.map_selection.reported and doc.results.static.map_selection is None
+    shown = doc.results.dynamic
+    assert shown.joint_cost == dynamic.joint_cost
+    assert [dataclasses.astuple(r) for r in shown.runs] == [dataclasses.astuple(r) for r in dynamic.runs]
+    assert shown.rms_position_error_mm == dynamic.rms_position_error_mm > 0
+    (presliding,) = shown.runs_of("presliding")
+    assert presliding.file == "presliding.h5" and len(presliding.burst_chi2) == 7 and presliding.n_statistics == 42
+    # the dynamic stage's block of the first open-loop run's numbers at the top of diagnostics is gone
+    raw = json.loads((default_result_folder / names.PARAMS_FILE).read_text())
+    assert not {"rms_position_error_mm", "cost_mm2", "fraction_stuck"} & set(raw["diagnostics"]["dynamic"])
+    assert list(raw["results"]) == ["ripple", "rigid", "static", "dynamic"]
+
+
+def test_results_round_trip_with_a_map_selection_and_skipped_stages():
+    """A static stage that chose among map forms, no ripple and no dynamic stage: ``results``
+    holds the two that ran and reads back equal; a section of a skipped stage is refused."""
+    results = FitResults(rigid=RigidShown("none: the simulated model diverged", None),
+                         static=StaticShown(MapSelectionShown(
+                             form="asymmetric", criterion="bic", reason="BIC lower by 14.2",
+                             scores=(MapFormScore("model", 5, 0.0123, -310.5, -301.25),
+                                     MapFormScore("asymmetric", 7, 0.0042, -330.0, -317.5)))))
+    raw = json.loads(json.dumps(results.to_dict()))
+    assert list(raw) == ["rigid", "static"]
+    assert list(raw["static"]["map_selection"]["scores"]) == ["model", "asymmetric"]
+    ran = {"ripple": False, "rigid": True, "static": True, "dynamic": False}
+    assert read_results(Checker("p.json", ParamsError), {"results": raw}, ran) == results
+    with pytest.raises(ParamsError, match=r"^p\.json: 'results\.static' is present, but stage 'static' was skipped$"):
+        read_results(Checker("p.json", ParamsError), {"results": raw}, {**ran, "static": False})
+
+
+def test_cli_and_report_show_the_map_selection_of_results(default_result_folder):
+    """`static_map_lines` and the report's map-form table read ``results.static.map_selection``."""
+    from mill_ident.cli.fit import static_map_lines
+    from mill_ident.report.tables import static_map_tables
+
+    doc = read_fit(default_result_folder)
+    assert static_map_lines(doc) == []
+    chosen = dataclasses.replace(doc, results=dataclasses.replace(doc.results, static=StaticShown(MapSelectionShown(
+        "asymmetric", "aic", "AIC lower by 3.5", (MapFormScore("model", 5, 0.0123, -310.54, -301.25),
+                                                 MapFormScore("asymmetric", 7, 0.0042, -314.04, -300.0))))))
+    assert static_map_lines(chosen) == [
+        "\nstatic map: asymmetric (AIC lower by 3.5)",
+        "    model        k=5  RSS=0.0123 V²  AIC=-310.5  BIC=-301.2  (AIC chooses)",
+        "  * asymmetric   k=7  RSS=0.0042 V²  AIC=-314.0  BIC=-300.0  (AIC chooses)"]
+    (table,) = static_map_tables(SimpleNamespace(fit=chosen))
+    assert table.title == "Static map form: asymmetric" and table.note == "AIC lower by 3.5"
+    assert table.rows == (("model", "5", "0.0123", "-310.5", "-301.2"), ("asymmetric (chosen)", "7", "0.0042", "-314", "-300"))
+    assert static_map_tables(SimpleNamespace(fit=doc)) == []

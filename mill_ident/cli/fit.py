@@ -126,16 +126,17 @@ def excluded_lines(document: FitDocument) -> list[str]:
 def static_map_lines(document: FitDocument) -> list[str]:
     """The static map form and the information-criterion scores (identify/static.py), when the
     fit chose among forms or the form is not model.md's; nothing otherwise."""
-    info = document.diagnostics.get("static", {}).get("static_map")
-    if not info:
+    static = document.results.static
+    selection = static.map_selection if static is not None else None
+    if selection is None:
         return []
-    out = [f"\nstatic map: {info['form']} ({info['reason']})"]
-    crit = str(info.get("criterion", "bic"))
+    out = [f"\nstatic map: {selection.form} ({selection.reason})"]
+    crit = selection.criterion
     u = document.units.u_label if not document.units.is_default else "V"
-    for form, score in info.get("scores", {}).items():
-        mark = "*" if form == info["form"] else " "
-        out.append(f"  {mark} {form:12s} k={score['k']}  RSS={score['rss_V2']:.4g} {u}²  AIC={score['aic']:.1f}  "
-                   f"BIC={score['bic']:.1f}" + ("" if crit == "bic" else f"  ({crit.upper()} chooses)"))
+    for s in selection.scores:
+        mark = "*" if s.form == selection.form else " "
+        out.append(f"  {mark} {s.form:12s} k={s.k}  RSS={s.rss_V2:.4g} {u}²  AIC={s.aic:.1f}  "
+                   f"BIC={s.bic:.1f}" + ("" if crit == "bic" else f"  ({crit.upper()} chooses)"))
     return out
 
 

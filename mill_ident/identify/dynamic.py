@@ -1409,25 +1409,11 @@ def _propagate(joint: JointObjective, theta: np.ndarray, jac: list[np.ndarray], 
 @dataclass(frozen=True, eq=False)
 class _Outputs:
     """The replays at the estimate (`_outputs`): fit.h5's artifacts, each run's typed outcome and
-    its diagnostics entry (diagnostics "runs"), and the first open-loop run's legacy block."""
+    its diagnostics entry (diagnostics "runs")."""
 
     artifacts: dict[str, np.ndarray]
     runs: tuple[DynamicRunFit, ...]
     entries: tuple[dict[str, Any], ...]
-    legacy: dict[str, Any]
-
-
-def _open_loop_legacy(obj: DynamicObjective, x_sim: np.ndarray, v_sim: np.ndarray, sse: float, tau: float,
-                      stuck_speed_mm_s: float) -> dict[str, Any]:
-    """The first open-loop run's numbers at the top of diagnostics (the dissertation's single run)."""
-    n = obj.x_measured.size
-    return {"cost_mm2": sse, "rms_position_error_mm": float(math.sqrt(sse / n)),
-            "max_position_error_mm": float(np.max(np.abs(x_sim - obj.x_measured))),
-            "travel_mm": float(np.ptp(obj.x_measured)),
-            "fraction_stuck": float(np.mean(np.abs(v_sim) < stuck_speed_mm_s)),
-            "stuck_speed_mm_s": float(stuck_speed_mm_s), "n_samples": int(n),
-            "sample_time_s": float(obj.sample_time), "initial_velocity_mm_s": float(obj.v0),
-            "residual_correlation_samples": float(tau)}
 
 
 def _open_loop_artifacts(index: int, obj: DynamicObjective, run: Run, x_sim: np.ndarray,
@@ -1444,9 +1430,11 @@ def _open_loop_artifacts(index: int, obj: DynamicObjective, run: Run, x_sim: np.
 
 
 def _open_loop_outputs(problem: DynamicProblem, refined: _Refined, fit: _Consistent):
-    """(typed outcomes, diagnostics entries, legacy block, artifacts) of the open-loop runs,
-    each re-simulated at the estimate."""
-    runs, entries, legacy, artifacts = [], [], {}, {}
+    """(typed outcomes, diagnostics entries, artifacts) of the open-loop runs, each re-simulated at
+    the estimate. An entry's max_position_error_mm is max |x - x'| (mm), its fraction_stuck the
+    share of simulated samples with |v'| below ``settings.stuck_speed_mm_s``."""
+    runs, entries, artifacts = [], [], {}
+    stuck_speed_mm_s = problem.settings.stuck_speed_mm_s
     for j, (obj, r) in enumerate(zip(problem.open_loop, problem.open_runs)):
         x_sim, v_sim = obj.simulate(fit.theta)
         sse = float(np.sum((x_sim - obj.x_measured) ** 2))
@@ -1456,14 +1444,14 @@ def _open_loop_outputs(problem: DynamicProblem, refined: _Refined, fit: _Consist
                         "scale_mm2": float(fit.joint.open_loop_scale[j]),
                         "residual_std_mm": float(math.sqrt(s2)) if math.isfinite(s2) else None,
                         "residual_correlation_samples": float(tau),
-                        "travel_mm": float(np.ptp(obj.x_measured))})
+                        "travel_mm": float(np.ptp(obj.x_measured)),
+                        "max_position_error_mm": float(np.max(np.abs(x_sim - obj.x_measured))),
+                        "fraction_stuck": float(np.mean(np.abs(v_sim) < stuck_speed_mm_s))})
         runs.append(DynamicRunFit(file=r.file, kind="dynamic", n_samples=int(obj.x_measured.size),
                                   cost=float(fit.run_costs[j]), sse_mm2=sse,
                                   rms_position_error_mm=float(math.sqrt(sse / obj.x_measured.size))))
-        if j == 0:
-            legacy = _open_loop_legacy(obj, x_sim, v_sim, sse, tau, problem.settings.stuck_speed_mm_s)
         artifacts.update(_open_loop_artifacts(j, obj, r, x_sim, v_sim))
-    return runs, entries, legacy, artifacts
+    return runs, entries, artifacts
 
 
 def _burst_entries(obj: PreslidingObjective, model_stats: np.ndarray, weighted: np.ndarray) -> list[dict[str, Any]]:
@@ -1547,12 +1535,11 @@ def _noise_info(screened: _Screened, refined: _Refined) -> list[dict[str, Any]]:
 def _outputs(problem: DynamicProblem, screened: _Screened, refined: _Refined, fit: _Consistent) -> _Outputs:
     """Every run replayed at the estimate: the swarm's history, then the open-loop runs', then
     the presliding runs' series and outcomes."""
-    open_runs, open_entries, legacy, open_artifacts = _open_loop_outputs(problem, refined, fit)
+    open_runs, open_entries, open_artifacts = _open_loop_outputs(problem, refined, fit)
     pres_runs, pres_entries, pres_artifacts = _presliding_outputs(problem, fit, _noise_info(screened, refined))
     artifacts = {names.DYNAMIC_PSO_HISTORY: np.asarray(screened.swarm.history, dtype=float).copy(),
                  **open_artifacts, **pres_artifacts}
-    return _Outputs(artifacts=artifacts, runs=tuple(open_runs + pres_runs), entries=tuple(open_entries + pres_entries),
-                    legacy=legacy)
+    return _Outputs(artifacts=artifacts, runs=tuple(open_runs + pres_runs), entries=tuple(open_entries + pres_entries))
 
 
 # --- step 6: the result ----------------------------------------------------------------------------
@@ -1634,12 +1621,11 @@ def _round_records(refined: _Refined, after_consistency: Mapping[str, Any] | Non
 
 def _diagnostics(problem: DynamicProblem, steps: _Steps, released: dict[str, Any], at_bounds: list[str],
                  threads: int, clock: _Clock) -> dict[str, Any]:
-    """The stage's diagnostics (params.json ``diagnostics.dynamic``), the legacy block first."""
+    """The stage's diagnostics (params.json ``diagnostics.dynamic``): for people, nothing reads them back."""
     settings, fit, swarm = problem.settings, steps.fit, steps.screened.swarm
     entries = list(steps.outputs.entries)
     presliding_um = (problem.base.friction.a0 + problem.base.friction.a1) / fit.theta[0] * 1e3
     return {
-        **steps.outputs.legacy,
         "presliding_displacement_um": float(presliding_um),
         "runs_used": [r.file for r in problem.runs],
         "runs": entries,
@@ -1670,10 +1656,13 @@ def _diagnostics(problem: DynamicProblem, steps: _Steps, released: dict[str, Any
     }
 
 
-def _message(swarm: _pso.PSOResult, runs: Sequence[DynamicRunFit], legacy: Mapping[str, Any]) -> str:
-    """The result's one line: the swarm's outcome, each presliding run's chi-square, the position error."""
-    rms_text = (f"position RMS error {1e3 * legacy['rms_position_error_mm']:.3g} µm over "
-                f"{legacy['travel_mm']:.3g} mm of travel" if legacy else "")
+def _message(swarm: _pso.PSOResult, runs: Sequence[DynamicRunFit], entries: Sequence[Mapping[str, Any]]) -> str:
+    """The result's one line: the swarm's outcome, each presliding run's chi-square, the first
+    open-loop run's position error (µm) over its travel (mm)."""
+    open_loop = next((r for r in runs if r.kind == "dynamic"), None)
+    travel_mm = next((e["travel_mm"] for e in entries if e["kind"] == "dynamic"), None)
+    rms_text = (f"position RMS error {1e3 * open_loop.rms_position_error_mm:.3g} µm over "
+                f"{travel_mm:.3g} mm of travel" if open_loop is not None else "")
     pres_text = "; ".join(f"{r.file}: chi2 {r.chi2:.4g} over {r.n_statistics} burst statistics"
                           for r in runs if r.kind == "presliding")
     return f"swarm: {swarm.message}; " + "; ".join(t for t in (pres_text, rms_text) if t)
@@ -1690,7 +1679,7 @@ def _result(problem: DynamicProblem, steps: _Steps, threads: int, clock: _Clock)
     diagnostics = _diagnostics(problem, steps, released, at_bounds, threads, clock)
     runs = steps.outputs.runs
     return DynamicResult(stage="dynamic", success=bool(swarm.success),
-                         message=_message(swarm, runs, steps.outputs.legacy), nit=int(swarm.nit),
+                         message=_message(swarm, runs, steps.outputs.entries), nit=int(swarm.nit),
                          nfev=int(swarm.nfev), params=values, uncertainty=steps.covariance.uncertainty,
                          intervals=steps.covariance.intervals, poorly_determined=steps.covariance.flags,
                          diagnostics=diagnostics, artifacts=steps.outputs.artifacts, optimiser=swarm_optimiser(swarm),

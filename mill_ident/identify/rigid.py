@@ -121,6 +121,9 @@ class RigidResult(StageResult):
     notes: the stage's warnings (skipped runs, weak excitation, poorly determined parameters),
         one sentence each.
     runs_used: the file of every rigid run in the regression, in campaign order.
+    velocity_simulation: how the identified model was simulated on the figure's run (Fig. 23),
+        or why it was not ("none: ..."). velocity_relative_error_percent: ||v - v_sim|| / ||v||
+        in % on that run, v the filtered measured velocity; None without a simulation.
     """
 
     motor: MotorParams
@@ -134,6 +137,8 @@ class RigidResult(StageResult):
     messages: tuple[str, ...]
     notes: tuple[str, ...]
     runs_used: tuple[str, ...]
+    velocity_simulation: str
+    velocity_relative_error_percent: float | None
 
     def apply(self, params: Params) -> Params:
         """``params`` with this motor."""
@@ -442,7 +447,9 @@ def fit_rigid(runs: Sequence[Run], *, ripple: RippleParams | None = None,
                        relative_error_percent=fit.relative_error_percent, offset_identifiable=reg.with_offset,
                        n_samples_positive_v=reg.n_positive_v, n_samples_negative_v=reg.n_negative_v,
                        estimator=est.estimator, settings=settings, messages=tuple(reg.messages),
-                       notes=tuple(reg.notes), runs_used=tuple(p.run.file for p in reg.preps))
+                       notes=tuple(reg.notes), runs_used=tuple(p.run.file for p in reg.preps),
+                       velocity_simulation=figure["velocity"],
+                       velocity_relative_error_percent=figure.get("velocity_relative_error_percent"))
 
 
 @dataclass

@@ -105,12 +105,15 @@ class RippleResult(StageResult):
     (``settings.max_nfev``) or the covariance is not finite; ``message`` says which.
     nit: nonlinear least-squares fits run; nfev: their residual evaluations.
     runs_used: the label of every jog fitted (``Run.label``, else its file), Table 1's order.
+    resampled_residual_rms_V: by run label, RMS of the control resampled at equal distances less
+    the final model (V; the ripple model figure's residual).
     """
 
     ripple: RippleParams
     orders: tuple[int, ...]
     table: tuple[RippleRunRow, ...]
     runs_used: tuple[str, ...]
+    resampled_residual_rms_V: Mapping[str, float]
 
     def apply(self, params: Params) -> Params:
         """``params`` with this ripple model."""
@@ -217,7 +220,8 @@ def _result(jogs: Sequence[Jog], search: SpectralSearch, models: RippleModels,
     return RippleResult(stage="ripple", success=not problems, message=message, nit=int(models.n_fits),
                         nfev=int(models.nfev), params=values, uncertainty=uncertainty, diagnostics=diagnostics,
                         artifacts=artifacts, ripple=params, orders=tuple(int(n) for n in orders),
-                        table=tuple(tables.rows), runs_used=tuple(j.label for j in jogs))
+                        table=tuple(tables.rows), runs_used=tuple(j.label for j in jogs),
+                        resampled_residual_rms_V=dict(tables.resampled_residual_rms_V))
 
 
 def _report_run(j: Jog, search: SpectralSearch, models: RippleModels, params: RippleParams, shown: np.ndarray,

@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import re
 from dataclasses import dataclass
-from typing import Any, Callable, Mapping, Sequence
+from typing import Any, Callable, Sequence
 
 import numpy as np
 from matplotlib.figure import Figure
@@ -27,6 +27,7 @@ from matplotlib.figure import Figure
 from ..errors import ParamsError, StageError
 from ..model.registry import parameter
 from ..schema import names
+from ..schema.results import DynamicRunShown
 from ..schema.validation import ValidatedRun
 from .load import ReportData
 from .plots import (PreslidingBurst, ReplicateDistribution, RippleRun, plot_convergence, plot_dynamic_response,
@@ -144,13 +145,6 @@ def _thin(indices: Sequence[int], most: int) -> list[int]:
     return [idx[p] for p in picks]
 
 
-def _number(value: Any) -> float | None:
-    """``value`` as a float when it is a finite number (not a boolean), else None."""
-    if isinstance(value, (int, float)) and not isinstance(value, bool) and np.isfinite(value):
-        return float(value)
-    return None
-
-
 def _fmt(value: Any, spec: str = ".3g") -> str:
     return format(float(value), spec) if isinstance(value, (int, float)) and not isinstance(value, bool) else "n/a"
 
@@ -168,20 +162,19 @@ def _ripple_figures(data: ReportData) -> list[_Drawn]:
     ripple = data.fit.params.ripple
     nominal = get(names.RIPPLE_NOMINAL_U).ravel()
     orders = [int(h.order) for h in ripple.harmonics]
-    table = data.fit.diagnostic("ripple", "runs")
-    residual = data.fit.diagnostic("ripple", "resampled_residual_rms_V")
+    table = _shown(data, "ripple").runs
     if len(table) != nominal.size:
-        raise StageError(f"{data.fit.source}: 'diagnostics.ripple.runs' lists {len(table)} runs, "
+        raise StageError(f"{data.fit.source}: 'results.ripple.runs' lists {len(table)} runs, "
                          f"{data.fit_artifacts.file} '{names.RIPPLE_NOMINAL_U}' {nominal.size}")
     runs = []
     for i, row in enumerate(table):
-        label = row["label"]
+        label = row.label
         runs.append(RippleRun(
             label=label, x_mm=get(names.ripple_run(names.RIPPLE_RUN_X, i)),
             u_V=get(names.ripple_run(names.RIPPLE_RUN_U, i)), nominal_u_V=float(nominal[i]),
             ripple_measured_V=get(names.ripple_run(names.RIPPLE_RUN_RIPPLE_MEASURED, i)),
             ripple_model_V=get(names.ripple_run(names.RIPPLE_RUN_RIPPLE_MODEL, i)),
-            residual_rms_V=float(residual[label]),
+            residual_rms_V=_or_nan(row.resampled_residual_rms_V),
             frequency_per_mm=get(names.ripple_run(names.RIPPLE_RUN_SPECTRUM_FREQUENCY, i)),
             amplitude_V=get(names.ripple_run(names.RIPPLE_RUN_SPECTRUM_AMPLITUDE, i))))
     if not runs:
@@ -219,8 +212,12 @@ def _rigid_figure(data: ReportData) -> _Drawn:
     get = _fit_get(data, "rigid")
     units = data.fit.units
     k_text = f" Identified K = {data.fit.params.motor.K:.2f} {units.label('mm/(s² V)')}."
+    shown = _shown(data, "rigid")
     if data.fit_artifacts.has(names.RIGID_V_SIMULATED):
-        rel = data.fit.diagnostic("rigid", "figure", "velocity_relative_error_percent")
+        rel = shown.velocity_relative_error_percent
+        if rel is None:
+            raise ParamsError(f"{data.fit.source}: 'results.rigid.velocity_relative_error_percent' is null, but "
+                              f"{data.fit_artifacts.file} holds '{names.RIGID_V_SIMULATED}'")
         return ("rigid", plot_rigid_velocity(get(names.RIGID_T), get(names.RIGID_V_MEASURED),
                                              get(names.RIGID_V_SIMULATED), get(names.RIGID_V_ERROR),
                                              units=units),
@@ -231,7 +228,7 @@ def _rigid_figure(data: ReportData) -> _Drawn:
                                              units=units),
             "(a) Filtered measured acceleration of the rigid-body run and the inverse dynamic model's prediction "
             "dv/dt = K (u - c_v v - f_c sign(v) - offset); (b) their difference. (No velocity simulation: "
-            f"{data.fit.diagnostic('rigid', 'figure', 'velocity')}.){k_text}")
+            f"{shown.velocity_simulation}.){k_text}")
 
 
 def _static_figures(data: ReportData) -> list[_Drawn]:
@@ -249,10 +246,24 @@ def _static_figures(data: ReportData) -> list[_Drawn]:
     ]
 
 
-def _stage_runs(data: ReportData, kind: str) -> list[Mapping[str, Any]]:
-    """The dynamic stage's ``diagnostics.dynamic.runs`` entries of one kind ("dynamic", "presliding")."""
-    runs = data.fit.diagnostics.get("dynamic", {}).get("runs", [])
-    return [r for r in runs if isinstance(r, Mapping) and r.get("kind") == kind]
+def _shown(data: ReportData, stage: str) -> Any:
+    """``results.<stage>`` of the fit (`schema.results.FitResults`); ParamsError when the stage did not run."""
+    section = getattr(data.fit.results, stage)
+    if section is None:
+        raise ParamsError(f"{data.fit.source}: 'results.{stage}' is missing: stage '{stage}' did not run")
+    return section
+
+
+def _or_nan(value: float | None) -> float:
+    """A number of ``results`` (None where the stage found it not finite) as a float, NaN for None."""
+    return float("nan") if value is None else float(value)
+
+
+def _stage_runs(data: ReportData, kind: str) -> tuple[DynamicRunShown, ...]:
+    """The dynamic stage's runs (``results.dynamic.runs``) of one kind ("dynamic", "presliding");
+    none when the stage did not run."""
+    dynamic = data.fit.results.dynamic
+    return dynamic.runs_of(kind) if dynamic is not None else ()
 
 
 #: Why the stick-slip figure is absent when the dynamic stage fitted presliding runs only.
@@ -268,12 +279,12 @@ def _dynamic_figures(data: ReportData) -> tuple[list[tuple[_Drawn, str]], list[t
     joint = bool(_stage_runs(data, "presliding"))
     if joint:
         what = data.fit.provenance.optimiser.get("dynamic", {}).get("cost", "")
-        polished = data.fit.diagnostics["dynamic"].get("joint_cost")
+        polished = _shown(data, "dynamic").joint_cost
         convergence = (plot_convergence(history, "swarm cost, normalised (1)"),
                        f"Best value of the dynamic stage's swarm cost per particle-swarm iteration over sigma0, "
                        f"sigma1 and a3'" + (f" ({what})" if what else "") + f", {history.size} iterations"
                        + (f"; the least-squares polish of the joint cost ends at {polished:.4g}" if
-                          isinstance(polished, (int, float)) else "") + ".")
+                          polished is not None else "") + ".")
     else:
         convergence = (plot_convergence(history, f"cost g_dynamic ({units.label('mm²')})"),
                        f"Best value of the dynamic cost g_dynamic (eq. 33) per particle-swarm iteration over "
@@ -282,8 +293,12 @@ def _dynamic_figures(data: ReportData) -> tuple[list[tuple[_Drawn, str]], list[t
     open_loop = _stage_runs(data, "dynamic")
     if not data.fit_artifacts.has(names.DYNAMIC_T) and joint and not open_loop:
         return drawn, [("dynamic_response", NO_OPEN_LOOP_RUN)]
-    rms_um = 1e3 * float(data.fit.diagnostic("dynamic", "rms_position_error_mm"))
-    first = open_loop[0]["file"] if open_loop else ""
+    rms_mm = _shown(data, "dynamic").rms_position_error_mm
+    if rms_mm is None:
+        raise ParamsError(f"{data.fit.source}: 'results.dynamic.runs' states no open-loop run's "
+                          f"'rms_position_error_mm', but {data.fit_artifacts.file} holds '{names.DYNAMIC_T}'")
+    rms_um = 1e3 * rms_mm
+    first = open_loop[0].file if open_loop else ""
     drawn.append((("dynamic_response", plot_dynamic_response(get(names.DYNAMIC_T), get(names.DYNAMIC_U),
                                                              get(names.DYNAMIC_X_MEASURED),
                                                              get(names.DYNAMIC_X_SIMULATED), units=units),
@@ -292,18 +307,18 @@ def _dynamic_figures(data: ReportData) -> tuple[list[tuple[_Drawn, str]], list[t
                      f"(b) measured position and the full model (eq. 38) simulated on the same input (Fig. 28); "
                      f"rms difference {rms_um:.2f} {units.label('µm')}."), first))
     for j, run in enumerate(open_loop[1:], start=1):
-        def run_get(name: str, j: int = j, file: str = run["file"]) -> np.ndarray:
+        def run_get(name: str, j: int = j, file: str = run.file) -> np.ndarray:
             return data.fit_artifacts.get(names.dynamic_run(name, j), needed_by=f"the dynamic run {file}")
-        sse, n = run.get("sse_mm2"), run.get("n_samples")
-        rms = (f"; rms difference {1e3 * (sse / n) ** 0.5:.2f} {units.label('µm')}" if isinstance(sse, (int, float))
-               and isinstance(n, int) and n > 0 else "")
+        sse, n = run.sse_mm2, run.n_samples
+        rms = (f"; rms difference {1e3 * (sse / n) ** 0.5:.2f} {units.label('µm')}" if sse is not None and n > 0
+               else "")
         drawn.append((("dynamic_response", plot_dynamic_response(run_get(names.DYNAMIC_RUN_T),
                                                                  run_get(names.DYNAMIC_RUN_U),
                                                                  run_get(names.DYNAMIC_RUN_X_MEASURED),
                                                                  run_get(names.DYNAMIC_RUN_X_SIMULATED),
                                                                  units=units),
-                       f"Run {run['file']}: (a) the open-loop excitation; (b) measured position and the full model "
-                       f"(eq. 38) simulated on the same input{rms}."), run["file"]))
+                       f"Run {run.file}: (a) the open-loop excitation; (b) measured position and the full model "
+                       f"(eq. 38) simulated on the same input{rms}."), run.file))
     return drawn, []
 
 
@@ -320,24 +335,23 @@ def presliding_indices(data: ReportData) -> list[int]:
     return sorted(int(m.group(1)) for m in found if m)
 
 
-def _presliding_run(data: ReportData, index: int) -> Mapping[str, Any]:
-    """The dynamic stage's diagnostics of its ``index``-th presliding run (file, hold point, bursts);
-    ParamsError naming the key when params.json lacks them."""
+def _presliding_run(data: ReportData, index: int) -> DynamicRunShown:
+    """The dynamic stage's ``index``-th presliding run (``results.dynamic.runs``: file, hold point,
+    chi-squares); ParamsError naming the key when params.json lacks it."""
     runs = _stage_runs(data, "presliding")
     if index >= len(runs):
-        raise ParamsError(f"{data.fit.source}: 'diagnostics.dynamic.runs' lists {len(runs)} presliding run(s), but "
+        raise ParamsError(f"{data.fit.source}: 'results.dynamic.runs' lists {len(runs)} presliding run(s), but "
                           f"{data.fit_artifacts.file} holds '{names.presliding_run(names.PRESLIDING_GROUP, index)}'")
     run = runs[index]
-    for key in ("file", "hold_point_mm"):
-        if key not in run:
-            raise ParamsError(f"{data.fit.source}: 'diagnostics.dynamic.runs' entry of presliding run {index} has "
-                              f"no '{key}'")
+    if run.hold_point_mm is None:
+        raise ParamsError(f"{data.fit.source}: 'results.dynamic.runs' entry of presliding run {index} has a null "
+                          f"'hold_point_mm'")
     return run
 
 
 def _presliding_label(data: ReportData, index: int) -> str:
     """The file of the ``index``-th presliding run the dynamic stage fitted."""
-    return str(_presliding_run(data, index)["file"])
+    return _presliding_run(data, index).file
 
 
 def _bristle_text(data: ReportData) -> str:
@@ -356,7 +370,7 @@ def _bristle_text(data: ReportData) -> str:
 
 def _presliding_figure(data: ReportData, index: int) -> _Drawn:
     run = _presliding_run(data, index)
-    label = str(run["file"])
+    label = run.file
 
     def get(name: str) -> np.ndarray:
         return data.fit_artifacts.get(names.presliding_run(name, index),
@@ -375,8 +389,7 @@ def _presliding_figure(data: ReportData, index: int) -> _Drawn:
     if any(v.size != n for v in series.values()) or np.any(starts < 0) or np.any(starts + lengths > n):
         raise StageError(f"{data.fit_artifacts.file}: the signals of presliding run {index} do not cover its "
                          f"bursts ({n} samples)")
-    x0 = float(run["hold_point_mm"])
-    burst_diagnostics = run.get("bursts", [])
+    x0 = float(run.hold_point_mm)
     shown = _thin(range(starts.size), MAX_BURST_ROWS)
     bursts = []
     for j in shown:
@@ -390,12 +403,12 @@ def _presliding_figure(data: ReportData, index: int) -> _Drawn:
             friction_measured_V=series[names.PRESLIDING_FRICTION_MEASURED][part],
             deflection_model_mm=series[names.PRESLIDING_DEFLECTION_MODEL][part],
             friction_model_V=series[names.PRESLIDING_FRICTION_MODEL][part],
-            chi2=_number(burst_diagnostics[j].get("chi2")) if j < len(burst_diagnostics) else None))
+            chi2=run.burst_chi2[j] if j < len(run.burst_chi2) else None))
     shown_note = (f"all {starts.size} bursts" if len(shown) == starts.size
                   else f"{len(shown)} of {starts.size} bursts, spread over the amplitudes")
     chi2 = (f" The row titles give each burst's share of the chi-square of the fit (per-burst harmonics of u and "
-            f"r - x against the replays), {run['chi2']:.4g} over {run.get('n_statistics', 'its')} statistics."
-            if _number(run.get("chi2")) is not None else "")
+            f"r - x against the replays), {run.chi2:.4g} over {run.n_statistics} statistics."
+            if run.chi2 is not None else "")
     caption = (f"Run {label}: the axis held at x0 = {x0:.4f} {data.fit.units.label('mm')} by its position "
                f"controller, the reference a series of sinusoidal bursts from inside the pre-sliding regime to "
                f"gross sliding (model.md, \"the presliding experiment\"); {shown_note}. (a) command u, measured "

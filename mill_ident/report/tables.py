@@ -260,16 +260,17 @@ def stages_table(data: ReportData) -> Table:
 def static_map_tables(data: ReportData) -> list[Table]:
     """The static map forms scored by the information criterion (identify/static.py), when the fit
     chose among forms or the form is not model.md's; empty otherwise."""
-    info = (data.fit.diagnostics.get("static") or {}).get("static_map")
-    if not info:
+    static = data.fit.results.static
+    selection = static.map_selection if static is not None else None
+    if selection is None:
         return []
     u = _unit(data, "V")
-    rows = tuple((form + (" (chosen)" if form == info["form"] else ""), str(score["k"]),
-                  fmt_number(score["rss_V2"]), fmt_number(score["aic"]), fmt_number(score["bic"]))
-                 for form, score in info.get("scores", {}).items())
-    return [Table("static_map", f"Static map form: {info['form']}", ("form", "free parameters", f"RSS ({u}²)",
-                                                                      "AIC", "BIC"),
-                  rows, (False, True, True, True, True), note=str(info.get("reason", "")))]
+    rows = tuple((s.form + (" (chosen)" if s.form == selection.form else ""), str(s.k),
+                  fmt_number(s.rss_V2), fmt_number(s.aic), fmt_number(s.bic))
+                 for s in selection.scores)
+    return [Table("static_map", f"Static map form: {selection.form}", ("form", "free parameters", f"RSS ({u}²)",
+                                                                        "AIC", "BIC"),
+                  rows, (False, True, True, True, True), note=selection.reason)]
 
 
 def validation_table(data: ReportData) -> Table:

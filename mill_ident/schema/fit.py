@@ -8,7 +8,9 @@ params.json holds, in this order::
     poorly_determined   {"<section>.<name>": "why"}
     uncertainty         <section>: {<name>: standard deviation or null}; ripple also
                         "harmonics": [{order, a, b, phase}, ...]
-    diagnostics         <stage>: what the stage reports (JSON), the numbers the report shows included
+    results             <stage>: the numbers the report and the CLI show, typed (schema/results.py
+                        `FitResults`), one object per stage that ran
+    diagnostics         <stage>: what the stage reports (JSON for people; nothing reads it back)
     stages              <stage>: {status "ok"|"skipped", reason, and for a stage that ran
                         success, message, nit, nfev}
     provenance          tool, tool_version, input_hashes {file: sha256}, seed, settings,
@@ -50,6 +52,7 @@ from ..model.params import Params
 from ..model.registry import HARMONIC_FIELDS, PARAMETERS, ParameterSpec, parameters_of
 from . import names
 from .checks import Checker, read_result_json
+from .results import FitResults, read_results
 from .artifacts import ArtifactFile, attribute_text, check_schema, hdf5_bytes, read_all, write_datasets
 
 if TYPE_CHECKING:
@@ -64,7 +67,7 @@ RUNTIME_DIAGNOSTICS = ("wall_time_s", "threads", "seconds", "elapsed_s")
 
 #: Top-level keys of params.json, in file order.
 DOCUMENT_KEYS = ("schema", "campaign", "motor", "ripple", "friction", "intervals", "poorly_determined",
-                 "uncertainty", "diagnostics", "stages", "provenance", "campaign_summary")
+                 "uncertainty", "results", "diagnostics", "stages", "provenance", "campaign_summary")
 #: Keys after `DOCUMENT_KEYS`, written only when they say something (issue 14): ``units`` when not
 #: the default linear mm and V, ``warnings`` (identify/warnings.py `FitWarning.to_dict`) when there
 #: is at least one, ``excluded`` (the runs the user left out, `Campaign.excluded`: ``enabled = false``
@@ -243,12 +246,17 @@ class FitProvenance:
 
 @dataclass(frozen=True, eq=False)
 class FitDocument:
-    """A fit as params.json holds it. ``source`` is the params.json it was read from (None when built)."""
+    """A fit as params.json holds it. ``source`` is the params.json it was read from (None when built).
+
+    ``results`` holds the numbers the report and the CLI show, typed (`FitResults`);
+    ``diagnostics`` is the stages' JSON dump for people, which nothing reads back.
+    """
 
     params: Params
     uncertainty: Mapping[str, Mapping[str, Any]]
     intervals: Mapping[str, Any]
     poorly_determined: Mapping[str, str]
+    results: FitResults
     diagnostics: Mapping[str, Mapping[str, Any]]
     stages: Mapping[str, StageRecord]
     provenance: FitProvenance
@@ -315,19 +323,6 @@ class FitDocument:
             if h["order"] == order:
                 return h[name]
         return None
-
-    def diagnostic(self, stage: str, *keys: str) -> Any:
-        """``diagnostics.<stage>.<keys...>``; ParamsError naming the file and the key when absent."""
-        where = f"diagnostics.{stage}"
-        value: Any = self.diagnostics.get(stage)
-        if value is None:
-            raise ParamsError(f"{self.source or 'params.json'}: '{where}' is missing")
-        for key in keys:
-            where += f".{key}"
-            if not isinstance(value, Mapping) or key not in value:
-                raise ParamsError(f"{self.source or 'params.json'}: '{where}' is missing")
-            value = value[key]
-        return value
 
     def parameter_values(self) -> list[ParameterValue]:
         """Every identified number in registry order (motor, ripple with its harmonics, friction),
@@ -413,6 +408,8 @@ class FitDocument:
                    intervals=({"level": INTERVAL_LEVEL, **({"method": ", ".join(methods)} if methods else {}),
                                **intervals} if intervals else {}),
                    poorly_determined=poorly_determined, diagnostics=diagnostics, stages=stages, provenance=provenance,
+                   results=FitResults.from_stages({n: o.result if o.status == "ok" else None
+                                                   for n, o in result.stages.items()}),
                    campaign_summary=tuple(InspectRow(**{**row, "warnings": tuple(row["warnings"])})
                                           for row in result.campaign_summary),
                    warnings=tuple(result.warnings), units=result.units,
@@ -425,6 +422,7 @@ class FitDocument:
             "intervals": _jsonable(self.intervals),
             "poorly_determined": dict(self.poorly_determined),
             "uncertainty": _jsonable(self.uncertainty),
+            "results": self.results.to_dict(),
             "diagnostics": _jsonable(self.diagnostics),
             "stages": {name: self.stages[name].to_dict() for name in names.STAGES},
             "provenance": _jsonable(self.provenance.to_dict()),
@@ -447,7 +445,9 @@ class FitDocument:
         stages = _read_stages(c, data)
         _check_sections_match_stages(c, data, stages)
         return cls(params=params, uncertainty=_read_uncertainty(c, data), intervals=_read_intervals(c, data),
-                   poorly_determined=_read_poorly_determined(c, data), diagnostics=_read_diagnostics(c, data),
+                   poorly_determined=_read_poorly_determined(c, data),
+                   results=read_results(c, data, {name: record.ran for name, record in stages.items()}),
+                   diagnostics=_read_diagnostics(c, data),
                    stages=stages, provenance=_read_provenance(c, data),
                    campaign_summary=_read_summary(c, data), source=Path(source),
                    warnings=_read_warnings(c, data), units=_read_units(c, data),
