@@ -272,12 +272,13 @@ def main(argv=None) -> int:
                             "threads": d["threads"], "sigma0_V_per_mm": result.sigma0,
                             "sigma1_V_s_per_mm": result.sigma1, "a3_dyn_V": result.a3_dyn,
                             "truth": {"sigma0_V_per_mm": theta[0], "sigma1_V_s_per_mm": theta[1], "a3_dyn_V": theta[2]},
-                            "rms_position_error_mm": d["rms_position_error_mm"], "fraction_stuck": d["fraction_stuck"],
+                            "rms_position_error_mm": result.rms_position_error_mm,
+                            "fraction_stuck": d["runs"][0]["fraction_stuck"],
                             "sensitivity": d["sensitivity"]}
     print(f"3. dynamic stage {settings.swarm.n_particles} x {result.pso.nit}: {stage_s:.2f} s wall on {d['threads']} "
           f"threads (target <= 8 s); sigma0 {result.sigma0:.2f} V/mm, sigma1 {result.sigma1:.4f} V s/mm, "
           f"a3_dyn {result.a3_dyn:.5f} V (truth {theta[0]:g}, {theta[1]:g}, {theta[2]:g}); rms error "
-          f"{1e3 * d['rms_position_error_mm']:.2f} µm")
+          f"{1e3 * result.rms_position_error_mm:.2f} µm")
     fit_info: dict[str, object]
     try:
         from mill_ident.campaign import load_campaign

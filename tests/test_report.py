@@ -329,15 +329,15 @@ def test_presliding_figure_is_drawn_from_the_artifacts(folder):
     figures, _ = build_figures(data)
     (figure,) = [f for f in figures if f.key == "presliding"]
     params = json.loads((folder / "params.json").read_text())
-    (run,) = [r for r in params["diagnostics"]["dynamic"]["runs"] if r["kind"] == "presliding"]
+    (run,) = [r for r in params["results"]["dynamic"]["runs"] if r["kind"] == "presliding"]
     x0 = run["hold_point_mm"]
     with h5py.File(folder / "fit.h5") as h5:
         g = {name: h5[f"dynamic/presliding/0/{name}"][()] for name in h5["dynamic/presliding/0"]}
     starts, lengths = g["burst_start_index"], g["burst_length"]
-    assert len(starts) == len(run["bursts"]) == 7  # model.md's protocol: 0.5 ... 50 µm
+    assert len(starts) == len(run["burst_chi2"]) == 7  # model.md's protocol: 0.5 ... 50 µm
     axes = figure.figure.axes
     assert len(axes) == 3 * len(starts)
-    for k, (start, length, burst) in enumerate(zip(starts, lengths, run["bursts"])):
+    for k, (start, length, burst_chi2) in enumerate(zip(starts, lengths, run["burst_chi2"])):
         part = slice(int(start), int(start + length))
         ax_u, ax_x, ax_h = axes[3 * k: 3 * k + 3]
         measured, simulated = ax_u.get_lines()
@@ -355,7 +355,7 @@ def test_presliding_figure_is_drawn_from_the_artifacts(folder):
         np.testing.assert_allclose(loop_model.get_xdata(), 1e3 * g["deflection_model_mm"][part], rtol=1e-12)
         np.testing.assert_array_equal(loop_model.get_ydata(), g["friction_model_V"][part])
         assert ax_u.get_title(loc="left") == (f"burst {k + 1}: {1e3 * g['burst_amplitude_mm'][k]:.3g} µm, "
-                                              f"χ² {burst['chi2']:.3g}")
+                                              f"χ² {burst_chi2:.3g}")
         # the bursts grow from inside pre-sliding to gross sliding: the measured loop widens
         assert np.ptp(x_measured.get_ydata()) == pytest.approx(2e3 * g["burst_amplitude_mm"][k], rel=0.2)
     assert figure.title == "Presliding run per burst: measured vs simulated, and the hysteresis loop"
@@ -519,6 +519,7 @@ def test_skipped_stage_and_missing_validation_leave_figures_out_with_the_reason(
 
     def skip_dynamic(p):
         p["stages"]["dynamic"] = {"status": "skipped", "reason": "the campaign has no 'dynamic' run"}
+        p["results"].pop("dynamic")
         for key in ("sigma0", "sigma1", "a3_dyn"):
             p["friction"].pop(key)
             p["intervals"].get("friction", {}).pop(key, None)

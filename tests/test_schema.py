@@ -90,7 +90,7 @@ def test_write_fit_refuses_an_undeclared_artifact(default_result_folder, tmp_pat
     (lambda d: d["results"]["dynamic"]["runs"][1].pop("hold_point_mm"),
      "'results.dynamic.runs[1].hold_point_mm' is missing"),
     (lambda d: d["results"]["static"].update(map_selection={"form": "model"}),
-     "'results.static.map_selection.criterion' is missing"),
+     "'results.static.map_selection.scores' is missing"),
 ])
 def test_a_defective_params_json_is_an_error_naming_file_and_key(folder, change, message):
     _edit(folder / names.PARAMS_FILE, change)

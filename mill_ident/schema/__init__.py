@@ -2,6 +2,7 @@
 
 - `names`: schema ids, file names, every HDF5 dataset name.
 - `fit`: params.json + fit.h5 (`FitDocument`, `write_fit`, `read_fit`, `read_fit_artifacts`).
+- `results`: params.json ``results``, the numbers the report and the CLI show (`FitResults`).
 - `validation`: validate.json + validate.h5 (`ValidationDocument`, `write_validation`, `read_validation`).
 
 The stages write through these, the report and batch read through them; a read error is a
@@ -15,7 +16,7 @@ from importlib import import_module
 _SOURCES = {
     "FitDocument": "fit", "FitProvenance": "fit", "StageRecord": "fit", "ParameterValue": "fit",
     "write_fit": "fit", "read_fit": "fit", "read_fit_artifacts": "fit", "open_fit_artifacts": "fit",
-    "fit_artifacts": "fit",
+    "fit_artifacts": "fit", "FitResults": "results",
     "ValidationDocument": "validation", "ValidatedRun": "validation", "SkippedRun": "validation",
     "write_validation": "validation", "read_validation": "validation", "validation_document": "validation",
     "ArtifactFile": "artifacts",
