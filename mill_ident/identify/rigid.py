@@ -107,6 +107,9 @@ class RigidResult(StageResult):
         by error propagation from the regression covariance.
     condition_number: of the column-normalised regressor matrix (unit-free).
     relative_error_percent: ||y - Phi theta|| / ||y|| in %, y the filtered acceleration.
+    velocity_simulation: how the identified model was simulated on the figure's run (Fig. 23),
+        or why it was not ("none: ..."). velocity_relative_error_percent: ||v - v_sim|| / ||v||
+        in % on that run, v the filtered measured velocity; None without a simulation.
     nit: IDIM-IV iterations (0 with ``estimator="ls"``); nfev: regressions solved (1 + nit).
     success: False when IDIM-IV was asked for and did not converge (or failed and the LS
         estimate is returned); ``message`` says which.
@@ -121,14 +124,13 @@ class RigidResult(StageResult):
     notes: the stage's warnings (skipped runs, weak excitation, poorly determined parameters),
         one sentence each.
     runs_used: the file of every rigid run in the regression, in campaign order.
-    velocity_simulation: how the identified model was simulated on the figure's run (Fig. 23),
-        or why it was not ("none: ..."). velocity_relative_error_percent: ||v - v_sim|| / ||v||
-        in % on that run, v the filtered measured velocity; None without a simulation.
     """
 
     motor: MotorParams
     condition_number: float
     relative_error_percent: float
+    velocity_simulation: str
+    velocity_relative_error_percent: float | None
     offset_identifiable: bool
     n_samples_positive_v: int
     n_samples_negative_v: int
@@ -137,8 +139,6 @@ class RigidResult(StageResult):
     messages: tuple[str, ...]
     notes: tuple[str, ...]
     runs_used: tuple[str, ...]
-    velocity_simulation: str
-    velocity_relative_error_percent: float | None
 
     def apply(self, params: Params) -> Params:
         """``params`` with this motor."""
@@ -444,12 +444,12 @@ def fit_rigid(runs: Sequence[Run], *, ripple: RippleParams | None = None,
                        params=values, uncertainty=uncertainty, diagnostics=diagnostics, artifacts=artifacts,
                        intervals={n: (values[n], values[n]) for n in est.fixed_names if n in values},
                        motor=est.motor, condition_number=reg.condition_number,
+                       velocity_simulation=figure["velocity"],
+                       velocity_relative_error_percent=figure.get("velocity_relative_error_percent"),
                        relative_error_percent=fit.relative_error_percent, offset_identifiable=reg.with_offset,
                        n_samples_positive_v=reg.n_positive_v, n_samples_negative_v=reg.n_negative_v,
                        estimator=est.estimator, settings=settings, messages=tuple(reg.messages),
-                       notes=tuple(reg.notes), runs_used=tuple(p.run.file for p in reg.preps),
-                       velocity_simulation=figure["velocity"],
-                       velocity_relative_error_percent=figure.get("velocity_relative_error_percent"))
+                       notes=tuple(reg.notes), runs_used=tuple(p.run.file for p in reg.preps))
 
 
 @dataclass

@@ -101,19 +101,19 @@ class RippleResult(StageResult):
     Jacobian of the final fit, same layout. orders: the harmonic orders. table: Table 1, one
     `RippleRunRow` per run. diagnostics: JSON-ready details (criterion, peaks, orders
     considered and rejected, residuals). artifacts: arrays for the figures.
+    resampled_residual_rms_V: by run label, RMS of the control resampled at equal distances less
+    the final model (V; the ripple model figure's residual).
     success: False when a least-squares fit stopped on its evaluation budget
     (``settings.max_nfev``) or the covariance is not finite; ``message`` says which.
     nit: nonlinear least-squares fits run; nfev: their residual evaluations.
     runs_used: the label of every jog fitted (``Run.label``, else its file), Table 1's order.
-    resampled_residual_rms_V: by run label, RMS of the control resampled at equal distances less
-    the final model (V; the ripple model figure's residual).
     """
 
     ripple: RippleParams
+    resampled_residual_rms_V: Mapping[str, float]
     orders: tuple[int, ...]
     table: tuple[RippleRunRow, ...]
     runs_used: tuple[str, ...]
-    resampled_residual_rms_V: Mapping[str, float]
 
     def apply(self, params: Params) -> Params:
         """``params`` with this ripple model."""
@@ -218,10 +218,10 @@ def _result(jogs: Sequence[Jog], search: SpectralSearch, models: RippleModels,
               "harmonics": [{"order": int(h.order), "a": float(h.a), "b": float(h.b), "phase": float(h.phase)}
                             for h in params.harmonics]}
     return RippleResult(stage="ripple", success=not problems, message=message, nit=int(models.n_fits),
+                        resampled_residual_rms_V=dict(tables.resampled_residual_rms_V),
                         nfev=int(models.nfev), params=values, uncertainty=uncertainty, diagnostics=diagnostics,
                         artifacts=artifacts, ripple=params, orders=tuple(int(n) for n in orders),
-                        table=tuple(tables.rows), runs_used=tuple(j.label for j in jogs),
-                        resampled_residual_rms_V=dict(tables.resampled_residual_rms_V))
+                        table=tuple(tables.rows), runs_used=tuple(j.label for j in jogs))
 
 
 def _report_run(j: Jog, search: SpectralSearch, models: RippleModels, params: RippleParams, shown: np.ndarray,
