@@ -54,14 +54,8 @@ DIAGNOSTICS_OWNERS = {"identify/ripple.py", "identify/rigid.py", "identify/stati
                       "identify/presliding.py", "identify/known.py"}
 DIAGNOSTICS_DUMP = "schema/"
 
-#: Reads being removed by the other engineers of phase 2 (empty it after merging): file -> count.
-DIAGNOSTICS_READS_BEING_REMOVED = {
-    # the params.json document's diagnostics read back for the static map and the dynamic runs:
-    # the schema/report/CLI engineer reads them through schema/fit.py's typed accessors
-    "report/tables.py": 1,
-    "report/figures.py": 2,
-    "cli/fit.py": 1,
-}
+#: Reads allowed outside the stages: none (file -> count).
+DIAGNOSTICS_READS_ALLOWED: dict[str, int] = {}
 
 
 def _diagnostics_reads(tree: ast.AST) -> list[int]:
@@ -100,7 +94,7 @@ def test_no_module_outside_a_stage_reads_a_stage_diagnostics():
         if name in DIAGNOSTICS_OWNERS or name.startswith(DIAGNOSTICS_DUMP):
             continue
         lines = _diagnostics_reads(tree)
-        if len(lines) > DIAGNOSTICS_READS_BEING_REMOVED.get(name, 0):
+        if len(lines) > DIAGNOSTICS_READS_ALLOWED.get(name, 0):
             found[name] = lines
     assert not found, "diagnostics read outside the stages (use a typed field): " + "; ".join(
         f"mill_ident/{name}:{','.join(map(str, lines))}" for name, lines in found.items())

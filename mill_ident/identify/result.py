@@ -109,7 +109,7 @@ class StageResult:
     intervals: 0.95 intervals (low, high), same keys; may be empty.
     poorly_determined: plain parameter name -> one sentence: why the campaign does not
         determine it, and which run would pin it (campaign-format.md); empty when none.
-    diagnostics: JSON-ready details, including every number the report shows.
+    diagnostics: JSON-ready details for people (params.json "diagnostics"); no module reads them back.
     artifacts: fit.h5 dataset path ("ripple/0/x_mm") -> array, for the figures.
     optimiser: settings and counts of the optimiser that ran (PSO: method, n_particles,
         ..., seed information), or empty.
