@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import re
 import os
 from pathlib import Path
 from typing import Callable
@@ -537,8 +538,8 @@ params_order_10_400 = _params_case(text=GOLDEN_PARAMS.read_text(encoding="utf-8"
     '"order": 1,', '"order": 1' + "0" * 400 + ",", 1))
 params_integer_5000_digits = _params_case(text=GOLDEN_PARAMS.read_text(encoding="utf-8").replace(
     '"order": 1,', '"order": 1' + "0" * 5000 + ",", 1))
-params_K_nan_literal = _params_case(text=GOLDEN_PARAMS.read_text(encoding="utf-8").replace(
-    '"K": 342.25600092449844', '"K": NaN', 1))
+params_K_nan_literal = _params_case(text=re.sub(r'"K": [-+0-9.eE]+', '"K": NaN', GOLDEN_PARAMS.read_text(encoding="utf-8"),
+                                                 count=1))
 params_not_utf8 = _params_case(text=b'{"schema": "\xff"}')
 params_not_json = _params_case(text="schema = params\n")
 

@@ -62,7 +62,9 @@ def test_a_fit_document_keeps_the_machine_through_a_round_trip():
 
 
 def test_a_document_written_before_the_machine_was_recorded_reads_with_none():
-    doc = FitDocument.from_dict(_golden())
+    data = _golden()
+    del data["provenance"]["runtime"]["machine"]  # as params.json was written before the block existed
+    doc = FitDocument.from_dict(data)
     assert doc.provenance.machine is None
     assert "machine" not in doc.to_dict()["provenance"]["runtime"]
 

@@ -139,7 +139,6 @@ def test_a_clean_fit_has_no_warnings_and_strict_passes(clean):
 def _cause_everything(monkeypatch, tmp_path: Path) -> Path:
     """EMPS with a real cause for dropped_run, campaign_check, fallback and stage_note, and the rigid
     result carrying on_bound, poorly_determined, stage_failed and a sanity warning."""
-    pipeline = importlib.import_module("mill_ident.identify.pipeline")
     rigid = importlib.import_module("mill_ident.identify.rigid")
 
     dyn = tmp_path / "dyn.csv"
@@ -148,7 +147,7 @@ def _cause_everything(monkeypatch, tmp_path: Path) -> Path:
                    extra_runs='\n[[runs]]\nfile = "dyn.csv"\nkind = "dynamic"\n')
     shutil.move(dyn, folder / "dyn.csv")
     monkeypatch.setattr(rigid, "_refine_iv", lambda *a, **k: (None, None, {"message": "instruments diverged"}))
-    real = pipeline.fit_rigid
+    real = rigid.fit_rigid  # the pipeline imports the stage where it runs it
 
     def fit_rigid(*args, **kwargs):
         result = dataclasses.replace(real(*args, **kwargs), success=False, message="forced: not usable",
@@ -161,7 +160,7 @@ def _cause_everything(monkeypatch, tmp_path: Path) -> Path:
         return dataclasses.replace(result, warnings=own + (FitWarning("sanity", "K implies a moving mass of -1 kg",
                                                                       stage="sanity", subject="motor.K"),))
 
-    monkeypatch.setattr(pipeline, "fit_rigid", fit_rigid)
+    monkeypatch.setattr(rigid, "fit_rigid", fit_rigid)
     return folder
 
 

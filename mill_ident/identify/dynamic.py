@@ -160,13 +160,11 @@ class DynamicRunFit:
     kind: Literal["dynamic", "presliding"]
     n_samples: int
     cost: float
-    # an open-loop dynamic run's
     sse_mm2: float | None = None
     rms_position_error_mm: float | None = None
-    # a presliding run's
-    burst_chi2: tuple[float, ...] = ()
     chi2: float | None = None
     n_statistics: int | None = None
+    burst_chi2: tuple[float, ...] = ()
     hold_point_mm: float | None = None
     noise_std_V: float | None = None
 
