@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 
 import mill_ident as mi
+from blas_kernels import numbers  # this folder is on sys.path when a script of it runs
 
 REPO = Path(__file__).resolve().parents[1]
 GROUPS = ("motor", "ripple", "friction", "uncertainty", "intervals", "diagnostics", "provenance.optimiser")
@@ -35,18 +36,6 @@ def perturbed(campaign, seed: int, relative: float):
         x = np.asarray(run.x, float) * (1 + relative * rng.standard_normal(run.n_samples))
         runs.append(replace(run, u=u, x=x))
     return replace(campaign, runs=tuple(runs))
-
-
-def numbers(tree, path=""):
-    """(dotted path, number) of every number in a JSON tree."""
-    if isinstance(tree, dict):
-        for k, v in tree.items():
-            yield from numbers(v, f"{path}.{k}" if path else str(k))
-    elif isinstance(tree, list):
-        for i, v in enumerate(tree):
-            yield from numbers(v, f"{path}.{i}")
-    elif isinstance(tree, (int, float)) and not isinstance(tree, bool):
-        yield path, float(tree)
 
 
 def document(campaign, folder: Path) -> dict:

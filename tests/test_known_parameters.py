@@ -79,11 +79,7 @@ def test_config_tables_and_merging_with_the_manifest():
     assert config.to_dict()["fixed"] == {"a2": 0.004}
     assert "fixed" not in FitConfig().to_dict()  # nothing new in the default provenance
     manifest = KnownParameters({"K": 561.7, "a0": 1.0}, {}, "campaign.toml")
-
-    class _Campaign:
-        known = manifest
-
-    merged = known_parameters(_Campaign(), config)
+    merged = known_parameters(manifest, config.known)
     assert merged.fixed == {"a0": 1.0, "a2": 0.004}  # the config's prior on K replaces the manifest's value
     assert merged.priors["K"].std == 5.0
     assert "campaign.toml" in merged.source and "fit.toml" in merged.source

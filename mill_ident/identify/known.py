@@ -30,14 +30,10 @@ from __future__ import annotations
 import difflib
 import math
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any, Mapping
+from typing import Any, Mapping
 
 from ..errors import MillIdentError
 from ..model.registry import PARAMETERS
-
-if TYPE_CHECKING:
-    from ..campaign.model import Campaign
-    from .pipeline import FitConfig
 
 #: Keys of a document (manifest top level or fit config) that this module reads.
 KNOWN_KEYS = ("fixed", "priors")
@@ -243,10 +239,10 @@ def check_supported(known: KnownParameters) -> None:
                                       f"(fix it instead, or leave it to the data)")
 
 
-def known_parameters(campaign: "Campaign", config: "FitConfig") -> KnownParameters:
+def known_parameters(manifest: KnownParameters, config: KnownParameters) -> KnownParameters:
     """The known parameters of a fit: the campaign manifest's ``fixed``/``priors``
-    (``campaign.known``) merged with the config's (``config.known``; the config wins per name,
-    `KnownParameters.merged`), each entry one a stage supports (`check_supported`)."""
-    known = campaign.known.merged(config.known)
+    (``Campaign.known``) merged with the fit config's (``FitConfig.known``; the config wins per
+    name, `KnownParameters.merged`), each entry one a stage supports (`check_supported`)."""
+    known = manifest.merged(config)
     check_supported(known)
     return known

@@ -329,7 +329,7 @@ def point_fit(campaign: Campaign, config: FitConfig, *, progress: Progress | Non
         outcomes[name] = StageOutcome(name, "ok", "", result, time.perf_counter() - started)
         params = result.apply(params)
 
-    known = known_parameters(campaign, config)
+    known = known_parameters(campaign.known, config.known)
 
     ripple_runs = campaign.runs_of("ripple")
     run_stage("ripple", "" if ripple_runs else "the campaign has no 'ripple' runs",
