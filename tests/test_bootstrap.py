@@ -1,7 +1,9 @@
 """The interval step (identify/bootstrap.py, identify/intervals.py): parametric bootstrap of the campaign.
 
-The expensive part, a 20-replicate bootstrap (the default) of the shipped campaign's fit, is made once per
-module (`shipped`); every other test reuses it or runs single replicates.
+The expensive part, a 20-replicate bootstrap (the default) of the shipped campaign's fit, is the README's
+own `mill-ident fit` (conftest's `shipped_outputs`, made once for the golden and report tests too: this
+module joins their xdist group); the tests here read it back as a user would (params.json, fit.h5) and
+every other test runs single replicates.
 """
 
 from __future__ import annotations
@@ -13,7 +15,7 @@ import numba
 import numpy as np
 import pytest
 
-from conftest import DATASET
+from conftest import DATASET, SHIPPED_OUTPUTS_GROUP
 from mill_ident.errors import MillIdentError, StageError
 from mill_ident.identify.bootstrap import (BootstrapPlan, NoiseLevel, campaign_rig, compute_intervals,
                                            estimate_noise_level, plan_bootstrap, replicate_campaign, replicate_seed,
@@ -32,11 +34,32 @@ REPLICATES = 20
 TARGETS = (("motor", "K"), ("friction", "a0"), ("friction", "a1"), ("friction", "sigma0"), ("friction", "sigma1"))
 
 
+pytestmark = pytest.mark.xdist_group(SHIPPED_OUTPUTS_GROUP)
+
+
+@dataclasses.dataclass(frozen=True)
+class Shipped:
+    """The README's `mill-ident fit --seed 0` of the shipped campaign (the default 20-replicate
+    bootstrap on every core), read back: its document, its fit.h5 replicates (qualified name ->
+    array) and params.json's record of the interval step (``provenance.optimiser.intervals``)."""
+
+    folder: object
+    document: FitDocument
+    replicates: dict
+    record: dict
+
+
 @pytest.fixture(scope="module")
-def shipped(default_fit):
-    """The shipped campaign's fit with the default 20-replicate bootstrap on 2 worker threads."""
-    settings = IntervalSettings(replicates=REPLICATES, workers=2)
-    return default_fit, compute_intervals(default_fit.campaign, default_fit.result, settings, refit=point_fit)
+def shipped(default_fit, shipped_outputs):
+    """(the in-process point fit `default_fit`, the README fit's bootstrap `Shipped`)."""
+    from mill_ident.schema import read_fit, read_fit_artifacts
+
+    artifacts = read_fit_artifacts(shipped_outputs)
+    prefix = names.interval_replicates("section", "name")[:-len("section.name")]
+    replicates = {key[len(prefix):]: np.asarray(value) for key, value in artifacts.items() if key.startswith(prefix)}
+    raw = json.loads((shipped_outputs / names.PARAMS_FILE).read_text(encoding="utf-8"))
+    return default_fit, Shipped(shipped_outputs, read_fit(shipped_outputs), replicates,
+                                raw["provenance"]["optimiser"]["intervals"])
 
 
 # --- the interval arithmetic ------------------------------------------------------------------
@@ -115,12 +138,12 @@ def test_no_intervals_on_the_command_line_turns_the_step_off_and_intervals_back_
 # --- the noise and the replicates ---------------------------------------------------------------
 
 def test_the_noise_level_of_the_shipped_campaign_is_the_twins(shipped):
-    _, intervals = shipped
-    noise = intervals.bootstrap.noise
-    assert noise.noise_std_V == pytest.approx(TwinConfig().process_noise, rel=0.05)
-    assert len(noise.per_run) == 25  # 20 static runs and 5 ripple jogs
+    _, boot = shipped
+    noise = boot.record["noise"]
+    assert noise["noise_std_V"] == pytest.approx(TwinConfig().process_noise, rel=0.05)
+    assert len(noise["per_run"]) == 25  # 20 static runs and 5 ripple jogs
     # the ripple jogs' loads are the twin's (-1.2 ... 1.2 V)
-    loads = [noise.loads_V[f"ripple_load{i}.h5"] for i in range(5)]
+    loads = [noise["loads_V"][f"ripple_load{i}.h5"] for i in range(5)]
     assert loads == pytest.approx([-1.2, -0.6, 0.0, 0.6, 1.2], abs=0.01)
 
 
@@ -219,7 +242,9 @@ def test_the_static_runs_of_a_replicate_carry_the_static_asymmetry(default_fit):
 
 
 def test_the_replicates_do_not_depend_on_worker_or_thread_count(shipped):
-    fitted, intervals = shipped
+    """Replicate 1 made alone, here, on every numba thread, equals the README fit's (another
+    process, its replicates on a pool of every core)."""
+    fitted, boot = shipped
     plan = plan_bootstrap(fitted.campaign, fitted.result, IntervalSettings(replicates=REPLICATES, workers=1),
                           refit=point_fit)
     before = numba.get_num_threads()
@@ -228,7 +253,7 @@ def test_the_replicates_do_not_depend_on_worker_or_thread_count(shipped):
         alone = plan.replicate(1)  # in this thread, on every numba thread, outside any pool
     finally:
         numba.set_num_threads(before)
-    table = intervals.bootstrap.replicates
+    table = boot.replicates
     assert not isinstance(alone, str), alone
     for key, value in alone.items():
         if key in table:
@@ -239,12 +264,13 @@ def test_the_replicates_do_not_depend_on_worker_or_thread_count(shipped):
 # --- the intervals on the shipped campaign ----------------------------------------------------------
 
 def test_every_replicate_succeeded_and_is_recorded(shipped):
-    _, intervals = shipped
-    boot = intervals.bootstrap
-    assert boot.n_used == REPLICATES and not boot.failed
-    assert boot.stages == ("rigid", "static", "dynamic")
+    _, boot = shipped
+    assert (boot.record["replicates_requested"], boot.record["replicates_used"]) == (REPLICATES, REPLICATES)
+    assert boot.record["failed"] == {}
+    assert boot.record["stages"] == ["rigid", "static", "dynamic"]
     for section, name in TARGETS:
         assert boot.replicates[f"{section}.{name}"].shape == (REPLICATES,)
+        assert np.all(np.isfinite(boot.replicates[f"{section}.{name}"]))
 
 
 def test_the_target_intervals_contain_the_truth_as_often_as_their_level_says(shipped):
@@ -253,10 +279,10 @@ def test_the_target_intervals_contain_the_truth_as_often_as_their_level_says(shi
     covering at 0.95 each, two or more misses happen on 2.3 % of realisations (binomial): that is
     this test's false-alarm rate. (On the shipped realisation of the twin's per-run streams, K's
     interval [342.249, 342.528] misses the truth 342.24 by 6 % of its half-width; the rest cover.)"""
-    fitted, intervals = shipped
+    fitted, boot = shipped
     misses = []
     for section, name in TARGETS:
-        low, high = intervals.block[section][name]
+        low, high = boot.document.interval(section, name)
         truth = getattr(getattr(fitted.truth, section), name)
         if not low <= truth <= high:
             misses.append((f"{section}.{name}", low, high, truth))
@@ -264,14 +290,14 @@ def test_the_target_intervals_contain_the_truth_as_often_as_their_level_says(shi
 
 
 def test_every_interval_contains_its_point_estimate_and_every_fitted_parameter_has_one(shipped):
-    fitted, intervals = shipped
-    block = intervals.block
+    _, boot = shipped
+    block = boot.document.intervals
     assert block["level"] == 0.95
     assert block["method"].startswith(f"parametric bootstrap, {REPLICATES} replicates")
     from mill_ident.model.registry import PARAMETERS
 
     for spec in PARAMETERS:
-        value = getattr(getattr(fitted.params, spec.section), spec.name)
+        value = getattr(getattr(boot.document.params, spec.section), spec.name)
         if spec.stage == "chosen" or value is None or (spec.name == "offset" and value == 0.0):
             assert spec.name not in block.get(spec.section, {}), spec.qualified
             continue
@@ -279,21 +305,16 @@ def test_every_interval_contains_its_point_estimate_and_every_fitted_parameter_h
         assert low <= value <= high and low < high, spec.qualified
 
 
-def test_the_intervals_and_replicates_reach_params_json_and_fit_h5(shipped, tmp_path):
-    from mill_ident.schema import read_fit, read_fit_artifacts, write_fit
-
-    fitted, intervals = shipped
-    result = dataclasses.replace(fitted.result, intervals=intervals)
-    write_fit(result, tmp_path)
-    document = read_fit(tmp_path)
-    assert document.intervals["method"] == intervals.block["method"]
-    assert document.interval("friction", "sigma0") == tuple(intervals.block["friction"]["sigma0"])
-    stored = json.loads((tmp_path / names.PARAMS_FILE).read_text())
-    assert stored["provenance"]["optimiser"]["intervals"]["replicates_used"] == REPLICATES
-    artifacts = read_fit_artifacts(tmp_path)
-    sigma0 = np.asarray(artifacts[names.interval_replicates("friction", "sigma0")])
-    assert np.array_equal(sigma0, intervals.bootstrap.replicates["friction.sigma0"])
-    assert isinstance(FitDocument.from_result(result).intervals["motor"]["K"], list)
+def test_params_json_intervals_are_the_basic_bootstrap_of_the_fit_h5_replicates(shipped):
+    """What the README fit wrote agrees with itself: each target's interval in params.json is the
+    basic-t interval (0.95, floor 0) of its point estimate in params.json and its 20 replicates
+    in fit.h5, as a reader of the two files can recompute it."""
+    _, boot = shipped
+    assert boot.document.intervals["method"].startswith(f"parametric bootstrap, {REPLICATES} replicates")
+    for section, name in TARGETS:
+        point = getattr(getattr(boot.document.params, section), name)
+        expected = bootstrap_interval(point, boot.replicates[f"{section}.{name}"], level=0.95, lower_limit=0.0)
+        assert boot.document.interval(section, name) == pytest.approx(expected, rel=1e-12), f"{section}.{name}"
 
 
 def test_the_delta_and_none_methods_need_no_replicates(default_fit):
