@@ -1,7 +1,9 @@
 """`mill-ident batch`: many campaigns, failures recorded, resumable after a kill, local = Dask.
 
 Three small twin campaigns (every kind of run, so every stage runs) and one corrupt campaign
-are made once per module; one batch over them is shared by the tests that only read it.
+are made once per module; one batch over them (without reports: a report costs about twice a
+cheap fit and no test of the bookkeeping reads one) is shared by the tests that only read it, and
+one batch of a single campaign through the CLI's defaults shows the reports a batch writes.
 """
 
 from __future__ import annotations
@@ -40,7 +42,8 @@ CHEAP_FIT = CHEAP_FIT_TOML
 GOOD = {"c1": (11, "2026-03-02"), "c2": (12, "2026-01-15"), "c3": (13, "2026-02-10")}
 BAD = "c0-bad"
 HOSTILE_NAME = "axis <script>alert(1)</script>"
-RESULT_FILES = ("params.json", "fit.h5", "validate.json", "validate.h5", "report.html", "report.pdf")
+RESULT_FILES = ("params.json", "fit.h5", "validate.json", "validate.h5")
+REPORT_FILES = ("report.html", "report.pdf")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -80,15 +83,29 @@ class FirstBatch:
     summary_html: str
 
 
-@pytest.fixture(scope="module")
-def first(campaigns, tmp_path_factory) -> FirstBatch:
-    """The batch over the four campaigns, through the CLI, two jobs, with reports."""
-    out = tmp_path_factory.mktemp("first") / "out"
-    result = CliRunner().invoke(main, ["batch", str(campaigns.root), "--out", str(out), "--jobs", "2",
+def _cli_batch(source: Path, out: Path, campaigns: Campaigns, *options: str) -> FirstBatch:
+    result = CliRunner().invoke(main, ["batch", str(source), "--out", str(out), *options,
                                        "--config", str(campaigns.config_file), "--quiet"])
     return FirstBatch(out=out, exit_code=result.exit_code, stdout=result.stdout, stderr=result.stderr,
                       summary_csv=(out / "summary.csv").read_text(encoding="utf-8"),
                       summary_html=(out / "summary.html").read_text(encoding="utf-8"))
+
+
+@pytest.fixture(scope="module")
+def first(campaigns, tmp_path_factory) -> FirstBatch:
+    """The batch over the four campaigns, through the CLI, two jobs, without reports."""
+    return _cli_batch(campaigns.root, tmp_path_factory.mktemp("first") / "out", campaigns, "--jobs", "2",
+                      "--no-report")
+
+
+@pytest.fixture(scope="module")
+def reported(campaigns, tmp_path_factory) -> FirstBatch:
+    """The batch of c1 (the hostile name) alone, through a manifest, as the CLI runs it by default:
+    with report.html and report.pdf."""
+    base = tmp_path_factory.mktemp("reported")
+    manifest = base / "batch.toml"
+    manifest.write_text(f'campaigns = ["{campaigns.root / "c1"}"]\n', encoding="utf-8")
+    return _cli_batch(manifest, base / "out", campaigns)
 
 
 def _rows(text: str) -> list[dict[str, str]]:
@@ -107,7 +124,8 @@ def _check_result(folder: Path) -> dict:
     return stamp
 
 
-def _settings(campaigns: Campaigns, *, report: bool = True) -> dict:
+def _settings(campaigns: Campaigns, *, report: bool = False) -> dict:
+    """`run_batch`'s settings of `first` (no reports) unless ``report``."""
     config, validate_settings = load_batch_config(campaigns.config_file)
     return dict(config=config, validate_settings=validate_settings, report=report)
 
@@ -120,6 +138,7 @@ def test_three_results_and_one_recorded_failure(first, campaigns):
         folder = first.out / name
         stamp = _check_result(folder)
         assert set(RESULT_FILES) <= set(stamp["outputs_sha256"])
+        assert not set(REPORT_FILES) & set(stamp["outputs_sha256"]) and not (folder / "report.html").exists()
         assert stamp["settings"] == settings_record(**_settings(campaigns))
         assert stamp["tool_version"] == __version__
         assert stamp["input_hashes"]["campaign.toml"] == sha256_file(campaigns.root / name / "campaign.toml")
@@ -134,6 +153,16 @@ def test_three_results_and_one_recorded_failure(first, campaigns):
     assert f"failed {BAD} (load): campaign.toml: TOML syntax error" in first.stderr
     assert "Traceback" not in first.stdout + first.stderr
     assert not list(first.out.glob(".*batch-*")), "temporary folders left behind"
+
+
+def test_a_batch_writes_each_campaigns_report_by_default(reported, campaigns):
+    assert reported.exit_code == 0, reported.stdout + reported.stderr
+    stamp = _check_result(reported.out / "c1")  # the stamp vouches for every output by its sha256
+    assert set(RESULT_FILES + REPORT_FILES) <= set(stamp["outputs_sha256"])
+    assert stamp["settings"] == settings_record(**_settings(campaigns, report=True))
+    assert 'href="c1/report.html"' in reported.summary_html and (reported.out / "c1" / "report.html").is_file()
+    assert "Traceback" not in reported.stdout + reported.stderr
+    assert not list(reported.out.glob(".*batch-*")), "temporary folders left behind"
 
 
 def test_summary_rows_units_and_date_order(first, campaigns):
@@ -165,7 +194,7 @@ def test_summary_html_is_escaped_and_self_contained(first):
     assert "<script>alert" not in html
     assert "axis &lt;script&gt;alert(1)&lt;/script&gt;" in html
     assert html.count("data:image/png;base64,") == 1  # the drift plots, embedded
-    assert 'href="c2/report.html"' in html and f'href="{BAD}/report.html"' not in html
+    assert 'href="c2/report.html"' in html and f'href="{BAD}/report.html"' not in html  # ok rows only
     assert "campaign date" in html
 
 
@@ -305,7 +334,7 @@ def test_a_result_is_redone_when_an_input_output_setting_or_version_changes(firs
     shutil.copytree(campaigns.root / "c3", source)
     stamp = read_stamp(result)
     assert why_not_reusable(stamp, result, source, settings=settings, tool_version=__version__) == ""
-    assert why_not_reusable(stamp, result, source, settings={**settings, "report": False},
+    assert why_not_reusable(stamp, result, source, settings={**settings, "report": True},
                             tool_version=__version__) == "settings changed"
     assert "this is 9.9" in why_not_reusable(stamp, result, source, settings=settings, tool_version="9.9")
     run_file = next(f for f in stamp["input_hashes"] if f.endswith(".csv"))
