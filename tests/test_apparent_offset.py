@@ -127,7 +127,14 @@ def _tracking(campaign, params) -> float:
     return next(r.fit_percent for r in validate_campaign(campaign, params).runs if r.kind == "tracking")
 
 
-def test_a_known_offset_is_used_and_nothing_is_left_to_flag(loaded_twin):
+@pytest.fixture(scope="module")
+def truth_tracking(loaded_twin) -> float:
+    """The tracking replay's fit % of `loaded_twin` with its truth: what both fits are held to."""
+    campaign, truth = loaded_twin
+    return _tracking(campaign, truth)
+
+
+def test_a_known_offset_is_used_and_nothing_is_left_to_flag(loaded_twin, truth_tracking):
     """The same axis with the offset given ([fixed] offset = 0.01): the rigid stage takes it out of f_c,
     the static stage needs no apparent offset, and the dynamic stage finds sigma1. Measured: sigma1
     +0.4 % and the tracking replay +0.00 fit points from the truth's (with the apparent offset
@@ -144,10 +151,10 @@ def test_a_known_offset_is_used_and_nothing_is_left_to_flag(loaded_twin):
     assert fit.stages["static"].result.diagnostics["apparent_offset"] is None
     assert "motor.offset" not in fit.intervals.poorly_determined
     assert fit.params.friction.sigma1 == pytest.approx(truth.friction.sigma1, rel=0.03)
-    assert abs(_tracking(campaign, fit.params) - _tracking(campaign, truth)) < 0.2
+    assert abs(_tracking(campaign, fit.params) - truth_tracking) < 0.2
 
 
-def test_a_loaded_twin_axis_fits_and_replays_as_its_truth(loaded_twin):
+def test_a_loaded_twin_axis_fits_and_replays_as_its_truth(loaded_twin, truth_tracking):
     """The pipeline end to end on a small twin campaign with a 0.01 V load its rigid run cannot see:
     the offset reaches the motor, is flagged, and the closed-loop tracking replay comes within 1
     fit point of the truth's (measured: 0.23 below; without the shift 3.4 below)."""
@@ -155,7 +162,7 @@ def test_a_loaded_twin_axis_fits_and_replays_as_its_truth(loaded_twin):
 
     from mill_ident.identify.pipeline import FitConfig
 
-    campaign, truth = loaded_twin
+    campaign, _ = loaded_twin
     fit = mill_ident.fit(campaign, FitConfig.from_mapping(tomllib.loads('[intervals]\nmethod = "none"\n')))
     assert fit.params.motor.offset == pytest.approx(SMALLEST_OFFSET_V, abs=1e-3)
     assert fit.params.friction.a3 == 0.0
@@ -173,4 +180,4 @@ def test_a_loaded_twin_axis_fits_and_replays_as_its_truth(loaded_twin):
     assert (low + high) / 2 == pytest.approx(fit.params.motor.offset) and high - low == pytest.approx(
         2 * 1.959964 * offset_std, rel=1e-5)
 
-    assert abs(_tracking(campaign, fit.params) - _tracking(campaign, truth)) < 1.0
+    assert abs(_tracking(campaign, fit.params) - truth_tracking) < 1.0
