@@ -161,6 +161,7 @@ def test_a_batch_writes_each_campaigns_report_by_default(reported, campaigns):
     assert set(RESULT_FILES + REPORT_FILES) <= set(stamp["outputs_sha256"])
     assert stamp["settings"] == settings_record(**_settings(campaigns, report=True))
     assert 'href="c1/report.html"' in reported.summary_html and (reported.out / "c1" / "report.html").is_file()
+    assert reported.summary_html.count("report.html") == 1  # ok rows with a report only
     assert "Traceback" not in reported.stdout + reported.stderr
     assert not list(reported.out.glob(".*batch-*")), "temporary folders left behind"
 
@@ -194,7 +195,8 @@ def test_summary_html_is_escaped_and_self_contained(first):
     assert "<script>alert" not in html
     assert "axis &lt;script&gt;alert(1)&lt;/script&gt;" in html
     assert html.count("data:image/png;base64,") == 1  # the drift plots, embedded
-    assert 'href="c2/report.html"' in html and f'href="{BAD}/report.html"' not in html  # ok rows only
+    # a --no-report batch: no report, so no link (the reporting batch's test shows the link)
+    assert "report.html" not in html and not (first.out / "c2" / "report.html").exists()
     assert "campaign date" in html
 
 

@@ -332,7 +332,7 @@ SUMMARY_TEXT_CHARS = 300
 
 def write_html(path: Path, rows: Sequence[SummaryRow], *, by_date: bool, fail_under: float | None,
                version: str, generated: str) -> None:
-    """summary.html: the summary table (each campaign linked to its report) and the drift plots."""
+    """summary.html: the summary table (each campaign linked to its report, where it has one) and the drift plots."""
     import jinja2
 
     from ..report.plots import figure_png, png_data_uri
@@ -342,7 +342,9 @@ def write_html(path: Path, rows: Sequence[SummaryRow], *, by_date: bool, fail_un
     view = []
     for row in rows:
         css = "failed" if row["status"] in ("failed", UNREADABLE) else ("below" if row["fit_check"] == "fail" else "")
-        link = f"{quote(str(row['campaign']))}/{names.REPORT_HTML_FILE}" if row["status"] == "ok" else None
+        report = path.parent / str(row["campaign"]) / names.REPORT_HTML_FILE
+        link = f"{quote(str(row['campaign']))}/{names.REPORT_HTML_FILE}" \
+            if row["status"] == "ok" and report.is_file() else None  # a --no-report batch links nothing
         flagged = {column for spec, column in zip(PARAMETERS, PARAMETER_COLUMNS) if _flagged(row, spec)}
         view.append({"css": css, "link": link, "flagged": flagged,
                      "cells": {c: _html_cell(row[c]) for c in HTML_COLUMNS}})
