@@ -122,6 +122,21 @@ def bootstrapped_result_folder(shipped_outputs):
     return shipped_outputs
 
 
+#: The xdist group of the modules that read `small_result` (one worker makes it once for all).
+SMALL_RESULT_GROUP = "small-result"
+
+
+@pytest.fixture(scope="session")
+def small_result(tmp_path_factory):
+    """`campaign_factory.small_validated_result`: the small thesis-x twin campaign, fitted cheaply and
+    validated (a `SmallResult`), for the tests of mechanics and labels of test_hostile_outputs,
+    test_signals and test_report_units (the xdist group `SMALL_RESULT_GROUP`). Read-only: copy the
+    campaign or the result folder before changing anything."""
+    from campaign_factory import small_validated_result
+
+    return small_validated_result(tmp_path_factory.mktemp("small-result"))
+
+
 #: What `flagged_result_folder` states beyond the pipeline's document: 0.95 intervals as factors of
 #: the estimates (section -> name -> (low factor, high factor)) and the poorly determined parameters.
 FLAGGED_INTERVAL_FACTORS = {"motor": {"K": (0.999, 1.0008)}, "friction": {"a0": (0.99, 1.01), "sigma0": (0.55, 1.3),

@@ -3,8 +3,9 @@ usage errors as one line, names that render.
 
 Every refusal asserts exit 2, exactly one ``error:`` line naming the file or folder, no
 traceback, and the folders involved byte-identical to before (the hash of the whole tree,
-hidden files included). One small twin campaign is fitted once per module (in-process); the
-CLI's `fit` reuses that result through a stand-in for `identify`, so no test refits.
+hidden files included). One small twin campaign is fitted once (conftest's `small_result`, shared
+with test_signals and test_report_units); the CLI's `fit` reuses that result through a stand-in for
+`identify`, so no test refits.
 """
 
 from __future__ import annotations
@@ -22,7 +23,8 @@ from pathlib import Path
 import pytest
 from click.testing import CliRunner
 
-from campaign_factory import SmallResult, small_validated_result, tree_hash
+from campaign_factory import SmallResult, tree_hash
+from conftest import SMALL_RESULT_GROUP
 from mill_ident import atomic
 from mill_ident.cli import main
 from mill_ident.display import TITLE_CHARS
@@ -43,9 +45,13 @@ def one_error(result, *names: str) -> str:
     return errors[0]
 
 
+pytestmark = pytest.mark.xdist_group(SMALL_RESULT_GROUP)  # its fit is conftest's small_result
+
+
 @pytest.fixture(scope="module")
-def fitted(tmp_path_factory) -> SmallResult:
-    return small_validated_result(tmp_path_factory.mktemp("hostile"))
+def fitted(small_result) -> SmallResult:
+    """The small validated twin result (read-only: `folder` copies it)."""
+    return small_result
 
 
 @pytest.fixture
@@ -286,9 +292,15 @@ def test_hostile_two_megabyte_name_report(folder):
     """A 2 MB name of CJK, emoji and an RTL override (params.json edited, so validate.json no longer
     matches it): the report is made in bounded time with exactly one warning line (the stale
     validation) and no other stderr, the titles show 80 characters, the whole name stays in
-    params.json, and the PDF's text is extractable with the CJK characters where the font exists."""
+    params.json, and the PDF's text is extractable with the CJK characters where the font exists.
+    The name is in the page's text and every PDF page's footer, never in a figure's own drawing:
+    fit.h5's presliding artifacts (the slowest figure, an optional one) are taken out."""
+    import h5py
+
     from mill_ident.report import fonts
 
+    with h5py.File(folder / "fit.h5", "a") as h5:
+        del h5["dynamic/presliding"]
     params = json.loads((folder / "params.json").read_text(encoding="utf-8"))
     name = HOSTILE + "x" * (2 * 2 ** 20 - len(HOSTILE))
     params["campaign"] = name

@@ -4,10 +4,10 @@ N m), and exactly what it always said for a linear one (mm, µm, mm/s, V).
 
 Two result folders: a small rotary-twin fit (`mill_ident.twin.rotary`, four speeds per direction and
 one rigid run, no intervals: the rigid and static figures), and the small validated thesis-x twin
-result of `campaign_factory` with its params.json declaring a rotary axis in deg and N m, the same
-numbers labelled (every figure kind: ripple, dynamic, presliding, step, tracking, and the bristle
-replicates added to its fit.h5). The drawn numbers are the same in both labellings: µm and mdeg are
-both 1e3 of the canonical x unit.
+result of `campaign_factory` (conftest's `small_result`) with its params.json declaring a rotary
+axis in deg and N m, the same numbers labelled (every figure kind: ripple, dynamic, presliding,
+step, tracking, and the bristle replicates added to its fit.h5). The drawn numbers are the same in
+both labellings: µm and mdeg are both 1e3 of the canonical x unit.
 """
 
 from __future__ import annotations
@@ -25,7 +25,7 @@ import numpy as np
 import pytest
 from matplotlib.text import Text
 
-from campaign_factory import small_validated_result
+from conftest import SMALL_RESULT_GROUP
 from mill_ident.campaign import load_campaign
 from mill_ident.identify.pipeline import FitConfig, fit
 from mill_ident.report import build_figures, load_report_data, render_html, write_report
@@ -33,6 +33,8 @@ from mill_ident.report.pdf import text_pages
 from mill_ident.schema import names, write_fit
 from mill_ident.twin.rotary import ROTARY_FIT_CONFIG, ROTARY_TRUTH, RotaryConfig, make_rotary_campaign
 from mill_ident.units import DEFAULT_UNITS, CampaignUnits
+
+pytestmark = pytest.mark.xdist_group(SMALL_RESULT_GROUP)  # its linear result is conftest's small_result
 
 GENERATED = datetime(2026, 1, 15, 9, 30, tzinfo=timezone.utc)
 ROTARY = CampaignUnits.parse("deg", "N m")
@@ -89,9 +91,10 @@ def rotary_report(rotary_folder):
 
 
 @pytest.fixture(scope="module")
-def linear_folder(tmp_path_factory) -> Path:
-    """The small thesis-x twin, fitted cheaply and validated (every figure kind but the replicates)."""
-    return small_validated_result(tmp_path_factory.mktemp("linear-report")).result_dir
+def linear_folder(small_result) -> Path:
+    """The small thesis-x twin, fitted cheaply and validated (every figure kind but the replicates):
+    conftest's `small_result`, read-only."""
+    return small_result.result_dir
 
 
 @pytest.fixture(scope="module")

@@ -3,7 +3,8 @@ points of their write (the ``MILL_IDENT_TEST_PAUSE_AT`` hook of mill_ident/atomi
 
 After SIGINT or SIGTERM the folder holds the complete old result or the complete new one and no
 temp file; after ``kill -9`` the next run's recovery (`atomic.recover_folder`) restores one of
-the two. One small twin campaign is fitted and validated once per module, in-process.
+the two. One small twin campaign is fitted and validated once, in-process (conftest's
+`small_result`, shared with test_hostile_outputs and test_report_units).
 """
 
 from __future__ import annotations
@@ -17,11 +18,13 @@ import sys
 import threading
 from pathlib import Path
 
+import h5py
 import pytest
 from click.testing import CliRunner
 
 from mill_ident import atomic
-from campaign_factory import SmallResult, small_validated_result, tree_hash
+from campaign_factory import SmallResult, tree_hash
+from conftest import SMALL_RESULT_GROUP
 from mill_ident.cli import main
 
 REPO = Path(__file__).resolve().parents[1]
@@ -31,9 +34,13 @@ def hidden(folder: Path) -> list[str]:
     return [p.name for p in folder.iterdir() if p.name.startswith(".")]
 
 
+pytestmark = pytest.mark.xdist_group(SMALL_RESULT_GROUP)  # its fit is conftest's small_result
+
+
 @pytest.fixture(scope="module")
-def setup(tmp_path_factory) -> SmallResult:
-    return small_validated_result(tmp_path_factory.mktemp("signals"))
+def setup(small_result) -> SmallResult:
+    """The small validated twin result (read-only: `folder` copies it)."""
+    return small_result
 
 
 @pytest.fixture
@@ -70,9 +77,15 @@ def run_until(args: list[str], phase: str, sig: int, timeout: float = 240.0) -> 
     return code, "".join(lines)
 
 
+#: The runs the interrupted fits fit (`--runs`): the ripple and rigid stages, about 1 s of fitting. What
+#: is under test is the write of the new params.json + fit.h5 pair, which is the same whatever ran.
+SIGNAL_FIT_RUNS = ("ripple_load0.h5", "rigid.csv")
+
+
 def fit_args(setup: SmallResult, out: Path, seed: int = 5) -> list[str]:
+    runs = [arg for run in SIGNAL_FIT_RUNS for arg in ("--runs", run)]
     return ["fit", str(setup.campaign), "--out", str(out), "--no-intervals", "--quiet", "--config", str(setup.config),
-            "--seed", str(seed)]
+            "--seed", str(seed), *runs]
 
 
 def test_sigterm_before_the_commit_leaves_the_old_result(setup, folder):
@@ -137,6 +150,12 @@ def test_kill_9_mid_commit_is_recovered_by_the_next_run(setup, folder, phase, ex
 
 
 def test_sigint_while_report_writes_leaves_the_old_report(setup, folder):
+    """The report is rendered whole before it is staged: the folder without validate.* and the
+    presliding artifacts (the slowest figures, which nothing here is about) renders in half the time."""
+    (folder / "validate.json").unlink()
+    (folder / "validate.h5").unlink()
+    with h5py.File(folder / "fit.h5", "a") as h5:
+        del h5["dynamic/presliding"]
     (folder / "report.html").write_text("old report", encoding="utf-8")
     (folder / "report.pdf").write_bytes(b"%PDF old")
     before = tree_hash(folder)
