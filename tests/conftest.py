@@ -2,9 +2,9 @@
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import sys
+from datetime import datetime, timezone
+from pathlib import Path
 
 import pytest
 
@@ -181,8 +181,36 @@ def flagged_result_folder(default_result_folder, tmp_path_factory):
 @pytest.fixture(scope="session")
 def flagged_bootstrapped_folder(bootstrapped_result_folder, tmp_path_factory):
     """`flagged_result_folder` made from `bootstrapped_result_folder`: its fit.h5 keeps the
-    bootstrap's replicates, so the report draws every figure (the report and browser tests)."""
+    bootstrap's replicates, so the report draws every figure (`flagged_report`)."""
     return _flagged_copy(bootstrapped_result_folder, tmp_path_factory.mktemp("flagged-boot") / "thesis-x")
+
+
+#: Markup in the campaign name and two run labels of `flagged_report`: shown as text, never run.
+XSS = "<script>alert(1)</script>"
+#: The date `flagged_report` states it was generated (a fixed one: the page does not change by the day).
+REPORT_GENERATED = datetime(2026, 1, 15, 9, 30, tzinfo=timezone.utc)
+
+
+@pytest.fixture(scope="session")
+def flagged_report(flagged_bootstrapped_folder, tmp_path_factory):
+    """The `write_report` (default paths) of a copy of `flagged_bootstrapped_folder` whose campaign name
+    and two run labels carry `XSS`: made once for the flags and intervals tests of test_report and the
+    browser tests of test_report_browser (both in `SHIPPED_OUTPUTS_GROUP`). Read-only."""
+    import json
+    import shutil
+
+    from mill_ident.report import write_report
+
+    folder = tmp_path_factory.mktemp("flagged-report") / "campaign"
+    shutil.copytree(flagged_bootstrapped_folder, folder)
+    params = json.loads((folder / "params.json").read_text())
+    params["campaign"] = f"X axis {XSS}"
+    params["campaign_summary"][0]["file"] = XSS
+    (folder / "params.json").write_text(json.dumps(params))
+    validate = json.loads((folder / "validate.json").read_text())
+    validate["runs"][-1]["file"] = f"{XSS}.h5"  # its validate.h5 group keeps its name
+    (folder / "validate.json").write_text(json.dumps(validate))
+    return write_report(folder, generated=REPORT_GENERATED)
 
 
 @pytest.fixture(autouse=True)

@@ -2,7 +2,9 @@
 
 One report of the real fit (with the default bootstrap) + validate outputs of the shipped campaign
 (conftest's `shipped_outputs`, shared with the golden and browser tests) is written once for the
-module; variants copy the folder and change one thing.
+module, by `mill-ident report DIR --html --pdf` in a fresh process (`report`: the CLI test and the
+content tests read the same report); the flags tests read conftest's `flagged_report`, which the
+browser tests read too; variants copy the folder and change one thing.
 """
 
 from __future__ import annotations
@@ -10,6 +12,7 @@ from __future__ import annotations
 import base64
 import html
 import json
+import pickle
 import re
 import shutil
 import subprocess
@@ -17,6 +20,7 @@ import sys
 from datetime import datetime, timezone
 from html.parser import HTMLParser
 from pathlib import Path
+from typing import Any, NamedTuple
 
 import h5py
 import numpy as np
@@ -46,9 +50,59 @@ def folder(tmp_path_factory, bootstrapped_result_folder) -> Path:
     return out
 
 
+#: What the fresh process of `cli_report` runs: `mill-ident report` with the real `write_report`
+#: wrapped only to keep the `ReportResult` it returns (pickled), then whether pyplot was imported.
+CLI_REPORT_CODE = """\
+import pickle
+import sys
+
+import mill_ident.report
+from mill_ident.cli import main
+
+real = mill_ident.report.write_report
+
+
+def keep(*args, **kwargs):
+    result = real(*args, **kwargs)
+    with open({result!r}, "wb") as fh:
+        pickle.dump(result, fh)
+    return result
+
+
+mill_ident.report.write_report = keep
+try:
+    main(["report", {folder!r}, "--html", {html!r}, "--pdf", {pdf!r}])
+except SystemExit as exc:
+    print("exit", exc.code, "pyplot", "matplotlib.pyplot" in sys.modules)
+"""
+
+
+class CliReport(NamedTuple):
+    """One run of `CLI_REPORT_CODE`: the --html and --pdf it was given, the finished process, and the
+    `ReportResult` its `write_report` returned (None when it returned none)."""
+
+    html_path: Path
+    pdf_path: Path
+    run: subprocess.CompletedProcess
+    result: Any
+
+
 @pytest.fixture(scope="module")
-def report(folder):
-    return write_report(folder, generated=GENERATED)
+def cli_report(folder, tmp_path_factory) -> CliReport:
+    """`mill-ident report FOLDER --html OUT/report.html --pdf OUT/report.pdf`, run once in a fresh
+    process (the pyplot check needs one)."""
+    out = tmp_path_factory.mktemp("cli-report")
+    html_path, pdf_path, kept = out / "out" / "report.html", out / "out" / "report.pdf", out / "result.pickle"
+    code = CLI_REPORT_CODE.format(result=str(kept), folder=str(folder), html=str(html_path), pdf=str(pdf_path))
+    run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    return CliReport(html_path, pdf_path, run, pickle.loads(kept.read_bytes()) if kept.exists() else None)
+
+
+@pytest.fixture(scope="module")
+def report(cli_report):
+    """The report of `folder`, as `mill-ident report` wrote it (`cli_report`)."""
+    assert cli_report.result is not None, cli_report.run.stdout + cli_report.run.stderr
+    return cli_report.result
 
 
 @pytest.fixture(scope="module")
@@ -118,7 +172,6 @@ def chapter_2(labels) -> list[str]:
 # --- the page -----------------------------------------------------------------------------------
 def test_html_is_self_contained(report, page):
     parsed = parse(page)
-    assert report.html_path == report.html_path.parent / "report.html"
     assert len(parsed.images) == len(report.figures)
     assert len(chapter_2(report.figures)) == len(CHAPTER_2_FIGURES)
     for src in parsed.images:
@@ -288,7 +341,7 @@ def test_figures_are_drawn_from_the_artifacts(folder):
 
 
 # --- the PDF ------------------------------------------------------------------------------------
-def test_pdf_pages_render_and_none_is_blank(report, tmp_path):
+def test_pdf_pages_render_and_none_is_blank(folder, report, tmp_path):
     from PIL import Image
 
     subprocess.run(["pdftoppm", "-r", "24", "-png", str(report.pdf_path), str(tmp_path / "page")], check=True,
@@ -305,12 +358,12 @@ def test_pdf_pages_render_and_none_is_blank(report, tmp_path):
     text = subprocess.run(["pdftotext", "-layout", str(report.pdf_path), "-"], check=True, capture_output=True,
                           text=True, timeout=120).stdout
     per_page = text.split("\f")[:len(pages)]
-    campaign = json.loads((report.html_path.parent / "params.json").read_text())["campaign"]
+    campaign = json.loads((folder / "params.json").read_text())["campaign"]
     assert campaign in per_page[0] and "1 Summary" in per_page[0]
     body = "\n".join(per_page[:report.pdf.text_pages])
-    k_value = json.loads((report.html_path.parent / "params.json").read_text())["motor"]["K"]
+    k_value = json.loads((folder / "params.json").read_text())["motor"]["K"]
     assert f"{k_value:.5g}" in body and "mm/(s² V)" in body and "Provenance" in body
-    for run in json.loads((report.html_path.parent / "validate.json").read_text())["runs"]:
+    for run in json.loads((folder / "validate.json").read_text())["runs"]:
         assert re.search(rf"{re.escape(run['file'])}\s+{run['kind']}\s+{run['fit_percent']:.4g}\s", body)
     for k, page_text in enumerate(per_page[report.pdf.text_pages:], start=1):
         assert f"Figure {k} (" in page_text, k
@@ -415,29 +468,33 @@ def warning_items(page: str) -> list[str]:
 
 
 @pytest.fixture(scope="module")
-def flagged_report(flagged_bootstrapped_folder, tmp_path_factory):
-    """The report of the real outputs with stated intervals and two poorly determined parameters."""
-    out = tmp_path_factory.mktemp("flagged-report") / "thesis-x"
-    shutil.copytree(flagged_bootstrapped_folder, out)
-    result = write_report(out, generated=GENERATED)
-    return result, result.html_path.read_text(encoding="utf-8")
+def flagged_page(flagged_report) -> str:
+    """The page of conftest's `flagged_report`: the real outputs with stated intervals and two poorly
+    determined parameters (and markup in the names, which the browser tests need)."""
+    return flagged_report.html_path.read_text(encoding="utf-8")
 
 
-def test_warnings_box_at_the_top_lists_every_flag(flagged_report):
+def test_the_report_goes_into_the_folder_by_default(flagged_report):
+    folder = flagged_report.html_path.parent
+    assert (folder / "params.json").is_file()
+    assert (flagged_report.html_path, flagged_report.pdf_path) == (folder / "report.html", folder / "report.pdf")
+
+
+def test_warnings_box_at_the_top_lists_every_flag(flagged_page):
     from conftest import FLAGGED_REASONS
 
-    _, page = flagged_report
+    page = flagged_page
     assert warning_items(page) == [f"{name}: poorly determined: {reason}" for name, reason in FLAGGED_REASONS.items()]
     assert page.index('id="warnings"') < page.index('<section id="summary">')  # before everything else
     assert 'role="alert"' in page
 
 
-def test_a_flagged_parameter_carries_the_warning_beside_it(flagged_report):
+def test_a_flagged_parameter_carries_the_warning_beside_it(flagged_page):
     """The icon beside the name (its reason as the tooltip), the reason in a row right under it;
     an unflagged parameter has neither."""
     from conftest import FLAGGED_REASONS
 
-    _, page = flagged_report
+    page = flagged_page
     for qualified, reason in FLAGGED_REASONS.items():
         name = qualified.split(".")[1]
         row = re.search(rf'<tr class="flagged" data-flag="{name}"><td class="">{name} <span class="flag-icon" '
@@ -454,10 +511,10 @@ def test_a_flagged_parameter_carries_the_warning_beside_it(flagged_report):
     assert re.fullmatch(r"σ0 = \S+ V/mm ⚠, σ1 = \S+ V s/mm ⚠", glance), glance
 
 
-def test_interval_column_shows_every_stated_interval(flagged_bootstrapped_folder, flagged_report):
+def test_interval_column_shows_every_stated_interval(flagged_bootstrapped_folder, flagged_page):
     from conftest import FLAGGED_INTERVAL_FACTORS
 
-    _, page = flagged_report
+    page = flagged_page
     params = json.loads((flagged_bootstrapped_folder / "params.json").read_text())
     table = rows_by_first_cell(parse(page).tables["table-parameters"])
     assert table["parameter"][3] == "95 % interval"
@@ -473,7 +530,7 @@ def test_interval_column_shows_every_stated_interval(flagged_bootstrapped_folder
 def test_pdf_has_the_warnings_the_flags_and_the_intervals(flagged_bootstrapped_folder, flagged_report):
     from conftest import FLAGGED_REASONS
 
-    report, _ = flagged_report
+    report = flagged_report
     text = subprocess.run(["pdftotext", "-layout", str(report.pdf_path), "-"], check=True, capture_output=True,
                           text=True, timeout=120).stdout
     first = " ".join(text.split("\f")[0].split())
@@ -627,20 +684,17 @@ def test_names_from_the_folder_are_escaped(folder, tmp_path):
 
 
 # --- CLI -----------------------------------------------------------------------------------------
-def test_cli_writes_both_files_without_pyplot(folder, report, tmp_path):
+def test_cli_writes_both_files_without_pyplot(folder, cli_report, report):
     """`mill-ident report DIR --html --pdf` exits 0 and writes both; figures are built on
-    matplotlib.figure.Figure with Agg, so pyplot is never imported (checked in a fresh process)."""
-    copy = _copy(folder, tmp_path)
-    html, pdf = tmp_path / "out" / "r.html", tmp_path / "out" / "r.pdf"
-    code = ("import sys\nfrom mill_ident.cli import main\ntry:\n"
-            f"    main(['report', {str(copy)!r}, '--html', {str(html)!r}, '--pdf', {str(pdf)!r}])\n"
-            "except SystemExit as exc:\n    print('exit', exc.code, 'pyplot', 'matplotlib.pyplot' in sys.modules)\n")
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=180)
-    assert out.stdout.strip().endswith("exit 0 pyplot False"), out.stdout + out.stderr
-    assert f"wrote {html} and {pdf} ({len(report.figures)} figures" in out.stdout
+    matplotlib.figure.Figure with Agg, so pyplot is never imported (checked in a fresh process:
+    `cli_report`, whose report the content tests above read)."""
+    run, html, pdf = cli_report.run, cli_report.html_path, cli_report.pdf_path
+    assert run.stdout.strip().endswith("exit 0 pyplot False"), run.stdout + run.stderr
+    assert (report.html_path, report.pdf_path) == (html, pdf) and html.parent != folder
+    assert f"wrote {html} and {pdf} ({len(report.figures)} figures" in run.stdout
     assert html.read_text(encoding="utf-8").startswith("<!DOCTYPE html>")
     assert pdf.read_bytes()[:5] == b"%PDF-"
-    assert not (copy / "report.html").exists() and not (copy / "report.pdf").exists()
+    assert not (folder / "report.html").exists() and not (folder / "report.pdf").exists()
 
 
 def test_cli_folder_without_params_json_is_exit_2(tmp_path):

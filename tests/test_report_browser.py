@@ -16,20 +16,17 @@ from __future__ import annotations
 import html
 import json
 import re
-import shutil
 import subprocess
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from conftest import FLAGGED_REASONS, SHIPPED_OUTPUTS_GROUP
-from mill_ident.report import write_report
+from conftest import FLAGGED_REASONS, SHIPPED_OUTPUTS_GROUP, XSS
 from mill_ident.report.figures import NEW_FIGURE_LABEL
 
 pytestmark = pytest.mark.xdist_group(SHIPPED_OUTPUTS_GROUP)  # its result folder is conftest's shipped_outputs
 
-XSS = "<script>alert(1)</script>"
 CHROMIUM_FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
                   "--disable-component-update", "--disable-sync", "--no-first-run", "--disable-quic",
                   "--hide-scrollbars", "--mute-audio"]
@@ -78,18 +75,10 @@ def chromium(tmp_path: Path, name: str, *args: str) -> subprocess.CompletedProce
 
 
 @pytest.fixture(scope="module")
-def report(tmp_path_factory, flagged_bootstrapped_folder):
-    """The report of a copy of the real fit + validate outputs (with flags), with markup in the names."""
-    folder = tmp_path_factory.mktemp("browser") / "campaign"
-    shutil.copytree(flagged_bootstrapped_folder, folder)
-    params = json.loads((folder / "params.json").read_text())
-    params["campaign"] = f"X axis {XSS}"
-    params["campaign_summary"][0]["file"] = XSS
-    (folder / "params.json").write_text(json.dumps(params))
-    validate = json.loads((folder / "validate.json").read_text())
-    validate["runs"][-1]["file"] = f"{XSS}.h5"  # its validate.h5 group keeps its name
-    (folder / "validate.json").write_text(json.dumps(validate))
-    return write_report(folder)
+def report(flagged_report):
+    """The report of a copy of the real fit + validate outputs (with flags), with markup in the names
+    (conftest's `flagged_report`, also read by test_report's flags tests)."""
+    return flagged_report
 
 
 @pytest.fixture(scope="module")
