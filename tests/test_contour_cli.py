@@ -200,10 +200,16 @@ def test_report_contour_section_pieces(circle_run):
 def test_report_shows_the_contour_section(default_result_folder, axis_files, tmp_path):
     import shutil
 
+    import h5py
+
     from mill_ident.report import write_report
 
+    # the fit without validate.* and the presliding artifacts: fewer chapter-2 figures (the slowest
+    # ones) before the contour pages, which are what this test is about
     folder = tmp_path / "result"
-    shutil.copytree(default_result_folder, folder)
+    shutil.copytree(default_result_folder, folder, ignore=shutil.ignore_patterns("validate.*"))
+    with h5py.File(folder / "fit.h5", "a") as h5:
+        del h5["dynamic/presliding"]
     result = _invoke(["--x", folder / "params.json", "--y", axis_files["Y"], "--path", "circle", "--no-figures",
                       "--out", folder])
     assert result.exit_code == 0, result.stderr
