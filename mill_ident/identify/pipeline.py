@@ -284,11 +284,13 @@ def fit(campaign: Campaign, config: FitConfig = FitConfig(), *, progress: Progre
     (`bootstrap.compute_intervals`, whose replicates re-run the stages through `point_fit`) and
     its warnings; a stage's `StageError` (unusable data) propagates.
     """
+    from ..model.threads import single_thread_blas
     from .bootstrap import compute_intervals
 
-    point = point_fit(campaign, config, progress=progress)
-    intervals = compute_intervals(campaign, point, config.intervals, refit=point_fit,
-                                  **_progress_kw(progress, "intervals"))
+    with single_thread_blas():  # the same last bits for any BLAS thread setting (model/threads.py)
+        point = point_fit(campaign, config, progress=progress)
+        intervals = compute_intervals(campaign, point, config.intervals, refit=point_fit,
+                                      **_progress_kw(progress, "intervals"))
     point = replace(point, intervals=intervals)
     return replace(point, warnings=fit_warnings(campaign, point, stage_runs(campaign)))
 

@@ -1,4 +1,5 @@
-"""numba's thread count for one block of code: `numba_threads`, and the most it may be (`thread_limit`).
+"""Thread counts for one block of code: numba's (`numba_threads`, at most `thread_limit`) and BLAS's
+(`single_thread_blas`).
 
 numba runs the parallel kernels (`model.swarm`, `model.ensemble`: a swarm's particles, an
 ensemble's members) on ``numba.get_num_threads()`` threads of its pool. That count belongs to
@@ -13,6 +14,13 @@ The kernels' results do not depend on the count (`model._jit`: no fastmath, each
 cost in its own operation order); only the wall time does. A worker process started with
 ``NUMBA_NUM_THREADS`` in its environment (`batch.executor.worker_environment`) sizes its pool
 instead; that is the environment's business, not this module's.
+
+BLAS is another matter: OpenBLAS splits a product's sums across its threads, so its last bits
+depend on ``OPENBLAS_NUM_THREADS`` (and on a dask worker, which sets it to 1), and the dynamic
+stage amplifies a last bit (measured on the shipped campaign: 1 against 2 BLAS threads moved a0
+by 4e-13 and a3_dyn by 6e-3; experiments/README.md, "Amplifiers"). A fit therefore runs BLAS
+on one thread (`single_thread_blas`): the same bits for any environment's thread setting. The
+products are small (Jacobians of a few parameters), so a second BLAS thread bought no speed.
 """
 
 from __future__ import annotations
@@ -21,6 +29,7 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 
 import numba
+from threadpoolctl import threadpool_limits
 
 
 def thread_limit() -> int:
@@ -44,3 +53,11 @@ def numba_threads(threads: int | None) -> Iterator[int]:
         yield numba.get_num_threads()
     finally:
         numba.set_num_threads(before)
+
+
+@contextmanager
+def single_thread_blas() -> Iterator[None]:
+    """Run the block with every BLAS library of the process (numpy's and scipy's OpenBLAS) on one
+    thread, then restore their counts, also when the block raises (module docstring: why)."""
+    with threadpool_limits(limits=1, user_api="blas"):
+        yield
