@@ -1,4 +1,4 @@
-"""A fixed seed gives the same params.json whatever the number of numba threads (issue: Speed)."""
+"""A fixed seed gives the same params.json whatever the number of numba and BLAS threads (issues 25, 28)."""
 
 from __future__ import annotations
 
@@ -13,7 +13,9 @@ from conftest import DATASET
 
 def _fit(tmp_path, threads: str) -> dict:
     out = tmp_path / f"threads{threads}"
-    env = dict(os.environ, NUMBA_NUM_THREADS=threads)
+    # OpenBLAS's thread count changes the last bits of its sums, which the dynamic stage would amplify
+    # (experiments/README.md, "Amplifiers"): a fit runs BLAS on one thread, so the count must not matter
+    env = dict(os.environ, NUMBA_NUM_THREADS=threads, OPENBLAS_NUM_THREADS=threads)
     # The smallest bootstrap (5 replicates, run side by side on the threads) over campaign_factory's
     # cheap dynamic stage: every kernel and the interval step stay under test, at a fifth of the
     # default cost.
@@ -31,6 +33,9 @@ def test_params_json_identical_on_one_and_two_threads(tmp_path):
     one, runtime_one = _fit(tmp_path, "1")
     two, runtime_two = _fit(tmp_path, "2")
     assert one == two
+    # the environments really differed: each process's BLAS came up with its own count
+    assert {b["num_threads"] for b in runtime_one["machine"]["blas"]} == {1}
+    assert {b["num_threads"] for b in runtime_two["machine"]["blas"]} == {2}
     assert one["provenance"]["seed"] == 3
     assert runtime_one["stages"]["dynamic"]["threads"] == 1
     assert runtime_two["stages"]["dynamic"]["threads"] == 2

@@ -76,7 +76,7 @@ from ..model import replay
 from ..model.params import Params
 from ..model.registry import PARAMETERS, ParameterSpec
 from ..model.simulate import LoopSettings
-from ..model.threads import numba_threads
+from ..model.threads import numba_threads, single_thread_blas
 from ..schema import names
 from . import noise_shape
 from .interval_settings import MIN_REPLICATES, IntervalSettings
@@ -757,7 +757,8 @@ def compute_intervals(campaign: Campaign, point: "FitResult", settings: Interval
     if refit is None:
         raise TypeError("compute_intervals: the 'bootstrap' method needs refit, the stage runner "
                         "(identify.pipeline.point_fit)")
-    boot, why = _bootstrap_or_why(campaign, point, settings, refit=refit, progress=progress)
+    with single_thread_blas():  # as in point_fit: the replicates' threads then find BLAS on one already
+        boot, why = _bootstrap_or_why(campaign, point, settings, refit=refit, progress=progress)
     if why:
         values = {**_delta_values(point, points), **stage_values}
         diagnostics.update(fallback=why)

@@ -284,13 +284,11 @@ def fit(campaign: Campaign, config: FitConfig = FitConfig(), *, progress: Progre
     (`bootstrap.compute_intervals`, whose replicates re-run the stages through `point_fit`) and
     its warnings; a stage's `StageError` (unusable data) propagates.
     """
-    from ..model.threads import single_thread_blas
     from .bootstrap import compute_intervals
 
-    with single_thread_blas():  # the same last bits for any BLAS thread setting (model/threads.py)
-        point = point_fit(campaign, config, progress=progress)
-        intervals = compute_intervals(campaign, point, config.intervals, refit=point_fit,
-                                      **_progress_kw(progress, "intervals"))
+    point = point_fit(campaign, config, progress=progress)
+    intervals = compute_intervals(campaign, point, config.intervals, refit=point_fit,
+                                  **_progress_kw(progress, "intervals"))
     point = replace(point, intervals=intervals)
     return replace(point, warnings=fit_warnings(campaign, point, stage_runs(campaign)))
 
@@ -309,7 +307,19 @@ def point_fit(campaign: Campaign, config: FitConfig, *, progress: Progress | Non
     running its swarm. replicate: a bootstrap replicate: the dynamic stage skips its own
     covariance and intervals (the replicates replace them). Returns a `FitResult` without
     ``intervals`` and ``warnings``; a stage's `StageError` (unusable data) propagates.
+
+    BLAS runs on one thread meanwhile (`model.threads.single_thread_blas`): the same last bits for
+    any environment's BLAS thread setting, which the dynamic stage would amplify.
     """
+    from ..model.threads import single_thread_blas
+
+    with single_thread_blas():
+        return _run_stages(campaign, config, progress=progress, reuse=reuse, start=start, replicate=replicate)
+
+
+def _run_stages(campaign: Campaign, config: FitConfig, *, progress: Progress | None,
+                reuse: Mapping[str, StageResult] | None, start: Params | None, replicate: bool) -> FitResult:
+    """`point_fit`'s stages, in order (its docstring)."""
     from ..campaign.inspect import inspect_campaign
     from .dynamic import fit_dynamic
     from .rigid import fit_rigid
