@@ -419,10 +419,15 @@ def test_the_api_docs_worked_example_runs(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     namespace: dict = {"__name__": "api_example"}
     exec(compile("\n".join(blocks), str(DOCS / "api.md"), "exec"), namespace)
+    from test_golden import machine_signature, tolerance
+
     golden = json.loads((REPO / "tests" / "golden" / "thesis-x" / "params.json").read_text(encoding="utf-8"))
+    written = json.loads((tmp_path / "out" / "thesis-x" / "params.json").read_text(encoding="utf-8"))
+    portable = machine_signature(golden) != machine_signature(written)  # another machine: test_golden's rule
     fitted = namespace["fit"].params
-    assert fitted.motor.K == pytest.approx(golden["motor"]["K"], rel=1e-9)
-    assert fitted.friction.sigma0 == pytest.approx(golden["friction"]["sigma0"], rel=1e-9)
+    for section, name in (("motor", "K"), ("friction", "sigma0")):
+        kind, tol = tolerance(f"{section}.{name}", portable)
+        assert kind == "rel" and getattr(getattr(fitted, section), name) == pytest.approx(golden[section][name], rel=tol)
     for name in ("params.json", "fit.h5", "validate.json", "validate.h5", "report.html", "report.pdf"):
         assert (tmp_path / "out" / "thesis-x" / name).is_file(), name
     assert (tmp_path / "out" / "twin" / "axis.truth.json").is_file()

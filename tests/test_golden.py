@@ -4,6 +4,9 @@ tests/golden/thesis-x holds the documents of ``mill-ident fit datasets/thesis-x 
 ``mill-ident validate``; a fresh run is compared with them field by field. The comparison walks
 both JSON trees, so it follows the schema as it grows: a key that appears or disappears is a
 difference too. Rewrite the golden files only on purpose, with ``python3 tests/golden/regenerate.py``.
+On the machine the golden files were made on (same library versions, BLAS kernels and SIMD level)
+every number must agree to its last digits; on another, each field to what is portable about it
+(`PORTABLE_TOLERANCES`, measured: issue 28).
 
 reports/thesis-x, the rendered example report, must be current: its documents equal the golden
 ones under the same comparison, and its HTML names this tool version.

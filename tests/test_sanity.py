@@ -186,7 +186,8 @@ def test_u_all_zeros_on_the_rigid_run_is_flagged_and_so_is_a_negative_f_c():
     the ripple compensation alone, and f_c comes out as noise around 0: -0.251 V +- 0.180 V, here and
     on another machine (issue 28; the earlier threshold, f_c < -1 V, was "about -5 V" of an earlier
     rigid stage). Its sign is not something the data determine, so the test asks for the rule: the
-    f_c warning exactly when f_c < 0.
+    f_c warning exactly when f_c < 0. The same holds for c_v, noise around 0 as well: under another
+    BLAS kernel (OPENBLAS_CORETYPE=Sandybridge) it came out negative and was flagged, rightly.
     """
     from mill_ident.identify.interval_settings import IntervalSettings
     from mill_ident.identify.pipeline import FitConfig, fit
@@ -195,7 +196,8 @@ def test_u_all_zeros_on_the_rigid_run_is_flagged_and_so_is_a_negative_f_c():
     runs = tuple(replace(r, u=np.zeros_like(r.u)) if r.kind == "rigid" else r
                  for r in shipped.runs if r.kind in ("ripple", "rigid"))
     result = fit(replace(shipped, runs=runs), FitConfig(intervals=IntervalSettings(method="none")))
-    f_c, f_c_std = result.params.motor.f_c, result.stages["rigid"].result.uncertainty["f_c"]
-    assert abs(f_c) < 3 * f_c_std  # noise: the data do not say f_c, nor its sign
+    motor, std = result.params.motor, result.stages["rigid"].result.uncertainty
+    assert abs(motor.f_c) < 3 * std["f_c"]  # noise: the data do not say f_c, nor its sign
     sanity = [(w.run, w.subject) for w in result.warnings if w.cls == "sanity"]
-    assert sanity == [("rigid.csv", "")] + ([("", "motor.f_c")] if f_c < 0 else [])
+    negative = [("", f"motor.{name}") for name in ("c_v", "f_c") if getattr(motor, name) < 0]
+    assert sorted(sanity) == sorted([("rigid.csv", "")] + negative)
