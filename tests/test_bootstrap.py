@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+from pathlib import Path
 
 import numba
 import numpy as np
@@ -43,7 +44,7 @@ class Shipped:
     bootstrap on every core), read back: its document, its fit.h5 replicates (qualified name ->
     array) and params.json's record of the interval step (``provenance.optimiser.intervals``)."""
 
-    folder: object
+    folder: Path
     document: FitDocument
     replicates: dict
     record: dict

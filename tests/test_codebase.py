@@ -419,7 +419,7 @@ def test_the_api_docs_worked_example_runs(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     namespace: dict = {"__name__": "api_example"}
     exec(compile("\n".join(blocks), str(DOCS / "api.md"), "exec"), namespace)
-    from test_golden import machine_signature, tolerance
+    from golden_compare import machine_signature, tolerance
 
     golden = json.loads((REPO / "tests" / "golden" / "thesis-x" / "params.json").read_text(encoding="utf-8"))
     written = json.loads((tmp_path / "out" / "thesis-x" / "params.json").read_text(encoding="utf-8"))

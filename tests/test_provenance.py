@@ -91,7 +91,7 @@ def test_a_defective_machine_block_is_an_error_naming_the_key(change, message):
 
 @pytest.mark.xdist_group(SHIPPED_OUTPUTS_GROUP)
 def test_the_fit_records_its_machine_and_the_golden_comparison_leaves_it_out(shipped_outputs):
-    from test_golden import compare
+    from golden_compare import compare
 
     raw = json.loads((shipped_outputs / "params.json").read_text(encoding="utf-8"))
     machine = raw["provenance"]["runtime"]["machine"]
