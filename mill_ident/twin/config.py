@@ -8,6 +8,7 @@ from pathlib import Path
 from ..errors import MillIdentError
 from ..model.params import Params
 from ..units import DAC_BITS, SUBSTEPS_DEFAULT
+from .effects import UnmodelledEffects
 from .linear import make_linear_campaign
 
 
@@ -67,6 +68,8 @@ class TwinConfig:
     #: file formats: long runs as gzip HDF5 beside CSV keep the shipped campaign small
     long_run_format: str = ".h5"
     short_run_format: str = ".csv"
+    #: what the rig does that the model lacks (issue 22); all off by default (`effects`)
+    effects: UnmodelledEffects = UnmodelledEffects()
 
     def __post_init__(self) -> None:
         if not self.sample_time > 0:
