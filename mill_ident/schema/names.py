@@ -186,13 +186,42 @@ VALIDATE_U_COMP_REPLAYED = "u_comp_replayed_V"  # closed loop
 VALIDATE_U_FEEDBACK_MEASURED = "u_feedback_measured_V"  # u - u_comp, when both are known
 VALIDATE_U_FEEDBACK_REPLAYED = "u_feedback_replayed_V"
 VALIDATE_X_IDEAL = "x_ideal_mm"  # step runs under P control
+# the residual test of a replayed run (validate.residuals; dimensionless correlations)
+VALIDATE_RESID_LAGS = "resid_lags"  # samples, -M..M
+VALIDATE_RESID_XCORR = "resid_xcorr"  # residual against the exogenous signal, per lag
+VALIDATE_RESID_XCORR_BOUND = "resid_xcorr_bound"  # per lag
+VALIDATE_RESID_ACORR = "resid_acorr"  # the residual's autocorrelation, per lag
+VALIDATE_RESID_ACORR_BOUND = "resid_acorr_bound"  # per lag
+# the measured frequency response of an frf run (validate.frf), x/u in mm/V
+VALIDATE_FRF_F = "frf_f_hz"
+VALIDATE_FRF_MEASURED_RE = "frf_measured_re"
+VALIDATE_FRF_MEASURED_IM = "frf_measured_im"
+VALIDATE_FRF_MODEL_RE = "frf_model_re"
+VALIDATE_FRF_MODEL_IM = "frf_model_im"
+VALIDATE_FRF_COHERENCE = "frf_coherence"
+VALIDATE_FRF_MAGNITUDE_STD_REL = "frf_magnitude_std_rel"  # relative standard error of |G|
+VALIDATE_FRF_PHASE_STD = "frf_phase_std_rad"
+
+#: The adequacy datasets of a run group: the residual test's, the frequency response's.
+VALIDATE_RESIDUAL_DATASETS: tuple[str, ...] = (
+    VALIDATE_RESID_LAGS, VALIDATE_RESID_XCORR, VALIDATE_RESID_XCORR_BOUND, VALIDATE_RESID_ACORR,
+    VALIDATE_RESID_ACORR_BOUND)
+VALIDATE_FRF_DATASETS: tuple[str, ...] = (
+    VALIDATE_FRF_F, VALIDATE_FRF_MEASURED_RE, VALIDATE_FRF_MEASURED_IM, VALIDATE_FRF_MODEL_RE, VALIDATE_FRF_MODEL_IM,
+    VALIDATE_FRF_COHERENCE, VALIDATE_FRF_MAGNITUDE_STD_REL, VALIDATE_FRF_PHASE_STD)
+
+#: validate.json's ``adequacy.verdict`` values (validate.adequacy.assess).
+VERDICT_ADEQUATE = "adequate"
+VERDICT_INADEQUATE = "inadequate"
+VERDICT_UNDETERMINED = "undetermined"
+VERDICTS = (VERDICT_ADEQUATE, VERDICT_INADEQUATE, VERDICT_UNDETERMINED)
 
 #: Every dataset a validate.h5 run group may hold.
 VALIDATE_DATASETS: tuple[str, ...] = (
     VALIDATE_T, VALIDATE_X_MEASURED, VALIDATE_X_REPLAYED, VALIDATE_U_MEASURED, VALIDATE_U_REPLAYED, VALIDATE_R,
     VALIDATE_E_MEASURED, VALIDATE_E_REPLAYED, VALIDATE_U_COMP_MEASURED, VALIDATE_U_COMP_REPLAYED,
     VALIDATE_U_FEEDBACK_MEASURED, VALIDATE_U_FEEDBACK_REPLAYED, VALIDATE_X_IDEAL,
-)
+) + VALIDATE_RESIDUAL_DATASETS + VALIDATE_FRF_DATASETS
 
 
 def validate_group(index: int, file: str) -> str:

@@ -14,9 +14,17 @@ validate.json holds::
     settings    the `ValidateSettings`
     provenance  tool, tool_version, campaign_root, input_hashes {file: sha256}, params_sha256,
                 params (the model validated), encoder_resolution_mm
+    adequacy    does the model hold (docs/adequacy.md): verdict ("adequate", "inadequate",
+                "undetermined") and findings, each {test, run (file or null: the campaign),
+                statistic, threshold (the test's unit; null when it could not run), passed
+                (true, false, or null: not run), message (one sentence), quantities [{name,
+                value, unit}]}, failed findings first. Absent in a document written before the
+                adequacy tests existed.
 
 validate.h5 holds one group per run (`names.validate_group`) with the ``names.VALIDATE_*``
-datasets the run has, and attributes file, kind, mode, fit_signal, fit_percent.
+datasets the run has (among them its residual test's correlations, `names.VALIDATE_RESIDUAL_DATASETS`,
+and an frf run's frequency response, `names.VALIDATE_FRF_DATASETS`), and attributes file, kind, mode,
+fit_signal, fit_percent.
 `read_validation` checks the schema id and every required key; errors name the file and key.
 """
 
@@ -38,8 +46,14 @@ from .artifacts import ArtifactFile, attribute_text, check_schema, hdf5_bytes
 if TYPE_CHECKING:
     from ..validate.replay import ValidationResult
 
-#: Keys of validate.json, in file order.
-DOCUMENT_KEYS = ("schema", "campaign", "fit_definition", "runs", "skipped", "summary", "settings", "provenance")
+#: Keys of validate.json, in file order; all but ``adequacy`` are required.
+DOCUMENT_KEYS = ("schema", "campaign", "fit_definition", "runs", "skipped", "summary", "settings", "provenance",
+                 "adequacy")
+REQUIRED_DOCUMENT_KEYS = DOCUMENT_KEYS[:-1]
+#: Keys of ``adequacy``, of one of its findings, of one of a finding's quantities.
+ADEQUACY_KEYS = ("verdict", "findings")
+FINDING_KEYS = ("test", "run", "statistic", "threshold", "passed", "message", "quantities")
+QUANTITY_KEYS = ("name", "value", "unit")
 #: Keys of a ``runs`` row, in file order.
 RUN_KEYS = ("file", "kind", "group", "fit_percent", "fit_signal", "rmse_mm", "nrmse", "max_error_mm",
             "fit_x_percent", "fit_e_percent", "fit_u_percent", "mode", "compensation_source", "sample_time_s",
@@ -96,6 +110,7 @@ class ValidationDocument:
     summary: Mapping[str, Any]
     settings: Mapping[str, Any]
     provenance: Mapping[str, Any]
+    adequacy: Mapping[str, Any] | None = None  # validate.json's checked ``adequacy`` block, if it has one
     source: Path | None = field(default=None, compare=False)
 
     @property
@@ -118,13 +133,14 @@ class ValidationDocument:
         return {"schema": names.VALIDATE_SCHEMA, "campaign": self.campaign, "fit_definition": self.fit_definition,
                 "runs": [dict(r.row) for r in self.runs],
                 "skipped": [{"file": s.file, "kind": s.kind, "reason": s.reason} for s in self.skipped],
-                "summary": dict(self.summary), "settings": dict(self.settings), "provenance": dict(self.provenance)}
+                "summary": dict(self.summary), "settings": dict(self.settings), "provenance": dict(self.provenance),
+                **({"adequacy": dict(self.adequacy)} if self.adequacy is not None else {})}
 
     @classmethod
     def from_dict(cls, data: Any, *, source: str | Path = names.VALIDATE_FILE) -> "ValidationDocument":
         """Check and read validate.json's content; StageError naming ``source`` and the key."""
         c = Checker(str(source), StageError)
-        c.document(data, names.VALIDATE_SCHEMA, DOCUMENT_KEYS, DOCUMENT_KEYS)
+        c.document(data, names.VALIDATE_SCHEMA, DOCUMENT_KEYS, REQUIRED_DOCUMENT_KEYS)
         runs = tuple(_read_run(c, row, i) for i, row in enumerate(c.sequence(data, "runs")))
         skipped = []
         for i, row in enumerate(c.sequence(data, "skipped")):
@@ -145,7 +161,42 @@ class ValidationDocument:
         c.hashes(provenance, "input_hashes", "provenance")
         return cls(campaign=c.text(data, "campaign"), fit_definition=c.text(data, "fit_definition"), runs=runs,
                    skipped=tuple(skipped), summary=summary, settings=c.mapping(data, "settings"),
-                   provenance=provenance, source=Path(source))
+                   provenance=provenance, adequacy=_read_adequacy(c, data), source=Path(source))
+
+
+def _read_adequacy(c: Checker, data: Mapping[str, Any]) -> Mapping[str, Any] | None:
+    """validate.json's ``adequacy`` checked key by key (None when the document has none)."""
+    if "adequacy" not in data:
+        return None
+    block = c.mapping(data, "adequacy")
+    c.keys(block, ADEQUACY_KEYS, "adequacy")
+    verdict = c.text(block, "verdict", "adequacy")
+    if verdict not in names.VERDICTS:
+        raise c.fail("adequacy.verdict", f"is {verdict!r}, expected one of {', '.join(names.VERDICTS)}")
+    for i, finding in enumerate(c.sequence(block, "findings", "adequacy")):
+        where = f"adequacy.findings[{i}]"
+        if not isinstance(finding, Mapping):
+            raise c.fail(where, "must be an object")
+        c.keys(finding, FINDING_KEYS, where)
+        for key in FINDING_KEYS:
+            c.required(finding, key, where)
+        c.text(finding, "test", where)
+        c.text(finding, "message", where)
+        if finding["run"] is not None:
+            c.text(finding, "run", where)
+        if finding["passed"] not in (True, False, None):
+            raise c.fail(f"{where}.passed", f"must be true, false or null, got {finding['passed']!r}")
+        for key in ("statistic", "threshold"):
+            c.number_or_null(finding[key], f"{where}.{key}")
+        for j, quantity in enumerate(c.sequence(finding, "quantities", where)):
+            qwhere = f"{where}.quantities[{j}]"
+            if not isinstance(quantity, Mapping):
+                raise c.fail(qwhere, "must be an object")
+            c.keys(quantity, QUANTITY_KEYS, qwhere)
+            c.text(quantity, "name", qwhere)
+            c.text(quantity, "unit", qwhere)
+            c.number_or_null(c.required(quantity, "value", qwhere), f"{qwhere}.value")
+    return block
 
 
 def _read_run(c: Checker, row: Any, index: int) -> ValidatedRun:
@@ -185,7 +236,8 @@ def validation_document(result: "ValidationResult") -> ValidationDocument:
         campaign=result.campaign, fit_definition=FIT_DEFINITION, runs=tuple(runs),
         skipped=tuple(SkippedRun(f, k, why) for f, k, why in result.skipped), summary=result.summary_record(),
         settings=result.settings.to_dict(),
-        provenance={k: result.provenance[k] for k in PROVENANCE_KEYS})
+        provenance={k: result.provenance[k] for k in PROVENANCE_KEYS},
+        adequacy=result.adequacy.to_dict() if result.adequacy is not None else None)
 
 
 def write_validation(result: "ValidationResult", out_dir: str | Path) -> dict[str, Path]:

@@ -18,10 +18,10 @@ import math
 from dataclasses import dataclass
 from typing import Any, Iterable
 
-VERDICT_ADEQUATE = "adequate"
-VERDICT_INADEQUATE = "inadequate"
-VERDICT_UNDETERMINED = "undetermined"
-VERDICTS = (VERDICT_ADEQUATE, VERDICT_INADEQUATE, VERDICT_UNDETERMINED)
+from ..schema.names import VERDICT_ADEQUATE, VERDICT_INADEQUATE, VERDICT_UNDETERMINED, VERDICTS
+
+__all__ = ["Quantity", "Finding", "Adequacy", "assess", "VERDICTS", "VERDICT_ADEQUATE", "VERDICT_INADEQUATE",
+           "VERDICT_UNDETERMINED"]
 
 
 @dataclass(frozen=True)

@@ -10,6 +10,7 @@ import math
 
 from ..schema.validation import validation_document
 from ..units import DEFAULT_UNITS, CampaignUnits
+from .adequacy import Adequacy
 from .replay import ValidationResult
 
 
@@ -65,4 +66,26 @@ def format_table(result: ValidationResult, *, fail_under_percent: float | None =
         counts = ", ".join(f"{n} {kind}" for kind, n in kinds.items())
         lines.append(f"not validated: {counts} run{'s' if len(result.skipped) > 1 else ''} (kinds not replayed)")
     lines.append("fit on: x = position, e = tracking error r - x")
+    return "\n".join(lines)
+
+
+def format_adequacy(adequacy: Adequacy | None) -> str:
+    """The verdict and its findings as the CLI prints them after the table: failed findings with
+    their statistic and threshold, the tests that passed counted, those that could not run with why."""
+    if adequacy is None:
+        return "model adequacy: not assessed"
+    lines = [f"model adequacy: {adequacy.verdict}"]
+    passed = [f for f in adequacy.findings if f.passed is True]
+    for finding in adequacy.findings:
+        if finding.passed is True:
+            continue
+        where = f" {finding.run}" if finding.run else ""
+        if finding.passed is False:
+            lines.append(f"  FAILED {finding.test}{where}: {finding.message} "
+                         f"(statistic {_num(finding.statistic, '.4g')} > threshold {_num(finding.threshold, '.4g')})")
+        else:
+            lines.append(f"  not run {finding.test}{where}: {finding.message}")
+    if passed:
+        tests = sorted({f.test for f in passed})
+        lines.append(f"  passed: {len(passed)} test{'s' if len(passed) != 1 else ''} ({', '.join(tests)})")
     return "\n".join(lines)

@@ -23,6 +23,7 @@ from ..schema import names
 from ..model.replay import MODE_CLOSED_LOOP, is_closed_loop, simulate_run
 from ..model.simulate import LoopSettings
 from ..units import RUN_KINDS, SUBSTEPS_DEFAULT
+from .adequacy import Adequacy
 from .metrics import FitMetrics, compare, finite_or_none
 from .oscillation import ENVELOPE_CYCLES, HYSTERESIS_FRACTION, StepMetrics, analyse_step
 from .tracking import SETTLE_S, TrackingMetrics, analyse_tracking
@@ -205,6 +206,7 @@ class ValidationResult:
     skipped: tuple[tuple[str, str, str], ...]  # (file, kind, reason)
     settings: ValidateSettings
     provenance: Mapping[str, Any]
+    adequacy: Adequacy | None = None  # does the model hold (validate.adequacy), None when not assessed
 
     def failing(self, fail_under_percent: float) -> tuple[RunValidation, ...]:
         """Runs whose fit % is under ``fail_under_percent`` (an undefined fit fails too)."""
