@@ -20,8 +20,10 @@ whose defect is known:
 
 from __future__ import annotations
 
+import json
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
+from pathlib import Path
 
 from ..errors import MillIdentError
 
@@ -66,3 +68,24 @@ class UnmodelledEffects:
         """True when at least one effect is on."""
         return (self.drive_delay_samples > 0 or self.mode_participation > 0 or self.coulomb_variation > 0
                 or self.drift_V > 0)
+
+    @classmethod
+    def from_dict(cls, doc: dict) -> UnmodelledEffects:
+        """The effects of a truth file's ``twin.config.effects`` block (`truth_file.config_dict`);
+        an unknown key or a bad value is a MillIdentError naming it."""
+        if not isinstance(doc, dict):
+            raise MillIdentError(f"effects must be a table of the fields of UnmodelledEffects, got {doc!r}")
+        known = {f.name for f in fields(cls)}
+        unknown = sorted(set(doc) - known)
+        if unknown:
+            raise MillIdentError(f"effects: unknown key(s) {unknown}; expected some of {sorted(known)}")
+        return cls(**doc)
+
+
+def effects_of_truth(truth: str | Path | dict) -> UnmodelledEffects:
+    """The unmodelled effects a twin campaign was logged with: from its truth file (a path to
+    ``<campaign>.truth.json`` or the document read), ``twin.config.effects``; all off when the
+    block is absent (a campaign logged without effects, or one older than them)."""
+    doc = truth if isinstance(truth, dict) else json.loads(Path(truth).read_text(encoding="utf-8"))
+    block = doc.get("twin", {}).get("config", {}).get("effects")
+    return UnmodelledEffects() if block is None else UnmodelledEffects.from_dict(block)

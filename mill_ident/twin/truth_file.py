@@ -16,8 +16,17 @@ def truth_path(out_dir: str | Path) -> Path:
 
 
 def config_dict(config) -> dict:
-    """A rig config dataclass as JSON values (tuples as lists)."""
-    return {k: (list(v) if isinstance(v, tuple) else v) for k, v in asdict(config).items()}
+    """A rig config dataclass as JSON values (tuples as lists).
+
+    Its unmodelled ``effects`` (`effects.UnmodelledEffects`) appear only when one is on, so a
+    campaign without them writes the truth file it wrote before effects existed;
+    `effects.effects_of_truth` reads them back (all off when absent).
+    """
+    doc = {k: (list(v) if isinstance(v, tuple) else v) for k, v in asdict(config).items()}
+    effects = getattr(config, "effects", None)
+    if effects is not None and not effects.any:
+        del doc["effects"]
+    return doc
 
 
 def write_truth(out_dir: str | Path, truth: Params, campaign: str, twin: dict) -> Path:
