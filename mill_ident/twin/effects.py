@@ -16,6 +16,27 @@ whose defect is known:
 - ``drift_V``: a slow disturbance (V, added to d) of that amplitude, a sinusoid of period
   ``drift_period_s`` with a random phase per run: something slower than a run that the model's
   white d lacks but that a good fit should tolerate (the noisy variant of the false-alarm table).
+
+How the twin simulates them (`rig.run_loop`; the kernel is `model._effects_kernels`, its
+wrapper `model.effects_loop.closed_loop_with_effects`, its plain twin `model.reference_effects`):
+
+- delay: u[k - n] is held over sample k after the DAC and the saturation; before the run the
+  drive held the first command, u[0] (so samples 0..n all apply u[0]).
+- mode: (q, q') start at rest and are advanced exactly (ZOH, `effects_loop.mode_matrices`)
+  over every integrator sub-step with that sub-step's mean acceleration held. The scale's
+  reading x + q is what the encoder quantises, what the controller and the feedforward use and
+  what the log's x column holds; the friction and the ripple act at the motor's x.
+- coulomb variation: the factor is evaluated once per sample at the sample's true (motor)
+  position x_k and held over the sample (the integrator's dry-friction constants are rebuilt
+  per sample; sigma0, sigma1, the viscous term and a3 are unchanged).
+- drift: d[k] += drift_V sin(2 pi t_k / drift_period_s + phase), t_k = k T from the run's
+  start, the phase uniform on [0, 2 pi) drawn from the run's own rng after its noise draws,
+  so a twin with the drift off draws exactly as before.
+
+With `UnmodelledEffects.any` False, `rig.run_loop` makes the call it made before the effects
+existed (`simulate_closed_loop`): every campaign of before is reproduced byte for byte. The
+truth file (`truth_file.config_dict`) holds ``twin.config.effects`` only when one is on;
+`effects_of_truth` reads it back.
 """
 
 from __future__ import annotations
