@@ -44,31 +44,43 @@ def _jog(n: int = 1500, speed: float = 20.0) -> np.ndarray:
 
 # --- the kernel against its plain twin, and effects off -----------------------------------------
 
-def test_effects_kernel_matches_the_reference_with_every_effect_on():
+#: A per-direction static map (model.md "Static map forms"): the factor must scale a0_neg, a1_neg too.
+TRUTH_DIRECTIONS = TRUTH.with_(friction=replace(TRUTH.friction, a0_neg=0.25, a1_neg=-0.05, v0_neg=3.0,
+                                                a2_neg=0.007, delta=1.6))
+
+
+@pytest.mark.parametrize("truth, swing_mm", [(TRUTH, 0.0), (TRUTH_DIRECTIONS, 8.0)])
+def test_effects_kernel_matches_the_reference_with_every_effect_on(truth, swing_mm):
+    """PID jog (and, with a swing, back through zero speed: both directions), feedforward on
+    from sample 300, encoder, DAC, noise, delay 2, a 38 Hz mode, friction +-35 % over 40 mm."""
     n = 700
-    r = _jog(n)
+    t = np.arange(n) * T
+    r = _jog(n) - swing_mm * np.sin(2 * math.pi * 1.5 * t) ** 2
     rng = np.random.default_rng(3)
     dist = 0.002 * rng.standard_normal(n)
     noise = 1e-5 * rng.standard_normal(n)
     comp = np.arange(n) >= 300
     common = dict(sample_time=T, reference=r, u_open=0.05 * np.sin(np.arange(n) * 0.05), compensation=comp,
                   disturbance=dist, measurement_noise=noise, x0=-30.0)
-    got = closed_loop_with_effects(TRUTH, controller_type="pid", **GAINS, compensator=TRUTH,
+    got = closed_loop_with_effects(truth, controller_type="pid", **GAINS, compensator=truth,
                                    settings=LoopSettings(encoder_resolution=2e-5), drive_delay_samples=2,
                                    mode_frequency_hz=38.0, mode_damping=0.04, mode_participation=0.05,
                                    coulomb_variation=0.35, coulomb_wavelength_mm=40.0, coulomb_center_mm=5.0,
                                    **common)
-    out = ref_fx.closed_loop_with_effects(_reference_plant(TRUTH), substeps=SUBSTEPS_DEFAULT, controller="pid",
-                                          **GAINS, compensator=_reference_plant(TRUTH), encoder_resolution=2e-5,
+    out = ref_fx.closed_loop_with_effects(_reference_plant(truth), substeps=SUBSTEPS_DEFAULT, controller="pid",
+                                          **GAINS, compensator=_reference_plant(truth), encoder_resolution=2e-5,
                                           dac_lsb=LoopSettings().dac_lsb, delay=2, mode=(38.0, 0.04, 0.05),
                                           coulomb=(0.35, 40.0, 5.0), **common)
     # rounding only: an encoder count (2e-5 mm) or a DAC step flipping would show as far more
     np.testing.assert_allclose(got.x, out["x"], rtol=0, atol=1e-9)
+    np.testing.assert_allclose(got.v, out["v"], rtol=0, atol=1e-6)
     np.testing.assert_allclose(got.x_scale, out["x_scale"], rtol=0, atol=1e-9)
     np.testing.assert_allclose(got.x_meas, out["x_meas"], rtol=0, atol=1e-9)
     np.testing.assert_allclose(got.u, out["u"], rtol=0, atol=1e-9)
     np.testing.assert_allclose(got.u_applied, out["u_applied"], rtol=0, atol=1e-9)
     assert np.max(np.abs(got.x_scale - got.x)) > 1e-4  # the mode acts (q > 0.1 µm)
+    if swing_mm:
+        assert np.min(got.v) < -5.0 < 5.0 < np.max(got.v)  # both directions slide
 
 
 def test_effects_kernel_with_every_effect_off_is_the_closed_loop_kernel_bit_for_bit():
