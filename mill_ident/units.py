@@ -53,20 +53,45 @@ def control_periods_per_sample(sample_time_s: float, period_s: float) -> int | N
 
 
 #: Run kinds of the campaign format.
-RUN_KINDS = ("ripple", "rigid", "static", "dynamic", "presliding", "step", "tracking")
+RUN_KINDS = ("ripple", "rigid", "static", "dynamic", "presliding", "step", "tracking", "frf")
 
 #: Shortest run of each kind, s, its stage can use (campaign checks): the span the samples cover,
 #: (n - 1) T plus one median interval T, so 500 samples at the twin's 1 ms are 0.5 s. A presliding
 #: run's 2 s hold one burst of 3 cycles at 2 Hz (1.5 s) and its holds. Physical, not a sample count:
-#: a 15 ms logger needs the same seconds as a 1 ms one.
+#: a 15 ms logger needs the same seconds as a 1 ms one. An frf run: one excitation period of 1 s after
+#: a 1 s settling (its own excitation table asks for more: `FRF_MIN_PERIODS`).
 MIN_DURATION_S_BY_KIND = {"ripple": 2.0, "rigid": 0.5, "static": 0.5, "dynamic": 2.0, "presliding": 2.0,
-                          "step": 0.5, "tracking": 2.0}
+                          "step": 0.5, "tracking": 2.0, "frf": 2.0}
 #: Kinds whose runs must carry a reference column `r` and a `controller`.
-CLOSED_LOOP_KINDS = ("presliding", "step", "tracking")
+CLOSED_LOOP_KINDS = ("presliding", "step", "tracking", "frf")
 #: Kinds logged without feedback: an `r` column there is suspicious.
 OPEN_LOOP_KINDS = ("dynamic",)
 #: Kinds that always move the axis by many millimetres (travel under 1 mm hints at metres).
 MOVING_KINDS = ("ripple", "rigid", "step", "tracking")
+#: The ``excitation`` table of an frf run (campaign-format.md): the signals and where it was added.
+EXCITATION_SIGNALS = ("multisine", "chirp", "prbs", "noise")
+EXCITATION_TARGETS = ("reference", "command")
+#: Whole excitation periods (or, without a period, windows of 1/f_min_hz) an frf run needs after
+#: ``start_s``: fewer than 1 is an error (no spectrum at all), fewer than FRF_MIN_PERIODS a warning
+#: (too few to average: the frequency-response analysis reports its coherence undetermined).
+FRF_MIN_PERIODS = 4
+#: Saturated samples (|u| at U_SATURATION_WARN_FRACTION of the drive limit) an frf run's analysed span
+#: may hold; beyond it the loop was not linear and the run is refused.
+FRF_MAX_SATURATED_SAMPLES = 5
+#: A frequency counts as excited when its line (campaign/checks.py `excited_lines`: the median Welch
+#: spectrum of the reference's acceleration, segments of one period) is at least FRF_LINE_REL_FLOOR of
+#: the band's largest line and, as a position, at least FRF_LINE_FLOOR_COUNTS encoder counts.
+FRF_LINE_FLOOR_COUNTS = 0.05
+FRF_LINE_REL_FLOOR = 1e-3
+#: An frf excitation is broadband: at least FRF_MIN_LINES excited frequencies spanning at least
+#: FRF_MIN_BAND_RATIO (f_high / f_low, an octave). One sinusoid (a tracking run) lights up a few
+#: neighbouring bins of its window's main lobe, never this many.
+FRF_MIN_LINES = 10
+FRF_MIN_BAND_RATIO = 2.0
+#: Segment, s, of the excitation test when the run's excitation has no period (its table gives none).
+FRF_DEFAULT_SEGMENT_S = 1.0
+#: A declared band edge further than this factor from the excited band's own edge gets a warning.
+FRF_BAND_EDGE_TOLERANCE = 1.5
 #: Native columns of a run file (campaign-format.md "Run files"); u_load only with known_load = { type = "column" }.
 NATIVE_COLUMNS = ("t", "u", "x", "r", "u_comp", "u_load")
 #: Kinds of a known load (campaign-format.md ``known_load``).

@@ -26,7 +26,7 @@ SPEED_MM_S = {"ripple": 4.0, "static": 5.0, "rigid": 60.0}
 def run_columns(kind: str, *, n: int | None = None, sample_time: float = SAMPLE_TIME_S,
                 seed: int = 0) -> dict[str, np.ndarray]:
     """t (s), u (V), x (mm, quantised to 20 nm) and, for closed-loop kinds (presliding, step,
-    tracking) and ripple/static, r (mm)."""
+    tracking, frf) and ripple/static, r (mm)."""
     rng = np.random.default_rng(seed)
     n = int(round(MIN_DURATION_S_BY_KIND[kind] / sample_time)) + 100 if n is None else n
     t = np.arange(n) * sample_time
@@ -53,6 +53,8 @@ def run_columns(kind: str, *, n: int | None = None, sample_time: float = SAMPLE_
         r = 5.0 * np.sin(2 * np.pi * 0.4 * t)
         x = r - 0.01 * np.cos(2 * np.pi * 0.4 * t)
         u = 0.5 * np.cos(2 * np.pi * 0.4 * t)
+    elif kind == "frf":
+        r, x, u = frf_signals(t)
     else:
         raise ValueError(f"unknown kind {kind!r}")
     x = np.round(x / ENCODER_MM) * ENCODER_MM
@@ -60,6 +62,25 @@ def run_columns(kind: str, *, n: int | None = None, sample_time: float = SAMPLE_
     if r is not None:
         columns["r"] = r
     return columns
+
+
+#: The factory's frf excitation: a multisine of period 0.25 s, lines every 4 Hz from 4 to 200 Hz.
+FRF_EXCITATION = {"signal": "multisine", "added_to": "reference", "f_min_hz": 4.0, "f_max_hz": 200.0,
+                  "period_s": 0.25}
+
+
+def frf_signals(t: np.ndarray, *, amplitude_mm: float = 1e-3, speed: float = 10.0,
+                f_max_hz: float = 200.0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(r mm, x mm, u V) of an frf run: a jog at ``speed`` mm/s plus a multisine in r of period 0.25 s,
+    lines every 4 Hz from 4 Hz to ``f_max_hz`` of ``amplitude_mm`` * 4 Hz / f (Schroeder phases);
+    x follows r at 90 %, u = 0.3 V + 0.02 V per line (no amplitude: ``amplitude_mm = 0``)."""
+    freqs = np.arange(4.0, f_max_hz + 1e-9, 4.0)
+    phases = -np.pi * np.arange(1, freqs.size + 1) * np.arange(freqs.size) / freqs.size
+    waves = np.cos(2 * np.pi * freqs[:, None] * t[None, :] + phases[:, None])
+    offset = (amplitude_mm * 4.0 / freqs) @ waves
+    r = speed * t + offset
+    u = 0.3 + (0.02 if amplitude_mm > 0 else 0.0) * waves.sum(axis=0) / np.sqrt(freqs.size)
+    return r, speed * t + 0.9 * offset, u
 
 
 def entry_for(kind: str, file: str, **extra: Any) -> dict[str, Any]:
@@ -75,6 +96,9 @@ def entry_for(kind: str, file: str, **extra: Any) -> dict[str, Any]:
         entry.update(controller={"type": "pd", "kp": 103.8, "kd": 0.771}, compensation_from=1.0)
     if kind == "presliding":
         entry.update(controller={"type": "pid", "kp": 197.2, "ki": 9862.0, "kd": 1.315}, compensation=False)
+    if kind == "frf":
+        entry.update(speed=10.0, controller={"type": "pid", "kp": 31.56, "ki": 631.1, "kd": 0.526},
+                     excitation=dict(FRF_EXCITATION))
     entry.update(extra)
     return entry
 
@@ -119,7 +143,7 @@ def write_csv_run(folder: Path, file: str, lines: Sequence[str], *, kind: str = 
 #: Short runs, three loads, six static speeds: every stage of a twin campaign runs in seconds.
 SMALL_TWIN = dict(ripple_loads=(-0.6, 0.0, 0.6), static_speeds=(-10.0, -4.0, -1.0, 1.0, 4.0, 10.0),
                   static_max_duration=4.0, rigid_duration=2.0, dynamic_duration=5.0, step_duration=2.0,
-                  tracking_duration=6.0, tracking_compensation_from=3.0)
+                  tracking_duration=6.0, tracking_compensation_from=3.0, frf_periods=4)
 #: A cheap dynamic stage (small swarms, one estimation round on two-member ensembles, a short
 #: polish; the static swarm is fast at its defaults) and no interval step: for tests of mechanics
 #: (batch, outputs, signals), not of accuracy or intervals (test_presliding_fit, test_bootstrap).

@@ -153,11 +153,11 @@ def test_each_run_draws_from_its_own_stream():
 
 def test_every_run_draws_grandchild_k_i_of_the_seed():
     """Experiment k in campaign order (rig compensator 0, ripple 1, rigid 2, static 3, dynamic 4,
-    presliding 5, step 6, tracking 7), run i of it: grandchild (k, i) of SeedSequence(seed)."""
+    presliding 5, step 6, tracking 7, frf 8), run i of it: grandchild (k, i) of SeedSequence(seed)."""
     def grandchild(k, i):  # spawn() counts the children it gave: a fresh SeedSequence each time
-        return np.random.default_rng(np.random.SeedSequence(9).spawn(8)[k].spawn(i + 1)[i])
+        return np.random.default_rng(np.random.SeedSequence(9).spawn(9)[k].spawn(i + 1)[i])
 
-    order = ("rig_compensator", "ripple", "rigid", "static", "dynamic", "presliding", "step", "tracking")
+    order = ("rig_compensator", "ripple", "rigid", "static", "dynamic", "presliding", "step", "tracking", "frf")
     assert STREAMS == {name: k for k, name in enumerate(order)}
     for name, k in STREAMS.items():
         assert run_stream(9, name).random() == grandchild(k, 0).random()

@@ -7,15 +7,20 @@ column, and what was expected.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Callable, Mapping
 
 import numpy as np
+from scipy import signal as sp_signal
 
 from ..errors import CampaignError
-from ..units import (CLOSED_LOOP_KINDS, MIN_DURATION_S_BY_KIND, MOVING_KINDS, OPEN_LOOP_KINDS,
+from ..units import (CLOSED_LOOP_KINDS, DAC_BITS, FRF_BAND_EDGE_TOLERANCE, FRF_DEFAULT_SEGMENT_S,
+                     FRF_LINE_FLOOR_COUNTS, FRF_LINE_REL_FLOOR, FRF_MAX_SATURATED_SAMPLES, FRF_MIN_BAND_RATIO,
+                     FRF_MIN_LINES, FRF_MIN_PERIODS, MIN_DURATION_S_BY_KIND, MOVING_KINDS, OPEN_LOOP_KINDS,
                      SAMPLE_TIME_SUSPICIOUS_S, SAMPLING_BURST_FACTOR, SAMPLING_GAP_FACTOR,
                      SAMPLING_JITTER_WARN, TRAVEL_SUSPICIOUS_MM, U_MILLIVOLT_SUSPICIOUS_V,
                      U_SATURATION_V, U_SATURATION_WARN_FRACTION, U_SATURATION_WARN_V)
+from .model import Excitation
 
 #: Maps a 0-based sample index to where a user finds it, e.g. ``"line 18"``.
 RowLabel = Callable[[int], str]
@@ -283,3 +288,172 @@ def _soft_motion_warnings(*, kind: str, t: np.ndarray, x: np.ndarray, r: np.ndar
             out.append(f"commanded speed {_fmt(speed, 4)} {x_unit}/s but x moves at {_fmt(mean_speed, 3)} {x_unit}/s "
                        "on average")
     return out
+
+
+# --- frf runs ------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class ExcitedLines:
+    """What `excited_lines` found in an frf run's excitation: the frequencies (Hz) whose line
+    passed both floors, the band searched (Hz) and the segment (s) of the spectrum."""
+
+    frequencies_hz: np.ndarray
+    band_hz: tuple[float, float]
+    segment_s: float
+
+    @property
+    def count(self) -> int:
+        return int(self.frequencies_hz.size)
+
+    @property
+    def low_hz(self) -> float:
+        return float(self.frequencies_hz[0]) if self.count else float("nan")
+
+    @property
+    def high_hz(self) -> float:
+        return float(self.frequencies_hz[-1]) if self.count else float("nan")
+
+
+def frf_span(t: np.ndarray, excitation: Excitation | None, *, file: str) -> tuple[slice, int | None, float]:
+    """The samples an frf run's analysis uses: from ``start_s`` (else the first sample) over the
+    whole periods that fit (all samples to the end without a period). Returns (samples, whole
+    periods or None without a period, span in s). Errors: start_s outside the run; not one period."""
+    step = float(np.median(np.diff(t)))
+    start = t[0] if excitation is None or excitation.start_s is None else excitation.start_s
+    if not t[0] - 0.5 * step <= start < t[-1]:
+        raise fail(f"excitation.start_s = {_fmt(start)} s lies outside the run (t from {_fmt(t[0])} s to "
+                   f"{_fmt(t[-1])} s)", file=file)
+    first = int(np.searchsorted(t, start - 0.5 * step))
+    available = float(t[-1] - t[first]) + step
+    period = excitation.period_s if excitation is not None else None
+    if period is None:
+        return slice(first, t.size), None, available
+    periods = int(np.floor(available / period + 1e-9))
+    if periods < 1:
+        raise fail(f"too short for one excitation period: {_fmt(available, 4)} s from t = {_fmt(t[first])} s "
+                   f"(excitation.start_s) to the end, excitation.period_s = {period:g} s; an frf run needs at "
+                   f"least one whole period, {FRF_MIN_PERIODS} to average", file=file)
+    n = int(round(periods * period / step))
+    return slice(first, min(first + n, t.size)), periods, periods * period
+
+
+def excited_lines(signal: np.ndarray, sample_time: float, band_hz: tuple[float, float], *, segment_s: float,
+                  floor: Callable[[np.ndarray], np.ndarray]) -> ExcitedLines:
+    """The excited frequencies of ``signal`` (one value per sample) within ``band_hz``.
+
+    The spectrum: `scipy.signal.welch` over segments of ``segment_s`` (one excitation period:
+    a multisine's lines fall on its bins), Blackman-Harris window (sidelobes below -92 dB, so
+    that a strong line does not light up distant bins), the median over segments (a jog's start
+    or one transient in one segment does not count), each segment's mean removed. The line
+    amplitude of bin f is sqrt(2 P(f)); it is excited when at least units.FRF_LINE_REL_FLOOR of the
+    band's largest and at least ``floor(f)`` (the same unit as the signal).
+    """
+    nperseg = max(8, min(int(round(segment_s / sample_time)), signal.size))
+    freqs, power = sp_signal.welch(signal, fs=1.0 / sample_time, window="blackmanharris", nperseg=nperseg,
+                                   noverlap=nperseg // 2, detrend="constant", scaling="spectrum",
+                                   average="median")
+    inside = (freqs >= band_hz[0] * (1 - 1e-9)) & (freqs <= band_hz[1] * (1 + 1e-9))
+    amplitude = np.sqrt(2.0 * power[inside])
+    freqs = freqs[inside]
+    if amplitude.size == 0 or not np.any(amplitude > 0):
+        return ExcitedLines(np.empty(0), band_hz, nperseg * sample_time)
+    keep = (amplitude >= FRF_LINE_REL_FLOOR * float(np.max(amplitude))) & (amplitude >= floor(freqs))
+    return ExcitedLines(freqs[keep], band_hz, nperseg * sample_time)
+
+
+def check_frf(*, t: np.ndarray, u: np.ndarray, x: np.ndarray, r: np.ndarray, excitation: Excitation | None,
+              encoder_resolution: float | None, u_limit: float | None, file: str,
+              x_unit: str = "mm", u_unit: str = "V") -> list[str]:
+    """An frf run's excitation must be usable (campaign-format.md "frf runs"); returns warnings.
+
+    Errors (the run cannot give a frequency response): f_max_hz at or above the Nyquist
+    frequency; start_s outside the run; less than one whole period (`frf_span`); more than
+    units.FRF_MAX_SATURATED_SAMPLES saturated samples in the analysed span; no broadband
+    excitation: fewer than units.FRF_MIN_LINES excited frequencies (`excited_lines`) or spanning
+    less than units.FRF_MIN_BAND_RATIO. The excitation is sought in the reference's acceleration
+    (second difference of r over T^2: a jog at constant speed has none, a ramp only in its few
+    segments) for ``added_to = "reference"``, in u for ``"command"``.
+    Warnings (the analysis can still report undetermined): no excitation table; fewer than
+    units.FRF_MIN_PERIODS periods; excited band narrower than the declared one (by more than
+    units.FRF_BAND_EDGE_TOLERANCE); a period that is not a whole number of samples; the axis'
+    speed changing sign in the analysed span (friction not kinetic).
+    """
+    warnings: list[str] = []
+    step = float(np.median(np.diff(t)))
+    nyquist = 0.5 / step
+    if excitation is None:
+        warnings.append("frf run without an 'excitation' table: its band, period and start are unknown; the "
+                        "excitation is looked for over the whole run")
+    elif excitation.f_max_hz >= nyquist:
+        raise fail(f"excitation.f_max_hz = {excitation.f_max_hz:g} Hz is at or above the Nyquist frequency "
+                   f"{nyquist:g} Hz of the {_fmt(step * 1e3, 4)} ms sampling", file=file)
+    span, periods, span_s = frf_span(t, excitation, file=file)
+    if excitation is not None and excitation.period_s is not None:
+        per_period = excitation.period_s / step
+        if abs(per_period - round(per_period)) > 1e-6 * per_period:
+            warnings.append(f"excitation.period_s = {excitation.period_s:g} s is {per_period:.6g} samples, not a "
+                            "whole number: the periods do not repeat sample for sample")
+    segment_s = excitation.period_s if excitation is not None and excitation.period_s is not None else (
+        FRF_DEFAULT_SEGMENT_S if excitation is None else max(FRF_DEFAULT_SEGMENT_S, 1.0 / excitation.f_min_hz))
+    windows = periods if periods is not None else int(np.floor(span_s / segment_s + 1e-9))
+    if windows < 1:
+        raise fail(f"too short: {_fmt(span_s, 4)} s analysed, less than one window of 1/f_min_hz = "
+                   f"{_fmt(segment_s, 4)} s", file=file)
+    if windows < FRF_MIN_PERIODS:
+        what = "whole excitation periods" if periods is not None else f"windows of {_fmt(segment_s, 4)} s"
+        warnings.append(f"only {windows} {what} from the start of the analysis: fewer than {FRF_MIN_PERIODS} to "
+                        "average; the frequency response's coherence is undetermined")
+    limit = U_SATURATION_V if u_limit is None else float(u_limit)
+    saturated = int(np.count_nonzero(np.abs(u[span]) >= U_SATURATION_WARN_FRACTION * limit))
+    if saturated > FRF_MAX_SATURATED_SAMPLES:
+        raise fail(f"u saturated (|u| >= {_fmt(U_SATURATION_WARN_FRACTION * limit, 6)} {u_unit}, the drive limit) "
+                   f"on {saturated} samples of the analysed span (at most {FRF_MAX_SATURATED_SAMPLES}): the loop "
+                   "was not linear; lower the excitation's amplitude", file=file)
+    warnings += _check_excitation(t[span], u[span], x, r[span], excitation, encoder_resolution, step, segment_s,
+                                  file=file, x_unit=x_unit, u_unit=u_unit)
+    speed = np.diff(x[span]) / step
+    window = max(1, int(round(0.005 / step)))
+    if speed.size > window:
+        speed = np.convolve(speed, np.full(window, 1.0 / window), mode="valid")
+        if float(np.min(speed)) < 0.0 < float(np.max(speed)):
+            warnings.append(f"the axis' speed changes sign in the analysed span ({_fmt(float(np.min(speed)), 3)} to "
+                            f"{_fmt(float(np.max(speed)), 3)} {x_unit}/s): friction is not kinetic throughout, "
+                            "its reversals enter the measured response (jog faster, or excite less)")
+    return warnings
+
+
+def _check_excitation(t: np.ndarray, u: np.ndarray, x: np.ndarray, r: np.ndarray, excitation: Excitation | None,
+                      encoder_resolution: float | None, step: float, segment_s: float, *, file: str,
+                      x_unit: str, u_unit: str) -> list[str]:
+    """The broadband test of `check_frf` on the analysed span; returns the band warning, if any."""
+    nyquist = 0.5 / step
+    band = ((excitation.f_min_hz, excitation.f_max_hz) if excitation is not None
+            else (2.0 / segment_s, 0.8 * nyquist))
+    on_command = excitation is not None and excitation.added_to == "command"
+    if on_command:
+        signal, where = u, "u (excitation.added_to = \"command\")"
+        dac_step = 2.0 * U_SATURATION_V / 2 ** DAC_BITS
+        floor = (lambda f: np.full(f.shape, dac_step))
+        floor_text = f"one 16-bit DAC step ({_fmt(dac_step, 3)} {u_unit})"
+    else:
+        count = encoder_count(x, encoder_resolution) or 0.0
+        signal, where = np.diff(r, 2) / step ** 2, "the reference r (its acceleration)"
+        # a sinusoid of amplitude a in r is one of a (2 sin(pi f T) / T)^2 in its second difference
+        floor = (lambda f: FRF_LINE_FLOOR_COUNTS * count * (2.0 * np.sin(np.pi * f * step) / step) ** 2)
+        floor_text = f"{FRF_LINE_FLOOR_COUNTS:g} encoder count ({_fmt(FRF_LINE_FLOOR_COUNTS * count, 3)} {x_unit})"
+    lines = excited_lines(signal, step, band, segment_s=segment_s, floor=floor)
+    band_text = f"{_fmt(band[0], 4)}-{_fmt(band[1], 4)} Hz"
+    if lines.count < FRF_MIN_LINES or lines.high_hz < FRF_MIN_BAND_RATIO * lines.low_hz:
+        found = (f"{lines.count} excited frequencies ({_fmt(lines.low_hz, 4)}-{_fmt(lines.high_hz, 4)} Hz)"
+                 if lines.count else "no excited frequency")
+        raise fail(f"no broadband excitation in {where} over {band_text}: {found}; an frf run needs at least "
+                   f"{FRF_MIN_LINES} spanning a factor {FRF_MIN_BAND_RATIO:g} (a line counts when at least "
+                   f"{FRF_LINE_REL_FLOOR:g} of the largest and {floor_text}; a jog or one sinusoid is not an "
+                   "excitation)", file=file)
+    if excitation is not None and (lines.low_hz > FRF_BAND_EDGE_TOLERANCE * excitation.f_min_hz
+                                   or lines.high_hz * FRF_BAND_EDGE_TOLERANCE < excitation.f_max_hz):
+        return [f"the excitation found in {where} spans {_fmt(lines.low_hz, 4)}-{_fmt(lines.high_hz, 4)} Hz, "
+                f"narrower than the declared {band_text} (excitation.f_min_hz, f_max_hz): the response outside "
+                "it is undetermined"]
+    return []

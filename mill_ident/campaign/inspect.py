@@ -9,7 +9,7 @@ from typing import Any
 import numpy as np
 
 from ..units import DEFAULT_UNITS, INSPECT_SPEED_WINDOW_S, CampaignUnits
-from .model import Campaign, Run
+from .model import Campaign, Excitation, Run
 
 
 @dataclass(frozen=True)
@@ -62,6 +62,8 @@ class InspectReport:
     warnings: tuple[str, ...]  # campaign-level, then each run's prefixed with its file
     units: CampaignUnits = DEFAULT_UNITS
     excluded: tuple[tuple[str, str], ...] = ()  # (file, reason) of runs left out by the user
+    #: (file, its ``excitation`` table or None when not given) of every frf run, in file order
+    excitations: tuple[tuple[str, Excitation | None], ...] = ()
 
     @property
     def usable(self) -> bool:
@@ -77,6 +79,9 @@ class InspectReport:
             out["units"] = self.units.to_dict()
         if self.excluded:
             out["excluded"] = [{"file": f, "reason": why} for f, why in self.excluded]
+        if self.excitations:
+            out["excitations"] = [{"file": f, "excitation": e.to_dict() if e is not None else None}
+                                  for f, e in self.excitations]
         return out
 
     def to_table(self) -> str:
@@ -103,6 +108,10 @@ class InspectReport:
         lines = [f"campaign '{self.name}'{axis}{kind}{resolution}: {len(self.rows)} runs in {self.root}", "",
                  fmt(cells[0]), "  ".join("-" * w for w in widths)]
         lines += [fmt(line) for line in cells[1:]]
+        if self.excitations:
+            lines += ["", f"frf excitation ({len(self.excitations)} run{'s' if len(self.excitations) != 1 else ''}):"]
+            lines += [f"  - {file}: {e.describe() if e is not None else 'not given (unknown)'}"
+                      for file, e in self.excitations]
         if self.excluded:
             lines += ["", f"runs left out ({len(self.excluded)}):"]
             lines += [f"  - {file}: {why}" for file, why in self.excluded]
@@ -139,4 +148,5 @@ def inspect_campaign(campaign: Campaign) -> InspectReport:
                          encoder_resolution=campaign.encoder_resolution,
                          rows=tuple(_row(run) for run in campaign.runs), warnings=tuple(campaign.warnings),
                          units=campaign.units,
-                         excluded=tuple(campaign.excluded))
+                         excluded=tuple(campaign.excluded),
+                         excitations=tuple((run.file, run.excitation) for run in campaign.runs if run.kind == "frf"))

@@ -20,7 +20,7 @@ import numpy as np
 from ..atomic import sha256_file
 from ..errors import CampaignError
 from ..units import CLOSED_LOOP_KINDS, CampaignUnits
-from .checks import (check_compensation_from, check_kind, check_length, check_magnitudes, check_time,
+from .checks import (check_compensation_from, check_frf, check_kind, check_length, check_magnitudes, check_time,
                      column_display, fail, soft_warnings)
 from .manifest import MANIFEST_NAME, Manifest, RunEntry, check_control_period, read_manifest
 from .model import Campaign, ControllerSpec, KnownLoad, Run
@@ -194,6 +194,10 @@ def _finish_run(root: Path, entry: RunEntry, table: RawTable, other_hashes: dict
                displays=displays)
     # saturation is judged on the command the drive was sent: u + u_load
     u_sent = arrays["u"] + u_load if u_load is not None else arrays["u"]
+    if entry.kind == "frf":
+        warnings += check_frf(t=t, u=u_sent, x=arrays["x"], r=arrays["r"], excitation=entry.excitation,
+                              encoder_resolution=encoder_resolution, u_limit=limit, file=file, x_unit=units.x,
+                              u_unit=units.u_label)
     warnings += soft_warnings(kind=entry.kind, t=t, u=u_sent, x=arrays["x"], r=arrays.get("r"),
                               speed=entry.speed * units.x_factor if entry.speed is not None else None,
                               has_controller=entry.controller is not None, u_limit=limit,
@@ -204,7 +208,7 @@ def _finish_run(root: Path, entry: RunEntry, table: RawTable, other_hashes: dict
                compensation=entry.compensation, compensation_from=entry.compensation_from, label=entry.label,
                sha256=sha256_file(entry.path), manifest=dict(entry.raw), warnings=tuple(warnings),
                source_format=table.format, u_load=u_load, u_limit=limit, signal_files=other_hashes,
-               window=entry.window)
+               window=entry.window, excitation=entry.excitation)
 
 
 def _to_canonical(arrays: dict[str, np.ndarray], units: CampaignUnits) -> dict[str, np.ndarray]:

@@ -13,17 +13,20 @@ from typing import Any, Mapping
 
 from ..errors import CampaignError
 from ..identify.known import KNOWN_KEYS, NO_KNOWN, KnownParameters, parse_known_parameters
-from ..units import (CLOSED_LOOP_KINDS, CONTROLLER_GAINS, KNOWN_LOAD_TYPES, NATIVE_COLUMNS, RUN_FILE_FORMATS,
-                     RUN_KINDS, CampaignUnits, control_periods_per_sample)
+from ..units import (CLOSED_LOOP_KINDS, CONTROLLER_GAINS, EXCITATION_SIGNALS, EXCITATION_TARGETS,
+                     KNOWN_LOAD_TYPES, NATIVE_COLUMNS, RUN_FILE_FORMATS, RUN_KINDS, CampaignUnits,
+                     control_periods_per_sample)
 from .checks import controller_gain_problem, scale_problem
-from .model import ControllerSpec, KnownLoad
+from .model import ControllerSpec, Excitation, KnownLoad
 
 MANIFEST_NAME = "campaign.toml"
 
 #: Keys of a [[runs]] entry; any other key is an error naming it (campaign-format.md).
 RUN_KEYS = ("file", "kind", "speed", "load", "controller", "compensation", "compensation_from",
             "label", "columns", "scale", "group", "sample_time", "signals", "window", "enabled", "u_limit",
-            "notes")
+            "notes", "excitation")
+#: Keys of an frf run's ``excitation`` table (campaign-format.md); signal and added_to are required.
+EXCITATION_KEYS = ("signal", "added_to", "f_min_hz", "f_max_hz", "period_s", "start_s")
 #: Top-level keys of campaign.toml; any other key is an error naming it. ``source``, ``description``
 #: and ``notes`` are free text (the twin writes ``source``); ``date`` (a TOML date or ISO text) orders
 #: a batch's campaigns (batch/job.py); ``fixed`` and ``priors`` are the known parameters (identify/known.py).
@@ -64,6 +67,7 @@ class RunEntry:
     window: tuple[float, float] | None = None  # s: keep t0 <= t <= t1
     enabled: bool = True
     u_limit: float | None = None  # in the campaign's declared u unit
+    excitation: Excitation | None = None  # an frf run's ``excitation`` table; None: not given
 
 
 @dataclass(frozen=True)
@@ -227,12 +231,65 @@ def resolve_run_path(root: Path, file: str) -> Path:
 #: The controller a closed-loop kind's error message shows as an example (the twin's for presliding).
 _CONTROLLER_EXAMPLES = {"step": '{ type = "p", kp = 0.02 }',
                         "tracking": '{ type = "pd", kp = 103.8, kd = 0.771 }',
-                        "presliding": '{ type = "pid", kp = 197.2, ki = 9862, kd = 1.315 }'}
+                        "presliding": '{ type = "pid", kp = 197.2, ki = 9862, kd = 1.315 }',
+                        "frf": '{ type = "pid", kp = 31.56, ki = 631.1, kd = 0.5260 }'}
 
 
 def _close_match(word: str, choices: list[str]) -> str:
     match = difflib.get_close_matches(word, choices, n=1, cutoff=0.75)
     return f" (did you mean '{match[0]}'?)" if match else ""
+
+
+_EXCITATION_EXAMPLE = ('excitation = { signal = "multisine", added_to = "reference", f_min_hz = 1.0, '
+                       'f_max_hz = 200.0, period_s = 1.0, start_s = 1.0 }')
+
+
+def parse_excitation(value: Any, *, where: str = "excitation") -> Excitation:
+    """An frf run's ``excitation`` table -> `Excitation`; ValueError naming the key and what is expected.
+
+    signal (one of units.EXCITATION_SIGNALS) and added_to (units.EXCITATION_TARGETS) are required;
+    f_min_hz and f_max_hz (Hz) too, with 0 < f_min_hz < f_max_hz; period_s (s, > 0) is required for
+    a multisine and then f_min_hz >= 1/period_s (its lowest line); start_s (s) is optional. What
+    needs the run's samples (f_max_hz below Nyquist, start_s inside the run) is checked on loading.
+    """
+    if not isinstance(value, dict):
+        raise ValueError(f"{where} must be a table such as {_EXCITATION_EXAMPLE}, got {value!r}")
+    for key in value:
+        if key not in EXCITATION_KEYS:
+            hint = _close_match(str(key), list(EXCITATION_KEYS))
+            raise ValueError(f"{where}: unknown key '{key}'{hint}; known keys: {', '.join(EXCITATION_KEYS)} "
+                             "(frequencies in Hz, times in s)")
+    texts = {}
+    for key, allowed in (("signal", EXCITATION_SIGNALS), ("added_to", EXCITATION_TARGETS)):
+        text = value.get(key)
+        if text is None:
+            raise ValueError(f"{where} needs {key}, one of {', '.join(allowed)}")
+        if text not in allowed:
+            hint = _close_match(str(text), list(allowed))
+            raise ValueError(f"{where}.{key} must be one of {', '.join(allowed)}, got {text!r}{hint}")
+        texts[key] = text
+    numbers: dict[str, float | None] = {}
+    for key in ("f_min_hz", "f_max_hz", "period_s", "start_s"):
+        number = value.get(key)
+        if number is not None and (not _is_number(number) or not math.isfinite(number)
+                                   or (key != "start_s" and number <= 0)):
+            what = "a finite number of seconds" if key == "start_s" else f"a positive number ({key[-2:]})"
+            raise ValueError(f"{where}.{key} must be {what}, got {number!r}")
+        numbers[key] = float(number) if number is not None else None
+    f_min, f_max, period = numbers["f_min_hz"], numbers["f_max_hz"], numbers["period_s"]
+    for key in ("f_min_hz", "f_max_hz"):
+        if numbers[key] is None:
+            raise ValueError(f"{where} needs {key} (Hz), the band the {texts['signal']} covers")
+    if not f_min < f_max:
+        raise ValueError(f"{where}: f_min_hz = {f_min:g} Hz must be below f_max_hz = {f_max:g} Hz")
+    if texts["signal"] == "multisine" and period is None:
+        raise ValueError(f"{where}: a multisine repeats: it needs period_s (s), the period its lines lie on "
+                         "(multiples of 1/period_s)")
+    if period is not None and f_min * period < 1.0 - 1e-9:
+        raise ValueError(f"{where}: f_min_hz = {f_min:g} Hz is below 1/period_s = {1.0 / period:g} Hz, the lowest "
+                         f"frequency a signal of period {period:g} s holds")
+    return Excitation(signal=texts["signal"], added_to=texts["added_to"], f_min_hz=f_min, f_max_hz=f_max,
+                      period_s=period, start_s=numbers["start_s"])
 
 
 def check_keys(table: Mapping[str, Any], known: tuple[str, ...] | list[str], where: str) -> None:
@@ -389,6 +446,15 @@ def _parse_entry(root: Path, entry: Any, index: int) -> RunEntry:
     label = rd.text("label", allow_number=True)
     signals = _parse_signals(root, rd)
     u_limit = rd.number("u_limit", positive=True)
+    excitation = None
+    if entry.get("excitation") is not None:
+        try:
+            excitation = parse_excitation(entry["excitation"])
+        except ValueError as exc:
+            raise rd.error(str(exc)) from None
+        if kind != "frf":
+            warnings.append(f"an 'excitation' table on a '{kind}' run: kept, not used (only frf runs are "
+                            "analysed for their frequency response)")
     return RunEntry(
         index=index, file=file, path=path, kind=kind,
         columns={native: mapping.get(native, native) for native in NATIVE_COLUMNS},
@@ -398,7 +464,7 @@ def _parse_entry(root: Path, entry: Any, index: int) -> RunEntry:
         label=label if label is not None else PurePosixPath(file).stem,
         group=rd.text("group"), sample_time=rd.number("sample_time", positive=True),
         raw=dict(entry), warnings=tuple(warnings), signals=signals, window=_parse_window(rd),
-        enabled=rd.boolean("enabled") is not False, u_limit=u_limit)
+        enabled=rd.boolean("enabled") is not False, u_limit=u_limit, excitation=excitation)
 
 
 def read_manifest(folder: str | Path) -> Manifest:

@@ -66,6 +66,45 @@ class KnownLoad:
         return {"type": "column"}
 
 
+@dataclass(frozen=True)
+class Excitation:
+    """What an frf run added to its loop (campaign-format.md ``excitation``).
+
+    signal: "multisine", "chirp", "prbs" or "noise" (units.EXCITATION_SIGNALS). added_to:
+    "reference" (r carries it) or "command" (added to u after the controller). f_min_hz,
+    f_max_hz: Hz, the band it covers. period_s: s, its period when it repeats (a multisine's
+    lines lie on multiples of 1/period_s); None when it does not. start_s: s, in the run's own
+    time t, where the first whole period meant for analysis begins (after the loop settled);
+    None: at the run's first sample.
+    """
+
+    signal: str
+    added_to: str
+    f_min_hz: float
+    f_max_hz: float
+    period_s: float | None = None  # s
+    start_s: float | None = None  # s, in the run's t
+
+    def to_dict(self) -> dict[str, Any]:
+        """As campaign.toml writes it (absent keys left out)."""
+        out: dict[str, Any] = {"signal": self.signal, "added_to": self.added_to, "f_min_hz": self.f_min_hz,
+                               "f_max_hz": self.f_max_hz}
+        if self.period_s is not None:
+            out["period_s"] = self.period_s
+        if self.start_s is not None:
+            out["start_s"] = self.start_s
+        return out
+
+    def describe(self) -> str:
+        """One line for a person: ``multisine on the reference, 1-200 Hz, period 1 s from t = 1 s``."""
+        text = f"{self.signal} on the {self.added_to}, {self.f_min_hz:g}-{self.f_max_hz:g} Hz"
+        if self.period_s is not None:
+            text += f", period {self.period_s:g} s"
+        if self.start_s is not None:
+            text += f" from t = {self.start_s:g} s"
+        return text
+
+
 @dataclass(frozen=True, eq=False)
 class Run:
     """One logged experiment, in the campaign's canonical units (t s; x, r mm, or deg on a rotary
@@ -96,6 +135,8 @@ class Run:
     u_limit: float | None = None  # drive limit, canonical u unit (the run's, else the campaign's); None: 10 V
     signal_files: Mapping[str, str] = field(default_factory=dict)  # other files of a `signals` run -> sha256
     window: tuple[float, float] | None = None  # s: the crop applied to the file's samples
+    #: what an frf run added to its loop; None: not said (every other kind, or an frf run without the table)
+    excitation: Excitation | None = None
 
     @property
     def n_samples(self) -> int:

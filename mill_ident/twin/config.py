@@ -65,6 +65,19 @@ class TwinConfig:
     tracking_frequency: float = 0.4  # Hz
     tracking_duration: float = 50.0
     tracking_compensation_from: float = 25.0
+    #: frf run (issue 22, experiments.frf_run): the jogs' PID on a jog at frf_speed (mm/s) with a
+    #: multisine in r whose lines (every 1/frf_period_s Hz from frf_f_min_hz to frf_f_max_hz) each put
+    #: frf_amplitude (V) into u; frf_settle_s (s) of rest, ramp, fade-in (frf_fade_s) and settling,
+    #: then frf_periods whole periods. frf_phases: "schroeder" or "random" (drawn from the run's stream).
+    frf_speed: float = 10.0  # mm/s
+    frf_period_s: float = 1.0  # s
+    frf_periods: int = 10
+    frf_settle_s: float = 1.0  # s
+    frf_fade_s: float = 0.3  # s
+    frf_f_min_hz: float = 1.0  # Hz
+    frf_f_max_hz: float = 200.0  # Hz
+    frf_amplitude: float = 0.03  # V per line, in u
+    frf_phases: str = "schroeder"
     #: file formats: long runs as gzip HDF5 beside CSV keep the shipped campaign small
     long_run_format: str = ".h5"
     short_run_format: str = ".csv"
@@ -83,9 +96,31 @@ class TwinConfig:
                                  f"{self.presliding_frequency}, {self.presliding_cycles}, {self.presliding_hold}")
         if not self.presliding_pid_pole > 0:
             raise MillIdentError(f"presliding_pid_pole must be > 0 rad/s, got {self.presliding_pid_pole}")
+        self._check_frf()
         for fmt in (self.long_run_format, self.short_run_format):
             if fmt not in (".csv", ".h5"):
                 raise MillIdentError(f"run format must be .csv or .h5, got {fmt!r}")
+
+    def _check_frf(self) -> None:
+        """The frf run's settings (experiments.frf_run): positive, a band on the period's grid below
+        Nyquist, and a settling long enough for the ramp and the fade-in."""
+        for name in ("frf_speed", "frf_period_s", "frf_fade_s", "frf_f_min_hz", "frf_f_max_hz", "frf_amplitude"):
+            if not getattr(self, name) > 0:
+                raise MillIdentError(f"{name} must be > 0, got {getattr(self, name)!r}")
+        if isinstance(self.frf_periods, bool) or not isinstance(self.frf_periods, int) or self.frf_periods < 1:
+            raise MillIdentError(f"frf_periods must be an integer >= 1, got {self.frf_periods!r}")
+        if not self.frf_f_min_hz * self.frf_period_s >= 1.0 - 1e-9 or not self.frf_f_min_hz < self.frf_f_max_hz:
+            raise MillIdentError(f"frf band needs 1/frf_period_s <= frf_f_min_hz < frf_f_max_hz, got "
+                                 f"{self.frf_f_min_hz} Hz, {self.frf_f_max_hz} Hz, period {self.frf_period_s} s")
+        if not self.frf_f_max_hz < 0.5 / self.sample_time:
+            raise MillIdentError(f"frf_f_max_hz = {self.frf_f_max_hz} Hz must be below the Nyquist frequency "
+                                 f"{0.5 / self.sample_time:g} Hz")
+        ramp_end = 0.2 + self.frf_speed / self.ramp_acceleration
+        if not self.frf_settle_s >= ramp_end + self.frf_fade_s:
+            raise MillIdentError(f"frf_settle_s = {self.frf_settle_s} s must cover the jog's ramp (to {ramp_end:g} s) "
+                                 f"and the fade-in ({self.frf_fade_s} s)")
+        if self.frf_phases not in ("schroeder", "random"):
+            raise MillIdentError(f"frf_phases must be 'schroeder' or 'random', got {self.frf_phases!r}")
 
     def make_campaign(self, truth: Params, out_dir: str | Path, *, seed: int = 0) -> Path:
         """Write this rig's campaign of ``truth`` to ``out_dir`` (`linear.make_linear_campaign`)."""

@@ -10,6 +10,7 @@ import math
 from typing import TYPE_CHECKING
 
 import numpy as np
+from scipy.signal import cont2discrete
 
 from ..model.params import MotorParams, Params
 from .rig import pid_gains, run_loop
@@ -177,3 +178,86 @@ def tracking_run(truth: Params, cfg: TwinConfig, rng, rig: Params):
     entry = {"file": "tracking", "kind": "tracking", "controller": ctrl,
              "compensation_from": cfg.tracking_compensation_from}
     return entry, _log(t, res, r, True)
+
+
+def frf_lines(cfg: TwinConfig) -> np.ndarray:
+    """The multisine's line frequencies, Hz: the multiples k / frf_period_s of the period's grid
+    from frf_f_min_hz to frf_f_max_hz (both included when on the grid)."""
+    period = cfg.frf_period_s
+    k = np.arange(math.ceil(cfg.frf_f_min_hz * period - 1e-9), math.floor(cfg.frf_f_max_hz * period + 1e-9) + 1)
+    return k / period
+
+
+def reference_to_command(frequencies_hz: np.ndarray, motor_constant: float, gains: dict[str, float],
+                         sample_time: float) -> np.ndarray:
+    """T_ur(e^{j w T}) = C / (1 + C P), V/mm: the sampled loop's command per reference, at ``frequencies_hz``.
+
+    P(z): the zero-order-hold equivalent of K / s^2 (`scipy.signal.cont2discrete`: x[k+1] is the
+    first position u[k] moves; K mm/(s^2 V)); C(z) = kp + ki T z / (z - 1) + kd (1 - 1/z) / T, the
+    PID law of the closed-loop kernel (integral updated before use, backward-difference derivative).
+    Viscous friction (K c_v ~ 2 1/s) is left out: it matters only far below the lines.
+    """
+    num, den, _ = cont2discrete(([motor_constant], [1.0, 0.0, 0.0]), sample_time, method="zoh")
+    z = np.exp(1j * 2 * math.pi * np.asarray(frequencies_hz) * sample_time)
+    plant = np.polyval(np.ravel(num), z) / np.polyval(den, z)
+    kp, ki, kd = gains["kp"], gains.get("ki", 0.0), gains.get("kd", 0.0)
+    control = kp + ki * sample_time * z / (z - 1.0) + kd * (1.0 - 1.0 / z) / sample_time
+    return control / (1.0 + control * plant)
+
+
+def frf_excitation(cfg: TwinConfig, rig: Params, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """The multisine added to the frf run's reference: (line frequencies Hz, r offset per sample mm).
+
+    Designed in the command: every line should put ``frf_amplitude`` V into u, with Schroeder
+    phases phi_k = -pi k (k - 1) / N (k = 1..N; a low crest factor for equal lines) or, with
+    ``frf_phases = "random"``, phases uniform on [0, 2 pi) from the run's stream ``rng``. The
+    reference line k is that command line divided by the nominal loop's T_ur (`reference_to_command`,
+    the rig's K and the jogs' PID), so r falls off as 1/f^2 below the loop's bandwidth and as 1/f
+    above it, while u stays flat. The sum is periodic in ``frf_period_s``; it fades in with a
+    raised cosine over ``frf_fade_s`` once the jog has reached its speed, and is whole from then on.
+    """
+    freqs = frf_lines(cfg)
+    count = freqs.size
+    if cfg.frf_phases == "random":
+        phases = rng.uniform(0.0, 2 * math.pi, count)
+    else:
+        k = np.arange(1, count + 1)
+        phases = -math.pi * k * (k - 1) / count
+    gain = reference_to_command(freqs, rig.motor.K, pid_gains(rig.motor.K, cfg.pid_pole), cfg.sample_time)
+    amplitude = cfg.frf_amplitude / np.abs(gain)  # mm per line
+    t = _time(cfg, cfg.frf_settle_s + cfg.frf_periods * cfg.frf_period_s)
+    offset = np.zeros(t.size)
+    for f, a, phase in zip(freqs, amplitude, phases - np.angle(gain)):
+        offset += a * np.cos(2 * math.pi * f * t + phase)
+    fade_from = _ramp_end(cfg)
+    fade = 0.5 - 0.5 * np.cos(math.pi * np.clip((t - fade_from) / cfg.frf_fade_s, 0.0, 1.0))
+    return freqs, offset * fade
+
+
+def _ramp_end(cfg: TwinConfig) -> float:
+    """s: when the frf jog's reference reaches its speed (`_ramp` starts at 0.2 s)."""
+    return 0.2 + abs(cfg.frf_speed) / cfg.ramp_acceleration
+
+
+def frf_run(truth: Params, cfg: TwinConfig, rng, rig: Params):
+    """A measured frequency response's run (issue 22): the jogs' PID on a constant-speed jog with a
+    periodic multisine (`frf_excitation`) added to the reference.
+
+    The jog keeps the axis moving one way, so friction stays kinetic (no velocity reversal: the
+    multisine's speed swing stays well below ``frf_speed``); ``frf_settle_s`` s of rest, ramp,
+    fade-in and settling come before the ``frf_periods`` whole periods the analysis uses
+    (``excitation.start_s``). x0 is drawn from ``rng`` before the phases.
+    """
+    duration = cfg.frf_settle_s + cfg.frf_periods * cfg.frf_period_s
+    t = _time(cfg, duration)
+    x0 = float(rng.uniform(-100.0, 0.0))
+    _, offset = frf_excitation(cfg, rig, rng)
+    r = _ramp(t, x0, cfg.frf_speed, cfg.ramp_acceleration) + offset
+    ctrl = {"type": "pid", **pid_gains(rig.motor.K, cfg.pid_pole)}
+    res = run_loop(truth, cfg, rng, reference=r, controller=ctrl, x0=x0)
+    excitation = {"signal": "multisine", "added_to": "reference", "f_min_hz": float(cfg.frf_f_min_hz),
+                  "f_max_hz": float(cfg.frf_f_max_hz), "period_s": float(cfg.frf_period_s),
+                  "start_s": float(cfg.frf_settle_s)}
+    entry = {"file": "frf", "kind": "frf", "speed": float(cfg.frf_speed), "controller": ctrl,
+             "excitation": excitation}
+    return entry, _log(t, res, r, False)

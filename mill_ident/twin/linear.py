@@ -27,7 +27,7 @@ if TYPE_CHECKING:
 #: order; 0 for an experiment of one run and for the rig compensator) draws its noise and x0
 #: from ``SeedSequence(seed, spawn_key=(k, i))``.
 STREAMS = {"rig_compensator": 0, "ripple": 1, "rigid": 2, "static": 3, "dynamic": 4, "presliding": 5,
-           "step": 6, "tracking": 7}
+           "step": 6, "tracking": 7, "frf": 8}
 
 
 def run_stream(seed: int, experiment: str, index: int = 0) -> np.random.Generator:
@@ -62,6 +62,8 @@ def campaign_runs(truth: Params, *, config: TwinConfig, seed: int = 0):
     runs.append(_named(ex.presliding_run(truth, cfg, run_stream(seed, "presliding"), rig), long_fmt))
     runs.append(_named(ex.step_run(truth, cfg, run_stream(seed, "step"), rig), short_fmt))
     runs.append(_named(ex.tracking_run(truth, cfg, run_stream(seed, "tracking"), rig), long_fmt))
+    # appended last, on its own stream: every other run's file is what it was before the frf run existed
+    runs.append(_named(ex.frf_run(truth, cfg, run_stream(seed, "frf"), rig), long_fmt))
     manifest = {"name": cfg.name, "axis": cfg.axis, "encoder_resolution": cfg.encoder_resolution,
                 "source": f"mill-ident digital twin, seed {seed}"}
     return manifest, runs, rig

@@ -70,8 +70,9 @@ def replay_run(run: Run, params: Params, *, encoder_resolution: float = 0.0, dac
 
 # --- validation of runs and campaigns -----------------------------------------------------
 
-#: Run kinds validated by default: the 2.6 experiments, and the rigid and dynamic runs as free runs.
-DEFAULT_KINDS = ("step", "tracking", "rigid", "dynamic")
+#: Run kinds validated by default: the 2.6 experiments, the rigid and dynamic runs as free runs, and the
+#: frf run (closed loop, like tracking: fit on the tracking error e).
+DEFAULT_KINDS = ("step", "tracking", "rigid", "dynamic", "frf")
 
 
 @dataclass(frozen=True)
