@@ -304,14 +304,17 @@ class ExcitedLines:
 
     @property
     def count(self) -> int:
+        """How many frequencies are excited."""
         return int(self.frequencies_hz.size)
 
     @property
     def low_hz(self) -> float:
+        """The lowest excited frequency, Hz (NaN when none)."""
         return float(self.frequencies_hz[0]) if self.count else float("nan")
 
     @property
     def high_hz(self) -> float:
+        """The highest excited frequency, Hz (NaN when none)."""
         return float(self.frequencies_hz[-1]) if self.count else float("nan")
 
 
@@ -407,7 +410,7 @@ def check_frf(*, t: np.ndarray, u: np.ndarray, x: np.ndarray, r: np.ndarray, exc
     limit = U_SATURATION_V if u_limit is None else float(u_limit)
     saturated = int(np.count_nonzero(np.abs(u[span]) >= U_SATURATION_WARN_FRACTION * limit))
     if saturated > FRF_MAX_SATURATED_SAMPLES:
-        raise fail(f"u saturated (|u| >= {_fmt(U_SATURATION_WARN_FRACTION * limit, 6)} {u_unit}, the drive limit) "
+        raise fail(f"u at the drive limit (|u| >= {_fmt(U_SATURATION_WARN_FRACTION * limit, 6)} of ±{limit:g} {u_unit}) "
                    f"on {saturated} samples of the analysed span (at most {FRF_MAX_SATURATED_SAMPLES}): the loop "
                    "was not linear; lower the excitation's amplitude", file=file)
     warnings += _check_excitation(t[span], u[span], x, r[span], excitation, encoder_resolution, step, segment_s,
