@@ -108,6 +108,22 @@ def test_cli_json(small):
     assert json.loads(result.stdout) == json.loads(json.dumps(inspect_campaign(load_campaign(small)).to_dict()))
 
 
+def test_cli_shows_the_frf_kind_and_its_excitation(tmp_path, small):
+    """An frf run: its kind in the table and a line per frf run with its excitation; the JSON's
+    ``excitations``, absent from a campaign without frf runs."""
+    folder = make_campaign(tmp_path / "frf", ("step", "frf"))
+    table = _cli(folder)
+    assert table.exit_code == 0, table.output
+    row = next(line for line in table.stdout.splitlines() if line.startswith("frf_1.csv"))
+    assert re.split(r"\s{2,}", row.strip())[:3] == ["frf_1.csv", "frf", "2100"]
+    assert "\nfrf excitation (1 run):\n  - frf_1.csv: multisine on the reference, 4-200 Hz, period 0.25 s\n" in table.stdout
+    doc = json.loads(_cli(folder, "--json").stdout)
+    assert doc["excitations"] == [{"file": "frf_1.csv", "excitation": {
+        "signal": "multisine", "added_to": "reference", "f_min_hz": 4.0, "f_max_hz": 200.0, "period_s": 0.25}}]
+    assert "excitations" not in json.loads(_cli(small, "--json").stdout)
+    assert "frf excitation" not in _cli(small).stdout
+
+
 def test_cli_exit_2_on_an_unusable_campaign(small):
     lines = csv_lines(run_columns("rigid", n=600))
     lines[5] = "0.004,oops,0.24"

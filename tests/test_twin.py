@@ -25,6 +25,7 @@ def test_campaign_has_every_experiment_of_chapter_2(thesis_runs):
     assert kinds.count("static") == 20
     assert kinds.count("rigid") == kinds.count("dynamic") == kinds.count("step") == kinds.count("tracking") == 1
     assert kinds.count("presliding") == 1 and runs["presliding.h5"][0]["kind"] == "presliding"
+    assert kinds[-1] == "frf" and kinds.count("frf") == 1  # appended last (issue 22), its own stream 8
     speeds = sorted(e["speed"] for e, _ in runs.values() if e["kind"] == "static")
     assert min(speeds) == -25.0 and max(speeds) == 25.0
     assert {-0.5, 0.5, -1.0, 1.0} <= set(speeds)

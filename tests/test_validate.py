@@ -29,7 +29,7 @@ from mill_ident.validate import (ValidateSettings, analyse_tracking, compare, es
                                  ideal_p_loop, replay_run, sampled_loop_poles, validate_campaign, validate_run,
                                  write_validation)
 
-VALIDATED_KINDS = ("rigid", "dynamic", "step", "tracking")
+VALIDATED_KINDS = ("rigid", "dynamic", "step", "tracking", "frf")
 
 
 # --- metrics -------------------------------------------------------------------------------
@@ -258,6 +258,7 @@ def test_twin_replays_every_validated_run(twin):
     assert runs["tracking"].replay.compensation_source == "logged"
     assert runs["rigid"].replay.mode == "open_loop" and runs["dynamic"].replay.mode == "open_loop"
     assert runs["tracking"].fit_signal == "e" and runs["step"].fit_signal == "x"
+    assert runs["frf"].fit_signal == "e" and runs["frf"].replay.mode == "closed_loop"
     assert truth.provenance["encoder_resolution_mm"] == campaign.encoder_resolution == 2e-5
 
 
