@@ -16,7 +16,7 @@ from scipy import signal as sp_signal
 from ..errors import CampaignError
 from ..units import (CLOSED_LOOP_KINDS, DAC_BITS, FRF_BAND_EDGE_TOLERANCE, FRF_DEFAULT_SEGMENT_S,
                      FRF_LINE_FLOOR_COUNTS, FRF_LINE_REL_FLOOR, FRF_MAX_SATURATED_SAMPLES, FRF_MIN_BAND_RATIO,
-                     FRF_MIN_LINES, FRF_MIN_PERIODS, MIN_DURATION_S_BY_KIND, MOVING_KINDS, OPEN_LOOP_KINDS,
+                     FRF_MIN_LINES, FRF_MIN_PERIODS, INSPECT_SPEED_WINDOW_S, MIN_DURATION_S_BY_KIND, MOVING_KINDS, OPEN_LOOP_KINDS,
                      SAMPLE_TIME_SUSPICIOUS_S, SAMPLING_BURST_FACTOR, SAMPLING_GAP_FACTOR,
                      SAMPLING_JITTER_WARN, TRAVEL_SUSPICIOUS_MM, U_MILLIVOLT_SUSPICIOUS_V,
                      U_SATURATION_V, U_SATURATION_WARN_FRACTION, U_SATURATION_WARN_V)
@@ -414,9 +414,9 @@ def check_frf(*, t: np.ndarray, u: np.ndarray, x: np.ndarray, r: np.ndarray, exc
                    f"on {saturated} samples of the analysed span (at most {FRF_MAX_SATURATED_SAMPLES}): the loop "
                    "was not linear; lower the excitation's amplitude", file=file)
     warnings += _check_excitation(t[span], u[span], x, r[span], excitation, encoder_resolution, step, segment_s,
-                                  file=file, x_unit=x_unit, u_unit=u_unit)
+                                  file=file, x_unit=x_unit, u_unit=u_unit, u_limit=limit)
     speed = np.diff(x[span]) / step
-    window = max(1, int(round(0.005 / step)))
+    window = max(1, int(round(INSPECT_SPEED_WINDOW_S / step)))
     if speed.size > window:
         speed = np.convolve(speed, np.full(window, 1.0 / window), mode="valid")
         if float(np.min(speed)) < 0.0 < float(np.max(speed)):
@@ -428,7 +428,7 @@ def check_frf(*, t: np.ndarray, u: np.ndarray, x: np.ndarray, r: np.ndarray, exc
 
 def _check_excitation(t: np.ndarray, u: np.ndarray, x: np.ndarray, r: np.ndarray, excitation: Excitation | None,
                       encoder_resolution: float | None, step: float, segment_s: float, *, file: str,
-                      x_unit: str, u_unit: str) -> list[str]:
+                      x_unit: str, u_unit: str, u_limit: float) -> list[str]:
     """The broadband test of `check_frf` on the analysed span; returns the band warning, if any."""
     nyquist = 0.5 / step
     band = ((excitation.f_min_hz, excitation.f_max_hz) if excitation is not None
@@ -436,7 +436,7 @@ def _check_excitation(t: np.ndarray, u: np.ndarray, x: np.ndarray, r: np.ndarray
     on_command = excitation is not None and excitation.added_to == "command"
     if on_command:
         signal, where = u, "u (excitation.added_to = \"command\")"
-        dac_step = 2.0 * U_SATURATION_V / 2 ** DAC_BITS
+        dac_step = 2.0 * u_limit / 2 ** DAC_BITS
         floor = (lambda f: np.full(f.shape, dac_step))
         floor_text = f"one 16-bit DAC step ({_fmt(dac_step, 3)} {u_unit})"
     else:
