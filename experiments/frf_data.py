@@ -52,8 +52,12 @@ def loop_command_gain(K: float, gains: dict, f_hz: np.ndarray) -> np.ndarray:
 def frf_run(seed: int, *, truth: Params | None = None, speed_mm_s: float = 20.0, period_s: float = 1.0,
             periods: int = 8, transient_s: float = 0.5, f_low_hz: float = 2.0, f_high_hz: float = 200.0,
             u_line_V: float = 0.05, delay_samples: int = 0, mode: tuple[float, float, float] | None = None,
-            process_noise_V: float | None = None) -> Run:
-    """One frf run of the thesis-x rig (module docstring); ``mode`` = (frequency Hz, zeta, participation)."""
+            process_noise_V: float | None = None, periodic: bool = True) -> Run:
+    """One frf run of the thesis-x rig (module docstring); ``mode`` = (frequency Hz, zeta, participation).
+
+    periodic False: random phases on lines 1/duration apart (the same band and u level per Hz): an
+    excitation with no period, logged without ``excitation.period_s``, for the Welch path.
+    """
     preset_truth, cfg = preset("thesis-x")
     truth = preset_truth if truth is None else truth
     if process_noise_V is not None:
@@ -62,11 +66,17 @@ def frf_run(seed: int, *, truth: Params | None = None, speed_mm_s: float = 20.0,
     dt = cfg.sample_time
     n = int(round((transient_s + periods * period_s) / dt)) + 1 + delay_samples
     t = np.arange(n) * dt
-    lines = np.arange(int(round(f_low_hz * period_s)), int(round(f_high_hz * period_s)) + 1) / period_s
+    spacing_s = period_s if periodic else t[-1]
+    lines = np.arange(int(round(f_low_hz * spacing_s)), int(round(f_high_hz * spacing_s)) + 1) / spacing_s
     gains = pid_gains(preset_truth.motor.K, cfg.pid_pole)
-    amplitudes = u_line_V / loop_command_gain(preset_truth.motor.K, gains, lines)
+    amplitudes = u_line_V * math.sqrt(period_s / spacing_s) / loop_command_gain(preset_truth.motor.K, gains, lines)
     x0 = float(rng.uniform(-100.0, -50.0))
-    r = x0 + speed_mm_s * t + multisine(t, lines, amplitudes)
+    if periodic:
+        excitation = multisine(t, lines, amplitudes)
+    else:
+        phases = rng.uniform(0, 2 * math.pi, lines.size)
+        excitation = np.sum(amplitudes[:, None] * np.cos(2 * math.pi * lines[:, None] * t + phases[:, None]), axis=0)
+    r = x0 + speed_mm_s * t + excitation
     res = run_loop(truth, cfg, rng, reference=r, controller={"type": "pid", **gains}, x0=r[0], v0=speed_mm_s)
     x, u = res.x_meas, res.u
     if delay_samples:
@@ -74,7 +84,8 @@ def frf_run(seed: int, *, truth: Params | None = None, speed_mm_s: float = 20.0,
     if mode is not None:
         x = mode_filter(x, t, speed_mm_s, dt, *mode)
     entry = {"file": "frf", "kind": "frf", "speed": speed_mm_s,
-             "excitation": {"type": "multisine", "period_s": period_s, "f_min_hz": f_low_hz, "f_max_hz": f_high_hz}}
+             "excitation": {"type": "multisine", "period_s": period_s, "f_min_hz": f_low_hz, "f_max_hz": f_high_hz}
+             if periodic else {"type": "random", "f_min_hz": f_low_hz, "f_max_hz": f_high_hz}}
     return Run(file="frf", kind="frf", t=t, u=u, x=x, r=r, speed=speed_mm_s,
                controller=ControllerSpec("pid", gains["kp"], gains["ki"], gains["kd"]), manifest=entry)
 

@@ -58,6 +58,9 @@ from ..units import U_SATURATION_WARN_FRACTION
 MIN_AVERAGES = 4
 #: A frequency is excited when S_rr there is at least this fraction of its largest value (40 dB).
 EXCITATION_FLOOR = 1e-4
+#: r has no excitation when the std of its differences is below this fraction of max |r| (float64
+#: rounds r to ~1e-16 of it: seven decades of margin).
+NO_EXCITATION_RELATIVE = 1e-9
 #: Default transient left out at the start of the run, s (the jog's ramp and the loop settling).
 TRANSIENT_S = 0.5
 
@@ -179,6 +182,9 @@ def measure_frf(run: Run, *, period_s: float | None = None, transient_s: float =
         return _unusable(run.file, dt, f"saturated: |u| reaches the drive limit {run.drive_limit:g} in the "
                                        f"analysed samples, where the plant is not linear")
     r, x, u = (np.diff(a)[window] for a in (run.r, run.x, run.u))
+    if not np.std(r) > NO_EXCITATION_RELATIVE * max(float(np.max(np.abs(run.r[raw]))), 1.0):
+        return _unusable(run.file, dt, "no excitation: the reference is a ramp (or constant) in the analysed "
+                                       "samples, with nothing added to it")
     return _spectra(run, r, x, u, segment, periodic, n_averages, excitation_floor,
                     float((run.x[window.stop] - run.x[window.start]) / (run.t[window.stop] - run.t[window.start])))
 
@@ -196,8 +202,6 @@ def _spectra(run: Run, r, x, u, segment: int, periodic: bool, n_averages: int, e
     keep = (f > 0) & (f < 0.5 / dt)  # DC and Nyquist left out
     f, s_rr, s_rx, s_ru, s_xx, s_uu, s_xu = (a[keep] for a in (f, s_rr, s_rx, s_ru, s_xx, s_uu, s_xu))
     peak = float(np.max(s_rr)) if s_rr.size else 0.0
-    if not peak > 0:
-        return _unusable(run.file, dt, "no excitation: the reference has no power once its ramp is removed")
     excited = s_rr >= excitation_floor * peak
     with np.errstate(divide="ignore", invalid="ignore"):
         g = s_rx / s_ru

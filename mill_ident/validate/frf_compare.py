@@ -22,7 +22,8 @@ or every second bin of Hann segments):
   2 (n_d - 1), the variance's degrees of freedom), so J is approximated by c chi^2(m) with the
   mean and variance of the sum of n - 1 such terms (Satterthwaite; the two fitted parameters
   take one complex degree of freedom). Fails when J exceeds its 1 - `ALPHA` quantile; then
-  M is fitted (scipy.optimize.least_squares, started at the largest deviations) and, when it
+  M is fitted (scipy.optimize.least_squares, started from the best points of a grid over w and
+  zeta, on which H is linear in p) and, when it
   brings J under its own threshold (n - 5/2 terms), the finding names the mode; else it says
   the difference is none of the three. When a mode is found, gain and delay are read from the
   fit with the mode.
@@ -52,6 +53,8 @@ Z_CRITICAL = float(stats.norm.isf(ALPHA / 2))
 COHERENCE_MIN = 0.9
 #: Fewest frequencies in the band for the comparison to run (the mode fit has 5 parameters).
 MIN_LINES = 8
+#: Lowest DFT bin of Hann segments that is compared (`_band_mask`).
+HANN_FIRST_BIN = 3
 
 
 @dataclass(frozen=True)
@@ -123,7 +126,7 @@ class FrfComparison:
         q = (Quantity("delay", samples, "samples"), Quantity("delay", ms, "ms"),
              Quantity("delay std", self.delay_std_s / self.sample_time_s, "samples"))
         if z <= Z_CRITICAL:
-            message = f"no delay beyond the model's: {samples:+.2f} ± {self.delay_std_s / self.sample_time_s:.2f} " \
+            message = f"no delay beyond the model's: {samples:+.3f} ± {self.delay_std_s / self.sample_time_s:.3f} " \
                       f"samples over {self._band()}"
         elif samples > 0:
             message = f"the drive applies the command {samples:.1f} sample{'s' if abs(samples) >= 1.05 else ''} " \
@@ -189,9 +192,13 @@ def _not_run(measured: MeasuredFrf, reason: str, model_K: float) -> FrfCompariso
 
 
 def _band_mask(measured: MeasuredFrf, coherence_min: float) -> np.ndarray:
-    """Excited frequencies where both coherences reach ``coherence_min``; every second bin of Hann segments."""
+    """Excited frequencies where both coherences reach ``coherence_min``. Of Hann segments, every second
+    bin (adjacent bins' noise is correlated -2/3, bins two apart 1/6) from the third on: the window's
+    main lobe is +-2 bins wide, and the lowest bins hold the leakage of whatever is slower than a
+    segment (the ripple at v/P, the jog's leftover trend)."""
     band = measured.excited & (measured.coherence_rx >= coherence_min) & (measured.coherence_ru >= coherence_min)
     if not measured.periodic:
+        band &= np.arange(1, band.size + 1) >= HANN_FIRST_BIN  # f_hz[i] is bin i + 1
         keep = np.zeros(band.size, dtype=bool)
         keep[np.flatnonzero(band)[::2]] = True
         band &= keep
@@ -265,11 +272,26 @@ def mode_ratio(f_hz: np.ndarray, theta: np.ndarray) -> np.ndarray:
     return np.exp(log_gain - s * tau) * (1 - p * s ** 2 / (s ** 2 + 2 * zeta * w * s + w ** 2))
 
 
+def _mode_starts(f: np.ndarray, ratio: np.ndarray, ratio_std: np.ndarray, h0: np.ndarray) -> np.ndarray:
+    """Starting points (p, zeta, w rad/s) for the mode fit: on a grid of w (80 log-spaced over the band)
+    and zeta (0.005-0.2), H = h0 (1 - p m(s)) with m = s^2/(s^2 + 2 zeta w s + w^2) is linear in p; its
+    weighted least-squares p and misfit in closed form; the two best grid points."""
+    s = 2j * np.pi * f
+    w = 2 * np.pi * np.geomspace(f[0], f[-1], 80)[:, None, None]
+    zeta = np.array([0.005, 0.01, 0.02, 0.05, 0.1, 0.2])[None, :, None]
+    a = h0 * s ** 2 / (s ** 2 + 2 * zeta * w * s + w ** 2) / ratio_std  # d(residual)/dp, per unit std
+    b = (ratio - h0) / ratio_std
+    p = -np.sum(np.real(np.conj(a) * b), axis=-1) / np.sum(np.abs(a) ** 2, axis=-1)
+    misfit = np.sum(np.abs(b + p[..., None] * a) ** 2, axis=-1)
+    best = np.argsort(misfit, axis=None)[:2]
+    iw, iz = np.unravel_index(best, misfit.shape)
+    return np.column_stack([np.clip(p[iw, iz], -0.85, 0.85), zeta[0, iz, 0], w[iw, 0, 0]])
+
+
 def fit_mode(f: np.ndarray, ratio: np.ndarray, ratio_std: np.ndarray, gain: float, tau: float):
-    """The best mode fit from starts at the three largest deviations from g e^(-j 2 pi f tau), each with
-    p = +-0.02 and zeta = 0.05: (ModeFit, its misfit J, (g, std g, tau, std tau)), or None if none converged."""
-    deviation = np.abs(ratio - gain * np.exp(-2j * np.pi * f * tau)) / ratio_std
-    starts = f[np.argsort(deviation)[::-1][:3]]
+    """H = g e^(-j 2 pi f tau) M(j 2 pi f) fitted by least squares from the `_mode_starts` (g and tau
+    from the fit without a mode): (ModeFit, its misfit J, (g, std g, tau, std tau)), or None if no
+    fit converged."""
     bounds = ([-1.0, -0.1, -0.9, math.log(1e-3), math.log(2 * np.pi * f[0] / 2)],
               [1.0, 0.1, 0.9, 0.0, math.log(2 * np.pi * f[-1] * 2)])
 
@@ -278,12 +300,11 @@ def fit_mode(f: np.ndarray, ratio: np.ndarray, ratio_std: np.ndarray, gain: floa
         return np.concatenate([e.real, e.imag])
 
     best = None
-    for f0 in starts:
-        for p0 in (0.02, -0.02):
-            x0 = np.clip([math.log(gain), tau, p0, math.log(0.05), math.log(2 * np.pi * f0)], bounds[0], bounds[1])
-            sol = optimize.least_squares(residual, x0, bounds=bounds, x_scale=[0.01, 1e-4, 0.01, 0.5, 0.05])
-            if sol.success and (best is None or sol.cost < best.cost):
-                best = sol
+    for p0, zeta0, w0 in _mode_starts(f, ratio, ratio_std, gain * np.exp(-2j * np.pi * f * tau)):
+        x0 = np.clip([math.log(gain), tau, p0, math.log(zeta0), math.log(w0)], bounds[0], bounds[1])
+        sol = optimize.least_squares(residual, x0, bounds=bounds, x_scale=[0.01, 1e-4, 0.01, 0.5, 0.05])
+        if sol.success and (best is None or sol.cost < best.cost):
+            best = sol
     if best is None:
         return None
     return _mode_result(best)
@@ -298,7 +319,8 @@ def _mode_result(sol):
     std = np.sqrt(np.clip(np.diag(cov), 0, None))
     log_gain, tau, p, log_zeta, log_w = sol.x
     w, zeta = math.exp(log_w), math.exp(log_zeta)
-    mode = ModeFit(w / (2 * math.pi), w * std[4] / (2 * math.pi), zeta, zeta * std[3], float(p), float(std[2]))
+    mode = ModeFit(w / (2 * math.pi), float(w * std[4] / (2 * math.pi)), zeta, float(zeta * std[3]), float(p),
+                   float(std[2]))
     gain = math.exp(log_gain)
     misfit = float(2 * sol.cost)
     return mode, misfit, (gain, gain * float(std[0]), float(tau), float(std[1]))
