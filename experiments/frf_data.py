@@ -66,7 +66,7 @@ def frf_run(seed: int, *, truth: Params | None = None, speed_mm_s: float = 20.0,
     dt = cfg.sample_time
     n = int(round((transient_s + periods * period_s) / dt)) + 1 + delay_samples
     t = np.arange(n) * dt
-    spacing_s = period_s if periodic else t[-1]
+    spacing_s = period_s if periodic else n * dt
     lines = np.arange(int(round(f_low_hz * spacing_s)), int(round(f_high_hz * spacing_s)) + 1) / spacing_s
     gains = pid_gains(preset_truth.motor.K, cfg.pid_pole)
     amplitudes = u_line_V * math.sqrt(period_s / spacing_s) / loop_command_gain(preset_truth.motor.K, gains, lines)
@@ -74,8 +74,10 @@ def frf_run(seed: int, *, truth: Params | None = None, speed_mm_s: float = 20.0,
     if periodic:
         excitation = multisine(t, lines, amplitudes)
     else:
-        phases = rng.uniform(0, 2 * math.pi, lines.size)
-        excitation = np.sum(amplitudes[:, None] * np.cos(2 * math.pi * lines[:, None] * t + phases[:, None]), axis=0)
+        spectrum = np.zeros(n // 2 + 1, dtype=complex)  # lines on the record's DFT grid, 1/(n dt) apart
+        bins = np.round(lines * n * dt).astype(int)
+        spectrum[bins] = amplitudes * n / 2 * np.exp(1j * rng.uniform(0, 2 * math.pi, lines.size))
+        excitation = np.fft.irfft(spectrum, n)
     r = x0 + speed_mm_s * t + excitation
     res = run_loop(truth, cfg, rng, reference=r, controller={"type": "pid", **gains}, x0=r[0], v0=speed_mm_s)
     x, u = res.x_meas, res.u
