@@ -27,7 +27,7 @@ from dataclasses import replace
 import numpy as np
 from scipy import signal
 
-from mill_ident.campaign.model import ControllerSpec, Run
+from mill_ident.campaign.model import ControllerSpec, Excitation, Run
 from mill_ident.model.params import Params
 from mill_ident.twin.presets import preset
 from mill_ident.twin.rig import pid_gains, run_loop
@@ -85,11 +85,12 @@ def frf_run(seed: int, *, truth: Params | None = None, speed_mm_s: float = 20.0,
         t, r, x, u = t[:-delay_samples], r[:-delay_samples], x[:-delay_samples], u[delay_samples:]
     if mode is not None:
         x = mode_filter(x, t, speed_mm_s, dt, *mode)
-    entry = {"file": "frf", "kind": "frf", "speed": speed_mm_s,
-             "excitation": {"type": "multisine", "period_s": period_s, "f_min_hz": f_low_hz, "f_max_hz": f_high_hz}
-             if periodic else {"type": "random", "f_min_hz": f_low_hz, "f_max_hz": f_high_hz}}
+    excitation = Excitation("multisine" if periodic else "noise", "reference", f_low_hz, f_high_hz,
+                            period_s if periodic else None, transient_s)
+    entry = {"file": "frf", "kind": "frf", "speed": speed_mm_s, "excitation": excitation.to_dict()}
     return Run(file="frf", kind="frf", t=t, u=u, x=x, r=r, speed=speed_mm_s,
-               controller=ControllerSpec("pid", gains["kp"], gains["ki"], gains["kd"]), manifest=entry)
+               controller=ControllerSpec("pid", gains["kp"], gains["ki"], gains["kd"]), manifest=entry,
+               excitation=excitation)
 
 
 def mode_filter(x: np.ndarray, t: np.ndarray, speed_mm_s: float, dt: float, frequency_hz: float, zeta: float,

@@ -1,9 +1,11 @@
 """The measured frequency response and what its difference from the model's means (validate/frf*.py, issue 22).
 
-Each check reads one short frf run of the thesis-x rig (experiments/frf_data.py: a 20 mm/s jog
-under the rig's PID with a 1 s multisine of 2-200 Hz in r, 8 periods after a 0.5 s transient,
-process noise 0.002 V, encoder 2e-5 mm, 1 ms) and compares it with the truth's own model (the
-fit is not under test). Defects are made as experiments/frf_data.py describes.
+Each check reads one frf run of the thesis-x twin (twin/experiments.frf_run through
+experiments/frf_twin.py, written and loaded as a campaign: a 10 mm/s jog under the rig's PID
+with a 1 s multisine of 1-200 Hz in r, 10 periods after 1 s of settling, process noise 0.002 V,
+encoder 2e-5 mm, 1 ms), with the twin's unmodelled effects (twin/effects.py) where a defect is
+wanted, and compares it with the truth's own model (the fit is not under test). The Welch path
+reads a non-periodic stand-in run (experiments/frf_data.py).
 """
 
 from __future__ import annotations
@@ -19,11 +21,14 @@ from scipy import stats
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "experiments"))
 from frf_data import frf_run  # noqa: E402
+from frf_twin import twin_frf_run  # noqa: E402
 
 from mill_ident.errors import StageError  # noqa: E402
+from mill_ident.twin.effects import UnmodelledEffects  # noqa: E402
 from mill_ident.twin.presets import preset  # noqa: E402
 from mill_ident.validate.frf import measure_frf  # noqa: E402
-from mill_ident.validate.frf_compare import Z_CRITICAL, compare_frf, misfit_threshold  # noqa: E402
+from mill_ident.validate.frf_compare import (DELAY_TOLERANCE_SAMPLES, Z_CRITICAL, compare_frf,  # noqa: E402
+                                             misfit_threshold)
 from mill_ident.validate.frf_model import friction_slope_V_s_per_mm, model_frf  # noqa: E402
 
 TRUTH, _ = preset("thesis-x")
@@ -34,10 +39,14 @@ def passed(comparison) -> dict[str, bool | None]:
     return {f.test: f.passed for f in comparison.findings()}
 
 
+DELAY = UnmodelledEffects(drive_delay_samples=1)
+MODE = UnmodelledEffects(mode_frequency_hz=38.0, mode_damping=0.04, mode_participation=0.02)
+
+
 @pytest.fixture(scope="module")
 def correct():
-    """The matching rig, seed 0: measured and compared with the truth."""
-    measured = measure_frf(frf_run(0))
+    """The matching twin, seed 0: measured and compared with the truth."""
+    measured = measure_frf(twin_frf_run(0))
     return measured, compare_frf(measured, TRUTH)
 
 
@@ -71,33 +80,35 @@ def test_the_friction_slope_is_viscous_plus_the_stribeck_slope():
 
 def test_the_measured_frf_matches_the_true_frf_within_its_uncertainty(correct):
     """Over the band where both coherences are >= 0.9, |G - G_true|^2 / var(G) ~ F(2, 14) (frf.py):
-    P(|G - G_true| <= 2 std) = 1 - (1 + 8/14)^-7 = 95.8 %. Required: at least 90 % of the ~200
-    frequencies inside 2 std (4 binomial standard deviations under 95.8 %) and at most 1 % outside
-    4 std (expected 0.02 %). The same check against a model with K 1 % off must fail: the
-    uncertainty is small enough to see it."""
+    P(|G - G_true| <= 2 std) = 1 - (1 + 8/18)^-9 = 96.3 % (nu = 2 (10 - 1) = 18). Required: at
+    least 90 % of the ~200 frequencies inside 2 std (4.7 binomial standard deviations under 96.3 %)
+    and at most 1 % outside 4 std (expected 0.01 %); measured 98 % and 0 on seed 0. The same
+    check against a model with K 2 % off must fail: the uncertainty is small enough to see it
+    (measured 22 % inside)."""
     measured, comparison = correct
     band = measured.excited & (measured.coherence >= 0.9)
     assert np.count_nonzero(band) >= 190
-    g_true = model_frf(TRUTH, measured.f_hz[band], T, measured.speed_mm_s)
+    g_true = model_frf(TRUTH, measured.f_hz[band], T, measured.speed_mm_s, positions_mm=measured.crossed_positions_mm())
     std = np.sqrt(measured.variance_mm2_per_V2[band])
     error = np.abs(measured.response_mm_per_V[band] - g_true) / std
-    assert 1 - (1 + 8 / measured.noise_dof) ** (-measured.noise_dof / 2) == pytest.approx(0.958, abs=1e-3)
+    assert 1 - (1 + 8 / measured.noise_dof) ** (-measured.noise_dof / 2) == pytest.approx(0.963, abs=1e-3)
     assert np.mean(error <= 2) >= 0.90
     assert np.mean(error > 4) <= 0.01
-    off = model_frf(TRUTH.with_(motor=replace(TRUTH.motor, K=1.01 * TRUTH.motor.K)), measured.f_hz[band], T,
-                    measured.speed_mm_s)
-    assert np.mean(np.abs(measured.response_mm_per_V[band] - off) / std <= 2) < 0.5
-    assert measured.periodic and measured.n_averages == 8
-    assert measured.speed_mm_s == pytest.approx(20.0, rel=1e-3)
+    off = model_frf(TRUTH.with_(motor=replace(TRUTH.motor, K=1.02 * TRUTH.motor.K)), measured.f_hz[band], T,
+                    measured.speed_mm_s, positions_mm=measured.crossed_positions_mm())
+    assert np.mean(np.abs(measured.response_mm_per_V[band] - off) / std <= 2) < 0.35
+    assert measured.periodic and measured.n_averages == 10
+    assert measured.speed_mm_s == pytest.approx(10.0, rel=1e-3)
 
 
 def test_the_relative_errors_are_those_of_the_variance(correct):
+    """The band's lines measured to 0.42 % (median; 1.8 % at worst from 3 Hz up, seed 0)."""
     measured, _ = correct
-    e = measured.excited
+    e = measured.excited & (measured.coherence >= 0.9)
     expected = np.sqrt(measured.variance_mm2_per_V2[e] / 2) / np.abs(measured.response_mm_per_V[e])
     np.testing.assert_allclose(measured.magnitude_std_relative[e], expected)
     np.testing.assert_allclose(measured.phase_std_rad[e], expected)
-    assert np.all(measured.magnitude_std_relative[e] < 0.05)  # every line measured to 5 % or better
+    assert np.median(expected) < 0.006 and np.max(expected[measured.f_hz[e] >= 3]) < 0.025
 
 
 # --- a correct model passes ---------------------------------------------------------------------
@@ -105,7 +116,7 @@ def test_the_relative_errors_are_those_of_the_variance(correct):
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_a_correct_model_passes(seed, correct):
     """On the matching rig every finding passes (over 20 seeds: experiments/frf_false_alarms.py)."""
-    comparison = correct[1] if seed == 0 else compare_frf(measure_frf(frf_run(seed)), TRUTH)
+    comparison = correct[1] if seed == 0 else compare_frf(measure_frf(twin_frf_run(seed)), TRUTH)
     assert passed(comparison) == {"frf.delay": True, "frf.gain": True, "frf.mode": True}
     assert abs(comparison.delay_samples) < 0.01 and abs(comparison.gain - 1) < 0.002
     assert comparison.misfit < comparison.misfit_threshold and comparison.mode is None
@@ -121,19 +132,21 @@ def test_the_misfit_threshold_is_the_quantile_of_a_sum_of_f_terms():
 # --- what the difference means ------------------------------------------------------------------
 
 def test_a_one_sample_drive_delay_is_found_as_one_sample():
-    comparison = compare_frf(measure_frf(frf_run(0, delay_samples=1)), TRUTH)
+    comparison = compare_frf(measure_frf(twin_frf_run(0, DELAY)), TRUTH)
     assert passed(comparison) == {"frf.delay": False, "frf.gain": True, "frf.mode": True}
     assert comparison.delay_samples == pytest.approx(1.0, abs=0.25)
     delay = next(f for f in comparison.findings() if f.test == "frf.delay")
     assert delay.message == "the drive applies the command 1.0 sample (1.0 ms) late"
     assert delay.statistic > Z_CRITICAL == delay.threshold
+    assert delay.statistic == pytest.approx((comparison.delay_samples - DELAY_TOLERANCE_SAMPLES)
+                                            / (comparison.delay_std_s / T))
     assert {(q.name, q.unit) for q in delay.quantities} >= {("delay", "samples"), ("delay", "ms")}
 
 
 def test_a_structural_mode_is_found_with_its_frequency_and_damping():
     """38 Hz, zeta 0.04, participation 0.02: frequency within 25 %, damping within a factor 1.5, participation
     within 25 %; gain and delay read from the fit with the mode, so they pass."""
-    comparison = compare_frf(measure_frf(frf_run(0, mode=(38.0, 0.04, 0.02))), TRUTH)
+    comparison = compare_frf(measure_frf(twin_frf_run(0, MODE)), TRUTH)
     assert passed(comparison) == {"frf.delay": True, "frf.gain": True, "frf.mode": False}
     mode = comparison.mode
     assert mode.frequency_hz == pytest.approx(38.0, rel=0.25)
@@ -154,7 +167,8 @@ def test_a_gain_error_is_found_as_its_size(error, correct):
     assert comparison.gain - 1 == pytest.approx(error, abs=0.01)
     gain = next(f for f in comparison.findings() if f.test == "frf.gain")
     side = "above" if error > 0 else "below"
-    assert gain.message.startswith(f"the gain is 10.0 % {side} the model's: the data imply K = 342.")
+    assert gain.message.startswith(f"the gain is {abs(100 * (comparison.gain - 1)):.1f} % {side} the model's: "
+                                   f"the data imply K = 342.")
 
 
 def test_the_welch_path_finds_a_mode_in_a_non_periodic_excitation():
@@ -175,24 +189,26 @@ def unusable_reason(run, **kwargs) -> str:
 
 
 def test_runs_that_cannot_be_analysed_are_not_run_with_the_reason(correct):
-    run = frf_run(0)
-    ramp = replace(run, r=run.r[0] + 20.0 * run.t)
+    run = twin_frf_run(0)
+    ramp = replace(run, r=run.r[0] + 10.0 * run.t)
     assert "no excitation" in unusable_reason(ramp)
-    assert "too short" in unusable_reason(replace(run, t=run.t[:3000], x=run.x[:3000], u=run.u[:3000],
-                                                  r=run.r[:3000]))
+    assert "too short" in unusable_reason(replace(run, t=run.t[:4000], x=run.x[:4000], u=run.u[:4000],
+                                                  r=run.r[:4000]))
     saturated = replace(run, u=np.where(np.arange(run.t.size) == 5000, 10.0, run.u))
     assert "saturated" in unusable_reason(saturated)
-    quiet = frf_run(0, u_line_V=2e-5, periods=4)
+    on_command = replace(run, excitation=replace(run.excitation, added_to="command"))
+    assert "added to the command" in unusable_reason(on_command)
+    quiet = twin_frf_run(0, frf_amplitude=2e-5, frf_periods=4)
     assert "coherence of 0.9 or more" in unusable_reason(quiet)
 
 
 def test_bad_input_is_an_error_naming_what_was_expected(correct):
-    run = frf_run(0)
+    run = twin_frf_run(0)
     with pytest.raises(StageError, match="no r column"):
         measure_frf(replace(run, r=None))
     with pytest.raises(StageError, match="not a whole number of samples"):
         measure_frf(run, period_s=0.0015)
-    with pytest.raises(StageError, match="excitation.period_s"):
-        measure_frf(replace(run, manifest={"excitation": {"period_s": -1}}))
+    with pytest.raises(StageError, match="period must be a number > 0"):
+        measure_frf(run, period_s=-1.0)
     with pytest.raises(StageError, match="coherence_min"):
         compare_frf(correct[0], TRUTH, coherence_min=1.5)

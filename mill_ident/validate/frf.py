@@ -10,10 +10,11 @@ is consistent: S_rx = G C S S_rr and S_ru = C S S_rr for any controller C (S = 1
 **Detrending.** A frf run is a jog at constant speed with the excitation on top: x and r carry
 a ramp, u a constant level. r, x and u are all differenced (y[k+1] - y[k]): a common filter D
 multiplies S_rx and S_ru by the same |D|^2, so G and both coherences are unchanged, and the
-ramp becomes a constant that the per-segment mean removal takes out.
+ramp becomes a constant that the per-segment mean removal takes out (y[k] - y[k-1] for each
+analysed sample k: no sample is lost at the end).
 
 **Segments.** When the excitation is periodic with a known period (``period_s``, the run's
-manifest ``excitation.period_s`` by default), the segments are consecutive whole periods with a
+``excitation.period_s`` by default; campaign-format.md, frf runs), the segments are consecutive whole periods from ``excitation.start_s`` with a
 rectangular window: every excited line sits on a DFT bin, with no leakage, and since r is the
 same in every period, S_rx / S_ru is the synchronous average mean(X_p) / mean(U_p). Otherwise
 Welch segments (Hann window, no overlap, ``nperseg`` samples).
@@ -44,12 +45,10 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Mapping
-
 import numpy as np
 from scipy import signal
 
-from ..campaign.model import Run
+from ..campaign.model import Excitation, Run
 from ..errors import StageError
 from ..units import U_SATURATION_WARN_FRACTION
 
@@ -84,7 +83,12 @@ class MeasuredFrf:
     periodic: bool  # whole-period segments (True) or Welch/Hann segments
     sample_time_s: float  # s
     speed_mm_s: float  # mm/s, the jog's mean speed over the analysed samples
+    positions_mm: tuple[float, float] = (math.nan, math.nan)  # mm, x at the analysed span's first and last sample
     reason: str | None = None
+
+    def crossed_positions_mm(self, count: int = 2001) -> np.ndarray:
+        """``count`` positions evenly over `positions_mm` (mm): where the jog went, for `frf_model.model_frf`."""
+        return np.linspace(*self.positions_mm, count)
 
     @property
     def usable(self) -> bool:
@@ -115,22 +119,21 @@ class MeasuredFrf:
 def _unusable(run: str, sample_time_s: float, reason: str) -> MeasuredFrf:
     empty = np.zeros(0)
     return MeasuredFrf(run, empty, empty.astype(complex), empty, empty, empty, empty.astype(bool), 0, False,
-                       sample_time_s, math.nan, reason)
+                       sample_time_s, math.nan, reason=reason)
 
 
-def excitation_period_s(run: Run) -> float | None:
-    """The excitation's period (s) from the run's manifest ``excitation`` table, None if not periodic."""
-    excitation = run.manifest.get("excitation") if isinstance(run.manifest, Mapping) else None
-    if not isinstance(excitation, Mapping) or excitation.get("period_s") is None:
-        return None
-    period = excitation["period_s"]
-    if isinstance(period, bool) or not isinstance(period, (int, float)) or not period > 0:
-        raise StageError(f"{run.file}: excitation.period_s must be a number > 0 (s), got {period!r}")
-    return float(period)
+def _excitation(run: Run) -> Excitation | None:
+    """The run's excitation table (campaign-format.md, frf runs), None when it has none."""
+    excitation = run.excitation
+    if excitation is not None and not isinstance(excitation, Excitation):
+        raise StageError(f"{run.file}: excitation must be a campaign.Excitation, got {type(excitation).__name__}")
+    return excitation
 
 
 def _segment_samples(run: Run, period_s: float | None, nperseg: int | None, dt: float) -> tuple[int, bool]:
     if period_s is not None:
+        if isinstance(period_s, bool) or not isinstance(period_s, (int, float)) or not period_s > 0:
+            raise StageError(f"{run.file}: the excitation period must be a number > 0 (s), got {period_s!r}")
         samples = period_s / dt
         if abs(samples - round(samples)) > 1e-3 * samples:
             raise StageError(f"{run.file}: the excitation period {period_s} s is not a whole number of samples "
@@ -153,23 +156,43 @@ def _window(run: Run, transient_s: float, segment: int) -> tuple[slice, int]:
     return slice(n - count * segment, n), segment
 
 
-def measure_frf(run: Run, *, period_s: float | None = None, transient_s: float = TRANSIENT_S,
+def _window(run: Run, start_s: float, segment: int) -> tuple[slice, int]:
+    """Samples analysed: whole segments from ``start_s`` (s after t[0]), from sample 1 at the earliest
+    (the difference y[k] - y[k-1] needs the sample before)."""
+    n = run.n_samples
+    start = max(int(math.ceil(start_s / run.sample_time - 1e-6)), 1)
+    if segment == 0:  # Welch default: 8 segments, a power of two
+        segment = max(16, 2 ** int(math.floor(math.log2(max((n - start) / 8, 1)))))
+    count = max(n - start, 0) // segment
+    return slice(start, start + count * segment), segment
+
+
+def measure_frf(run: Run, *, period_s: float | None = None, transient_s: float | None = None,
                 nperseg: int | None = None, excitation_floor: float = EXCITATION_FLOOR) -> MeasuredFrf:
     """The plant's response x/u (mm/V) from a closed-loop ``run`` with an excitation in r (module docstring).
 
-    period_s: the excitation's period, s (default: the manifest's ``excitation.period_s``; None:
-    not periodic, Welch segments of ``nperseg`` samples, default an eighth of the run).
-    transient_s: s left out at the start. Raises StageError when the run has no reference or the
-    arguments are wrong; a run that cannot be analysed (no excitation, too short, saturated)
-    gives a MeasuredFrf whose ``reason`` says why.
+    period_s: the excitation's period, s (default: the run's ``excitation.period_s``; None there
+    too: not periodic, Welch segments of ``nperseg`` samples, default an eighth of the run).
+    transient_s: s after the first sample left out (default: the run's ``excitation.start_s``,
+    else `TRANSIENT_S`). Raises StageError when the run has no reference or the arguments are
+    wrong; a run that cannot be analysed (excitation on the command, none at all, too short,
+    saturated) gives a MeasuredFrf whose ``reason`` says why.
     """
     if run.r is None:
         raise StageError(f"{run.file}: a frequency response needs the reference r (a closed-loop run with "
                          f"an excitation in r); this run has no r column")
+    excitation = _excitation(run)
+    if transient_s is None:
+        transient_s = excitation.start_s - float(run.t[0]) if excitation is not None and \
+            excitation.start_s is not None else TRANSIENT_S
     if not (isinstance(transient_s, (int, float)) and math.isfinite(transient_s) and transient_s >= 0):
         raise StageError(f"transient_s must be a number >= 0 (s), got {transient_s!r}")
     dt = run.sample_time
-    period_s = excitation_period_s(run) if period_s is None else period_s
+    if excitation is not None and excitation.added_to != "reference":
+        return _unusable(run.file, dt, f"the excitation was added to the {excitation.added_to}, which is not "
+                                       f"logged apart from the feedback: the closed-loop estimate needs it in r")
+    if period_s is None and excitation is not None:
+        period_s = excitation.period_s
     segment, periodic = _segment_samples(run, period_s, nperseg, dt)
     window, segment = _window(run, transient_s, segment)
     n_averages = (window.stop - window.start) // segment
@@ -177,21 +200,24 @@ def measure_frf(run: Run, *, period_s: float | None = None, transient_s: float =
         return _unusable(run.file, dt, f"too short: {n_averages} whole segments of {segment * dt:g} s after the "
                                        f"first {transient_s:g} s, at least {MIN_AVERAGES} needed")
     limit = run.drive_limit * U_SATURATION_WARN_FRACTION
-    raw = slice(window.start, window.stop + 1)
-    if np.any(np.abs(run.u[raw]) >= limit):
+    if np.any(np.abs(run.u[window]) >= limit):
         return _unusable(run.file, dt, f"saturated: |u| reaches the drive limit {run.drive_limit:g} in the "
                                        f"analysed samples, where the plant is not linear")
-    r, x, u = (np.diff(a)[window] for a in (run.r, run.x, run.u))
-    if not np.std(r) > NO_EXCITATION_RELATIVE * max(float(np.max(np.abs(run.r[raw]))), 1.0):
+    before = slice(window.start - 1, window.stop - 1)
+    r, x, u = (a[window] - a[before] for a in (run.r, run.x, run.u))
+    if not np.std(r) > NO_EXCITATION_RELATIVE * max(float(np.max(np.abs(run.r[window]))), 1.0):
         return _unusable(run.file, dt, "no excitation: the reference is a ramp (or constant) in the analysed "
                                        "samples, with nothing added to it")
-    return _spectra(run, r, x, u, segment, periodic, n_averages, excitation_floor,
-                    float((run.x[window.stop] - run.x[window.start]) / (run.t[window.stop] - run.t[window.start])))
+    last = window.stop - 1
+    positions = (float(run.x[window.start]), float(run.x[last]))
+    speed = (positions[1] - positions[0]) / float(run.t[last] - run.t[window.start])
+    return _spectra(run, (r, x, u), segment, periodic, n_averages, excitation_floor, speed, positions)
 
 
-def _spectra(run: Run, r, x, u, segment: int, periodic: bool, n_averages: int, excitation_floor: float,
-             speed_mm_s: float) -> MeasuredFrf:
+def _spectra(run: Run, signals, segment: int, periodic: bool, n_averages: int, excitation_floor: float,
+             speed_mm_s: float, positions_mm: tuple[float, float]) -> MeasuredFrf:
     """G, its variance and the coherences from the cross-spectra (module docstring)."""
+    r, x, u = signals
     dt = run.sample_time
     kw = dict(fs=1.0 / dt, window="boxcar" if periodic else "hann", nperseg=segment, noverlap=0,
               detrend="constant", scaling="spectrum")
@@ -214,4 +240,4 @@ def _spectra(run: Run, r, x, u, segment: int, periodic: bool, n_averages: int, e
     g, variance = np.where(bad, np.nan, g), np.where(bad, np.nan, variance)
     coh_rx, coh_ru = np.where(bad, 0.0, coh_rx), np.where(bad, 0.0, coh_ru)
     return MeasuredFrf(run.file, f, g, variance, coh_rx, coh_ru, excited & ~bad, n_averages, periodic, dt,
-                       speed_mm_s)
+                       speed_mm_s, positions_mm)

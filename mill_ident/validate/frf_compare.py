@@ -13,10 +13,20 @@ The statistics and their null distributions (the model correct, the measurement'
 circular complex Gaussian and independent between frequencies: the DFT bins of whole periods,
 or every second bin of Hann segments):
 
-- **delay**: tau from the weighted least-squares fit of the phase, phase(H) = -2 pi f tau;
-  z = |tau| / std(tau) ~ |N(0, 1)|. Fails when z > `Z_CRITICAL`.
-- **gain**: ln g as the weighted mean of ln|H|; z = |ln g| / std(ln g) ~ |N(0, 1)|; the same
-  threshold. The message gives g - 1 in percent and the K it implies (K_model g).
+- **delay**: tau from the weighted least-squares fit of the phase, phase(H) = -2 pi f tau, with
+  std(tau) from the weights. The statistic is how far |tau| lies beyond a tolerance
+  (`DELAY_TOLERANCE_SAMPLES`, 0.2 samples) in standard errors, z = (|tau| - tol) / std(tau);
+  when |tau| <= tol, P(z > `Z_CRITICAL`) <= ALPHA / 2 (tau normal). Fails when z > Z_CRITICAL.
+- **gain**: ln g as the weighted mean of ln|H|; z = (|ln g| - ln(1 + tol)) / std(ln g) with the
+  tolerance `GAIN_TOLERANCE` (1 %); the same threshold. The message gives g - 1 in percent and
+  the K it implies (K_model g).
+
+The tolerances are what a user would not act on, and what the model's own linearisation
+leaves: the measurement resolves 0.0005 samples and 0.02 % of gain on the twin's frf run,
+while the ripple (its command modulation a_n u sin th_n over a stretch that is not a whole
+number of ripple periods) moves a correct model's gain by up to ~3e-4 (noise-free twin runs,
+beyond the first-order average `frf_model.model_frf` takes out), i.e. one or two of its standard
+errors, and a drive's current loop lags by about a tenth of a 1 ms sample.
 - **mode** (the shape left once gain and delay are fitted): the misfit
   J = sum_f |H - g e^(-j 2 pi f tau)|^2 / var(H). Each term is F(2, nu) under the null (nu =
   2 (n_d - 1), the variance's degrees of freedom), so J is approximated by c chi^2(m) with the
@@ -49,6 +59,9 @@ from .frf_model import model_frf
 ALPHA = 1e-3
 #: Two-sided normal quantile of `ALPHA`: the delay and gain tests' threshold on z.
 Z_CRITICAL = float(stats.norm.isf(ALPHA / 2))
+#: A delay (samples) and a relative gain error (1) smaller than these pass, however well resolved.
+DELAY_TOLERANCE_SAMPLES = 0.2
+GAIN_TOLERANCE = 0.01
 #: Coherence (r -> x and r -> u) a frequency needs to be compared.
 COHERENCE_MIN = 0.9
 #: Fewest frequencies in the band for the comparison to run (the mode fit has 5 parameters).
@@ -121,13 +134,13 @@ class FrfComparison:
         return f"{self.f_hz[0]:.3g}-{self.f_hz[-1]:.3g} Hz"
 
     def _delay_finding(self) -> Finding:
-        z = abs(self.delay_s) / self.delay_std_s
-        samples, ms = self.delay_samples, 1e3 * self.delay_s
+        samples, ms, std = self.delay_samples, 1e3 * self.delay_s, self.delay_std_s / self.sample_time_s
+        z = (abs(samples) - DELAY_TOLERANCE_SAMPLES) / std
         q = (Quantity("delay", samples, "samples"), Quantity("delay", ms, "ms"),
-             Quantity("delay std", self.delay_std_s / self.sample_time_s, "samples"))
+             Quantity("delay std", std, "samples"), Quantity("delay tolerance", DELAY_TOLERANCE_SAMPLES, "samples"))
         if z <= Z_CRITICAL:
-            message = f"no delay beyond the model's: {samples:+.3f} ± {self.delay_std_s / self.sample_time_s:.3f} " \
-                      f"samples over {self._band()}"
+            message = f"no delay beyond the model's: {samples:+.3f} ± {std:.3f} samples over {self._band()} " \
+                      f"(tolerance {DELAY_TOLERANCE_SAMPLES:g})"
         elif samples > 0:
             message = f"the drive applies the command {samples:.1f} sample{'s' if abs(samples) >= 1.05 else ''} " \
                       f"({ms:.1f} ms) late"
@@ -137,13 +150,15 @@ class FrfComparison:
         return Finding("frf.delay", self.run, z, Z_CRITICAL, z <= Z_CRITICAL, message, q)
 
     def _gain_finding(self) -> Finding:
-        z = abs(math.log(self.gain)) / (self.gain_std / self.gain)
+        z = (abs(math.log(self.gain)) - math.log1p(GAIN_TOLERANCE)) / (self.gain_std / self.gain)
         percent = 100 * (self.gain - 1)
-        q = [Quantity("gain error", percent, "%"), Quantity("gain error std", 100 * self.gain_std, "%")]
+        q = [Quantity("gain error", percent, "%"), Quantity("gain error std", 100 * self.gain_std, "%"),
+             Quantity("gain tolerance", 100 * GAIN_TOLERANCE, "%")]
         if math.isfinite(self.model_K):
             q.append(Quantity("K implied", self.model_K * self.gain, "mm/(s^2 V)"))
         if z <= Z_CRITICAL:
-            message = f"the gain matches the model's: {percent:+.2f} ± {100 * self.gain_std:.2f} % over {self._band()}"
+            message = f"the gain matches the model's: {percent:+.2f} ± {100 * self.gain_std:.2f} % over " \
+                      f"{self._band()} (tolerance {100 * GAIN_TOLERANCE:g} %)"
         else:
             side = "above" if percent > 0 else "below"
             implied = (f": the data imply K = {self.model_K * self.gain:.4g} mm/(s^2 V) against the model's "
@@ -209,8 +224,9 @@ def compare_frf(measured: MeasuredFrf, model: Params | np.ndarray, *, coherence_
                 alpha: float = ALPHA) -> FrfComparison:
     """The measured response against the model's (module docstring).
 
-    model: the identified parameters (its `frf_model.model_frf` at the measured jog's speed), or
-    its response (mm/V, complex) on ``measured.f_hz``. coherence_min: 1, the band's floor.
+    model: the identified parameters (its `frf_model.model_frf` at the measured jog's speed, with
+    the ripple averaged over the positions it crossed), or its response (mm/V, complex) on
+    ``measured.f_hz``. coherence_min: 1, the band's floor.
     """
     if not 0 < coherence_min < 1:
         raise StageError(f"coherence_min must lie in (0, 1), got {coherence_min!r}")
@@ -218,7 +234,8 @@ def compare_frf(measured: MeasuredFrf, model: Params | np.ndarray, *, coherence_
     if measured.reason is not None:
         return _not_run(measured, measured.reason, model_K)
     if isinstance(model, Params):
-        g_model = model_frf(model, measured.f_hz, measured.sample_time_s, measured.speed_mm_s)
+        g_model = model_frf(model, measured.f_hz, measured.sample_time_s, measured.speed_mm_s,
+                            positions_mm=measured.crossed_positions_mm())
     else:
         g_model = np.asarray(model, dtype=complex)
         if g_model.shape != measured.f_hz.shape:
