@@ -34,3 +34,17 @@ def twin_frf_run(seed: int, effects: UnmodelledEffects = UnmodelledEffects(), *,
         out = write_campaign(Path(folder or tmp) / f"frf-{seed}", {"name": "frf",
                              "encoder_resolution": cfg.encoder_resolution}, [({**entry, "file": "frf.h5"}, cols)])
         return load_campaign(out).runs[0]
+
+
+def twin_run(seed: int, kind: str, effects: UnmodelledEffects = UnmodelledEffects(), *,
+             truth: Params | None = None, **config) -> Run:
+    """Another run of the thesis-x twin (``kind``: "tracking", "step", ...), written and loaded like `twin_frf_run`."""
+    preset_truth, cfg = preset("thesis-x")
+    truth = preset_truth if truth is None else truth
+    cfg = replace(cfg, effects=effects, **config)
+    rig = perturbed_compensator(truth, cfg.compensator_error, run_stream(seed, "rig_compensator"))
+    entry, cols = getattr(ex, f"{kind}_run")(truth, cfg, run_stream(seed, kind), rig)
+    with tempfile.TemporaryDirectory() as tmp:
+        out = write_campaign(Path(tmp) / f"{kind}-{seed}", {"name": kind,
+                             "encoder_resolution": cfg.encoder_resolution}, [({**entry, "file": f"{kind}.h5"}, cols)])
+        return load_campaign(out).runs[0]

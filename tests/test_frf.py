@@ -21,7 +21,7 @@ from scipy import stats
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "experiments"))
 from frf_data import frf_run  # noqa: E402
-from frf_twin import twin_frf_run  # noqa: E402
+from frf_twin import twin_frf_run, twin_run  # noqa: E402
 
 from mill_ident.errors import StageError  # noqa: E402
 from mill_ident.twin.effects import UnmodelledEffects  # noqa: E402
@@ -30,6 +30,8 @@ from mill_ident.validate.frf import measure_frf  # noqa: E402
 from mill_ident.validate.frf_compare import (DELAY_TOLERANCE_SAMPLES, Z_CRITICAL, compare_frf,  # noqa: E402
                                              misfit_threshold)
 from mill_ident.validate.frf_model import friction_slope_V_s_per_mm, model_frf  # noqa: E402
+from mill_ident.validate.frf_point import compare_tracking_point, tracking_frequency_hz  # noqa: E402
+from mill_ident.validate.replay import replay_run  # noqa: E402
 
 TRUTH, _ = preset("thesis-x")
 T = 1e-3
@@ -212,3 +214,33 @@ def test_bad_input_is_an_error_naming_what_was_expected(correct):
         measure_frf(run, period_s=-1.0)
     with pytest.raises(StageError, match="coherence_min"):
         compare_frf(correct[0], TRUTH, coherence_min=1.5)
+
+
+# --- the tracking run at its one frequency ------------------------------------------------------
+
+@pytest.fixture(scope="module")
+def tracking():
+    """The matching twin's tracking run, seed 0 (5 mm at 0.4 Hz, compensation from 25 s)."""
+    return twin_run(0, "tracking")
+
+
+def test_the_tracking_run_at_its_frequency_matches_a_correct_model(tracking):
+    """Before and after the compensation switch, within the 2 % tolerance (measured 0.0 % and 0.0 %)."""
+    assert tracking_frequency_hz(tracking) == pytest.approx(0.4, abs=1e-9)
+    points = compare_tracking_point(tracking, replay_run(tracking, TRUTH))
+    assert [p.span for p in points] == ["before compensation", "after compensation"]
+    for point in points:
+        finding = point.finding()
+        assert finding.passed is True and finding.test == "frf.tracking"
+        assert abs(point.ratio - 1) < 0.005 and point.noise_dof == 2 * (9 - 1)
+
+
+def test_the_tracking_run_at_its_frequency_sees_a_wrong_k(tracking):
+    """The model's K 10 % low: at 0.4 Hz mostly friction, so the ratio moves by only ~3.3 % (0.9 % gain,
+    1.8 deg), still beyond the tolerance; a delay of one sample moves it by 0.14 deg and is not seen."""
+    model = TRUTH.with_(motor=replace(TRUTH.motor, K=TRUTH.motor.K / 1.1))
+    findings = [p.finding() for p in compare_tracking_point(tracking, replay_run(tracking, model))]
+    assert [f.passed for f in findings] == [False, False]
+    assert "differs from the replay's by more than 2 %" in findings[1].message
+    delayed = twin_run(0, "tracking", DELAY)
+    assert all(p.finding().passed for p in compare_tracking_point(delayed, replay_run(delayed, TRUTH)))
