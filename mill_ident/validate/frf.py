@@ -39,6 +39,14 @@ deviation G_hat - G circular complex Gaussian (then |G_hat - G|^2 / var_hat ~ F(
 which `compare_frf` uses), the plant linear about the jog, and no leakage (exact for the
 periodic segments; the Hann window's leakage is neglected). The noise's own correlation with
 U_k adds a bias of order 1/n_d of var(G), neglected.
+
+What is not stationary noise makes the variance an upper bound: the transient a noise-driven
+state leaves at each segment's edges, and deterministic terms off the excitation's grid (the
+ripple's sidebands at f +- n v/P) scatter the per-segment spectra, but their sum over
+consecutive segments telescopes or cancels, so G's mean error shrinks faster than 1/n_d. On
+the thesis-x twin's frf run the observed E|G - G_true|^2 is 0.07 of the reported variance at
+1-5 Hz, 0.27 at 20-50 Hz and 0.92-0.99 from 100 Hz up (20 seeds,
+experiments/frf_false_alarms.txt): the tests built on it are conservative at low frequency.
 """
 
 from __future__ import annotations
