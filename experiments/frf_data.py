@@ -16,7 +16,8 @@ The rig's defects are made after the simulation, each as an exact statement abou
   + w^2) (bilinear, prewarped at w). The loop itself closed on the true x, which does not change
   what S_rx / S_ru estimates (u and r are unchanged).
 
-Run as a script it prints nothing; `experiments/frf_false_alarms.py` and tests/test_frf.py use it.
+Run as a script it prints nothing; tests/test_frf.py reads its non-periodic run for the Welch path
+(the twin logs periodic multisines only).
 """
 
 from __future__ import annotations

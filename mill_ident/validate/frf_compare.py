@@ -21,24 +21,26 @@ or every second bin of Hann segments):
   tolerance `GAIN_TOLERANCE` (1 %); the same threshold. The message gives g - 1 in percent and
   the K it implies (K_model g).
 
-The tolerances are what a user would not act on, and what the model's own linearisation
-leaves: the measurement resolves 0.0005 samples and 0.02 % of gain on the twin's frf run,
-while the ripple (its command modulation a_n u sin th_n over a stretch that is not a whole
-number of ripple periods) moves a correct model's gain by up to ~3e-4 (noise-free twin runs,
-beyond the first-order average `frf_model.model_frf` takes out), i.e. one or two of its standard
-errors, and a drive's current loop lags by about a tenth of a 1 ms sample.
 - **mode** (the shape left once gain and delay are fitted): the misfit
   J = sum_f |H - g e^(-j 2 pi f tau)|^2 / var(H). Each term is F(2, nu) under the null (nu =
   2 (n_d - 1), the variance's degrees of freedom), so J is approximated by c chi^2(m) with the
   mean and variance of the sum of n - 1 such terms (Satterthwaite; the two fitted parameters
   take one complex degree of freedom). Fails when J exceeds its 1 - `ALPHA` quantile; then
   M is fitted (scipy.optimize.least_squares, started from the best points of a grid over w and
-  zeta, on which H is linear in p) and, when it
-  brings J under its own threshold (n - 5/2 terms), the finding names the mode; else it says
-  the difference is none of the three. When a mode is found, gain and delay are read from the
-  fit with the mode.
+  zeta, on which H is linear in p) and, when it brings J under its own threshold (n - 5/2
+  terms), the finding names the mode; else it says the difference is none of the three. When a
+  mode is found, gain and delay are read from the fit with the mode.
 
-Each test has size `ALPHA` (1e-3); the three together at most 0.3 % (Bonferroni).
+Each test has size `ALPHA` (1e-3); the three together at most 0.3 % (Bonferroni). Since the
+measured variance is an upper bound at low frequency (`frf` module docstring), the sizes are
+upper bounds too.
+
+The tolerances are what a user would not act on, and what the model's own linearisation
+leaves: the measurement resolves 0.0005 samples and 0.02 % of gain on the twin's frf run,
+while the ripple (its command modulation a_n u sin th_n over a stretch that is not a whole
+number of ripple periods) moves a correct model's gain by up to ~3e-4 (noise-free twin runs,
+beyond the first-order average `frf_model.model_frf` takes out), i.e. one or two of its standard
+errors, and a drive's current loop lags by about a tenth of a 1 ms sample.
 """
 
 from __future__ import annotations
