@@ -1,7 +1,7 @@
 """False alarms and detections of the FRF comparison (validate/frf_compare.py) over 20 seeds.
 
 Rigs: the thesis-x twin's frf run (twin/experiments.frf_run, loaded as a campaign:
-experiments/frf_twin.py) with the twin's unmodelled effects (twin/effects.py); the model
+tests/frf_twin.py) with the twin's unmodelled effects (twin/effects.py); the model
 compared is always the truth, except the gain row, where the model's K is the truth's / 1.1:
 
 - matching: the twin as the model has it; noisy: 5x the process noise (0.01 V) and a slow drift
@@ -24,7 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 from frf_twin import twin_frf_run  # noqa: E402
 
 from mill_ident.twin.effects import UnmodelledEffects as Effects  # noqa: E402

@@ -1,25 +1,22 @@
 """The measured frequency response and what its difference from the model's means (validate/frf*.py, issue 22).
 
 Each check reads one frf run of the thesis-x twin (twin/experiments.frf_run through
-experiments/frf_twin.py, written and loaded as a campaign: a 10 mm/s jog under the rig's PID
+tests/frf_twin.py, written and loaded as a campaign: a 10 mm/s jog under the rig's PID
 with a 1 s multisine of 1-200 Hz in r, 10 periods after 1 s of settling, process noise 0.002 V,
 encoder 2e-5 mm, 1 ms), with the twin's unmodelled effects (twin/effects.py) where a defect is
 wanted, and compares it with the truth's own model (the fit is not under test). The Welch path
-reads a non-periodic stand-in run (experiments/frf_data.py).
+reads a non-periodic stand-in run (tests/frf_data.py).
 """
 
 from __future__ import annotations
 
 import math
-import sys
 from dataclasses import replace
-from pathlib import Path
 
 import numpy as np
 import pytest
 from scipy import stats
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "experiments"))
 from frf_data import frf_run  # noqa: E402
 from frf_twin import twin_frf_run, twin_run  # noqa: E402
 
