@@ -154,16 +154,6 @@ def _segment_samples(run: Run, period_s: float | None, nperseg: int | None, dt: 
     return 0, False
 
 
-def _window(run: Run, transient_s: float, segment: int) -> tuple[slice, int]:
-    """Samples analysed: after the transient, a whole number of segments ending at the run's end."""
-    n = run.n_samples - 1  # differenced
-    start = int(math.ceil(transient_s / run.sample_time - 1e-6))
-    if segment == 0:  # Welch default: 8 segments, a power of two
-        segment = max(16, 2 ** int(math.floor(math.log2(max((n - start) / 8, 1)))))
-    count = (n - start) // segment
-    return slice(n - count * segment, n), segment
-
-
 def _window(run: Run, start_s: float, segment: int) -> tuple[slice, int]:
     """Samples analysed: whole segments from ``start_s`` (s after t[0]), from sample 1 at the earliest
     (the difference y[k] - y[k-1] needs the sample before)."""
