@@ -1,0 +1,422 @@
+"""Effects along the stroke: does the steady friction depend on position (issue 22, item 3)?
+
+model.md takes the friction map F_ss(v) (eq. 37) and the offset as the same everywhere on the
+stroke; only the force ripple (eq. 16-17) depends on x. A guideway preloaded unevenly scales the
+dry friction with position, a cable or an incline adds a force that depends on position. The
+``static`` runs (constant-speed jogs at many speeds, each over its own stretch of the stroke) can
+test both.
+
+The data: one number per static run
+-----------------------------------
+On each run's steady window (`identify._steady.find_steady_window`, the static stage's settings)
+and over whole ripple periods of it (`mean_over_periods`, as the static stage averages), the
+force the model leaves over (V)::
+
+    e_i = mean(u - f_r(x, u)) - F_ss(v_i) - offset                      (eq. 16-17, 37)
+
+with v_i the window's encoder speed. These are the static map's residuals at the identified
+parameters. The runs are independent experiments, so the e_i are independent; the samples
+within one run are not (closed-loop process noise, a slow drift), which is why the test works
+on the run means: a between-run test needs no model of the noise's colour.
+
+The regression (linearised joint refit)
+---------------------------------------
+With xi the position scaled to [-1, 1] over the stroke the windows cover, and P_k the Legendre
+polynomials::
+
+    e_i = J_i . dtheta + sum_k c_k <sign(v) g(v_i) P_k(xi)>_i + sum_k p_k <P_k(xi)>_i + eps_i
+
+- J_i = dF_ss(v_i)/dtheta: the map's own parameters (a0, a1, v0, a2, a3, and the richer forms'
+  ones), refitted with the position terms because the static stage absorbed part of any
+  position effect into them (linearised, iterated: Gauss-Newton);
+- c(x) = sum_k c_k P_k, k = 1..d: the relative change of the dry friction g(v) = a0 + a1
+  e^(-(v/v0)^2) with position (preload), which flips sign with the direction of travel;
+- p(x) = sum_k p_k P_k: a force that depends on position only (V; a cable, gravity on an
+  incline);
+- <.>_i: the mean over the samples averaged in run i (exact for a model linear in the terms).
+
+P_0 is left out of both: a constant scaling of g is a0 and a1, a constant force the offset,
+which the map cannot tell from a0 and a3 (model.md). The degree d is the largest, up to
+``max_degree``, whose shortest feature (2 S / d over the covered span S) is longer than
+``min_wavelength_periods`` ripple periods, so the ripple's own harmonics stay out, and that
+leaves ``min_dof`` residual degrees of freedom.
+
+The tests
+---------
+Each family (dry-friction scaling, position force) by the partial F-test of the full model
+against the model without that family::
+
+    F = ((RSS_without - RSS_full) / q) / (RSS_full / (n - r))       ~ F(q, n - r) under H0
+
+(q the terms dropped, r the full model's rank, n the runs). A family fails when F exceeds the
+(1 - ``alpha``) quantile. Its size: the fitted c(x) (or p(x)) on a grid over the covered span,
+reported as its half-range (max - min) / 2 -- "the dry friction changes by +-35 %" -- with the
+positions of its extremes.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+from typing import Sequence
+
+import numpy as np
+from numpy.polynomial import legendre
+from scipy import stats
+
+from ..errors import StageError
+from ..identify._settings import CheckedSettings, setting
+from ..identify._steady import SteadySettings, find_steady_window, whole_period_slice
+from ..model.params import FrictionParams, Params
+from .adequacy import Finding, Quantity
+
+TEST_DRY = "stroke.dry_friction"
+TEST_FORCE = "stroke.position_force"
+#: The friction-map parameters the refit may move (those present in the map), in this order.
+MAP_PARAMETERS = ("a0", "a1", "v0", "a2", "a3", "a0_neg", "a1_neg", "v0_neg", "a2_neg", "delta")
+_GAUSS_NEWTON_STEPS = 4
+
+
+@dataclass(frozen=True)
+class StrokeSettings(CheckedSettings):
+    """Settings of the stroke test (module docstring).
+
+    steady: the steady window of each static run (the static stage's `SteadySettings`).
+    max_degree: highest Legendre order of c(x) and p(x).
+    min_wavelength_periods: shortest feature the basis may draw, in ripple periods (2 S / d).
+    period_mm: the ripple period to use when ``params`` has no ripple, mm.
+    min_runs: fewest usable static runs (both directions) for the test to run.
+    min_dof: fewest residual degrees of freedom the full model must leave.
+    alpha: size of each partial F-test.
+    grid_points: points of the grid over the covered span where c(x), p(x) are evaluated.
+    """
+
+    steady: SteadySettings = setting(SteadySettings(), "type", kind=SteadySettings)
+    max_degree: int = setting(3, "int", minimum=1, maximum=8)
+    min_wavelength_periods: float = setting(3.0, "float", minimum=0.0)
+    period_mm: float = setting(31.93, "float", minimum=0.0, strict_minimum=True)
+    min_runs: int = setting(8, "int", minimum=4)
+    min_dof: int = setting(4, "int", minimum=1)
+    alpha: float = setting(0.001, "float", minimum=0.0, maximum=0.5, strict_minimum=True)
+    grid_points: int = setting(201, "int", minimum=3)
+
+
+@dataclass(frozen=True)
+class StrokeRun:
+    """One static run's contribution: its steady part's speed, where it was, what is left over.
+
+    speed_mm_s: encoder speed of the window. x_from_mm, x_to_mm: the stretch averaged over.
+    residual_V: e_i (module docstring) at the identified parameters. dry_friction_V: g(v_i).
+    n_averaged: samples averaged.
+    """
+
+    file: str
+    speed_mm_s: float
+    x_from_mm: float
+    x_to_mm: float
+    residual_V: float
+    dry_friction_V: float
+    n_averaged: int
+
+
+@dataclass(frozen=True)
+class PositionTerm:
+    """One family's fit and test: the dry-friction scaling c(x) (unit "%": of g) or the force p(x) (V).
+
+    f_statistic, threshold: the partial F and its (1 - alpha) quantile; p_value; dof: (q, n - r).
+    half_range: (max - min) / 2 of the fitted curve over the covered span, in ``unit``.
+    x_lowest_mm, x_highest_mm: where the curve is lowest and highest. curve: its values on
+    `StrokeFriction.grid_mm`, in ``unit``.
+    """
+
+    f_statistic: float
+    threshold: float
+    p_value: float
+    dof: tuple[int, int]
+    half_range: float
+    unit: str
+    x_lowest_mm: float
+    x_highest_mm: float
+    curve: np.ndarray
+
+    @property
+    def significant(self) -> bool:
+        return self.f_statistic > self.threshold
+
+
+@dataclass(frozen=True)
+class StrokeFriction:
+    """The stroke test's result (module docstring).
+
+    ran: False when the data cannot test it, ``reason`` says why (then every other field but
+    ``runs`` is empty). runs: the static runs used. skipped: (file, reason) of those left out.
+    span_mm: (from, to) of the stroke the windows cover. degree: the Legendre degree d used.
+    grid_mm: positions where the curves are evaluated. dry: the dry-friction scaling's
+    `PositionTerm` (half_range in % of g). force: the position force's (V). coulomb_V: a0 of
+    the refitted map (V), the scale of ``force`` in the message. residual_std_V: standard
+    deviation of the full model's residuals e_i (V, on n - r degrees of freedom).
+    """
+
+    ran: bool
+    reason: str
+    runs: tuple[StrokeRun, ...]
+    skipped: tuple[tuple[str, str], ...] = ()
+    span_mm: tuple[float, float] = (math.nan, math.nan)
+    degree: int = 0
+    grid_mm: np.ndarray = field(default_factory=lambda: np.empty(0))
+    dry: PositionTerm | None = None
+    force: PositionTerm | None = None
+    coulomb_V: float = math.nan
+    residual_std_V: float = math.nan
+
+    def findings(self) -> tuple[Finding, ...]:
+        """One `Finding` per family: ``stroke.dry_friction`` and ``stroke.position_force``."""
+        if not self.ran or self.dry is None or self.force is None:
+            return tuple(Finding(test, None, math.nan, math.nan, None, self.reason)
+                         for test in (TEST_DRY, TEST_FORCE))
+        return (_dry_finding(self), _force_finding(self))
+
+
+# --- the run means ----------------------------------------------------------------------------
+
+def stroke_run(run, params: Params, settings: StrokeSettings) -> tuple[StrokeRun, np.ndarray]:
+    """The run's `StrokeRun` and the positions (mm) of the samples averaged; StageError when the
+    run has no steady window."""
+    name = run.label or run.file or "static run"
+    commanded = None if run.speed is None else float(run.speed)
+    window = find_steady_window(run.t, run.x, settings.steady, name=name, commanded_speed=commanded)
+    x = np.asarray(run.x, dtype=float)
+    u = np.asarray(run.u, dtype=float)
+    ripple = params.ripple
+    compensated = u - ripple.force(x, u) if ripple is not None else u
+    period = ripple.period if ripple is not None else settings.period_mm
+    sl, _ = whole_period_slice(x, window.start, window.stop, period)
+    speed = window.speed_mm_s
+    offset = params.motor.offset if params.motor is not None else 0.0
+    residual = float(np.mean(compensated[sl])) - float(params.friction.steady_state(np.array([speed]))[0]) - offset
+    dry = float(params.friction.stribeck(np.array([speed]))[0])
+    xs = x[sl]
+    return (StrokeRun(file=run.file, speed_mm_s=float(speed), x_from_mm=float(xs[0]), x_to_mm=float(xs[-1]),
+                      residual_V=residual, dry_friction_V=dry, n_averaged=int(xs.size)), xs)
+
+
+# --- the regression ---------------------------------------------------------------------------
+
+def legendre_means(positions: Sequence[np.ndarray], span_mm: tuple[float, float], degree: int) -> np.ndarray:
+    """<P_k(xi)>_i, k = 1..degree: the mean over each run's positions (mm) of the Legendre
+    polynomials of xi = 2 (x - from) / (to - from) - 1. Shape (runs, degree)."""
+    lo, hi = span_mm
+    out = np.empty((len(positions), degree))
+    for i, xs in enumerate(positions):
+        xi = 2.0 * (np.asarray(xs, dtype=float) - lo) / (hi - lo) - 1.0
+        basis = legendre.legvander(xi, degree)[:, 1:]
+        out[i] = basis.mean(axis=0)
+    return out
+
+
+def map_jacobian(friction: FrictionParams, speed_mm_s: np.ndarray) -> tuple[np.ndarray, tuple[str, ...]]:
+    """dF_ss(v)/dtheta (V per unit of each parameter) at ``speed_mm_s`` by central differences,
+    over the map's parameters present (`MAP_PARAMETERS`, None ones left out). Shape (runs, params)."""
+    speed = np.asarray(speed_mm_s, dtype=float)
+    present = tuple(n for n in MAP_PARAMETERS if getattr(friction, n) is not None)
+    columns = []
+    for name in present:
+        value = float(getattr(friction, name))
+        step = 1e-6 * max(abs(value), 1e-3)
+        up = replace(friction, **{name: value + step}).steady_state(speed)
+        down = replace(friction, **{name: value - step}).steady_state(speed)
+        columns.append((up - down) / (2.0 * step))
+    return np.column_stack(columns), present
+
+
+def _rss(y: np.ndarray, design: np.ndarray) -> tuple[float, int, np.ndarray]:
+    """Least squares of y on design: (RSS, rank, coefficients)."""
+    coef, _, rank, _ = np.linalg.lstsq(design, y, rcond=None)
+    resid = y - design @ coef
+    return float(resid @ resid), int(rank), coef
+
+
+@dataclass(frozen=True)
+class _Design:
+    """The regression of the run means: y, the map's Jacobian, the two families' columns."""
+
+    y: np.ndarray
+    nuisance: np.ndarray
+    dry: np.ndarray
+    force: np.ndarray
+
+    @property
+    def full(self) -> np.ndarray:
+        return np.hstack([self.nuisance, self.dry, self.force])
+
+
+def _design(runs: Sequence[StrokeRun], positions: Sequence[np.ndarray], friction: FrictionParams,
+            base: FrictionParams, span_mm: tuple[float, float], degree: int) -> tuple[_Design, tuple[str, ...]]:
+    """The design at the map ``friction`` (the refit's current point); y are the run means'
+    residuals at it, the runs' data taken from ``runs`` (computed at ``base``)."""
+    speed = np.array([r.speed_mm_s for r in runs])
+    means = np.array([r.residual_V for r in runs]) + base.steady_state(speed)  # mean(u - f_r) - offset
+    y = means - friction.steady_state(speed)
+    jac, names_ = map_jacobian(friction, speed)
+    basis = legendre_means(positions, span_mm, degree)
+    dry = (np.sign(speed) * friction.stribeck(speed))[:, None] * basis
+    return _Design(y, jac, dry, basis), names_
+
+
+def refit(runs: Sequence[StrokeRun], positions: Sequence[np.ndarray], friction: FrictionParams,
+          span_mm: tuple[float, float], degree: int) -> tuple[_Design, FrictionParams, np.ndarray]:
+    """Gauss-Newton refit of the map's parameters with both position families (module docstring).
+
+    Returns the design at the refitted map, the refitted map and the families' coefficients
+    (c_1..c_d, then p_1..p_d)."""
+    current = friction
+    for _ in range(_GAUSS_NEWTON_STEPS):
+        design, names_ = _design(runs, positions, current, friction, span_mm, degree)
+        _, _, coef = _rss(design.y, design.full)
+        step = coef[:len(names_)]
+        current = replace(current, **{n: float(getattr(current, n)) + float(s) for n, s in zip(names_, step)})
+    design, names_ = _design(runs, positions, current, friction, span_mm, degree)
+    _, _, coef = _rss(design.y, design.full)
+    return design, current, coef[len(names_):]
+
+
+def partial_f(design: _Design, family: str, alpha: float) -> tuple[float, float, float, tuple[int, int]]:
+    """Partial F-test of ``family`` ("dry" or "force"): (F, threshold, p-value, (q, n - r))."""
+    other = design.force if family == "dry" else design.dry
+    rss_full, rank_full, _ = _rss(design.y, design.full)
+    rss_without, rank_without, _ = _rss(design.y, np.hstack([design.nuisance, other]))
+    q = rank_full - rank_without
+    dof = design.y.size - rank_full
+    if q <= 0 or dof <= 0:
+        return math.nan, math.nan, math.nan, (q, dof)
+    f = ((rss_without - rss_full) / q) / max(rss_full / dof, np.finfo(float).tiny)
+    return float(f), float(stats.f.ppf(1.0 - alpha, q, dof)), float(stats.f.sf(f, q, dof)), (q, dof)
+
+
+def _term(design: _Design, family: str, coef: np.ndarray, grid_mm: np.ndarray, span_mm: tuple[float, float],
+          scale: float, unit: str, alpha: float) -> PositionTerm:
+    """The family's `PositionTerm`: its test and its curve on the grid, times ``scale`` (to ``unit``)."""
+    f, threshold, p_value, dof = partial_f(design, family, alpha)
+    lo, hi = span_mm
+    xi = 2.0 * (grid_mm - lo) / (hi - lo) - 1.0
+    curve = scale * (legendre.legvander(xi, coef.size)[:, 1:] @ coef)
+    return PositionTerm(f_statistic=f, threshold=threshold, p_value=p_value, dof=dof,
+                        half_range=float(0.5 * (curve.max() - curve.min())), unit=unit,
+                        x_lowest_mm=float(grid_mm[int(np.argmin(curve))]),
+                        x_highest_mm=float(grid_mm[int(np.argmax(curve))]), curve=curve)
+
+
+# --- the test ---------------------------------------------------------------------------------
+
+def stroke_friction(campaign, params: Params, settings: StrokeSettings = StrokeSettings()) -> StrokeFriction:
+    """Does the steady friction depend on position along the stroke? (module docstring).
+
+    campaign: a `Campaign` or a sequence of `Run` (its ``static`` runs are used). params: the
+    identified parameters (friction map, ripple, offset). Returns a `StrokeFriction`; one that
+    did not run (too few static runs, too little stroke covered, no friction map) says why.
+    """
+    if not isinstance(settings, StrokeSettings):
+        raise StageError(f"stroke test: settings must be a StrokeSettings, got {type(settings).__name__}")
+    if not isinstance(params, Params):
+        raise StageError(f"stroke test: params must be a Params, got {type(params).__name__}")
+    all_runs = tuple(getattr(campaign, "runs", campaign))
+    if params.friction is None:
+        return StrokeFriction(False, "the parameters have no friction map (static stage) to test", ())
+    used, positions, skipped = _usable_runs(all_runs, params, settings)
+    reason = _not_testable(used, positions, params, settings)
+    if reason:
+        return StrokeFriction(False, reason, tuple(used), tuple(skipped))
+    span = (float(min(p.min() for p in positions)), float(max(p.max() for p in positions)))
+    n_map = map_jacobian(params.friction, np.array([r.speed_mm_s for r in used]))[0].shape[1]
+    degree = _degree(span, len(used), n_map, params, settings)
+    if degree < 1:
+        return StrokeFriction(False, f"too little stroke or too few runs to fit a position trend: the static "
+                              f"runs cover {span[0]:.0f}..{span[1]:.0f} mm with {len(used)} runs",
+                              tuple(used), tuple(skipped), span)
+    design, friction, coef = refit(used, positions, params.friction, span, degree)
+    grid = np.linspace(span[0], span[1], settings.grid_points)
+    dry = _term(design, "dry", coef[:degree], grid, span, 100.0, "%", settings.alpha)
+    force = _term(design, "force", coef[degree:], grid, span, 1.0, "V", settings.alpha)
+    rss, rank, _ = _rss(design.y, design.full)
+    return StrokeFriction(True, "", tuple(used), tuple(skipped), span, degree, grid, dry, force,
+                          coulomb_V=float(friction.a0),
+                          residual_std_V=math.sqrt(rss / max(design.y.size - rank, 1)))
+
+
+def _usable_runs(runs, params: Params, settings: StrokeSettings):
+    """The static runs with a steady window: (StrokeRuns, their positions, (file, reason) skipped)."""
+    used, positions, skipped = [], [], []
+    for run in runs:
+        if run.kind != "static":
+            continue
+        try:
+            entry, xs = stroke_run(run, params, settings)
+        except StageError as exc:
+            skipped.append((run.file, str(exc)))
+            continue
+        used.append(entry)
+        positions.append(xs)
+    return used, positions, skipped
+
+
+def _not_testable(used, positions, params: Params, settings: StrokeSettings) -> str:
+    """Why the data cannot test the stroke ('' when they can)."""
+    n_pos = sum(r.speed_mm_s > 0 for r in used)
+    n_neg = sum(r.speed_mm_s < 0 for r in used)
+    if len(used) < settings.min_runs or n_pos == 0 or n_neg == 0:
+        return (f"too few static runs to test the friction along the stroke: {len(used)} usable "
+                f"({n_pos} positive, {n_neg} negative), needs {settings.min_runs} with both directions")
+    return ""
+
+
+def _degree(span_mm: tuple[float, float], n_runs: int, n_map: int, params: Params, settings: StrokeSettings) -> int:
+    """The Legendre degree d (module docstring): 2 S / d >= min_wavelength_periods P, and
+    n - n_map - 2 d >= min_dof; 0 when no d >= 1 qualifies."""
+    period = params.ripple.period if params.ripple is not None else settings.period_mm
+    length = span_mm[1] - span_mm[0]
+    by_span = settings.max_degree if settings.min_wavelength_periods == 0 else \
+        int(math.floor(2.0 * length / (settings.min_wavelength_periods * period)))
+    by_dof = (n_runs - n_map - settings.min_dof) // 2
+    return max(0, min(settings.max_degree, by_span, by_dof))
+
+
+# --- findings ---------------------------------------------------------------------------------
+
+def _span_text(result: StrokeFriction) -> str:
+    return f"{result.span_mm[0]:.0f}..{result.span_mm[1]:.0f} mm"
+
+
+def _common_quantities(result: StrokeFriction, term: PositionTerm) -> tuple[Quantity, ...]:
+    return (Quantity("F", term.f_statistic, "1"), Quantity("p_value", term.p_value, "1"),
+            Quantity("stroke_from", result.span_mm[0], "mm"), Quantity("stroke_to", result.span_mm[1], "mm"),
+            Quantity("lowest_at", term.x_lowest_mm, "mm"), Quantity("highest_at", term.x_highest_mm, "mm"),
+            Quantity("degree", result.degree, "1"), Quantity("runs", len(result.runs), "1"),
+            Quantity("residual_std", result.residual_std_V, "V"))
+
+
+def _dry_finding(result: StrokeFriction) -> Finding:
+    term = result.dry
+    if term.significant:
+        message = (f"the dry friction (Coulomb level) changes by ±{term.half_range:.0f} % over the stroke "
+                   f"({_span_text(result)}), lowest at {term.x_lowest_mm:.0f} mm, highest at "
+                   f"{term.x_highest_mm:.0f} mm")
+    else:
+        message = (f"the dry friction does not change measurably along the stroke ({_span_text(result)}; "
+                   f"fitted ±{term.half_range:.1f} %, F = {term.f_statistic:.3g} <= {term.threshold:.3g})")
+    return Finding(TEST_DRY, None, term.f_statistic, term.threshold, not term.significant, message,
+                   (Quantity("dry_friction_change", term.half_range, "%"),) + _common_quantities(result, term))
+
+
+def _force_finding(result: StrokeFriction) -> Finding:
+    term = result.force
+    relative = 100.0 * term.half_range / result.coulomb_V if result.coulomb_V > 0 else math.nan
+    if term.significant:
+        message = (f"a force that depends on position, ±{term.half_range:.3g} V ({relative:.0f} % of the "
+                   f"Coulomb level), over the stroke ({_span_text(result)}), lowest at {term.x_lowest_mm:.0f} mm, "
+                   f"highest at {term.x_highest_mm:.0f} mm")
+    else:
+        message = (f"no force that depends on position along the stroke ({_span_text(result)}; fitted "
+                   f"±{term.half_range:.2g} V, F = {term.f_statistic:.3g} <= {term.threshold:.3g})")
+    return Finding(TEST_FORCE, None, term.f_statistic, term.threshold, not term.significant, message,
+                   (Quantity("position_force", term.half_range, "V"),
+                    Quantity("position_force_relative", relative, "%")) + _common_quantities(result, term))
