@@ -6,14 +6,17 @@ full campaign), `mill_ident.fit` point-fits them (ripple, rigid, static; no inte
 `stroke_friction` tests the static runs with the fitted parameters. Cases:
 
 - matching: the preset twin, seeds 0..19 (no effect: any failed finding is a false alarm);
-- noisy: process noise 0.01 V (5x) and, when the twin has it, a slow drift, seeds 0..19;
+- noisy: process noise 0.01 V (5x) and a slow drift of 0.01 V (period 60 s, random phase per
+  run), seeds 0..19; and noisy_drift30, the same with a 0.03 V drift, as a margin;
 - coulomb 20 % / 35 %: dry friction scaled by 1 + c sin(2 pi (x - center) / 400 mm), a few seeds
   each, and one with the wave shifted (center 60 mm, wavelength 300 mm); the size found is
   compared with the true half-range of the scaling over the stroke the static runs cover.
 
-Until the twin simulates `UnmodelledEffects.coulomb_variation` (branch p4-effects), the effect is
-emulated: the static runs' logged u gets sign(v) g(v) c(x) added (what the closed loop would add,
-the effect being slow against the loop's bandwidth); the table says which ("mode").
+Until the twin simulates `UnmodelledEffects.coulomb_variation` and ``drift_V`` (branch p4-effects),
+they are emulated: the static runs' logged u gets sign(v) g(v) c(x) added, and the ripple and
+static runs' u the drift (what the closed loop adds at constant speed, both effects being slow
+against the loop's bandwidth; the open-loop rigid run is left without them); the table says which
+("mode").
 
 Campaigns and fitted params stay under /tmp/p4-stroke/calibration (reruns are cheap). Run from the
 repository root::
@@ -36,7 +39,7 @@ from mill_ident.twin import experiments as ex
 from mill_ident.twin.effects import UnmodelledEffects
 from mill_ident.twin.linear import _named, run_stream
 from mill_ident.twin.rig import perturbed_compensator
-from mill_ident.validate.stroke import stroke_friction
+from mill_ident.validate.stroke import relative_half_range, stroke_friction
 
 ROOT = Path("/tmp/p4-stroke/calibration")
 SEEDS = range(20)
@@ -63,18 +66,32 @@ def emulate(columns: dict, entry: dict, truth: mi.Params, effects: UnmodelledEff
     return {**columns, "u": np.asarray(columns["u"], dtype=float) + np.sign(speed) * g * scale}
 
 
+def emulate_drift(columns: dict, effects: UnmodelledEffects, rng: np.random.Generator) -> dict:
+    """The run's columns with the slow drift drift_V sin(2 pi t / period + phase) added to u."""
+    if effects.drift_V == 0:
+        return columns
+    t = np.asarray(columns["t"], dtype=float)
+    drift = effects.drift_V * np.sin(2 * np.pi * t / effects.drift_period_s + rng.uniform(0, 2 * np.pi))
+    return {**columns, "u": np.asarray(columns["u"], dtype=float) + drift}
+
+
 def make_runs(folder: Path, cfg, seed: int, emulated: bool) -> None:
     """Write the ripple, rigid and static runs of the twin ``cfg`` at ``seed`` to ``folder``."""
     truth, _ = mi.preset("thesis-x")
     sim_cfg = dataclasses.replace(cfg, effects=UnmodelledEffects()) if emulated else cfg
     rig = perturbed_compensator(truth, cfg.compensator_error, run_stream(seed, "rig_compensator"))
-    runs = [_named(ex.ripple_jog(truth, sim_cfg, run_stream(seed, "ripple", i), rig, i, load), ".h5")
-            for i, load in enumerate(cfg.ripple_loads)]
+    drift_rng = np.random.default_rng([seed, 22])
+    runs = []
+    for i, load in enumerate(cfg.ripple_loads):
+        entry, cols = _named(ex.ripple_jog(truth, sim_cfg, run_stream(seed, "ripple", i), rig, i, load), ".h5")
+        runs.append((entry, emulate_drift(cols, cfg.effects, drift_rng) if emulated else cols))
     runs.append(_named(ex.rigid_run(truth, sim_cfg, run_stream(seed, "rigid"), rig), ".csv"))
     for i, speed in enumerate(cfg.static_speeds):
         entry, cols = _named(ex.static_run(truth, sim_cfg, run_stream(seed, "static", i), rig, speed), ".h5")
-        if emulated and cfg.effects.coulomb_variation > 0:
-            cols = emulate(cols, entry, truth, cfg.effects)
+        if emulated:
+            cols = emulate_drift(cols, cfg.effects, drift_rng)
+            if cfg.effects.coulomb_variation > 0:
+                cols = emulate(cols, entry, truth, cfg.effects)
         runs.append((entry, cols))
     manifest = {"name": cfg.name, "axis": cfg.axis, "encoder_resolution": cfg.encoder_resolution,
                 "source": f"stroke calibration, seed {seed}"}
@@ -94,10 +111,11 @@ def fitted(case: str, cfg, seed: int, emulated: bool):
 
 
 def true_half_range_percent(effects: UnmodelledEffects, span_mm: tuple[float, float]) -> float:
-    """Half-range (%) of the true scaling c sin(...) over the covered span."""
+    """Half-range (%) of the true scaling 1 + c sin(...) about its mid-level over the covered span
+    (the test's measure, `relative_half_range`)."""
     x = np.linspace(span_mm[0], span_mm[1], 2001)
     c = effects.coulomb_variation * np.sin(2 * np.pi * (x - effects.coulomb_center_mm) / effects.coulomb_wavelength_mm)
-    return 50.0 * float(c.max() - c.min())
+    return 100.0 * relative_half_range(c)
 
 
 def true_lowest_mm(effects: UnmodelledEffects, span_mm: tuple[float, float]) -> float:
@@ -105,11 +123,11 @@ def true_lowest_mm(effects: UnmodelledEffects, span_mm: tuple[float, float]) -> 
     return float(x[np.argmin(np.sin(2 * np.pi * (x - effects.coulomb_center_mm) / effects.coulomb_wavelength_mm))])
 
 
-def cases(has_drift: bool):
+def cases():
     truth, base = mi.preset("thesis-x")
-    noisy_effects = UnmodelledEffects(drift_V=0.01) if has_drift else UnmodelledEffects()
     yield "matching", base, SEEDS
-    yield "noisy", dataclasses.replace(base, process_noise=0.01, effects=noisy_effects), SEEDS
+    for name, drift in (("noisy", 0.01), ("noisy_drift30", 0.03)):
+        yield name, dataclasses.replace(base, process_noise=0.01, effects=UnmodelledEffects(drift_V=drift)), SEEDS
     for variation in (0.20, 0.35):
         yield f"coulomb{int(variation * 100)}", dataclasses.replace(
             base, effects=UnmodelledEffects(coulomb_variation=variation)), EFFECT_SEEDS
@@ -119,15 +137,12 @@ def cases(has_drift: bool):
 
 def main() -> None:
     kernel = twin_has_coulomb_variation()
-    # the drift needs the twin's kernel too (p4-effects); without it the noisy variant is 5x noise only
-    has_drift = kernel
-    print(f"twin simulates coulomb_variation: {kernel} (else emulated on the static runs' u); "
-          f"noisy variant with drift: {has_drift}")
+    print(f"twin simulates coulomb_variation and drift_V: {kernel} (else emulated on the logged u)")
     print(f"{'case':18s} {'seed':>4s} {'dry':>5s} {'F_dry':>9s} {'size%':>6s} {'true%':>6s} {'err%':>6s} "
           f"{'low_mm':>7s} {'true_low':>8s} {'force':>5s} {'F_force':>8s} {'force_V':>8s} {'resid_mV':>8s}")
     summary = []
-    for case, cfg, seeds in cases(has_drift):
-        emulated = cfg.effects.coulomb_variation > 0 and not kernel
+    for case, cfg, seeds in cases():
+        emulated = cfg.effects.any and not kernel
         alarms, errors = 0, []
         for seed in seeds:
             t0 = time.time()

@@ -18,7 +18,7 @@ from mill_ident.campaign import load_campaign
 from mill_ident.errors import StageError
 from mill_ident.model.params import FrictionParams, load_params
 from mill_ident.validate.stroke import (TEST_DRY, TEST_FORCE, StrokeRun, StrokeSettings, legendre_means, partial_f,
-                                        refit, stroke_friction)
+                                        refit, relative_half_range, stroke_friction)
 
 REPO = Path(__file__).resolve().parents[1]
 DATASET = REPO / "datasets" / "thesis-x"
@@ -46,16 +46,16 @@ def with_dry_variation(runs, friction: FrictionParams, variation: float, wavelen
 
 
 def true_half_range_percent(variation, span_mm, wavelength_mm=400.0, center_mm=0.0):
+    """Half-range (%) of 1 + variation sin(...) about its mid-level over the span (the test's measure)."""
     x = np.linspace(span_mm[0], span_mm[1], 2001)
-    c = variation * np.sin(2 * np.pi * (x - center_mm) / wavelength_mm)
-    return 50.0 * (c.max() - c.min())
+    return 100.0 * relative_half_range(variation * np.sin(2 * np.pi * (x - center_mm) / wavelength_mm))
 
 
 def test_shipped_campaign_passes(shipped):
     campaign, params = shipped
     result = stroke_friction(campaign, params)
     assert result.ran and len(result.runs) == 20 and result.skipped == ()
-    assert result.degree == 3
+    assert result.degrees == (4, 2)  # 2 S / 4 = 93 mm >= 2.5 ripple periods; 20 - 5 - 4 - 2 = 9 dof
     # the static windows cover -107..79 mm (whole ripple periods of each steady window)
     assert result.span_mm[0] == pytest.approx(-106.6, abs=0.5) and result.span_mm[1] == pytest.approx(78.6, abs=0.5)
     dry, force = result.findings()
@@ -112,10 +112,11 @@ def test_too_few_static_runs_is_not_run(shipped):
 
 
 def test_too_little_stroke_is_not_run(shipped):
-    """A basis that may not draw features shorter than 6 ripple periods (192 mm) on a 185 mm span."""
+    """A basis that may not draw features shorter than 12 ripple periods (383 mm): on a 185 mm span
+    not even a straight line (2 S / 1 = 370 mm)."""
     campaign, params = shipped
     result = stroke_friction(campaign, params, StrokeSettings(min_wavelength_periods=12.0))
-    assert not result.ran and result.degree == 0
+    assert not result.ran and result.degrees == (0, 0)
     assert all(f.passed is None for f in result.findings())
     assert result.reason == ("too little stroke or too few runs to fit a position trend: the static runs "
                              "cover -107..79 mm with 20 runs")
@@ -156,7 +157,7 @@ def test_refit_recovers_a_known_variation_and_map():
              + basis @ p_true + noise)
     runs = [StrokeRun("r%d" % i, float(v), float(p[0]), float(p[-1]), float(m - start.steady_state(np.array([v]))[0]),
                       0.0, p.size) for i, (v, p, m) in enumerate(zip(speeds, positions, means))]
-    design, friction, coef = refit(runs, positions, start, span, 3)
+    design, friction, coef = refit(runs, positions, start, span, (3, 3))
     np.testing.assert_allclose(coef[:3], c_true, atol=2e-4)
     np.testing.assert_allclose(coef[3:], p_true, atol=2e-5)
     for name in ("a0", "a1", "v0", "a2", "a3"):
@@ -168,7 +169,23 @@ def test_refit_recovers_a_known_variation_and_map():
     null_means = truth.steady_state(speeds) + noise
     null_runs = [dataclasses.replace(r, residual_V=float(m - start.steady_state(np.array([r.speed_mm_s]))[0]))
                  for r, m in zip(runs, null_means)]
-    design, _, _ = refit(null_runs, positions, start, span, 3)
+    design, _, _ = refit(null_runs, positions, start, span, (3, 3))
     for family in ("dry", "force"):
         f, threshold, _, _ = partial_f(design, family, 0.001)
         assert f < threshold
+
+
+def test_an_offset_put_on_the_motor_does_not_change_the_size(shipped):
+    """The static stage puts an apparent offset on the motor when the map's negative side looks lighter
+    (a0 lowered, a3 = 0): the static runs cannot split it from a0 and a3, so the test (offset_known
+    False) takes it back into the map; the size is that of the golden params to 1 %."""
+    campaign, params = shipped
+    runs = with_dry_variation(campaign.runs, params.friction, 0.35)
+    moved = 0.02  # V
+    shifted = params.with_(motor=dataclasses.replace(params.motor, offset=moved),
+                           friction=dataclasses.replace(params.friction, a0=params.friction.a0 - moved, a3=0.0))
+    reference = stroke_friction(runs, params).dry.half_range
+    assert stroke_friction(runs, shifted).dry.half_range == pytest.approx(reference, rel=0.01)
+    # subtracted as known, it changes the dry level g the variation is measured against (here by 6 %)
+    as_known = stroke_friction(runs, shifted, offset_known=True).dry.half_range
+    assert abs(as_known / reference - 1.0) > 0.04

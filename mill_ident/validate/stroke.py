@@ -9,7 +9,7 @@ test both.
 The data: one number per static run
 -----------------------------------
 On each run's steady window (`identify._steady.find_steady_window`, the static stage's settings)
-and over whole ripple periods of it (`mean_over_periods`, as the static stage averages), the
+and over whole ripple periods of it (`whole_period_slice`, as the static stage averages), the
 force the model leaves over (V)::
 
     e_i = mean(u - f_r(x, u)) - F_ss(v_i) - offset                      (eq. 16-17, 37)
@@ -18,6 +18,13 @@ with v_i the window's encoder speed. These are the static map's residuals at the
 parameters. The runs are independent experiments, so the e_i are independent; the samples
 within one run are not (closed-loop process noise, a slow drift), which is why the test works
 on the run means: a between-run test needs no model of the noise's colour.
+
+The offset: the static runs cannot tell a constant offset from a0 and a3 (model.md, "An offset
+the rigid stage could not identify"), but the dry friction's scaling multiplies g = a0 + a1 e^(..),
+so the split matters here: an offset of 0.025 V wrongly put on the motor inflates a ±35 % scaling
+by 18 %. With ``offset_known`` False (the default) the test takes the offset as 0 and lets a0 and
+a3 (signed) take the constant, model.md's reading when the rigid stage could not identify it;
+with True (the rigid runs moved both ways) the params' offset is subtracted.
 
 The regression (linearised joint refit)
 ---------------------------------------
@@ -28,18 +35,18 @@ polynomials::
 
 - J_i = dF_ss(v_i)/dtheta: the map's own parameters (a0, a1, v0, a2, a3, and the richer forms'
   ones), refitted with the position terms because the static stage absorbed part of any
-  position effect into them (linearised, iterated: Gauss-Newton);
-- c(x) = sum_k c_k P_k, k = 1..d: the relative change of the dry friction g(v) = a0 + a1
+  position effect into them (linearised and iterated: Gauss-Newton, g and J at the current map);
+- c(x) = sum_k c_k P_k, k = 1..d_c: the relative change of the dry friction g(v) = a0 + a1
   e^(-(v/v0)^2) with position (preload), which flips sign with the direction of travel;
-- p(x) = sum_k p_k P_k: a force that depends on position only (V; a cable, gravity on an
-  incline);
+- p(x) = sum_k p_k P_k, k = 1..d_p: a force that depends on position only (V; a cable, gravity
+  on an incline); smoother by default (d_p <= 2) than c, so that what c cannot draw of a
+  dry-friction wave does not turn into a position force;
 - <.>_i: the mean over the samples averaged in run i (exact for a model linear in the terms).
 
-P_0 is left out of both: a constant scaling of g is a0 and a1, a constant force the offset,
-which the map cannot tell from a0 and a3 (model.md). The degree d is the largest, up to
-``max_degree``, whose shortest feature (2 S / d over the covered span S) is longer than
-``min_wavelength_periods`` ripple periods, so the ripple's own harmonics stay out, and that
-leaves ``min_dof`` residual degrees of freedom.
+P_0 is left out of both: a constant scaling of g is a0 and a1, a constant force the offset.
+The degrees are the largest, up to ``dry_degree`` and ``force_degree``, whose shortest feature
+(2 S / d over the covered span S) is longer than ``min_wavelength_periods`` ripple periods, so
+the ripple's own harmonics stay out, and that leave ``min_dof`` residual degrees of freedom.
 
 The tests
 ---------
@@ -49,9 +56,10 @@ against the model without that family::
     F = ((RSS_without - RSS_full) / q) / (RSS_full / (n - r))       ~ F(q, n - r) under H0
 
 (q the terms dropped, r the full model's rank, n the runs). A family fails when F exceeds the
-(1 - ``alpha``) quantile. Its size: the fitted c(x) (or p(x)) on a grid over the covered span,
-reported as its half-range (max - min) / 2 -- "the dry friction changes by +-35 %" -- with the
-positions of its extremes.
+(1 - ``alpha``) quantile. Its size, on a grid over the covered span: for the dry friction the
+relative half-range of g (1 + c(x)) about its mid-level, (c_max - c_min) / (2 + c_max + c_min)
+("changes by ±35 %": it ranges over mid-level ± 35 %); for the force the half-range
+(p_max - p_min) / 2 in V; each with the positions of its extremes.
 """
 
 from __future__ import annotations
@@ -82,7 +90,7 @@ class StrokeSettings(CheckedSettings):
     """Settings of the stroke test (module docstring).
 
     steady: the steady window of each static run (the static stage's `SteadySettings`).
-    max_degree: highest Legendre order of c(x) and p(x).
+    dry_degree, force_degree: highest Legendre order of c(x) and of p(x).
     min_wavelength_periods: shortest feature the basis may draw, in ripple periods (2 S / d).
     period_mm: the ripple period to use when ``params`` has no ripple, mm.
     min_runs: fewest usable static runs (both directions) for the test to run.
@@ -92,8 +100,9 @@ class StrokeSettings(CheckedSettings):
     """
 
     steady: SteadySettings = setting(SteadySettings(), "type", kind=SteadySettings)
-    max_degree: int = setting(3, "int", minimum=1, maximum=8)
-    min_wavelength_periods: float = setting(3.0, "float", minimum=0.0)
+    dry_degree: int = setting(4, "int", minimum=1, maximum=8)
+    force_degree: int = setting(2, "int", minimum=1, maximum=8)
+    min_wavelength_periods: float = setting(2.5, "float", minimum=0.0)
     period_mm: float = setting(31.93, "float", minimum=0.0, strict_minimum=True)
     min_runs: int = setting(8, "int", minimum=4)
     min_dof: int = setting(4, "int", minimum=1)
@@ -150,11 +159,13 @@ class StrokeFriction:
 
     ran: False when the data cannot test it, ``reason`` says why (then every other field but
     ``runs`` is empty). runs: the static runs used. skipped: (file, reason) of those left out.
-    span_mm: (from, to) of the stroke the windows cover. degree: the Legendre degree d used.
-    grid_mm: positions where the curves are evaluated. dry: the dry-friction scaling's
-    `PositionTerm` (half_range in % of g). force: the position force's (V). coulomb_V: a0 of
-    the refitted map (V), the scale of ``force`` in the message. residual_std_V: standard
-    deviation of the full model's residuals e_i (V, on n - r degrees of freedom).
+    span_mm: (from, to) of the stroke the windows cover. degrees: the Legendre degrees (d_c,
+    d_p) used, (0, 0) when not run. grid_mm: positions where the curves are evaluated. dry: the
+    dry-friction scaling's `PositionTerm` (half_range in % of the mid-level of g). force: the
+    position force's (V). offset_known: whether the params' offset was subtracted (module
+    docstring). coulomb_V: a0 of the refitted map (V), the scale of ``force`` in the message.
+    residual_std_V: standard deviation of the full model's residuals e_i (V, on n - r degrees
+    of freedom).
     """
 
     ran: bool
@@ -162,10 +173,11 @@ class StrokeFriction:
     runs: tuple[StrokeRun, ...]
     skipped: tuple[tuple[str, str], ...] = ()
     span_mm: tuple[float, float] = (math.nan, math.nan)
-    degree: int = 0
+    degrees: tuple[int, int] = (0, 0)
     grid_mm: np.ndarray = field(default_factory=lambda: np.empty(0))
     dry: PositionTerm | None = None
     force: PositionTerm | None = None
+    offset_known: bool = False
     coulomb_V: float = math.nan
     residual_std_V: float = math.nan
 
@@ -179,9 +191,9 @@ class StrokeFriction:
 
 # --- the run means ----------------------------------------------------------------------------
 
-def stroke_run(run, params: Params, settings: StrokeSettings) -> tuple[StrokeRun, np.ndarray]:
-    """The run's `StrokeRun` and the positions (mm) of the samples averaged; StageError when the
-    run has no steady window."""
+def stroke_run(run, params: Params, settings: StrokeSettings, offset_V: float = 0.0) -> tuple[StrokeRun, np.ndarray]:
+    """The run's `StrokeRun` (e_i with the constant ``offset_V`` taken out) and the positions (mm)
+    of the samples averaged; StageError when the run has no steady window."""
     name = run.label or run.file or "static run"
     commanded = None if run.speed is None else float(run.speed)
     window = find_steady_window(run.t, run.x, settings.steady, name=name, commanded_speed=commanded)
@@ -192,8 +204,7 @@ def stroke_run(run, params: Params, settings: StrokeSettings) -> tuple[StrokeRun
     period = ripple.period if ripple is not None else settings.period_mm
     sl, _ = whole_period_slice(x, window.start, window.stop, period)
     speed = window.speed_mm_s
-    offset = params.motor.offset if params.motor is not None else 0.0
-    residual = float(np.mean(compensated[sl])) - float(params.friction.steady_state(np.array([speed]))[0]) - offset
+    residual = float(np.mean(compensated[sl])) - float(params.friction.steady_state(np.array([speed]))[0]) - offset_V
     dry = float(params.friction.stribeck(np.array([speed]))[0])
     xs = x[sl]
     return (StrokeRun(file=run.file, speed_mm_s=float(speed), x_from_mm=float(xs[0]), x_to_mm=float(xs[-1]),
@@ -209,8 +220,7 @@ def legendre_means(positions: Sequence[np.ndarray], span_mm: tuple[float, float]
     out = np.empty((len(positions), degree))
     for i, xs in enumerate(positions):
         xi = 2.0 * (np.asarray(xs, dtype=float) - lo) / (hi - lo) - 1.0
-        basis = legendre.legvander(xi, degree)[:, 1:]
-        out[i] = basis.mean(axis=0)
+        out[i] = legendre.legvander(xi, degree)[:, 1:].mean(axis=0)
     return out
 
 
@@ -238,7 +248,7 @@ def _rss(y: np.ndarray, design: np.ndarray) -> tuple[float, int, np.ndarray]:
 
 @dataclass(frozen=True)
 class _Design:
-    """The regression of the run means: y, the map's Jacobian, the two families' columns."""
+    """The regression of the run means: y (V), the map's Jacobian, the two families' columns."""
 
     y: np.ndarray
     nuisance: np.ndarray
@@ -251,31 +261,32 @@ class _Design:
 
 
 def _design(runs: Sequence[StrokeRun], positions: Sequence[np.ndarray], friction: FrictionParams,
-            base: FrictionParams, span_mm: tuple[float, float], degree: int) -> tuple[_Design, tuple[str, ...]]:
+            base: FrictionParams, span_mm: tuple[float, float],
+            degrees: tuple[int, int]) -> tuple[_Design, tuple[str, ...]]:
     """The design at the map ``friction`` (the refit's current point); y are the run means'
-    residuals at it, the runs' data taken from ``runs`` (computed at ``base``)."""
+    residuals at it, from the runs' residuals at ``base`` (the map they were computed with)."""
     speed = np.array([r.speed_mm_s for r in runs])
     means = np.array([r.residual_V for r in runs]) + base.steady_state(speed)  # mean(u - f_r) - offset
     y = means - friction.steady_state(speed)
     jac, names_ = map_jacobian(friction, speed)
-    basis = legendre_means(positions, span_mm, degree)
-    dry = (np.sign(speed) * friction.stribeck(speed))[:, None] * basis
-    return _Design(y, jac, dry, basis), names_
+    dry = (np.sign(speed) * friction.stribeck(speed))[:, None] * legendre_means(positions, span_mm, degrees[0])
+    return _Design(y, jac, dry, legendre_means(positions, span_mm, degrees[1])), names_
 
 
 def refit(runs: Sequence[StrokeRun], positions: Sequence[np.ndarray], friction: FrictionParams,
-          span_mm: tuple[float, float], degree: int) -> tuple[_Design, FrictionParams, np.ndarray]:
-    """Gauss-Newton refit of the map's parameters with both position families (module docstring).
+          span_mm: tuple[float, float], degrees: tuple[int, int]) -> tuple[_Design, FrictionParams, np.ndarray]:
+    """Gauss-Newton refit of the map's parameters with both position families (module docstring),
+    from ``friction`` (the map the runs' residuals were computed with).
 
     Returns the design at the refitted map, the refitted map and the families' coefficients
-    (c_1..c_d, then p_1..p_d)."""
+    (c_1..c_dc, then p_1..p_dp)."""
     current = friction
     for _ in range(_GAUSS_NEWTON_STEPS):
-        design, names_ = _design(runs, positions, current, friction, span_mm, degree)
+        design, names_ = _design(runs, positions, current, friction, span_mm, degrees)
         _, _, coef = _rss(design.y, design.full)
-        step = coef[:len(names_)]
-        current = replace(current, **{n: float(getattr(current, n)) + float(s) for n, s in zip(names_, step)})
-    design, names_ = _design(runs, positions, current, friction, span_mm, degree)
+        current = replace(current, **{n: float(getattr(current, n)) + float(step)
+                                      for n, step in zip(names_, coef[:len(names_)])})
+    design, names_ = _design(runs, positions, current, friction, span_mm, degrees)
     _, _, coef = _rss(design.y, design.full)
     return design, current, coef[len(names_):]
 
@@ -293,64 +304,81 @@ def partial_f(design: _Design, family: str, alpha: float) -> tuple[float, float,
     return float(f), float(stats.f.ppf(1.0 - alpha, q, dof)), float(stats.f.sf(f, q, dof)), (q, dof)
 
 
-def _term(design: _Design, family: str, coef: np.ndarray, grid_mm: np.ndarray, span_mm: tuple[float, float],
-          scale: float, unit: str, alpha: float) -> PositionTerm:
-    """The family's `PositionTerm`: its test and its curve on the grid, times ``scale`` (to ``unit``)."""
-    f, threshold, p_value, dof = partial_f(design, family, alpha)
+def legendre_curve(coef: np.ndarray, grid_mm: np.ndarray, span_mm: tuple[float, float]) -> np.ndarray:
+    """sum_k coef[k-1] P_k(xi) on ``grid_mm`` (k from 1: no constant term)."""
     lo, hi = span_mm
-    xi = 2.0 * (grid_mm - lo) / (hi - lo) - 1.0
-    curve = scale * (legendre.legvander(xi, coef.size)[:, 1:] @ coef)
-    return PositionTerm(f_statistic=f, threshold=threshold, p_value=p_value, dof=dof,
-                        half_range=float(0.5 * (curve.max() - curve.min())), unit=unit,
-                        x_lowest_mm=float(grid_mm[int(np.argmin(curve))]),
+    xi = 2.0 * (np.asarray(grid_mm, dtype=float) - lo) / (hi - lo) - 1.0
+    return legendre.legvander(xi, coef.size)[:, 1:] @ coef
+
+
+def relative_half_range(scaling: np.ndarray) -> float:
+    """(c_max - c_min) / (2 + c_max + c_min): the half-range of 1 + c about its mid-level (fraction)."""
+    high, low = float(np.max(scaling)), float(np.min(scaling))
+    return (high - low) / (2.0 + high + low)
+
+
+def _term(design: _Design, family: str, coef: np.ndarray, grid_mm: np.ndarray, span_mm: tuple[float, float],
+          alpha: float) -> PositionTerm:
+    """The family's `PositionTerm`: its test, its curve on the grid (dry: % of g, force: V) and size."""
+    f, threshold, p_value, dof = partial_f(design, family, alpha)
+    curve = legendre_curve(coef, grid_mm, span_mm)
+    if family == "dry":
+        half_range, unit, curve = 100.0 * relative_half_range(curve), "%", 100.0 * curve
+    else:
+        half_range, unit = float(0.5 * (curve.max() - curve.min())), "V"
+    return PositionTerm(f_statistic=f, threshold=threshold, p_value=p_value, dof=dof, half_range=half_range,
+                        unit=unit, x_lowest_mm=float(grid_mm[int(np.argmin(curve))]),
                         x_highest_mm=float(grid_mm[int(np.argmax(curve))]), curve=curve)
 
 
 # --- the test ---------------------------------------------------------------------------------
 
-def stroke_friction(campaign, params: Params, settings: StrokeSettings = StrokeSettings()) -> StrokeFriction:
+def stroke_friction(campaign, params: Params, settings: StrokeSettings = StrokeSettings(), *,
+                    offset_known: bool = False) -> StrokeFriction:
     """Does the steady friction depend on position along the stroke? (module docstring).
 
     campaign: a `Campaign` or a sequence of `Run` (its ``static`` runs are used). params: the
-    identified parameters (friction map, ripple, offset). Returns a `StrokeFriction`; one that
-    did not run (too few static runs, too little stroke covered, no friction map) says why.
+    identified parameters (friction map, ripple, offset). offset_known: subtract the params'
+    offset (True: the rigid stage identified it) or take it as 0 and let the map's a0, a3 carry
+    the constant (False, module docstring). Returns a `StrokeFriction`; one that did not run
+    (too few static runs, too little stroke covered, no friction map) says why.
     """
     if not isinstance(settings, StrokeSettings):
         raise StageError(f"stroke test: settings must be a StrokeSettings, got {type(settings).__name__}")
     if not isinstance(params, Params):
         raise StageError(f"stroke test: params must be a Params, got {type(params).__name__}")
-    all_runs = tuple(getattr(campaign, "runs", campaign))
     if params.friction is None:
         return StrokeFriction(False, "the parameters have no friction map (static stage) to test", ())
-    used, positions, skipped = _usable_runs(all_runs, params, settings)
-    reason = _not_testable(used, positions, params, settings)
+    offset = params.motor.offset if (offset_known and params.motor is not None) else 0.0
+    used, positions, skipped = _usable_runs(tuple(getattr(campaign, "runs", campaign)), params, settings, offset)
+    reason = _not_testable(used, settings)
     if reason:
-        return StrokeFriction(False, reason, tuple(used), tuple(skipped))
+        return StrokeFriction(False, reason, tuple(used), tuple(skipped), offset_known=offset_known)
     span = (float(min(p.min() for p in positions)), float(max(p.max() for p in positions)))
     n_map = map_jacobian(params.friction, np.array([r.speed_mm_s for r in used]))[0].shape[1]
-    degree = _degree(span, len(used), n_map, params, settings)
-    if degree < 1:
+    degrees = _degrees(span, len(used), n_map, params, settings)
+    if min(degrees) < 1:
         return StrokeFriction(False, f"too little stroke or too few runs to fit a position trend: the static "
-                              f"runs cover {span[0]:.0f}..{span[1]:.0f} mm with {len(used)} runs",
-                              tuple(used), tuple(skipped), span)
-    design, friction, coef = refit(used, positions, params.friction, span, degree)
+                              f"runs cover {_mm(span[0])}..{_mm(span[1])} mm with {len(used)} runs",
+                              tuple(used), tuple(skipped), span, offset_known=offset_known)
+    design, friction, coef = refit(used, positions, params.friction, span, degrees)
     grid = np.linspace(span[0], span[1], settings.grid_points)
-    dry = _term(design, "dry", coef[:degree], grid, span, 100.0, "%", settings.alpha)
-    force = _term(design, "force", coef[degree:], grid, span, 1.0, "V", settings.alpha)
+    dry = _term(design, "dry", coef[:degrees[0]], grid, span, settings.alpha)
+    force = _term(design, "force", coef[degrees[0]:], grid, span, settings.alpha)
     rss, rank, _ = _rss(design.y, design.full)
-    return StrokeFriction(True, "", tuple(used), tuple(skipped), span, degree, grid, dry, force,
-                          coulomb_V=float(friction.a0),
+    return StrokeFriction(True, "", tuple(used), tuple(skipped), span, degrees, grid, dry, force,
+                          offset_known=offset_known, coulomb_V=float(friction.a0),
                           residual_std_V=math.sqrt(rss / max(design.y.size - rank, 1)))
 
 
-def _usable_runs(runs, params: Params, settings: StrokeSettings):
+def _usable_runs(runs, params: Params, settings: StrokeSettings, offset_V: float = 0.0):
     """The static runs with a steady window: (StrokeRuns, their positions, (file, reason) skipped)."""
     used, positions, skipped = [], [], []
     for run in runs:
         if run.kind != "static":
             continue
         try:
-            entry, xs = stroke_run(run, params, settings)
+            entry, xs = stroke_run(run, params, settings, offset_V)
         except StageError as exc:
             skipped.append((run.file, str(exc)))
             continue
@@ -359,8 +387,8 @@ def _usable_runs(runs, params: Params, settings: StrokeSettings):
     return used, positions, skipped
 
 
-def _not_testable(used, positions, params: Params, settings: StrokeSettings) -> str:
-    """Why the data cannot test the stroke ('' when they can)."""
+def _not_testable(used, settings: StrokeSettings) -> str:
+    """Why the runs cannot test the stroke ('' when they can): too few, or a direction missing."""
     n_pos = sum(r.speed_mm_s > 0 for r in used)
     n_neg = sum(r.speed_mm_s < 0 for r in used)
     if len(used) < settings.min_runs or n_pos == 0 or n_neg == 0:
@@ -369,28 +397,42 @@ def _not_testable(used, positions, params: Params, settings: StrokeSettings) -> 
     return ""
 
 
-def _degree(span_mm: tuple[float, float], n_runs: int, n_map: int, params: Params, settings: StrokeSettings) -> int:
-    """The Legendre degree d (module docstring): 2 S / d >= min_wavelength_periods P, and
-    n - n_map - 2 d >= min_dof; 0 when no d >= 1 qualifies."""
+def _degrees(span_mm: tuple[float, float], n_runs: int, n_map: int, params: Params,
+             settings: StrokeSettings) -> tuple[int, int]:
+    """The Legendre degrees (d_c, d_p) (module docstring): 2 S / d >= min_wavelength_periods P, at
+    most the settings', d_p <= d_c, and n - n_map - d_c - d_p >= min_dof (the larger lowered first,
+    the force's on a tie); (0, 0) when that leaves no d >= 1."""
     period = params.ripple.period if params.ripple is not None else settings.period_mm
     length = span_mm[1] - span_mm[0]
-    by_span = settings.max_degree if settings.min_wavelength_periods == 0 else \
+    by_span = settings.dry_degree if settings.min_wavelength_periods == 0 else \
         int(math.floor(2.0 * length / (settings.min_wavelength_periods * period)))
-    by_dof = (n_runs - n_map - settings.min_dof) // 2
-    return max(0, min(settings.max_degree, by_span, by_dof))
+    dry = min(settings.dry_degree, by_span)
+    force = min(settings.force_degree, dry)
+    while dry >= 1 and force >= 1 and n_runs - n_map - dry - force < settings.min_dof:
+        if force >= dry:
+            force -= 1
+        else:
+            dry -= 1
+    return (dry, force) if dry >= 1 and force >= 1 else (0, 0)
 
 
 # --- findings ---------------------------------------------------------------------------------
 
+def _mm(x_mm: float) -> str:
+    """A position for a message, whole mm (never "-0")."""
+    return f"{int(round(x_mm))}"
+
+
 def _span_text(result: StrokeFriction) -> str:
-    return f"{result.span_mm[0]:.0f}..{result.span_mm[1]:.0f} mm"
+    return f"{_mm(result.span_mm[0])}..{_mm(result.span_mm[1])} mm"
 
 
 def _common_quantities(result: StrokeFriction, term: PositionTerm) -> tuple[Quantity, ...]:
     return (Quantity("F", term.f_statistic, "1"), Quantity("p_value", term.p_value, "1"),
             Quantity("stroke_from", result.span_mm[0], "mm"), Quantity("stroke_to", result.span_mm[1], "mm"),
             Quantity("lowest_at", term.x_lowest_mm, "mm"), Quantity("highest_at", term.x_highest_mm, "mm"),
-            Quantity("degree", result.degree, "1"), Quantity("runs", len(result.runs), "1"),
+            Quantity("dry_degree", result.degrees[0], "1"), Quantity("force_degree", result.degrees[1], "1"),
+            Quantity("runs", len(result.runs), "1"),
             Quantity("residual_std", result.residual_std_V, "V"))
 
 
@@ -398,8 +440,8 @@ def _dry_finding(result: StrokeFriction) -> Finding:
     term = result.dry
     if term.significant:
         message = (f"the dry friction (Coulomb level) changes by ±{term.half_range:.0f} % over the stroke "
-                   f"({_span_text(result)}), lowest at {term.x_lowest_mm:.0f} mm, highest at "
-                   f"{term.x_highest_mm:.0f} mm")
+                   f"({_span_text(result)}), lowest at {_mm(term.x_lowest_mm)} mm, highest at "
+                   f"{_mm(term.x_highest_mm)} mm")
     else:
         message = (f"the dry friction does not change measurably along the stroke ({_span_text(result)}; "
                    f"fitted ±{term.half_range:.1f} %, F = {term.f_statistic:.3g} <= {term.threshold:.3g})")
@@ -412,8 +454,8 @@ def _force_finding(result: StrokeFriction) -> Finding:
     relative = 100.0 * term.half_range / result.coulomb_V if result.coulomb_V > 0 else math.nan
     if term.significant:
         message = (f"a force that depends on position, ±{term.half_range:.3g} V ({relative:.0f} % of the "
-                   f"Coulomb level), over the stroke ({_span_text(result)}), lowest at {term.x_lowest_mm:.0f} mm, "
-                   f"highest at {term.x_highest_mm:.0f} mm")
+                   f"Coulomb level), over the stroke ({_span_text(result)}), lowest at {_mm(term.x_lowest_mm)} mm, "
+                   f"highest at {_mm(term.x_highest_mm)} mm")
     else:
         message = (f"no force that depends on position along the stroke ({_span_text(result)}; fitted "
                    f"±{term.half_range:.2g} V, F = {term.f_statistic:.3g} <= {term.threshold:.3g})")
