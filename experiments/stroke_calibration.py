@@ -9,8 +9,9 @@ full campaign), `mill_ident.fit` point-fits them (ripple, rigid, static; no inte
 - noisy: process noise 0.01 V (5x) and a slow drift of 0.01 V (period 60 s, random phase per
   run), seeds 0..19; and noisy_drift30, the same with a 0.03 V drift, as a margin;
 - coulomb 20 % / 35 %: dry friction scaled by 1 + c sin(2 pi (x - center) / 400 mm), a few seeds
-  each, and one with the wave shifted (center 60 mm, wavelength 300 mm); the size found is
-  compared with the true half-range of the scaling over the stroke the static runs cover.
+  each, one with the wave shifted (center 60 mm, wavelength 300 mm), and ±20 % on the noisy
+  variant (power against the drift's scatter); the size found is compared with the true
+  half-range of the scaling over the stroke the static runs cover, by the test's own measure.
 
 Until the twin simulates `UnmodelledEffects.coulomb_variation` and ``drift_V`` (branch p4-effects),
 they are emulated: the static runs' logged u gets sign(v) g(v) c(x) added, and the ripple and
@@ -133,6 +134,9 @@ def cases():
             base, effects=UnmodelledEffects(coulomb_variation=variation)), EFFECT_SEEDS
     yield "coulomb35_shifted", dataclasses.replace(base, effects=UnmodelledEffects(
         coulomb_variation=0.35, coulomb_center_mm=60.0, coulomb_wavelength_mm=300.0)), EFFECT_SEEDS
+    # power where the noisy variant's drift sets the runs' scatter
+    yield "coulomb20_noisy", dataclasses.replace(base, process_noise=0.01, effects=UnmodelledEffects(
+        coulomb_variation=0.20, drift_V=0.01)), EFFECT_SEEDS
 
 
 def main() -> None:

@@ -63,6 +63,9 @@ def test_shipped_campaign_passes(shipped):
     assert dry.passed is True and force.passed is True, (dry.message, force.message)
     assert dry.statistic < dry.threshold and force.statistic < force.threshold
     assert result.dry.half_range < 2.0  # % of g: noise, well under a variation a user would care about
+    assert dry.message.startswith("the dry friction does not change measurably along the stroke (-107..79 mm, "
+                                  "20 static runs; F = ")
+    assert dry.threshold == pytest.approx(12.56, abs=0.01) and force.threshold == pytest.approx(16.39, abs=0.01)
     assert result.residual_std_V < 1e-4  # V: the static map's residuals at the golden params
     units = {q.name: q.unit for q in dry.quantities}
     assert units["dry_friction_change"] == "%" and units["lowest_at"] == "mm" and units["residual_std"] == "V"

@@ -57,9 +57,10 @@ against the model without that family::
 
 (q the terms dropped, r the full model's rank, n the runs). A family fails when F exceeds the
 (1 - ``alpha``) quantile. Its size, on a grid over the covered span: for the dry friction the
-relative half-range of g (1 + c(x)) about its mid-level, (c_max - c_min) / (2 + c_max + c_min)
-("changes by ±35 %": it ranges over mid-level ± 35 %); for the force the half-range
-(p_max - p_min) / 2 in V; each with the positions of its extremes.
+half-range of g (1 + c(x)) relative to its mean level over the span, (c_max - c_min) / 2 /
+(1 + mean c) ("changes by ±35 %": it ranges over its mean level ± 35 %; P_1.. have mean 0, so
+mean c is about 0); for the force the half-range (p_max - p_min) / 2 in V; each with the
+positions of its extremes.
 """
 
 from __future__ import annotations
@@ -312,9 +313,10 @@ def legendre_curve(coef: np.ndarray, grid_mm: np.ndarray, span_mm: tuple[float, 
 
 
 def relative_half_range(scaling: np.ndarray) -> float:
-    """(c_max - c_min) / (2 + c_max + c_min): the half-range of 1 + c about its mid-level (fraction)."""
+    """(c_max - c_min) / 2 / (1 + mean c): the half-range of the scaling 1 + c (on an even grid)
+    relative to its mean level over the grid (fraction)."""
     high, low = float(np.max(scaling)), float(np.min(scaling))
-    return (high - low) / (2.0 + high + low)
+    return 0.5 * (high - low) / (1.0 + float(np.mean(scaling)))
 
 
 def _term(design: _Design, family: str, coef: np.ndarray, grid_mm: np.ndarray, span_mm: tuple[float, float],
@@ -443,8 +445,8 @@ def _dry_finding(result: StrokeFriction) -> Finding:
                    f"({_span_text(result)}), lowest at {_mm(term.x_lowest_mm)} mm, highest at "
                    f"{_mm(term.x_highest_mm)} mm")
     else:
-        message = (f"the dry friction does not change measurably along the stroke ({_span_text(result)}; "
-                   f"fitted ±{term.half_range:.1f} %, F = {term.f_statistic:.3g} <= {term.threshold:.3g})")
+        message = (f"the dry friction does not change measurably along the stroke ({_span_text(result)}, "
+                   f"{len(result.runs)} static runs; F = {term.f_statistic:.3g} <= {term.threshold:.3g})")
     return Finding(TEST_DRY, None, term.f_statistic, term.threshold, not term.significant, message,
                    (Quantity("dry_friction_change", term.half_range, "%"),) + _common_quantities(result, term))
 
@@ -457,8 +459,8 @@ def _force_finding(result: StrokeFriction) -> Finding:
                    f"Coulomb level), over the stroke ({_span_text(result)}), lowest at {_mm(term.x_lowest_mm)} mm, "
                    f"highest at {_mm(term.x_highest_mm)} mm")
     else:
-        message = (f"no force that depends on position along the stroke ({_span_text(result)}; fitted "
-                   f"±{term.half_range:.2g} V, F = {term.f_statistic:.3g} <= {term.threshold:.3g})")
+        message = (f"no force that depends on position along the stroke ({_span_text(result)}, "
+                   f"{len(result.runs)} static runs; F = {term.f_statistic:.3g} <= {term.threshold:.3g})")
     return Finding(TEST_FORCE, None, term.f_statistic, term.threshold, not term.significant, message,
                    (Quantity("position_force", term.half_range, "V"),
                     Quantity("position_force_relative", relative, "%")) + _common_quantities(result, term))
