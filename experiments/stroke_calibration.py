@@ -28,6 +28,7 @@ repository root::
 from __future__ import annotations
 
 import dataclasses
+import json
 import sys
 import time
 from pathlib import Path
@@ -108,7 +109,8 @@ def fitted(case: str, cfg, seed: int, emulated: bool):
         campaign = mi.load_campaign(folder / "campaign")
         result = mi.fit(campaign, mi.FitConfig(seed=0, intervals=mi.IntervalSettings(method="none")))
         mi.write_fit(result, folder / "fit")
-    return mi.load_campaign(folder / "campaign"), mi.load_params(params_file)
+    # from_dict, not load_params: a fit the effect wrecked (f_c < 0) is still what the test gets
+    return mi.load_campaign(folder / "campaign"), mi.Params.from_dict(json.loads(params_file.read_text()))
 
 
 def true_half_range_percent(effects: UnmodelledEffects, span_mm: tuple[float, float]) -> float:
@@ -143,7 +145,8 @@ def main() -> None:
     kernel = twin_has_coulomb_variation()
     print(f"twin simulates coulomb_variation and drift_V: {kernel} (else emulated on the logged u)")
     print(f"{'case':18s} {'seed':>4s} {'dry':>5s} {'F_dry':>9s} {'size%':>6s} {'true%':>6s} {'err%':>6s} "
-          f"{'low_mm':>7s} {'true_low':>8s} {'force':>5s} {'F_force':>8s} {'force_V':>8s} {'resid_mV':>8s}")
+          f"{'low_mm':>7s} {'true_low':>8s} {'force':>5s} {'F_force':>8s} {'force_V':>8s} {'resid_mV':>8s} "
+          f"{'deg':>4s} {'fit_a0':>6s} {'fit_f_c':>7s}")
     summary = []
     for case, cfg, seeds in cases():
         emulated = cfg.effects.any and not kernel
@@ -162,7 +165,8 @@ def main() -> None:
             print(f"{case:18s} {seed:4d} {str(dry.passed):>5s} {dry.statistic:9.3g} {size:6.1f} {true:6.1f} "
                   f"{err:6.1f} {result.dry.x_lowest_mm:7.0f} {true_lowest_mm(cfg.effects, result.span_mm):8.0f} "
                   f"{str(force.passed):>5s} {force.statistic:8.3g} {result.force.half_range:8.2g} "
-                  f"{1e3 * result.residual_std_V:8.3f}   ({time.time() - t0:.0f} s)", flush=True)
+                  f"{1e3 * result.residual_std_V:8.3f} {result.degrees[0]},{result.degrees[1]} "
+                  f"{params.friction.a0:6.3f} {params.motor.f_c:7.3f}   ({time.time() - t0:.0f} s)", flush=True)
         summary.append((case, len(seeds), alarms, errors, "emulated" if emulated else "twin"))
     print("\nsummary (false alarm: a failed finding the case has no effect for)")
     print(f"{'case':18s} {'seeds':>5s} {'false alarms':>12s} {'max |size err| %':>16s} mode")

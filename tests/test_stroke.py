@@ -26,6 +26,29 @@ GOLDEN = REPO / "tests" / "golden" / "thesis-x" / "params.json"
 
 
 @pytest.fixture(scope="module")
+def twin_static_35(tmp_path_factory):
+    """(static runs, truth) of the thesis-x twin, seed 3, dry friction scaled by 1 + 0.35 sin(2 pi x / 400 mm)
+    along the stroke: the 20 static runs only (the same streams as `make_campaign`), about 2 s."""
+    from mill_ident.campaign import write_campaign
+    from mill_ident.twin import experiments as ex
+    from mill_ident.twin import preset
+    from mill_ident.twin.effects import UnmodelledEffects
+    from mill_ident.twin.linear import run_stream
+    from mill_ident.twin.rig import perturbed_compensator
+
+    truth, cfg = preset("thesis-x")
+    cfg = dataclasses.replace(cfg, effects=UnmodelledEffects(coulomb_variation=0.35))
+    rig = perturbed_compensator(truth, cfg.compensator_error, run_stream(3, "rig_compensator"))
+    runs = []
+    for i, speed in enumerate(cfg.static_speeds):
+        entry, columns = ex.static_run(truth, cfg, run_stream(3, "static", i), rig, speed)
+        runs.append(({**entry, "file": entry["file"] + ".csv"}, columns))
+    folder = tmp_path_factory.mktemp("stroke") / "twin35"
+    write_campaign(folder, {"name": "twin35", "axis": "X", "encoder_resolution": cfg.encoder_resolution}, runs)
+    return load_campaign(folder), truth
+
+
+@pytest.fixture(scope="module")
 def shipped():
     """(campaign, golden params) of datasets/thesis-x."""
     return load_campaign(DATASET), load_params(GOLDEN)
@@ -55,7 +78,10 @@ def test_shipped_campaign_passes(shipped):
     campaign, params = shipped
     result = stroke_friction(campaign, params)
     assert result.ran and len(result.runs) == 20 and result.skipped == ()
-    assert result.degrees == (4, 2)  # 2 S / 4 = 93 mm >= 2.5 ripple periods; 20 - 5 - 4 - 2 = 9 dof
+    # at most (4, 2) (2 S / 4 = 93 mm >= 2.5 ripple periods; 20 - 5 - 4 - 2 = 9 dof left); the BIC
+    # takes the fewest terms on a map without a trend
+    assert result.degrees == (1, 1)
+    assert StrokeSettings().dry_degree == 4 and StrokeSettings().force_degree == 2
     # the static windows cover -107..79 mm (whole ripple periods of each steady window)
     assert result.span_mm[0] == pytest.approx(-106.6, abs=0.5) and result.span_mm[1] == pytest.approx(78.6, abs=0.5)
     dry, force = result.findings()
@@ -65,7 +91,7 @@ def test_shipped_campaign_passes(shipped):
     assert result.dry.half_range < 2.0  # % of g: noise, well under a variation a user would care about
     assert dry.message.startswith("the dry friction does not change measurably along the stroke (-107..79 mm, "
                                   "20 static runs; F = ")
-    assert dry.threshold == pytest.approx(12.56, abs=0.01) and force.threshold == pytest.approx(16.39, abs=0.01)
+    assert dry.threshold == pytest.approx(17.82, abs=0.01) and force.threshold == pytest.approx(17.82, abs=0.01)
     assert result.residual_std_V < 1e-4  # V: the static map's residuals at the golden params
     units = {q.name: q.unit for q in dry.quantities}
     assert units["dry_friction_change"] == "%" and units["lowest_at"] == "mm" and units["residual_std"] == "V"
@@ -87,6 +113,19 @@ def test_dry_variation_found_with_its_size(shipped, variation):
     assert dry.message.startswith(f"the dry friction (Coulomb level) changes by ±{result.dry.half_range:.0f} % "
                                   f"over the stroke (-107..79 mm), lowest at")
     assert force.passed is True, force.message  # no position force was added
+
+
+def test_twin_with_varying_friction_found_with_the_true_params(twin_static_35):
+    """The twin's own varying friction (its kernel scales the dry friction at the motor's x), tested
+    with the truth: found, the size within 25 % (here within 10 %: the refit trades a little of the
+    Stribeck curve for the wave, -7.5 %), lowest where the wave is."""
+    campaign, truth = twin_static_35
+    result = stroke_friction(campaign, truth)
+    dry, force = result.findings()
+    assert dry.passed is False and force.passed is True, (dry.message, force.message)
+    assert result.dry.half_range == pytest.approx(true_half_range_percent(0.35, result.span_mm), rel=0.10)
+    lowest = -100.0 if result.span_mm[0] <= -100.0 else result.span_mm[0]  # sin(2 pi x / 400) is lowest at -100 mm
+    assert result.dry.x_lowest_mm == pytest.approx(lowest, abs=10.0)
 
 
 def test_position_force_found_apart_from_dry_friction(shipped):
@@ -187,8 +226,9 @@ def test_an_offset_put_on_the_motor_does_not_change_the_size(shipped):
     moved = 0.02  # V
     shifted = params.with_(motor=dataclasses.replace(params.motor, offset=moved),
                            friction=dataclasses.replace(params.friction, a0=params.friction.a0 - moved, a3=0.0))
-    reference = stroke_friction(runs, params).dry.half_range
-    assert stroke_friction(runs, shifted).dry.half_range == pytest.approx(reference, rel=0.01)
-    # subtracted as known, it changes the dry level g the variation is measured against (here by 6 %)
-    as_known = stroke_friction(runs, shifted, offset_known=True).dry.half_range
-    assert abs(as_known / reference - 1.0) > 0.04
+    fixed = StrokeSettings(select_degrees=False)  # the same degrees (4, 2) for all three
+    reference = stroke_friction(runs, params, fixed).dry.half_range
+    assert stroke_friction(runs, shifted, fixed).dry.half_range == pytest.approx(reference, rel=0.01)
+    # subtracted as known, it changes the dry level g the variation is measured against (here by 3 %)
+    as_known = stroke_friction(runs, shifted, fixed, offset_known=True).dry.half_range
+    assert abs(as_known / reference - 1.0) > 0.02

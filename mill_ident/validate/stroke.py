@@ -44,9 +44,12 @@ polynomials::
 - <.>_i: the mean over the samples averaged in run i (exact for a model linear in the terms).
 
 P_0 is left out of both: a constant scaling of g is a0 and a1, a constant force the offset.
-The degrees are the largest, up to ``dry_degree`` and ``force_degree``, whose shortest feature
-(2 S / d over the covered span S) is longer than ``min_wavelength_periods`` ripple periods, so
-the ripple's own harmonics stay out, and that leave ``min_dof`` residual degrees of freedom.
+The largest degrees allowed are those, up to ``dry_degree`` and ``force_degree``, whose shortest
+feature (2 S / d over the covered span S) is longer than ``min_wavelength_periods`` ripple
+periods, so the ripple's own harmonics stay out, and that leave ``min_dof`` residual degrees of
+freedom; among them (1 <= d_p <= d_c) the lowest BIC of the full model chooses: a smooth trend
+under a run-to-run scatter (a slow drift) is fitted by a line, not by a quartic that spends the
+test's power on the scatter.
 
 The tests
 ---------
@@ -83,7 +86,13 @@ TEST_DRY = "stroke.dry_friction"
 TEST_FORCE = "stroke.position_force"
 #: The friction-map parameters the refit may move (those present in the map), in this order.
 MAP_PARAMETERS = ("a0", "a1", "v0", "a2", "a3", "a0_neg", "a1_neg", "v0_neg", "a2_neg", "delta")
-_GAUSS_NEWTON_STEPS = 4
+_GAUSS_NEWTON_STEPS = 8
+#: The map's parameters that enter F_ss nonlinearly (held in the scan of `start_map`), and those
+#: that must stay > 0.
+_NONLINEAR = ("v0", "v0_neg", "delta")
+_POSITIVE = ("v0", "v0_neg", "delta")
+#: Points of the Stribeck-velocity scan of `start_map`.
+V0_GRID_POINTS = 40
 
 
 @dataclass(frozen=True)
@@ -98,6 +107,8 @@ class StrokeSettings(CheckedSettings):
     min_dof: fewest residual degrees of freedom the full model must leave.
     alpha: size of each partial F-test.
     grid_points: points of the grid over the covered span where c(x), p(x) are evaluated.
+    select_degrees: choose the degrees up to those by the lowest BIC (`select_degrees`); False:
+        the largest allowed.
     """
 
     steady: SteadySettings = setting(SteadySettings(), "type", kind=SteadySettings)
@@ -109,6 +120,7 @@ class StrokeSettings(CheckedSettings):
     min_dof: int = setting(4, "int", minimum=1)
     alpha: float = setting(0.001, "float", minimum=0.0, maximum=0.5, strict_minimum=True)
     grid_points: int = setting(201, "int", minimum=3)
+    select_degrees: bool = setting(True, "bool")
 
 
 @dataclass(frozen=True)
@@ -225,11 +237,13 @@ def legendre_means(positions: Sequence[np.ndarray], span_mm: tuple[float, float]
     return out
 
 
-def map_jacobian(friction: FrictionParams, speed_mm_s: np.ndarray) -> tuple[np.ndarray, tuple[str, ...]]:
+def map_jacobian(friction: FrictionParams, speed_mm_s: np.ndarray,
+                 held: Sequence[str] = ()) -> tuple[np.ndarray, tuple[str, ...]]:
     """dF_ss(v)/dtheta (V per unit of each parameter) at ``speed_mm_s`` by central differences,
-    over the map's parameters present (`MAP_PARAMETERS`, None ones left out). Shape (runs, params)."""
+    over the map's parameters present (`MAP_PARAMETERS`, None ones left out) but ``held``.
+    Shape (runs, params)."""
     speed = np.asarray(speed_mm_s, dtype=float)
-    present = tuple(n for n in MAP_PARAMETERS if getattr(friction, n) is not None)
+    present = tuple(n for n in MAP_PARAMETERS if getattr(friction, n) is not None and n not in held)
     columns = []
     for name in present:
         value = float(getattr(friction, name))
@@ -261,35 +275,88 @@ class _Design:
         return np.hstack([self.nuisance, self.dry, self.force])
 
 
-def _design(runs: Sequence[StrokeRun], positions: Sequence[np.ndarray], friction: FrictionParams,
-            base: FrictionParams, span_mm: tuple[float, float],
-            degrees: tuple[int, int]) -> tuple[_Design, tuple[str, ...]]:
-    """The design at the map ``friction`` (the refit's current point); y are the run means'
-    residuals at it, from the runs' residuals at ``base`` (the map they were computed with)."""
+@dataclass(frozen=True)
+class _Data:
+    """What the refit fits: each run's speed (mm/s), mean(u - f_r) - offset (V), and its means of
+    the Legendre terms of the two families (`legendre_means`)."""
+
+    speed: np.ndarray
+    means: np.ndarray
+    dry_basis: np.ndarray
+    force_basis: np.ndarray
+
+
+def _data(runs: Sequence[StrokeRun], positions: Sequence[np.ndarray], base: FrictionParams,
+          span_mm: tuple[float, float], degrees: tuple[int, int]) -> _Data:
+    """The refit's data, the runs' residuals computed at the map ``base``."""
     speed = np.array([r.speed_mm_s for r in runs])
-    means = np.array([r.residual_V for r in runs]) + base.steady_state(speed)  # mean(u - f_r) - offset
-    y = means - friction.steady_state(speed)
-    jac, names_ = map_jacobian(friction, speed)
-    dry = (np.sign(speed) * friction.stribeck(speed))[:, None] * legendre_means(positions, span_mm, degrees[0])
-    return _Design(y, jac, dry, legendre_means(positions, span_mm, degrees[1])), names_
+    basis = legendre_means(positions, span_mm, max(degrees))
+    return _Data(speed, np.array([r.residual_V for r in runs]) + base.steady_state(speed),
+                 basis[:, :degrees[0]], basis[:, :degrees[1]])
+
+
+def _design(data: _Data, friction: FrictionParams, held: Sequence[str] = ()) -> tuple[_Design, tuple[str, ...]]:
+    """The design at the map ``friction`` (the refit's current point)."""
+    y = data.means - friction.steady_state(data.speed)
+    jac, names_ = map_jacobian(friction, data.speed, held)
+    dry = (np.sign(data.speed) * friction.stribeck(data.speed))[:, None] * data.dry_basis
+    return _Design(y, jac, dry, data.force_basis), names_
+
+
+def _step(current: FrictionParams, names_: Sequence[str], delta: np.ndarray, scale: float) -> FrictionParams:
+    """``current`` moved by ``scale`` times the Gauss-Newton step ``delta`` (v0, v0_neg kept > 0)."""
+    moved = {}
+    for name, d in zip(names_, delta):
+        value = float(getattr(current, name)) + scale * float(d)
+        if name in _POSITIVE:
+            value = max(value, 0.05 * float(getattr(current, name)))
+        moved[name] = value
+    return replace(current, **moved)
 
 
 def refit(runs: Sequence[StrokeRun], positions: Sequence[np.ndarray], friction: FrictionParams,
-          span_mm: tuple[float, float], degrees: tuple[int, int]) -> tuple[_Design, FrictionParams, np.ndarray]:
-    """Gauss-Newton refit of the map's parameters with both position families (module docstring),
-    from ``friction`` (the map the runs' residuals were computed with).
+          span_mm: tuple[float, float], degrees: tuple[int, int], *, start: FrictionParams | None = None,
+          held: Sequence[str] = ()) -> tuple[_Design, FrictionParams, np.ndarray]:
+    """Gauss-Newton refit (steps halved until the RSS falls) of the map's parameters but ``held``,
+    with both position families (module docstring), from ``start`` (default ``friction``, the map
+    the runs' residuals were computed with).
 
     Returns the design at the refitted map, the refitted map and the families' coefficients
     (c_1..c_dc, then p_1..p_dp)."""
-    current = friction
+    data = _data(runs, positions, friction, span_mm, degrees)
+    current = friction if start is None else start
+    design, names_ = _design(data, current, held)
+    rss, _, coef = _rss(design.y, design.full)
     for _ in range(_GAUSS_NEWTON_STEPS):
-        design, names_ = _design(runs, positions, current, friction, span_mm, degrees)
-        _, _, coef = _rss(design.y, design.full)
-        current = replace(current, **{n: float(getattr(current, n)) + float(step)
-                                      for n, step in zip(names_, coef[:len(names_)])})
-    design, names_ = _design(runs, positions, current, friction, span_mm, degrees)
-    _, _, coef = _rss(design.y, design.full)
+        for scale in (1.0, 0.5, 0.25, 0.125):
+            trial = _step(current, names_, coef[:len(names_)], scale)
+            trial_design, _ = _design(data, trial, held)
+            trial_rss, _, trial_coef = _rss(trial_design.y, trial_design.full)
+            if trial_rss <= rss:
+                current, design, rss, coef = trial, trial_design, trial_rss, trial_coef
+                break
+        else:
+            break
     return design, current, coef[len(names_):]
+
+
+def start_map(runs: Sequence[StrokeRun], positions: Sequence[np.ndarray], friction: FrictionParams,
+              span_mm: tuple[float, float], degrees: tuple[int, int]) -> FrictionParams:
+    """The refit's start: the identified map, or the best of a scan of the Stribeck velocity
+    (`V0_GRID_POINTS` log-spaced over 0.1 v_min .. 2 v_max, v0_neg with it, the linear terms refitted)
+    when that explains the runs better: a map the static stage left degenerate (a1 = 0, v0 on its
+    bound) has a Jacobian that cannot find the Stribeck curve again."""
+    speed = np.abs([r.speed_mm_s for r in runs])
+    design, _ = _design(_data(runs, positions, friction, span_mm, degrees), friction)
+    best, best_rss = friction, _rss(design.y, design.full)[0]
+    held = tuple(n for n in _NONLINEAR if getattr(friction, n) is not None)
+    for v0 in np.geomspace(0.1 * speed.min(), 2.0 * speed.max(), V0_GRID_POINTS):
+        trial = replace(friction, v0=float(v0), **({"v0_neg": float(v0)} if friction.v0_neg is not None else {}))
+        design, fitted, _ = refit(runs, positions, friction, span_mm, degrees, start=trial, held=held)
+        rss = _rss(design.y, design.full)[0]
+        if rss < best_rss:
+            best, best_rss = fitted, rss
+    return best
 
 
 def partial_f(design: _Design, family: str, alpha: float) -> tuple[float, float, float, tuple[int, int]]:
@@ -363,7 +430,10 @@ def stroke_friction(campaign, params: Params, settings: StrokeSettings = StrokeS
         return StrokeFriction(False, f"too little stroke or too few runs to fit a position trend: the static "
                               f"runs cover {_mm(span[0])}..{_mm(span[1])} mm with {len(used)} runs",
                               tuple(used), tuple(skipped), span, offset_known=offset_known)
-    design, friction, coef = refit(used, positions, params.friction, span, degrees)
+    start = start_map(used, positions, params.friction, span, degrees)
+    if settings.select_degrees:
+        degrees = select_degrees(used, positions, params.friction, span, degrees, start)
+    design, friction, coef = refit(used, positions, params.friction, span, degrees, start=start)
     grid = np.linspace(span[0], span[1], settings.grid_points)
     dry = _term(design, "dry", coef[:degrees[0]], grid, span, settings.alpha)
     force = _term(design, "force", coef[degrees[0]:], grid, span, settings.alpha)
@@ -371,6 +441,23 @@ def stroke_friction(campaign, params: Params, settings: StrokeSettings = StrokeS
     return StrokeFriction(True, "", tuple(used), tuple(skipped), span, degrees, grid, dry, force,
                           offset_known=offset_known, coulomb_V=float(friction.a0),
                           residual_std_V=math.sqrt(rss / max(design.y.size - rank, 1)))
+
+
+def select_degrees(runs: Sequence[StrokeRun], positions: Sequence[np.ndarray], friction: FrictionParams,
+                   span_mm: tuple[float, float], largest: tuple[int, int],
+                   start: FrictionParams | None = None) -> tuple[int, int]:
+    """The degrees (d_c, d_p), 1 <= d_p <= d_c, each at most ``largest``'s, of the lowest BIC of the
+    full model refitted from ``start``, n ln(RSS / n) + r ln n (fewer terms on a tie)."""
+    n = len(runs)
+    best, best_bic = (1, 1), math.inf
+    for dry in range(1, largest[0] + 1):
+        for force in range(1, min(dry, largest[1]) + 1):
+            design, _, _ = refit(runs, positions, friction, span_mm, (dry, force), start=start)
+            rss, rank, _ = _rss(design.y, design.full)
+            bic = n * math.log(max(rss, np.finfo(float).tiny) / n) + rank * math.log(n)
+            if bic < best_bic - 1e-9:
+                best, best_bic = (dry, force), bic
+    return best
 
 
 def _usable_runs(runs, params: Params, settings: StrokeSettings, offset_V: float = 0.0):
