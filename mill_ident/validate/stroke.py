@@ -102,7 +102,7 @@ class StrokeSettings(CheckedSettings):
     steady: the steady window of each static run (the static stage's `SteadySettings`).
     dry_degree, force_degree: highest Legendre order of c(x) and of p(x).
     min_wavelength_periods: shortest feature the basis may draw, in ripple periods (2 S / d).
-    period_mm: the ripple period to use when ``params`` has no ripple, mm.
+    period_mm: the ripple period to use when ``params`` has no ripple, mm (the shipped axis').
     min_runs: fewest usable static runs (both directions) for the test to run.
     min_dof: fewest residual degrees of freedom the full model must leave.
     alpha: size of each partial F-test.
@@ -146,7 +146,8 @@ class PositionTerm:
     """One family's fit and test: the dry-friction scaling c(x) (unit "%": of g) or the force p(x) (V).
 
     f_statistic, threshold: the partial F and its (1 - alpha) quantile; p_value; dof: (q, n - r).
-    half_range: (max - min) / 2 of the fitted curve over the covered span, in ``unit``.
+    half_range: the size over the covered span, in ``unit``: for the dry friction (c_max - c_min)
+    / 2 / (1 + mean c) in % (`relative_half_range`), for the force (p_max - p_min) / 2 in V.
     x_lowest_mm, x_highest_mm: where the curve is lowest and highest. curve: its values on
     `StrokeFriction.grid_mm`, in ``unit``.
     """
@@ -163,6 +164,7 @@ class PositionTerm:
 
     @property
     def significant(self) -> bool:
+        """True when F exceeds its threshold: the data show the family."""
         return self.f_statistic > self.threshold
 
 
@@ -174,8 +176,8 @@ class StrokeFriction:
     ``runs`` is empty). runs: the static runs used. skipped: (file, reason) of those left out.
     span_mm: (from, to) of the stroke the windows cover. degrees: the Legendre degrees (d_c,
     d_p) used, (0, 0) when not run. grid_mm: positions where the curves are evaluated. dry: the
-    dry-friction scaling's `PositionTerm` (half_range in % of the mid-level of g). force: the
-    position force's (V). offset_known: whether the params' offset was subtracted (module
+    dry-friction scaling's `PositionTerm` (half_range in % of g's mean level over the span).
+    force: the position force's (V). refitted: the map refitted with them. offset_known: whether the params' offset was subtracted (module
     docstring). coulomb_V: a0 of the refitted map (V), the scale of ``force`` in the message.
     residual_std_V: standard deviation of the full model's residuals e_i (V, on n - r degrees
     of freedom).
@@ -190,6 +192,7 @@ class StrokeFriction:
     grid_mm: np.ndarray = field(default_factory=lambda: np.empty(0))
     dry: PositionTerm | None = None
     force: PositionTerm | None = None
+    refitted: FrictionParams | None = None
     offset_known: bool = False
     coulomb_V: float = math.nan
     residual_std_V: float = math.nan
@@ -439,7 +442,7 @@ def stroke_friction(campaign, params: Params, settings: StrokeSettings = StrokeS
     force = _term(design, "force", coef[degrees[0]:], grid, span, settings.alpha)
     rss, rank, _ = _rss(design.y, design.full)
     return StrokeFriction(True, "", tuple(used), tuple(skipped), span, degrees, grid, dry, force,
-                          offset_known=offset_known, coulomb_V=float(friction.a0),
+                          refitted=friction, offset_known=offset_known, coulomb_V=float(friction.a0),
                           residual_std_V=math.sqrt(rss / max(design.y.size - rank, 1)))
 
 
@@ -493,6 +496,8 @@ def _degrees(span_mm: tuple[float, float], n_runs: int, n_map: int, params: Para
     the force's on a tie); (0, 0) when that leaves no d >= 1."""
     period = params.ripple.period if params.ripple is not None else settings.period_mm
     length = span_mm[1] - span_mm[0]
+    if not length > 0:
+        return (0, 0)
     by_span = settings.dry_degree if settings.min_wavelength_periods == 0 else \
         int(math.floor(2.0 * length / (settings.min_wavelength_periods * period)))
     dry = min(settings.dry_degree, by_span)
