@@ -116,7 +116,7 @@ def test_validate_json_reads_back_and_defects_name_file_and_key(folder):
     raw = json.loads((folder / names.VALIDATE_FILE).read_text())
     doc = read_validation(folder)
     assert doc.to_dict() == raw
-    assert [r.kind for r in doc.runs] == ["rigid", "dynamic", "step", "tracking"]
+    assert [r.kind for r in doc.runs] == ["rigid", "dynamic", "step", "tracking", "frf"]
     assert all(r.group == names.validate_group(i, r.file) for i, r in enumerate(doc.runs))
     path = folder / names.VALIDATE_FILE
     _edit(path, lambda d: d["runs"][0].pop("group"))

@@ -396,7 +396,7 @@ def test_validation_repr_is_one_line_and_summary_reads_per_run():
                                settings=ValidateSettings(kinds=("step", "rigid")))
     text = repr(result)
     assert text.startswith("<ValidationResult 'thesis-x': 2 runs (1 rigid, 1 step); min fit ")
-    assert text.endswith(" %; 28 skipped>") and len(text) < 200
+    assert text.endswith(" %; 29 skipped>") and len(text) < 200
     lines = result.summary().splitlines()
     assert lines[0] == "validation of 'thesis-x': 2 runs"
     assert lines[2].startswith("  step.csv") and lines[2].endswith("on x; envelope ok, frequency ok")

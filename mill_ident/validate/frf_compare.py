@@ -138,8 +138,8 @@ class FrfComparison:
     def _delay_finding(self) -> Finding:
         samples, ms, std = self.delay_samples, 1e3 * self.delay_s, self.delay_std_s / self.sample_time_s
         z = (abs(samples) - DELAY_TOLERANCE_SAMPLES) / std
-        q = (Quantity("delay", samples, "samples"), Quantity("delay", ms, "ms"),
-             Quantity("delay std", std, "samples"), Quantity("delay tolerance", DELAY_TOLERANCE_SAMPLES, "samples"))
+        q = (Quantity("delay", samples, "samples"), Quantity("delay_time", ms, "ms"),
+             Quantity("delay_std", std, "samples"), Quantity("delay_tolerance", DELAY_TOLERANCE_SAMPLES, "samples"))
         if z <= Z_CRITICAL:
             message = f"no delay beyond the model's: {samples:+.3f} ± {std:.3f} samples over {self._band()} " \
                       f"(tolerance {DELAY_TOLERANCE_SAMPLES:g})"
@@ -154,10 +154,10 @@ class FrfComparison:
     def _gain_finding(self) -> Finding:
         z = (abs(math.log(self.gain)) - math.log1p(GAIN_TOLERANCE)) / (self.gain_std / self.gain)
         percent = 100 * (self.gain - 1)
-        q = [Quantity("gain error", percent, "%"), Quantity("gain error std", 100 * self.gain_std, "%"),
-             Quantity("gain tolerance", 100 * GAIN_TOLERANCE, "%")]
+        q = [Quantity("gain_error", percent, "%"), Quantity("gain_error_std", 100 * self.gain_std, "%"),
+             Quantity("gain_tolerance", 100 * GAIN_TOLERANCE, "%")]
         if math.isfinite(self.model_K):
-            q.append(Quantity("K implied", self.model_K * self.gain, "mm/(s^2 V)"))
+            q.append(Quantity("K_implied", self.model_K * self.gain, "mm/(s^2 V)"))
         if z <= Z_CRITICAL:
             message = f"the gain matches the model's: {percent:+.2f} ± {100 * self.gain_std:.2f} % over " \
                       f"{self._band()} (tolerance {100 * GAIN_TOLERANCE:g} %)"
@@ -183,9 +183,9 @@ class FrfComparison:
         other = "an anti-resonance" if m.participation > 0 else "a resonance"
         message = (f"{kind} at {m.frequency_hz:.3g} Hz, zeta ~ {m.damping:.2g}, that the rigid model does not have "
                    f"(participation {100 * abs(m.participation):.2g} %, {other} at {m.antiresonance_hz:.3g} Hz)")
-        q = (Quantity("mode frequency", m.frequency_hz, "Hz"), Quantity("mode damping", m.damping, "1"),
-             Quantity("mode participation", m.participation, "1"),
-             Quantity("antiresonance frequency", m.antiresonance_hz, "Hz"))
+        q = (Quantity("mode_frequency", m.frequency_hz, "Hz"), Quantity("mode_damping", m.damping, "1"),
+             Quantity("mode_participation", m.participation, "1"),
+             Quantity("antiresonance_frequency", m.antiresonance_hz, "Hz"))
         return Finding("frf.mode", self.run, self.misfit, self.misfit_threshold, False, message, q)
 
 

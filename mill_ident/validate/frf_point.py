@@ -79,8 +79,8 @@ class PointComparison:
         message = f"{head} matches the replay's within {100 * TOLERANCE:g} %: {values}" if passed else \
             f"{head} differs from the replay's by more than {100 * TOLERANCE:g} %: {values} (one frequency " \
             f"cannot say why: K, friction or the loop)"
-        q = (Quantity("frequency", self.frequency_hz, "Hz"), Quantity("gain difference", gain, "%"),
-             Quantity("phase difference", phase, "deg"), Quantity("tolerance", 100 * TOLERANCE, "%"))
+        q = (Quantity("frequency", self.frequency_hz, "Hz"), Quantity("gain_difference", gain, "%"),
+             Quantity("phase_difference", phase, "deg"), Quantity("tolerance", 100 * TOLERANCE, "%"))
         return Finding("frf.tracking", self.run, self.statistic, Z_CRITICAL, passed, message, q)
 
 

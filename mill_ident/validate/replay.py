@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import asdict, dataclass
-from typing import Any, Mapping
+from typing import Any, Mapping, Sequence
 
 import numpy as np
 
@@ -23,8 +23,10 @@ from ..schema import names
 from ..model.replay import MODE_CLOSED_LOOP, is_closed_loop, simulate_run
 from ..model.simulate import LoopSettings
 from ..units import RUN_KINDS, SUBSTEPS_DEFAULT
-from .adequacy import Adequacy
+from .adequacy import Adequacy, Finding, assess
 from .metrics import FitMetrics, compare, finite_or_none
+from .run_adequacy import RunAdequacy, run_adequacy
+from .stroke import stroke_friction
 from .oscillation import ENVELOPE_CYCLES, HYSTERESIS_FRACTION, StepMetrics, analyse_step
 from .tracking import SETTLE_S, TrackingMetrics, analyse_tracking
 
@@ -91,6 +93,8 @@ class ValidateSettings(CheckedSettings):
     ``frequency_tolerance_percent`` likewise for the oscillation frequency (K -20 %: +11 %).
     ``tracking_settle_s``: s, loop transient left out after the start and after the switch.
     ``kinds``: the run kinds replayed, a non-empty tuple of campaign run kinds.
+    ``adequacy``: make the adequacy tests (`run_adequacy`, `stroke.stroke_friction`) and the
+    verdict (`adequacy.assess`); False leaves ``ValidationResult.adequacy`` None.
     """
 
     kinds: tuple[str, ...] = DEFAULT_KINDS
@@ -103,6 +107,8 @@ class ValidateSettings(CheckedSettings):
     hysteresis_fraction: float = setting(HYSTERESIS_FRACTION, "float", minimum=0.0, strict_minimum=True,
                                          maximum=1.0, strict_maximum=True)
     tracking_settle_s: float = setting(SETTLE_S, "float", minimum=0.0)  # s
+    #: run the adequacy tests (docs/adequacy.md) and give validate.json its verdict
+    adequacy: bool = setting(True, "bool")
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -140,6 +146,7 @@ class RunValidation:
     x_ideal: np.ndarray | None = None  # mm, ideal sampled loop (step runs under P control)
     control: ControlRms | None = None  # tracking runs with a compensation switch
     notes: tuple[str, ...] = ()
+    adequacy: RunAdequacy | None = None  # the run's adequacy tests (run_adequacy), None when not made
 
     @property
     def fit(self) -> FitMetrics:
@@ -172,6 +179,8 @@ class RunValidation:
             out[names.VALIDATE_U_FEEDBACK_REPLAYED] = rp.u_replayed - rp.u_comp_replayed
         if self.x_ideal is not None:
             out[names.VALIDATE_X_IDEAL] = self.x_ideal
+        if self.adequacy is not None:
+            out.update(self.adequacy.signals())
         return out
 
     def to_dict(self) -> dict[str, Any]:
@@ -347,9 +356,10 @@ def validate_run(run: Run, params: Params, *, settings: ValidateSettings = Valid
         except StageError as exc:
             notes.append(f"no before/after comparison: {exc}")
     control = control_rms(replay, tracking.switch_time_s) if tracking is not None else None
+    adequacy = run_adequacy(run, replay, params) if settings.adequacy else None
     return RunValidation(file=run.file, kind=run.kind, replay=replay, fit_signal=fit_signal, x=x_fit, e=e_fit,
                          u=u_fit, step=step, tracking=tracking, x_ideal=x_ideal, control=control,
-                         notes=tuple(notes))
+                         notes=tuple(notes), adequacy=adequacy)
 
 
 def validate_campaign(campaign: Campaign, params: Params, *, settings: ValidateSettings = ValidateSettings(),
@@ -377,5 +387,18 @@ def validate_campaign(campaign: Campaign, params: Params, *, settings: ValidateS
     provenance = {"tool": "mill-ident", "tool_version": __version__, "campaign_root": str(campaign.root),
                   "input_hashes": campaign.input_hashes(), "params_sha256": params_sha256,
                   "params": params.to_dict(), "encoder_resolution_mm": float(encoder)}
+    adequacy = campaign_adequacy(campaign, params, runs) if settings.adequacy else None
     return ValidationResult(campaign=campaign.name, runs=tuple(runs), skipped=tuple(skipped), settings=settings,
-                            provenance=provenance)
+                            provenance=provenance, adequacy=adequacy)
+
+
+def campaign_adequacy(campaign: Campaign, params: Params, runs: Sequence[RunValidation]) -> Adequacy:
+    """The verdict (`adequacy.assess`) of the validated runs' tests and the stroke test of the
+    campaign's static runs; a campaign without an frf run says that its response was not measured."""
+    findings = [f for run in runs if run.adequacy is not None for f in run.adequacy.findings()]
+    if not any(run.kind == "frf" for run in runs):
+        findings.append(Finding("frf", None, math.nan, math.nan, None,
+                                "no frf run was validated: the frequency response was not measured, so a delay or a "
+                                "structural mode cannot be seen (docs/campaign-format.md, 'frf runs')"))
+    findings += stroke_friction(campaign, params).findings()
+    return assess(findings)
