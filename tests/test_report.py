@@ -191,7 +191,8 @@ def test_captions_name_every_chapter_2_figure_in_order(report, page):
               for n in CHAPTER_2_FIGURES]
     assert [s.numbers for s in SPECS if s.numbers] == CHAPTER_2_FIGURES
     assert [(s.key, s.section, s.optional) for s in SPECS if not s.numbers] == [
-        ("presliding", "2.5", True), ("bristle_distribution", "2.5", True)]
+        ("presliding", "2.5", True), ("bristle_distribution", "2.5", True),
+        ("residual_correlation", "adequacy", True), ("bode", "adequacy", True)]
     assert len(captions) == len(report.figures)
     for k, (caption, label) in enumerate(zip(captions, report.figures), start=1):
         where = "beyond the dissertation" if label == NEW_FIGURE_LABEL else f"{label} of the dissertation"
@@ -329,7 +330,7 @@ def test_figures_are_drawn_from_the_artifacts(folder):
         u_feedback = g["u_feedback_measured_V"][()]
     np.testing.assert_array_equal(by_key["tracking_error"].axes[0].get_lines()[0].get_ydata(), e_um)
     np.testing.assert_array_equal(by_key["tracking_control"].axes[0].get_lines()[0].get_ydata(), u_feedback)
-    unit = re.compile(r"\((mm|V|mm/s|mm/s²|µm|s|V²|mm²|cycles/mm|V/mm|V s/mm|1|count)\)$")
+    unit = re.compile(r"\((mm|V|mm/s|mm/s²|µm|s|V²|mm²|cycles/mm|V/mm|V s/mm|1|count|mm/V|deg|samples|Hz)\)$")
     for fig in figures:
         for ax in fig.figure.axes:
             if not ax.get_visible():
@@ -341,7 +342,15 @@ def test_figures_are_drawn_from_the_artifacts(folder):
 
 
 # --- the PDF ------------------------------------------------------------------------------------
+def text_pages_of(report, text: str) -> list[str]:
+    """The pdftotext pages of ``report``'s PDF that are laid-out text (not figures), in order."""
+    pages = text.split("\f")[:len(report.pdf.kinds)]
+    return [page for page, kind in zip(pages, report.pdf.kinds) if kind == "text"]
+
+
 def test_pdf_pages_render_and_none_is_blank(folder, report, tmp_path):
+    """Every page inked; the order a reader wants (issue 22): page 1 the summary and the contents, the
+    figures from page 2 in order, the adequacy section after them, then the tables, the provenance last."""
     from PIL import Image
 
     subprocess.run(["pdftoppm", "-r", "24", "-png", str(report.pdf_path), str(tmp_path / "page")], check=True,
@@ -350,7 +359,7 @@ def test_pdf_pages_render_and_none_is_blank(folder, report, tmp_path):
     assert report.pdf.figure_pages == len(report.figures)
     assert len(chapter_2(report.figures)) == len(CHAPTER_2_FIGURES)
     assert report.pdf.text_pages >= 2
-    assert len(pages) == report.pdf.text_pages + len(report.figures)
+    assert len(pages) == report.pdf.text_pages + len(report.figures) == len(report.pdf.kinds)
     for page in pages:
         grey = np.asarray(Image.open(page).convert("L"), dtype=float)
         inked = np.mean(grey < 200)
@@ -359,15 +368,26 @@ def test_pdf_pages_render_and_none_is_blank(folder, report, tmp_path):
                           text=True, timeout=120).stdout
     per_page = text.split("\f")[:len(pages)]
     campaign = json.loads((folder / "params.json").read_text())["campaign"]
-    assert campaign in per_page[0] and "1 Summary" in per_page[0]
-    body = "\n".join(per_page[:report.pdf.text_pages])
+    assert campaign in per_page[0] and "1 Summary" in per_page[0] and "Contents" in per_page[0]
+    assert report.pdf.first_figure_page == 2 and report.pdf.kinds[0] == "text"
+    assert report.pdf.kinds[1:1 + len(report.figures)] == ("figure",) * len(report.figures)
+    body = "\n".join(text_pages_of(report, text))
     k_value = json.loads((folder / "params.json").read_text())["motor"]["K"]
     assert f"{k_value:.5g}" in body and "mm/(s² V)" in body and "Provenance" in body
+    order = ["1 Summary", "6 Model adequacy: does the model hold?", "7 Campaign", "8 Identification stages",
+             "9 Identified parameters", "10 Validation metrics", "Appendix A Provenance"]
+    lines = [line.strip() for line in body.splitlines()]
+    headings = [lines.index(h) for h in order]  # the headings (a contents line also names its page)
+    assert headings == sorted(headings), headings
     for run in json.loads((folder / "validate.json").read_text())["runs"]:
         assert re.search(rf"{re.escape(run['file'])}\s+{run['kind']}\s+{run['fit_percent']:.4g}\s", body)
-    for k, page_text in enumerate(per_page[report.pdf.text_pages:], start=1):
-        assert f"Figure {k} (" in page_text, k
-        assert f"page {report.pdf.text_pages + k} of {len(pages)}" in page_text
+    figure_pages = [k for k, kind in enumerate(report.pdf.kinds) if kind == "figure"]
+    for k, index in enumerate(figure_pages, start=1):
+        assert f"Figure {k} (" in per_page[index], k
+        assert f"page {index + 1} of {len(pages)}" in per_page[index]
+    # the contents on page 1 gives each figure's page
+    for k, index in enumerate(figure_pages, start=1):
+        assert re.search(rf"Figure {k}\s.*\spage {index + 1}\n", per_page[0]), k
 
 
 def test_files_are_readable_by_others(report):
@@ -535,7 +555,7 @@ def test_pdf_has_the_warnings_the_flags_and_the_intervals(flagged_bootstrapped_f
                           text=True, timeout=120).stdout
     first = " ".join(text.split("\f")[0].split())
     assert first.index("⚠ Warnings (2)") < first.index("1 Summary")
-    body = " ".join("\n".join(text.split("\f")[:report.pdf.text_pages]).split())
+    body = " ".join("\n".join(text_pages_of(report, text)).split())
     params = json.loads((flagged_bootstrapped_folder / "params.json").read_text())
     for qualified, reason in FLAGGED_REASONS.items():
         name = qualified.split(".")[1]

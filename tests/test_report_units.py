@@ -153,9 +153,9 @@ def test_rotary_twin_page_and_pdf_name_the_rotary_units(rotary_folder, rotary_re
     figures, left = build_figures(data)
     lines = [line.text for page in text_pages(data, figures, left, generated=GENERATED) for _, line in page]
     assert lines[0] == "ROTARY-AXIS IDENTIFICATION REPORT · DISSERTATION CHAPTER 2"
-    provenance = next(i for i, line in enumerate(lines) if re.fullmatch(r"\d+ Provenance", line))
+    provenance = lines.index("Appendix A Provenance")  # last: the appendix (issue 22)
     assert [line for line in lines[:provenance] if LINEAR_UNIT.search(line)] == []
-    assert "3 Identification stages" in lines and any("N·m" in line for line in lines[:provenance])
+    assert "8 Identification stages" in lines and any("N·m" in line for line in lines[:provenance])
     assert rotary_report.pdf.figure_pages == 3
 
 

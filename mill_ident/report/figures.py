@@ -29,8 +29,12 @@ from ..model.registry import parameter
 from ..schema import names
 from ..schema.results import DynamicRunShown
 from ..schema.validation import ValidatedRun
+from .adequacy import (FRF_COHERENCE, FRF_MAGNITUDE_STD_REL, FRF_MEASURED_IM, FRF_MEASURED_RE, FRF_MODEL_IM,
+                       FRF_MODEL_RE, FRF_F_HZ, FRF_PHASE_STD_RAD, RESID_ACORR, RESID_LAGS, RESID_XCORR, MeasuredFrf,
+                       ResidualCorrelation, measured_frf, missing_text, residual_correlation)
 from .load import ReportData
-from .plots import (PreslidingBurst, ReplicateDistribution, RippleRun, plot_convergence, plot_dynamic_response,
+from .plots import (MAX_RESIDUAL_ROWS, PreslidingBurst, ReplicateDistribution, RippleRun, plot_bode,
+                    plot_convergence, plot_dynamic_response, plot_residual_correlations,
                     plot_presliding_bursts, plot_replicate_distributions, plot_rigid_acceleration,
                     plot_rigid_velocity, plot_ripple_amplitude, plot_ripple_control, plot_ripple_model,
                     plot_ripple_spectrum, plot_static_map, plot_step_response, plot_tracking_control,
@@ -109,6 +113,8 @@ SECTIONS = {
     "2.5": "LuGre friction",
     "2.6": "Closed-loop validation",
 }
+#: The section of the adequacy figures (issue 22): after the chapter-2 sections, not one of the dissertation.
+ADEQUACY_SECTION = "adequacy"
 
 SPECS: tuple[FigureSpec, ...] = (
     FigureSpec("ripple_control", (13, 14, 15), "2.3", "Control signal of the constant-speed jogs and its mean",
@@ -128,6 +134,10 @@ SPECS: tuple[FigureSpec, ...] = (
     FigureSpec("step", (29,), "2.6", "Closed-loop step response", "step"),
     FigureSpec("tracking_error", (30,), "2.6", "Tracking error, compensation off and on", "tracking"),
     FigureSpec("tracking_control", (31,), "2.6", "Control signal, compensation off and on", "tracking"),
+    FigureSpec("residual_correlation", (), ADEQUACY_SECTION, "Residual tests: cross-correlation with the exogenous "
+               "signal and autocorrelation, per run", "adequacy", optional=True),
+    FigureSpec("bode", (), ADEQUACY_SECTION, "Measured frequency response with coherence, beside the model's",
+               "adequacy", optional=True),
 )
 
 #: Title of the rigid-body figure when the run could not be simulated (the regression is drawn).
@@ -535,8 +545,107 @@ def _tracking_figures(data: ReportData, run: ValidatedRun) -> list[_Drawn]:
     ]
 
 
+# --- model adequacy (issue 22): validate.h5 -------------------------------------------------------
+@dataclass(frozen=True)
+class AdequacyContent:
+    """What the adequacy section can show from validate.h5: the runs' residual and frequency-response
+    arrays, and a sentence for each part that is absent (which test did not run, what was left out)."""
+
+    residuals: tuple[ResidualCorrelation, ...]
+    frfs: tuple[MeasuredFrf, ...]
+    notes: tuple[str, ...]
+
+
+#: What each optional dataset of the frequency response leaves out of the Bode plot when absent.
+_FRF_PARTS = ((FRF_MODEL_RE, "the model's response"), (FRF_MODEL_IM, "the model's response"),
+              (FRF_COHERENCE, "the coherence"), (FRF_MAGNITUDE_STD_REL, "the magnitude's uncertainty band"),
+              (FRF_PHASE_STD_RAD, "the phase's uncertainty band"))
+
+
+def _residual_notes(residuals: Sequence[ResidualCorrelation], without: Sequence[str]) -> list[str]:
+    if not residuals:
+        return [f"Residual correlation plots: not drawn. No validated run's group in validate.h5 holds "
+                f"'{RESID_LAGS}' with '{RESID_XCORR}' or '{RESID_ACORR}': the residual test did not run."]
+    out = []
+    if without:
+        out.append(f"Residual correlation not drawn for {', '.join(without)}: no '{RESID_LAGS}' with "
+                   f"'{RESID_XCORR}' or '{RESID_ACORR}' in its validate.h5 group.")
+    for r in residuals:
+        if r.missing:
+            out.append(f"Residual correlation of {r.run}: validate.h5 has no {missing_text(r.missing)}; drawn "
+                       f"without {'it' if len(r.missing) == 1 else 'them'}.")
+    return out
+
+
+def _frf_notes(data: ReportData, frfs: Sequence[MeasuredFrf]) -> list[str]:
+    skipped = [s for s in data.validation.skipped if s.kind == "frf"] if data.validation is not None else []
+    out = [f"frf run {s.file} was not validated: {s.reason}." for s in skipped]
+    if not frfs:
+        out.insert(0, f"Bode plot: not drawn. No validated run's group in validate.h5 holds a measured frequency "
+                      f"response ('{FRF_F_HZ}', '{FRF_MEASURED_RE}', '{FRF_MEASURED_IM}'): the frequency-response "
+                      f"test did not run.")
+    for frf in frfs:
+        left = list(dict.fromkeys(what for name, what in _FRF_PARTS if name in frf.missing))
+        if left:
+            out.append(f"Bode plot of {frf.run}: validate.h5 has no {missing_text(frf.missing)}; drawn without "
+                       f"{', '.join(left)}.")
+    return out
+
+
+def adequacy_content(data: ReportData) -> AdequacyContent:
+    """The arrays of the adequacy section and the sentences on what is absent (nothing without validate.json)."""
+    if data.validation is None:
+        return AdequacyContent((), (), ())
+    residuals, frfs, without = [], [], []
+    for run in data.validated_runs:
+        source = data.validation.signals(run)
+        found = residual_correlation(source, run.file)
+        if found is not None:
+            residuals.append(found)
+        else:
+            without.append(run.file)
+        frf = measured_frf(source, run.file)
+        if frf is not None:
+            frfs.append(frf)
+    notes = _residual_notes(residuals, without) + _frf_notes(data, frfs)
+    return AdequacyContent(tuple(residuals), tuple(frfs), tuple(notes))
+
+
+def _adequacy_figures(data: ReportData) -> list[tuple[_Drawn, str]]:
+    """The residual figure (one row per run, at most `MAX_RESIDUAL_ROWS`) and one Bode plot per run with
+    a measured frequency response, each with its title suffix; none when validate.h5 has no such arrays."""
+    content = adequacy_content(data)
+    out: list[tuple[_Drawn, str]] = []
+    if content.residuals:
+        shown = [content.residuals[i] for i in _thin(range(len(content.residuals)), MAX_RESIDUAL_ROWS)]
+        note = ("" if len(shown) == len(content.residuals)
+                else f" {len(shown)} of {len(content.residuals)} runs shown, spread over the campaign.")
+        caption = ("Per validated run: (left) the cross-correlation of the residual (what the replay leaves "
+                   "over) with the exogenous signal (the logged command in open loop, the reference in closed "
+                   "loop) at lags both sides of zero, (right) the residual's autocorrelation, each with its "
+                   "bound (dashed); values outside the bound are marked. A cross-correlation outside its bound "
+                   "at positive lags is input the model does not pass on; the findings give each test's "
+                   "statistic and threshold." + note)
+        out.append((("residual_correlation", plot_residual_correlations(shown), caption), ""))
+    for frf in content.frfs:
+        coherent = ""
+        if frf.coherence is not None and frf.coherence.size:
+            good = frf.f_hz[frf.coherence >= 0.9]
+            coherent = (f" Coherence is at least 0.9 from {good.min():.3g} Hz to {good.max():.3g} Hz." if good.size
+                        else " Coherence stays below 0.9 at every frequency.")
+        caption = (f"Run {frf.run}: the plant's frequency response G = x/u estimated from the run (measured; the "
+                   f"band is ± 2 standard deviations of the estimate) beside the identified model's (zero-order "
+                   f"hold and sample delay included), and the estimate's coherence.{coherent} Where the two differ "
+                   f"beyond the band, the findings name what the difference looks like: a phase falling linearly "
+                   f"with frequency is a delay, a peak or notch a resonance, an offset in magnitude a gain (K) error.")
+        out.append((("bode", plot_bode(frf, units=data.fit.units), caption), frf.run))
+    return out
+
+
 def _skip_reason(data: ReportData, stage: str) -> str | None:
     """None when the figures of ``stage`` can be drawn; else why not (params.json 'stages' / validate.json)."""
+    if stage == "adequacy":
+        return None if data.validation is not None else f"no {names.VALIDATE_FILE} in the folder"
     if stage in ("step", "tracking"):
         if data.validation is None:
             return f"no {names.VALIDATE_FILE} in the folder: the validation was not run"
@@ -580,6 +689,7 @@ def build_figures(data: ReportData) -> tuple[list[ReportFigure], list[LeftOut]]:
         ("dynamic", lambda: build_dynamic()),
         ("step", lambda: [add([_step_figure(data, r)], r.file) for r in data.runs_of("step")]),
         ("tracking", lambda: [add(_tracking_figures(data, r), r.file) for r in data.runs_of("tracking")]),
+        ("adequacy", lambda: [add([drawn], suffix) for drawn, suffix in _adequacy_figures(data)]),
     ]
     for stage, build in builders:
         reason = _skip_reason(data, stage)

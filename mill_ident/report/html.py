@@ -15,15 +15,25 @@ import jinja2
 
 from .. import __version__
 from .contour import add_contour_section
-from .figures import SECTIONS, LeftOut, ReportFigure
+from .adequacy import verdict_sentence
+from .figures import ADEQUACY_SECTION, SECTIONS, LeftOut, ReportFigure, adequacy_content
 from .load import ReportData
 from .plots import figure_png, png_data_uri
-from .tables import (GROUP, axis_phrase, campaign_table, highlights, kinds_line, parameter_table, provenance_tables,
-                     report_warnings, stages_table, static_map_tables, validation_detail_tables, validation_table,
-                     warnings_count)
+from .tables import (GROUP, adequacy_notes, axis_phrase, campaign_table, findings_table, highlights, kinds_line,
+                     parameter_table, provenance_tables, report_warnings, stages_table, static_map_tables,
+                     validation_detail_tables, validation_table, warnings_count)
 
-#: Report section number of the first figure section (1 summary, 2 campaign, 3 stages, 4 parameters).
-FIRST_FIGURE_SECTION = 5
+#: Report section number of the first figure section (1 is the summary).
+FIRST_FIGURE_SECTION = 2
+
+
+def section_numbers() -> dict[str, Any]:
+    """The report's order, what a reader looks at first: 1 the summary (with the verdict), the figure
+    sections (`SECTIONS`), the adequacy section, then the tables (campaign, stages, parameters,
+    validation metrics); the provenance last, as appendix A. Shared by the HTML page and the PDF."""
+    adequacy = FIRST_FIGURE_SECTION + len(SECTIONS)
+    return {"summary": 1, "adequacy": adequacy, "campaign": adequacy + 1, "stages": adequacy + 2,
+            "parameters": adequacy + 3, "validation": adequacy + 4, "appendix": "A"}
 
 
 @dataclass(frozen=True)
@@ -67,26 +77,29 @@ def figure_numbers(figures: Sequence[ReportFigure]) -> dict[int, int]:
     return {id(f): i + 1 for i, f in enumerate(figures)}
 
 
+def section_entries(section: str, figures: Sequence[ReportFigure], left_out: Sequence[LeftOut],
+                    pngs: Sequence[bytes] | None = None) -> list[Any]:
+    """The figures (`FigureItem`) and left-out lines (`LeftOutItem`) of one section, in order."""
+    numbers = figure_numbers(figures)
+    items: list[Any] = []
+    for spec_fig, png in zip(figures, pngs if pngs is not None else [b""] * len(figures)):
+        if spec_fig.section != section:
+            continue
+        width, height = _png_size(png) if png else (0, 0)
+        items.append(FigureItem("figure", numbers[id(spec_fig)], spec_fig.label, spec_fig.reference,
+                                spec_fig.title, spec_fig.caption, png_data_uri(png) if png else "", width, height))
+    for miss in left_out:
+        if miss.section == section:
+            items.append(LeftOutItem("left_out", miss.label, miss.title, miss.reason))
+    return items
+
+
 def sections_context(figures: Sequence[ReportFigure], left_out: Sequence[LeftOut],
                      pngs: Sequence[bytes] | None = None) -> list[dict[str, Any]]:
     """Figure sections (dissertation 2.3-2.6) with their figures and left-out lines, in order."""
-    numbers = figure_numbers(figures)
-    out = []
-    for k, (section, name) in enumerate(SECTIONS.items()):
-        items: list[Any] = []
-        for spec_fig, png in zip(figures, pngs if pngs is not None else [b""] * len(figures)):
-            if spec_fig.section != section:
-                continue
-            width, height = _png_size(png) if png else (0, 0)
-            items.append(FigureItem("figure", numbers[id(spec_fig)], spec_fig.label, spec_fig.reference,
-                                    spec_fig.title, spec_fig.caption, png_data_uri(png) if png else "", width,
-                                    height))
-        for miss in left_out:
-            if miss.section == section:
-                items.append(LeftOutItem("left_out", miss.label, miss.title, miss.reason))
-        out.append({"id": section.replace(".", "-"), "number": FIRST_FIGURE_SECTION + k, "name": name,
-                    "dissertation": section, "entries": items})
-    return out
+    return [{"id": section.replace(".", "-"), "number": FIRST_FIGURE_SECTION + k, "name": name,
+             "dissertation": section, "entries": section_entries(section, figures, left_out, pngs)}
+            for k, (section, name) in enumerate(SECTIONS.items())]
 
 
 def axis_kind(data: ReportData) -> str:
@@ -123,10 +136,13 @@ def render_html(data: ReportData, figures: Sequence[ReportFigure], left_out: Seq
         "n_chapter_2": sum(bool(f.numbers) for f in figures), "n_new": sum(not f.numbers for f in figures),
         "highlights": highlights(data), "notes": list(data.notes), "campaign_table": campaign_table(data),
         "stages_table": stages_table(data), "parameter_table": parameter_table(data), "sections": sections,
-        "validation_number": FIRST_FIGURE_SECTION + len(SECTIONS), "validation_table": validation_table(data),
+        "numbers": section_numbers(), "validation_table": validation_table(data),
         "detail_tables": validation_detail_tables(data), "has_validation": data.validation is not None,
         "provenance_tables": provenance_tables(data), "group_mark": GROUP, "warnings": report_warnings(data),
         "axis_phrase": axis_phrase(data), "static_map_tables": static_map_tables(data), **units_context(data),
+        "verdict": verdict_sentence(data.adequacy), "verdict_kind": data.adequacy.verdict if data.adequacy else "",
+        "findings_table": findings_table(data), "adequacy_notes": adequacy_notes(data, adequacy_content(data).notes),
+        "adequacy_entries": section_entries(ADEQUACY_SECTION, figures, left_out, pngs),
     }
     page = _environment().get_template("report.html").render(**context)
     return add_contour_section(page, data.contour)

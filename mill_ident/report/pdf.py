@@ -1,8 +1,11 @@
 """The report as a PDF with the HTML page's content, written with matplotlib's `PdfPages`.
 
-Title, summary, parameter, validation and provenance tables are typeset as monospaced text
-on A4 portrait pages; then one figure per page with its title and caption. No external PDF
-tool is used. Fonts are embedded (Type 42) so the text can be searched and copied: DejaVu, with
+In the HTML page's order (`html.section_numbers`), what a reader looks at first comes first:
+the summary with the verdict and the contents (the page of each part), one page per chapter-2
+figure with its caption, the adequacy section (verdict, findings, what did not run) and its
+figures, then the tables, the contour pages when there are any, and the provenance appendix
+(only the settings that differ from the defaults). Text is typeset on A4 portrait pages,
+tables as monospaced text. No external PDF tool is used. Fonts are embedded (Type 42) so the text can be searched and copied: DejaVu, with
 Noto Sans CJK as the fallback where installed (`fonts`); every text goes through
 `fonts.renderable`, so a character no font has prints as ``[U+XXXX]``, never as a blank box.
 """
@@ -22,12 +25,14 @@ from matplotlib.figure import Figure
 
 from .. import __version__
 from . import fonts
-from .figures import SECTIONS, LeftOut, ReportFigure
-from .html import FIRST_FIGURE_SECTION, axis_kind, generated_text
+from .adequacy import verdict_sentence
+from .figures import ADEQUACY_SECTION, SECTIONS, LeftOut, ReportFigure, adequacy_content
+from .html import FIRST_FIGURE_SECTION, axis_kind, generated_text, section_numbers
 from .load import ReportData
 from .contour import contour_pdf_pages
-from .tables import (GROUP, Table, axis_phrase, campaign_table, highlights, kinds_line, parameter_table, provenance_tables,
-                     report_warnings, stages_table, validation_detail_tables, validation_table, warnings_count)
+from .tables import (GROUP, Table, adequacy_notes, axis_phrase, campaign_table, findings_table, highlights,
+                     kinds_line, parameter_table, provenance_tables, report_warnings, stages_table,
+                     validation_detail_tables, validation_table, warnings_count)
 
 PAGE_IN = (8.27, 11.69)  # A4 portrait
 MARGIN_IN = 0.6
@@ -39,6 +44,8 @@ MAX_TEXT_COLUMN = 46  # characters before a text cell wraps
 WARN_COLOUR = "#8a5a00"
 #: Mark beside a flagged row's first cell (DejaVu has the glyph).
 FLAG_MARK = "⚠"
+#: Colour of the verdict line, by verdict.
+VERDICT_COLOURS = {"inadequate": "#b3261e", "adequate": "#2e6b31", "undetermined": WARN_COLOUR}
 
 
 @dataclass
@@ -182,10 +189,9 @@ def _table(pages: _Pages, table: Table) -> None:
         _paragraph(pages, table.note, size=7.6, colour="#5b6673")
 
 
-def text_pages(data: ReportData, figures: Sequence[ReportFigure], left_out: Sequence[LeftOut], *,
-               generated: datetime | None = None) -> list[list[tuple[float, _Line]]]:
-    """The laid-out text part of the PDF (a list of pages of (baseline pt, line))."""
-    pages = _Pages()
+def _front(pages: _Pages, data: ReportData, figures: Sequence[ReportFigure], left_out: Sequence[LeftOut],
+           generated: datetime | None, page_of: dict[str, int]) -> None:
+    """Title, warnings, 1 Summary (with the verdict) and the contents with the page of each part."""
     pages.add(_Line(f"{axis_kind(data).upper()} IDENTIFICATION REPORT · DISSERTATION CHAPTER 2", size=8.0,
                     family="sans-serif", colour="#5b6673"))
     for chunk in textwrap.wrap(data.campaign, 60) or [""]:
@@ -212,37 +218,68 @@ def text_pages(data: ReportData, figures: Sequence[ReportFigure], left_out: Sequ
                + (f", {len(left_out)} left out" if left_out else "")
                + (f"; {n_new} more go beyond the dissertation." if n_new else "."))
     _paragraph(pages, summary)
+    verdict = verdict_sentence(data.adequacy)
+    if verdict:
+        _paragraph(pages, verdict, size=9.4, colour=VERDICT_COLOURS.get(data.adequacy.verdict, "#1d232b"))
     for label, value in highlights(data):
         pages.add(_Line(f"{label:<28s}{value}", size=8.0))
     for note in data.notes:
         _paragraph(pages, "Note: " + note, colour=WARN_COLOUR)
 
-    _heading(pages, "2 Campaign")
-    _table(pages, campaign_table(data))
-    _heading(pages, "3 Identification stages")
-    _table(pages, stages_table(data))
-    _heading(pages, "4 Identified parameters")
-    _table(pages, parameter_table(data))
+    numbers = section_numbers()
+    _heading(pages, "Contents")
+    _paragraph(pages, "What a reader looks at first comes first: the figures, one per page, in the order of "
+                      "dissertation chapter 2 (a figure beyond the dissertation beside the section it belongs to), "
+                      "the model's adequacy, then the tables; the provenance last, as an appendix.")
 
-    _heading(pages, "Figures")
-    _paragraph(pages, "Each figure follows on its own page, in the order of dissertation chapter 2 (a new figure, "
-                      "beyond the dissertation, beside the section it belongs to):")
-    number = 0
-    for k, (section, name) in enumerate(SECTIONS.items()):
-        pages.add(_Line(f"{FIRST_FIGURE_SECTION + k} {name} (dissertation section {section})", size=8.6,
-                        weight="bold", family="sans-serif", space_before=4.0), keep_with=1)
-        for fig in figures:
+    def entry(text: str, key: str, *, bold: bool = False) -> None:
+        where = f"page {page_of[key]}" if key in page_of else ""
+        width = _chars_per_line() - 10
+        pages.add(_Line(f"{text[:width]:<{width}s}{where:>10s}".rstrip(), weight="bold" if bold else "normal",
+                        space_before=3.0 if bold else 0.0), keep_with=1 if bold else 0)
+
+    sections = [(FIRST_FIGURE_SECTION + k, section, f"{name} (dissertation section {section})")
+                for k, (section, name) in enumerate(SECTIONS.items())]
+    sections.append((numbers["adequacy"], ADEQUACY_SECTION, "Model adequacy: does the model hold?"))
+    for number, section, name in sections:
+        entry(f"{number} {name}", f"section {section}", bold=True)
+        for k, fig in enumerate(figures):
             if fig.section == section:
-                number += 1
-                pages.add(_Line(f"  Figure {number:<3d} {fig.label:<16s} {fig.title}"))
+                entry(f"  Figure {k + 1:<3d} {fig.label:<16s} {fig.title}", f"figure {k + 1}")
         for miss in left_out:
             if miss.section == section:
                 for i, chunk in enumerate(textwrap.wrap(f"{miss.label} ({miss.title}) left out: {miss.reason}.",
                                                         _chars_per_line() - 4)):
                     pages.add(_Line(("  " if i == 0 else "    ") + chunk, colour=WARN_COLOUR))
+    for key, name in (("campaign", "Campaign"), ("stages", "Identification stages"),
+                      ("parameters", "Identified parameters"), ("validation", "Validation metrics")):
+        entry(f"{numbers[key]} {name}", key, bold=True)
+    entry(f"Appendix {numbers['appendix']} Provenance", "appendix", bold=True)
 
-    validation_number = FIRST_FIGURE_SECTION + len(SECTIONS)
-    _heading(pages, f"{validation_number} Validation metrics")
+
+def _adequacy_text(pages: _Pages, data: ReportData) -> None:
+    """The adequacy section's text: the verdict, the findings (failed first) and what did not run."""
+    _heading(pages, f"{section_numbers()['adequacy']} Model adequacy: does the model hold?")
+    verdict = verdict_sentence(data.adequacy)
+    if verdict:
+        _paragraph(pages, verdict, size=9.4, colour=VERDICT_COLOURS.get(data.adequacy.verdict, "#1d232b"))
+    table = findings_table(data)
+    if table.rows:
+        _table(pages, table)
+    for note in adequacy_notes(data, adequacy_content(data).notes):
+        _paragraph(pages, note, colour=WARN_COLOUR)
+
+
+def _tables_text(pages: _Pages, data: ReportData) -> None:
+    """The tables: campaign, stages, parameters, validation metrics."""
+    numbers = section_numbers()
+    _heading(pages, f"{numbers['campaign']} Campaign")
+    _table(pages, campaign_table(data))
+    _heading(pages, f"{numbers['stages']} Identification stages")
+    _table(pages, stages_table(data))
+    _heading(pages, f"{numbers['parameters']} Identified parameters")
+    _table(pages, parameter_table(data))
+    _heading(pages, f"{numbers['validation']} Validation metrics")
     vt = validation_table(data)
     if vt.rows:
         _table(pages, vt)
@@ -251,10 +288,97 @@ def text_pages(data: ReportData, figures: Sequence[ReportFigure], left_out: Sequ
                                                  else ": this folder has no validate.json") + ".")
     for table in validation_detail_tables(data):
         _table(pages, table)
-    _heading(pages, f"{validation_number + 1} Provenance")
+
+
+def _appendix_text(pages: _Pages, data: ReportData) -> None:
+    """Appendix A: the provenance, only the settings that differ from the defaults."""
+    _heading(pages, f"Appendix {section_numbers()['appendix']} Provenance")
     for table in provenance_tables(data):
         _table(pages, table)
-    return pages.pages
+
+
+@dataclass(frozen=True)
+class _Page:
+    """One page of the PDF: laid-out text (``lines``), a report figure (``figure``, its running
+    ``number``) or a page already drawn (``drawn``: the contour section's)."""
+
+    kind: str  # "text" or "figure"
+    lines: list = field(default_factory=list)
+    figure: ReportFigure | None = None
+    number: int = 0
+    drawn: Figure | None = None
+    starts: tuple[str, ...] = ()  # the contents keys that begin on this page
+
+
+def _lay_out(data: ReportData, figures: Sequence[ReportFigure], left_out: Sequence[LeftOut],
+             generated: datetime | None, page_of: dict[str, int], contour: Sequence[Figure]) -> list[_Page]:
+    """Every page in order: front (summary with the verdict, contents), the chapter-2 figures, the
+    adequacy text and figures, the tables, the contour pages, the appendix. Consecutive text parts
+    flow on the same pages; a figure starts its own."""
+    out: list[_Page] = []
+    flow: list[_Pages] = []
+
+    def text(write) -> None:
+        if not flow:
+            flow.append(_Pages())
+        write(flow[0])
+
+    def flush() -> None:
+        for lines in (flow[0].pages if flow else []):
+            if lines:
+                out.append(_Page("text", lines=lines))
+        flow.clear()
+
+    text(lambda p: _front(p, data, figures, left_out, generated, page_of))
+    for section in list(SECTIONS) + [ADEQUACY_SECTION]:
+        if section == ADEQUACY_SECTION:
+            text(lambda p: _adequacy_text(p, data))
+        for number, fig in enumerate(figures, start=1):
+            if fig.section == section:
+                flush()
+                out.append(_Page("figure", figure=fig, number=number))
+    text(lambda p: _tables_text(p, data))
+    if contour:
+        flush()
+        out.extend(_Page("figure", drawn=page) for page in contour)
+    text(lambda p: _appendix_text(p, data))
+    flush()
+    return out
+
+
+def _contents_pages(pages: Sequence[_Page]) -> dict[str, int]:
+    """The page (1-based) where each part of the contents begins: ``figure k``, ``section 2.3`` (its
+    first figure), ``section adequacy``, ``campaign``, ``stages``, ``parameters``, ``validation``, ``appendix``."""
+    numbers = section_numbers()
+    headings = {f"{numbers['adequacy']} Model adequacy: does the model hold?": f"section {ADEQUACY_SECTION}",
+                **{f"{numbers[k]} {name}": k for k, name in (("campaign", "Campaign"),
+                                                              ("stages", "Identification stages"),
+                                                              ("parameters", "Identified parameters"),
+                                                              ("validation", "Validation metrics"))},
+                f"Appendix {numbers['appendix']} Provenance": "appendix"}
+    out: dict[str, int] = {}
+    for index, page in enumerate(pages, start=1):
+        if page.figure is not None:
+            out.setdefault(f"figure {page.number}", index)
+            out.setdefault(f"section {page.figure.section}", index)
+        for _, line in page.lines:
+            if line.family == "sans-serif" and line.text in headings:  # a heading, not its contents line
+                out.setdefault(headings[line.text], index)
+    return out
+
+
+def laid_out_pages(data: ReportData, figures: Sequence[ReportFigure], left_out: Sequence[LeftOut], *,
+                   generated: datetime | None = None, contour: Sequence[Figure] = ()) -> list[_Page]:
+    """Every page of the PDF in order, the contents stating the page of each part: laid out twice,
+    the second time with the pages the first found (the contents' lines are as many either way)."""
+    first = _lay_out(data, figures, left_out, generated, {}, contour)
+    return _lay_out(data, figures, left_out, generated, _contents_pages(first), contour)
+
+
+def text_pages(data: ReportData, figures: Sequence[ReportFigure], left_out: Sequence[LeftOut], *,
+               generated: datetime | None = None) -> list[list[tuple[float, _Line]]]:
+    """The laid-out text pages of the PDF, in order (each a list of (baseline pt, line))."""
+    return [p.lines for p in laid_out_pages(data, figures, left_out, generated=generated) if p.kind == "text"]
 
 
 def _draw_text_page(lines: list[tuple[float, _Line]], page_number: int, total: int, title: str) -> Figure:
@@ -291,10 +415,13 @@ def _caption_figure(fig: ReportFigure, number: int, page_number: int, total: int
 
 @dataclass(frozen=True)
 class PdfLayout:
-    """How many pages of each part the PDF has."""
+    """How many pages of each part the PDF has, and the page of its first figure (0: none)."""
 
     text_pages: int
     figure_pages: int
+    first_figure_page: int = 0
+    #: each page's kind in order: "text" or "figure" (a contour page counts as a figure page)
+    kinds: tuple[str, ...] = ()
 
     @property
     def total(self) -> int:
@@ -305,9 +432,9 @@ def write_pdf(path: "str | Path | BinaryIO", data: ReportData, figures: Sequence
               left_out: Sequence[LeftOut], *, generated: datetime | None = None) -> PdfLayout:
     """Write the PDF to ``path`` or a binary file object (not atomically: `write_report` writes it to
     memory and commits it). Returns its layout."""
-    laid_out = text_pages(data, figures, left_out, generated=generated)
     contour_pages = contour_pdf_pages(data.contour, page_size_in=PAGE_IN)
-    total = len(laid_out) + len(figures) + len(contour_pages)
+    pages = laid_out_pages(data, figures, left_out, generated=generated, contour=contour_pages)
+    total = len(pages)
     when = generated or datetime.now(timezone.utc)
     title = f"mill-ident report: {data.campaign}"
     metadata = {"Title": title, "Creator": f"mill-ident {__version__}",
@@ -315,11 +442,13 @@ def write_pdf(path: "str | Path | BinaryIO", data: ReportData, figures: Sequence
                 "CreationDate": when if when.tzinfo else when.replace(tzinfo=timezone.utc), "ModDate": None}
     with matplotlib.rc_context({"pdf.fonttype": 42, **fonts.rc()}):
         with PdfPages(path, metadata=metadata) as pdf:
-            for i, lines in enumerate(laid_out):
-                pdf.savefig(_draw_text_page(lines, i + 1, total, title))
-            for k, fig in enumerate(figures):
-                page = len(laid_out) + k + 1
-                pdf.savefig(_caption_figure(fig, k + 1, page, total, title))
-            for page_fig in contour_pages:
-                pdf.savefig(page_fig)
-    return PdfLayout(len(laid_out), len(figures) + len(contour_pages))
+            for index, page in enumerate(pages, start=1):
+                if page.kind == "text":
+                    pdf.savefig(_draw_text_page(page.lines, index, total, title))
+                elif page.figure is not None:
+                    pdf.savefig(_caption_figure(page.figure, page.number, index, total, title))
+                else:
+                    pdf.savefig(page.drawn)
+    kinds = tuple(p.kind for p in pages)
+    first = next((i for i, p in enumerate(pages, start=1) if p.figure is not None), 0)
+    return PdfLayout(kinds.count("text"), kinds.count("figure"), first, kinds)

@@ -437,3 +437,95 @@ def plot_replicate_distributions(panels: Sequence[ReplicateDistribution]) -> Fig
         ax.set_title("replicates jointly", fontsize=10)
         ax.legend(fontsize=7.5, loc="best", framealpha=0.85)
     return fig
+
+
+# --- model adequacy (issue 22) -------------------------------------------------------------------
+#: Rows of residual panels drawn in one figure (more runs are thinned by the caller).
+MAX_RESIDUAL_ROWS = 6
+#: The uncertainty band of the measured frequency response: this many standard deviations.
+FRF_BAND_STD = 2.0
+#: The coherence the Bode plot marks (the band where the measurement is trusted, issue 22).
+FRF_COHERENCE_MARK = 0.9
+
+
+def _correlation_panel(ax, lags: np.ndarray, values: np.ndarray | None, bound: np.ndarray | None, what: str,
+                       colour: str) -> None:
+    """One correlation against lag with its bound (±, dashed); a note in the panel when it is absent."""
+    if values is None:
+        ax.text(0.5, 0.5, f"no {what} in validate.h5", transform=ax.transAxes, ha="center", va="center",
+                fontsize=9, color=IDEAL)
+    else:
+        ax.vlines(lags, 0.0, values, color=colour, linewidth=0.8)
+        ax.plot(lags, values, "o", color=colour, markersize=2.2, label=what)
+        if bound is not None:
+            outside = np.abs(values) > bound
+            ax.plot(lags, bound, color=ERROR, linewidth=0.9, linestyle="--", label="bound")
+            ax.plot(lags, -bound, color=ERROR, linewidth=0.9, linestyle="--")
+            if np.any(outside):
+                ax.plot(lags[outside], values[outside], "o", color=ERROR, markersize=3.2, label="outside the bound")
+        ax.axhline(0.0, color="#333", linewidth=0.6)
+        ax.legend(fontsize=7.0, loc="upper right", framealpha=0.85)
+    _style(ax, "lag (samples)", f"{what} (1)")
+
+
+def plot_residual_correlations(runs: Sequence[Any]) -> Figure:
+    """Per run (a row; `adequacy.ResidualCorrelation`: ``run``, ``lags`` in samples, ``xcorr``,
+    ``xcorr_bound``, ``acorr``, ``acorr_bound``, each (1) and possibly None): (left) the residual's
+    cross-correlation with the exogenous signal at lags both sides of zero, (right) its
+    autocorrelation, each with its ± bound (dashed) and the values outside it marked."""
+    fig = _figure(1.2 + 2.0 * len(runs))
+    axes = fig.subplots(len(runs), 2, squeeze=False)
+    for row, run in zip(axes, runs):
+        lags = np.asarray(run.lags, dtype=float)
+        _correlation_panel(row[0], lags, run.xcorr, run.xcorr_bound, "cross-correlation", MEASURED)
+        _correlation_panel(row[1], lags, run.acorr, run.acorr_bound, "autocorrelation", MODEL)
+        row[0].set_title(plain(run.run), loc="left", fontsize=9.5, fontweight="bold")
+    return fig
+
+
+def _phase_deg(g: np.ndarray) -> np.ndarray:
+    return np.degrees(np.unwrap(np.angle(g)))
+
+
+def plot_bode(frf: Any, *, units: CampaignUnits = DEFAULT_UNITS) -> Figure:
+    """A measured frequency response beside the model's (`adequacy.MeasuredFrf`: ``f_hz``, complex
+    ``measured`` and ``model`` in mm/V, ``coherence``, ``magnitude_std_rel``, ``phase_std_rad``, the
+    last four possibly None): (a) magnitude |G| (mm/V, log-log) with the ±`FRF_BAND_STD` std band,
+    (b) phase (deg, unwrapped; the model's shifted by whole turns to start beside the measurement)
+    with its band, (c) coherence (1) with `FRF_COHERENCE_MARK` marked."""
+    f = np.asarray(frf.f_hz, dtype=float)
+    measured = np.asarray(frf.measured)
+    fig = _figure(7.2)
+    ax_mag, ax_phase, ax_coh = fig.subplots(3, 1, sharex=True, height_ratios=(3, 2.2, 1.4))
+    magnitude, phase = np.abs(measured), _phase_deg(measured)
+    ax_mag.loglog(f, magnitude, color=MEASURED, linewidth=1.0, marker="o", markersize=2.0, label="measured")
+    if frf.magnitude_std_rel is not None:
+        spread = FRF_BAND_STD * np.asarray(frf.magnitude_std_rel, dtype=float)
+        ax_mag.fill_between(f, magnitude * np.clip(1.0 - spread, 0.05, None), magnitude * (1.0 + spread),
+                            color=MEASURED, alpha=0.15, linewidth=0, label=f"measured ± {FRF_BAND_STD:g} std")
+    if frf.phase_std_rad is not None:
+        spread = FRF_BAND_STD * np.degrees(np.asarray(frf.phase_std_rad, dtype=float))
+        ax_phase.fill_between(f, phase - spread, phase + spread, color=MEASURED, alpha=0.15, linewidth=0)
+    ax_phase.semilogx(f, phase, color=MEASURED, linewidth=1.0, marker="o", markersize=2.0)
+    if frf.model is not None:
+        model = np.asarray(frf.model)
+        model_phase = _phase_deg(model)
+        if f.size:
+            model_phase = model_phase + 360.0 * np.round((phase[0] - model_phase[0]) / 360.0)
+        ax_mag.loglog(f, np.abs(model), color=MODEL, linewidth=1.4, linestyle="--", label="identified model")
+        ax_phase.semilogx(f, model_phase, color=MODEL, linewidth=1.4, linestyle="--")
+    if frf.coherence is not None:
+        ax_coh.semilogx(f, frf.coherence, color=MEASURED, linewidth=1.0)
+        ax_coh.axhline(FRF_COHERENCE_MARK, color=IDEAL, linewidth=0.8, linestyle=":")
+        ax_coh.set_ylim(0.0, 1.05)
+    else:
+        ax_coh.text(0.5, 0.5, "no coherence in validate.h5", transform=ax_coh.transAxes, ha="center",
+                    va="center", fontsize=9, color=IDEAL)
+    _style(ax_mag, "", units.label("|G| (mm/V)"))
+    _style(ax_phase, "", "phase (deg)")
+    _style(ax_coh, "frequency f (Hz)", "coherence (1)")
+    for ax, letter in zip((ax_mag, ax_phase, ax_coh), "abc"):
+        _panel_letter(ax, letter)
+    ax_mag.set_title(plain(frf.run), loc="right", fontsize=9.5)
+    fig.legend(fontsize=8.5, loc="outside upper center", ncols=3, frameon=False)
+    return fig

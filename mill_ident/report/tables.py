@@ -7,11 +7,13 @@ and arranges them. Parameter names, units, meanings and equations come from the 
 
 from __future__ import annotations
 
+import json
 import math
-from dataclasses import dataclass, replace
-from typing import Any, Mapping
+from dataclasses import asdict, dataclass, replace
+from typing import Any, Mapping, Sequence
 
 from ..schema import names
+from .adequacy import findings_rows
 from .load import ReportData
 
 GROUP = "§ "
@@ -320,17 +322,104 @@ def validation_detail_tables(data: ReportData) -> list[Table]:
     return out
 
 
+def default_fit_settings() -> dict[str, Any]:
+    """params.json ``provenance.settings`` of a fit at the defaults (`FitConfig.to_dict` of the default
+    config), from the stages' settings dataclasses (identify/*_settings.py) alone: no stage is imported."""
+    from ..identify.dynamic_settings import DynamicSettings
+    from ..identify.interval_settings import IntervalSettings
+    from ..identify.result import jsonable
+    from ..identify.rigid_settings import RigidSettings
+    from ..identify.ripple_settings import RippleSettings
+    from ..identify.static_settings import StaticSettings
+
+    blocks = {"ripple": RippleSettings, "rigid": RigidSettings, "static": StaticSettings,
+              "dynamic": DynamicSettings, "intervals": IntervalSettings}
+    return {"seed": 0, **{name: jsonable(asdict(cls())) for name, cls in blocks.items()}}
+
+
+def default_validate_settings() -> dict[str, Any]:
+    """validate.json ``settings`` at the defaults (`ValidateSettings().to_dict()`)."""
+    from ..validate.replay import ValidateSettings
+
+    return ValidateSettings().to_dict()
+
+
+def _plain_json(value: Any) -> Any:
+    """``value`` as JSON reads it back (tuples as lists, ints and floats as JSON keeps them)."""
+    return json.loads(json.dumps(value))
+
+
+def changed_settings(settings: Mapping[str, Any], defaults: Mapping[str, Any]) -> list[tuple[str, Any, Any]]:
+    """(``table / key``, value, default) of every setting of ``settings`` that differs from ``defaults``,
+    nested tables flattened; a setting the defaults lack (fixed parameters, priors, a newer key) is listed
+    with the default ``None``."""
+    flat_defaults = dict(_flatten(_plain_json(dict(defaults))))
+    out = []
+    for name, value in _flatten(_plain_json(dict(settings))):
+        if name not in flat_defaults:
+            out.append((name, value, None))
+        elif flat_defaults[name] != value:
+            out.append((name, value, flat_defaults[name]))
+    return out
+
+
+#: Note under the provenance appendix: where the whole record is.
+PROVENANCE_NOTE = ("Only the settings that differ from the defaults of this version of mill-ident are shown "
+                   "(default: — where the setting has none). The whole record stays in the result folder: every "
+                   "setting, the optimisers' records (bounds, iterations, random state), the run times and the "
+                   "machine in params.json ('provenance'); the validation's settings and provenance in "
+                   "validate.json ('settings', 'provenance').")
+
+
 def provenance_tables(data: ReportData) -> list[Table]:
-    """Tool version, seed, optimiser settings (flattened), and the input files' SHA-256."""
+    """The appendix: tool, version, seed and only the settings that differ from the defaults (fit and
+    validation; `changed_settings`), then the input files' SHA-256. The whole dump stays in params.json."""
     prov = data.fit.provenance.to_dict()
-    hashes = prov.pop("input_hashes")
-    rows = tuple((name, fmt_number(v, 6)) for name, v in _flatten(prov))
+    hashes = prov["input_hashes"]
+    rows: list[tuple[str, ...]] = [("tool", fmt_number(prov.get("tool")), ""),
+                                   ("tool_version", fmt_number(prov.get("tool_version")), ""),
+                                   ("seed", fmt_number(prov.get("seed"), 6), fmt_number(0))]
+    fit_settings = {k: v for k, v in (prov.get("settings") or {}).items() if k != "seed"}
+    defaults = {k: v for k, v in default_fit_settings().items() if k != "seed"}
+    rows += [(name, fmt_number(value, 6), fmt_number(default, 6))
+             for name, value, default in changed_settings(fit_settings, defaults)]
     if data.validation is not None:
-        vprov = {k: v for k, v in data.validation.provenance.items() if k != "input_hashes"}
-        rows += tuple((f"{names.VALIDATE_FILE} / {name}", fmt_number(v, 6)) for name, v in _flatten(vprov))
-    return [Table("provenance", "Provenance", ("item", "value"), rows, (False, False)),
-            Table("hashes", "Input files (SHA-256)", ("file", "sha256"),
-                  tuple((k, v) for k, v in hashes.items()), (False, False))]
+        rows += [(f"{names.VALIDATE_FILE} / {name}", fmt_number(value, 6), fmt_number(default, 6))
+                 for name, value, default in changed_settings(data.validation.settings, default_validate_settings())]
+    hash_rows = tuple((k, v) for k, v in hashes.items())
+    replayed = data.validation.provenance.get("params_sha256") if data.validation is not None else None
+    if isinstance(replayed, str):
+        hash_rows += ((f"{names.PARAMS_FILE} ({names.VALIDATE_FILE} replayed)", replayed),)
+    return [Table("provenance", "Provenance: settings that differ from the defaults", ("item", "value", "default"),
+                  tuple(rows), (False, False, False), note=PROVENANCE_NOTE),
+            Table("hashes", "Input files (SHA-256)", ("file", "sha256"), hash_rows, (False, False))]
+
+
+def findings_table(data: ReportData) -> Table:
+    """The adequacy findings (validate.json ``adequacy``), failed first: result, test, run, statistic,
+    threshold, the one-sentence finding and its quantities. No rows without an adequacy block."""
+    rows = findings_rows(data.adequacy, fmt_number) if data.adequacy is not None else ()
+    return Table("findings", "Findings of the adequacy tests", ("result", "test", "run", "statistic", "threshold",
+                                                                 "finding", "quantities"), rows,
+                 (False, False, False, True, True, False, False),
+                 note="A test fails when its statistic exceeds its threshold (each in the test's own unit); "
+                      "'not run' says why the data could not test it.")
+
+
+def adequacy_notes(data: ReportData, array_notes: Sequence[str]) -> list[str]:
+    """What the adequacy section says is absent: no validation, no ``adequacy`` block, no findings, and
+    ``array_notes`` (`figures.adequacy_content`: the residual and frequency-response arrays absent)."""
+    if data.validation is None:
+        return [f"No {names.VALIDATE_FILE} in this folder: the adequacy tests (residual test, frequency "
+                f"response, effects along the stroke) did not run."]
+    out = []
+    if data.adequacy is None:
+        out.append(f"{names.VALIDATE_FILE} has no 'adequacy' block: the adequacy tests (residual test, frequency "
+                   f"response, effects along the stroke) did not run, so there is no verdict. A validation by "
+                   f"this version of 'mill-ident validate' writes it.")
+    elif not data.adequacy.findings:
+        out.append(f"{names.VALIDATE_FILE}'s 'adequacy' block lists no findings: no adequacy test ran.")
+    return out + list(array_notes)
 
 
 def highlights(data: ReportData) -> list[tuple[str, str]]:
