@@ -2,12 +2,13 @@
 
 validate.json's ``adequacy`` block (``{verdict, findings: [{test, run, statistic, threshold,
 passed, message, quantities: [{name, value, unit}]}]}``, `mill_ident.validate.adequacy.Adequacy.to_dict`)
-is read into `AdequacyShown` (`read_adequacy`: a malformed block is a `StageError` naming the
-file and the key). The per-run arrays of validate.h5 are read by `residual_correlation` and
-`measured_frf`; every one is optional: what is absent is said in the section (`missing_notes`),
-never filled in.
+is checked by `mill_ident.schema.validation` (a malformed block is a `StageError` naming the file
+and the key) and read into `AdequacyShown` (`read_adequacy`). The per-run arrays of validate.h5
+(`schema.names.VALIDATE_RESIDUAL_DATASETS`, `VALIDATE_FRF_DATASETS`) are read by
+`residual_correlation` and `measured_frf`; every one is optional: what is absent is said in the
+section (`figures.adequacy_content`), never filled in.
 
-Proposed validate.h5 layout (per validated run group; `mill_ident.schema.validation` owns it):
+The validate.h5 layout (per validated run group):
 
 - residual test: ``resid_lags`` (samples), ``resid_xcorr`` (1), ``resid_xcorr_bound`` (1, one per
   lag or a scalar), ``resid_acorr`` (1), ``resid_acorr_bound`` (1);
@@ -18,7 +19,6 @@ Proposed validate.h5 layout (per validated run group; `mill_ident.schema.validat
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from typing import Any, Mapping, Sequence
 
@@ -26,24 +26,23 @@ import numpy as np
 
 from ..display import display_name, neutralise_bidi
 from ..errors import StageError
+from ..schema import names
 from ..schema.artifacts import ArtifactFile
 
-VERDICTS = ("adequate", "inadequate", "undetermined")
-
-# --- validate.h5 dataset names (the proposed layout; move to schema.names when the schema owns them) ---
-RESID_LAGS = "resid_lags"
-RESID_XCORR = "resid_xcorr"
-RESID_XCORR_BOUND = "resid_xcorr_bound"
-RESID_ACORR = "resid_acorr"
-RESID_ACORR_BOUND = "resid_acorr_bound"
-FRF_F_HZ = "frf_f_hz"
-FRF_MEASURED_RE = "frf_measured_re"
-FRF_MEASURED_IM = "frf_measured_im"
-FRF_MODEL_RE = "frf_model_re"
-FRF_MODEL_IM = "frf_model_im"
-FRF_COHERENCE = "frf_coherence"
-FRF_MAGNITUDE_STD_REL = "frf_magnitude_std_rel"
-FRF_PHASE_STD_RAD = "frf_phase_std_rad"
+# --- validate.h5 dataset names (schema.names owns them) ---
+RESID_LAGS = names.VALIDATE_RESID_LAGS
+RESID_XCORR = names.VALIDATE_RESID_XCORR
+RESID_XCORR_BOUND = names.VALIDATE_RESID_XCORR_BOUND
+RESID_ACORR = names.VALIDATE_RESID_ACORR
+RESID_ACORR_BOUND = names.VALIDATE_RESID_ACORR_BOUND
+FRF_F_HZ = names.VALIDATE_FRF_F
+FRF_MEASURED_RE = names.VALIDATE_FRF_MEASURED_RE
+FRF_MEASURED_IM = names.VALIDATE_FRF_MEASURED_IM
+FRF_MODEL_RE = names.VALIDATE_FRF_MODEL_RE
+FRF_MODEL_IM = names.VALIDATE_FRF_MODEL_IM
+FRF_COHERENCE = names.VALIDATE_FRF_COHERENCE
+FRF_MAGNITUDE_STD_REL = names.VALIDATE_FRF_MAGNITUDE_STD_REL
+FRF_PHASE_STD_RAD = names.VALIDATE_FRF_PHASE_STD
 
 #: The test names the section knows, as the findings' ``test`` field names them, and how the page calls them.
 TEST_TITLES = {"residuals": "residual test", "frf": "frequency response", "stroke": "effects along the stroke"}
@@ -99,68 +98,33 @@ class AdequacyShown:
         return tuple(f for f in self.findings if f.passed is passed)
 
 
-def _number(value: Any, where: str, source: str) -> float | None:
-    if value is None:
-        return None
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(float(value)):
-        raise StageError(f"{source}: '{where}' must be a finite number or null, got {value!r}")
-    return float(value)
+def _quantity(q: Mapping[str, Any]) -> QuantityShown:
+    value = q["value"]
+    return QuantityShown(neutralise_bidi(q["name"]), None if value is None else float(value),
+                         neutralise_bidi(q["unit"]))
 
 
-def _text(block: Mapping[str, Any], key: str, where: str, source: str) -> str:
-    if key not in block:
-        raise StageError(f"{source}: '{where}.{key}' is missing")
-    if not isinstance(block[key], str):
-        raise StageError(f"{source}: '{where}.{key}' must be a string, got {block[key]!r}")
-    return block[key]
+def _finding(entry: Mapping[str, Any]) -> FindingShown:
+    def number(key: str) -> float | None:
+        return None if entry[key] is None else float(entry[key])
+
+    return FindingShown(test=neutralise_bidi(entry["test"]),
+                        run=display_name(entry["run"]) if entry["run"] is not None else None,
+                        statistic=number("statistic"), threshold=number("threshold"), passed=entry["passed"],
+                        message=neutralise_bidi(entry["message"]),
+                        quantities=tuple(_quantity(q) for q in entry["quantities"]))
 
 
-def _finding(entry: Any, where: str, source: str) -> FindingShown:
-    if not isinstance(entry, Mapping):
-        raise StageError(f"{source}: '{where}' must be an object")
-    for key in ("test", "run", "statistic", "threshold", "passed", "message", "quantities"):
-        if key not in entry:
-            raise StageError(f"{source}: '{where}.{key}' is missing")
-    run = entry["run"]
-    if run is not None and not isinstance(run, str):
-        raise StageError(f"{source}: '{where}.run' must be a string or null, got {run!r}")
-    if entry["passed"] not in (True, False, None):
-        raise StageError(f"{source}: '{where}.passed' must be true, false or null, got {entry['passed']!r}")
-    if not isinstance(entry["quantities"], list):
-        raise StageError(f"{source}: '{where}.quantities' must be a list")
-    quantities = []
-    for k, q in enumerate(entry["quantities"]):
-        at = f"{where}.quantities[{k}]"
-        if not isinstance(q, Mapping):
-            raise StageError(f"{source}: '{at}' must be an object")
-        quantities.append(QuantityShown(neutralise_bidi(_text(q, "name", at, source)),
-                                        _number(q.get("value"), f"{at}.value", source),
-                                        neutralise_bidi(_text(q, "unit", at, source))))
-    return FindingShown(test=neutralise_bidi(_text(entry, "test", where, source)),
-                        run=display_name(run) if run is not None else None,
-                        statistic=_number(entry["statistic"], f"{where}.statistic", source),
-                        threshold=_number(entry["threshold"], f"{where}.threshold", source),
-                        passed=entry["passed"], message=neutralise_bidi(_text(entry, "message", where, source)),
-                        quantities=tuple(quantities))
-
-
-def read_adequacy(block: Any, source: str) -> AdequacyShown:
-    """The ``adequacy`` block of validate.json (a mapping, or an object with ``to_dict``) as shown;
-    `StageError` naming ``source`` and the key when it is malformed. Findings are ordered failed,
-    passed, not run (stable), whatever order the file gives."""
-    if hasattr(block, "to_dict") and not isinstance(block, Mapping):
-        block = block.to_dict()
-    if not isinstance(block, Mapping):
-        raise StageError(f"{source}: 'adequacy' must be an object")
-    verdict = block.get("verdict")
-    if verdict not in VERDICTS:
-        raise StageError(f"{source}: 'adequacy.verdict' must be one of {', '.join(VERDICTS)}, got {verdict!r}")
-    findings = block.get("findings")
-    if not isinstance(findings, list):
-        raise StageError(f"{source}: 'adequacy.findings' must be a list")
-    shown = [_finding(f, f"adequacy.findings[{i}]", source) for i, f in enumerate(findings)]
+def read_adequacy(block: Mapping[str, Any], source: str) -> AdequacyShown:
+    """validate.json's ``adequacy`` block as shown: run names shortened and bidi controls of the texts
+    neutralised (`mill_ident.display`), findings ordered failed, passed, not run (stable) whatever order
+    the file gives. The block is the one `schema.validation` checked key by key; anything else is a
+    `StageError` naming ``source``."""
+    if not isinstance(block, Mapping) or not isinstance(block.get("findings"), list):
+        raise StageError(f"{source}: 'adequacy' was not checked by mill_ident.schema.validation")
+    shown = [_finding(f) for f in block["findings"]]
     order = {False: 0, True: 1, None: 2}
-    return AdequacyShown(verdict, tuple(sorted(shown, key=lambda f: order[f.passed])))
+    return AdequacyShown(str(block["verdict"]), tuple(sorted(shown, key=lambda f: order[f.passed])))
 
 
 # --- the arrays of validate.h5 ----------------------------------------------------------------------
@@ -203,9 +167,8 @@ def _series(source: ArtifactFile, name: str, n: int, what: str) -> np.ndarray | 
     return value
 
 
-RESIDUAL_DATASETS = (RESID_LAGS, RESID_XCORR, RESID_XCORR_BOUND, RESID_ACORR, RESID_ACORR_BOUND)
-FRF_DATASETS = (FRF_F_HZ, FRF_MEASURED_RE, FRF_MEASURED_IM, FRF_MODEL_RE, FRF_MODEL_IM, FRF_COHERENCE,
-                FRF_MAGNITUDE_STD_REL, FRF_PHASE_STD_RAD)
+RESIDUAL_DATASETS = names.VALIDATE_RESIDUAL_DATASETS
+FRF_DATASETS = names.VALIDATE_FRF_DATASETS
 
 
 def residual_correlation(source: ArtifactFile, run: str) -> ResidualCorrelation | None:
@@ -216,9 +179,9 @@ def residual_correlation(source: ArtifactFile, run: str) -> ResidualCorrelation 
     lags = source.get(RESID_LAGS, needed_by=what).ravel()
     n = lags.size
     missing = tuple(name for name in RESIDUAL_DATASETS if not source.has(name))
-    return ResidualCorrelation(run, lags, _series(source, RESID_XCORR, n, what), _bound(source, RESID_XCORR_BOUND, n, run),
-                               _series(source, RESID_ACORR, n, what), _bound(source, RESID_ACORR_BOUND, n, run),
-                               missing)
+    return ResidualCorrelation(run, lags, _series(source, RESID_XCORR, n, what),
+                               _bound(source, RESID_XCORR_BOUND, n, run), _series(source, RESID_ACORR, n, what),
+                               _bound(source, RESID_ACORR_BOUND, n, run), missing)
 
 
 @dataclass(frozen=True)
@@ -283,6 +246,17 @@ def findings_rows(adequacy: AdequacyShown, fmt: Any) -> tuple[tuple[str, ...], .
     """Rows of the findings table: result, test, run, statistic, threshold, finding, quantities."""
     return tuple((f.result, title_of_test(f.test), f.run or "campaign", fmt(f.statistic), fmt(f.threshold), f.message,
                   "; ".join(q.text for q in f.quantities)) for f in adequacy.findings)
+
+
+def finding_paragraph(finding: FindingShown, fmt: Any) -> str:
+    """One finding as a sentence block (the PDF's form of a findings row): ``failed · frequency response ·
+    step.csv · statistic 14 against threshold 3: The drive ... late. (delay = 1 samples)``."""
+    where = finding.run or "campaign"
+    numbers = (f" · statistic {fmt(finding.statistic)} against threshold {fmt(finding.threshold)}"
+               if finding.passed is not None else "")
+    quantities = "; ".join(q.text for q in finding.quantities)
+    return (f"{finding.result} · {title_of_test(finding.test)} · {where}{numbers}: {finding.message}"
+            + (f" ({quantities})" if quantities else ""))
 
 
 def missing_text(names_missing: Sequence[str]) -> str:

@@ -134,8 +134,8 @@ SPECS: tuple[FigureSpec, ...] = (
     FigureSpec("step", (29,), "2.6", "Closed-loop step response", "step"),
     FigureSpec("tracking_error", (30,), "2.6", "Tracking error, compensation off and on", "tracking"),
     FigureSpec("tracking_control", (31,), "2.6", "Control signal, compensation off and on", "tracking"),
-    FigureSpec("residual_correlation", (), ADEQUACY_SECTION, "Residual tests: cross-correlation with the exogenous "
-               "signal and autocorrelation, per run", "adequacy", optional=True),
+    FigureSpec("residual_correlation", (), ADEQUACY_SECTION, "Residual correlations per run, with their bounds",
+               "adequacy", optional=True),
     FigureSpec("bode", (), ADEQUACY_SECTION, "Measured frequency response with coherence, beside the model's",
                "adequacy", optional=True),
 )

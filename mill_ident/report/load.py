@@ -25,8 +25,6 @@ from ..errors import StageError
 from ..schema import names
 from ..schema.artifacts import ArtifactFile
 from ..schema.fit import FitDocument, StageRecord, open_fit_artifacts, read_fit
-from ..schema import validation as validation_schema
-from ..schema.checks import read_json
 from ..schema.validation import SkippedRun, ValidatedRun, ValidationDocument, params_mismatch, read_validation
 from .adequacy import AdequacyShown, read_adequacy
 from .contour import ContourReport, load_contour
@@ -103,40 +101,12 @@ def load_report_data(folder: str | Path) -> ReportData:
 
 
 def read_validation_and_adequacy(root: Path) -> tuple[ValidationDocument, AdequacyShown | None]:
-    """The folder's validation document (`schema.read_validation`) and its ``adequacy`` block, read by
-    `report.adequacy.read_adequacy` (None when validate.json has none).
-
-    Where the schema reads ``adequacy`` itself (``ValidationDocument.adequacy``), that is what is
-    shown. Where it does not know the key yet, the block is taken out of validate.json's text and the
-    rest goes through the schema's checks unchanged (`_read_without_adequacy`).
-    """
-    path = root / names.VALIDATE_FILE
-    if "adequacy" in validation_schema.DOCUMENT_KEYS:
-        document = read_validation(root)
-        block = getattr(document, "adequacy", None)
-        return document, read_adequacy(block, str(path)) if block is not None else None
-    raw = read_json(path, StageError)
-    if not isinstance(raw, dict) or "adequacy" not in raw:
-        return read_validation(root), None
-    block = raw.pop("adequacy")
-    return _read_without_adequacy(raw, path), read_adequacy(block, str(path)) if block is not None else None
-
-
-def _read_without_adequacy(raw: dict, path: Path) -> ValidationDocument:
-    """`schema.read_validation` of validate.json's content ``raw`` (the ``adequacy`` key taken out): the
-    same checks of the document and of validate.h5 beside it."""
-    document = ValidationDocument.from_dict(raw, source=path)
-    if document.runs:
-        h5 = document.signals_path
-        if not h5.is_file():
-            raise StageError(f"{h5}: file is missing; {names.VALIDATE_FILE} lists {len(document.runs)} run(s) "
-                             f"whose signals it holds")
-        validation_schema.check_schema(h5, names.VALIDATE_SIGNALS_SCHEMA)
-        groups = ArtifactFile(h5).groups()
-        for run in document.runs:
-            if run.group not in groups:
-                raise StageError(f"{h5}: group '{run.group}' of run '{run.file}' is missing")
-    return document
+    """The folder's validation document (`schema.read_validation`, which checks the ``adequacy`` block
+    key by key) and that block as the report shows it (`report.adequacy.read_adequacy`; None when
+    validate.json has none: written before the adequacy tests existed)."""
+    document = read_validation(root)
+    block = document.adequacy
+    return document, read_adequacy(block, str(document.source)) if block is not None else None
 
 
 def display_copy(fit: FitDocument) -> FitDocument:

@@ -5,7 +5,8 @@ the summary with the verdict and the contents (the page of each part), one page 
 figure with its caption, the adequacy section (verdict, findings, what did not run) and its
 figures, then the tables, the contour pages when there are any, and the provenance appendix
 (only the settings that differ from the defaults). Text is typeset on A4 portrait pages,
-tables as monospaced text. No external PDF tool is used. Fonts are embedded (Type 42) so the text can be searched and copied: DejaVu, with
+tables as monospaced text. No external PDF tool is used.
+Fonts are embedded (Type 42) so the text can be searched and copied: DejaVu, with
 Noto Sans CJK as the fallback where installed (`fonts`); every text goes through
 `fonts.renderable`, so a character no font has prints as ``[U+XXXX]``, never as a blank box.
 """
@@ -25,12 +26,12 @@ from matplotlib.figure import Figure
 
 from .. import __version__
 from . import fonts
-from .adequacy import verdict_sentence
+from .adequacy import finding_paragraph, verdict_sentence
 from .figures import ADEQUACY_SECTION, SECTIONS, LeftOut, ReportFigure, adequacy_content
 from .html import FIRST_FIGURE_SECTION, axis_kind, generated_text, section_numbers
 from .load import ReportData
 from .contour import contour_pdf_pages
-from .tables import (GROUP, Table, adequacy_notes, axis_phrase, campaign_table, findings_table, highlights,
+from .tables import (GROUP, Table, adequacy_notes, axis_phrase, campaign_table, findings_table, fmt_number, highlights,
                      kinds_line, parameter_table, provenance_tables, report_warnings, stages_table,
                      validation_detail_tables, validation_table, warnings_count)
 
@@ -228,9 +229,8 @@ def _front(pages: _Pages, data: ReportData, figures: Sequence[ReportFigure], lef
 
     numbers = section_numbers()
     _heading(pages, "Contents")
-    _paragraph(pages, "What a reader looks at first comes first: the figures, one per page, in the order of "
-                      "dissertation chapter 2 (a figure beyond the dissertation beside the section it belongs to), "
-                      "the model's adequacy, then the tables; the provenance last, as an appendix.")
+    _paragraph(pages, "The figures one per page in the order of dissertation chapter 2, the model's adequacy, the "
+                      "tables; the provenance last, as an appendix.")
 
     def entry(text: str, key: str, *, bold: bool = False) -> None:
         where = f"page {page_of[key]}" if key in page_of else ""
@@ -263,9 +263,13 @@ def _adequacy_text(pages: _Pages, data: ReportData) -> None:
     verdict = verdict_sentence(data.adequacy)
     if verdict:
         _paragraph(pages, verdict, size=9.4, colour=VERDICT_COLOURS.get(data.adequacy.verdict, "#1d232b"))
-    table = findings_table(data)
-    if table.rows:
-        _table(pages, table)
+    if data.adequacy is not None and data.adequacy.findings:
+        pages.add(_Line("Findings of the adequacy tests", size=10.0, weight="bold", family="sans-serif",
+                        colour="#1f3b73", space_before=10.0), keep_with=3)
+        for finding in data.adequacy.findings:
+            colour = {False: VERDICT_COLOURS["inadequate"], True: "#1d232b", None: WARN_COLOUR}[finding.passed]
+            _paragraph(pages, finding_paragraph(finding, fmt_number), colour=colour)
+        _paragraph(pages, findings_table(data).note, size=7.6, colour="#5b6673")
     for note in adequacy_notes(data, adequacy_content(data).notes):
         _paragraph(pages, note, colour=WARN_COLOUR)
 

@@ -449,8 +449,9 @@ FRF_COHERENCE_MARK = 0.9
 
 
 def _correlation_panel(ax, lags: np.ndarray, values: np.ndarray | None, bound: np.ndarray | None, what: str,
-                       colour: str) -> None:
-    """One correlation against lag with its bound (±, dashed); a note in the panel when it is absent."""
+                       colour: str, *, skip_zero: bool = False) -> None:
+    """One correlation against lag with its bound (±, dashed) and the values outside it marked (not at
+    lag 0 with ``skip_zero``: an autocorrelation is 1 there); a note in the panel when it is absent."""
     if values is None:
         ax.text(0.5, 0.5, f"no {what} in validate.h5", transform=ax.transAxes, ha="center", va="center",
                 fontsize=9, color=IDEAL)
@@ -458,7 +459,7 @@ def _correlation_panel(ax, lags: np.ndarray, values: np.ndarray | None, bound: n
         ax.vlines(lags, 0.0, values, color=colour, linewidth=0.8)
         ax.plot(lags, values, "o", color=colour, markersize=2.2, label=what)
         if bound is not None:
-            outside = np.abs(values) > bound
+            outside = (np.abs(values) > bound) & ~((lags == 0) & skip_zero)
             ax.plot(lags, bound, color=ERROR, linewidth=0.9, linestyle="--", label="bound")
             ax.plot(lags, -bound, color=ERROR, linewidth=0.9, linestyle="--")
             if np.any(outside):
@@ -478,20 +479,22 @@ def plot_residual_correlations(runs: Sequence[Any]) -> Figure:
     for row, run in zip(axes, runs):
         lags = np.asarray(run.lags, dtype=float)
         _correlation_panel(row[0], lags, run.xcorr, run.xcorr_bound, "cross-correlation", MEASURED)
-        _correlation_panel(row[1], lags, run.acorr, run.acorr_bound, "autocorrelation", MODEL)
+        _correlation_panel(row[1], lags, run.acorr, run.acorr_bound, "autocorrelation", MODEL, skip_zero=True)
         row[0].set_title(plain(run.run), loc="left", fontsize=9.5, fontweight="bold")
     return fig
 
 
 def _phase_deg(g: np.ndarray) -> np.ndarray:
-    return np.degrees(np.unwrap(np.angle(g)))
+    """The unwrapped phase of ``g`` in degrees, shifted by whole turns to start in (-360, 0]."""
+    phase = np.degrees(np.unwrap(np.angle(g)))
+    return phase - 360.0 * np.ceil(phase[0] / 360.0) if phase.size else phase
 
 
 def plot_bode(frf: Any, *, units: CampaignUnits = DEFAULT_UNITS) -> Figure:
     """A measured frequency response beside the model's (`adequacy.MeasuredFrf`: ``f_hz``, complex
     ``measured`` and ``model`` in mm/V, ``coherence``, ``magnitude_std_rel``, ``phase_std_rad``, the
     last four possibly None): (a) magnitude |G| (mm/V, log-log) with the ±`FRF_BAND_STD` std band,
-    (b) phase (deg, unwrapped; the model's shifted by whole turns to start beside the measurement)
+    (b) phase (deg, unwrapped from (-360, 0]; the model's shifted by whole turns to start beside the measurement)
     with its band, (c) coherence (1) with `FRF_COHERENCE_MARK` marked."""
     f = np.asarray(frf.f_hz, dtype=float)
     measured = np.asarray(frf.measured)
