@@ -6,6 +6,12 @@ what and from which artifacts, `plots` draws), lays out the tables (`tables`) an
 ``report.html`` (`html`) and ``report.pdf`` (`pdf`) as one transaction (`mill_ident.atomic`):
 on any error (a missing artifact of a stage that ran, a malformed file, an interruption, a full
 disk) neither file is written. Names are shown through `mill_ident.display` and `fonts`.
+
+Both files put first what a reader looks at first (`html.section_numbers`): the summary with the
+verdict of the adequacy tests, the figures, the adequacy section (`adequacy`: findings, residual
+correlations, the measured frequency response), then the tables; the provenance last, as an
+appendix with only the settings that differ from the defaults (the whole record stays in
+params.json and validate.json).
 """
 
 from __future__ import annotations
