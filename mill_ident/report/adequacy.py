@@ -45,7 +45,11 @@ FRF_MAGNITUDE_STD_REL = names.VALIDATE_FRF_MAGNITUDE_STD_REL
 FRF_PHASE_STD_RAD = names.VALIDATE_FRF_PHASE_STD
 
 #: The test names the section knows, as the findings' ``test`` field names them, and how the page calls them.
-TEST_TITLES = {"residuals": "residual test", "frf": "frequency response", "stroke": "effects along the stroke"}
+TEST_TITLES = {"residuals": "residual test", "frf": "frequency response", "frf.delay": "frequency response: delay",
+               "frf.gain": "frequency response: gain (K)", "frf.mode": "frequency response: structural mode",
+               "frf.tracking": "response at the tracking frequency", "stroke": "effects along the stroke",
+               "stroke.dry_friction": "dry friction along the stroke",
+               "stroke.position_force": "force along the stroke"}
 
 
 @dataclass(frozen=True)
