@@ -25,7 +25,7 @@ from ._common import EXIT_CHECK_FAILED, FINITE_FLOAT, check_outputs, check_run_f
 @handle_errors
 def command(campaign: str, params_file: str, out_dir: str, fail_under: float | None, as_json: bool,
             runs: tuple[str, ...] = (), strict: bool = False) -> None:
-    """Replay every step, tracking, rigid and dynamic run of CAMPAIGN on the parameters and score it.
+    """Replay every step, tracking, rigid, dynamic and frf run of CAMPAIGN on the parameters and score it.
 
     Closed-loop runs are simulated with their own controller, reference and compensation;
     open-loop runs are free-run on their logged u. Step runs are compared with the ideal
