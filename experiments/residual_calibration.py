@@ -1,0 +1,112 @@
+"""Calibration of the residual tests (validate/residuals.py, issue 22) on the digital twin.
+
+Two phases, each cheap to rerun:
+
+    PYTHONPATH=$PWD python3 experiments/residual_calibration.py fit [VARIANT ...] [--seeds 0-19]
+    PYTHONPATH=$PWD python3 experiments/residual_calibration.py table
+
+``fit`` makes each variant's twin campaign for each seed under CACHE/<variant>/seed<N>/campaign
+and point-fits it (no intervals) to CACHE/<variant>/seed<N>/params.json; a seed whose
+params.json exists is skipped, so the fits run once. ``table`` replays every cached campaign on
+its fitted parameters (`validate_campaign`), runs `residual_test` on each replay and prints
+
+- the false-alarm table: for the matching twin and the noisy variant, per run kind the runs
+  whose test fired, and the campaigns with any false alarm (target: at most 1 of 20);
+- the power table: for each unmodelled effect, per run kind the campaigns whose test fired.
+
+Variants (thesis-x preset; the rig's other settings as shipped):
+
+- ``matching``: the preset itself (process noise 0.002 V);
+- ``noisy``: 5x process noise (0.01 V) and a slow drift of 0.05 V amplitude over a 60 s period
+  (a sinusoidal disturbance, random phase per run: slower than every validated run but the
+  tracking run, which sees most of one period);
+- ``delay1``: the drive applies the command 1 sample late;
+- ``mode38_p02`` / ``mode38_p05``: a structural mode at 38 Hz, zeta 0.04, participation 0.02 / 0.05;
+- ``friction20`` / ``friction35``: dry friction varying by +-20 % / +-35 % along the stroke.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from dataclasses import replace
+from pathlib import Path
+
+CACHE = Path("/tmp/p4-resid")
+
+VARIANTS = {
+    "matching": {},
+    "noisy": {"process_noise": 0.01, "effects": {"drift_V": 0.05, "drift_period_s": 60.0}},
+    "delay1": {"effects": {"drive_delay_samples": 1}},
+    "mode38_p02": {"effects": {"mode_frequency_hz": 38.0, "mode_damping": 0.04, "mode_participation": 0.02}},
+    "mode38_p05": {"effects": {"mode_frequency_hz": 38.0, "mode_damping": 0.04, "mode_participation": 0.05}},
+    "friction20": {"effects": {"coulomb_variation": 0.20}},
+    "friction35": {"effects": {"coulomb_variation": 0.35}},
+}
+NULL_VARIANTS = ("matching", "noisy")
+POWER_VARIANTS = ("delay1", "mode38_p02", "mode38_p05", "friction20", "friction35")
+
+
+def twin_config(variant: str):
+    """The thesis-x truth and the `TwinConfig` of ``variant``."""
+    from mill_ident.twin.effects import UnmodelledEffects
+    from mill_ident.twin.presets import preset
+
+    truth, cfg = preset("thesis-x")
+    spec = dict(VARIANTS[variant])
+    effects = spec.pop("effects", {})
+    return truth, replace(cfg, effects=UnmodelledEffects(**effects), **spec)
+
+
+def seed_dir(variant: str, seed: int) -> Path:
+    return CACHE / variant / f"seed{seed}"
+
+
+def fit_one(variant: str, seed: int) -> None:
+    """Make and point-fit the campaign of ``variant`` and ``seed`` unless its params.json exists."""
+    import mill_ident as mi
+
+    folder = seed_dir(variant, seed)
+    if (folder / "params.json").exists():
+        return
+    truth, cfg = twin_config(variant)
+    if variant != "matching" and not cfg.effects.any:
+        raise SystemExit(f"{variant}: the twin's effects are off")
+    start = time.perf_counter()
+    cfg.make_campaign(truth, folder / "campaign", seed=seed)
+    campaign = mi.load_campaign(folder / "campaign")
+    fit = mi.fit(campaign, mi.FitConfig(seed=0, intervals=mi.IntervalSettings(method="none")))
+    mi.write_fit(fit, folder / "fit")
+    (folder / "params.json").write_text((folder / "fit" / "params.json").read_text())
+    print(f"{variant} seed {seed}: {time.perf_counter() - start:.1f} s", flush=True)
+
+
+def parse_seeds(text: str) -> list[int]:
+    if "-" in text:
+        low, high = text.split("-")
+        return list(range(int(low), int(high) + 1))
+    return [int(s) for s in text.split(",")]
+
+
+def main(argv: list[str]) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="command", required=True)
+    fit = sub.add_parser("fit")
+    fit.add_argument("variants", nargs="*", default=list(VARIANTS))
+    fit.add_argument("--seeds", default="0-19")
+    sub.add_parser("table")
+    args = parser.parse_args(argv)
+    if args.command == "fit":
+        for variant in args.variants:
+            for seed in parse_seeds(args.seeds):
+                fit_one(variant, seed)
+        return 0
+    from residual_tables import print_tables  # noqa: E402  (the analysis, below)
+    print_tables()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))
