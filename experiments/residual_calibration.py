@@ -17,9 +17,11 @@ its fitted parameters (`validate_campaign`), runs `residual_test` on each replay
 Variants (thesis-x preset; the rig's other settings as shipped):
 
 - ``matching``: the preset itself (process noise 0.002 V);
-- ``noisy``: 5x process noise (0.01 V) and a slow drift of 0.05 V amplitude over a 60 s period
-  (a sinusoidal disturbance, random phase per run: slower than every validated run but the
-  tracking run, which sees most of one period);
+- ``noisy``: 5x process noise (0.01 V) and a slow drift of 0.005 V amplitude over a 60 s period
+  (a sinusoidal disturbance, random phase per run, 3 % of the Coulomb level: slower than every
+  validated run but the tracking run, which sees most of one period);
+- ``noisy_drift50mV``: the same with a 0.05 V drift (the brief's example): a third of the Coulomb
+  level, which moves the 3 s open-loop rigid run by 10-100 mm; reported beside the power table;
 - ``delay1``: the drive applies the command 1 sample late;
 - ``mode38_p02`` / ``mode38_p05``: a structural mode at 38 Hz, zeta 0.04, participation 0.02 / 0.05;
 - ``friction20`` / ``friction35``: dry friction varying by +-20 % / +-35 % along the stroke.
@@ -38,7 +40,8 @@ CACHE = Path("/tmp/p4-resid")
 
 VARIANTS = {
     "matching": {},
-    "noisy": {"process_noise": 0.01, "effects": {"drift_V": 0.05, "drift_period_s": 60.0}},
+    "noisy": {"process_noise": 0.01, "effects": {"drift_V": 0.005, "drift_period_s": 60.0}},
+    "noisy_drift50mV": {"process_noise": 0.01, "effects": {"drift_V": 0.05, "drift_period_s": 60.0}},
     "delay1": {"effects": {"drive_delay_samples": 1}},
     "mode38_p02": {"effects": {"mode_frequency_hz": 38.0, "mode_damping": 0.04, "mode_participation": 0.02}},
     "mode38_p05": {"effects": {"mode_frequency_hz": 38.0, "mode_damping": 0.04, "mode_participation": 0.05}},
@@ -46,6 +49,9 @@ VARIANTS = {
     "friction35": {"effects": {"coulomb_variation": 0.35}},
 }
 NULL_VARIANTS = ("matching", "noisy")
+#: the brief's example drift, 0.05 V: a third of the Coulomb level, which moves the open-loop runs
+#: by tens of mm (rigid fit 65-90 %, dynamic -135 to 7 %): not a model that holds (reported apart)
+DRIFT_VARIANTS = ("noisy_drift50mV",)
 POWER_VARIANTS = ("delay1", "mode38_p02", "mode38_p05", "friction20", "friction35")
 
 
@@ -83,6 +89,56 @@ def fit_one(variant: str, seed: int) -> None:
     print(f"{variant} seed {seed}: {time.perf_counter() - start:.1f} s", flush=True)
 
 
+def test_variant(variant: str) -> list[tuple[int, tuple]]:
+    """(seed, residual tests) of every cached seed of ``variant``."""
+    import mill_ident as mi
+    from mill_ident.validate.residuals import residual_tests
+
+    out = []
+    for folder in sorted(CACHE.joinpath(variant).glob("seed*"), key=lambda p: int(p.name[4:])):
+        if not (folder / "params.json").exists():
+            continue
+        campaign = mi.load_campaign(folder / "campaign")
+        document = mi.read_fit(folder / "params.json")
+        validation = mi.validate_campaign(campaign, document.params)
+        out.append((int(folder.name[4:]), residual_tests(validation, campaign, document.params,
+                                                         uncertainty=document.uncertainty if BOUNDED else None)))
+    return out
+
+
+BOUNDED = False  # True: parameter errors of PARAMETER_SD_FACTOR sd in the covariance instead of free
+KINDS = ("step", "tracking", "rigid", "dynamic")
+
+
+def kind_row(variant: str, results: list[tuple[int, tuple]]) -> str:
+    """One table row: per kind the runs whose test fired, and the campaigns with any."""
+    cells, any_fired = [], 0
+    for kind in KINDS:
+        tests = [t for _, ts in results for t in ts if t.kind == kind]
+        fired = sum(t.passed is False for t in tests)
+        judged = [t for t in tests if t.passed is not None]
+        worst = max((t.statistic / t.threshold for t in judged), default=float("nan"))
+        share = max((100 * t.explained_fraction for t in judged), default=float("nan"))
+        cells.append(f"{fired}/{len(tests)} ({worst:.2f}; {share:.1f} %; {len(tests) - len(judged)} n/a)")
+    any_fired = sum(any(t.passed is False for t in ts) for _, ts in results)
+    return f"| {variant} | " + " | ".join(cells) + f" | {any_fired}/{len(results)} |"
+
+
+def print_tables() -> None:
+    """The false-alarm and power tables (module docstring)."""
+    header = ("| variant | " + " | ".join(KINDS) + " | campaigns with a firing |\n|"
+              + " --- |" * (len(KINDS) + 2))
+    print("false alarms: runs whose residual test fired / runs (largest statistic / threshold; largest "
+          "explained share of the whitened residual; runs not judged)")
+    print(header)
+    for variant in NULL_VARIANTS:
+        print(kind_row(variant, test_variant(variant)))
+    print("\npower: runs whose residual test fired / runs (as above)")
+    print(header)
+    for variant in POWER_VARIANTS + DRIFT_VARIANTS:
+        print(kind_row(variant, test_variant(variant)))
+
+
 def parse_seeds(text: str) -> list[int]:
     if "-" in text:
         low, high = text.split("-")
@@ -103,7 +159,6 @@ def main(argv: list[str]) -> int:
             for seed in parse_seeds(args.seeds):
                 fit_one(variant, seed)
         return 0
-    from residual_tables import print_tables  # noqa: E402  (the analysis, below)
     print_tables()
     return 0
 
