@@ -25,6 +25,7 @@ def test_campaign_has_every_experiment_of_chapter_2(thesis_runs):
     assert kinds.count("static") == 20
     assert kinds.count("rigid") == kinds.count("dynamic") == kinds.count("step") == kinds.count("tracking") == 1
     assert kinds.count("presliding") == 1 and runs["presliding.h5"][0]["kind"] == "presliding"
+    assert kinds[-1] == "frf" and kinds.count("frf") == 1  # appended last (issue 22), its own stream 8
     speeds = sorted(e["speed"] for e, _ in runs.values() if e["kind"] == "static")
     assert min(speeds) == -25.0 and max(speeds) == 25.0
     assert {-0.5, 0.5, -1.0, 1.0} <= set(speeds)
@@ -153,11 +154,11 @@ def test_each_run_draws_from_its_own_stream():
 
 def test_every_run_draws_grandchild_k_i_of_the_seed():
     """Experiment k in campaign order (rig compensator 0, ripple 1, rigid 2, static 3, dynamic 4,
-    presliding 5, step 6, tracking 7), run i of it: grandchild (k, i) of SeedSequence(seed)."""
+    presliding 5, step 6, tracking 7, frf 8), run i of it: grandchild (k, i) of SeedSequence(seed)."""
     def grandchild(k, i):  # spawn() counts the children it gave: a fresh SeedSequence each time
-        return np.random.default_rng(np.random.SeedSequence(9).spawn(8)[k].spawn(i + 1)[i])
+        return np.random.default_rng(np.random.SeedSequence(9).spawn(9)[k].spawn(i + 1)[i])
 
-    order = ("rig_compensator", "ripple", "rigid", "static", "dynamic", "presliding", "step", "tracking")
+    order = ("rig_compensator", "ripple", "rigid", "static", "dynamic", "presliding", "step", "tracking", "frf")
     assert STREAMS == {name: k for k, name in enumerate(order)}
     for name, k in STREAMS.items():
         assert run_stream(9, name).random() == grandchild(k, 0).random()
