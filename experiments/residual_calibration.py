@@ -3,11 +3,14 @@
 Two phases, each cheap to rerun:
 
     PYTHONPATH=$PWD python3 experiments/residual_calibration.py fit [VARIANT ...] [--seeds 0-19]
+    PYTHONPATH=$PWD python3 experiments/residual_calibration.py frf [VARIANT ...] [--seeds 0-19]
     PYTHONPATH=$PWD python3 experiments/residual_calibration.py table
 
 ``fit`` makes each variant's twin campaign for each seed under CACHE/<variant>/seed<N>/campaign
 and point-fits it (no intervals) to CACHE/<variant>/seed<N>/params.json; a seed whose
-params.json exists is skipped, so the fits run once. ``table`` replays every cached campaign on
+params.json exists is skipped, so the fits run once. ``frf`` adds the same campaign with the twin's
+frf run (CACHE/.../campaign_frf; the fit does not read it and the other runs are byte-identical, so
+params.json still holds). ``table`` replays every cached campaign on
 its fitted parameters (`validate_campaign`), runs `residual_test` on each replay and prints
 
 - the false-alarm table: for the matching twin and the noisy variant, per run kind the runs
@@ -98,7 +101,8 @@ def test_variant(variant: str) -> list[tuple[int, tuple]]:
     for folder in sorted(CACHE.joinpath(variant).glob("seed*"), key=lambda p: int(p.name[4:])):
         if not (folder / "params.json").exists():
             continue
-        campaign = mi.load_campaign(folder / "campaign")
+        with_frf = folder / "campaign_frf"
+        campaign = mi.load_campaign(with_frf if FRF and with_frf.exists() else folder / "campaign")
         document = mi.read_fit(folder / "params.json")
         validation = mi.validate_campaign(campaign, document.params)
         out.append((int(folder.name[4:]), residual_tests(validation, campaign, document.params,
@@ -107,7 +111,10 @@ def test_variant(variant: str) -> list[tuple[int, tuple]]:
 
 
 BOUNDED = False  # True: parameter errors of PARAMETER_SD_FACTOR sd in the covariance instead of free
-KINDS = ("step", "tracking", "rigid", "dynamic")
+KINDS = ("step", "tracking", "rigid", "dynamic", "frf")
+#: replay the campaign with the frf run (branch p4-frfrun) where `frf` made it: the same seed with
+#: the frf run added, every other run byte-identical, so the cached params.json still fits it
+FRF = True
 
 
 def kind_row(variant: str, results: list[tuple[int, tuple]]) -> str:
@@ -139,6 +146,21 @@ def print_tables() -> None:
         print(kind_row(variant, test_variant(variant)))
 
 
+def add_frf(variant: str, seeds: list[int]) -> None:
+    """Make CACHE/<variant>/seed<N>/campaign_frf: the campaign again, now with its frf run."""
+    import filecmp
+
+    for seed in seeds:
+        folder = seed_dir(variant, seed)
+        if (folder / "campaign_frf").exists() or not (folder / "params.json").exists():
+            continue
+        truth, cfg = twin_config(variant)
+        cfg.make_campaign(truth, folder / "campaign_frf", seed=seed)
+        for name in ("rigid.csv", "step.csv", "dynamic.csv", "tracking.h5"):
+            if not filecmp.cmp(folder / "campaign" / name, folder / "campaign_frf" / name, shallow=False):
+                raise SystemExit(f"{folder}: {name} differs with the frf run; refit instead")
+
+
 def parse_seeds(text: str) -> list[int]:
     if "-" in text:
         low, high = text.split("-")
@@ -152,12 +174,19 @@ def main(argv: list[str]) -> int:
     fit = sub.add_parser("fit")
     fit.add_argument("variants", nargs="*", default=list(VARIANTS))
     fit.add_argument("--seeds", default="0-19")
+    frf = sub.add_parser("frf")
+    frf.add_argument("variants", nargs="*", default=list(VARIANTS))
+    frf.add_argument("--seeds", default="0-19")
     sub.add_parser("table")
     args = parser.parse_args(argv)
     if args.command == "fit":
         for variant in args.variants:
             for seed in parse_seeds(args.seeds):
                 fit_one(variant, seed)
+        return 0
+    if args.command == "frf":
+        for variant in args.variants:
+            add_frf(variant, parse_seeds(args.seeds))
         return 0
     print_tables()
     return 0

@@ -60,7 +60,7 @@ TEST_NAME = "residual_cross_correlation"
 MAX_LAG_SAMPLES = 10  # M: lags -M..M of the exogenous signal
 AR_ORDER_MAX = 20  # largest order of the residual's autoregression
 SENSITIVITY_LAGS = 2  # lags 0..L of each parameter sensitivity among the nuisance regressors
-RANK_TOLERANCE = 0.03  # a direction of the s block must carry 0.1 % of the (standardised) signal's energy
+RANK_TOLERANCE = 1e-6  # numerical rank only: a direction must keep 1e-12 of its energy beyond the nuisance
 #: least share of the whitened residual's variance the exogenous block must explain for the test to
 #: fire: a correct model's replay on the ideal rig keeps up to 1.8 % (matching twin) and 3.3 % (5x noise)
 #: of it (DAC quantisation, the noise's dither on stick-slip), which long runs make significant
@@ -83,6 +83,7 @@ RIGID_SENSITIVITIES = (("motor", "f_c"), ("motor", "c_v"))
 PARAMETER_SD_FACTOR = 5.0  # parameter errors allowed for, in the fit's standard deviations (a2 errs by 4.3 sd on the twin)
 SENSITIVITY_RELATIVE_STEP = 0.01  # relative finite-difference step of a sensitivity
 OFFSET_STEP_V = 1e-3  # V, the step of a parameter at 0 (the offset)
+SENSITIVITY_SUBSTEPS = 1  # integration substeps of the sensitivity replays (validate's default: 2)
 
 
 @dataclass(frozen=True, eq=False)
@@ -222,6 +223,17 @@ def _lagged(signal: np.ndarray, lags: Sequence[int], rows: np.ndarray) -> np.nda
     return np.column_stack([signal[rows - j] for j in lags])
 
 
+def _exogenous_block(signal: np.ndarray, max_lag: int, rows: np.ndarray) -> np.ndarray:
+    """A basis of the span of signal[k - j], j = -M..M, over ``rows``, unit columns: signal[k + M] and
+    the differences signal[k - j] - signal[k - j - 1], j = -M..M-1. Differences measure what the
+    lags add to each other on their own scale: a jog's ramp does not drown the excitation on it."""
+    level = signal[rows + max_lag][:, None]
+    if max_lag == 0:
+        return _unit_columns(level)
+    steps = np.diff(signal, prepend=signal[0])
+    return _unit_columns(np.column_stack([level, _lagged(steps, range(-max_lag, max_lag), rows)]))
+
+
 def _residualise(basis: np.ndarray, matrix: np.ndarray) -> np.ndarray:
     """``matrix`` less its projection on the orthonormal ``basis``."""
     return matrix - basis @ (basis.T @ matrix) if basis.shape[1] else matrix
@@ -267,10 +279,9 @@ def _regression(e: np.ndarray, s: np.ndarray, nuisance: np.ndarray, rows: np.nda
     base = _orth(nuisance[rows])
     y0 = _residualise(base, e[rows])
     own0 = _residualise(base, _lagged(e, range(1, ar_order_max + 1), rows))
-    _, sv, vt = np.linalg.svd(_residualise(base, _unit_columns(_lagged(s, lags, rows))), full_matrices=False)
+    _, sv, vt = np.linalg.svd(_residualise(base, _exogenous_block(s, max_lag, rows)), full_matrices=False)
     spans = vt[sv > RANK_TOLERANCE].T  # the combinations of s's lags the signal spans beyond the nuisance
-    exo_basis = _orth(_lagged(s, lags, rows) @ spans) if spans.size else np.zeros((rows.size, 0))
-    exo_basis = _orth(_residualise(base, exo_basis)) if exo_basis.shape[1] else exo_basis
+    exo_basis = _orth(_residualise(base, _exogenous_block(s, max_lag, rows) @ spans))
     p = _ar_order_bic(_residualise(exo_basis, y0), _residualise(exo_basis, own0),
                       base.shape[1] + exo_basis.shape[1])
     coef = np.linalg.lstsq(np.column_stack([own0[:, :p], exo_basis]), y0, rcond=None)[0][:p]
@@ -284,7 +295,7 @@ def _regression(e: np.ndarray, s: np.ndarray, nuisance: np.ndarray, rows: np.nda
     s_white = whiten(s)
     # the same combinations of the whitened signal's lags, each of norm 1 before the (whitened)
     # nuisance is taken out, so what the nuisance leaves of it is measured against RANK_TOLERANCE
-    white_span = _unit_columns(_lagged(s_white, lags, rows) @ spans) if spans.size else np.zeros((rows.size, 0))
+    white_span = _unit_columns(_exogenous_block(s_white, max_lag, rows) @ spans)
     u, sv, _ = np.linalg.svd(_residualise(base, white_span), full_matrices=False)
     directions = u[:, sv > RANK_TOLERANCE]
     # a direction carried by a few samples (the instant of a step) is one event: its noise cannot be
@@ -515,7 +526,7 @@ def residual_tests(validation, campaign, params: Params, *, uncertainty: Mapping
     share = family_significance / max(len(validation.runs), 1)
     out = []
     for rv in validation.runs:
-        sens = replay_sensitivities(by_file[rv.file], params) if sensitivities else None
+        sens = replay_sensitivities(by_file[rv.file], params, substeps=SENSITIVITY_SUBSTEPS) if sensitivities else None
         out.append(residual_test(rv.replay, run=rv.file, kind=rv.kind, sensitivities=sens, parameter_sd=sd,
                                  significance=share))
     return tuple(out)
