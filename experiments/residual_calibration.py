@@ -33,7 +33,6 @@ Variants (thesis-x preset; the rig's other settings as shipped):
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import time
 from dataclasses import replace

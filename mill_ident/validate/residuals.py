@@ -11,35 +11,40 @@ command u in open loop.
 A correct model does not leave a white residual: the process noise passes through the plant
 (open loop: twice integrated) or the closed loop, and the identified parameters differ from the
 truth within their errors, which leaves a part of e that is a deterministic function of s and
-that a long run can see. The test is built around both. It is the F test of the lagged
+that a long run can see. The test is built around both. It is the score test of the lagged
 exogenous block in the regression
 
     e[k] = sum_i c_i z_i[k] + sum_{i=1..p} a_i e[k-i] + sum_{j=-M..M} b_j s[k-j] + w[k]      (1)
 
 - z: the nuisance regressors, an intercept, a linear trend and, when given, the replay's
   sensitivities dx_replayed/dtheta to the identified parameters (`replay_sensitivities`) at lags
-  0..`SENSITIVITY_LAGS`: what parameter errors can leave in e, whatever their size;
-- the autoregression on e's own past (order p by BIC, 1..`AR_ORDER_MAX`, chosen with the s block
-  in, so a sinusoidal model error is not absorbed into the noise model): the noise's colour, unit
-  roots of an open-loop free run included; this is the prewhitening, estimated jointly;
-- the s block at lags -M..M, reduced to the directions it really spans beyond the other
-  regressors (`RANK_TOLERANCE`): a sinusoidal reference spans 2, a step 2M + 1.
+  0..`SENSITIVITY_LAGS`, free: what parameter errors can leave in e, whatever their size (or,
+  with ``parameter_sd``, bounded at `PARAMETER_SD_FACTOR` standard deviations);
+- the autoregression on e's own past (order p by BIC, 1..`AR_ORDER_MAX`, and its coefficients
+  estimated with the s block in, so a sinusoidal model error is not absorbed into the noise
+  model): the noise's colour, unit roots of an open-loop free run included. e, s and z are then
+  prewhitened by A(q) = 1 - sum a_i q^-i and the test is made on the whitened regression;
+- the s block at lags -M..M (as s[k+M] and its differences), reduced to the directions it spans
+  beyond the nuisance, and to those carried by at least `PERSISTENCE_FRACTION` of the samples
+  (a step's instant is one event: not tested; a sinusoid spans 2 directions, a broadband signal 21).
 
-Null hypothesis: the model's structure holds, i.e. e is a stationary AR(p) noise (any colour)
-independent of s, plus what the nuisance regressors span. Under it the statistic
+Null hypothesis: e is a stationary AR(p) noise (any colour) independent of s, plus what the
+nuisance regressors span. The statistic is the score statistic of the r tested directions,
 
-    F = (||P_s e_perp||^2 / r) / (RSS_full / (n - q - r))                                   (2)
+    T^2 = g' V^-1 g,   g = D' w,   V = batch-means covariance of g (b batches)            (2)
 
-(r: directions of the s block, q: the other regressors, n: samples) follows F(r, n - q - r)
-asymptotically (exactly for Gaussian w and fixed regressors), whatever the colour of s. The test
-fires when F exceeds the (1 - alpha) quantile; `residual_tests` sets alpha to the campaign's
-``family_significance`` (default 0.01) divided by the number of runs tested (Bonferroni), so a
-correct model's campaign raises a false alarm with probability at most 0.01.
+(w: the whitened residual less the nuisance, D: the directions), and T^2 (b - r) / (r (b - 1))
+follows Hotelling's F(r, b - r) whatever the colour of the noise or of s. `residual_tests` sets
+each run's size to ``family_significance`` (0.01) divided by the number of runs (Bonferroni).
+A replay runs the rig as ideal (no DAC quantisation, no noise, whose dither changes a nonlinear
+plant's mean response), so a correct model keeps a small deterministic trace of s that long runs
+make significant (up to 4.5 % of the whitened residual on the twin): the test fires when T^2 is
+significant and the s block explains at least `MIN_EXPLAINED_FRACTION` (5 %) of it.
 
-For the plots, `ResidualTest` carries the cross-correlation of the whitened residual (w of the
-fit without the s block) with the identically filtered exogenous signal at lags -M..M, whose
-bound +-z/sqrt(n) holds for white w whatever the colour of s (Bartlett), and the autocorrelation
-of e (coloured by design) and of w.
+For the plots, `ResidualTest` carries the cross-correlation of the whitened residual with the
+identically filtered exogenous signal at lags -M..M, whose bound +-z/sqrt(n) (Bonferroni over
+the lags) holds for white w whatever the colour of s (Bartlett), and the autocorrelation of e
+(coloured by design) and of w.
 """
 
 from __future__ import annotations
@@ -55,6 +60,7 @@ from scipy import stats
 from ..errors import StageError
 from ..model.params import Params
 from .adequacy import Finding, Quantity
+from .replay import replay_run
 
 TEST_NAME = "residual_cross_correlation"
 MAX_LAG_SAMPLES = 10  # M: lags -M..M of the exogenous signal
@@ -80,7 +86,9 @@ MOTOR_SENSITIVITIES = (("motor", "K"), ("motor", "offset"))
 FRICTION_SENSITIVITIES = (("friction", "a0"), ("friction", "a1"), ("friction", "v0"), ("friction", "a2"),
                           ("friction", "sigma0"), ("friction", "sigma1"))
 RIGID_SENSITIVITIES = (("motor", "f_c"), ("motor", "c_v"))
-PARAMETER_SD_FACTOR = 5.0  # parameter errors allowed for, in the fit's standard deviations (a2 errs by 4.3 sd on the twin)
+#: parameter errors allowed for with ``parameter_sd``, in the fit's standard deviations (a2 errs by 4.3 sd
+#: on the matching twin)
+PARAMETER_SD_FACTOR = 5.0
 SENSITIVITY_RELATIVE_STEP = 0.01  # relative finite-difference step of a sensitivity
 OFFSET_STEP_V = 1e-3  # V, the step of a parameter at 0 (the offset)
 SENSITIVITY_SUBSTEPS = 1  # integration substeps of the sensitivity replays (validate's default: 2)
@@ -90,7 +98,9 @@ SENSITIVITY_SUBSTEPS = 1  # integration substeps of the sensitivity replays (val
 class ResidualTest:
     """The residual test of one replayed run (module docstring); ``passed`` None: not run (``reason``).
 
-    statistic: F of eq. 2 (1); threshold: its (1 - significance) quantile of F(rank, dof).
+    statistic: T^2 of eq. 2 (1); threshold: its (1 - significance) quantile, r (b - 1) / (b - r)
+    F(r, b - r) with r = rank, b - r = dof. The findings' statistic is explained_fraction against
+    `share_threshold` (module docstring).
     explained_fraction: 1 - RSS_full / RSS_restricted, the part of the whitened residual's
     variance that the exogenous block explains (1).
     cross_correlation[i]: correlation of the whitened residual w[k] with the filtered exogenous
@@ -275,7 +285,6 @@ def _regression(e: np.ndarray, s: np.ndarray, nuisance: np.ndarray, rows: np.nda
     the nuisance (Frisch-Waugh-Lovell). Pass 2 prewhitens e, s and the nuisance with A and tests
     the exogenous block of the whitened regression (2).
     """
-    lags = range(-max_lag, max_lag + 1)
     base = _orth(nuisance[rows])
     y0 = _residualise(base, e[rows])
     own0 = _residualise(base, _lagged(e, range(1, ar_order_max + 1), rows))
@@ -387,21 +396,38 @@ def _nuisance(sensitivities: Mapping[str, np.ndarray], parameter_sd: Mapping[str
     return (np.column_stack(columns), np.column_stack(errors) if errors else None, tuple(free), tuple(bounded))
 
 
+def _why_not(e: np.ndarray, s: np.ndarray | None, rows: np.ndarray, needed: int, what: str) -> str:
+    """Why the test cannot judge this residual and exogenous signal ("" when it can)."""
+    if s is None:
+        return "a closed-loop run without a logged reference"
+    if rows.size < MIN_SAMPLES:
+        return f"{e.size} samples, the test needs {needed}"
+    if not (np.all(np.isfinite(e)) and np.all(np.isfinite(s))):
+        return "the replay or the log is not finite"
+    if np.std(s) == 0:
+        return f"the {what} is constant: nothing drove the run"
+    if np.std(e) == 0:
+        return "the residual is zero: nothing is left over"
+    return ""
+
+
 def residual_test(replay, *, run: str = "", kind: str = "", sensitivities: Mapping[str, np.ndarray] | None = None,
-                  parameter_sd: Mapping[str, float] | None = None, significance: float = FAMILY_SIGNIFICANCE, max_lag_samples: int = MAX_LAG_SAMPLES,
-                  ar_order_max: int = AR_ORDER_MAX) -> ResidualTest:
+                  parameter_sd: Mapping[str, float] | None = None, significance: float = FAMILY_SIGNIFICANCE,
+                  max_lag_samples: int = MAX_LAG_SAMPLES, ar_order_max: int = AR_ORDER_MAX) -> ResidualTest:
     """The residual test of one `replay.Replay` (module docstring: eq. 1, 2 and the null distribution).
 
     replay: the replayed run (residual x_measured - x_replayed, mm; exogenous r in closed loop,
     u_measured in open loop). run, kind: the run's file and kind, for the findings.
     sensitivities: dx_replayed/dtheta per parameter name (mm per unit of theta, one value per
-    sample; `replay_sensitivities`): what parameter errors can leave in the residual. parameter_sd:
-    standard deviation per parameter name (params.json's ``uncertainty``): a sensitivity with one
-    enters the statistic's covariance as errors of PARAMETER_SD_FACTOR standard deviations, one
-    without is a free nuisance regressor (projected out). None: only the intercept and trend are. significance: the test's size on this run (Bonferroni share
-    of the campaign's, `residual_tests`). max_lag_samples: M. ar_order_max: the autoregression's
-    largest order. A run the test cannot judge (too short, constant exogenous signal, a diverged
-    replay, a zero residual) gives ``passed`` None and the reason.
+    sample; `replay_sensitivities`): what parameter errors can leave in the residual.
+    parameter_sd: standard deviation per parameter name (params.json's ``uncertainty``): a
+    sensitivity with one enters the statistic's covariance as errors of PARAMETER_SD_FACTOR
+    standard deviations; one without is a free nuisance regressor (projected out). None: only the
+    intercept and trend are nuisance. significance: the size of T^2 on this run (the Bonferroni
+    share of the campaign's, `residual_tests`). max_lag_samples: M. ar_order_max: the
+    autoregression's largest order. A run the test cannot judge (too short, a constant exogenous
+    signal, a diverged replay, a zero residual, an exogenous signal that is one event or that the
+    parameters' traces span) gives ``passed`` None and the reason.
     """
     if not 0 < significance < 1:
         raise StageError(f"residual test of {run or 'a run'}: significance must be in (0, 1), got {significance}")
@@ -409,30 +435,20 @@ def residual_test(replay, *, run: str = "", kind: str = "", sensitivities: Mappi
         raise StageError(f"residual test of {run or 'a run'}: needs max_lag_samples >= 0 and ar_order_max >= 1, "
                          f"got {max_lag_samples}, {ar_order_max}")
     closed = replay.mode == "closed_loop"
-    exogenous = "r" if closed else "u"
+    exogenous, what = ("r", "reference") if closed else ("u", "command")
     s = replay.r if closed else replay.u_measured
-    if s is None:
-        return _not_run(replay, run, kind, exogenous, significance, "a closed-loop run without a logged reference")
     e = np.asarray(replay.x_measured, dtype=float) - np.asarray(replay.x_replayed, dtype=float)
-    s = np.asarray(s, dtype=float)
-    n_total = e.size
     start = max(ar_order_max, max_lag_samples, SENSITIVITY_LAGS)
-    rows = np.arange(start, n_total - max_lag_samples)
-    if rows.size < MIN_SAMPLES:
-        return _not_run(replay, run, kind, exogenous, significance,
-                        f"{n_total} samples, the test needs {MIN_SAMPLES + start + max_lag_samples}")
-    if not (np.all(np.isfinite(e)) and np.all(np.isfinite(s))):
-        return _not_run(replay, run, kind, exogenous, significance, "the replay or the log is not finite")
-    scale_e, scale_s = float(np.std(e)), float(np.std(s))
-    if scale_s == 0:
-        return _not_run(replay, run, kind, exogenous, significance,
-                        f"the {'reference' if closed else 'command'} is constant: nothing drove the run")
-    if scale_e == 0:
-        return _not_run(replay, run, kind, exogenous, significance, "the residual is zero: nothing is left over")
-    e_std, s_std = (e - e.mean()) / scale_e, (s - s.mean()) / scale_s
-    nuisance, errors, free, bounded = _nuisance(sensitivities or {}, parameter_sd or {}, n_total, scale_e)
-    fit = _regression(e_std, s_std, nuisance, rows, max_lag_samples, ar_order_max, errors)
-    what = "reference" if closed else "command"
+    rows = np.arange(start, e.size - max_lag_samples)
+    reason = _why_not(e, None if s is None else np.asarray(s, dtype=float), rows,
+                      MIN_SAMPLES + start + max_lag_samples, what)
+    if reason:
+        return _not_run(replay, run, kind, exogenous, significance, reason)
+    s = np.asarray(s, dtype=float)
+    scale_e = float(np.std(e))
+    nuisance, errors, free, bounded = _nuisance(sensitivities or {}, parameter_sd or {}, e.size, scale_e)
+    fit = _regression((e - e.mean()) / scale_e, (s - s.mean()) / np.std(s), nuisance, rows, max_lag_samples,
+                      ar_order_max, errors)
     if fit.rank == 0 and fit.localised:
         return _not_run(replay, run, kind, exogenous, significance,
                         f"what the {what} adds beyond the parameters' traces is one event (a step, a switch) "
@@ -441,11 +457,16 @@ def residual_test(replay, *, run: str = "", kind: str = "", sensitivities: Mappi
         return _not_run(replay, run, kind, exogenous, significance,
                         f"the {what} spans nothing beyond the parameters' traces and the residual's own past: "
                         f"any parameter change explains what it excites")
+    return _result(replay, run, kind, exogenous, significance, fit, e, rows, max_lag_samples, free, bounded)
+
+
+def _result(replay, run: str, kind: str, exogenous: str, significance: float, fit: _Regression, e: np.ndarray,
+            rows: np.ndarray, max_lag: int, free: tuple[str, ...], bounded: tuple[str, ...]) -> ResidualTest:
+    """The `ResidualTest` of a regression: T^2's Hotelling threshold, the correlations for the plots."""
     # Hotelling: T^2 (b - r) / (r (b - 1)) ~ F(r, b - r) with b = dof + rank batches
     batches = fit.dof + fit.rank
     scale = fit.rank * (batches - 1) / fit.dof
-    threshold = float(scale * stats.f.isf(significance, fit.rank, fit.dof))
-    lags = np.arange(-max_lag_samples, max_lag_samples + 1)
+    lags = np.arange(-max_lag, max_lag + 1)
     filtered = fit.exogenous_whitened
     cross = np.array([_correlation(fit.whitened, filtered[rows - lag] - filtered[rows - lag].mean())
                       for lag in lags])
@@ -453,9 +474,10 @@ def residual_test(replay, *, run: str = "", kind: str = "", sensitivities: Mappi
     auto_lags = min(AUTO_LAGS, n - 1)
     return ResidualTest(
         run=run, kind=kind, mode=replay.mode, exogenous=exogenous, statistic=float(fit.statistic),
-        threshold=threshold, p_value=float(stats.f.sf(fit.statistic / scale, fit.rank, fit.dof)),
-        significance=significance, rank=fit.rank, dof=fit.dof, ar_order=fit.ar_order, n_samples=n,
-        nuisance=free, bounded=bounded, explained_fraction=fit.explained_fraction, residual_rms_mm=float(np.sqrt(np.mean(e ** 2))),
+        threshold=float(scale * stats.f.isf(significance, fit.rank, fit.dof)),
+        p_value=float(stats.f.sf(fit.statistic / scale, fit.rank, fit.dof)), significance=significance,
+        rank=fit.rank, dof=fit.dof, ar_order=fit.ar_order, n_samples=n, nuisance=free, bounded=bounded,
+        explained_fraction=fit.explained_fraction, residual_rms_mm=float(np.sqrt(np.mean(e ** 2))),
         sample_time_s=float(replay.sample_time), lags_samples=lags, cross_correlation=cross,
         cross_bound=float(stats.norm.isf(significance / (2 * lags.size)) / math.sqrt(n)),
         auto_lags_samples=np.arange(auto_lags + 1), autocorrelation_residual=_autocorrelation(e, auto_lags),
@@ -485,8 +507,6 @@ def replay_sensitivities(run, params: Params, *, parameters: Sequence[tuple[str,
     encoder (its quantisation would make the differences steps). Parameters absent from
     ``params`` (None, or no such section) are left out, and so is one that moves nothing.
     """
-    from .replay import replay_run  # replay imports the validate package; keep the import local
-
     kwargs = {} if substeps is None else {"substeps": substeps}
     parameters = sensitivity_parameters(params) if parameters is None else parameters
     base = replay_run(run, params, encoder_resolution=0.0, **kwargs).x_replayed
@@ -504,7 +524,8 @@ def replay_sensitivities(run, params: Params, *, parameters: Sequence[tuple[str,
     return out
 
 
-def residual_tests(validation, campaign, params: Params, *, uncertainty: Mapping[str, Mapping[str, float]] | None = None,
+def residual_tests(validation, campaign, params: Params, *,
+                   uncertainty: Mapping[str, Mapping[str, float]] | None = None,
                    family_significance: float = FAMILY_SIGNIFICANCE,
                    sensitivities: bool = True) -> tuple[ResidualTest, ...]:
     """`residual_test` on every run of a `replay.ValidationResult`.
