@@ -30,7 +30,9 @@ from pathlib import Path
 #: rig name -> (TwinConfig changes, UnmodelledEffects keywords, expected failing test, quantity, true size)
 RIGS = {
     "matching": ({}, {}, None, None, None),
-    "noisy": ({"process_noise": 0.01}, {"drift_V": 0.03, "drift_period_s": 60.0}, None, None, None),
+    # issue 29's noisy axis: 5x the process noise and a 0.01 V cable-force sine of 13 s period
+    "noisy": ({"process_noise": 0.01}, {"drift_V": 0.01, "drift_period_s": 13.0}, None, None, None),
+    "noisy_drift30mV": ({"process_noise": 0.01}, {"drift_V": 0.03, "drift_period_s": 60.0}, None, None, None),
     "delay1": ({}, {"drive_delay_samples": 1}, "frf.delay", ("delay", "samples"), 1.0),
     "mode38": ({}, {"mode_frequency_hz": 38.0, "mode_damping": 0.04, "mode_participation": 0.02}, "frf.mode",
                ("mode_frequency", "Hz"), 38.0),

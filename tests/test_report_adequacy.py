@@ -23,6 +23,7 @@ import pytest
 
 from conftest import SMALL_RESULT_GROUP
 from mill_ident.errors import StageError
+from mill_ident.schema import names
 from mill_ident.report import load_report_data, render_html, write_report
 from mill_ident.report.tables import changed_settings, default_fit_settings, provenance_tables
 
@@ -76,6 +77,25 @@ def run_groups(folder: Path) -> dict[str, tuple[str, str]]:
     return {r["kind"]: (r["file"], r["group"]) for r in json.loads((folder / "validate.json").read_text())["runs"]}
 
 
+def _drop_adequacy_arrays(h5: h5py.File) -> None:
+    for group in h5.values():
+        for name in names.VALIDATE_RESIDUAL_DATASETS + names.VALIDATE_FRF_DATASETS:
+            if name in group:
+                del group[name]
+
+
+def without_adequacy(base: Path, out: Path) -> Path:
+    """A copy of the result folder ``base`` as validate wrote it before the adequacy tests existed:
+    no ``adequacy`` block, no residual or frequency-response arrays."""
+    shutil.copytree(base, out)
+    document = json.loads((out / "validate.json").read_text())
+    document.pop("adequacy", None)
+    (out / "validate.json").write_text(json.dumps(document), encoding="utf-8")
+    with h5py.File(out / "validate.h5", "a") as h5:
+        _drop_adequacy_arrays(h5)
+    return out
+
+
 def with_adequacy(base: Path, out: Path) -> Path:
     """A copy of the result folder ``base`` with the adequacy block and the arrays of the module docstring."""
     shutil.copytree(base, out)
@@ -85,6 +105,7 @@ def with_adequacy(base: Path, out: Path) -> Path:
                             "findings": findings({kind: file for kind, (file, _) in groups.items()})}
     (out / "validate.json").write_text(json.dumps(document), encoding="utf-8")
     with h5py.File(out / "validate.h5", "a") as h5:
+        _drop_adequacy_arrays(h5)  # the fixture's own arrays replace what validate wrote
         for name, values in residual_arrays(1).items():
             h5[groups["rigid"][1]].create_dataset(name, data=values)
         for name, values in residual_arrays(2).items():
@@ -187,7 +208,7 @@ def test_the_section_says_what_is_absent(page, folder):
     adequacy = text(section(page, "adequacy"))
     groups = run_groups(folder)
     without = ", ".join(file for kind, (file, _) in groups.items() if kind not in ("rigid", "tracking"))
-    assert len(groups) == 4 and (f"Residual correlation not drawn for {without}: no 'resid_lags' with "
+    assert len(groups) == 5 and (f"Residual correlation not drawn for {without}: no 'resid_lags' with "
                                  f"'resid_xcorr' or 'resid_acorr' in its validate.h5 group.") in adequacy
     assert (f"Residual correlation of {groups['tracking'][0]}: validate.h5 has no 'resid_acorr' and "
             f"'resid_acorr_bound'; drawn without them.") in adequacy
@@ -247,7 +268,7 @@ def test_provenance_shows_only_the_settings_changed_from_the_defaults(folder, pa
 
 
 def test_without_the_block_or_the_arrays_the_section_says_which_tests_did_not_run(small_result, tmp_path):
-    data = load_report_data(small_result.result_dir)
+    data = load_report_data(without_adequacy(small_result.result_dir, tmp_path / "old"))
     assert data.adequacy is None
     adequacy = text(section(render_html(data, [], []), "adequacy"))
     assert "validate.json has no 'adequacy' block: the adequacy tests (residual test, frequency response, effects " \

@@ -168,11 +168,16 @@ def test_shipped_campaign_passes():
     validation = mi.validate_campaign(campaign, document.params)
     tests = residual_tests(validation, campaign, document.params)
     by_kind = {t.kind: t for t in tests}
-    assert set(by_kind) == {"rigid", "dynamic", "step", "tracking"}
+    assert set(by_kind) == {"rigid", "dynamic", "step", "tracking", "frf"}
     assert all(t.passed is not False for t in tests), [t.message() for t in tests]
     assert by_kind["step"].passed is None and "one event" in by_kind["step"].reason
     assert by_kind["dynamic"].passed is True and by_kind["dynamic"].rank >= 1
-    assert all(t.significance == pytest.approx(0.01 / 4) for t in tests)
+    assert by_kind["frf"].passed is True
+    assert all(t.significance == pytest.approx(0.01 / 5) for t in tests)
+    # validate made the same tests, at the same size, into its verdict
+    made = {run.kind: run.adequacy.residuals for run in validation.runs}
+    assert {kind: (t.statistic, t.significance) for kind, t in made.items()} == pytest.approx(
+        {kind: (t.statistic, t.significance) for kind, t in by_kind.items()}, nan_ok=True)
     assert by_kind["rigid"].explained_fraction < 0.05
     tested = by_kind["dynamic"]
     assert tested.cross_correlation.shape == tested.lags_samples.shape == (21,)

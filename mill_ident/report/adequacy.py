@@ -34,6 +34,7 @@ RESID_LAGS = names.VALIDATE_RESID_LAGS
 RESID_XCORR = names.VALIDATE_RESID_XCORR
 RESID_XCORR_BOUND = names.VALIDATE_RESID_XCORR_BOUND
 RESID_ACORR = names.VALIDATE_RESID_ACORR
+RESID_ACORR_LAGS = names.VALIDATE_RESID_ACORR_LAGS
 RESID_ACORR_BOUND = names.VALIDATE_RESID_ACORR_BOUND
 FRF_F_HZ = names.VALIDATE_FRF_F
 FRF_MEASURED_RE = names.VALIDATE_FRF_MEASURED_RE
@@ -147,6 +148,7 @@ class ResidualCorrelation:
     acorr: np.ndarray | None
     acorr_bound: np.ndarray | None
     missing: tuple[str, ...]  # the datasets of the layout this run's group lacks
+    acorr_lags: np.ndarray | None = None  # samples, the autocorrelation's own lags (None: ``lags``)
 
 
 def _bound(source: ArtifactFile, name: str, n: int, run: str) -> np.ndarray | None:
@@ -182,10 +184,12 @@ def residual_correlation(source: ArtifactFile, run: str) -> ResidualCorrelation 
     what = f"the residual plot of run '{run}'"
     lags = source.get(RESID_LAGS, needed_by=what).ravel()
     n = lags.size
-    missing = tuple(name for name in RESIDUAL_DATASETS if not source.has(name))
+    acorr_lags = source.get(RESID_ACORR_LAGS, needed_by=what).ravel() if source.has(RESID_ACORR_LAGS) else None
+    m = n if acorr_lags is None else acorr_lags.size
+    missing = tuple(name for name in RESIDUAL_DATASETS if not source.has(name) and name != RESID_ACORR_LAGS)
     return ResidualCorrelation(run, lags, _series(source, RESID_XCORR, n, what),
-                               _bound(source, RESID_XCORR_BOUND, n, run), _series(source, RESID_ACORR, n, what),
-                               _bound(source, RESID_ACORR_BOUND, n, run), missing)
+                               _bound(source, RESID_XCORR_BOUND, n, run), _series(source, RESID_ACORR, m, what),
+                               _bound(source, RESID_ACORR_BOUND, m, run), missing, acorr_lags)
 
 
 @dataclass(frozen=True)

@@ -479,7 +479,8 @@ def plot_residual_correlations(runs: Sequence[Any]) -> Figure:
     for row, run in zip(axes, runs):
         lags = np.asarray(run.lags, dtype=float)
         _correlation_panel(row[0], lags, run.xcorr, run.xcorr_bound, "cross-correlation", MEASURED)
-        _correlation_panel(row[1], lags, run.acorr, run.acorr_bound, "autocorrelation", MODEL, skip_zero=True)
+        acorr_lags = lags if getattr(run, "acorr_lags", None) is None else np.asarray(run.acorr_lags, dtype=float)
+        _correlation_panel(row[1], acorr_lags, run.acorr, run.acorr_bound, "autocorrelation", MODEL, skip_zero=True)
         row[0].set_title(plain(run.run), loc="left", fontsize=9.5, fontweight="bold")
     return fig
 

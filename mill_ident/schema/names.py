@@ -190,7 +190,8 @@ VALIDATE_X_IDEAL = "x_ideal_mm"  # step runs under P control
 VALIDATE_RESID_LAGS = "resid_lags"  # samples, -M..M
 VALIDATE_RESID_XCORR = "resid_xcorr"  # residual against the exogenous signal, per lag
 VALIDATE_RESID_XCORR_BOUND = "resid_xcorr_bound"  # per lag
-VALIDATE_RESID_ACORR = "resid_acorr"  # the residual's autocorrelation, per lag
+VALIDATE_RESID_ACORR_LAGS = "resid_acorr_lags"  # samples, 0..L (the autocorrelation's own lags)
+VALIDATE_RESID_ACORR = "resid_acorr"  # the whitened residual's autocorrelation, per lag of resid_acorr_lags
 VALIDATE_RESID_ACORR_BOUND = "resid_acorr_bound"  # per lag
 # the measured frequency response of an frf run (validate.frf), x/u in mm/V
 VALIDATE_FRF_F = "frf_f_hz"
@@ -204,8 +205,8 @@ VALIDATE_FRF_PHASE_STD = "frf_phase_std_rad"
 
 #: The adequacy datasets of a run group: the residual test's, the frequency response's.
 VALIDATE_RESIDUAL_DATASETS: tuple[str, ...] = (
-    VALIDATE_RESID_LAGS, VALIDATE_RESID_XCORR, VALIDATE_RESID_XCORR_BOUND, VALIDATE_RESID_ACORR,
-    VALIDATE_RESID_ACORR_BOUND)
+    VALIDATE_RESID_LAGS, VALIDATE_RESID_XCORR, VALIDATE_RESID_XCORR_BOUND, VALIDATE_RESID_ACORR_LAGS,
+    VALIDATE_RESID_ACORR, VALIDATE_RESID_ACORR_BOUND)
 VALIDATE_FRF_DATASETS: tuple[str, ...] = (
     VALIDATE_FRF_F, VALIDATE_FRF_MEASURED_RE, VALIDATE_FRF_MEASURED_IM, VALIDATE_FRF_MODEL_RE, VALIDATE_FRF_MODEL_IM,
     VALIDATE_FRF_COHERENCE, VALIDATE_FRF_MAGNITUDE_STD_REL, VALIDATE_FRF_PHASE_STD)

@@ -19,6 +19,13 @@ standard error of the complex error's component along H - 1; when the true |H - 
 P(z > `frf_compare.Z_CRITICAL`) <= ALPHA / 2. Each span (before and after the compensation
 switch) is one finding. One frequency cannot name a cause (a K error, friction, the loop all
 move it); the message gives the gain and phase difference.
+
+`validate` records the estimate (validate.json's tracking block, ``response_at_frequency``)
+but does not put the finding into its verdict: at 0.4 Hz u is mostly friction, and the
+friction parameters' own errors move H by more than the tolerance on a noisier axis (3-8 % on
+11 of 20 fits of the thesis-x twin with 5x its noise and a slow drift, experiments/README.md
+"Model adequacy"), which the test, comparing against the point estimate, cannot tell from a
+model error. The frf run is the measurement; this is the check a user without one can read.
 """
 
 from __future__ import annotations
@@ -64,6 +71,20 @@ class PointComparison:
         std = math.sqrt(self.ratio_variance / 2)
         excess = abs(self.ratio - 1) - TOLERANCE
         return excess / std if std > 0 else math.copysign(math.inf, excess)
+
+    def to_dict(self) -> dict:
+        """The estimate as validate.json's tracking block lists it (``response_at_frequency``): H's
+        gain (%) and phase (deg) difference with their standard error, or the reason there is none."""
+        ok = self.reason is None
+        std = math.sqrt(self.ratio_variance / 2) if ok else math.nan
+
+        def num(x: float) -> float | None:
+            return float(x) if ok and math.isfinite(x) else None
+
+        return {"span": self.span, "frequency_hz": self.frequency_hz,
+                "gain_difference_percent": num(100 * (abs(self.ratio) - 1)),
+                "phase_difference_deg": num(math.degrees(np.angle(self.ratio))),
+                "std_percent": num(100 * std), "reason": self.reason}
 
     def finding(self) -> Finding:
         """frf.tracking: does the run's response at its frequency match the replay's within `TOLERANCE`."""

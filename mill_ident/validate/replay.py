@@ -26,6 +26,7 @@ from ..units import RUN_KINDS, SUBSTEPS_DEFAULT
 from .adequacy import Adequacy, Finding, assess
 from .metrics import FitMetrics, compare, finite_or_none
 from .run_adequacy import RunAdequacy, run_adequacy
+from .residuals import FAMILY_SIGNIFICANCE
 from .stroke import stroke_friction
 from .oscillation import ENVELOPE_CYCLES, HYSTERESIS_FRACTION, StepMetrics, analyse_step
 from .tracking import SETTLE_S, TrackingMetrics, analyse_tracking
@@ -183,6 +184,16 @@ class RunValidation:
             out.update(self.adequacy.signals())
         return out
 
+    def _tracking_block(self) -> dict[str, Any] | None:
+        """The tracking test's block, with the response at the tracking frequency against the
+        replay's (`frf_point`) per span when the adequacy tests estimated it."""
+        if self.tracking is None:
+            return None
+        block = self.tracking.to_dict()
+        if self.adequacy is not None and self.adequacy.tracking_points:
+            block["response_at_frequency"] = [p.to_dict() for p in self.adequacy.tracking_points]
+        return block
+
     def to_dict(self) -> dict[str, Any]:
         """The run's row of validate.json (less its validate.h5 group, which the schema adds)."""
         fit = self.fit
@@ -201,7 +212,7 @@ class RunValidation:
             "e": self.e.to_dict("mm") if self.e is not None else None,
             "u": self.u.to_dict("V") if self.u is not None else None,
             "step": self.step.to_dict() if self.step is not None else None,
-            "tracking": self.tracking.to_dict() if self.tracking is not None else None,
+            "tracking": self._tracking_block(),
             "control": self.control.to_dict() if self.control is not None else None,
             "notes": list(self.notes),
         }
@@ -310,7 +321,7 @@ def control_rms(replay: Replay, switch_time_s: float) -> ControlRms | None:
 
 
 def validate_run(run: Run, params: Params, *, settings: ValidateSettings = ValidateSettings(),
-                 encoder_resolution: float = 0.0) -> RunValidation:
+                 encoder_resolution: float = 0.0, residual_significance: float = FAMILY_SIGNIFICANCE) -> RunValidation:
     """Replay one run (`replay_run`) and score it: fits of x, e and u; the oscillation test for
     a step run (2.6.1), the tracking test for a tracking run (2.6.2).
 
@@ -318,6 +329,8 @@ def validate_run(run: Run, params: Params, *, settings: ValidateSettings = Valid
     params: the parameters under test (needs ``motor``).
     settings: `ValidateSettings` (its ``encoder_resolution`` is not read here).
     encoder_resolution: mm per count of the replayed encoder, 0 for none.
+    residual_significance: the size of the run's residual test (`validate_campaign` shares
+    `residuals.FAMILY_SIGNIFICANCE` among a campaign's runs).
 
     A test that cannot be done on the run (no step in r, no compensation switch, a
     controller that is not P for the ideal loop) leaves a line in ``notes``, not an error.
@@ -356,7 +369,8 @@ def validate_run(run: Run, params: Params, *, settings: ValidateSettings = Valid
         except StageError as exc:
             notes.append(f"no before/after comparison: {exc}")
     control = control_rms(replay, tracking.switch_time_s) if tracking is not None else None
-    adequacy = run_adequacy(run, replay, params) if settings.adequacy else None
+    adequacy = run_adequacy(run, replay, params, residual_significance=residual_significance) \
+        if settings.adequacy else None
     return RunValidation(file=run.file, kind=run.kind, replay=replay, fit_signal=fit_signal, x=x_fit, e=e_fit,
                          u=u_fit, step=step, tracking=tracking, x_ideal=x_ideal, control=control,
                          notes=tuple(notes), adequacy=adequacy)
@@ -377,11 +391,13 @@ def validate_campaign(campaign: Campaign, params: Params, *, settings: ValidateS
     if encoder is None:
         encoder = campaign.encoder_resolution or 0.0
     runs, skipped = [], []
+    share = FAMILY_SIGNIFICANCE / max(sum(run.kind in settings.kinds for run in campaign.runs), 1)
     for run in campaign.runs:
         if run.kind not in settings.kinds:
             skipped.append((run.file, run.kind, f"kind {run.kind!r} is not validated"))
             continue
-        runs.append(validate_run(run, params, settings=settings, encoder_resolution=float(encoder)))
+        runs.append(validate_run(run, params, settings=settings, encoder_resolution=float(encoder),
+                                 residual_significance=share))
     if not runs:
         raise StageError(f"campaign {campaign.name!r} has no run of kind {', '.join(settings.kinds)} to validate")
     provenance = {"tool": "mill-ident", "tool_version": __version__, "campaign_root": str(campaign.root),
@@ -393,8 +409,10 @@ def validate_campaign(campaign: Campaign, params: Params, *, settings: ValidateS
 
 
 def campaign_adequacy(campaign: Campaign, params: Params, runs: Sequence[RunValidation]) -> Adequacy:
-    """The verdict (`adequacy.assess`) of the validated runs' tests and the stroke test of the
-    campaign's static runs; a campaign without an frf run says that its response was not measured."""
+    """The verdict (`adequacy.assess`) of the validated runs' tests (`run_adequacy`: among them the
+    residual tests, at `residuals.FAMILY_SIGNIFICANCE` for the campaign's runs together) and the
+    stroke test of the campaign's static runs; a campaign without an frf run says that its
+    response was not measured."""
     findings = [f for run in runs if run.adequacy is not None for f in run.adequacy.findings()]
     if not any(run.kind == "frf" for run in runs):
         findings.append(Finding("frf", None, math.nan, math.nan, None,

@@ -59,8 +59,11 @@ from scipy import stats
 
 from ..errors import StageError
 from ..model.params import Params
+from ..schema import names
 from .adequacy import Finding, Quantity
-from .replay import replay_run
+from ..model.replay import simulate_run
+from ..model.simulate import LoopSettings
+from ..units import SUBSTEPS_DEFAULT
 
 TEST_NAME = "residual_cross_correlation"
 MAX_LAG_SAMPLES = 10  # M: lags -M..M of the exogenous signal
@@ -162,6 +165,20 @@ class ResidualTest:
             return np.zeros(0, dtype=int)
         z = stats.norm.isf(self.significance / (2 * self.cross_correlation.size))
         return self.lags_samples[np.abs(self.cross_correlation) > z / math.sqrt(max(self.n_samples, 1))]
+
+    def signals(self) -> dict[str, np.ndarray]:
+        """The run's validate.h5 datasets of the report's residual plot (`names.VALIDATE_RESIDUAL_DATASETS`):
+        the cross-correlation at lags -M..M and the whitened residual's autocorrelation at lags
+        0..AUTO_LAGS (the series the test takes as white), each with its bound; none when not run."""
+        if self.reason or self.cross_correlation.size == 0:
+            return {}
+        n_x, n_a = self.lags_samples.size, self.auto_lags_samples.size
+        return {names.VALIDATE_RESID_LAGS: self.lags_samples.astype(float),
+                names.VALIDATE_RESID_XCORR: self.cross_correlation,
+                names.VALIDATE_RESID_XCORR_BOUND: np.full(n_x, float(self.cross_bound)),
+                names.VALIDATE_RESID_ACORR_LAGS: self.auto_lags_samples.astype(float),
+                names.VALIDATE_RESID_ACORR: self.autocorrelation_whitened,
+                names.VALIDATE_RESID_ACORR_BOUND: np.full(n_a, float(self.auto_bound))}
 
     def findings(self) -> tuple[Finding, ...]:
         """One `Finding`: the test, this run, F and its threshold, and what it means."""
@@ -507,9 +524,9 @@ def replay_sensitivities(run, params: Params, *, parameters: Sequence[tuple[str,
     encoder (its quantisation would make the differences steps). Parameters absent from
     ``params`` (None, or no such section) are left out, and so is one that moves nothing.
     """
-    kwargs = {} if substeps is None else {"substeps": substeps}
+    rig = LoopSettings(encoder_resolution=0.0, dac_bits=0, substeps=SUBSTEPS_DEFAULT if substeps is None else substeps)
     parameters = sensitivity_parameters(params) if parameters is None else parameters
-    base = replay_run(run, params, encoder_resolution=0.0, **kwargs).x_replayed
+    base = simulate_run(run, params, rig=rig).x
     out: dict[str, np.ndarray] = {}
     for section, name in parameters:
         part = getattr(params, section, None)
@@ -518,7 +535,7 @@ def replay_sensitivities(run, params: Params, *, parameters: Sequence[tuple[str,
             continue
         step = relative_step * abs(value) if value != 0 else OFFSET_STEP_V
         moved = params.with_(**{section: replace(part, **{name: value + step})})
-        column = (replay_run(run, moved, encoder_resolution=0.0, **kwargs).x_replayed - base) / step
+        column = (simulate_run(run, moved, rig=rig).x - base) / step
         if np.all(np.isfinite(column)) and np.any(column):
             out[name] = column
     return out
@@ -528,7 +545,7 @@ def residual_tests(validation, campaign, params: Params, *,
                    uncertainty: Mapping[str, Mapping[str, float]] | None = None,
                    family_significance: float = FAMILY_SIGNIFICANCE,
                    sensitivities: bool = True) -> tuple[ResidualTest, ...]:
-    """`residual_test` on every run of a `replay.ValidationResult`.
+    """`residual_test` on every run of a `replay.ValidationResult` (or a sequence of its runs).
 
     Each run is tested at ``family_significance`` divided by the number of runs (so a correct
     model's campaign fires with probability at most ``family_significance``), with the
@@ -544,9 +561,10 @@ def residual_tests(validation, campaign, params: Params, *,
         value = (uncertainty or {}).get(section, {}).get(name)
         if isinstance(value, (int, float)) and not isinstance(value, bool):
             sd[name] = float(value)
-    share = family_significance / max(len(validation.runs), 1)
+    validated = tuple(getattr(validation, "runs", validation))
+    share = family_significance / max(len(validated), 1)
     out = []
-    for rv in validation.runs:
+    for rv in validated:
         sens = replay_sensitivities(by_file[rv.file], params, substeps=SENSITIVITY_SUBSTEPS) if sensitivities else None
         out.append(residual_test(rv.replay, run=rv.file, kind=rv.kind, sensitivities=sens, parameter_sd=sd,
                                  significance=share))

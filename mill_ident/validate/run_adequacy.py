@@ -3,7 +3,8 @@
 - an ``frf`` run: its measured frequency response against the model's (`frf.measure_frf`,
   `frf_model.model_frf`, `frf_compare.compare_frf`: delay, gain, mode findings);
 - a ``tracking`` run: the response at its one frequency against the replay's, per span
-  (`frf_point.compare_tracking_point`);
+  (`frf_point.compare_tracking_point`): an estimate recorded in the run's tracking block, not a
+  finding of the verdict (`frf_point` module docstring says why);
 - every replayed run: the residual test (`residuals.residual_test`), when given one.
 
 `RunAdequacy.signals` are the run's validate.h5 datasets for the report's plots
@@ -14,7 +15,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -27,6 +28,7 @@ from .frf import MeasuredFrf, measure_frf
 from .frf_compare import FrfComparison, compare_frf
 from .frf_model import model_frf
 from .frf_point import PointComparison, compare_tracking_point
+from .residuals import FAMILY_SIGNIFICANCE, SENSITIVITY_SUBSTEPS, ResidualTest, replay_sensitivities, residual_test
 
 if TYPE_CHECKING:
     from .replay import Replay
@@ -61,7 +63,7 @@ class RunAdequacy:
 
     frequency_response: FrequencyResponse | None = None
     tracking_points: tuple[PointComparison, ...] = ()
-    residuals: Any | None = None  # residuals.ResidualTest
+    residuals: ResidualTest | None = None
     not_run: tuple[Finding, ...] = ()  # tests that could not be made on the run, with why
 
     def findings(self) -> tuple[Finding, ...]:
@@ -69,7 +71,6 @@ class RunAdequacy:
         out: list[Finding] = []
         if self.frequency_response is not None:
             out += self.frequency_response.comparison.findings()
-        out += [point.finding() for point in self.tracking_points]
         if self.residuals is not None:
             out += self.residuals.findings()
         return tuple(out) + self.not_run
@@ -96,10 +97,11 @@ def frequency_response(run: Run, params: Params) -> FrequencyResponse:
     return FrequencyResponse(measured, model, comparison)
 
 
-def run_adequacy(run: Run, replay: "Replay", params: Params, *, residual_test=None) -> RunAdequacy:
-    """The adequacy tests of one replayed ``run`` (module docstring). ``residual_test``: a callable
-    (replay, run) -> residuals.ResidualTest, or None for no residual test. A replay that diverged
-    gets no test (validate_run notes why)."""
+def run_adequacy(run: Run, replay: "Replay", params: Params, *,
+                 residual_significance: float = FAMILY_SIGNIFICANCE) -> RunAdequacy:
+    """The adequacy tests of one replayed ``run`` (module docstring); the residual test at size
+    ``residual_significance``, its parameter sensitivities free nuisance (`residuals` module
+    docstring). A replay that diverged gets no test (validate_run notes why)."""
     if not np.all(np.isfinite(replay.x_replayed)):
         return RunAdequacy()
     response = frequency_response(run, params) if run.kind == "frf" else None
@@ -109,7 +111,9 @@ def run_adequacy(run: Run, replay: "Replay", params: Params, *, residual_test=No
         try:
             points = compare_tracking_point(run, replay)
         except StageError as exc:
-            not_run.append(Finding("frf.tracking", run.file, math.nan, math.nan, None,
-                                   f"no response at the tracking frequency: {exc}"))
-    residuals = residual_test(replay, run) if residual_test is not None else None
+            points = (PointComparison(run.file, "whole run", math.nan, complex("nan"), complex("nan"),
+                                      complex("nan"), math.nan, 0, str(exc)),)
+    sensitivities = replay_sensitivities(run, params, substeps=SENSITIVITY_SUBSTEPS)
+    residuals = residual_test(replay, run=run.file, kind=run.kind, sensitivities=sensitivities,
+                              significance=residual_significance)
     return RunAdequacy(response, points, residuals, tuple(not_run))
