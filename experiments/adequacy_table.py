@@ -99,7 +99,7 @@ def _size(entry: dict, test: str, quantity: tuple[str, str]) -> float:
 def report(entries: list[dict]) -> str:
     """The table experiments/README.md records."""
     lines = ["| rig | campaigns | adequate | inadequate | undetermined | failed tests (campaigns) | expected finding "
-             "named | size within 25 % | validate s (median) |", "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+             "named | size within 25 % | validate s (median; 2 jobs on 2 cores) |", "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
     for rig, (_, _, test, quantity, truth) in RIGS.items():
         mine = [e for e in entries if e["rig"] == rig]
         if not mine:

@@ -139,7 +139,7 @@ def test_a_one_sample_drive_delay_is_found_as_one_sample():
     assert delay.statistic > Z_CRITICAL == delay.threshold
     assert delay.statistic == pytest.approx((comparison.delay_samples - DELAY_TOLERANCE_SAMPLES)
                                             / (comparison.delay_std_s / T))
-    assert {(q.name, q.unit) for q in delay.quantities} >= {("delay", "samples"), ("delay", "ms")}
+    assert {(q.name, q.unit) for q in delay.quantities} >= {("delay", "samples"), ("delay_time", "ms")}
 
 
 def test_a_structural_mode_is_found_with_its_frequency_and_damping():

@@ -123,8 +123,8 @@ def test_building_a_fit_config_needs_no_numba():
 
 def test_the_campaign_repr_is_one_short_line_and_its_summary_counts_runs():
     campaign = mi.load_campaign(REPO / "datasets" / "thesis-x")
-    assert repr(campaign) == ("<Campaign 'thesis-x': 30 runs (5 ripple, 1 rigid, 20 static, 1 dynamic, "
-                              "1 presliding, 1 step, 1 tracking); x mm, u V>")
+    assert repr(campaign) == ("<Campaign 'thesis-x': 31 runs (5 ripple, 1 rigid, 20 static, 1 dynamic, "
+                              "1 presliding, 1 step, 1 tracking, 1 frf); x mm, u V>")
     lines = campaign.summary().splitlines()
     assert lines[1] == "  linear axis 'X'; x mm, u V"
     assert lines[2] == "  ripple       5 runs,   154695 samples,    154.7 s"

@@ -370,7 +370,13 @@ def test_pdf_pages_render_and_none_is_blank(folder, report, tmp_path):
     campaign = json.loads((folder / "params.json").read_text())["campaign"]
     assert campaign in per_page[0] and "1 Summary" in per_page[0] and "Contents" in per_page[0]
     assert report.pdf.first_figure_page == 2 and report.pdf.kinds[0] == "text"
-    assert report.pdf.kinds[1:1 + len(report.figures)] == ("figure",) * len(report.figures)
+    # the figures: chapter 2's from page 2 on, then the adequacy section's text and its own figures
+    kinds = "".join("f" if kind == "figure" else "t" for kind in report.pdf.kinds)
+    blocks = re.findall(r"f+", kinds)
+    assert sum(map(len, blocks)) == len(report.figures) and len(blocks) <= 2
+    if len(blocks) == 2:
+        gap = range(kinds.index(blocks[0]) + len(blocks[0]), kinds.rindex(blocks[1]))
+        assert all("Model adequacy" in per_page[i] for i in gap) and len(gap) >= 1
     body = "\n".join(text_pages_of(report, text))
     k_value = json.loads((folder / "params.json").read_text())["motor"]["K"]
     assert f"{k_value:.5g}" in body and "mm/(s² V)" in body and "Provenance" in body

@@ -103,7 +103,8 @@ def test_loads_with_no_errors_and_every_image_decodes(report, checked):
     assert checked["title"] == f"Identification report: X axis {XSS}"
     assert len(checked["images"]) == len(report.figures)
     assert len([label for label in report.figures if label != NEW_FIGURE_LABEL]) == 12
-    assert report.figures.count(NEW_FIGURE_LABEL) == 2  # the presliding run, the bootstrap distribution
+    # the presliding run, the bootstrap distribution, the residual correlations, the frf run's Bode plot
+    assert report.figures.count(NEW_FIGURE_LABEL) == 4
     for complete, width, height, shown in checked["images"]:
         assert complete and width > 0 and height > 0
         assert width >= 900 and shown > 300  # decoded at full resolution, laid out at a readable size

@@ -28,6 +28,7 @@ from ..display import display_name, neutralise_bidi
 from ..errors import StageError
 from ..schema import names
 from ..schema.artifacts import ArtifactFile
+from ..units import DEFAULT_UNITS, CampaignUnits
 
 # --- validate.h5 dataset names (schema.names owns them) ---
 RESID_LAGS = names.VALIDATE_RESID_LAGS
@@ -103,31 +104,32 @@ class AdequacyShown:
         return tuple(f for f in self.findings if f.passed is passed)
 
 
-def _quantity(q: Mapping[str, Any]) -> QuantityShown:
+def _quantity(q: Mapping[str, Any], units: CampaignUnits) -> QuantityShown:
     value = q["value"]
     return QuantityShown(neutralise_bidi(q["name"]), None if value is None else float(value),
-                         neutralise_bidi(q["unit"]))
+                         units.label(neutralise_bidi(q["unit"])))
 
 
-def _finding(entry: Mapping[str, Any]) -> FindingShown:
+def _finding(entry: Mapping[str, Any], units: CampaignUnits) -> FindingShown:
     def number(key: str) -> float | None:
         return None if entry[key] is None else float(entry[key])
 
     return FindingShown(test=neutralise_bidi(entry["test"]),
                         run=display_name(entry["run"]) if entry["run"] is not None else None,
                         statistic=number("statistic"), threshold=number("threshold"), passed=entry["passed"],
-                        message=neutralise_bidi(entry["message"]),
-                        quantities=tuple(_quantity(q) for q in entry["quantities"]))
+                        message=units.label(neutralise_bidi(entry["message"])),
+                        quantities=tuple(_quantity(q, units) for q in entry["quantities"]))
 
 
-def read_adequacy(block: Mapping[str, Any], source: str) -> AdequacyShown:
+def read_adequacy(block: Mapping[str, Any], source: str, units: CampaignUnits = DEFAULT_UNITS) -> AdequacyShown:
     """validate.json's ``adequacy`` block as shown: run names shortened and bidi controls of the texts
-    neutralised (`mill_ident.display`), findings ordered failed, passed, not run (stable) whatever order
-    the file gives. The block is the one `schema.validation` checked key by key; anything else is a
-    `StageError` naming ``source``."""
+    neutralised (`mill_ident.display`), messages and units in the campaign's ``units``
+    (`CampaignUnits.label`: a no-op on the default units and on text already in them), findings
+    ordered failed, passed, not run (stable) whatever order the file gives. The block is the one
+    `schema.validation` checked key by key; anything else is a `StageError` naming ``source``."""
     if not isinstance(block, Mapping) or not isinstance(block.get("findings"), list):
         raise StageError(f"{source}: 'adequacy' was not checked by mill_ident.schema.validation")
-    shown = [_finding(f) for f in block["findings"]]
+    shown = [_finding(f, units) for f in block["findings"]]
     order = {False: 0, True: 1, None: 2}
     return AdequacyShown(str(block["verdict"]), tuple(sorted(shown, key=lambda f: order[f.passed])))
 

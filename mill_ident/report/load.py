@@ -26,6 +26,7 @@ from ..schema import names
 from ..schema.artifacts import ArtifactFile
 from ..schema.fit import FitDocument, StageRecord, open_fit_artifacts, read_fit
 from ..schema.validation import SkippedRun, ValidatedRun, ValidationDocument, params_mismatch, read_validation
+from ..units import DEFAULT_UNITS, CampaignUnits
 from .adequacy import AdequacyShown, read_adequacy
 from .contour import ContourReport, load_contour
 
@@ -91,7 +92,7 @@ def load_report_data(folder: str | Path) -> ReportData:
     if not root.is_dir():
         raise StageError(f"{root}: not a folder")
     fit = read_fit(root)
-    validation, adequacy = (read_validation_and_adequacy(root) if (root / names.VALIDATE_FILE).is_file()
+    validation, adequacy = (read_validation_and_adequacy(root, fit.units) if (root / names.VALIDATE_FILE).is_file()
                             else (None, None))
     stale = params_mismatch(validation, fit.source) if validation is not None and fit.source else ""
     return ReportData(folder=root, fit=display_copy(fit), fit_artifacts=open_fit_artifacts(fit),
@@ -100,13 +101,14 @@ def load_report_data(folder: str | Path) -> ReportData:
                       stale_validation=stale.rstrip("."), contour=load_contour(root), adequacy=adequacy)
 
 
-def read_validation_and_adequacy(root: Path) -> tuple[ValidationDocument, AdequacyShown | None]:
+def read_validation_and_adequacy(root: Path, units: CampaignUnits = DEFAULT_UNITS
+                                 ) -> tuple[ValidationDocument, AdequacyShown | None]:
     """The folder's validation document (`schema.read_validation`, which checks the ``adequacy`` block
     key by key) and that block as the report shows it (`report.adequacy.read_adequacy`; None when
     validate.json has none: written before the adequacy tests existed)."""
     document = read_validation(root)
     block = document.adequacy
-    return document, read_adequacy(block, str(document.source)) if block is not None else None
+    return document, read_adequacy(block, str(document.source), units) if block is not None else None
 
 
 def display_copy(fit: FitDocument) -> FitDocument:

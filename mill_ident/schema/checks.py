@@ -168,20 +168,21 @@ def check_model_values(data: Any, source: str, error: type[MillIdentError]) -> N
 
 
 def physical_problems(params: Any) -> list[tuple[str, str]]:
-    """Signs a replayable model must have, as (key, what is wrong): K > 0, a0 >= 0 (Coulomb),
-    a2 >= 0 (viscous), sigma0 > 0, sigma1 >= 0 (model.md); without a friction section also the
-    rigid model's c_v >= 0 and f_c >= 0, which a replay then simulates (with one, the replay uses
-    the LuGre map, and a negative f_c is the fit's own flag, not a reason to refuse the model:
-    a rigid stage on an axis whose friction varies along the stroke gives one).
+    """Signs a replayable model must have, as (key, what is wrong): K > 0, c_v >= 0, a0 >= 0
+    (Coulomb), a2 >= 0 (viscous), sigma0 > 0, sigma1 >= 0 (model.md); without a friction section
+    also the rigid model's f_c >= 0, which a replay then simulates. With one, the replay uses the
+    LuGre map, and a negative f_c is the fit's own flag (`identify.sanity`), not a reason to
+    refuse the model: the rigid stage gives one on an axis whose friction varies along the
+    stroke (issue 22), and validate's adequacy tests are what should say so.
     ``params``: a `mill_ident.model.params.Params`."""
     out: list[tuple[str, str]] = []
     checks = []
     motor = getattr(params, "motor", None)
     friction = getattr(params, "friction", None)
     if motor is not None:
-        checks.append(("motor.K", motor.K, False))
+        checks += [("motor.K", motor.K, False), ("motor.c_v", motor.c_v, True)]
         if friction is None:
-            checks += [("motor.c_v", motor.c_v, True), ("motor.f_c", motor.f_c, True)]
+            checks.append(("motor.f_c", motor.f_c, True))
     if friction is not None:
         checks += [("friction.a0", friction.a0, True), ("friction.a2", friction.a2, True),
                    ("friction.sigma0", friction.sigma0, False), ("friction.sigma1", friction.sigma1, True)]

@@ -9,7 +9,7 @@ resolution when one is given and the drive's limit (the run's ``u_limit``).
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from typing import Any, Mapping, Sequence
 
 import numpy as np
@@ -22,7 +22,7 @@ from ..model.params import Params
 from ..schema import names
 from ..model.replay import MODE_CLOSED_LOOP, is_closed_loop, simulate_run
 from ..model.simulate import LoopSettings
-from ..units import RUN_KINDS, SUBSTEPS_DEFAULT
+from ..units import RUN_KINDS, SUBSTEPS_DEFAULT, CampaignUnits
 from .adequacy import Adequacy, Finding, assess
 from .metrics import FitMetrics, compare, finite_or_none
 from .run_adequacy import RunAdequacy, run_adequacy
@@ -419,4 +419,13 @@ def campaign_adequacy(campaign: Campaign, params: Params, runs: Sequence[RunVali
                                 "no frf run was validated: the frequency response was not measured, so a delay or a "
                                 "structural mode cannot be seen (docs/campaign-format.md, 'frf runs')"))
     findings += stroke_friction(campaign, params).findings()
-    return assess(findings)
+    return assess(_in_units(f, campaign.units) for f in findings)
+
+
+def _in_units(finding: Finding, units: CampaignUnits) -> Finding:
+    """``finding`` with its message and quantities' units in the campaign's (deg, N·m on a rotary
+    axis: `CampaignUnits.label`); the tests compute in the canonical units, which these are."""
+    if units.is_default:
+        return finding
+    quantities = tuple(replace(q, unit=units.label(q.unit)) for q in finding.quantities)
+    return replace(finding, message=units.label(finding.message), quantities=quantities)

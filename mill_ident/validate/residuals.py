@@ -1,4 +1,4 @@
-"""Residual tests of a replayed run, in the sense of MATLAB's ``resid`` (issue 22, docs/adequacy-residuals.md).
+"""Residual tests of a replayed run, in the sense of MATLAB's ``resid`` (issue 22, docs/adequacy.md).
 
 The residual of a run is what the replay leaves over, e[k] = x_measured[k] - x_replayed[k] (mm).
 For a closed-loop run this is also, up to its sign, the residual of the tracking error
