@@ -248,6 +248,25 @@ def _by_kind(result):
     return {r.kind: r for r in result.runs}
 
 
+def test_the_verdict_holds_the_right_models_and_names_what_the_wrong_ones_miss(twin):
+    """The adequacy verdict on the seed-7 twin (docs/adequacy.md; over 20 seeds:
+    experiments/adequacy_table.py): its truth and its point fit are adequate; K 20 % low is named by
+    the frf run's gain, 25 % (1/0.8 - 1) within 1 %, with the K the data imply within 1 % of the
+    truth's; a0 doubled leaves the dynamic run's residual correlated with its command."""
+    _, _, truth, results = twin
+    assert results["truth"].adequacy.verdict == "adequate", [f.message for f in results["truth"].adequacy.failed]
+    assert results["identified"].adequacy.verdict == "adequate"
+    wrong_k = results["K-20%"].adequacy
+    gain = next(f for f in wrong_k.failed if f.test == "frf.gain")
+    sizes = {q.name: q.value for q in gain.quantities}
+    assert wrong_k.verdict == "inadequate" and sizes["gain_error"] == pytest.approx(25.0, abs=1.0)
+    assert sizes["K_implied"] == pytest.approx(truth.motor.K, rel=0.01)
+    assert "the data imply K = " in gain.message
+    wrong_a0 = results["a0x2"].adequacy
+    assert wrong_a0.verdict == "inadequate"
+    assert {(f.test, f.run) for f in wrong_a0.failed} == {("residual_cross_correlation", "dynamic.csv")}
+
+
 def test_twin_replays_every_validated_run(twin):
     _, campaign, _, results = twin
     truth = results["truth"]
@@ -359,11 +378,14 @@ def test_cli_exit_codes_files_and_json(twin, tmp_path):
                                "--fail-under", "90"])
     assert res.exit_code == 0, res.output
     assert "tracking" in res.output and "envelope_ok True" in res.output
+    assert "\nmodel adequacy: adequate\n" in res.output and "FAILED" not in res.output
     assert (out / "validate.json").is_file() and (out / "validate.h5").is_file()
     data = json.loads((out / "validate.json").read_text())
     assert data["provenance"]["params_sha256"] == sha256_file(params_file)
 
-    res = runner.invoke(main, ["validate", str(folder), "--params", str(params_file), "--out", str(out), "--json"])
+    # --json prints what it writes (the step run alone: the printing is under test, not the replays)
+    res = runner.invoke(main, ["validate", str(folder), "--params", str(params_file), "--out", str(out), "--json",
+                               "--runs", "step*"])
     assert res.exit_code == 0, res.output
     printed = json.loads(res.stdout)
     assert printed == json.loads((out / "validate.json").read_text())
@@ -375,6 +397,17 @@ def test_cli_exit_codes_files_and_json(twin, tmp_path):
                                "--fail-under", "90"])
     assert res.exit_code == 1, res.output
     assert "fit under 90 %" in res.stderr
+    # --strict: an inadequate model exits 1, after writing validate.json, and the finding is printed
+    strict = tmp_path / "s"
+    res = runner.invoke(main, ["validate", str(folder), "--params", str(wrong_file), "--out", str(strict),
+                               "--runs", "dynamic*", "--strict"])
+    assert res.exit_code == 1, res.output
+    assert "model adequacy: inadequate" in res.stdout and "FAILED residual_cross_correlation dynamic.csv" in res.stdout
+    assert "--strict: the model is inadequate (1 failed finding)" in res.stderr
+    assert json.loads((strict / "validate.json").read_text())["adequacy"]["verdict"] == "inadequate"
+    res = runner.invoke(main, ["validate", str(folder), "--params", str(params_file), "--out", str(strict),
+                               "--runs", "dynamic*", "--strict"])
+    assert res.exit_code == 0, res.output
 
     no_motor = tmp_path / "no_motor.json"
     no_motor.write_text(json.dumps({"schema": "mill-ident/params/1", "campaign": "x"}))

@@ -93,7 +93,7 @@ def frequency_response(run: Run, params: Params) -> FrequencyResponse:
                           positions_mm=measured.crossed_positions_mm())
     else:
         model = np.zeros(0, dtype=complex)
-    comparison = compare_frf(measured, model if measured.usable else params)
+    comparison = compare_frf(measured, params)  # from params: the findings name the K the data imply
     return FrequencyResponse(measured, model, comparison)
 
 
