@@ -11,7 +11,6 @@ from dataclasses import dataclass
 from typing import Callable, Mapping
 
 import numpy as np
-from scipy import signal as sp_signal
 
 from ..errors import CampaignError
 from ..units import (CLOSED_LOOP_KINDS, DAC_BITS, FRF_BAND_EDGE_TOLERANCE, FRF_DEFAULT_SEGMENT_S,
@@ -353,6 +352,8 @@ def excited_lines(signal: np.ndarray, sample_time: float, band_hz: tuple[float, 
     band's largest and at least ``floor(f)`` (the same unit as the signal).
     """
     nperseg = max(8, min(int(round(segment_s / sample_time)), signal.size))
+    from scipy import signal as sp_signal  # here, not at import: scipy.signal costs every CLI call ~1 s
+
     freqs, power = sp_signal.welch(signal, fs=1.0 / sample_time, window="blackmanharris", nperseg=nperseg,
                                    noverlap=nperseg // 2, detrend="constant", scaling="spectrum",
                                    average="median")

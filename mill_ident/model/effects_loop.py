@@ -16,7 +16,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.signal import cont2discrete
 
 from ..errors import StageError
 from ..units import CONTROLLER_CODES
@@ -48,6 +47,8 @@ def mode_matrices(frequency_hz: float, damping: float, participation: float,
     w = 2 * math.pi * frequency_hz
     a = np.array([[0.0, 1.0], [-w * w, -2.0 * damping * w]])
     b = np.array([[0.0], [-participation]])
+    from scipy.signal import cont2discrete  # on first use: scipy.signal costs every CLI start ~1 s
+
     ad, bd, *_ = cont2discrete((a, b, np.eye(2), np.zeros((2, 1))), step_s, method="zoh")
     return np.ascontiguousarray(ad), np.ascontiguousarray(bd[:, 0])
 

@@ -10,7 +10,6 @@ import math
 from typing import TYPE_CHECKING
 
 import numpy as np
-from scipy.signal import cont2discrete
 
 from ..model.params import MotorParams, Params
 from .rig import pid_gains, run_loop
@@ -197,6 +196,8 @@ def reference_to_command(frequencies_hz: np.ndarray, motor_constant: float, gain
     PID law of the closed-loop kernel (integral updated before use, backward-difference derivative).
     Viscous friction (K c_v ~ 2 1/s) is left out: it matters only far below the lines.
     """
+    from scipy.signal import cont2discrete  # on first use: scipy.signal costs every CLI start ~1 s
+
     num, den, _ = cont2discrete(([motor_constant], [1.0, 0.0, 0.0]), sample_time, method="zoh")
     z = np.exp(1j * 2 * math.pi * np.asarray(frequencies_hz) * sample_time)
     plant = np.polyval(np.ravel(num), z) / np.polyval(den, z)

@@ -54,7 +54,6 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 import numpy as np
-from scipy import signal
 
 from ..campaign.model import Excitation, Run
 from ..errors import StageError
@@ -219,6 +218,8 @@ def _spectra(run: Run, signals, segment: int, periodic: bool, n_averages: int, e
     dt = run.sample_time
     kw = dict(fs=1.0 / dt, window="boxcar" if periodic else "hann", nperseg=segment, noverlap=0,
               detrend="constant", scaling="spectrum")
+    from scipy import signal  # on first use: scipy.signal costs every CLI start ~1 s
+
     f, s_rr = signal.csd(r, r, **kw)
     s_rx, s_ru = (signal.csd(r, y, **kw)[1] for y in (x, u))
     s_xx, s_uu, s_xu = (signal.csd(a, b, **kw)[1] for a, b in ((x, x), (u, u), (x, u)))

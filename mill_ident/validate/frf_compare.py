@@ -46,10 +46,11 @@ errors, and a drive's current loop lags by about a tenth of a 1 ms sample.
 from __future__ import annotations
 
 import math
+from statistics import NormalDist
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import optimize, stats
+from scipy import optimize
 
 from ..errors import StageError
 from ..model.params import Params
@@ -60,7 +61,7 @@ from .frf_model import model_frf
 #: Size of each test (false-alarm probability on a correct model).
 ALPHA = 1e-3
 #: Two-sided normal quantile of `ALPHA`: the delay and gain tests' threshold on z.
-Z_CRITICAL = float(stats.norm.isf(ALPHA / 2))
+Z_CRITICAL = NormalDist().inv_cdf(1 - ALPHA / 2)  # 3.29 (the standard library's: no scipy.stats at import)
 #: A delay (samples) and a relative gain error (1) smaller than these pass, however well resolved.
 DELAY_TOLERANCE_SAMPLES = 0.2
 GAIN_TOLERANCE = 0.01
@@ -198,6 +199,8 @@ def misfit_threshold(n_terms: float, noise_dof: int, alpha: float = ALPHA) -> fl
     mean = n_terms * nu / (nu - 2)
     var = n_terms * nu ** 3 / ((nu - 2) ** 2 * (nu - 4))
     c, m = var / (2 * mean), 2 * mean ** 2 / var
+    from scipy import stats  # on first use: scipy.stats costs every CLI start ~0.4 s
+
     return float(c * stats.chi2.isf(alpha, m))
 
 

@@ -28,7 +28,6 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy import signal
 
 from ..errors import StageError
 from ..model.params import Params
@@ -100,6 +99,8 @@ def model_frf(params: Params, f_hz: np.ndarray, sample_time_s: float, speed_mm_s
         ripple_average(params, positions_mm, steady_command_V(params, speed_mm_s))
     a = np.array([[0.0, 1.0], [-K * dx, -damping]])
     b = np.array([[0.0], [K * (1 - du)]])
+    from scipy import signal  # on first use: scipy.signal costs every CLI start ~1 s
+
     ad, bd, cd, dd, _ = signal.cont2discrete((a, b, np.array([[1.0, 0.0]]), np.zeros((1, 1))), sample_time_s,
                                              method="zoh")
     z = np.exp(2j * np.pi * f * sample_time_s)

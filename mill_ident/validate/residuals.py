@@ -54,8 +54,6 @@ from dataclasses import dataclass, replace
 from typing import Mapping, Sequence
 
 import numpy as np
-from scipy import signal as sps
-from scipy import stats
 
 from ..errors import StageError
 from ..model.params import Params
@@ -64,6 +62,18 @@ from .adequacy import Finding, Quantity
 from ..model.replay import simulate_run
 from ..model.simulate import LoopSettings
 from ..units import SUBSTEPS_DEFAULT
+
+def _stats():
+    from scipy import stats  # imported on first use: scipy.signal and scipy.stats cost every CLI start ~1 s
+
+    return stats
+
+
+def _signal():
+    from scipy import signal
+
+    return signal
+
 
 TEST_NAME = "residual_cross_correlation"
 MAX_LAG_SAMPLES = 10  # M: lags -M..M of the exogenous signal
@@ -163,7 +173,7 @@ class ResidualTest:
         """Lags (samples) whose cross-correlation exceeds its bound at the Bonferroni level over the lags."""
         if self.cross_correlation.size == 0:
             return np.zeros(0, dtype=int)
-        z = stats.norm.isf(self.significance / (2 * self.cross_correlation.size))
+        z = _stats().norm.isf(self.significance / (2 * self.cross_correlation.size))
         return self.lags_samples[np.abs(self.cross_correlation) > z / math.sqrt(max(self.n_samples, 1))]
 
     def signals(self) -> dict[str, np.ndarray]:
@@ -314,7 +324,7 @@ def _regression(e: np.ndarray, s: np.ndarray, nuisance: np.ndarray, rows: np.nda
     polynomial = np.r_[1.0, -coef]
 
     def whiten(x: np.ndarray) -> np.ndarray:
-        return sps.lfilter(polynomial, [1.0], x, axis=0)
+        return _signal().lfilter(polynomial, [1.0], x, axis=0)
 
     base = _orth(whiten(nuisance)[rows])
     whitened = _residualise(base, whiten(e)[rows])
@@ -368,7 +378,7 @@ def _correlation(a: np.ndarray, b: np.ndarray) -> float:
 def _autocorrelation(x: np.ndarray, lags: int) -> np.ndarray:
     """Sample autocorrelation of x at lags 0..lags (biased estimate, as ``resid``)."""
     x = x - x.mean()
-    full = sps.correlate(x, x, mode="full", method="fft")[x.size - 1: x.size + lags]
+    full = _signal().correlate(x, x, mode="full", method="fft")[x.size - 1: x.size + lags]
     return full / full[0] if full[0] > 0 else np.zeros(lags + 1)
 
 
@@ -491,15 +501,15 @@ def _result(replay, run: str, kind: str, exogenous: str, significance: float, fi
     auto_lags = min(AUTO_LAGS, n - 1)
     return ResidualTest(
         run=run, kind=kind, mode=replay.mode, exogenous=exogenous, statistic=float(fit.statistic),
-        threshold=float(scale * stats.f.isf(significance, fit.rank, fit.dof)),
-        p_value=float(stats.f.sf(fit.statistic / scale, fit.rank, fit.dof)), significance=significance,
+        threshold=float(scale * _stats().f.isf(significance, fit.rank, fit.dof)),
+        p_value=float(_stats().f.sf(fit.statistic / scale, fit.rank, fit.dof)), significance=significance,
         rank=fit.rank, dof=fit.dof, ar_order=fit.ar_order, n_samples=n, nuisance=free, bounded=bounded,
         explained_fraction=fit.explained_fraction, residual_rms_mm=float(np.sqrt(np.mean(e ** 2))),
         sample_time_s=float(replay.sample_time), lags_samples=lags, cross_correlation=cross,
-        cross_bound=float(stats.norm.isf(significance / (2 * lags.size)) / math.sqrt(n)),
+        cross_bound=float(_stats().norm.isf(significance / (2 * lags.size)) / math.sqrt(n)),
         auto_lags_samples=np.arange(auto_lags + 1), autocorrelation_residual=_autocorrelation(e, auto_lags),
         autocorrelation_whitened=_autocorrelation(fit.whitened, auto_lags),
-        auto_bound=float(stats.norm.isf(significance / (2 * max(auto_lags, 1))) / math.sqrt(n)))
+        auto_bound=float(_stats().norm.isf(significance / (2 * max(auto_lags, 1))) / math.sqrt(n)))
 
 
 # --- parameter sensitivities and the campaign ----------------------------------------------

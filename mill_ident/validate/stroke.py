@@ -74,7 +74,6 @@ from typing import Sequence
 
 import numpy as np
 from numpy.polynomial import legendre
-from scipy import stats
 
 from ..errors import StageError
 from ..identify._settings import CheckedSettings, setting
@@ -372,6 +371,8 @@ def partial_f(design: _Design, family: str, alpha: float) -> tuple[float, float,
     if q <= 0 or dof <= 0:
         return math.nan, math.nan, math.nan, (q, dof)
     f = ((rss_without - rss_full) / q) / max(rss_full / dof, np.finfo(float).tiny)
+    from scipy import stats  # on first use: scipy.stats costs every CLI start ~0.4 s
+
     return float(f), float(stats.f.ppf(1.0 - alpha, q, dof)), float(stats.f.sf(f, q, dof)), (q, dof)
 
 
