@@ -22,6 +22,16 @@ from mill_ident.validate.residuals import TEST_NAME, residual_test, residual_tes
 ROOT = Path(__file__).resolve().parents[1]
 N_SAMPLES = 1500
 DRAWS = 200
+
+
+@pytest.fixture(autouse=True, scope="module")
+def _one_blas_thread():
+    """BLAS on one thread, as validate runs the tests (`validate_campaign`): beside the suite's other
+    worker, a two-thread OpenBLAS on these small least-squares problems ran the size tests 10x slower."""
+    from mill_ident.model.threads import single_thread_blas
+
+    with single_thread_blas():
+        yield
 ALPHA = 0.05
 
 

@@ -22,6 +22,7 @@ from ..model.params import Params
 from ..schema import names
 from ..model.replay import MODE_CLOSED_LOOP, is_closed_loop, simulate_run
 from ..model.simulate import LoopSettings
+from ..model.threads import single_thread_blas
 from ..units import RUN_KINDS, SUBSTEPS_DEFAULT, CampaignUnits
 from .adequacy import Adequacy, Finding, assess
 from .metrics import FitMetrics, compare, finite_or_none
@@ -378,12 +379,22 @@ def validate_run(run: Run, params: Params, *, settings: ValidateSettings = Valid
 
 def validate_campaign(campaign: Campaign, params: Params, *, settings: ValidateSettings = ValidateSettings(),
                       params_sha256: str | None = None, params_source: str | None = None) -> ValidationResult:
-    """Replay every run of ``settings.kinds`` in ``campaign`` on ``params`` and score it (2.6).
+    """Replay every run of ``settings.kinds`` in ``campaign`` on ``params``, score it (2.6) and, with
+    ``settings.adequacy``, ask whether the model holds (`campaign_adequacy`).
 
     Raises StageError when ``params`` has no motor constant or the campaign has no run to
     validate. ``params_sha256`` (of the params file, when there is one) goes to the provenance;
-    ``params_source`` (that file's name) is named in the error of a missing motor section.
+    ``params_source`` (that file's name) is named in the error of a missing motor section. BLAS
+    runs on one thread (`model.threads.single_thread_blas`, as in the fit): the residual tests'
+    small least-squares problems gain nothing from threads, and their last bits then do not
+    depend on the thread count.
     """
+    with single_thread_blas():
+        return _validate_campaign(campaign, params, settings, params_sha256, params_source)
+
+
+def _validate_campaign(campaign: Campaign, params: Params, settings: ValidateSettings, params_sha256: str | None,
+                       params_source: str | None) -> ValidationResult:
     if params.motor is None:
         where = f"{params_source}: " if params_source else ""
         raise StageError(f"{where}validation needs the motor constant K ('motor' section of the parameters)")
