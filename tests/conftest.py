@@ -213,23 +213,6 @@ def flagged_report(flagged_bootstrapped_folder, tmp_path_factory):
     return write_report(folder, generated=REPORT_GENERATED)
 
 
-@pytest.fixture(autouse=True, scope="session")
-def _one_blas_thread_per_xdist_worker():
-    """Under pytest-xdist (the README's two workers on two cores) each worker's BLAS runs on one
-    thread, as the fit and validate already do: a second OpenBLAS thread per worker only
-    oversubscribes the cores (the residual tests' size draws ran 10x slower with it). Subprocesses
-    keep their own settings (test_determinism sets them explicitly)."""
-    import os
-
-    if not os.environ.get("PYTEST_XDIST_WORKER"):
-        yield
-        return
-    from mill_ident.model.threads import single_thread_blas
-
-    with single_thread_blas():
-        yield
-
-
 @pytest.fixture(autouse=True)
 def _no_numba_environment_leak():
     """A test must not leave NUMBA_NUM_THREADS changed in this process: numba re-reads it at its
