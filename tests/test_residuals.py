@@ -186,8 +186,10 @@ def test_shipped_campaign_passes():
     assert all(t.significance == pytest.approx(0.01 / 5) for t in tests)
     # validate made the same tests, at the same size, into its verdict
     made = {run.kind: run.adequacy.residuals for run in validation.runs}
-    assert {kind: (t.statistic, t.significance) for kind, t in made.items()} == pytest.approx(
-        {kind: (t.statistic, t.significance) for kind, t in by_kind.items()}, nan_ok=True)
+    assert set(made) == set(by_kind)
+    for kind, test in by_kind.items():
+        assert made[kind].significance == test.significance
+        assert made[kind].statistic == pytest.approx(test.statistic, nan_ok=True), kind
     assert by_kind["rigid"].explained_fraction < 0.05
     tested = by_kind["dynamic"]
     assert tested.cross_correlation.shape == tested.lags_samples.shape == (21,)
