@@ -112,6 +112,31 @@ def _feedforward(x, v_est, u_fb, comp, corders, cha, chb, chq):
     return u_total - u_fb
 
 
+@njit(**JIT_INLINE)
+def _controller_update(k, x_read, xm_prev, e_prev, integ, dt, ctrl, kp, ki, kd, kv, r, u_open, comp_on, ff_mode,
+                       u_ff_given, comp, corders, cha, chb, chq, encoder_res, meas_noise, dac_lsb, u_sat):
+    """The rig's controller at sample k, as `_closed_loop` runs it: the encoder reads ``x_read`` (mm,
+    plus meas_noise[k]), the feedback on e = r - x_meas (the previous sample's reading and error
+    ``xm_prev``, ``e_prev``; at k = 0 the first ones), u_open, the feedforward, the DAC and the drive.
+    Returns (x_meas mm, e mm, u_ff V, u V sent, integral mm s)."""
+    xm = _encoder(x_read + meas_noise[k], encoder_res)
+    if k == 0:
+        xm_prev = xm
+    e = r[k] - xm
+    if k == 0:
+        e_prev = e
+    v_est = (xm - xm_prev) / dt
+    u_fb, integ = _feedback(ctrl, kp, ki, kd, kv, e, e_prev, integ, v_est, dt)
+    u_fb += u_open[k]
+    u_ff = 0.0
+    if comp_on[k]:
+        if ff_mode == 1:
+            u_ff = u_ff_given[k]
+        elif ff_mode == 2:
+            u_ff = _feedforward(xm, v_est, u_fb, comp, corders, cha, chb, chq)
+    return xm, e, u_ff, _drive_command(u_fb + u_ff, dac_lsb, u_sat), integ
+
+
 @njit(**JIT)
 def _closed_loop(dt, substeps, plant, orders, ha, hb, hq, x0, v0, z0,
                  ctrl, kp, ki, kd, kv, r, u_open, comp_on, ff_mode, u_ff_given,
@@ -132,22 +157,9 @@ def _closed_loop(dt, substeps, plant, orders, ha, hb, hq, x0, v0, z0,
     e_prev = 0.0
     xm_prev = 0.0
     for k in range(n):
-        xm = _encoder(x + meas_noise[k], encoder_res)
-        if k == 0:
-            xm_prev = xm
-        e = r[k] - xm
-        if k == 0:
-            e_prev = e
-        v_est = (xm - xm_prev) / dt
-        u_fb, integ = _feedback(ctrl, kp, ki, kd, kv, e, e_prev, integ, v_est, dt)
-        u_fb += u_open[k]
-        u_ff = 0.0
-        if comp_on[k]:
-            if ff_mode == 1:
-                u_ff = u_ff_given[k]
-            elif ff_mode == 2:
-                u_ff = _feedforward(xm, v_est, u_fb, comp, corders, cha, chb, chq)
-        u = _drive_command(u_fb + u_ff, dac_lsb, u_sat)
+        xm, e, u_ff, u, integ = _controller_update(k, x, xm_prev, e_prev, integ, dt, ctrl, kp, ki, kd, kv, r, u_open,
+                                                   comp_on, ff_mode, u_ff_given, comp, corders, cha, chb, chq,
+                                                   encoder_res, meas_noise, dac_lsb, u_sat)
         x_meas_out[k] = xm
         u_out[k] = u
         u_ff_out[k] = u_ff

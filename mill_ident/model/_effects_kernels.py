@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import math
 
-from ._closed_loop_kernels import _drive_command, _encoder, _feedback, _feedforward
+from ._closed_loop_kernels import _controller_update
 from ._jit import JIT, JIT_INLINE, drop_stale_cache, njit
 from ._plant_kernels import _prepare, _ripple_affine, _substep
 
@@ -82,22 +82,9 @@ def _closed_loop_effects(dt, substeps, plant, orders, ha, hb, hq, x0, v0, z0,
     xm_prev = 0.0
     for k in range(n):
         x_scale = x + q
-        xm = _encoder(x_scale + meas_noise[k], encoder_res)
-        if k == 0:
-            xm_prev = xm
-        e = r[k] - xm
-        if k == 0:
-            e_prev = e
-        v_est = (xm - xm_prev) / dt
-        u_fb, integ = _feedback(ctrl, kp, ki, kd, kv, e, e_prev, integ, v_est, dt)
-        u_fb += u_open[k]
-        u_ff = 0.0
-        if comp_on[k]:
-            if ff_mode == 1:
-                u_ff = u_ff_given[k]
-            elif ff_mode == 2:
-                u_ff = _feedforward(xm, v_est, u_fb, comp, corders, cha, chb, chq)
-        u = _drive_command(u_fb + u_ff, dac_lsb, u_sat)
+        xm, e, u_ff, u, integ = _controller_update(k, x_scale, xm_prev, e_prev, integ, dt, ctrl, kp, ki, kd, kv, r,
+                                                   u_open, comp_on, ff_mode, u_ff_given, comp, corders, cha, chb,
+                                                   chq, encoder_res, meas_noise, dac_lsb, u_sat)
         x_meas_out[k] = xm
         u_out[k] = u
         u_ff_out[k] = u_ff

@@ -22,7 +22,7 @@ from ..units import CONTROLLER_CODES
 from ._effects_kernels import _closed_loop_effects
 from .params import Params
 from .simulate import (ClosedLoopResult, LoopSettings, PlantArrays, as_plant, check_finite, check_loop_arguments,
-                       check_signal, compensator_arrays)
+                       check_signal, feedforward_inputs)
 
 
 @dataclass(frozen=True, eq=False)
@@ -73,23 +73,6 @@ def _check_effects(drive_delay_samples, mode, coulomb) -> None:
         raise StageError(f"coulomb_wavelength_mm must be > 0, got {wavelength!r}")
 
 
-def _feedforward_inputs(n, compensation, compensator, u_comp_given):
-    """(comp_on, ff_mode, u_comp_given, compensator arrays) as `simulate.simulate_closed_loop` builds them."""
-    if u_comp_given is not None and compensator is not None:
-        raise StageError("give either u_comp_given (a logged feedforward) or compensator (a model), not both")
-    if compensation is None:
-        if u_comp_given is not None or compensator is not None:
-            raise StageError("a feedforward (u_comp_given or compensator) needs compensation: the samples it acts on")
-        comp_on = np.zeros(n, dtype=np.bool_)
-    else:
-        comp_on = np.ascontiguousarray(compensation, dtype=np.bool_)
-        if comp_on.shape != (n,):
-            raise StageError(f"compensation has shape {comp_on.shape} where ({n},) was expected")
-    ff_mode = 1 if u_comp_given is not None else 2 if compensator is not None else 0
-    given = np.zeros(n) if u_comp_given is None else check_signal("u_comp_given", u_comp_given, n)
-    return comp_on, ff_mode, given, compensator_arrays(compensator if compensator is not None else Params())
-
-
 def closed_loop_with_effects(params: Params | PlantArrays, *, sample_time: float, reference: np.ndarray,
                              controller_type: str = "none", kp: float = 0.0, ki: float = 0.0, kd: float = 0.0,
                              kv: float = 0.0, u_open: np.ndarray | None = None,
@@ -120,7 +103,7 @@ def closed_loop_with_effects(params: Params | PlantArrays, *, sample_time: float
     def signal(name, a):
         return np.zeros(n) if a is None else check_signal(name, a, n)
 
-    comp_on, ff_mode, given, (comp, corders, cha, chb, chq) = _feedforward_inputs(
+    comp_on, ff_mode, given, (comp, corders, cha, chb, chq) = feedforward_inputs(
         n, compensation, compensator, u_comp_given)
     ad, bd = mode_matrices(mode_frequency_hz, mode_damping, mode_participation, sample_time / settings.substeps)
     pa = as_plant(params)

@@ -320,6 +320,25 @@ def check_loop_arguments(*, controller: tuple[str, Collection[str], str], settin
     return r, dt, gain_values, tuple(check_finite(name, value) for name, value in state)
 
 
+def feedforward_inputs(n: int, compensation: np.ndarray | None, compensator: Params | None,
+                       u_comp_given: np.ndarray | None):
+    """(comp_on, ff_mode, u_comp_given or zeros, `compensator_arrays`) of a closed-loop run of ``n``
+    samples (`simulate_closed_loop`'s rules); StageError for a feedforward without its samples or both kinds."""
+    if u_comp_given is not None and compensator is not None:
+        raise StageError("give either u_comp_given (a logged feedforward) or compensator (a model), not both")
+    if compensation is None:
+        if u_comp_given is not None or compensator is not None:
+            raise StageError("a feedforward (u_comp_given or compensator) needs compensation: the samples it acts on")
+        comp_on = np.zeros(n, dtype=np.bool_)
+    else:
+        comp_on = np.ascontiguousarray(compensation, dtype=np.bool_)
+        if comp_on.shape != (n,):
+            raise StageError(f"compensation has shape {comp_on.shape} where ({n},) was expected")
+    ff_mode = 1 if u_comp_given is not None else 2 if compensator is not None else 0
+    given = np.zeros(n) if u_comp_given is None else check_signal("u_comp_given", u_comp_given, n)
+    return comp_on, ff_mode, given, compensator_arrays(compensator if compensator is not None else Params())
+
+
 def simulate_closed_loop(params: Params | PlantArrays, *, sample_time: float, reference: np.ndarray,
                          controller_type: str = "none", kp: float = 0.0, ki: float = 0.0,
                          kd: float = 0.0, kv: float = 0.0, u_open: np.ndarray | None = None,
@@ -348,23 +367,13 @@ def simulate_closed_loop(params: Params | PlantArrays, *, sample_time: float, re
     def signal(name, a):
         return np.zeros(n) if a is None else check_signal(name, a, n)
 
-    if u_comp_given is not None and compensator is not None:
-        raise StageError("give either u_comp_given (a logged feedforward) or compensator (a model), not both")
-    if compensation is None:
-        if u_comp_given is not None or compensator is not None:
-            raise StageError("a feedforward (u_comp_given or compensator) needs compensation: the samples it acts on")
-        comp_on = np.zeros(n, dtype=np.bool_)
-    else:
-        comp_on = np.ascontiguousarray(compensation, dtype=np.bool_)
-        if comp_on.shape != (n,):
-            raise StageError(f"compensation has shape {comp_on.shape} where ({n},) was expected")
-    ff_mode = 1 if u_comp_given is not None else 2 if compensator is not None else 0
-    comp, corders, cha, chb, chq = compensator_arrays(compensator if compensator is not None else Params())
+    comp_on, ff_mode, given, (comp, corders, cha, chb, chq) = feedforward_inputs(n, compensation, compensator,
+                                                                                u_comp_given)
     pa = as_plant(params)
     outs = [np.empty(n) for _ in range(5)]
     _closed_loop(sample_time, int(settings.substeps), pa.plant, pa.orders, pa.ha, pa.hb, pa.hq, x0, v0, z0,
                  CONTROLLER_CODES[controller_type], kp, ki, kd, kv, r, signal("u_open", u_open), comp_on, ff_mode,
-                 signal("u_comp_given", u_comp_given), comp, corders, cha, chb, chq,
+                 given, comp, corders, cha, chb, chq,
                  float(settings.encoder_resolution), signal("measurement_noise", measurement_noise),
                  float(settings.dac_lsb), float(settings.u_saturation), signal("disturbance", disturbance), *outs)
     return ClosedLoopResult(*outs)
