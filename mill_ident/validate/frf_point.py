@@ -43,7 +43,7 @@ from .frf import MeasuredFrf, measure_frf
 from .frf_compare import Z_CRITICAL
 
 if TYPE_CHECKING:
-    from .replay import Replay
+    from .replayed import Replay
 
 #: |H - 1| (1) below which the tracking run's response counts as the replay's.
 TOLERANCE = 0.02

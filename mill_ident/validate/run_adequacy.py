@@ -31,7 +31,7 @@ from .frf_point import PointComparison, compare_tracking_point
 from .residuals import FAMILY_SIGNIFICANCE, SENSITIVITY_SUBSTEPS, ResidualTest, replay_sensitivities, residual_test
 
 if TYPE_CHECKING:
-    from .replay import Replay
+    from .replayed import Replay
 
 
 @dataclass(frozen=True, eq=False)
@@ -93,7 +93,8 @@ def frequency_response(run: Run, params: Params) -> FrequencyResponse:
                           positions_mm=measured.crossed_positions_mm())
     else:
         model = np.zeros(0, dtype=complex)
-    comparison = compare_frf(measured, params)  # from params: the findings name the K the data imply
+    # the parameters, for the K the data imply; their response, computed once above
+    comparison = compare_frf(measured, params, response_mm_per_V=model if measured.usable else None)
     return FrequencyResponse(measured, model, comparison)
 
 
