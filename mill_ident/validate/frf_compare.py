@@ -226,19 +226,25 @@ def _band_mask(measured: MeasuredFrf, coherence_min: float) -> np.ndarray:
 
 
 def compare_frf(measured: MeasuredFrf, model: Params | np.ndarray, *, coherence_min: float = COHERENCE_MIN,
-                alpha: float = ALPHA) -> FrfComparison:
+                alpha: float = ALPHA, response_mm_per_V: np.ndarray | None = None) -> FrfComparison:
     """The measured response against the model's (module docstring).
 
     model: the identified parameters (its `frf_model.model_frf` at the measured jog's speed, with
     the ripple averaged over the positions it crossed), or its response (mm/V, complex) on
-    ``measured.f_hz``. coherence_min: 1, the band's floor.
+    ``measured.f_hz``. response_mm_per_V: with parameters, their response when the caller has
+    already computed it (then the findings still name the K the data imply). coherence_min: 1,
+    the band's floor.
     """
     if not 0 < coherence_min < 1:
         raise StageError(f"coherence_min must lie in (0, 1), got {coherence_min!r}")
     model_K = float(model.motor.K) if isinstance(model, Params) and model.motor is not None else math.nan
     if measured.reason is not None:
         return _not_run(measured, measured.reason, model_K)
-    if isinstance(model, Params):
+    if isinstance(model, Params) and response_mm_per_V is not None:
+        g_model = np.asarray(response_mm_per_V, dtype=complex)
+        if g_model.shape != measured.f_hz.shape:
+            raise StageError(f"the model's response has shape {g_model.shape}, the measured {measured.f_hz.shape}")
+    elif isinstance(model, Params):
         g_model = model_frf(model, measured.f_hz, measured.sample_time_s, measured.speed_mm_s,
                             positions_mm=measured.crossed_positions_mm())
     else:
